@@ -1,0 +1,185 @@
+//! The two schemes the paper argues against, so that its claim ("tighter regulation of force
+//! and higher motion speed than leader/follower", §V) can be measured rather than quoted.
+
+use cotransport_kinematics::{to_contact, to_world, Grasp, Planar};
+use cotransport_runtime::{RobotCommand, RobotSample};
+use nalgebra::{DVector, Vector3};
+
+use crate::law::{ControlLaw, IntegralForceLaw, MotionGains};
+use crate::trajectory::RobotTrajectory;
+
+/// Centralized squeeze control (18) of [4]: one controller that sees every robot's force and
+/// knows the grasp `A`. Motion control is still (14) per robot; the force loop acts only on
+/// the squeeze component `f_s` (the projection of `f` on `N(A(θ)ᵀ)`, DESIGN §7.4), so
+/// `F_s ∈ N(Aᵀ)` and force control does not disturb the motion:
+/// `F_s = R(θ)(k_f z + f_sd)`, `z_{k+1} = z_k − T (R(θ)ᵀ f_s − f_sd)`.
+#[derive(Clone, Debug)]
+pub struct CentralizedSqueezeLaw {
+    grasp: Grasp,
+    trajectories: Vec<RobotTrajectory>,
+    motion: Vec<MotionGains>,
+    kf_per_s: f64,
+    /// `f_s,des` in the load (contact) frame, projected on `N(A(0)ᵀ)`.
+    setpoints: Vec<Planar>,
+    z: Vec<Planar>,
+    period_s: f64,
+    force: Vec<Planar>,
+    squeeze: Vec<Planar>,
+}
+
+impl CentralizedSqueezeLaw {
+    /// A centralized controller for the whole grasp. The set points are projected on the
+    /// squeeze subspace, as (18) requires `f_s,des ∈ N(Aᵀ)`.
+    pub fn new(
+        grasp: Grasp,
+        trajectories: Vec<RobotTrajectory>,
+        motion: Vec<MotionGains>,
+        kf_per_s: f64,
+        setpoints: &[Planar],
+        period_s: f64,
+    ) -> Self {
+        let n = grasp.robots();
+        let mut projected = vec![Vector3::zeros(); n];
+        grasp.squeeze_component_into(0.0, setpoints, &mut projected);
+        Self {
+            grasp,
+            trajectories,
+            motion,
+            kf_per_s,
+            setpoints: projected,
+            z: vec![Vector3::zeros(); n],
+            period_s,
+            force: vec![Vector3::zeros(); n],
+            squeeze: vec![Vector3::zeros(); n],
+        }
+    }
+
+    /// Robot `i`'s squeeze set point in the world at load angle `theta`.
+    pub fn setpoint_world(&self, i: usize, theta: f64) -> Planar {
+        to_world(theta, &self.setpoints[i])
+    }
+
+    /// Robot `i`'s desired position at `t_local_s`.
+    pub fn desired(&self, i: usize, t_local_s: f64) -> Planar {
+        self.trajectories[i].desired(t_local_s)
+    }
+
+    /// Every robot's command from every robot's sample (the load angle read from robot 1's
+    /// wrist). Allocation-free.
+    pub fn update_all(
+        &mut self,
+        samples: &[RobotSample],
+        t_local_s: &[f64],
+        out: &mut [RobotCommand],
+    ) {
+        let theta = samples[0].position[0];
+        for (f, s) in self.force.iter_mut().zip(samples) {
+            *f = s.force();
+        }
+        self.grasp
+            .squeeze_component_into(theta, &self.force, &mut self.squeeze);
+        for i in 0..samples.len() {
+            let s = &samples[i];
+            let x = s.position();
+            let fm = self.motion[i].force(
+                &x,
+                &self.trajectories[i].desired(t_local_s[i]),
+                &s.velocity(),
+            );
+            let fs = to_world(theta, &(self.z[i] * self.kf_per_s + self.setpoints[i]));
+            self.z[i] -= (to_contact(theta, &self.squeeze[i]) - self.setpoints[i]) * self.period_s;
+            out[i] = RobotCommand::new(s.tick, fm + fs);
+        }
+    }
+
+    /// The stacked integrator (for inspection).
+    pub fn integrators(&self) -> DVector<f64> {
+        self.grasp.stack(&self.z)
+    }
+}
+
+/// A robot's role under leader/follower.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    /// Position-controlled on its trajectory (PD (14)), with its share of the squeeze as a
+    /// feed-forward; it ignores its force sensor.
+    Leader,
+    /// Force-compliant: no position feedback, damping `K_d` only, and integral force control
+    /// (20) to its set point. It follows wherever the load goes.
+    Follower,
+}
+
+/// Leader/follower (master/slave, [13]): one robot controls the motion, the others comply on
+/// their own force sensors. Decentralized too, but only the leader drives the load.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LeaderFollowerLaw {
+    /// This robot's role.
+    pub role: Role,
+    /// Where this robot should be (used by the leader only).
+    pub trajectory: RobotTrajectory,
+    /// PD gains (the follower uses `K_d` only).
+    pub motion: MotionGains,
+    /// The force law (the leader uses only its set point as a feed-forward).
+    pub force: IntegralForceLaw,
+}
+
+impl ControlLaw for LeaderFollowerLaw {
+    #[inline]
+    fn update(&mut self, sample: &RobotSample, t_local_s: f64) -> RobotCommand {
+        let x = sample.position();
+        let v = sample.velocity();
+        let u = match self.role {
+            Role::Leader => {
+                self.motion
+                    .force(&x, &self.trajectory.desired(t_local_s), &v)
+                    + self.force.setpoint_world(x[0])
+            }
+            Role::Follower => {
+                -self.motion.kd.component_mul(&v) + self.force.step(x[0], &sample.force())
+            }
+        };
+        RobotCommand::new(sample.tick, u)
+    }
+
+    fn desired(&self, t_local_s: f64) -> Planar {
+        self.trajectory.desired(t_local_s)
+    }
+
+    fn setpoint_world(&self, theta: f64) -> Planar {
+        self.force.setpoint_world(theta)
+    }
+}
+
+/// Any law that one robot runs on its own: what a controller process (or the simulator, per
+/// robot) holds. Dispatch is a `match`, so the hot path stays monomorphic and allocation-free.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RobotLaw {
+    /// The paper's decentralized law (14) + (20).
+    Decentralized(crate::law::DecentralizedLaw),
+    /// Leader/follower.
+    LeaderFollower(LeaderFollowerLaw),
+}
+
+impl ControlLaw for RobotLaw {
+    #[inline]
+    fn update(&mut self, sample: &RobotSample, t_local_s: f64) -> RobotCommand {
+        match self {
+            RobotLaw::Decentralized(l) => l.update(sample, t_local_s),
+            RobotLaw::LeaderFollower(l) => l.update(sample, t_local_s),
+        }
+    }
+
+    fn desired(&self, t_local_s: f64) -> Planar {
+        match self {
+            RobotLaw::Decentralized(l) => l.desired(t_local_s),
+            RobotLaw::LeaderFollower(l) => l.desired(t_local_s),
+        }
+    }
+
+    fn setpoint_world(&self, theta: f64) -> Planar {
+        match self {
+            RobotLaw::Decentralized(l) => l.setpoint_world(theta),
+            RobotLaw::LeaderFollower(l) => l.setpoint_world(theta),
+        }
+    }
+}

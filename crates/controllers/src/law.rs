@@ -1,0 +1,315 @@
+//! The decentralized motion and force control law (paper §III): `F_i = F_m,i + F_s,i` with the
+//! PD motion law (14) and the integral force law (20), `C(s) = k_f/s`, discretized as DESIGN §3
+//! fixes: the output uses the integrator state from before the sample, then the state is
+//! updated with the sample.
+//!
+//! ```text
+//! u_k     = −K_p (x_k − x_des(t_local,k)) − K_d ẋ_k + R(θ_k) (k_f z_k + f_sd)
+//! z_{k+1} = z_k − T (R(θ_k)ᵀ f_k − f_sd),   z_0 = 0
+//! ```
+//! `f_sd` and `z` live in the robot's contact (wrist) frame, turned by its own wrist angle
+//! `θ_k`; a world-frame set point (drop the rotations) is kept as an option to show why it fails
+//! once the load rotates.
+
+use cotransport_kinematics::{to_contact, to_world, Planar};
+use cotransport_runtime::{RobotCommand, RobotSample};
+use nalgebra::Vector3;
+
+use crate::trajectory::RobotTrajectory;
+
+/// A control law run by one robot: a pure function of the robot's own sample and its local
+/// time (plus the law's own state), with no I/O and no allocation.
+pub trait ControlLaw {
+    /// The command answering `sample`, with the desired trajectory evaluated at `t_local_s`.
+    fn update(&mut self, sample: &RobotSample, t_local_s: f64) -> RobotCommand;
+
+    /// The robot's desired position at local time `t_local_s` (for recording).
+    fn desired(&self, t_local_s: f64) -> Planar;
+
+    /// The squeeze set point this robot regulates to, turned into the world by the wrist
+    /// angle `theta` (zero if it runs no force control).
+    fn setpoint_world(&self, theta: f64) -> Planar;
+}
+
+/// Diagonal PD gains per axis `(θ, x, y)` of eq. (14). A point contact has zero rotational
+/// gains (its orientation is not a degree of freedom).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MotionGains {
+    /// `K_p,i` [N m/rad, N/m, N/m].
+    pub kp: Planar,
+    /// `K_d,i` [N m s/rad, N s/m, N s/m].
+    pub kd: Planar,
+}
+
+impl MotionGains {
+    /// Eq. (14) for one robot: `F_m,i = −K_p,i (x_i − x_des,i) − K_d,i ẋ_i`.
+    #[inline]
+    pub fn force(&self, x: &Planar, x_des: &Planar, v: &Planar) -> Planar {
+        -self.kp.component_mul(&(x - x_des)) - self.kd.component_mul(v)
+    }
+}
+
+/// The frame the squeeze set point `f_sd,i` is held in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum SetpointFrame {
+    /// The robot's wrist frame, turned by its own angle (DESIGN §1; default).
+    #[default]
+    Contact,
+    /// A constant world-frame vector (unstable once the load rotates; for comparison).
+    World,
+}
+
+/// The gain adaptation of §III-B.1, `k̇_f,i = −α (k_f,i − k_f,i,nom) + β ‖f_i − f_sd,i‖²`:
+/// the integral gain rises with the force error and relaxes to its nominal value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GainAdaptation {
+    /// `α` [1/s].
+    pub alpha_per_s: f64,
+    /// `β` [1/(s² N²)].
+    pub beta: f64,
+}
+
+/// Parameters of the integral force law (20).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ForceGains {
+    /// Nominal integral gain `k_f` [1/s].
+    pub kf_per_s: f64,
+    /// `f_sd,i` in the set point's frame, `(τ, fx, fy)` [N m, N, N].
+    pub setpoint_n: Planar,
+    /// The frame `f_sd,i` is held in.
+    pub frame: SetpointFrame,
+    /// Optional gain adaptation.
+    pub adaptation: Option<GainAdaptation>,
+}
+
+/// The integral force law's whole state: the integrator `z` and the current gain.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ForceState {
+    /// The integrator `z_i` (set-point frame) [N s].
+    pub z: Planar,
+    /// The current integral gain `k_f,i` [1/s].
+    pub kf_per_s: f64,
+}
+
+/// The decentralized integral force law (20) with `C(s) = k_f/s`, in discrete time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IntegralForceLaw {
+    gains: ForceGains,
+    state: ForceState,
+    period_s: f64,
+}
+
+impl IntegralForceLaw {
+    /// A force law with `z_0 = 0`, stepping every `period_s`.
+    pub fn new(gains: ForceGains, period_s: f64) -> Self {
+        Self {
+            state: ForceState {
+                z: Vector3::zeros(),
+                kf_per_s: gains.kf_per_s,
+            },
+            gains,
+            period_s,
+        }
+    }
+
+    /// The parameters.
+    pub fn gains(&self) -> &ForceGains {
+        &self.gains
+    }
+
+    /// The current state.
+    pub fn state(&self) -> ForceState {
+        self.state
+    }
+
+    /// Replaces the state (a restarted controller resumes from a saved or estimated state).
+    pub fn set_state(&mut self, state: ForceState) {
+        self.state = state;
+    }
+
+    #[inline]
+    fn world_to_setpoint_frame(&self, theta: f64, v: &Planar) -> Planar {
+        match self.gains.frame {
+            SetpointFrame::Contact => to_contact(theta, v),
+            SetpointFrame::World => *v,
+        }
+    }
+
+    #[inline]
+    fn setpoint_frame_to_world(&self, theta: f64, v: &Planar) -> Planar {
+        match self.gains.frame {
+            SetpointFrame::Contact => to_world(theta, v),
+            SetpointFrame::World => *v,
+        }
+    }
+
+    /// `f_sd,i` in the world frame at wrist angle `theta`.
+    #[inline]
+    pub fn setpoint_world(&self, theta: f64) -> Planar {
+        self.setpoint_frame_to_world(theta, &self.gains.setpoint_n)
+    }
+
+    /// One sample of eq. (20): returns `F_s,i = R(θ) (k_f z_k + f_sd)` (world frame), then
+    /// updates `z_{k+1} = z_k − T (R(θ)ᵀ f_k − f_sd)` (and `k_f` if adaptation is on).
+    #[inline]
+    pub fn step(&mut self, theta: f64, force: &Planar) -> Planar {
+        let fsd = self.gains.setpoint_n;
+        let out = self.setpoint_frame_to_world(theta, &(self.state.z * self.state.kf_per_s + fsd));
+        let err = self.world_to_setpoint_frame(theta, force) - fsd;
+        self.state.z -= err * self.period_s;
+        if let Some(GainAdaptation { alpha_per_s, beta }) = self.gains.adaptation {
+            let kf = self.state.kf_per_s;
+            self.state.kf_per_s = kf
+                + self.period_s
+                    * (-alpha_per_s * (kf - self.gains.kf_per_s) + beta * err.norm_squared());
+        }
+        out
+    }
+}
+
+/// The paper's decentralized law for one robot: PD motion control (14) on its own desired
+/// position plus (optionally) integral force control (20) on its own force sensor.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DecentralizedLaw {
+    /// Where this robot should be.
+    pub trajectory: RobotTrajectory,
+    /// `K_p,i`, `K_d,i`.
+    pub motion: MotionGains,
+    /// The force law; `None` runs motion control only (squeeze identification).
+    pub force: Option<IntegralForceLaw>,
+}
+
+impl ControlLaw for DecentralizedLaw {
+    #[inline]
+    fn update(&mut self, sample: &RobotSample, t_local_s: f64) -> RobotCommand {
+        let x = sample.position();
+        let mut u = self
+            .motion
+            .force(&x, &self.trajectory.desired(t_local_s), &sample.velocity());
+        if let Some(force) = self.force.as_mut() {
+            u += force.step(x[0], &sample.force());
+        }
+        RobotCommand::new(sample.tick, u)
+    }
+
+    fn desired(&self, t_local_s: f64) -> Planar {
+        self.trajectory.desired(t_local_s)
+    }
+
+    fn setpoint_world(&self, theta: f64) -> Planar {
+        self.force
+            .map_or_else(Vector3::zeros, |f| f.setpoint_world(theta))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trajectory::Trajectory;
+    use nalgebra::Vector2;
+
+    fn law(frame: SetpointFrame) -> DecentralizedLaw {
+        DecentralizedLaw {
+            trajectory: RobotTrajectory {
+                load: Trajectory::Hold {
+                    pose: Vector3::zeros(),
+                },
+                attach_m: Vector2::new(-0.1, 0.0),
+                offset: Vector3::zeros(),
+            },
+            motion: MotionGains {
+                kp: Vector3::new(0.0, 200.0, 200.0),
+                kd: Vector3::new(0.0, 40.0, 40.0),
+            },
+            force: Some(IntegralForceLaw::new(
+                ForceGains {
+                    kf_per_s: 5.0,
+                    setpoint_n: Vector3::new(0.0, -10.0, 0.0),
+                    frame,
+                    adaptation: None,
+                },
+                1e-3,
+            )),
+        }
+    }
+
+    fn sample(position: [f64; 3], velocity: [f64; 3], force_n: [f64; 3]) -> RobotSample {
+        RobotSample {
+            tick: 7,
+            position,
+            velocity,
+            force_n,
+            ..Default::default()
+        }
+    }
+
+    /// The output function on fixed inputs, no simulator (Drake-style): eq. (14) + (20).
+    #[test]
+    fn first_output_is_pd_plus_setpoint_feedforward() {
+        let mut l = law(SetpointFrame::Contact);
+        // The robot sits at (0.1, 0) = φ(0) for r = (−0.1, 0); move it 1 cm in x, 2 cm/s in y.
+        let c = l.update(
+            &sample([0.0, 0.11, 0.0], [0.0, 0.0, 0.02], [0.0, 0.0, 0.0]),
+            0.0,
+        );
+        assert_eq!(c.answers_tick, 7);
+        let expect = [0.0, -200.0 * 0.01 - 10.0, -40.0 * 0.02];
+        for k in 0..3 {
+            assert!(
+                (c.force_n[k] - expect[k]).abs() < 1e-12,
+                "{:?} vs {expect:?}",
+                c.force_n
+            );
+        }
+        // The integrator moved by −T (f − f_sd) = −1e-3 · (0 − (−10)) in x.
+        let z = l.force.unwrap().state().z;
+        assert!((z - Vector3::new(0.0, -0.01, 0.0)).norm() < 1e-15);
+        let c2 = l.update(&sample([0.0, 0.1, 0.0], [0.0; 3], [0.0; 3]), 0.0);
+        assert!((c2.force_n[1] - (5.0 * -0.01 - 10.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn contact_frame_setpoint_turns_with_the_wrist() {
+        let theta = std::f64::consts::FRAC_PI_2;
+        let mut l = law(SetpointFrame::Contact);
+        let x = l.trajectory.desired(0.0);
+        let c = l.update(&sample([theta, x[1], x[2]], [0.0; 3], [0.0; 3]), 0.0);
+        // (−10, 0) in the wrist frame is (0, −10) in the world at θ = π/2.
+        assert!(
+            (c.force_n[1]).abs() < 1e-12 && (c.force_n[2] + 10.0).abs() < 1e-12,
+            "{:?}",
+            c.force_n
+        );
+        let mut w = law(SetpointFrame::World);
+        let c = w.update(&sample([theta, x[1], x[2]], [0.0; 3], [0.0; 3]), 0.0);
+        assert!((c.force_n[1] + 10.0).abs() < 1e-12 && c.force_n[2].abs() < 1e-12);
+        // A measured force equal to the turned set point leaves the integrator at rest.
+        let mut l = law(SetpointFrame::Contact);
+        l.update(
+            &sample([theta, x[1], x[2]], [0.0; 3], [0.0, 0.0, -10.0]),
+            0.0,
+        );
+        assert!(l.force.unwrap().state().z.norm() < 1e-15);
+    }
+
+    #[test]
+    fn adaptation_raises_the_gain_with_the_error_and_relaxes_it() {
+        let mut l = law(SetpointFrame::Contact);
+        let mut f = l.force.unwrap();
+        f.gains.adaptation = Some(GainAdaptation {
+            alpha_per_s: 2.0,
+            beta: 0.1,
+        });
+        l.force = Some(f);
+        let x = l.trajectory.desired(0.0);
+        for _ in 0..100 {
+            l.update(&sample(x.into(), [0.0; 3], [0.0; 3]), 0.0); // 10 N error
+        }
+        let kf = l.force.unwrap().state().kf_per_s;
+        assert!(kf > 5.5, "{kf}");
+        for _ in 0..20_000 {
+            l.update(&sample(x.into(), [0.0; 3], [0.0, -10.0, 0.0]), 0.0); // no error
+        }
+        assert!((l.force.unwrap().state().kf_per_s - 5.0).abs() < 1e-6);
+    }
+}

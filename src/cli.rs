@@ -1,0 +1,406 @@
+//! The command line: flags are parsed and validated here, in one place; every subcommand is
+//! a function of its parsed arguments. Exit codes: 0 success, 1 a run that failed or broke a
+//! budget, 2 bad input (scenario, flags).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+use cotransport_runtime::LocalClock;
+
+use crate::identify::{apply_identified_setpoint, identify, IdentifyReport};
+use crate::paper;
+use crate::plots;
+use crate::record::{RunRecorder, Summary};
+use crate::scenario::{Scenario, ScenarioError};
+use crate::sim::Simulator;
+
+/// cotransport: decentralized collaborative load transport (the paper's motion and force
+/// control) as a zero-copy shared-memory real-time system.
+#[derive(Parser, Debug)]
+#[command(name = "cotransport", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do; with none, the paper's three-robot trapezoid through the simulator.
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+/// The subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run a scenario through the deterministic in-process simulator (DESIGN §3).
+    Sim(RunArgs),
+    /// Identify the squeeze subspace from infeasible set points (Proposition 2).
+    Identify(IdentifyArgs),
+    /// Reproduce every paper case through the simulator: figures and a results table.
+    Paper(PaperArgs),
+    /// List the scenarios shipped with cotransport.
+    Scenarios,
+}
+
+/// Options shared by everything that runs a scenario.
+#[derive(Args, Debug, Clone)]
+pub struct RunArgs {
+    /// Scenario file, or the name of a shipped one (`cotransport scenarios`).
+    #[arg(default_value = "paper-trapezoid")]
+    pub scenario: String,
+    /// Run directory for the time series, summary and plots [default: runs/<scenario>-<mode>-<time>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Also write the summary JSON here.
+    #[arg(long)]
+    pub summary_json: Option<PathBuf>,
+    /// Override the run length [s].
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Replace the robots by a generated ring of N.
+    #[arg(long)]
+    pub robots: Option<usize>,
+    /// Write PNG plots into the run directory.
+    #[arg(long)]
+    pub plots: bool,
+    /// Clock skew of one robot: `robot=1,offset=0.4,drift_ppm=100` (repeatable).
+    #[arg(long, value_name = "SPEC")]
+    pub skew: Vec<String>,
+    /// Build the squeeze set point from an identified basis (`cotransport identify --summary-json`)
+    /// instead of the grasp geometry: the scenario's set point projected on it.
+    #[arg(long, value_name = "FILE")]
+    pub squeeze_from: Option<PathBuf>,
+    /// Print only the summary JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `cotransport identify`.
+#[derive(Args, Debug)]
+pub struct IdentifyArgs {
+    /// Scenario file or shipped name.
+    #[arg(default_value = "identify")]
+    pub scenario: String,
+    /// Number of random infeasible set points K.
+    #[arg(long)]
+    pub setpoints: Option<usize>,
+    /// Standard deviation of the set-point perturbation [m].
+    #[arg(long)]
+    pub sigma: Option<f64>,
+    /// Seed of the perturbations.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Write the result (singular values, basis, dimension) here.
+    #[arg(long)]
+    pub summary_json: Option<PathBuf>,
+    /// Write Figs. 2 and 3 analogues.
+    #[arg(long)]
+    pub plots: bool,
+    /// Directory for plots and the report [default: runs/<scenario>-identify-<time>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// `cotransport paper`.
+#[derive(Args, Debug)]
+pub struct PaperArgs {
+    /// Directory for the figures and the results table.
+    #[arg(long, default_value = "runs/paper")]
+    pub out: PathBuf,
+}
+
+/// Runs the command line and maps errors to exit codes.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            if e.chain().any(|c| {
+                c.downcast_ref::<ScenarioError>().is_some()
+                    || c.downcast_ref::<UsageError>().is_some()
+            }) {
+                ExitCode::from(2)
+            } else {
+                ExitCode::from(1)
+            }
+        }
+    }
+}
+
+/// A flag that cannot be used (exit code 2).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
+fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        None => sim(RunArgs {
+            scenario: "paper-trapezoid".into(),
+            out: None,
+            summary_json: None,
+            duration: None,
+            robots: None,
+            plots: true,
+            skew: Vec::new(),
+            squeeze_from: None,
+            json: false,
+        }),
+        Some(Command::Sim(a)) => sim(a),
+        Some(Command::Identify(a)) => identify_cmd(a),
+        Some(Command::Paper(a)) => {
+            paper::reproduce(&a.out)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Command::Scenarios) => {
+            for (name, text) in crate::builtin::SCENARIOS {
+                let s = Scenario::parse(text, name, name)?;
+                println!("{name:28} {}", s.description);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+/// Loads a scenario by path or shipped name.
+pub fn load_scenario(arg: &str) -> Result<Scenario, ScenarioError> {
+    let path = Path::new(arg);
+    if path.exists() || arg.ends_with(".toml") || arg.contains('/') {
+        return Scenario::from_file(path);
+    }
+    match crate::builtin::get(arg) {
+        Some(text) => Scenario::parse(text, &format!("scenarios/{arg}.toml"), arg),
+        None => Err(ScenarioError::Override(format!(
+            "no scenario file '{arg}' and no shipped scenario of that name; `cotransport scenarios` lists them: {}",
+            crate::builtin::SCENARIOS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+        ))),
+    }
+}
+
+/// Parses `robot=1,offset=0.4,drift_ppm=100`.
+pub fn parse_skew(spec: &str) -> Result<(usize, LocalClock), UsageError> {
+    let (mut robot, mut offset, mut drift) = (None, 0.0, 0.0);
+    for part in spec.split(',') {
+        let (k, v) = part.split_once('=').ok_or_else(|| {
+            UsageError(format!(
+                "--skew {spec}: expected key=value pairs like robot=1,offset=0.4,drift_ppm=100"
+            ))
+        })?;
+        let num = |v: &str| -> Result<f64, UsageError> {
+            v.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| {
+                    UsageError(format!("--skew {spec}: {k} = '{v}' is not a finite number"))
+                })
+        };
+        match k.trim() {
+            "robot" => {
+                robot = Some(v.trim().parse::<usize>().map_err(|_| {
+                    UsageError(format!(
+                        "--skew {spec}: robot = '{v}' is not a robot number (1, 2, ...)"
+                    ))
+                })?)
+            }
+            "offset" | "offset_s" => offset = num(v)?,
+            "drift_ppm" | "drift" => drift = num(v)?,
+            other => {
+                return Err(UsageError(format!(
+                    "--skew {spec}: unknown key '{other}' (allowed: robot, offset, drift_ppm)"
+                )))
+            }
+        }
+    }
+    let robot = robot.ok_or_else(|| UsageError(format!("--skew {spec}: robot=N is required")))?;
+    Ok((robot, LocalClock::new(offset, drift)))
+}
+
+/// The scenario with every override of `a` applied.
+pub fn prepare(a: &RunArgs) -> Result<Scenario> {
+    let mut s = load_scenario(&a.scenario)?;
+    if let Some(n) = a.robots {
+        s.with_ring(n)?;
+    }
+    if let Some(d) = a.duration {
+        s.set_duration(d)?;
+    }
+    for spec in &a.skew {
+        let (robot, clock) = parse_skew(spec)?;
+        s.set_skew(robot, clock)?;
+    }
+    if let Some(file) = &a.squeeze_from {
+        let text =
+            std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
+        let report: IdentifyReport = serde_json::from_str(&text).map_err(|e| {
+            UsageError(format!(
+                "{}: not an identification report ({e})",
+                file.display()
+            ))
+        })?;
+        let removed = apply_identified_setpoint(&mut s, &report)?;
+        eprintln!("squeeze set point projected on the identified {}-dimensional subspace ({removed:.3} N removed)", report.squeeze_dim);
+    }
+    Ok(s)
+}
+
+/// A fresh run directory: `out` if given, else `runs/<name>-<mode>-<time>`.
+pub fn run_dir(out: Option<&Path>, name: &str, mode: &str) -> Result<PathBuf> {
+    let dir = match out {
+        Some(d) => d.to_path_buf(),
+        None => PathBuf::from("runs").join(format!(
+            "{name}-{mode}-{}",
+            chrono::Local::now().format("%Y%m%d-%H%M%S")
+        )),
+    };
+    std::fs::create_dir_all(&dir)
+        .with_context(|| format!("creating run directory {}", dir.display()))?;
+    Ok(dir)
+}
+
+/// Writes the summary to the run directory (and `--summary-json`).
+pub fn write_summary(dir: &Path, extra: Option<&Path>, summary: &Summary) -> Result<()> {
+    let text = serde_json::to_string_pretty(summary)? + "\n";
+    std::fs::write(dir.join("summary.json"), &text)
+        .with_context(|| format!("writing {}/summary.json", dir.display()))?;
+    if let Some(p) = extra {
+        std::fs::write(p, &text).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
+
+/// Prints the human summary.
+pub fn print_summary(s: &Summary) {
+    println!(
+        "scenario            {} ({}, {} robots, {} contact, {})",
+        s.scenario, s.mode, s.robots, s.contact_model, s.law
+    );
+    println!(
+        "ticks               {} at {} ms, late commands {}",
+        s.ticks,
+        s.period_s * 1e3,
+        s.late_commands
+    );
+    println!(
+        "final load pose     θ = {:.5} rad, x = {:.5} m, y = {:.5} m (desired {:.3}, {:.3}, {:.3})",
+        s.final_load_pose[0],
+        s.final_load_pose[1],
+        s.final_load_pose[2],
+        s.final_desired_pose[0],
+        s.final_desired_pose[1],
+        s.final_desired_pose[2]
+    );
+    println!(
+        "tracking error      max {:.3} mm, rms {:.3} mm, final {:.3} mm",
+        s.max_tracking_error_m * 1e3,
+        s.rms_tracking_error_m * 1e3,
+        s.final_tracking_error_m * 1e3
+    );
+    println!(
+        "path deviation      max {:.3} mm off the desired path",
+        s.max_path_deviation_m * 1e3
+    );
+    println!(
+        "contact angle       max {:.3} deg from the inward normal",
+        s.max_contact_angle_deg
+    );
+    println!(
+        "force error         max {:.3} N, final {:.2e} N",
+        s.max_force_error_n, s.final_force_error_n
+    );
+    println!(
+        "squeeze error       max {:.3} N, final {:.2e} N",
+        s.max_squeeze_error_n, s.final_squeeze_error_n
+    );
+}
+
+fn sim(a: RunArgs) -> Result<ExitCode> {
+    let s = prepare(&a)?;
+    let dir = run_dir(a.out.as_deref(), &s.name, "sim")?;
+    std::fs::write(dir.join("scenario.toml"), &s.text)?;
+    let mut rec = RunRecorder::new(&s, "sim", Some(&dir)).context("creating the series files")?;
+    let started = std::time::Instant::now();
+    Simulator::new(&s).run(&mut rec);
+    let elapsed = started.elapsed();
+    let summary = rec.finish().context("writing the series")?;
+    write_summary(&dir, a.summary_json.as_deref(), &summary)?;
+    let figures = if a.plots {
+        plots::run_figures(&dir, &s.name)?
+    } else {
+        Vec::new()
+    };
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print_summary(&summary);
+        println!(
+            "simulated           {} s in {:.1} ms",
+            s.duration_s,
+            elapsed.as_secs_f64() * 1e3
+        );
+        println!("run directory       {}", dir.display());
+        for f in figures {
+            println!("plot                {}", f.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn identify_cmd(a: IdentifyArgs) -> Result<ExitCode> {
+    let mut s = load_scenario(&a.scenario)?;
+    if let Some(k) = a.setpoints {
+        if k == 0 || k > 10_000 {
+            bail!(UsageError(format!("--setpoints {k}: between 1 and 10000")));
+        }
+        s.identify.setpoints = k;
+    }
+    if let Some(sigma) = a.sigma {
+        if !(sigma.is_finite() && sigma > 0.0) {
+            bail!(UsageError(format!(
+                "--sigma {sigma}: must be a positive number of metres"
+            )));
+        }
+        s.identify.sigma_m = sigma;
+    }
+    if let Some(seed) = a.seed {
+        s.identify.seed = seed;
+    }
+    let report = identify(&s, &mut |_, _| {})?;
+    let text = serde_json::to_string_pretty(&report)? + "\n";
+    if let Some(p) = &a.summary_json {
+        std::fs::write(p, &text).with_context(|| format!("writing {}", p.display()))?;
+    }
+    println!(
+        "scenario            {} ({} robots, {} contact)",
+        report.scenario, report.robots, report.contact_model
+    );
+    println!(
+        "experiments         {} (σ = {} m, seed {})",
+        report.setpoints, report.sigma_m, report.seed
+    );
+    let last = report.singular_values.last().cloned().unwrap_or_default();
+    println!(
+        "singular values     {}",
+        last.iter()
+            .map(|v| format!("{v:.3e}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    println!(
+        "squeeze dimension   {} found (threshold {} of the largest), {} from the geometry",
+        report.squeeze_dim, report.threshold, report.expected_dim
+    );
+    println!(
+        "principal angle     {:.4} deg (largest, against the true N(Aᵀ))",
+        report.principal_angle_deg
+    );
+    if a.plots || a.out.is_some() {
+        let dir = run_dir(a.out.as_deref(), &s.name, "identify")?;
+        std::fs::write(dir.join("identify.json"), &text)?;
+        if a.plots {
+            let r = s.robots[0].body.attach_m.norm();
+            for f in plots::identify_figures(&dir, &report, r)? {
+                println!("plot                {}", f.display());
+            }
+        }
+        println!("run directory       {}", dir.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,18 @@
+//! cotransport: the decentralized motion and force control of *Decentralized Collaborative
+//! Load Transport by Multiple Robots* as a real-time system. This crate is the `cotransport`
+//! command: scenarios, the in-process simulator, identification, recording and plots.
+//! Physics lives in `cotransport-plant`, control in `cotransport-controllers`, geometry in
+//! `cotransport-kinematics`, messages and timing in `cotransport-runtime`.
+
+pub mod builtin;
+pub mod cli;
+pub mod identify;
+pub mod paper;
+pub mod plots;
+pub mod record;
+pub mod scenario;
+pub mod sim;
+
+pub use record::{RunRecorder, Summary};
+pub use scenario::{Scenario, ScenarioError};
+pub use sim::Simulator;

@@ -1,0 +1,5 @@
+//! The `cotransport` command.
+
+fn main() -> std::process::ExitCode {
+    cotransport::cli::main()
+}

@@ -1,0 +1,338 @@
+//! `cotransport paper`: every paper case through the simulator, its figures (analogues of
+//! Figs. 2–12 and 15, and overlays for the asynchronous cases), the baselines side by side, and
+//! a results table in markdown and JSON.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use cotransport_controllers::Trajectory;
+use serde::Serialize;
+
+use crate::cli::load_scenario;
+use crate::identify::{identify, IdentifyReport};
+use crate::plots::{self, Line, Panel, RunSeries, COLORS, INK};
+use crate::record::{RunRecorder, Summary};
+use crate::scenario::{LawKind, Scenario};
+use crate::sim::Simulator;
+
+/// The cases the paper shows, in its order.
+pub const CASES: &[&str] = &[
+    "paper-trapezoid",
+    "paper-circle",
+    "paper-trapezoid-async-0.4",
+    "paper-trapezoid-async-1.0",
+    "paper-circle-async-0.4",
+    "paper-circle-async-1.0",
+    "dual-arm",
+    "dual-arm-async",
+];
+
+/// One baseline comparison row.
+#[derive(Clone, Debug, Serialize)]
+pub struct BaselineRow {
+    /// Control scheme.
+    pub law: String,
+    /// Duration of the trapezoid move [s].
+    pub move_s: f64,
+    /// The run's summary.
+    pub summary: Summary,
+}
+
+/// Everything `cotransport paper` measured.
+#[derive(Clone, Debug, Serialize)]
+pub struct PaperResults {
+    /// Per case.
+    pub cases: Vec<Summary>,
+    /// Identification of the three-robot point grasp (Figs. 2, 3).
+    pub identify: IdentifyReport,
+    /// Identification of the rigid grasp.
+    pub identify_rigid: IdentifyReport,
+    /// Identification of the dual arm (Fig. 15).
+    pub identify_dual_arm: IdentifyReport,
+    /// Decentralized vs centralized vs leader/follower at three speeds.
+    pub baselines: Vec<BaselineRow>,
+}
+
+/// Runs `s` through the simulator into `dir` and returns its summary.
+pub fn simulate_into(s: &Scenario, dir: &Path) -> Result<Summary> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    std::fs::write(dir.join("scenario.toml"), &s.text)?;
+    let mut rec = RunRecorder::new(s, "sim", Some(dir))?;
+    Simulator::new(s).run(&mut rec);
+    let summary = rec.finish()?;
+    crate::cli::write_summary(dir, None, &summary)?;
+    Ok(summary)
+}
+
+fn overlay(
+    out: &Path,
+    file: &str,
+    title: &str,
+    runs: &[(&str, &Path)],
+    panels_of: &dyn Fn(&RunSeries, usize, &str) -> Vec<Line>,
+    labels: &[&str],
+) -> Result<PathBuf> {
+    let series: Vec<RunSeries> = runs
+        .iter()
+        .map(|(_, d)| RunSeries::read(d))
+        .collect::<Result<_, _>>()?;
+    let mut panels = Vec::new();
+    for (p, y) in labels.iter().enumerate() {
+        let mut lines = Vec::new();
+        for (j, (name, _)) in runs.iter().enumerate() {
+            let mut ls = panels_of(&series[j], p, name);
+            for l in &mut ls {
+                if !l.dashed {
+                    l.color = COLORS[j % COLORS.len()];
+                }
+            }
+            lines.extend(ls);
+        }
+        panels.push(Panel::new(*y, lines));
+    }
+    let path = out.join(file);
+    plots::panels(&path, title, "time [s]", &panels)?;
+    Ok(path)
+}
+
+/// Runs every case into `out` and writes `results.md` and `results.json` there.
+pub fn reproduce(out: &Path) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut cases = Vec::new();
+    for name in CASES {
+        let s = load_scenario(name)?;
+        let dir = out.join(name);
+        let summary = simulate_into(&s, &dir)?;
+        plots::run_figures(&dir, name)?;
+        println!(
+            "{name:28} max tracking {:7.2} mm  path {:6.2} mm  angle {:6.2}°  force err {:6.3} N  final squeeze err {:.1e} N",
+            summary.max_tracking_error_m * 1e3,
+            summary.max_path_deviation_m * 1e3,
+            summary.max_contact_angle_deg,
+            summary.max_force_error_n,
+            summary.final_squeeze_error_n
+        );
+        cases.push(summary);
+    }
+    // The figures in the paper's numbering.
+    let copy = |from: &str, file: &str, to: &str| -> Result<()> {
+        std::fs::copy(out.join(from).join(file), out.join(to))
+            .map(|_| ())
+            .with_context(|| format!("copying {from}/{file}"))
+    };
+    copy(
+        "paper-trapezoid",
+        "motion.png",
+        "fig04_trapezoid_motion.png",
+    )?;
+    copy("paper-trapezoid", "path.png", "fig05_trapezoid_path.png")?;
+    copy(
+        "paper-trapezoid",
+        "forces.png",
+        "fig06_trapezoid_forces.png",
+    )?;
+    copy("paper-circle", "motion.png", "fig07_circle_motion.png")?;
+    copy("paper-circle", "path.png", "fig08_circle_path.png")?;
+    copy("paper-circle", "forces.png", "fig09_circle_forces.png")?;
+
+    let d = |n: &str| out.join(n);
+    let (t0, t4, t10) = (
+        d("paper-trapezoid"),
+        d("paper-trapezoid-async-0.4"),
+        d("paper-trapezoid-async-1.0"),
+    );
+    let trap = [
+        ("synchronized", t0.as_path()),
+        ("robot 1 +0.4 s", t4.as_path()),
+        ("robot 1 +1.0 s", t10.as_path()),
+    ];
+    let motion = |s: &RunSeries, p: usize, name: &str| -> Vec<Line> {
+        let (col, des) = [("x", "x_des"), ("y", "y_des"), ("path_deviation_m", "")][p];
+        let mut v = vec![Line::solid(name, INK, s.load_xy(col))];
+        if !des.is_empty() && name == "synchronized" {
+            v.push(Line::dashed("desired", INK, s.load_xy(des)));
+        }
+        v
+    };
+    overlay(
+        out,
+        "fig10_trapezoid_async.png",
+        "Trapezoid, robot 1's clock ahead (Fig. 10)",
+        &trap,
+        &motion,
+        &["x [m]", "y [m]", "off the path [m]"],
+    )?;
+    let (c0, c4, c10) = (
+        d("paper-circle"),
+        d("paper-circle-async-0.4"),
+        d("paper-circle-async-1.0"),
+    );
+    let circ = [
+        ("synchronized", c0.as_path()),
+        ("robot 1 +0.4 s", c4.as_path()),
+        ("robot 1 +1.0 s", c10.as_path()),
+    ];
+    overlay(
+        out,
+        "fig11_circle_async.png",
+        "Circle, robot 1's clock ahead (Fig. 11)",
+        &circ,
+        &motion,
+        &["x [m]", "y [m]", "off the path [m]"],
+    )?;
+    let forces = |s: &RunSeries, p: usize, name: &str| -> Vec<Line> {
+        let pts = if p == 0 {
+            s.robot_map(1, |g| (g("t_s"), g("f_x").hypot(g("f_y"))))
+        } else {
+            s.robot_map(1, |g| (g("t_s"), g("contact_angle_deg")))
+        };
+        vec![Line::solid(name, INK, pts)]
+    };
+    overlay(
+        out,
+        "fig12_circle_async_forces.png",
+        "Circle, robot 1's contact force with its clock ahead (Fig. 12)",
+        &circ,
+        &forces,
+        &["‖f_1‖ [N]", "robot 1 angle from normal [deg]"],
+    )?;
+
+    // Identification (Figs. 2, 3, 15).
+    let mut ids = Vec::new();
+    for (name, prefix) in [
+        ("identify", "fig02_03"),
+        ("identify-rigid", "rigid"),
+        ("dual-arm", "fig15_dual_arm"),
+    ] {
+        let s = load_scenario(name)?;
+        let report = identify(&s, &mut |_, _| {})?;
+        let dir = out.join(format!("identify-{name}"));
+        std::fs::create_dir_all(&dir)?;
+        std::fs::write(
+            dir.join("identify.json"),
+            serde_json::to_string_pretty(&report)? + "\n",
+        )?;
+        for f in plots::identify_figures(&dir, &report, s.robots[0].body.attach_m.norm())? {
+            let file = f.file_name().unwrap().to_string_lossy().into_owned();
+            std::fs::copy(&f, out.join(format!("{prefix}_{file}")))?;
+        }
+        println!(
+            "identify {name:19} {} of {} directions found, principal angle {:.3}°, singular values {}",
+            report.squeeze_dim,
+            report.expected_dim,
+            report.principal_angle_deg,
+            report.singular_values.last().unwrap().iter().map(|v| format!("{v:.2e}")).collect::<Vec<_>>().join(" ")
+        );
+        ids.push(report);
+    }
+
+    // Baselines: the same move at three speeds under each scheme.
+    let mut baselines = Vec::new();
+    for law in [
+        LawKind::Decentralized,
+        LawKind::Centralized,
+        LawKind::LeaderFollower,
+    ] {
+        for move_s in [2.0, 1.0, 0.5] {
+            let mut s = load_scenario("paper-trapezoid")?;
+            s.law = law;
+            if let Trajectory::Trapezoid {
+                duration_s,
+                accel_s,
+                ..
+            } = &mut s.trajectory
+            {
+                *duration_s = move_s;
+                *accel_s = move_s / 4.0;
+            }
+            s.name = format!("baseline-{}-{move_s}s", law.name());
+            let summary = simulate_into(&s, &out.join("baselines").join(&s.name))?;
+            baselines.push(BaselineRow {
+                law: law.name().into(),
+                move_s,
+                summary,
+            });
+        }
+    }
+
+    let ids: [IdentifyReport; 3] = ids.try_into().expect("three identifications");
+    let [identify, identify_rigid, identify_dual_arm] = ids;
+    let results = PaperResults {
+        cases,
+        identify,
+        identify_rigid,
+        identify_dual_arm,
+        baselines,
+    };
+    std::fs::write(
+        out.join("results.json"),
+        serde_json::to_string_pretty(&results)? + "\n",
+    )?;
+    let md = results_markdown(&results);
+    std::fs::write(out.join("results.md"), &md)?;
+    println!("\n{md}");
+    println!("figures and run directories in {}", out.display());
+    Ok(())
+}
+
+/// The results as markdown tables (pasted into the README).
+pub fn results_markdown(r: &PaperResults) -> String {
+    let mut m = String::new();
+    let _ = writeln!(m, "| case | max tracking error | max off path | max contact angle | max force error | final squeeze error | final pose (θ, x, y) |");
+    let _ = writeln!(m, "|---|---:|---:|---:|---:|---:|---|");
+    for s in &r.cases {
+        let _ = writeln!(
+            m,
+            "| {} | {:.2} mm | {:.2} mm | {:.2}° | {:.3} N | {:.1e} N | ({:.4}, {:.4}, {:.4}) |",
+            s.scenario,
+            s.max_tracking_error_m * 1e3,
+            s.max_path_deviation_m * 1e3,
+            s.max_contact_angle_deg,
+            s.max_force_error_n,
+            s.final_squeeze_error_n,
+            s.final_load_pose[0],
+            s.final_load_pose[1],
+            s.final_load_pose[2]
+        );
+    }
+    let _ = writeln!(m, "\n| identification | directions found | expected | largest principal angle | singular values after the last experiment |");
+    let _ = writeln!(m, "|---|---:|---:|---:|---|");
+    for id in [&r.identify, &r.identify_rigid, &r.identify_dual_arm] {
+        let _ = writeln!(
+            m,
+            "| {} ({} {}, K = {}) | {} | {} | {:.3}° | {} |",
+            id.scenario,
+            id.robots,
+            id.contact_model,
+            id.setpoints,
+            id.squeeze_dim,
+            id.expected_dim,
+            id.principal_angle_deg,
+            id.singular_values
+                .last()
+                .unwrap()
+                .iter()
+                .map(|v| format!("{v:.2e}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    let _ = writeln!(m, "\n| scheme | move time | max tracking error | max contact angle | max force error | max squeeze error | final position error |");
+    let _ = writeln!(m, "|---|---:|---:|---:|---:|---:|---:|");
+    for b in &r.baselines {
+        let s = &b.summary;
+        let _ = writeln!(
+            m,
+            "| {} | {} s | {:.2} mm | {:.2}° | {:.3} N | {:.3} N | {:.2} mm |",
+            b.law,
+            b.move_s,
+            s.max_tracking_error_m * 1e3,
+            s.max_contact_angle_deg,
+            s.max_force_error_n,
+            s.max_squeeze_error_n,
+            s.final_tracking_error_m * 1e3
+        );
+    }
+    m
+}

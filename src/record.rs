@@ -1,0 +1,460 @@
+//! What a run leaves behind, the same for the simulator and the real-time recorder: per-tick
+//! analysis (desired pose, set points, contact angle, squeeze component), the time series as
+//! CSV, and the summary JSON.
+//!
+//! Files in a run directory:
+//! - `load.csv`: one row per tick: `tick, t_s`, the load pose and velocity, the nominal desired
+//!   pose (a robot with no skew), the tracking error, the deviation from the desired path and
+//!   the squeeze error.
+//! - `robots.csv`: one row per tick and robot (1-based `robot`): its sample (`x`, `v`, `f`),
+//!   the command applied during the step (`cmd`), its set point turned to the world (`fsd`),
+//!   its desired pose at its local time (`xdes`), the contact-angle deviation, its block of the
+//!   squeeze component (`fs`) and its local time.
+//! - `summary.json`: see [`Summary`].
+//!
+//! Numbers are written in the shortest form that reads back to the same `f64` (ryu), so two
+//! runs that computed the same numbers write the same bytes.
+
+use std::fs::File;
+use std::io::{self, BufRead, BufReader, BufWriter, Write};
+use std::path::Path;
+
+use cotransport_kinematics::{inward_normal, Grasp, Planar};
+use cotransport_plant::LoadState;
+use cotransport_runtime::RobotSample;
+use nalgebra::{Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::scenario::Scenario;
+use crate::sim::{Observer, TickView};
+
+/// Header of `load.csv`.
+pub const LOAD_HEADER: &str =
+    "tick,t_s,theta,x,y,theta_dot,x_dot,y_dot,theta_des,x_des,y_des,tracking_error_m,path_deviation_m,squeeze_error_n";
+/// Header of `robots.csv`.
+pub const ROBOTS_HEADER: &str = "tick,t_s,robot,x_theta,x_x,x_y,v_theta,v_x,v_y,f_tau,f_x,f_y,cmd_tau,cmd_x,cmd_y,fsd_tau,fsd_x,fsd_y,xdes_theta,xdes_x,xdes_y,contact_angle_deg,fs_tau,fs_x,fs_y,t_local_s";
+
+/// One robot's analysed signals at one tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RobotRow {
+    /// Its sample.
+    pub sample: RobotSample,
+    /// The command applied during `[t_k, t_{k+1})`.
+    pub applied: Planar,
+    /// Its set point in the world at its wrist angle.
+    pub setpoint_world: Planar,
+    /// Its desired pose at its local time.
+    pub desired: Planar,
+    /// Angle between its sampled force and its inward normal [deg] (NaN for a zero force).
+    pub contact_angle_deg: f64,
+    /// Its block of the squeeze component `f_s` of the stacked sampled force.
+    pub squeeze: Planar,
+    /// Its local time [s].
+    pub t_local_s: f64,
+}
+
+/// The analysed tick.
+#[derive(Clone, Copy, Debug)]
+pub struct TickRow<'a> {
+    /// Tick `k`.
+    pub tick: u64,
+    /// `t_k` [s].
+    pub t_s: f64,
+    /// The load.
+    pub load: LoadState,
+    /// The nominal desired load pose at `t_k`.
+    pub desired: Planar,
+    /// ‖p_c − p_des‖ [m].
+    pub tracking_error_m: f64,
+    /// ‖f_s − f_sd‖ over the stacked coupled components [N].
+    pub squeeze_error_n: f64,
+    /// Distance of the load from the desired geometric path [m].
+    pub path_deviation_m: f64,
+    /// Per robot.
+    pub robots: &'a [RobotRow],
+}
+
+/// Turns what crossed the wires at a tick into the quantities the paper plots. Knows the whole
+/// scenario (it is an observer, never a controller).
+#[derive(Clone, Debug)]
+pub struct Analysis {
+    scenario: Scenario,
+    grasp: Grasp,
+    mask: Planar,
+    force: Vec<Planar>,
+    squeeze: Vec<Planar>,
+    rows: Vec<RobotRow>,
+}
+
+impl Analysis {
+    /// The analysis for `scenario`.
+    pub fn new(scenario: &Scenario) -> Self {
+        let n = scenario.robots.len();
+        Self {
+            grasp: scenario.grasp(),
+            mask: scenario.contact.mask(),
+            scenario: scenario.clone(),
+            force: vec![Vector3::zeros(); n],
+            squeeze: vec![Vector3::zeros(); n],
+            rows: vec![RobotRow::default(); n],
+        }
+    }
+
+    /// Analyses one tick.
+    pub fn analyse(&mut self, v: &TickView<'_>) -> TickRow<'_> {
+        let theta = v.load.pose[0];
+        for (f, s) in self.force.iter_mut().zip(v.samples) {
+            *f = s.force();
+        }
+        self.grasp
+            .squeeze_component_into(theta, &self.force, &mut self.squeeze);
+        let mut sq_err2 = 0.0;
+        for (i, row) in self.rows.iter_mut().enumerate() {
+            let s = &v.samples[i];
+            let wrist = s.position[0];
+            let f = s.force();
+            let fsd = self.scenario.setpoint_world(i, wrist);
+            let normal = inward_normal(wrist, &self.scenario.robots[i].body.attach_m);
+            let ft = Vector2::new(f[1], f[2]);
+            let angle = if ft.norm() > 0.0 {
+                (ft.dot(&normal) / ft.norm())
+                    .clamp(-1.0, 1.0)
+                    .acos()
+                    .to_degrees()
+            } else {
+                f64::NAN
+            };
+            sq_err2 += (self.squeeze[i] - fsd.component_mul(&self.mask)).norm_squared();
+            *row = RobotRow {
+                sample: *s,
+                applied: v.applied[i],
+                setpoint_world: fsd,
+                desired: self.scenario.robot_trajectory(i).desired(v.t_local_s[i]),
+                contact_angle_deg: angle,
+                squeeze: self.squeeze[i],
+                t_local_s: v.t_local_s[i],
+            };
+        }
+        let desired = self.scenario.trajectory.pose(v.t_s);
+        TickRow {
+            tick: v.tick,
+            t_s: v.t_s,
+            load: *v.load,
+            desired,
+            tracking_error_m: (v.load.pose.fixed_rows::<2>(1) - desired.fixed_rows::<2>(1)).norm(),
+            squeeze_error_n: sq_err2.sqrt(),
+            path_deviation_m: self
+                .scenario
+                .trajectory
+                .path_distance(&Vector2::new(v.load.pose[1], v.load.pose[2])),
+            robots: &self.rows,
+        }
+    }
+}
+
+/// The run summary (`summary.json`): the same keys for simulated and real-time runs. Maxima
+/// run over all robots and over samples `k ≥ 2` (samples 0 and 1 carry `f = 0`).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Summary {
+    /// Scenario name.
+    pub scenario: String,
+    /// `sim`, or the real-time mode (`lockstep`, `free`).
+    pub mode: String,
+    /// Control scheme.
+    pub law: String,
+    /// Contact model.
+    pub contact_model: String,
+    /// Number of robots.
+    pub robots: usize,
+    /// Period [s].
+    pub period_s: f64,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Commands that did not answer the previous sample in time (all robots).
+    pub late_commands: u64,
+    /// Load pose `[θ, x, y]` at the last sample.
+    pub final_load_pose: [f64; 3],
+    /// Nominal desired pose at the last sample.
+    pub final_desired_pose: [f64; 3],
+    /// Largest ‖p_c − p_des‖ [m].
+    pub max_tracking_error_m: f64,
+    /// ‖p_c − p_des‖ at the last sample [m].
+    pub final_tracking_error_m: f64,
+    /// RMS of ‖p_c − p_des‖ [m].
+    pub rms_tracking_error_m: f64,
+    /// Largest distance of the load from the desired geometric path, whatever the timing [m].
+    pub max_path_deviation_m: f64,
+    /// Largest angle between a sampled contact force and its inward normal [deg].
+    pub max_contact_angle_deg: f64,
+    /// Largest ‖f_i − f_sd,i‖ [N].
+    pub max_force_error_n: f64,
+    /// Largest ‖f_i − f_sd,i‖ at the last sample [N].
+    pub final_force_error_n: f64,
+    /// Largest ‖f_s − f_sd‖ [N].
+    pub max_squeeze_error_n: f64,
+    /// ‖f_s − f_sd‖ at the last sample [N].
+    pub final_squeeze_error_n: f64,
+    /// Real-time timing figures (absent for the simulator).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timing: Option<serde_json::Value>,
+    /// What the recorder saw (absent for the simulator).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recorder: Option<serde_json::Value>,
+}
+
+/// Accumulates the summary tick by tick.
+#[derive(Clone, Debug)]
+pub struct SummaryBuilder {
+    s: Summary,
+    sum_sq: f64,
+    counted: u64,
+}
+
+impl SummaryBuilder {
+    /// An empty summary for `scenario` run in `mode`.
+    pub fn new(scenario: &Scenario, mode: &str) -> Self {
+        Self {
+            s: Summary {
+                scenario: scenario.name.clone(),
+                mode: mode.to_string(),
+                law: scenario.law.name().to_string(),
+                contact_model: scenario.contact.name().to_string(),
+                robots: scenario.robots.len(),
+                period_s: scenario.period_s,
+                ticks: 0,
+                late_commands: 0,
+                final_load_pose: [0.0; 3],
+                final_desired_pose: [0.0; 3],
+                max_tracking_error_m: 0.0,
+                final_tracking_error_m: 0.0,
+                rms_tracking_error_m: 0.0,
+                max_path_deviation_m: 0.0,
+                max_contact_angle_deg: 0.0,
+                max_force_error_n: 0.0,
+                final_force_error_n: 0.0,
+                max_squeeze_error_n: 0.0,
+                final_squeeze_error_n: 0.0,
+                timing: None,
+                recorder: None,
+            },
+            sum_sq: 0.0,
+            counted: 0,
+        }
+    }
+
+    /// Adds one analysed tick.
+    pub fn add(&mut self, row: &TickRow<'_>) {
+        let s = &mut self.s;
+        s.ticks += 1;
+        s.final_load_pose = row.load.pose.into();
+        s.final_desired_pose = row.desired.into();
+        s.final_tracking_error_m = row.tracking_error_m;
+        s.final_squeeze_error_n = row.squeeze_error_n;
+        s.final_force_error_n = row
+            .robots
+            .iter()
+            .map(|r| (r.sample.force() - r.setpoint_world).norm())
+            .fold(0.0, f64::max);
+        if row.tick < 2 {
+            return;
+        }
+        self.counted += 1;
+        self.sum_sq += row.tracking_error_m * row.tracking_error_m;
+        s.max_tracking_error_m = s.max_tracking_error_m.max(row.tracking_error_m);
+        s.max_squeeze_error_n = s.max_squeeze_error_n.max(row.squeeze_error_n);
+        s.max_path_deviation_m = s.max_path_deviation_m.max(row.path_deviation_m);
+        s.max_force_error_n = s.max_force_error_n.max(s.final_force_error_n);
+        for r in row.robots {
+            if r.contact_angle_deg.is_finite() {
+                s.max_contact_angle_deg = s.max_contact_angle_deg.max(r.contact_angle_deg);
+            }
+        }
+    }
+
+    /// Counts late commands.
+    pub fn add_late(&mut self, n: u64) {
+        self.s.late_commands += n;
+    }
+
+    /// The summary so far.
+    pub fn finish(&self) -> Summary {
+        let mut s = self.s.clone();
+        if self.counted > 0 {
+            s.rms_tracking_error_m = (self.sum_sq / self.counted as f64).sqrt();
+        }
+        s
+    }
+}
+
+fn put(w: &mut impl Write, buf: &mut ryu::Buffer, v: f64) -> io::Result<()> {
+    w.write_all(b",")?;
+    if v.is_finite() {
+        w.write_all(buf.format_finite(v).as_bytes())
+    } else {
+        write!(w, "{v}")
+    }
+}
+
+fn put3(w: &mut impl Write, buf: &mut ryu::Buffer, v: &[f64]) -> io::Result<()> {
+    v.iter().try_for_each(|x| put(w, buf, *x))
+}
+
+/// Streams the time series to `load.csv` and `robots.csv`.
+pub struct SeriesWriter {
+    load: BufWriter<File>,
+    robots: BufWriter<File>,
+    buf: ryu::Buffer,
+}
+
+impl SeriesWriter {
+    /// Creates both files in `dir` (which must exist).
+    pub fn create(dir: &Path) -> io::Result<Self> {
+        let mut load = BufWriter::with_capacity(1 << 16, File::create(dir.join("load.csv"))?);
+        let mut robots = BufWriter::with_capacity(1 << 18, File::create(dir.join("robots.csv"))?);
+        writeln!(load, "{LOAD_HEADER}")?;
+        writeln!(robots, "{ROBOTS_HEADER}")?;
+        Ok(Self {
+            load,
+            robots,
+            buf: ryu::Buffer::new(),
+        })
+    }
+
+    /// Writes one analysed tick.
+    pub fn write(&mut self, row: &TickRow<'_>) -> io::Result<()> {
+        let b = &mut self.buf;
+        let w = &mut self.load;
+        write!(w, "{}", row.tick)?;
+        put(w, b, row.t_s)?;
+        put3(w, b, row.load.pose.as_slice())?;
+        put3(w, b, row.load.velocity.as_slice())?;
+        put3(w, b, row.desired.as_slice())?;
+        put(w, b, row.tracking_error_m)?;
+        put(w, b, row.path_deviation_m)?;
+        put(w, b, row.squeeze_error_n)?;
+        w.write_all(b"\n")?;
+        let w = &mut self.robots;
+        for (i, r) in row.robots.iter().enumerate() {
+            write!(w, "{}", row.tick)?;
+            put(w, b, row.t_s)?;
+            write!(w, ",{}", i + 1)?;
+            put3(w, b, &r.sample.position)?;
+            put3(w, b, &r.sample.velocity)?;
+            put3(w, b, &r.sample.force_n)?;
+            put3(w, b, r.applied.as_slice())?;
+            put3(w, b, r.setpoint_world.as_slice())?;
+            put3(w, b, r.desired.as_slice())?;
+            put(w, b, r.contact_angle_deg)?;
+            put3(w, b, r.squeeze.as_slice())?;
+            put(w, b, r.t_local_s)?;
+            w.write_all(b"\n")?;
+        }
+        Ok(())
+    }
+
+    /// Flushes both files.
+    pub fn finish(mut self) -> io::Result<()> {
+        self.load.flush()?;
+        self.robots.flush()
+    }
+}
+
+/// An observer that analyses every tick, summarizes it and (optionally) writes the series.
+pub struct RunRecorder {
+    analysis: Analysis,
+    summary: SummaryBuilder,
+    writer: Option<SeriesWriter>,
+    error: Option<io::Error>,
+}
+
+impl RunRecorder {
+    /// A recorder for `scenario`; with `dir`, the series go to files there.
+    pub fn new(scenario: &Scenario, mode: &str, dir: Option<&Path>) -> io::Result<Self> {
+        Ok(Self {
+            analysis: Analysis::new(scenario),
+            summary: SummaryBuilder::new(scenario, mode),
+            writer: dir.map(SeriesWriter::create).transpose()?,
+            error: None,
+        })
+    }
+
+    /// The summary builder (to add late commands or timing).
+    pub fn summary_mut(&mut self) -> &mut SummaryBuilder {
+        &mut self.summary
+    }
+
+    /// Flushes the files and returns the summary.
+    pub fn finish(self) -> io::Result<Summary> {
+        if let Some(e) = self.error {
+            return Err(e);
+        }
+        if let Some(w) = self.writer {
+            w.finish()?;
+        }
+        Ok(self.summary.finish())
+    }
+}
+
+impl Observer for RunRecorder {
+    fn observe(&mut self, view: &TickView<'_>) {
+        let row = self.analysis.analyse(view);
+        self.summary.add(&row);
+        if let (Some(w), None) = (self.writer.as_mut(), self.error.as_ref()) {
+            if let Err(e) = w.write(&row) {
+                self.error = Some(e);
+            }
+        }
+    }
+}
+
+/// A CSV table read back, column by column.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Table {
+    /// Column names.
+    pub names: Vec<String>,
+    /// Columns.
+    pub columns: Vec<Vec<f64>>,
+}
+
+impl Table {
+    /// Reads a CSV of numbers with a header line.
+    pub fn read(path: &Path) -> io::Result<Self> {
+        let mut lines = BufReader::new(File::open(path)?).lines();
+        let header = lines
+            .next()
+            .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidData, "empty file"))??;
+        let names: Vec<String> = header.split(',').map(str::to_string).collect();
+        let mut columns = vec![Vec::new(); names.len()];
+        for (n, line) in lines.enumerate() {
+            let line = line?;
+            for (c, field) in line.split(',').enumerate() {
+                let v = field.parse::<f64>().map_err(|e| {
+                    io::Error::new(
+                        io::ErrorKind::InvalidData,
+                        format!("{}:{}: {e}", path.display(), n + 2),
+                    )
+                })?;
+                columns
+                    .get_mut(c)
+                    .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidData, "extra field"))?
+                    .push(v);
+            }
+        }
+        Ok(Self { names, columns })
+    }
+
+    /// The column called `name`.
+    pub fn col(&self, name: &str) -> &[f64] {
+        let i = self
+            .names
+            .iter()
+            .position(|n| n == name)
+            .unwrap_or_else(|| panic!("no column {name}"));
+        &self.columns[i]
+    }
+
+    /// Number of rows.
+    pub fn rows(&self) -> usize {
+        self.columns.first().map_or(0, Vec::len)
+    }
+}

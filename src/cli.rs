@@ -113,10 +113,9 @@ pub fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
-            if e.chain().any(|c| {
-                c.downcast_ref::<ScenarioError>().is_some()
-                    || c.downcast_ref::<UsageError>().is_some()
-            }) {
+            if e.chain()
+                .any(|c| c.downcast_ref::<ScenarioError>().is_some() || c.downcast_ref::<UsageError>().is_some())
+            {
                 ExitCode::from(2)
             } else {
                 ExitCode::from(1)
@@ -179,25 +178,19 @@ pub fn parse_skew(spec: &str) -> Result<(usize, LocalClock), UsageError> {
     let (mut robot, mut offset, mut drift) = (None, 0.0, 0.0);
     for part in spec.split(',') {
         let (k, v) = part.split_once('=').ok_or_else(|| {
-            UsageError(format!(
-                "--skew {spec}: expected key=value pairs like robot=1,offset=0.4,drift_ppm=100"
-            ))
+            UsageError(format!("--skew {spec}: expected key=value pairs like robot=1,offset=0.4,drift_ppm=100"))
         })?;
         let num = |v: &str| -> Result<f64, UsageError> {
             v.trim()
                 .parse::<f64>()
                 .ok()
                 .filter(|x| x.is_finite())
-                .ok_or_else(|| {
-                    UsageError(format!("--skew {spec}: {k} = '{v}' is not a finite number"))
-                })
+                .ok_or_else(|| UsageError(format!("--skew {spec}: {k} = '{v}' is not a finite number")))
         };
         match k.trim() {
             "robot" => {
                 robot = Some(v.trim().parse::<usize>().map_err(|_| {
-                    UsageError(format!(
-                        "--skew {spec}: robot = '{v}' is not a robot number (1, 2, ...)"
-                    ))
+                    UsageError(format!("--skew {spec}: robot = '{v}' is not a robot number (1, 2, ...)"))
                 })?)
             }
             "offset" | "offset_s" => offset = num(v)?,
@@ -227,16 +220,14 @@ pub fn prepare(a: &RunArgs) -> Result<Scenario> {
         s.set_skew(robot, clock)?;
     }
     if let Some(file) = &a.squeeze_from {
-        let text =
-            std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
-        let report: IdentifyReport = serde_json::from_str(&text).map_err(|e| {
-            UsageError(format!(
-                "{}: not an identification report ({e})",
-                file.display()
-            ))
-        })?;
+        let text = std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
+        let report: IdentifyReport = serde_json::from_str(&text)
+            .map_err(|e| UsageError(format!("{}: not an identification report ({e})", file.display())))?;
         let removed = apply_identified_setpoint(&mut s, &report)?;
-        eprintln!("squeeze set point projected on the identified {}-dimensional subspace ({removed:.3} N removed)", report.squeeze_dim);
+        eprintln!(
+            "squeeze set point projected on the identified {}-dimensional subspace ({removed:.3} N removed)",
+            report.squeeze_dim
+        );
     }
     Ok(s)
 }
@@ -245,13 +236,9 @@ pub fn prepare(a: &RunArgs) -> Result<Scenario> {
 pub fn run_dir(out: Option<&Path>, name: &str, mode: &str) -> Result<PathBuf> {
     let dir = match out {
         Some(d) => d.to_path_buf(),
-        None => PathBuf::from("runs").join(format!(
-            "{name}-{mode}-{}",
-            chrono::Local::now().format("%Y%m%d-%H%M%S")
-        )),
+        None => PathBuf::from("runs").join(format!("{name}-{mode}-{}", chrono::Local::now().format("%Y%m%d-%H%M%S"))),
     };
-    std::fs::create_dir_all(&dir)
-        .with_context(|| format!("creating run directory {}", dir.display()))?;
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating run directory {}", dir.display()))?;
     Ok(dir)
 }
 
@@ -272,12 +259,7 @@ pub fn print_summary(s: &Summary) {
         "scenario            {} ({}, {} robots, {} contact, {})",
         s.scenario, s.mode, s.robots, s.contact_model, s.law
     );
-    println!(
-        "ticks               {} at {} ms, late commands {}",
-        s.ticks,
-        s.period_s * 1e3,
-        s.late_commands
-    );
+    println!("ticks               {} at {} ms, late commands {}", s.ticks, s.period_s * 1e3, s.late_commands);
     println!(
         "final load pose     θ = {:.5} rad, x = {:.5} m, y = {:.5} m (desired {:.3}, {:.3}, {:.3})",
         s.final_load_pose[0],
@@ -293,22 +275,10 @@ pub fn print_summary(s: &Summary) {
         s.rms_tracking_error_m * 1e3,
         s.final_tracking_error_m * 1e3
     );
-    println!(
-        "path deviation      max {:.3} mm off the desired path",
-        s.max_path_deviation_m * 1e3
-    );
-    println!(
-        "contact angle       max {:.3} deg from the inward normal",
-        s.max_contact_angle_deg
-    );
-    println!(
-        "force error         max {:.3} N, final {:.2e} N",
-        s.max_force_error_n, s.final_force_error_n
-    );
-    println!(
-        "squeeze error       max {:.3} N, final {:.2e} N",
-        s.max_squeeze_error_n, s.final_squeeze_error_n
-    );
+    println!("path deviation      max {:.3} mm off the desired path", s.max_path_deviation_m * 1e3);
+    println!("contact angle       max {:.3} deg from the inward normal", s.max_contact_angle_deg);
+    println!("force error         max {:.3} N, final {:.2e} N", s.max_force_error_n, s.final_force_error_n);
+    println!("squeeze error       max {:.3} N, final {:.2e} N", s.max_squeeze_error_n, s.final_squeeze_error_n);
 }
 
 fn sim(a: RunArgs) -> Result<ExitCode> {
@@ -321,20 +291,12 @@ fn sim(a: RunArgs) -> Result<ExitCode> {
     let elapsed = started.elapsed();
     let summary = rec.finish().context("writing the series")?;
     write_summary(&dir, a.summary_json.as_deref(), &summary)?;
-    let figures = if a.plots {
-        plots::run_figures(&dir, &s.name)?
-    } else {
-        Vec::new()
-    };
+    let figures = if a.plots { plots::run_figures(&dir, &s.name)? } else { Vec::new() };
     if a.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         print_summary(&summary);
-        println!(
-            "simulated           {} s in {:.1} ms",
-            s.duration_s,
-            elapsed.as_secs_f64() * 1e3
-        );
+        println!("simulated           {} s in {:.1} ms", s.duration_s, elapsed.as_secs_f64() * 1e3);
         println!("run directory       {}", dir.display());
         for f in figures {
             println!("plot                {}", f.display());
@@ -353,9 +315,7 @@ fn identify_cmd(a: IdentifyArgs) -> Result<ExitCode> {
     }
     if let Some(sigma) = a.sigma {
         if !(sigma.is_finite() && sigma > 0.0) {
-            bail!(UsageError(format!(
-                "--sigma {sigma}: must be a positive number of metres"
-            )));
+            bail!(UsageError(format!("--sigma {sigma}: must be a positive number of metres")));
         }
         s.identify.sigma_m = sigma;
     }
@@ -367,30 +327,15 @@ fn identify_cmd(a: IdentifyArgs) -> Result<ExitCode> {
     if let Some(p) = &a.summary_json {
         std::fs::write(p, &text).with_context(|| format!("writing {}", p.display()))?;
     }
-    println!(
-        "scenario            {} ({} robots, {} contact)",
-        report.scenario, report.robots, report.contact_model
-    );
-    println!(
-        "experiments         {} (σ = {} m, seed {})",
-        report.setpoints, report.sigma_m, report.seed
-    );
+    println!("scenario            {} ({} robots, {} contact)", report.scenario, report.robots, report.contact_model);
+    println!("experiments         {} (σ = {} m, seed {})", report.setpoints, report.sigma_m, report.seed);
     let last = report.singular_values.last().cloned().unwrap_or_default();
-    println!(
-        "singular values     {}",
-        last.iter()
-            .map(|v| format!("{v:.3e}"))
-            .collect::<Vec<_>>()
-            .join(" ")
-    );
+    println!("singular values     {}", last.iter().map(|v| format!("{v:.3e}")).collect::<Vec<_>>().join(" "));
     println!(
         "squeeze dimension   {} found (threshold {} of the largest), {} from the geometry",
         report.squeeze_dim, report.threshold, report.expected_dim
     );
-    println!(
-        "principal angle     {:.4} deg (largest, against the true N(Aᵀ))",
-        report.principal_angle_deg
-    );
+    println!("principal angle     {:.4} deg (largest, against the true N(Aᵀ))", report.principal_angle_deg);
     if a.plots || a.out.is_some() {
         let dir = run_dir(a.out.as_deref(), &s.name, "identify")?;
         std::fs::write(dir.join("identify.json"), &text)?;

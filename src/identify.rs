@@ -105,19 +105,13 @@ impl IdentifyReport {
     /// The basis `U` and the scale `W`: a set point `f` is projected in scaled units,
     /// `f ↦ W⁻¹ U Uᵀ W f`.
     pub fn scaled_basis(&self) -> (DMatrix<f64>, DVector<f64>) {
-        (
-            self.basis_matrix(),
-            DVector::from_vec(self.component_scale.clone()),
-        )
+        (self.basis_matrix(), DVector::from_vec(self.component_scale.clone()))
     }
 }
 
 /// Projects the scenario's set point on an identified squeeze subspace (`--squeeze-from`),
 /// in the report's units. Returns the norm of the part removed [N].
-pub fn apply_identified_setpoint(
-    s: &mut Scenario,
-    report: &IdentifyReport,
-) -> Result<f64, crate::ScenarioError> {
+pub fn apply_identified_setpoint(s: &mut Scenario, report: &IdentifyReport) -> Result<f64, crate::ScenarioError> {
     let (u, w) = report.scaled_basis();
     let g = s.stacked_setpoint();
     if u.nrows() != g.len() {
@@ -139,22 +133,17 @@ pub fn apply_identified_setpoint(
 }
 
 /// Runs the identification.
-pub fn identify(
-    s: &Scenario,
-    progress: &mut dyn FnMut(usize, usize),
-) -> Result<IdentifyReport, IdentifyError> {
+pub fn identify(s: &Scenario, progress: &mut dyn FnMut(usize, usize)) -> Result<IdentifyReport, IdentifyError> {
     let opts = s.identify;
     let n = s.robots.len();
     let contact = s.contact;
     let dof = contact.dof();
     let first = contact.first_axis();
     let theta0 = s.initial_pose[0];
-    let hold = Trajectory::Hold {
-        pose: s.initial_pose,
-    };
+    let hold = Trajectory::Hold { pose: s.initial_pose };
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-    let normal = Normal::new(0.0, opts.sigma_m)
-        .map_err(|e| IdentifyError::Options(format!("identify.sigma_m: {e}")))?;
+    let normal =
+        Normal::new(0.0, opts.sigma_m).map_err(|e| IdentifyError::Options(format!("identify.sigma_m: {e}")))?;
     // Scale of each stacked component (1 for forces, 1/R_i for torques).
     let scale: Vec<f64> = (0..n)
         .flat_map(|i| {
@@ -185,11 +174,7 @@ pub fn identify(
         let laws = (0..n)
             .map(|i| {
                 RobotLaw::Decentralized(DecentralizedLaw {
-                    trajectory: RobotTrajectory {
-                        load: hold,
-                        attach_m: s.robots[i].body.attach_m,
-                        offset: offsets[i],
-                    },
+                    trajectory: RobotTrajectory { load: hold, attach_m: s.robots[i].body.attach_m, offset: offsets[i] },
                     motion: s.robots[i].motion,
                     force: None,
                 })
@@ -208,18 +193,13 @@ pub fn identify(
                 n * dof,
                 samples.iter().enumerate().flat_map(|(i, smp)| {
                     let x = smp.position();
-                    let xd = cotransport_kinematics::attachment_pose(
-                        &s.initial_pose,
-                        &s.robots[i].body.attach_m,
-                    ) + offsets[i];
+                    let xd = cotransport_kinematics::attachment_pose(&s.initial_pose, &s.robots[i].body.attach_m)
+                        + offsets[i];
                     let gi = s.robots[i].motion.kp.component_mul(&(x - xd));
                     (first..3).map(move |c| gi[c])
                 }),
             );
-            let speed = samples
-                .iter()
-                .map(|smp| smp.velocity().norm())
-                .fold(0.0, f64::max);
+            let speed = samples.iter().map(|smp| smp.velocity().norm()).fold(0.0, f64::max);
             if let Some(prev) = &last_g {
                 if speed < 1e-10 && (&g - prev).norm() <= 1e-11 * g.norm().max(1e-300) {
                     settled = Some((k, g));
@@ -229,16 +209,8 @@ pub fn identify(
             last_g = Some(g);
         }
         let Some((k, g)) = settled else {
-            let speed = sim
-                .samples()
-                .iter()
-                .map(|smp| smp.velocity().norm())
-                .fold(0.0, f64::max);
-            return Err(IdentifyError::NotSettled {
-                experiment: e + 1,
-                limit_s,
-                velocity: speed,
-            });
+            let speed = sim.samples().iter().map(|smp| smp.velocity().norm()).fold(0.0, f64::max);
+            return Err(IdentifyError::NotSettled { experiment: e + 1, limit_s, velocity: speed });
         };
         // Into the load frame at the start (the set point's contact frame), scaled units.
         let per_robot = s.grasp().unstack(&g);
@@ -248,20 +220,11 @@ pub fn identify(
         let samples = sim.samples();
         experiments.push(Experiment {
             feasible: (0..n)
-                .map(|i| {
-                    cotransport_kinematics::attachment_pose(
-                        &s.initial_pose,
-                        &s.robots[i].body.attach_m,
-                    )
-                    .into()
-                })
+                .map(|i| cotransport_kinematics::attachment_pose(&s.initial_pose, &s.robots[i].body.attach_m).into())
                 .collect(),
             infeasible: (0..n)
                 .map(|i| {
-                    (cotransport_kinematics::attachment_pose(
-                        &s.initial_pose,
-                        &s.robots[i].body.attach_m,
-                    ) + offsets[i])
+                    (cotransport_kinematics::attachment_pose(&s.initial_pose, &s.robots[i].body.attach_m) + offsets[i])
                         .into()
                 })
                 .collect(),
@@ -283,19 +246,13 @@ pub fn identify(
     let truth_scaled = DMatrix::from_columns(
         &(0..truth.ncols())
             .map(|c| {
-                let v: Vec<Planar> = grasp
-                    .unstack(&truth.column(c).into_owned())
-                    .iter()
-                    .map(|v| to_contact(theta0, v))
-                    .collect();
+                let v: Vec<Planar> =
+                    grasp.unstack(&truth.column(c).into_owned()).iter().map(|v| to_contact(theta0, v)).collect();
                 grasp.stack(&v).component_mul(&w)
             })
             .collect::<Vec<_>>(),
     );
-    let angles: Vec<f64> = principal_angles(&basis, &truth_scaled)
-        .into_iter()
-        .map(f64::to_degrees)
-        .collect();
+    let angles: Vec<f64> = principal_angles(&basis, &truth_scaled).into_iter().map(f64::to_degrees).collect();
     Ok(IdentifyReport {
         scenario: s.name.clone(),
         contact_model: contact.name().to_string(),
@@ -309,9 +266,7 @@ pub fn identify(
         expected_dim,
         principal_angle_deg: angles.iter().copied().fold(0.0, f64::max),
         principal_angles_deg: angles,
-        basis: (0..basis.nrows())
-            .map(|r| basis.row(r).iter().copied().collect())
-            .collect(),
+        basis: (0..basis.nrows()).map(|r| basis.row(r).iter().copied().collect()).collect(),
         component_scale: scale,
         settle_s: experiments.iter().map(|e| e.settle_s).collect(),
         experiments,

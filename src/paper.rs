@@ -73,10 +73,7 @@ fn overlay(
     panels_of: &dyn Fn(&RunSeries, usize, &str) -> Vec<Line>,
     labels: &[&str],
 ) -> Result<PathBuf> {
-    let series: Vec<RunSeries> = runs
-        .iter()
-        .map(|(_, d)| RunSeries::read(d))
-        .collect::<Result<_, _>>()?;
+    let series: Vec<RunSeries> = runs.iter().map(|(_, d)| RunSeries::read(d)).collect::<Result<_, _>>()?;
     let mut panels = Vec::new();
     for (p, y) in labels.iter().enumerate() {
         let mut lines = Vec::new();
@@ -121,32 +118,16 @@ pub fn reproduce(out: &Path) -> Result<()> {
             .map(|_| ())
             .with_context(|| format!("copying {from}/{file}"))
     };
-    copy(
-        "paper-trapezoid",
-        "motion.png",
-        "fig04_trapezoid_motion.png",
-    )?;
+    copy("paper-trapezoid", "motion.png", "fig04_trapezoid_motion.png")?;
     copy("paper-trapezoid", "path.png", "fig05_trapezoid_path.png")?;
-    copy(
-        "paper-trapezoid",
-        "forces.png",
-        "fig06_trapezoid_forces.png",
-    )?;
+    copy("paper-trapezoid", "forces.png", "fig06_trapezoid_forces.png")?;
     copy("paper-circle", "motion.png", "fig07_circle_motion.png")?;
     copy("paper-circle", "path.png", "fig08_circle_path.png")?;
     copy("paper-circle", "forces.png", "fig09_circle_forces.png")?;
 
     let d = |n: &str| out.join(n);
-    let (t0, t4, t10) = (
-        d("paper-trapezoid"),
-        d("paper-trapezoid-async-0.4"),
-        d("paper-trapezoid-async-1.0"),
-    );
-    let trap = [
-        ("synchronized", t0.as_path()),
-        ("robot 1 +0.4 s", t4.as_path()),
-        ("robot 1 +1.0 s", t10.as_path()),
-    ];
+    let (t0, t4, t10) = (d("paper-trapezoid"), d("paper-trapezoid-async-0.4"), d("paper-trapezoid-async-1.0"));
+    let trap = [("synchronized", t0.as_path()), ("robot 1 +0.4 s", t4.as_path()), ("robot 1 +1.0 s", t10.as_path())];
     let motion = |s: &RunSeries, p: usize, name: &str| -> Vec<Line> {
         let (col, des) = [("x", "x_des"), ("y", "y_des"), ("path_deviation_m", "")][p];
         let mut v = vec![Line::solid(name, INK, s.load_xy(col))];
@@ -163,16 +144,8 @@ pub fn reproduce(out: &Path) -> Result<()> {
         &motion,
         &["x [m]", "y [m]", "off the path [m]"],
     )?;
-    let (c0, c4, c10) = (
-        d("paper-circle"),
-        d("paper-circle-async-0.4"),
-        d("paper-circle-async-1.0"),
-    );
-    let circ = [
-        ("synchronized", c0.as_path()),
-        ("robot 1 +0.4 s", c4.as_path()),
-        ("robot 1 +1.0 s", c10.as_path()),
-    ];
+    let (c0, c4, c10) = (d("paper-circle"), d("paper-circle-async-0.4"), d("paper-circle-async-1.0"));
+    let circ = [("synchronized", c0.as_path()), ("robot 1 +0.4 s", c4.as_path()), ("robot 1 +1.0 s", c10.as_path())];
     overlay(
         out,
         "fig11_circle_async.png",
@@ -200,19 +173,12 @@ pub fn reproduce(out: &Path) -> Result<()> {
 
     // Identification (Figs. 2, 3, 15).
     let mut ids = Vec::new();
-    for (name, prefix) in [
-        ("identify", "fig02_03"),
-        ("identify-rigid", "rigid"),
-        ("dual-arm", "fig15_dual_arm"),
-    ] {
+    for (name, prefix) in [("identify", "fig02_03"), ("identify-rigid", "rigid"), ("dual-arm", "fig15_dual_arm")] {
         let s = load_scenario(name)?;
         let report = identify(&s, &mut |_, _| {})?;
         let dir = out.join(format!("identify-{name}"));
         std::fs::create_dir_all(&dir)?;
-        std::fs::write(
-            dir.join("identify.json"),
-            serde_json::to_string_pretty(&report)? + "\n",
-        )?;
+        std::fs::write(dir.join("identify.json"), serde_json::to_string_pretty(&report)? + "\n")?;
         for f in plots::identify_figures(&dir, &report, s.robots[0].body.attach_m.norm())? {
             let file = f.file_name().unwrap().to_string_lossy().into_owned();
             std::fs::copy(&f, out.join(format!("{prefix}_{file}")))?;
@@ -229,46 +195,24 @@ pub fn reproduce(out: &Path) -> Result<()> {
 
     // Baselines: the same move at three speeds under each scheme.
     let mut baselines = Vec::new();
-    for law in [
-        LawKind::Decentralized,
-        LawKind::Centralized,
-        LawKind::LeaderFollower,
-    ] {
+    for law in [LawKind::Decentralized, LawKind::Centralized, LawKind::LeaderFollower] {
         for move_s in [2.0, 1.0, 0.5] {
             let mut s = load_scenario("paper-trapezoid")?;
             s.law = law;
-            if let Trajectory::Trapezoid {
-                duration_s,
-                accel_s,
-                ..
-            } = &mut s.trajectory
-            {
+            if let Trajectory::Trapezoid { duration_s, accel_s, .. } = &mut s.trajectory {
                 *duration_s = move_s;
                 *accel_s = move_s / 4.0;
             }
             s.name = format!("baseline-{}-{move_s}s", law.name());
             let summary = simulate_into(&s, &out.join("baselines").join(&s.name))?;
-            baselines.push(BaselineRow {
-                law: law.name().into(),
-                move_s,
-                summary,
-            });
+            baselines.push(BaselineRow { law: law.name().into(), move_s, summary });
         }
     }
 
     let ids: [IdentifyReport; 3] = ids.try_into().expect("three identifications");
     let [identify, identify_rigid, identify_dual_arm] = ids;
-    let results = PaperResults {
-        cases,
-        identify,
-        identify_rigid,
-        identify_dual_arm,
-        baselines,
-    };
-    std::fs::write(
-        out.join("results.json"),
-        serde_json::to_string_pretty(&results)? + "\n",
-    )?;
+    let results = PaperResults { cases, identify, identify_rigid, identify_dual_arm, baselines };
+    std::fs::write(out.join("results.json"), serde_json::to_string_pretty(&results)? + "\n")?;
     let md = results_markdown(&results);
     std::fs::write(out.join("results.md"), &md)?;
     println!("\n{md}");
@@ -309,13 +253,7 @@ pub fn results_markdown(r: &PaperResults) -> String {
             id.squeeze_dim,
             id.expected_dim,
             id.principal_angle_deg,
-            id.singular_values
-                .last()
-                .unwrap()
-                .iter()
-                .map(|v| format!("{v:.2e}"))
-                .collect::<Vec<_>>()
-                .join(", ")
+            id.singular_values.last().unwrap().iter().map(|v| format!("{v:.2e}")).collect::<Vec<_>>().join(", ")
         );
     }
     let _ = writeln!(m, "\n| scheme | move time | max tracking error | max contact angle | max force error | max squeeze error | final position error |");

@@ -38,12 +38,7 @@ const FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
 fn fonts() {
     FONT.call_once(|| {
-        for style in [
-            FontStyle::Normal,
-            FontStyle::Bold,
-            FontStyle::Italic,
-            FontStyle::Oblique,
-        ] {
+        for style in [FontStyle::Normal, FontStyle::Bold, FontStyle::Italic, FontStyle::Oblique] {
             plotters::style::register_font("sans-serif", style, FONT_BYTES).ok();
         }
     });
@@ -80,22 +75,12 @@ pub struct Line {
 impl Line {
     /// A solid line.
     pub fn solid(label: impl Into<String>, color: RGBColor, points: Vec<(f64, f64)>) -> Self {
-        Self {
-            label: label.into(),
-            color,
-            dashed: false,
-            points,
-        }
+        Self { label: label.into(), color, dashed: false, points }
     }
 
     /// A dashed line.
     pub fn dashed(label: impl Into<String>, color: RGBColor, points: Vec<(f64, f64)>) -> Self {
-        Self {
-            label: label.into(),
-            color,
-            dashed: true,
-            points,
-        }
+        Self { label: label.into(), color, dashed: true, points }
     }
 }
 
@@ -113,19 +98,12 @@ pub struct Panel {
 impl Panel {
     /// A linear panel.
     pub fn new(y_label: impl Into<String>, lines: Vec<Line>) -> Self {
-        Self {
-            y_label: y_label.into(),
-            lines,
-            log_y: false,
-        }
+        Self { y_label: y_label.into(), lines, log_y: false }
     }
 }
 
 fn draw_err(path: &Path, e: impl std::fmt::Display) -> PlotError {
-    PlotError::Draw {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    }
+    PlotError::Draw { path: path.display().to_string(), message: e.to_string() }
 }
 
 fn range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
@@ -138,11 +116,7 @@ fn range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
         return (0.0, 1.0);
     }
     if hi - lo < 1e-12 {
-        let c = if lo.abs() > 1e-12 {
-            lo.abs() * 0.1
-        } else {
-            1e-3
-        };
+        let c = if lo.abs() > 1e-12 { lo.abs() * 0.1 } else { 1e-3 };
         return (lo - c, hi + c);
     }
     let p = (hi - lo) * pad;
@@ -155,39 +129,18 @@ pub fn panels(path: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Resu
     let height = (60 + 260 * panels.len() as u32).max(520);
     let root = BitMapBackend::new(path, (1000, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
-    let root = root
-        .titled(title, ("sans-serif", 26))
-        .map_err(|e| draw_err(path, e))?;
+    let root = root.titled(title, ("sans-serif", 26)).map_err(|e| draw_err(path, e))?;
     let areas = root.split_evenly((panels.len(), 1));
-    let (x0, x1) = range(
-        panels
-            .iter()
-            .flat_map(|p| p.lines.iter().flat_map(|l| l.points.iter().map(|p| p.0))),
-        0.0,
-    );
+    let (x0, x1) = range(panels.iter().flat_map(|p| p.lines.iter().flat_map(|l| l.points.iter().map(|p| p.0))), 0.0);
     for (area, panel) in areas.iter().zip(panels) {
-        let ys = || {
-            panel
-                .lines
-                .iter()
-                .flat_map(|l| l.points.iter().map(|p| p.1))
-        };
+        let ys = || panel.lines.iter().flat_map(|l| l.points.iter().map(|p| p.1));
         let mut builder = ChartBuilder::on(area);
-        builder
-            .margin(12)
-            .x_label_area_size(42)
-            .y_label_area_size(80);
+        builder.margin(12).x_label_area_size(42).y_label_area_size(80);
         if panel.log_y {
             let lo = ys().filter(|v| *v > 0.0).fold(f64::INFINITY, f64::min);
             let hi = ys().fold(f64::NEG_INFINITY, f64::max);
-            let (lo, hi) = if lo.is_finite() && hi > 0.0 {
-                (lo / 3.0, hi * 3.0)
-            } else {
-                (1e-6, 1.0)
-            };
-            let mut chart = builder
-                .build_cartesian_2d(x0..x1, (lo..hi).log_scale())
-                .map_err(|e| draw_err(path, e))?;
+            let (lo, hi) = if lo.is_finite() && hi > 0.0 { (lo / 3.0, hi * 3.0) } else { (1e-6, 1.0) };
+            let mut chart = builder.build_cartesian_2d(x0..x1, (lo..hi).log_scale()).map_err(|e| draw_err(path, e))?;
             chart
                 .configure_mesh()
                 .x_desc(x_label)
@@ -197,21 +150,14 @@ pub fn panels(path: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Resu
                 .draw()
                 .map_err(|e| draw_err(path, e))?;
             for l in &panel.lines {
-                let pts: Vec<_> = l
-                    .points
-                    .iter()
-                    .copied()
-                    .filter(|p| p.1 > 0.0 && p.0.is_finite())
-                    .collect();
+                let pts: Vec<_> = l.points.iter().copied().filter(|p| p.1 > 0.0 && p.0.is_finite()).collect();
                 draw_line(&mut chart, l, pts, path)?;
             }
             legend(&mut chart, panel, path)?;
         } else {
             let (y0, y1) = range(ys(), 0.08);
             let fmt = tick_format(y1 - y0);
-            let mut chart = builder
-                .build_cartesian_2d(x0..x1, y0..y1)
-                .map_err(|e| draw_err(path, e))?;
+            let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(|e| draw_err(path, e))?;
             chart
                 .configure_mesh()
                 .x_desc(x_label)
@@ -221,12 +167,7 @@ pub fn panels(path: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Resu
                 .draw()
                 .map_err(|e| draw_err(path, e))?;
             for l in &panel.lines {
-                let pts: Vec<_> = l
-                    .points
-                    .iter()
-                    .copied()
-                    .filter(|p| p.0.is_finite() && p.1.is_finite())
-                    .collect();
+                let pts: Vec<_> = l.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
                 draw_line(&mut chart, l, pts, path)?;
             }
             legend(&mut chart, panel, path)?;
@@ -260,13 +201,9 @@ where
     let style = l.color.stroke_width(2);
     let color = l.color;
     let anno = if l.dashed {
-        chart
-            .draw_series(DashedLineSeries::new(pts, 8, 5, style))
-            .map_err(|e| draw_err(path, e))?
+        chart.draw_series(DashedLineSeries::new(pts, 8, 5, style)).map_err(|e| draw_err(path, e))?
     } else {
-        chart
-            .draw_series(LineSeries::new(pts, style))
-            .map_err(|e| draw_err(path, e))?
+        chart.draw_series(LineSeries::new(pts, style)).map_err(|e| draw_err(path, e))?
     };
     if !l.label.is_empty() {
         let dashed = l.dashed;
@@ -314,26 +251,13 @@ pub enum Marker {
 }
 
 /// A figure in the plane with equal axes (paths, poses).
-pub fn plane(
-    path: &Path,
-    title: &str,
-    lines: &[Line],
-    markers: &[Marker],
-) -> Result<(), PlotError> {
+pub fn plane(path: &Path, title: &str, lines: &[Line], markers: &[Marker]) -> Result<(), PlotError> {
     fonts();
     let root = BitMapBackend::new(path, (900, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
-    let root = root
-        .titled(title, ("sans-serif", 26))
-        .map_err(|e| draw_err(path, e))?;
-    let mut xs: Vec<f64> = lines
-        .iter()
-        .flat_map(|l| l.points.iter().map(|p| p.0))
-        .collect();
-    let mut ys: Vec<f64> = lines
-        .iter()
-        .flat_map(|l| l.points.iter().map(|p| p.1))
-        .collect();
+    let root = root.titled(title, ("sans-serif", 26)).map_err(|e| draw_err(path, e))?;
+    let mut xs: Vec<f64> = lines.iter().flat_map(|l| l.points.iter().map(|p| p.0)).collect();
+    let mut ys: Vec<f64> = lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)).collect();
     for m in markers {
         match *m {
             Marker::Cross(x, y, _) | Marker::Square(x, y, _) | Marker::Circle(x, y, _) => {
@@ -373,8 +297,7 @@ pub fn plane(
             Marker::Square(x, y, c) => {
                 chart
                     .draw_series(std::iter::once(
-                        EmptyElement::at((x, y))
-                            + Rectangle::new([(-6, -6), (6, 6)], c.stroke_width(2)),
+                        EmptyElement::at((x, y)) + Rectangle::new([(-6, -6), (6, 6)], c.stroke_width(2)),
                     ))
                     .map_err(|e| draw_err(path, e))?;
             }
@@ -393,23 +316,13 @@ pub fn plane(
                 chart
                     .draw_series(LineSeries::new(outline, INK.mix(0.6).stroke_width(1)))
                     .map_err(|e| draw_err(path, e))?;
-                let bar = vec![
-                    (x, y),
-                    (x + r * 0.8 * theta.cos(), y + r * 0.8 * theta.sin()),
-                ];
-                chart
-                    .draw_series(LineSeries::new(bar, INK.stroke_width(3)))
-                    .map_err(|e| draw_err(path, e))?;
+                let bar = vec![(x, y), (x + r * 0.8 * theta.cos(), y + r * 0.8 * theta.sin())];
+                chart.draw_series(LineSeries::new(bar, INK.stroke_width(3))).map_err(|e| draw_err(path, e))?;
             }
         }
     }
     for l in lines {
-        let pts: Vec<_> = l
-            .points
-            .iter()
-            .copied()
-            .filter(|p| p.0.is_finite() && p.1.is_finite())
-            .collect();
+        let pts: Vec<_> = l.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
         draw_line(&mut chart, l, pts, path)?;
     }
     if lines.iter().any(|l| !l.label.is_empty()) {
@@ -440,37 +353,21 @@ impl RunSeries {
     pub fn read(dir: &Path) -> Result<Self, PlotError> {
         let rd = |name: &str| {
             let p = dir.join(name);
-            Table::read(&p).map_err(|source| PlotError::Read {
-                path: p.display().to_string(),
-                source,
-            })
+            Table::read(&p).map_err(|source| PlotError::Read { path: p.display().to_string(), source })
         };
         let load = rd("load.csv")?;
         let robots = rd("robots.csv")?;
         let count = robots.col("robot").iter().fold(0.0f64, |a, b| a.max(*b)) as usize;
-        Ok(Self {
-            load,
-            robots,
-            count,
-        })
+        Ok(Self { load, robots, count })
     }
 
     /// Load column against time.
     pub fn load_xy(&self, col: &str) -> Vec<(f64, f64)> {
-        self.load
-            .col("t_s")
-            .iter()
-            .copied()
-            .zip(self.load.col(col).iter().copied())
-            .collect()
+        self.load.col("t_s").iter().copied().zip(self.load.col(col).iter().copied()).collect()
     }
 
     /// `(f(row), g(row))` for robot `robot` (1-based).
-    pub fn robot_map(
-        &self,
-        robot: usize,
-        f: impl Fn(&dyn Fn(&str) -> f64) -> (f64, f64),
-    ) -> Vec<(f64, f64)> {
+    pub fn robot_map(&self, robot: usize, f: impl Fn(&dyn Fn(&str) -> f64) -> (f64, f64)) -> Vec<(f64, f64)> {
         let ids = self.robots.col("robot");
         let n = self.robots.rows();
         (0..n)
@@ -521,10 +418,7 @@ pub fn run_figures(dir: &Path, name: &str) -> Result<Vec<PathBuf>, PlotError> {
         let sc = |v: Vec<(f64, f64)>| v.into_iter().map(|(t, y)| (t, y * scale)).collect();
         Panel::new(
             unit,
-            vec![
-                Line::solid("load", INK, sc(s.load_xy(col))),
-                Line::dashed("desired", COLORS[1], sc(s.load_xy(des))),
-            ],
+            vec![Line::solid("load", INK, sc(s.load_xy(col))), Line::dashed("desired", COLORS[1], sc(s.load_xy(des)))],
         )
     };
     panels(
@@ -532,12 +426,7 @@ pub fn run_figures(dir: &Path, name: &str) -> Result<Vec<PathBuf>, PlotError> {
         &format!("{name}: load motion (actual solid, desired dashed)"),
         "time [s]",
         &[
-            axis(
-                "theta",
-                "theta_des",
-                "θ [deg]",
-                180.0 / std::f64::consts::PI,
-            ),
+            axis("theta", "theta_des", "θ [deg]", 180.0 / std::f64::consts::PI),
             axis("x", "x_des", "x [m]", 1.0),
             axis("y", "y_des", "y [m]", 1.0),
         ],
@@ -546,25 +435,11 @@ pub fn run_figures(dir: &Path, name: &str) -> Result<Vec<PathBuf>, PlotError> {
 
     let p = dir.join("path.png");
     let mut lines = vec![
-        Line::solid(
-            "load centre",
-            INK,
-            s.load
-                .col("x")
-                .iter()
-                .copied()
-                .zip(s.load.col("y").iter().copied())
-                .collect(),
-        ),
+        Line::solid("load centre", INK, s.load.col("x").iter().copied().zip(s.load.col("y").iter().copied()).collect()),
         Line::dashed(
             "desired",
             COLORS[1],
-            s.load
-                .col("x_des")
-                .iter()
-                .copied()
-                .zip(s.load.col("y_des").iter().copied())
-                .collect(),
+            s.load.col("x_des").iter().copied().zip(s.load.col("y_des").iter().copied()).collect(),
         ),
     ];
     for i in 1..=drawn {
@@ -575,28 +450,16 @@ pub fn run_figures(dir: &Path, name: &str) -> Result<Vec<PathBuf>, PlotError> {
         ));
     }
     let (xs, ys) = (s.load.col("x"), s.load.col("y"));
-    let r = s
-        .robot_map(1, |g| (g("x_x") - xs[0], g("x_y") - ys[0]))
-        .first()
-        .map_or(0.1, |p| p.0.hypot(p.1));
+    let r = s.robot_map(1, |g| (g("x_x") - xs[0], g("x_y") - ys[0])).first().map_or(0.1, |p| p.0.hypot(p.1));
     let markers: Vec<Marker> = [0, halfway(xs, ys), xs.len().saturating_sub(1)]
         .iter()
-        .map(|&k| Marker::Load {
-            x: xs[k],
-            y: ys[k],
-            r,
-            theta: s.load.col("theta")[k],
-        })
+        .map(|&k| Marker::Load { x: xs[k], y: ys[k], r, theta: s.load.col("theta")[k] })
         .collect();
     plane(&p, &format!("{name}: paths in the plane"), &lines, &markers)?;
     out.push(p);
 
     let p = dir.join("forces.png");
-    let mag = |i: usize| {
-        s.robot_map(i, |g| {
-            (g("t_s"), (g("f_x").powi(2) + g("f_y").powi(2)).sqrt())
-        })
-    };
+    let mag = |i: usize| s.robot_map(i, |g| (g("t_s"), (g("f_x").powi(2) + g("f_y").powi(2)).sqrt()));
     let ang = |i: usize| s.robot_map(i, |g| (g("t_s"), g("contact_angle_deg")));
     panels(
         &p,
@@ -605,15 +468,11 @@ pub fn run_figures(dir: &Path, name: &str) -> Result<Vec<PathBuf>, PlotError> {
         &[
             Panel::new(
                 "‖f_i‖ [N]",
-                (1..=drawn)
-                    .map(|i| Line::solid(robot_label(i), COLORS[(i - 1) % 8], mag(i)))
-                    .collect(),
+                (1..=drawn).map(|i| Line::solid(robot_label(i), COLORS[(i - 1) % 8], mag(i))).collect(),
             ),
             Panel::new(
                 "angle from normal [deg]",
-                (1..=drawn)
-                    .map(|i| Line::solid(robot_label(i), COLORS[(i - 1) % 8], ang(i)))
-                    .collect(),
+                (1..=drawn).map(|i| Line::solid(robot_label(i), COLORS[(i - 1) % 8], ang(i))).collect(),
             ),
         ],
     )?;
@@ -636,19 +495,10 @@ pub fn run_figures(dir: &Path, name: &str) -> Result<Vec<PathBuf>, PlotError> {
         &format!("{name}: force regulation"),
         "time [s]",
         &[
-            Panel::new(
-                "‖f_s − f_sd‖ [N]",
-                vec![Line::solid(
-                    "squeeze error",
-                    INK,
-                    s.load_xy("squeeze_error_n"),
-                )],
-            ),
+            Panel::new("‖f_s − f_sd‖ [N]", vec![Line::solid("squeeze error", INK, s.load_xy("squeeze_error_n"))]),
             Panel::new(
                 "‖f_i − f_sd,i‖ [N]",
-                (1..=drawn)
-                    .map(|i| Line::solid(robot_label(i), COLORS[(i - 1) % 8], ferr(i)))
-                    .collect(),
+                (1..=drawn).map(|i| Line::solid(robot_label(i), COLORS[(i - 1) % 8], ferr(i))).collect(),
             ),
         ],
     )?;
@@ -658,39 +508,21 @@ pub fn run_figures(dir: &Path, name: &str) -> Result<Vec<PathBuf>, PlotError> {
 
 /// Identification figures into `dir`: the first experiment's set points and steady state
 /// (Fig. 2) and the singular values against the number of experiments (Figs. 3, 15).
-pub fn identify_figures(
-    dir: &Path,
-    report: &IdentifyReport,
-    radius_m: f64,
-) -> Result<Vec<PathBuf>, PlotError> {
+pub fn identify_figures(dir: &Path, report: &IdentifyReport, radius_m: f64) -> Result<Vec<PathBuf>, PlotError> {
     let mut out = Vec::new();
     if let Some(e) = report.experiments.first() {
         let p = dir.join("identify_setpoints.png");
         let mut markers = Vec::new();
-        for (i, ((f, d), x)) in e
-            .feasible
-            .iter()
-            .zip(&e.infeasible)
-            .zip(&e.steady)
-            .enumerate()
-        {
+        for (i, ((f, d), x)) in e.feasible.iter().zip(&e.infeasible).zip(&e.steady).enumerate() {
             let c = COLORS[i % COLORS.len()];
             markers.push(Marker::Cross(f[1], f[2], c));
             markers.push(Marker::Square(d[1], d[2], c));
             markers.push(Marker::Circle(x[1], x[2], c));
         }
-        markers.push(Marker::Load {
-            x: e.load_pose[1],
-            y: e.load_pose[2],
-            r: radius_m,
-            theta: e.load_pose[0],
-        });
+        markers.push(Marker::Load { x: e.load_pose[1], y: e.load_pose[2], r: radius_m, theta: e.load_pose[0] });
         plane(
             &p,
-            &format!(
-                "{}: feasible × , infeasible □ , steady state ○ (σ = {} m)",
-                report.scenario, report.sigma_m
-            ),
+            &format!("{}: feasible × , infeasible □ , steady state ○ (σ = {} m)", report.scenario, report.sigma_m),
             &[],
             &markers,
         )?;
@@ -716,11 +548,7 @@ pub fn identify_figures(
             report.scenario, report.squeeze_dim, report.expected_dim
         ),
         "experiments k",
-        &[Panel {
-            y_label: "singular value [N]".into(),
-            lines,
-            log_y: true,
-        }],
+        &[Panel { y_label: "singular value [N]".into(), lines, log_y: true }],
     )?;
     out.push(p);
     Ok(out)

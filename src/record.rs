@@ -106,8 +106,7 @@ impl Analysis {
         for (f, s) in self.force.iter_mut().zip(v.samples) {
             *f = s.force();
         }
-        self.grasp
-            .squeeze_component_into(theta, &self.force, &mut self.squeeze);
+        self.grasp.squeeze_component_into(theta, &self.force, &mut self.squeeze);
         let mut sq_err2 = 0.0;
         for (i, row) in self.rows.iter_mut().enumerate() {
             let s = &v.samples[i];
@@ -116,14 +115,9 @@ impl Analysis {
             let fsd = self.scenario.setpoint_world(i, wrist);
             let normal = inward_normal(wrist, &self.scenario.robots[i].body.attach_m);
             let ft = Vector2::new(f[1], f[2]);
-            let angle = if ft.norm() > 0.0 {
-                (ft.dot(&normal) / ft.norm())
-                    .clamp(-1.0, 1.0)
-                    .acos()
-                    .to_degrees()
-            } else {
-                f64::NAN
-            };
+            // atan2 of the cross and dot products: accurate near 0° (acos is not).
+            let angle =
+                if ft.norm() > 0.0 { ft.perp(&normal).abs().atan2(ft.dot(&normal)).to_degrees() } else { f64::NAN };
             sq_err2 += (self.squeeze[i] - fsd.component_mul(&self.mask)).norm_squared();
             *row = RobotRow {
                 sample: *s,
@@ -143,10 +137,7 @@ impl Analysis {
             desired,
             tracking_error_m: (v.load.pose.fixed_rows::<2>(1) - desired.fixed_rows::<2>(1)).norm(),
             squeeze_error_n: sq_err2.sqrt(),
-            path_deviation_m: self
-                .scenario
-                .trajectory
-                .path_distance(&Vector2::new(v.load.pose[1], v.load.pose[2])),
+            path_deviation_m: self.scenario.trajectory.path_distance(&Vector2::new(v.load.pose[1], v.load.pose[2])),
             robots: &self.rows,
         }
     }
@@ -250,11 +241,8 @@ impl SummaryBuilder {
         s.final_desired_pose = row.desired.into();
         s.final_tracking_error_m = row.tracking_error_m;
         s.final_squeeze_error_n = row.squeeze_error_n;
-        s.final_force_error_n = row
-            .robots
-            .iter()
-            .map(|r| (r.sample.force() - r.setpoint_world).norm())
-            .fold(0.0, f64::max);
+        s.final_force_error_n =
+            row.robots.iter().map(|r| (r.sample.force() - r.setpoint_world).norm()).fold(0.0, f64::max);
         if row.tick < 2 {
             return;
         }
@@ -313,11 +301,7 @@ impl SeriesWriter {
         let mut robots = BufWriter::with_capacity(1 << 18, File::create(dir.join("robots.csv"))?);
         writeln!(load, "{LOAD_HEADER}")?;
         writeln!(robots, "{ROBOTS_HEADER}")?;
-        Ok(Self {
-            load,
-            robots,
-            buf: ryu::Buffer::new(),
-        })
+        Ok(Self { load, robots, buf: ryu::Buffer::new() })
     }
 
     /// Writes one analysed tick.
@@ -420,24 +404,16 @@ impl Table {
     /// Reads a CSV of numbers with a header line.
     pub fn read(path: &Path) -> io::Result<Self> {
         let mut lines = BufReader::new(File::open(path)?).lines();
-        let header = lines
-            .next()
-            .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidData, "empty file"))??;
+        let header = lines.next().ok_or_else(|| io::Error::new(io::ErrorKind::InvalidData, "empty file"))??;
         let names: Vec<String> = header.split(',').map(str::to_string).collect();
         let mut columns = vec![Vec::new(); names.len()];
         for (n, line) in lines.enumerate() {
             let line = line?;
             for (c, field) in line.split(',').enumerate() {
                 let v = field.parse::<f64>().map_err(|e| {
-                    io::Error::new(
-                        io::ErrorKind::InvalidData,
-                        format!("{}:{}: {e}", path.display(), n + 2),
-                    )
+                    io::Error::new(io::ErrorKind::InvalidData, format!("{}:{}: {e}", path.display(), n + 2))
                 })?;
-                columns
-                    .get_mut(c)
-                    .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidData, "extra field"))?
-                    .push(v);
+                columns.get_mut(c).ok_or_else(|| io::Error::new(io::ErrorKind::InvalidData, "extra field"))?.push(v);
             }
         }
         Ok(Self { names, columns })
@@ -445,11 +421,7 @@ impl Table {
 
     /// The column called `name`.
     pub fn col(&self, name: &str) -> &[f64] {
-        let i = self
-            .names
-            .iter()
-            .position(|n| n == name)
-            .unwrap_or_else(|| panic!("no column {name}"));
+        let i = self.names.iter().position(|n| n == name).unwrap_or_else(|| panic!("no column {name}"));
         &self.columns[i]
     }
 

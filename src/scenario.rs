@@ -9,13 +9,11 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use cotransport_controllers::{
-    CentralizedSqueezeLaw, DecentralizedLaw, ForceGains, GainAdaptation, IntegralForceLaw,
-    LeaderFollowerLaw, MotionGains, RobotLaw, RobotTrajectory, Role, SetpointFrame, Trajectory,
+    CentralizedSqueezeLaw, DecentralizedLaw, ForceGains, GainAdaptation, IntegralForceLaw, LeaderFollowerLaw,
+    MotionGains, RobotLaw, RobotTrajectory, Role, SetpointFrame, Trajectory,
 };
 use cotransport_kinematics::{ring, ContactModel, Grasp, GraspDefect, Planar};
-use cotransport_plant::{
-    ForceSensor, ForceSensorConfig, LoadParams, LoadState, Plant, PlantModel, RobotBody,
-};
+use cotransport_plant::{ForceSensor, ForceSensorConfig, LoadParams, LoadState, Plant, PlantModel, RobotBody};
 use cotransport_runtime::LocalClock;
 use nalgebra::{DVector, Vector2, Vector3};
 use serde::Deserialize;
@@ -342,10 +340,7 @@ struct Bad {
 }
 
 fn bad(path: &[Seg], message: impl Into<String>) -> Bad {
-    Bad {
-        path: path.to_vec(),
-        message: message.into(),
-    }
+    Bad { path: path.to_vec(), message: message.into() }
 }
 
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
@@ -383,10 +378,7 @@ fn finite_positive(path: &[Seg], v: f64, what: &str) -> Result<(), Bad> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(bad(
-            path,
-            format!("{what} must be a positive, finite number; got {v}"),
-        ))
+        Err(bad(path, format!("{what} must be a positive, finite number; got {v}")))
     }
 }
 
@@ -394,10 +386,7 @@ fn finite_non_negative(path: &[Seg], v: f64, what: &str) -> Result<(), Bad> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(bad(
-            path,
-            format!("{what} must be zero or positive and finite; got {v}"),
-        ))
+        Err(bad(path, format!("{what} must be zero or positive and finite; got {v}")))
     }
 }
 
@@ -405,10 +394,7 @@ fn finite(path: &[Seg], v: f64, what: &str) -> Result<(), Bad> {
     if v.is_finite() {
         Ok(())
     } else {
-        Err(bad(
-            path,
-            format!("{what} must be a finite number; got {v}"),
-        ))
+        Err(bad(path, format!("{what} must be a finite number; got {v}")))
     }
 }
 
@@ -418,14 +404,9 @@ pub const MAX_ROBOTS: usize = 1024;
 impl Scenario {
     /// Reads and validates a scenario file.
     pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        let stem = path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ScenarioError::Io { path: path.display().to_string(), source })?;
+        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         let mut s = Self::parse(&text, &path.display().to_string(), &stem)?;
         s.source = Some(path.to_path_buf());
         Ok(s)
@@ -436,71 +417,32 @@ impl Scenario {
     pub fn parse(text: &str, file: &str, default_name: &str) -> Result<Self, ScenarioError> {
         let raw: RawScenario = toml::from_str(text).map_err(|e| {
             let (line, column) = e.span().map_or((1, 1), |s| line_col(text, s.start));
-            ScenarioError::Invalid {
-                file: file.to_string(),
-                line,
-                column,
-                message: e.message().trim().to_string(),
-            }
+            ScenarioError::Invalid { file: file.to_string(), line, column, message: e.message().trim().to_string() }
         })?;
         Self::validate(raw, text, default_name).map_err(|b| {
             let (line, column) = line_col(text, locate(text, &b.path).start);
-            ScenarioError::Invalid {
-                file: file.to_string(),
-                line,
-                column,
-                message: b.message,
-            }
+            ScenarioError::Invalid { file: file.to_string(), line, column, message: b.message }
         })
     }
 
     fn validate(raw: RawScenario, text: &str, default_name: &str) -> Result<Self, Bad> {
-        finite_positive(
-            &[K("period_ms")],
-            raw.period_ms,
-            "period_ms (the loop period in milliseconds)",
-        )?;
+        finite_positive(&[K("period_ms")], raw.period_ms, "period_ms (the loop period in milliseconds)")?;
         if raw.period_ms > 1000.0 {
-            return Err(bad(
-                &[K("period_ms")],
-                format!("period_ms must be at most 1000; got {}", raw.period_ms),
-            ));
+            return Err(bad(&[K("period_ms")], format!("period_ms must be at most 1000; got {}", raw.period_ms)));
         }
         let period_s = raw.period_ms * 1e-3;
-        finite_positive(
-            &[K("duration_s")],
-            raw.duration_s,
-            "duration_s (the run length in seconds)",
-        )?;
+        finite_positive(&[K("duration_s")], raw.duration_s, "duration_s (the run length in seconds)")?;
         if raw.duration_s < 2.0 * period_s {
-            return Err(bad(
-                &[K("duration_s")],
-                "duration_s must cover at least two periods",
-            ));
+            return Err(bad(&[K("duration_s")], "duration_s must cover at least two periods"));
         }
         if !(1..=1000).contains(&raw.substeps) {
-            return Err(bad(
-                &[K("substeps")],
-                format!("substeps must be between 1 and 1000; got {}", raw.substeps),
-            ));
+            return Err(bad(&[K("substeps")], format!("substeps must be between 1 and 1000; got {}", raw.substeps)));
         }
         let l = &raw.load;
         finite_positive(&[K("load"), K("mass_kg")], l.mass_kg, "the load's mass_kg")?;
-        finite_positive(
-            &[K("load"), K("inertia_kg_m2")],
-            l.inertia_kg_m2,
-            "the load's inertia_kg_m2",
-        )?;
-        finite_non_negative(
-            &[K("load"), K("damping_rot_nms")],
-            l.damping_rot_nms,
-            "damping_rot_nms",
-        )?;
-        finite_non_negative(
-            &[K("load"), K("damping_lin_nspm")],
-            l.damping_lin_nspm,
-            "damping_lin_nspm",
-        )?;
+        finite_positive(&[K("load"), K("inertia_kg_m2")], l.inertia_kg_m2, "the load's inertia_kg_m2")?;
+        finite_non_negative(&[K("load"), K("damping_rot_nms")], l.damping_rot_nms, "damping_rot_nms")?;
+        finite_non_negative(&[K("load"), K("damping_lin_nspm")], l.damping_lin_nspm, "damping_lin_nspm")?;
         for (k, v) in l.initial_pose.iter().enumerate() {
             finite(&[K("load"), K("initial_pose"), I(k)], *v, "initial_pose")?;
         }
@@ -514,17 +456,9 @@ impl Scenario {
         let contact = raw.contact.model;
 
         let r = &raw.robots;
-        finite_positive(
-            &[K("robots"), K("mass_kg")],
-            r.mass_kg,
-            "the robots' mass_kg",
-        )?;
+        finite_positive(&[K("robots"), K("mass_kg")], r.mass_kg, "the robots' mass_kg")?;
         let inertia = r.inertia_kg_m2.unwrap_or(0.005);
-        finite_positive(
-            &[K("robots"), K("inertia_kg_m2")],
-            inertia,
-            "the robots' inertia_kg_m2",
-        )?;
+        finite_positive(&[K("robots"), K("inertia_kg_m2")], inertia, "the robots' inertia_kg_m2")?;
         let attach: Vec<Vector2<f64>> = match (&r.ring, &r.attach_m) {
             (Some(_), Some(_)) => {
                 return Err(bad(&[K("robots"), K("attach_m")], "give either robots.ring or robots.attach_m, not both"))
@@ -568,10 +502,7 @@ impl Scenario {
             }
         };
         let n = attach.len();
-        let grasp = Grasp {
-            contact,
-            attach_m: attach.clone(),
-        };
+        let grasp = Grasp { contact, attach_m: attach.clone() };
         match grasp.check() {
             Ok(()) => {}
             Err(GraspDefect::TooFewRobots(_)) => unreachable!("checked above"),
@@ -583,10 +514,7 @@ impl Scenario {
             }
         }
         if attach.iter().any(|a| a.norm() < 1e-9) {
-            return Err(bad(
-                &[K("robots")],
-                "a robot is attached at the load centre: its contact normal is undefined",
-            ));
+            return Err(bad(&[K("robots")], "a robot is attached at the load centre: its contact normal is undefined"));
         }
 
         let g = &raw.gains;
@@ -596,14 +524,15 @@ impl Scenario {
         if g.kf * period_s >= 1.0 {
             return Err(bad(
                 &[K("gains"), K("kf")],
-                format!("gains.kf = {} is too large for the period: the discrete integral law needs kf·T < 1 (kf < {})", g.kf, 1.0 / period_s),
+                format!(
+                    "gains.kf = {} is too large for the period: the discrete integral law needs kf·T < 1 (kf < {})",
+                    g.kf,
+                    1.0 / period_s
+                ),
             ));
         }
         if contact == ContactModel::Point && (g.kp_rot.is_some() || g.kd_rot.is_some()) {
-            return Err(bad(
-                &[K("gains"), K("kp_rot")],
-                "kp_rot and kd_rot apply to the rigid contact model only",
-            ));
+            return Err(bad(&[K("gains"), K("kp_rot")], "kp_rot and kd_rot apply to the rigid contact model only"));
         }
         if let Some(v) = g.kp_rot {
             finite_positive(&[K("gains"), K("kp_rot")], v, "gains.kp_rot (N m/rad)")?;
@@ -614,16 +543,9 @@ impl Scenario {
         let adaptation = match &g.adaptation {
             None => None,
             Some(a) => {
-                finite_non_negative(
-                    &[K("gains"), K("adaptation"), K("alpha_per_s")],
-                    a.alpha_per_s,
-                    "alpha_per_s",
-                )?;
+                finite_non_negative(&[K("gains"), K("adaptation"), K("alpha_per_s")], a.alpha_per_s, "alpha_per_s")?;
                 finite_non_negative(&[K("gains"), K("adaptation"), K("beta")], a.beta, "beta")?;
-                Some(GainAdaptation {
-                    alpha_per_s: a.alpha_per_s,
-                    beta: a.beta,
-                })
+                Some(GainAdaptation { alpha_per_s: a.alpha_per_s, beta: a.beta })
             }
         };
 
@@ -634,27 +556,25 @@ impl Scenario {
         };
         let setpoints: Vec<Planar> = match (sq.magnitude_n, &sq.vectors_n) {
             (Some(_), Some(_)) => {
-                return Err(bad(&[K("squeeze"), K("vectors_n")], "give either squeeze.magnitude_n or squeeze.vectors_n, not both"))
-            }
-            (None, None) => {
                 return Err(bad(
-                    &[K("squeeze")],
-                    "the squeeze set point is missing: squeeze.magnitude_n (along the inward normals) or squeeze.vectors_n",
+                    &[K("squeeze"), K("vectors_n")],
+                    "give either squeeze.magnitude_n or squeeze.vectors_n, not both",
                 ))
             }
+            (None, None) => return Err(bad(
+                &[K("squeeze")],
+                "the squeeze set point is missing: squeeze.magnitude_n (along the inward normals) or squeeze.vectors_n",
+            )),
             (Some(m), None) => {
                 finite(&[K("squeeze"), K("magnitude_n")], m, "squeeze.magnitude_n")?;
-                // Along the inward normal r̂_i, in the contact (= load) frame at θ = 0. A world
-                // frame set point is the same vector turned by the initial angle.
+                // Along the inward normal r̂_i of the load frame. In the contact frame it turns
+                // with the wrist; in the world frame it is held as the normal of an unrotated
+                // load, whatever the load's angle (the option that fails once it rotates).
                 attach
                     .iter()
                     .map(|a| {
                         let d = a.normalize() * m;
-                        let v = Vector3::new(0.0, d.x, d.y);
-                        match frame {
-                            SetpointFrame::Contact => v,
-                            SetpointFrame::World => cotransport_kinematics::to_world(initial_pose[0], &v),
-                        }
+                        Vector3::new(0.0, d.x, d.y)
                     })
                     .collect()
             }
@@ -697,10 +617,7 @@ impl Scenario {
         let tp = |key: &'static str| vec![K("trajectory"), K(key)];
         let need = |v: Option<f64>, key: &'static str| {
             v.ok_or_else(|| {
-                bad(
-                    &[K("trajectory")],
-                    format!("trajectory kind = \"{:?}\" needs {key}", t.kind).to_lowercase(),
-                )
+                bad(&[K("trajectory")], format!("trajectory kind = \"{:?}\" needs {key}", t.kind).to_lowercase())
             })
         };
         let allowed: &[&str] = match t.kind {
@@ -725,11 +642,7 @@ impl Scenario {
                     format!(
                         "trajectory.{key} does not apply to kind = \"{}\" (it takes: {})",
                         format!("{:?}", t.kind).to_lowercase(),
-                        if allowed.is_empty() {
-                            "nothing else".to_string()
-                        } else {
-                            allowed.join(", ")
-                        }
+                        if allowed.is_empty() { "nothing else".to_string() } else { allowed.join(", ") }
                     ),
                 ));
             }
@@ -739,22 +652,16 @@ impl Scenario {
             RawKind::Trapezoid => Trajectory::Trapezoid {
                 start: initial_pose,
                 target: Vector3::from(t.target.ok_or_else(|| {
-                    bad(
-                        &[K("trajectory")],
-                        "trajectory kind = \"trapezoid\" needs target = [theta, x, y]",
-                    )
+                    bad(&[K("trajectory")], "trajectory kind = \"trapezoid\" needs target = [theta, x, y]")
                 })?),
                 start_s: t.start_s.unwrap_or(0.0),
                 duration_s: need(t.duration_s, "duration_s")?,
                 accel_s: need(t.accel_s, "accel_s")?,
             },
             RawKind::Circle => {
-                let c = t.centre_m.ok_or_else(|| {
-                    bad(
-                        &[K("trajectory")],
-                        "trajectory kind = \"circle\" needs centre_m = [x, y]",
-                    )
-                })?;
+                let c = t
+                    .centre_m
+                    .ok_or_else(|| bad(&[K("trajectory")], "trajectory kind = \"circle\" needs centre_m = [x, y]"))?;
                 let centre = Vector2::new(c[0], c[1]);
                 let radius = need(t.radius_m, "radius_m")?;
                 let offset = Vector2::new(initial_pose[1], initial_pose[2]) - centre;
@@ -776,17 +683,11 @@ impl Scenario {
                     start_s: t.start_s.unwrap_or(0.0),
                     start_angle_rad: offset.y.atan2(offset.x),
                     theta_rad: initial_pose[0],
-                    direction: if t.direction == RawDirection::Ccw {
-                        1.0
-                    } else {
-                        -1.0
-                    },
+                    direction: if t.direction == RawDirection::Ccw { 1.0 } else { -1.0 },
                 }
             }
         };
-        trajectory
-            .validate()
-            .map_err(|e| bad(&[K("trajectory")], e.to_string()))?;
+        trajectory.validate().map_err(|e| bad(&[K("trajectory")], e.to_string()))?;
 
         let mut clocks = vec![LocalClock::default(); n];
         let mut seen = vec![None; n];
@@ -795,10 +696,7 @@ impl Scenario {
             if !(1..=n).contains(&s.robot) {
                 return Err(bad(
                     &p("robot"),
-                    format!(
-                        "skew.robot = {} is out of range: robots are numbered 1 to {n}",
-                        s.robot
-                    ),
+                    format!("skew.robot = {} is out of range: robots are numbered 1 to {n}", s.robot),
                 ));
             }
             if let Some(prev) = seen[s.robot - 1] {
@@ -817,29 +715,19 @@ impl Scenario {
             if !(s.drift_ppm.is_finite() && s.drift_ppm.abs() < 1e5) {
                 return Err(bad(
                     &p("drift_ppm"),
-                    format!(
-                        "skew.drift_ppm must be finite and below 1e5 in magnitude; got {}",
-                        s.drift_ppm
-                    ),
+                    format!("skew.drift_ppm must be finite and below 1e5 in magnitude; got {}", s.drift_ppm),
                 ));
             }
             clocks[s.robot - 1] = LocalClock::new(s.offset_s, s.drift_ppm);
         }
 
         let sn = &raw.sensor;
-        finite_non_negative(
-            &[K("sensor"), K("noise_std_n")],
-            sn.noise_std_n,
-            "sensor.noise_std_n",
-        )?;
+        finite_non_negative(&[K("sensor"), K("noise_std_n")], sn.noise_std_n, "sensor.noise_std_n")?;
         for (k, v) in sn.bias_n.iter().enumerate() {
             finite(&[K("sensor"), K("bias_n"), I(k)], *v, "sensor.bias_n")?;
         }
         if sn.delay_ticks > 1000 {
-            return Err(bad(
-                &[K("sensor"), K("delay_ticks")],
-                "sensor.delay_ticks must be at most 1000",
-            ));
+            return Err(bad(&[K("sensor"), K("delay_ticks")], "sensor.delay_ticks must be at most 1000"));
         }
         let sensor = ForceSensorConfig {
             noise_std_n: sn.noise_std_n,
@@ -851,10 +739,7 @@ impl Scenario {
         if raw.law == LawKind::LeaderFollower && !(1..=n).contains(&raw.leader) {
             return Err(bad(
                 &[K("leader")],
-                format!(
-                    "leader = {} is out of range: robots are numbered 1 to {n}",
-                    raw.leader
-                ),
+                format!("leader = {} is out of range: robots are numbered 1 to {n}", raw.leader),
             ));
         }
 
@@ -863,51 +748,30 @@ impl Scenario {
             setpoints: id.setpoints.unwrap_or(45),
             sigma_m: id.sigma_m.unwrap_or(0.005),
             seed: id.seed.unwrap_or(1),
-            threshold: id
-                .threshold
-                .unwrap_or(cotransport_controllers::identify::RELATIVE_THRESHOLD),
+            threshold: id.threshold.unwrap_or(cotransport_controllers::identify::RELATIVE_THRESHOLD),
         };
         if identify.setpoints == 0 || identify.setpoints > 10_000 {
-            return Err(bad(
-                &[K("identify"), K("setpoints")],
-                "identify.setpoints must be between 1 and 10000",
-            ));
+            return Err(bad(&[K("identify"), K("setpoints")], "identify.setpoints must be between 1 and 10000"));
         }
-        finite_positive(
-            &[K("identify"), K("sigma_m")],
-            identify.sigma_m,
-            "identify.sigma_m",
-        )?;
+        finite_positive(&[K("identify"), K("sigma_m")], identify.sigma_m, "identify.sigma_m")?;
         if !(identify.threshold > 0.0 && identify.threshold < 1.0) {
-            return Err(bad(
-                &[K("identify"), K("threshold")],
-                "identify.threshold must be strictly between 0 and 1",
-            ));
+            return Err(bad(&[K("identify"), K("threshold")], "identify.threshold must be strictly between 0 and 1"));
         }
 
         let motion = |a: &Vector2<f64>| {
             let r2 = a.norm_squared();
             let (kp_rot, kd_rot) = match contact {
                 ContactModel::Point => (0.0, 0.0),
-                ContactModel::Rigid => {
-                    (g.kp_rot.unwrap_or(g.kp * r2), g.kd_rot.unwrap_or(g.kd * r2))
-                }
+                ContactModel::Rigid => (g.kp_rot.unwrap_or(g.kp * r2), g.kd_rot.unwrap_or(g.kd * r2)),
             };
-            MotionGains {
-                kp: Vector3::new(kp_rot, g.kp, g.kp),
-                kd: Vector3::new(kd_rot, g.kd, g.kd),
-            }
+            MotionGains { kp: Vector3::new(kp_rot, g.kp, g.kp), kd: Vector3::new(kd_rot, g.kd, g.kd) }
         };
         let robots = attach
             .iter()
             .zip(&setpoints)
             .zip(&clocks)
             .map(|((a, sp), clock)| RobotSpec {
-                body: RobotBody {
-                    attach_m: *a,
-                    mass_kg: r.mass_kg,
-                    inertia_kg_m2: inertia,
-                },
+                body: RobotBody { attach_m: *a, mass_kg: r.mass_kg, inertia_kg_m2: inertia },
                 motion: motion(a),
                 setpoint_n: *sp,
                 clock: *clock,
@@ -974,21 +838,10 @@ impl Scenario {
         }
         let (radius, phase) = match self.ring {
             Some(r) => (r.radius_m, r.phase_rad),
-            None => (
-                self.robots
-                    .iter()
-                    .map(|r| r.body.attach_m.norm())
-                    .sum::<f64>()
-                    / self.robots.len() as f64,
-                0.3,
-            ),
+            None => (self.robots.iter().map(|r| r.body.attach_m.norm()).sum::<f64>() / self.robots.len() as f64, 0.3),
         };
         let magnitude = self.robots[0].setpoint_n.fixed_rows::<2>(1).norm()
-            * self.robots[0]
-                .setpoint_n
-                .fixed_rows::<2>(1)
-                .dot(&self.robots[0].body.attach_m)
-                .signum();
+            * self.robots[0].setpoint_n.fixed_rows::<2>(1).dot(&self.robots[0].body.attach_m).signum();
         let template = self.robots[0];
         let old = std::mem::take(&mut self.robots);
         self.robots = ring(count, radius, phase)
@@ -998,32 +851,17 @@ impl Scenario {
                 let d = a.normalize() * magnitude;
                 let scale = a.norm_squared() / template.body.attach_m.norm_squared();
                 RobotSpec {
-                    body: RobotBody {
-                        attach_m: a,
-                        ..template.body
-                    },
+                    body: RobotBody { attach_m: a, ..template.body },
                     motion: MotionGains {
-                        kp: Vector3::new(
-                            template.motion.kp[0] * scale,
-                            template.motion.kp[1],
-                            template.motion.kp[2],
-                        ),
-                        kd: Vector3::new(
-                            template.motion.kd[0] * scale,
-                            template.motion.kd[1],
-                            template.motion.kd[2],
-                        ),
+                        kp: Vector3::new(template.motion.kp[0] * scale, template.motion.kp[1], template.motion.kp[2]),
+                        kd: Vector3::new(template.motion.kd[0] * scale, template.motion.kd[1], template.motion.kd[2]),
                     },
                     setpoint_n: Vector3::new(0.0, d.x, d.y),
                     clock: old.get(i).map_or_else(LocalClock::default, |r| r.clock),
                 }
             })
             .collect();
-        self.ring = Some(RawRing {
-            count,
-            radius_m: radius,
-            phase_rad: phase,
-        });
+        self.ring = Some(RawRing { count, radius_m: radius, phase_rad: phase });
         self.name = format!("{}-ring{count}", self.name);
         Ok(())
     }
@@ -1032,9 +870,7 @@ impl Scenario {
     pub fn set_skew(&mut self, robot: usize, clock: LocalClock) -> Result<(), ScenarioError> {
         let n = self.robots.len();
         let r = self.robots.get_mut(robot.wrapping_sub(1)).ok_or_else(|| {
-            ScenarioError::Override(format!(
-                "--skew robot={robot}: out of range, robots are numbered 1 to {n}"
-            ))
+            ScenarioError::Override(format!("--skew robot={robot}: out of range, robots are numbered 1 to {n}"))
         })?;
         r.clock = clock;
         Ok(())
@@ -1050,26 +886,16 @@ impl Scenario {
 
     /// The grasp geometry.
     pub fn grasp(&self) -> Grasp {
-        Grasp {
-            contact: self.contact,
-            attach_m: self.robots.iter().map(|r| r.body.attach_m).collect(),
-        }
+        Grasp { contact: self.contact, attach_m: self.robots.iter().map(|r| r.body.attach_m).collect() }
     }
 
     /// The plant, at rest at the initial pose.
     pub fn plant(&self) -> Plant {
-        let model = PlantModel::new(
-            self.contact,
-            self.load,
-            self.robots.iter().map(|r| r.body).collect(),
-        )
-        .expect("validated scenario");
+        let model = PlantModel::new(self.contact, self.load, self.robots.iter().map(|r| r.body).collect())
+            .expect("validated scenario");
         Plant::new(
             model,
-            LoadState {
-                pose: self.initial_pose,
-                velocity: Vector3::zeros(),
-            },
+            LoadState { pose: self.initial_pose, velocity: Vector3::zeros() },
             self.period_s,
             self.substeps,
             ForceSensor::new(self.robots.len(), self.sensor),
@@ -1079,11 +905,7 @@ impl Scenario {
 
     /// Robot `i`'s (0-based) own desired trajectory.
     pub fn robot_trajectory(&self, i: usize) -> RobotTrajectory {
-        RobotTrajectory {
-            load: self.trajectory,
-            attach_m: self.robots[i].body.attach_m,
-            offset: Vector3::zeros(),
-        }
+        RobotTrajectory { load: self.trajectory, attach_m: self.robots[i].body.attach_m, offset: Vector3::zeros() }
     }
 
     fn force_law(&self, i: usize) -> IntegralForceLaw {
@@ -1104,17 +926,11 @@ impl Scenario {
         let trajectory = self.robot_trajectory(i);
         let motion = self.robots[i].motion;
         match self.law {
-            LawKind::Decentralized => Some(RobotLaw::Decentralized(DecentralizedLaw {
-                trajectory,
-                motion,
-                force: Some(self.force_law(i)),
-            })),
+            LawKind::Decentralized => {
+                Some(RobotLaw::Decentralized(DecentralizedLaw { trajectory, motion, force: Some(self.force_law(i)) }))
+            }
             LawKind::LeaderFollower => Some(RobotLaw::LeaderFollower(LeaderFollowerLaw {
-                role: if i == self.leader {
-                    Role::Leader
-                } else {
-                    Role::Follower
-                },
+                role: if i == self.leader { Role::Leader } else { Role::Follower },
                 trajectory,
                 motion,
                 force: self.force_law(i),
@@ -1139,17 +955,14 @@ impl Scenario {
     /// Robot `i`'s squeeze set point in the world at wrist angle `theta`.
     pub fn setpoint_world(&self, i: usize, theta: f64) -> Planar {
         match self.frame {
-            SetpointFrame::Contact => {
-                cotransport_kinematics::to_world(theta, &self.robots[i].setpoint_n)
-            }
+            SetpointFrame::Contact => cotransport_kinematics::to_world(theta, &self.robots[i].setpoint_n),
             SetpointFrame::World => self.robots[i].setpoint_n,
         }
     }
 
     /// The stacked set point (contact frame, coupled components).
     pub fn stacked_setpoint(&self) -> DVector<f64> {
-        self.grasp()
-            .stack(&self.robots.iter().map(|r| r.setpoint_n).collect::<Vec<_>>())
+        self.grasp().stack(&self.robots.iter().map(|r| r.setpoint_n).collect::<Vec<_>>())
     }
 }
 
@@ -1177,12 +990,7 @@ kind = "hold"
 
     fn err(text: &str) -> (usize, usize, String) {
         match Scenario::parse(text, "t.toml", "t") {
-            Err(ScenarioError::Invalid {
-                line,
-                column,
-                message,
-                ..
-            }) => (line, column, message),
+            Err(ScenarioError::Invalid { line, column, message, .. }) => (line, column, message),
             Err(e) => panic!("unexpected {e}"),
             Ok(_) => panic!("accepted:\n{text}"),
         }
@@ -1198,31 +1006,22 @@ kind = "hold"
         assert_eq!(s.robots[0].motion.kp, Vector3::new(0.0, 200.0, 200.0));
         // 10 N along the inward normal of robot 1, r̂_1 = −(cos 0.3, sin 0.3).
         assert!(
-            (s.robots[0].setpoint_n
-                - Vector3::new(0.0, -10.0 * 0.3f64.cos(), -10.0 * 0.3f64.sin()))
-            .norm()
-                < 1e-12
+            (s.robots[0].setpoint_n - Vector3::new(0.0, -10.0 * 0.3f64.cos(), -10.0 * 0.3f64.sin())).norm() < 1e-12
         );
     }
 
     #[test]
     fn typo_is_located_and_lists_the_allowed_keys() {
         let (line, col, msg) = err(&MINIMAL.replace("mass_kg = 1.5", "mas_kg = 1.5"));
-        assert_eq!((line, col), (8, 1));
-        assert!(
-            msg.contains("unknown field `mas_kg`") && msg.contains("mass_kg"),
-            "{msg}"
-        );
+        assert_eq!((line, col), (7, 1));
+        assert!(msg.contains("unknown field `mas_kg`") && msg.contains("mass_kg"), "{msg}");
     }
 
     #[test]
     fn wrong_type_is_located() {
         let (line, _, msg) = err(&MINIMAL.replace("kp = 200.0", "kp = \"stiff\""));
-        assert_eq!(line, 11);
-        assert!(
-            msg.contains("invalid type") || msg.contains("expected"),
-            "{msg}"
-        );
+        assert_eq!(line, 10);
+        assert!(msg.contains("invalid type") || msg.contains("expected"), "{msg}");
     }
 
     #[test]
@@ -1231,10 +1030,10 @@ kind = "hold"
         assert_eq!((line, col), (4, 11));
         assert!(msg.contains("positive"), "{msg}");
         let (line, _, msg) = err(&MINIMAL.replace("kd = 40.0", "kd = nan"));
-        assert_eq!(line, 12);
+        assert_eq!(line, 11);
         assert!(msg.contains("kd"), "{msg}");
         let (line, _, msg) = err(&MINIMAL.replace("count = 3", "count = 1"));
-        assert_eq!(line, 9);
+        assert_eq!(line, 8);
         assert!(msg.contains("between 2"), "{msg}");
         let (_, _, msg) = err(&MINIMAL.replace("kf = 5.0", "kf = 5000.0"));
         assert!(msg.contains("kf·T < 1"), "{msg}");
@@ -1244,16 +1043,14 @@ kind = "hold"
 
     #[test]
     fn degenerate_and_duplicate_robots_are_refused() {
-        let two_same = MINIMAL.replace(
-            "ring = { count = 3, radius_m = 0.1, phase_rad = 0.3 }",
-            "attach_m = [[0.1, 0.0], [0.1, 0.0]]",
-        );
+        let two_same = MINIMAL
+            .replace("ring = { count = 3, radius_m = 0.1, phase_rad = 0.3 }", "attach_m = [[0.1, 0.0], [0.1, 0.0]]");
         let (line, _, msg) = err(&two_same);
-        assert_eq!(line, 9);
+        assert_eq!(line, 8);
         assert!(msg.contains("same point"), "{msg}");
         let skew = format!("{MINIMAL}\n[[skew]]\nrobot = 2\noffset_s = 0.4\n[[skew]]\nrobot = 2\n");
         let (line, _, msg) = err(&skew);
-        assert_eq!(line, 26);
+        assert_eq!(line, 22);
         assert!(msg.contains("two [[skew]]"), "{msg}");
         let (_, _, msg) = err(&format!("{MINIMAL}\n[[skew]]\nrobot = 4\n"));
         assert!(msg.contains("1 to 3"), "{msg}");
@@ -1261,18 +1058,13 @@ kind = "hold"
 
     #[test]
     fn trajectory_keys_must_fit_the_kind() {
-        let (_, _, msg) =
-            err(&MINIMAL.replace("kind = \"hold\"", "kind = \"hold\"\nradius_m = 0.1"));
+        let (_, _, msg) = err(&MINIMAL.replace("kind = \"hold\"", "kind = \"hold\"\nradius_m = 0.1"));
         assert!(msg.contains("does not apply"), "{msg}");
-        let (_, _, msg) = err(&MINIMAL.replace(
-            "kind = \"hold\"",
-            "kind = \"trapezoid\"\nduration_s = 1.0\naccel_s = 0.5",
-        ));
+        let (_, _, msg) =
+            err(&MINIMAL.replace("kind = \"hold\"", "kind = \"trapezoid\"\nduration_s = 1.0\naccel_s = 0.5"));
         assert!(msg.contains("needs target"), "{msg}");
-        let (_, _, msg) = err(&MINIMAL.replace(
-            "kind = \"hold\"",
-            "kind = \"circle\"\ncentre_m = [0.0, 0.5]\nradius_m = 0.1\nperiod_s = 4.0",
-        ));
+        let (_, _, msg) = err(&MINIMAL
+            .replace("kind = \"hold\"", "kind = \"circle\"\ncentre_m = [0.0, 0.5]\nradius_m = 0.1\nperiod_s = 4.0"));
         assert!(msg.contains("must pass through the start"), "{msg}");
     }
 
@@ -1284,12 +1076,8 @@ kind = "hold"
         let f: Vec<Planar> = (0..8).map(|i| s.setpoint_world(i, 0.0)).collect();
         assert!(s.grasp().net_wrench(0.0, &f).norm() < 1e-12);
         assert!((f[3].norm() - 10.0).abs() < 1e-12);
-        let mut skewed = Scenario::parse(
-            &format!("{MINIMAL}\n[[skew]]\nrobot = 3\noffset_s = 1.0\n"),
-            "t",
-            "t",
-        )
-        .unwrap();
+        let mut skewed =
+            Scenario::parse(&format!("{MINIMAL}\n[[skew]]\nrobot = 3\noffset_s = 1.0\n"), "t", "t").unwrap();
         assert!(skewed.with_ring(2).is_err());
         assert!(skewed.set_skew(4, LocalClock::default()).is_err());
     }

@@ -23,30 +23,19 @@ impl Controllers {
     /// The scenario's controllers.
     pub fn from_scenario(s: &Scenario) -> Self {
         match s.robot_law(0) {
-            Some(_) => Controllers::PerRobot(
-                (0..s.robots.len())
-                    .map(|i| s.robot_law(i).expect("per-robot law"))
-                    .collect(),
-            ),
+            Some(_) => {
+                Controllers::PerRobot((0..s.robots.len()).map(|i| s.robot_law(i).expect("per-robot law")).collect())
+            }
             None => Controllers::Centralized(Box::new(s.centralized_law())),
         }
     }
 
     /// Every robot's command answering its sample, each at its own local time.
     #[inline]
-    pub fn update_all(
-        &mut self,
-        samples: &[RobotSample],
-        t_local_s: &[f64],
-        out: &mut [RobotCommand],
-    ) {
+    pub fn update_all(&mut self, samples: &[RobotSample], t_local_s: &[f64], out: &mut [RobotCommand]) {
         match self {
             Controllers::PerRobot(laws) => {
-                for ((law, (s, t)), o) in laws
-                    .iter_mut()
-                    .zip(samples.iter().zip(t_local_s))
-                    .zip(out.iter_mut())
-                {
+                for ((law, (s, t)), o) in laws.iter_mut().zip(samples.iter().zip(t_local_s)).zip(out.iter_mut()) {
                     *o = law.update(s, *t);
                 }
             }
@@ -161,8 +150,7 @@ impl Simulator {
             applied: &self.applied,
             t_local_s: &self.t_local_s,
         });
-        self.controllers
-            .update_all(&self.samples, &self.t_local_s, &mut self.commands);
+        self.controllers.update_all(&self.samples, &self.t_local_s, &mut self.commands);
         // 4. integrate with the taken commands held.
         self.plant.step(&self.applied);
     }

@@ -66,26 +66,16 @@ impl CentralizedSqueezeLaw {
 
     /// Every robot's command from every robot's sample (the load angle read from robot 1's
     /// wrist). Allocation-free.
-    pub fn update_all(
-        &mut self,
-        samples: &[RobotSample],
-        t_local_s: &[f64],
-        out: &mut [RobotCommand],
-    ) {
+    pub fn update_all(&mut self, samples: &[RobotSample], t_local_s: &[f64], out: &mut [RobotCommand]) {
         let theta = samples[0].position[0];
         for (f, s) in self.force.iter_mut().zip(samples) {
             *f = s.force();
         }
-        self.grasp
-            .squeeze_component_into(theta, &self.force, &mut self.squeeze);
+        self.grasp.squeeze_component_into(theta, &self.force, &mut self.squeeze);
         for i in 0..samples.len() {
             let s = &samples[i];
             let x = s.position();
-            let fm = self.motion[i].force(
-                &x,
-                &self.trajectories[i].desired(t_local_s[i]),
-                &s.velocity(),
-            );
+            let fm = self.motion[i].force(&x, &self.trajectories[i].desired(t_local_s[i]), &s.velocity());
             let fs = to_world(theta, &(self.z[i] * self.kf_per_s + self.setpoints[i]));
             self.z[i] -= (to_contact(theta, &self.squeeze[i]) - self.setpoints[i]) * self.period_s;
             out[i] = RobotCommand::new(s.tick, fm + fs);
@@ -130,13 +120,9 @@ impl ControlLaw for LeaderFollowerLaw {
         let v = sample.velocity();
         let u = match self.role {
             Role::Leader => {
-                self.motion
-                    .force(&x, &self.trajectory.desired(t_local_s), &v)
-                    + self.force.setpoint_world(x[0])
+                self.motion.force(&x, &self.trajectory.desired(t_local_s), &v) + self.force.setpoint_world(x[0])
             }
-            Role::Follower => {
-                -self.motion.kd.component_mul(&v) + self.force.step(x[0], &sample.force())
-            }
+            Role::Follower => -self.motion.kd.component_mul(&v) + self.force.step(x[0], &sample.force()),
         };
         RobotCommand::new(sample.tick, u)
     }

@@ -43,13 +43,7 @@ impl SqueezeIdentifier {
         if self.columns.is_empty() {
             return Vec::new();
         }
-        let mut s: Vec<f64> = self
-            .matrix()
-            .svd(false, false)
-            .singular_values
-            .iter()
-            .copied()
-            .collect();
+        let mut s: Vec<f64> = self.matrix().svd(false, false).singular_values.iter().copied().collect();
         s.sort_by(|a, b| b.total_cmp(a));
         s
     }
@@ -58,9 +52,7 @@ impl SqueezeIdentifier {
     pub fn dimension(&self, relative: f64) -> usize {
         let s = self.singular_values();
         let top = s.first().copied().unwrap_or(0.0);
-        s.iter()
-            .filter(|&&v| top > 0.0 && v >= relative * top)
-            .count()
+        s.iter().filter(|&&v| top > 0.0 && v >= relative * top).count()
     }
 
     /// An orthonormal basis (columns) of the estimated squeeze subspace: the left singular
@@ -74,10 +66,7 @@ impl SqueezeIdentifier {
         let u = svd.u.expect("u requested");
         let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
         order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
-        let cols: Vec<_> = order[..d]
-            .iter()
-            .map(|&j| u.column(j).into_owned())
-            .collect();
+        let cols: Vec<_> = order[..d].iter().map(|&j| u.column(j).into_owned()).collect();
         DMatrix::from_columns(&cols)
     }
 }
@@ -90,12 +79,7 @@ pub fn principal_angles(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Vec<f64> {
     }
     let qa = a.clone().qr().q();
     let qb = b.clone().qr().q();
-    let mut s: Vec<f64> = (qa.transpose() * qb)
-        .svd(false, false)
-        .singular_values
-        .iter()
-        .copied()
-        .collect();
+    let mut s: Vec<f64> = (qa.transpose() * qb).svd(false, false).singular_values.iter().copied().collect();
     s.sort_by(|x, y| y.total_cmp(x));
     s.into_iter().map(|c| c.clamp(-1.0, 1.0).acos()).collect()
 }
@@ -131,9 +115,6 @@ mod tests {
         let ortho = DMatrix::from_column_slice(4, 1, &[0.0, 0.0, 0.0, 1.0]);
         assert!((principal_angles(&ortho, &basis)[0] - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         let p = project_on_basis(&est, &DVector::from_vec(vec![1.0, 2.0, 0.0, 5.0]));
-        assert!(
-            p[3].abs() < 1e-3 && (p[0] - 1.0).abs() < 1e-3 && (p[1] - 1.0).abs() < 1e-3,
-            "{p}"
-        );
+        assert!(p[3].abs() < 1e-3 && (p[0] - 1.0).abs() < 1e-3 && (p[1] - 1.0).abs() < 1e-3, "{p}");
     }
 }

@@ -102,14 +102,7 @@ pub struct IntegralForceLaw {
 impl IntegralForceLaw {
     /// A force law with `z_0 = 0`, stepping every `period_s`.
     pub fn new(gains: ForceGains, period_s: f64) -> Self {
-        Self {
-            state: ForceState {
-                z: Vector3::zeros(),
-                kf_per_s: gains.kf_per_s,
-            },
-            gains,
-            period_s,
-        }
+        Self { state: ForceState { z: Vector3::zeros(), kf_per_s: gains.kf_per_s }, gains, period_s }
     }
 
     /// The parameters.
@@ -159,9 +152,8 @@ impl IntegralForceLaw {
         self.state.z -= err * self.period_s;
         if let Some(GainAdaptation { alpha_per_s, beta }) = self.gains.adaptation {
             let kf = self.state.kf_per_s;
-            self.state.kf_per_s = kf
-                + self.period_s
-                    * (-alpha_per_s * (kf - self.gains.kf_per_s) + beta * err.norm_squared());
+            self.state.kf_per_s =
+                kf + self.period_s * (-alpha_per_s * (kf - self.gains.kf_per_s) + beta * err.norm_squared());
         }
         out
     }
@@ -183,9 +175,7 @@ impl ControlLaw for DecentralizedLaw {
     #[inline]
     fn update(&mut self, sample: &RobotSample, t_local_s: f64) -> RobotCommand {
         let x = sample.position();
-        let mut u = self
-            .motion
-            .force(&x, &self.trajectory.desired(t_local_s), &sample.velocity());
+        let mut u = self.motion.force(&x, &self.trajectory.desired(t_local_s), &sample.velocity());
         if let Some(force) = self.force.as_mut() {
             u += force.step(x[0], &sample.force());
         }
@@ -197,8 +187,7 @@ impl ControlLaw for DecentralizedLaw {
     }
 
     fn setpoint_world(&self, theta: f64) -> Planar {
-        self.force
-            .map_or_else(Vector3::zeros, |f| f.setpoint_world(theta))
+        self.force.map_or_else(Vector3::zeros, |f| f.setpoint_world(theta))
     }
 }
 
@@ -211,36 +200,20 @@ mod tests {
     fn law(frame: SetpointFrame) -> DecentralizedLaw {
         DecentralizedLaw {
             trajectory: RobotTrajectory {
-                load: Trajectory::Hold {
-                    pose: Vector3::zeros(),
-                },
+                load: Trajectory::Hold { pose: Vector3::zeros() },
                 attach_m: Vector2::new(-0.1, 0.0),
                 offset: Vector3::zeros(),
             },
-            motion: MotionGains {
-                kp: Vector3::new(0.0, 200.0, 200.0),
-                kd: Vector3::new(0.0, 40.0, 40.0),
-            },
+            motion: MotionGains { kp: Vector3::new(0.0, 200.0, 200.0), kd: Vector3::new(0.0, 40.0, 40.0) },
             force: Some(IntegralForceLaw::new(
-                ForceGains {
-                    kf_per_s: 5.0,
-                    setpoint_n: Vector3::new(0.0, -10.0, 0.0),
-                    frame,
-                    adaptation: None,
-                },
+                ForceGains { kf_per_s: 5.0, setpoint_n: Vector3::new(0.0, -10.0, 0.0), frame, adaptation: None },
                 1e-3,
             )),
         }
     }
 
     fn sample(position: [f64; 3], velocity: [f64; 3], force_n: [f64; 3]) -> RobotSample {
-        RobotSample {
-            tick: 7,
-            position,
-            velocity,
-            force_n,
-            ..Default::default()
-        }
+        RobotSample { tick: 7, position, velocity, force_n, ..Default::default() }
     }
 
     /// The output function on fixed inputs, no simulator (Drake-style): eq. (14) + (20).
@@ -248,18 +221,11 @@ mod tests {
     fn first_output_is_pd_plus_setpoint_feedforward() {
         let mut l = law(SetpointFrame::Contact);
         // The robot sits at (0.1, 0) = φ(0) for r = (−0.1, 0); move it 1 cm in x, 2 cm/s in y.
-        let c = l.update(
-            &sample([0.0, 0.11, 0.0], [0.0, 0.0, 0.02], [0.0, 0.0, 0.0]),
-            0.0,
-        );
+        let c = l.update(&sample([0.0, 0.11, 0.0], [0.0, 0.0, 0.02], [0.0, 0.0, 0.0]), 0.0);
         assert_eq!(c.answers_tick, 7);
         let expect = [0.0, -200.0 * 0.01 - 10.0, -40.0 * 0.02];
         for k in 0..3 {
-            assert!(
-                (c.force_n[k] - expect[k]).abs() < 1e-12,
-                "{:?} vs {expect:?}",
-                c.force_n
-            );
+            assert!((c.force_n[k] - expect[k]).abs() < 1e-12, "{:?} vs {expect:?}", c.force_n);
         }
         // The integrator moved by −T (f − f_sd) = −1e-3 · (0 − (−10)) in x.
         let z = l.force.unwrap().state().z;
@@ -275,20 +241,13 @@ mod tests {
         let x = l.trajectory.desired(0.0);
         let c = l.update(&sample([theta, x[1], x[2]], [0.0; 3], [0.0; 3]), 0.0);
         // (−10, 0) in the wrist frame is (0, −10) in the world at θ = π/2.
-        assert!(
-            (c.force_n[1]).abs() < 1e-12 && (c.force_n[2] + 10.0).abs() < 1e-12,
-            "{:?}",
-            c.force_n
-        );
+        assert!((c.force_n[1]).abs() < 1e-12 && (c.force_n[2] + 10.0).abs() < 1e-12, "{:?}", c.force_n);
         let mut w = law(SetpointFrame::World);
         let c = w.update(&sample([theta, x[1], x[2]], [0.0; 3], [0.0; 3]), 0.0);
         assert!((c.force_n[1] + 10.0).abs() < 1e-12 && c.force_n[2].abs() < 1e-12);
         // A measured force equal to the turned set point leaves the integrator at rest.
         let mut l = law(SetpointFrame::Contact);
-        l.update(
-            &sample([theta, x[1], x[2]], [0.0; 3], [0.0, 0.0, -10.0]),
-            0.0,
-        );
+        l.update(&sample([theta, x[1], x[2]], [0.0; 3], [0.0, 0.0, -10.0]), 0.0);
         assert!(l.force.unwrap().state().z.norm() < 1e-15);
     }
 
@@ -296,10 +255,7 @@ mod tests {
     fn adaptation_raises_the_gain_with_the_error_and_relaxes_it() {
         let mut l = law(SetpointFrame::Contact);
         let mut f = l.force.unwrap();
-        f.gains.adaptation = Some(GainAdaptation {
-            alpha_per_s: 2.0,
-            beta: 0.1,
-        });
+        f.gains.adaptation = Some(GainAdaptation { alpha_per_s: 2.0, beta: 0.1 });
         l.force = Some(f);
         let x = l.trajectory.desired(0.0);
         for _ in 0..100 {

@@ -15,7 +15,6 @@ pub mod trajectory;
 pub use baseline::{CentralizedSqueezeLaw, LeaderFollowerLaw, RobotLaw, Role};
 pub use identify::{principal_angles, project_on_basis, SqueezeIdentifier};
 pub use law::{
-    ControlLaw, DecentralizedLaw, ForceGains, ForceState, GainAdaptation, IntegralForceLaw,
-    MotionGains, SetpointFrame,
+    ControlLaw, DecentralizedLaw, ForceGains, ForceState, GainAdaptation, IntegralForceLaw, MotionGains, SetpointFrame,
 };
 pub use trajectory::{RobotTrajectory, Trajectory, TrajectoryError};

@@ -105,50 +105,20 @@ impl Trajectory {
                     Err(TrajectoryError::NotFinite)
                 }
             }
-            Trajectory::Trapezoid {
-                start,
-                target,
-                start_s,
-                duration_s,
-                accel_s,
-            } => {
-                if !(start.iter().chain(target.iter()).all(|v| v.is_finite())
-                    && start_s.is_finite())
-                {
+            Trajectory::Trapezoid { start, target, start_s, duration_s, accel_s } => {
+                if !(start.iter().chain(target.iter()).all(|v| v.is_finite()) && start_s.is_finite()) {
                     return Err(TrajectoryError::NotFinite);
                 }
-                if !(duration_s > 0.0
-                    && accel_s > 0.0
-                    && accel_s <= duration_s / 2.0
-                    && duration_s.is_finite())
-                {
-                    return Err(TrajectoryError::Trapezoid {
-                        duration_s,
-                        accel_s,
-                    });
+                if !(duration_s > 0.0 && accel_s > 0.0 && accel_s <= duration_s / 2.0 && duration_s.is_finite()) {
+                    return Err(TrajectoryError::Trapezoid { duration_s, accel_s });
                 }
                 Ok(())
             }
-            Trajectory::Circle {
-                centre_m,
-                radius_m,
-                period_s,
-                start_s,
-                start_angle_rad,
-                theta_rad,
-                ..
-            } => {
-                if ![centre_m.x, centre_m.y, start_s, start_angle_rad, theta_rad]
-                    .iter()
-                    .all(|v| v.is_finite())
-                {
+            Trajectory::Circle { centre_m, radius_m, period_s, start_s, start_angle_rad, theta_rad, .. } => {
+                if ![centre_m.x, centre_m.y, start_s, start_angle_rad, theta_rad].iter().all(|v| v.is_finite()) {
                     return Err(TrajectoryError::NotFinite);
                 }
-                if !(radius_m > 0.0
-                    && period_s > 0.0
-                    && radius_m.is_finite()
-                    && period_s.is_finite())
-                {
+                if !(radius_m > 0.0 && period_s > 0.0 && radius_m.is_finite() && period_s.is_finite()) {
                     return Err(TrajectoryError::Circle { radius_m, period_s });
                 }
                 Ok(())
@@ -160,29 +130,13 @@ impl Trajectory {
     pub fn pose(&self, t_s: f64) -> Planar {
         match *self {
             Trajectory::Hold { pose } => pose,
-            Trajectory::Trapezoid {
-                start,
-                target,
-                start_s,
-                duration_s,
-                accel_s,
-            } => start + (target - start) * trapezoid_fraction(t_s - start_s, duration_s, accel_s),
-            Trajectory::Circle {
-                centre_m,
-                radius_m,
-                period_s,
-                start_s,
-                start_angle_rad,
-                theta_rad,
-                direction,
-            } => {
+            Trajectory::Trapezoid { start, target, start_s, duration_s, accel_s } => {
+                start + (target - start) * trapezoid_fraction(t_s - start_s, duration_s, accel_s)
+            }
+            Trajectory::Circle { centre_m, radius_m, period_s, start_s, start_angle_rad, theta_rad, direction } => {
                 let tau = (t_s - start_s).max(0.0);
                 let a = start_angle_rad + direction * 2.0 * PI * tau / period_s;
-                Vector3::new(
-                    theta_rad,
-                    centre_m.x + radius_m * a.cos(),
-                    centre_m.y + radius_m * a.sin(),
-                )
+                Vector3::new(theta_rad, centre_m.x + radius_m * a.cos(), centre_m.y + radius_m * a.sin())
             }
         }
     }
@@ -197,16 +151,10 @@ impl Trajectory {
                 let a = Vector2::new(start[1], start[2]);
                 let d = Vector2::new(target[1], target[2]) - a;
                 let len2 = d.norm_squared();
-                let u = if len2 > 0.0 {
-                    ((p - a).dot(&d) / len2).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
+                let u = if len2 > 0.0 { ((p - a).dot(&d) / len2).clamp(0.0, 1.0) } else { 0.0 };
                 (p - (a + d * u)).norm()
             }
-            Trajectory::Circle {
-                centre_m, radius_m, ..
-            } => ((p - centre_m).norm() - radius_m).abs(),
+            Trajectory::Circle { centre_m, radius_m, .. } => ((p - centre_m).norm() - radius_m).abs(),
         }
     }
 
@@ -214,11 +162,7 @@ impl Trajectory {
     pub fn settle_time_s(&self) -> f64 {
         match *self {
             Trajectory::Hold { .. } => 0.0,
-            Trajectory::Trapezoid {
-                start_s,
-                duration_s,
-                ..
-            } => start_s + duration_s,
+            Trajectory::Trapezoid { start_s, duration_s, .. } => start_s + duration_s,
             Trajectory::Circle { .. } => f64::INFINITY,
         }
     }
@@ -261,10 +205,7 @@ mod tests {
         tr.validate().unwrap();
         assert_eq!(tr.pose(0.5), Vector3::zeros());
         assert!((tr.pose(3.0) - Vector3::new(0.0, 0.3, 0.1)).norm() < 1e-15);
-        assert!(
-            (tr.pose(2.0) - Vector3::new(0.0, 0.15, 0.05)).norm() < 1e-12,
-            "symmetric midpoint"
-        );
+        assert!((tr.pose(2.0) - Vector3::new(0.0, 0.15, 0.05)).norm() < 1e-12, "symmetric midpoint");
         // Off the segment by 0.01 m perpendicular to (3, 1)/√10, and beyond its end.
         let n = Vector2::new(-1.0, 3.0) / 10f64.sqrt();
         assert!((tr.path_distance(&(Vector2::new(0.15, 0.05) + n * 0.01)) - 0.01).abs() < 1e-15);
@@ -306,10 +247,7 @@ mod tests {
         };
         assert!(c.pose(0.0).norm() < 1e-15);
         assert!(c.pose(5.0).norm() < 1e-15);
-        assert!(
-            (c.pose(2.0) - Vector3::new(0.0, 0.1, 0.1)).norm() < 1e-15,
-            "a quarter lap: rightmost point"
-        );
+        assert!((c.pose(2.0) - Vector3::new(0.0, 0.1, 0.1)).norm() < 1e-15, "a quarter lap: rightmost point");
         assert!(c.path_distance(&Vector2::new(0.0, 0.25)) - 0.05 < 1e-15);
         assert!(c.path_distance(&Vector2::new(0.1, 0.1)) < 1e-15);
     }

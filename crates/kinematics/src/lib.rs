@@ -90,11 +90,7 @@ pub fn to_contact(theta: f64, v: &Planar) -> Planar {
 #[inline]
 pub fn attachment_pose(load: &Planar, attach_m: &Vector2<f64>) -> Planar {
     let (s, c) = load[0].sin_cos();
-    Vector3::new(
-        load[0],
-        load[1] - (c * attach_m.x - s * attach_m.y),
-        load[2] - (s * attach_m.x + c * attach_m.y),
-    )
+    Vector3::new(load[0], load[1] - (c * attach_m.x - s * attach_m.y), load[2] - (s * attach_m.x + c * attach_m.y))
 }
 
 /// Eq. (4): the Jacobian `A_i = ∂φ_i/∂x_c` from the load velocity to robot `i`'s velocity,
@@ -103,17 +99,7 @@ pub fn attachment_pose(load: &Planar, attach_m: &Vector2<f64>) -> Planar {
 pub fn jacobian(theta: f64, attach_m: &Vector2<f64>) -> Matrix3<f64> {
     let (s, c) = theta.sin_cos();
     let (rx, ry) = (attach_m.x, attach_m.y);
-    Matrix3::new(
-        1.0,
-        0.0,
-        0.0,
-        s * rx + c * ry,
-        1.0,
-        0.0,
-        -c * rx + s * ry,
-        0.0,
-        1.0,
-    )
+    Matrix3::new(1.0, 0.0, 0.0, s * rx + c * ry, 1.0, 0.0, -c * rx + s * ry, 0.0, 1.0)
 }
 
 /// Eq. (6) corrected (DESIGN §7.1): `Ȧ_i = θ̇ · [[0,0,0], [c r_x − s r_y,0,0], [s r_x + c r_y,0,0]]`.
@@ -190,16 +176,12 @@ impl Grasp {
     pub fn squeeze_basis(&self, theta: f64) -> DMatrix<f64> {
         let a = self.stacked_jacobian(theta);
         let n = a.nrows();
-        let ata_inv = (a.transpose() * &a)
-            .try_inverse()
-            .unwrap_or_else(|| DMatrix::zeros(3, 3));
+        let ata_inv = (a.transpose() * &a).try_inverse().unwrap_or_else(|| DMatrix::zeros(3, 3));
         // The orthogonal projector on N(Aᵀ) has eigenvalue 1 on it and 0 on R(A).
         let p = DMatrix::identity(n, n) - &a * ata_inv * a.transpose();
         let eig = p.symmetric_eigen();
-        let cols: Vec<_> = (0..n)
-            .filter(|&j| eig.eigenvalues[j] > 0.5)
-            .map(|j| eig.eigenvectors.column(j).into_owned())
-            .collect();
+        let cols: Vec<_> =
+            (0..n).filter(|&j| eig.eigenvalues[j] > 0.5).map(|j| eig.eigenvectors.column(j).into_owned()).collect();
         DMatrix::from_columns(&cols)
     }
 
@@ -237,11 +219,7 @@ impl Grasp {
         for (r, fi) in self.attach_m.iter().zip(f) {
             atf += jacobian(theta, r).transpose() * fi.component_mul(&mask);
         }
-        let y = self
-            .normal_matrix(theta)
-            .cholesky()
-            .map(|c| c.solve(&atf))
-            .unwrap_or_else(Vector3::zeros);
+        let y = self.normal_matrix(theta).cholesky().map(|c| c.solve(&atf)).unwrap_or_else(Vector3::zeros);
         for ((r, fi), o) in self.attach_m.iter().zip(f).zip(out.iter_mut()) {
             *o = (fi - jacobian(theta, r) * y).component_mul(&mask);
         }
@@ -251,21 +229,14 @@ impl Grasp {
     /// in the world frame).
     pub fn net_wrench(&self, theta: f64, f: &[Planar]) -> Planar {
         let mask = self.contact.mask();
-        self.attach_m
-            .iter()
-            .zip(f)
-            .map(|(r, fi)| jacobian(theta, r).transpose() * fi.component_mul(&mask))
-            .sum()
+        self.attach_m.iter().zip(f).map(|(r, fi)| jacobian(theta, r).transpose() * fi.component_mul(&mask)).sum()
     }
 
     /// Stacks per-robot planar vectors into one `dof·N` vector (the coupled components only).
     pub fn stack(&self, v: &[Planar]) -> nalgebra::DVector<f64> {
         let dof = self.contact.dof();
         let first = self.contact.first_axis();
-        nalgebra::DVector::from_iterator(
-            self.rows(),
-            v.iter().flat_map(|vi| (0..dof).map(move |k| vi[first + k])),
-        )
+        nalgebra::DVector::from_iterator(self.rows(), v.iter().flat_map(|vi| (0..dof).map(move |k| vi[first + k])))
     }
 
     /// The inverse of [`Grasp::stack`]: per-robot planar vectors, uncoupled components zero.
@@ -301,10 +272,7 @@ mod tests {
     use super::*;
 
     fn paper_grasp(contact: ContactModel, n: usize) -> Grasp {
-        Grasp {
-            contact,
-            attach_m: ring(n, 0.1, 0.3),
-        }
+        Grasp { contact, attach_m: ring(n, 0.1, 0.3) }
     }
 
     #[test]
@@ -343,10 +311,7 @@ mod tests {
     #[test]
     fn squeeze_dimension_is_2n_minus_3_for_point_and_3n_minus_3_for_rigid() {
         for n in 2..8 {
-            for (contact, expect) in [
-                (ContactModel::Point, 2 * n - 3),
-                (ContactModel::Rigid, 3 * n - 3),
-            ] {
+            for (contact, expect) in [(ContactModel::Point, 2 * n - 3), (ContactModel::Rigid, 3 * n - 3)] {
                 let g = paper_grasp(contact, n);
                 let a = g.stacked_jacobian(0.3);
                 let rank = a.clone().svd(false, false).rank(1e-9);
@@ -354,12 +319,7 @@ mod tests {
                 let b = g.squeeze_basis(0.3);
                 assert_eq!(b.ncols(), expect, "{contact:?} N={n}");
                 assert!((a.transpose() * &b).abs().max() < 1e-12);
-                assert!(
-                    (b.transpose() * &b - DMatrix::identity(expect, expect))
-                        .abs()
-                        .max()
-                        < 1e-12
-                );
+                assert!((b.transpose() * &b - DMatrix::identity(expect, expect)).abs().max() < 1e-12);
             }
         }
     }
@@ -389,9 +349,7 @@ mod tests {
         for contact in [ContactModel::Point, ContactModel::Rigid] {
             let g = paper_grasp(contact, 4);
             let theta = -0.6;
-            let f: Vec<Planar> = (0..4)
-                .map(|i| Vector3::new(0.3 * i as f64, 1.0 - i as f64, 0.5 * i as f64))
-                .collect();
+            let f: Vec<Planar> = (0..4).map(|i| Vector3::new(0.3 * i as f64, 1.0 - i as f64, 0.5 * i as f64)).collect();
             let mut fs = vec![Vector3::zeros(); 4];
             g.squeeze_component_into(theta, &f, &mut fs);
             let b = g.squeeze_basis(theta);
@@ -405,25 +363,16 @@ mod tests {
         let g = paper_grasp(ContactModel::Rigid, 3);
         let b0 = g.squeeze_basis(0.0);
         let theta = 1.1;
-        let turned: Vec<Planar> = g
-            .unstack(&b0.column(0).into_owned())
-            .iter()
-            .map(|v| to_world(theta, v))
-            .collect();
+        let turned: Vec<Planar> = g.unstack(&b0.column(0).into_owned()).iter().map(|v| to_world(theta, v)).collect();
         assert!(g.net_wrench(theta, &turned).norm() < 1e-12);
     }
 
     #[test]
     fn degenerate_grasps_are_refused() {
-        let one = Grasp {
-            contact: ContactModel::Point,
-            attach_m: vec![Vector2::new(0.1, 0.0)],
-        };
+        let one = Grasp { contact: ContactModel::Point, attach_m: vec![Vector2::new(0.1, 0.0)] };
         assert_eq!(one.check(), Err(GraspDefect::TooFewRobots(1)));
-        let same = Grasp {
-            contact: ContactModel::Point,
-            attach_m: vec![Vector2::new(0.1, 0.0), Vector2::new(0.1, 0.0)],
-        };
+        let same =
+            Grasp { contact: ContactModel::Point, attach_m: vec![Vector2::new(0.1, 0.0), Vector2::new(0.1, 0.0)] };
         assert!(matches!(same.check(), Err(GraspDefect::Singular(_))));
         assert!(paper_grasp(ContactModel::Point, 2).check().is_ok());
     }

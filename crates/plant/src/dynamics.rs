@@ -3,11 +3,9 @@
 //! `f_i = F_i − M_i (A_i ẍ_c + Ȧ_i ẋ_c)` (the force robot `i` exerts on the load, eq. (7)
 //! with `m_i ẍ_i = F_i − f_i`), integrated by classical RK4 with the commands held constant.
 
-use cotransport_kinematics::{
-    attachment_pose, jacobian, jacobian_rate, ContactModel, Grasp, Planar,
-};
+use cotransport_kinematics::{attachment_pose, jacobian, ContactModel, Grasp, Planar};
 use cotransport_runtime::RobotSample;
-use nalgebra::{Matrix3, Vector2, Vector3};
+use nalgebra::{Vector2, Vector3};
 use thiserror::Error;
 
 use crate::sensor::ForceSensor;
@@ -62,9 +60,7 @@ pub enum PlantError {
     #[error("degenerate grasp: {0}")]
     Grasp(String),
     /// The period or number of substeps is not usable.
-    #[error(
-        "period must be positive and finite and substeps at least 1 (got {period_s} s, {substeps})"
-    )]
+    #[error("period must be positive and finite and substeps at least 1 (got {period_s} s, {substeps})")]
     BadTiming {
         /// Period given.
         period_s: f64,
@@ -92,11 +88,7 @@ fn positive(what: impl Into<String>, value: f64) -> Result<(), PlantError> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(PlantError::BadParameter {
-            what: what.into(),
-            rule: "positive and finite",
-            value,
-        })
+        Err(PlantError::BadParameter { what: what.into(), rule: "positive and finite", value })
     }
 }
 
@@ -104,21 +96,13 @@ fn non_negative(what: impl Into<String>, value: f64) -> Result<(), PlantError> {
     if value.is_finite() && value >= 0.0 {
         Ok(())
     } else {
-        Err(PlantError::BadParameter {
-            what: what.into(),
-            rule: "non-negative and finite",
-            value,
-        })
+        Err(PlantError::BadParameter { what: what.into(), rule: "non-negative and finite", value })
     }
 }
 
 impl PlantModel {
     /// Checks the parameters and the grasp and precomputes the diagonal inertias.
-    pub fn new(
-        contact: ContactModel,
-        load: LoadParams,
-        robots: Vec<RobotBody>,
-    ) -> Result<Self, PlantError> {
+    pub fn new(contact: ContactModel, load: LoadParams, robots: Vec<RobotBody>) -> Result<Self, PlantError> {
         positive("load mass_kg", load.mass_kg)?;
         positive("load inertia_kg_m2", load.inertia_kg_m2)?;
         non_negative("load damping_rot", load.damping_rot_nms)?;
@@ -136,23 +120,14 @@ impl PlantModel {
                 });
             }
         }
-        let grasp = Grasp {
-            contact,
-            attach_m: robots.iter().map(|r| r.attach_m).collect(),
-        };
-        grasp
-            .check()
-            .map_err(|e| PlantError::Grasp(format!("{e:?}")))?;
+        let grasp = Grasp { contact, attach_m: robots.iter().map(|r| r.attach_m).collect() };
+        grasp.check().map_err(|e| PlantError::Grasp(format!("{e:?}")))?;
         let mask = contact.mask();
         Ok(Self {
             contact,
             load,
             load_inertia: Vector3::new(load.inertia_kg_m2, load.mass_kg, load.mass_kg),
-            damping: Vector3::new(
-                load.damping_rot_nms,
-                load.damping_lin_nspm,
-                load.damping_lin_nspm,
-            ),
+            damping: Vector3::new(load.damping_rot_nms, load.damping_lin_nspm, load.damping_lin_nspm),
             robot_inertia: robots
                 .iter()
                 .map(|r| Vector3::new(r.inertia_kg_m2, r.mass_kg, r.mass_kg).component_mul(&mask))
@@ -179,10 +154,7 @@ impl PlantModel {
 
     /// The grasp geometry (allocates; for setup and analysis).
     pub fn grasp(&self) -> Grasp {
-        Grasp {
-            contact: self.contact,
-            attach_m: self.robots.iter().map(|r| r.attach_m).collect(),
-        }
+        Grasp { contact: self.contact, attach_m: self.robots.iter().map(|r| r.attach_m).collect() }
     }
 
     /// Robot `i`'s pose `x_i = φ_i(x_c)` (eq. (2)).
@@ -199,46 +171,62 @@ impl PlantModel {
 
     /// The load's acceleration `ẍ_c` under the applied forces `F_i` (reduced dynamics). Only
     /// the coupled components of each `F_i` act (no torque through a point contact).
+    ///
+    /// Written out with the structure of eq. (4): `A_i = I + a_i e_0ᵀ` with the lever column
+    /// `a_i = (0, s r_x + c r_y, −c r_x + s r_y)` and, by eq. (6) corrected,
+    /// `Ȧ_i ẋ_c = θ̇² (0, −a_i,y, a_i,x)`. Then `A_iᵀ M_i A_i` and `A_iᵀ u` take a few
+    /// multiplications each: one `sin_cos` per evaluation, O(N) with a small constant.
     pub fn acceleration(&self, s: &LoadState, applied: &[Planar]) -> Planar {
-        let theta = s.pose[0];
-        let omega = s.velocity[0];
-        let mut m = Matrix3::from_diagonal(&self.load_inertia);
+        self.acceleration_with(s, applied, s.pose[0].sin_cos())
+    }
+
+    #[inline]
+    fn acceleration_with(&self, s: &LoadState, applied: &[Planar], (sin, cos): (f64, f64)) -> Planar {
+        let w = s.velocity[0];
+        let w2 = w * w;
+        let (mut m00, mut m01, mut m02, mut m11) = (self.load_inertia[0], 0.0, 0.0, self.load_inertia[1]);
         let mut rhs = -self.damping.component_mul(&s.velocity);
         for ((body, mi), fi) in self.robots.iter().zip(&self.robot_inertia).zip(applied) {
-            let a = jacobian(theta, &body.attach_m);
-            let ad = jacobian_rate(theta, omega, &body.attach_m);
-            let at = a.transpose();
-            m += at * Matrix3::from_diagonal(mi) * a;
-            rhs += at * (fi.component_mul(&self.mask) - mi.component_mul(&(ad * s.velocity)));
+            let (rx, ry) = (body.attach_m.x, body.attach_m.y);
+            let (a1, a2) = (sin * rx + cos * ry, -cos * rx + sin * ry);
+            let m = mi[1];
+            m00 += mi[0] + m * (a1 * a1 + a2 * a2);
+            m01 += m * a1;
+            m02 += m * a2;
+            m11 += m;
+            // u = F_i − M_i Ȧ_i ẋ_c, then A_iᵀ u.
+            let u1 = fi[1] - m * w2 * (-a2);
+            let u2 = fi[2] - m * w2 * a1;
+            rhs[0] += fi[0] * self.mask[0] + a1 * u1 + a2 * u2;
+            rhs[1] += u1;
+            rhs[2] += u2;
         }
-        // M_c + Σ A_iᵀ M_i A_i is symmetric positive definite.
-        m.cholesky().expect("system matrix is SPD").solve(&rhs)
+        // M_c + Σ A_iᵀ M_i A_i = [[m00, m01, m02], [m01, m11, 0], [m02, 0, m11]] (equal
+        // masses in x and y) is symmetric positive definite: eliminate x and y, then solve
+        // the Schur complement for θ̈ (which is positive).
+        let schur = m00 - (m01 * m01 + m02 * m02) / m11;
+        let th = (rhs[0] - (m01 * rhs[1] + m02 * rhs[2]) / m11) / schur;
+        Vector3::new(th, (rhs[1] - m01 * th) / m11, (rhs[2] - m02 * th) / m11)
     }
 
     /// Contact forces `f_i = F_i − M_i (A_i ẍ_c + Ȧ_i ẋ_c)` into `out`; returns `ẍ_c`.
     pub fn contact_forces(&self, s: &LoadState, applied: &[Planar], out: &mut [Planar]) -> Planar {
-        let acc = self.acceleration(s, applied);
-        let theta = s.pose[0];
-        let omega = s.velocity[0];
-        for (((body, mi), fi), o) in self
-            .robots
-            .iter()
-            .zip(&self.robot_inertia)
-            .zip(applied)
-            .zip(out.iter_mut())
-        {
-            let a = jacobian(theta, &body.attach_m);
-            let ad = jacobian_rate(theta, omega, &body.attach_m);
-            *o = fi.component_mul(&self.mask) - mi.component_mul(&(a * acc + ad * s.velocity));
+        let (sin, cos) = s.pose[0].sin_cos();
+        let acc = self.acceleration_with(s, applied, (sin, cos));
+        let w2 = s.velocity[0] * s.velocity[0];
+        for (((body, mi), fi), o) in self.robots.iter().zip(&self.robot_inertia).zip(applied).zip(out.iter_mut()) {
+            let (rx, ry) = (body.attach_m.x, body.attach_m.y);
+            let (a1, a2) = (sin * rx + cos * ry, -cos * rx + sin * ry);
+            // ẍ_i = A_i ẍ_c + Ȧ_i ẋ_c.
+            let xdd = Vector3::new(acc[0], acc[1] + a1 * acc[0] - a2 * w2, acc[2] + a2 * acc[0] + a1 * w2);
+            *o = fi.component_mul(&self.mask) - mi.component_mul(&xdd);
         }
         acc
     }
 
     /// Kinetic energy of the load and the robots, `½ ẋ_cᵀ M_c ẋ_c + Σ ½ ẋ_iᵀ M_i ẋ_i` [J].
     pub fn kinetic_energy(&self, s: &LoadState) -> f64 {
-        let load = 0.5
-            * s.velocity
-                .dot(&self.load_inertia.component_mul(&s.velocity));
+        let load = 0.5 * s.velocity.dot(&self.load_inertia.component_mul(&s.velocity));
         let robots: f64 = (0..self.robots.len())
             .map(|i| {
                 let v = self.robot_velocity(i, s);
@@ -300,15 +288,7 @@ impl Plant {
             return Err(PlantError::BadTiming { period_s, substeps });
         }
         let n = model.robots.len();
-        Ok(Self {
-            forces: vec![Vector3::zeros(); n],
-            model,
-            state: initial,
-            period_s,
-            substeps,
-            sensor,
-            tick: 0,
-        })
+        Ok(Self { forces: vec![Vector3::zeros(); n], model, state: initial, period_s, substeps, sensor, tick: 0 })
     }
 
     /// The model.
@@ -341,11 +321,17 @@ impl Plant {
     pub fn sample_into(&mut self, out: &mut [RobotSample]) {
         let k = self.tick;
         let t = k as f64 * self.period_s;
-        for (i, o) in out.iter_mut().enumerate() {
+        let st = &self.state;
+        let (sin, cos) = st.pose[0].sin_cos();
+        let w = st.velocity[0];
+        for (body, o) in self.model.robots.iter().zip(out.iter_mut()) {
+            let (rx, ry) = (body.attach_m.x, body.attach_m.y);
+            // φ_i (eq. (2)) and A_i ẋ_c (eqs. (3), (4)) with one sin_cos for all robots.
+            let (a1, a2) = (sin * rx + cos * ry, -cos * rx + sin * ry);
             o.tick = k;
             o.t_s = t;
-            o.position = self.model.robot_pose(i, &self.state).into();
-            o.velocity = self.model.robot_velocity(i, &self.state).into();
+            o.position = [st.pose[0], st.pose[1] - (cos * rx - sin * ry), st.pose[2] - (sin * rx + cos * ry)];
+            o.velocity = [w, st.velocity[1] + a1 * w, st.velocity[2] + a2 * w];
             o.flags = 0;
         }
         self.sensor.read_into(k, &self.forces, self.model.mask, out);
@@ -358,8 +344,7 @@ impl Plant {
         for _ in 0..self.substeps {
             self.state = self.model.rk4(&self.state, applied, h);
         }
-        self.model
-            .contact_forces(&self.state, applied, &mut self.forces);
+        self.model.contact_forces(&self.state, applied, &mut self.forces);
         self.tick += 1;
     }
 }
@@ -367,7 +352,9 @@ impl Plant {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cotransport_kinematics::jacobian_rate;
     use cotransport_kinematics::ring;
+    use nalgebra::Matrix3;
 
     fn model(contact: ContactModel, damped: bool) -> PlantModel {
         let load = LoadParams {
@@ -378,11 +365,7 @@ mod tests {
         };
         let robots = ring(3, 0.1, 0.3)
             .into_iter()
-            .map(|attach_m| RobotBody {
-                attach_m,
-                mass_kg: 1.5,
-                inertia_kg_m2: 0.005,
-            })
+            .map(|attach_m| RobotBody { attach_m, mass_kg: 1.5, inertia_kg_m2: 0.005 })
             .collect();
         PlantModel::new(contact, load, robots).unwrap()
     }
@@ -393,35 +376,34 @@ mod tests {
     fn eliminated_forces_satisfy_both_equations_of_motion() {
         for contact in [ContactModel::Point, ContactModel::Rigid] {
             let m = model(contact, true);
-            let s = LoadState {
-                pose: Vector3::new(0.4, 0.1, -0.2),
-                velocity: Vector3::new(1.3, -0.2, 0.5),
-            };
-            let applied: Vec<Planar> = (0..3)
-                .map(|i| Vector3::new(0.1 * i as f64, 3.0 - i as f64, 2.0 * i as f64 - 1.0))
-                .collect();
+            let s = LoadState { pose: Vector3::new(0.4, 0.1, -0.2), velocity: Vector3::new(1.3, -0.2, 0.5) };
+            let applied: Vec<Planar> =
+                (0..3).map(|i| Vector3::new(0.1 * i as f64, 3.0 - i as f64, 2.0 * i as f64 - 1.0)).collect();
             let mut f = vec![Vector3::zeros(); 3];
             let acc = m.contact_forces(&s, &applied, &mut f);
             let mask = contact.mask();
             let mut load_side = -m.damping.component_mul(&s.velocity);
             for i in 0..3 {
                 let r = &m.robots[i].attach_m;
-                let xdd = jacobian(s.pose[0], r) * acc
-                    + jacobian_rate(s.pose[0], s.velocity[0], r) * s.velocity;
+                let xdd = jacobian(s.pose[0], r) * acc + jacobian_rate(s.pose[0], s.velocity[0], r) * s.velocity;
                 let robot_side = m.robot_inertia[i].component_mul(&xdd);
                 let expect = applied[i].component_mul(&mask) - f[i];
-                assert!(
-                    (robot_side - expect).norm() < 1e-12,
-                    "robot {i} {contact:?}"
-                );
+                assert!((robot_side - expect).norm() < 1e-12, "robot {i} {contact:?}");
                 load_side += jacobian(s.pose[0], r).transpose() * f[i];
             }
             assert!((m.load_inertia.component_mul(&acc) - load_side).norm() < 1e-12);
+            // And the structured solve agrees with a general one.
+            let mut full = Matrix3::from_diagonal(&m.load_inertia);
+            let mut rhs = -m.damping.component_mul(&s.velocity);
+            for ((body, mi), fi) in m.robots.iter().zip(&m.robot_inertia).zip(&applied) {
+                let a = jacobian(s.pose[0], &body.attach_m);
+                full += a.transpose() * Matrix3::from_diagonal(mi) * a;
+                let ad = jacobian_rate(s.pose[0], s.velocity[0], &body.attach_m);
+                rhs += a.transpose() * (fi.component_mul(&mask) - mi.component_mul(&(ad * s.velocity)));
+            }
+            assert!((full.lu().solve(&rhs).unwrap() - acc).norm() < 1e-12 * acc.norm());
             if contact == ContactModel::Point {
-                assert!(
-                    f.iter().all(|fi| fi[0] == 0.0),
-                    "no torque through a point contact"
-                );
+                assert!(f.iter().all(|fi| fi[0] == 0.0), "no torque through a point contact");
             }
         }
     }
@@ -434,10 +416,7 @@ mod tests {
             let m = model(contact, false);
             let mut plant = Plant::new(
                 m.clone(),
-                LoadState {
-                    pose: Vector3::zeros(),
-                    velocity: Vector3::new(2.0, 0.1, -0.3),
-                },
+                LoadState { pose: Vector3::zeros(), velocity: Vector3::new(2.0, 0.1, -0.3) },
                 1e-3,
                 4,
                 ForceSensor::ideal(3),
@@ -449,13 +428,7 @@ mod tests {
                 let t = k as f64 * 1e-3;
                 // Forces that change every tick, as a controller's would.
                 let applied: Vec<Planar> = (0..3)
-                    .map(|i| {
-                        Vector3::new(
-                            0.01 * (t + i as f64).sin(),
-                            (3.0 * t + i as f64).cos(),
-                            (2.0 * t).sin(),
-                        )
-                    })
+                    .map(|i| Vector3::new(0.01 * (t + i as f64).sin(), (3.0 * t + i as f64).cos(), (2.0 * t).sin()))
                     .collect();
                 let before: Vec<_> = (0..3).map(|i| m.robot_pose(i, plant.state())).collect();
                 plant.step(&applied);
@@ -466,11 +439,7 @@ mod tests {
             }
             let e1 = m.kinetic_energy(plant.state());
             let err = (e1 - e0 - work).abs();
-            assert!(
-                err < 1e-9 * e0.max(1.0),
-                "{contact:?}: ΔE={} W={work} err={err}",
-                e1 - e0
-            );
+            assert!(err < 1e-9 * e0.max(1.0), "{contact:?}: ΔE={} W={work} err={err}", e1 - e0);
         }
     }
 
@@ -479,18 +448,9 @@ mod tests {
     /// not cancel) keeps its kinetic energy with the corrected `Ȧ_i` and loses it without.
     #[test]
     fn printed_eq6_does_not_conserve_energy() {
-        let load = LoadParams {
-            mass_kg: 1.0,
-            inertia_kg_m2: 0.005,
-            damping_rot_nms: 0.0,
-            damping_lin_nspm: 0.0,
-        };
+        let load = LoadParams { mass_kg: 1.0, inertia_kg_m2: 0.005, damping_rot_nms: 0.0, damping_lin_nspm: 0.0 };
         let robots = [Vector2::new(0.1, 0.0), Vector2::new(-0.05, 0.08)]
-            .map(|attach_m| RobotBody {
-                attach_m,
-                mass_kg: 1.5,
-                inertia_kg_m2: 0.005,
-            })
+            .map(|attach_m| RobotBody { attach_m, mass_kg: 1.5, inertia_kg_m2: 0.005 })
             .to_vec();
         let m = PlantModel::new(ContactModel::Point, load, robots).unwrap();
         let printed = |st: &LoadState| {
@@ -506,10 +466,7 @@ mod tests {
         };
         let correct = |st: &LoadState| m.acceleration(st, &[Vector3::zeros(); 2]);
         let run = |acc: &dyn Fn(&LoadState) -> Planar| {
-            let mut s = LoadState {
-                pose: Vector3::zeros(),
-                velocity: Vector3::new(4.0, 0.0, 0.0),
-            };
+            let mut s = LoadState { pose: Vector3::zeros(), velocity: Vector3::new(4.0, 0.0, 0.0) };
             let h = 1e-4;
             for _ in 0..20_000 {
                 let d = |st: &LoadState| (st.velocity, acc(st));
@@ -526,10 +483,7 @@ mod tests {
             }
             s
         };
-        let e0 = m.kinetic_energy(&LoadState {
-            pose: Vector3::zeros(),
-            velocity: Vector3::new(4.0, 0.0, 0.0),
-        });
+        let e0 = m.kinetic_energy(&LoadState { pose: Vector3::zeros(), velocity: Vector3::new(4.0, 0.0, 0.0) });
         let good = (m.kinetic_energy(&run(&correct)) - e0).abs() / e0;
         let bad = (m.kinetic_energy(&run(&printed)) - e0).abs() / e0;
         assert!(good < 1e-10, "corrected eq. (6) drifts by {good}");
@@ -537,52 +491,39 @@ mod tests {
     }
 
     #[test]
+    fn samples_match_the_kinematics() {
+        let m = model(ContactModel::Rigid, true);
+        let s = LoadState { pose: Vector3::new(0.7, 0.1, -0.2), velocity: Vector3::new(-1.1, 0.3, 0.2) };
+        let mut plant = Plant::new(m.clone(), s, 1e-3, 1, ForceSensor::ideal(3)).unwrap();
+        let mut y = vec![RobotSample::default(); 3];
+        plant.sample_into(&mut y);
+        for (i, yi) in y.iter().enumerate() {
+            assert!((yi.position() - m.robot_pose(i, &s)).norm() < 1e-15);
+            assert!((yi.velocity() - m.robot_velocity(i, &s)).norm() < 1e-15);
+        }
+    }
+
+    #[test]
     fn first_two_samples_carry_zero_force_at_rest() {
-        let mut plant = Plant::new(
-            model(ContactModel::Point, true),
-            LoadState::default(),
-            1e-3,
-            1,
-            ForceSensor::ideal(3),
-        )
-        .unwrap();
+        let mut plant =
+            Plant::new(model(ContactModel::Point, true), LoadState::default(), 1e-3, 1, ForceSensor::ideal(3)).unwrap();
         let mut y = vec![RobotSample::default(); 3];
         plant.sample_into(&mut y);
         assert!(y.iter().all(|s| s.force_n == [0.0; 3] && s.tick == 0));
         plant.step(&[Vector3::zeros(); 3]);
         plant.sample_into(&mut y);
-        assert!(y
-            .iter()
-            .all(|s| s.force_n == [0.0; 3] && s.tick == 1 && s.t_s == 1e-3));
+        assert!(y.iter().all(|s| s.force_n == [0.0; 3] && s.tick == 1 && s.t_s == 1e-3));
     }
 
     #[test]
     fn bad_parameters_are_refused() {
-        let load = LoadParams {
-            mass_kg: -1.0,
-            inertia_kg_m2: 0.005,
-            damping_rot_nms: 0.0,
-            damping_lin_nspm: 0.0,
-        };
-        let robots = vec![
-            RobotBody {
-                attach_m: Vector2::new(0.1, 0.0),
-                mass_kg: 1.0,
-                inertia_kg_m2: 0.0
-            };
-            2
-        ];
+        let load = LoadParams { mass_kg: -1.0, inertia_kg_m2: 0.005, damping_rot_nms: 0.0, damping_lin_nspm: 0.0 };
+        let robots = vec![RobotBody { attach_m: Vector2::new(0.1, 0.0), mass_kg: 1.0, inertia_kg_m2: 0.0 }; 2];
         assert!(matches!(
             PlantModel::new(ContactModel::Point, load, robots.clone()),
             Err(PlantError::BadParameter { .. })
         ));
-        let load = LoadParams {
-            mass_kg: 1.0,
-            ..load
-        };
-        assert!(matches!(
-            PlantModel::new(ContactModel::Point, load, robots),
-            Err(PlantError::Grasp(_))
-        ));
+        let load = LoadParams { mass_kg: 1.0, ..load };
+        assert!(matches!(PlantModel::new(ContactModel::Point, load, robots), Err(PlantError::Grasp(_))));
     }
 }

@@ -55,13 +55,7 @@ impl ForceSensor {
 
     /// Stores the true forces of tick `tick` and writes every robot's reading into `out`.
     /// Only the coupled components (`mask`) carry a reading.
-    pub fn read_into(
-        &mut self,
-        tick: u64,
-        truth: &[Planar],
-        mask: Planar,
-        out: &mut [RobotSample],
-    ) {
+    pub fn read_into(&mut self, tick: u64, truth: &[Planar], mask: Planar, out: &mut [RobotSample]) {
         let depth = self.config.delay_ticks + 1;
         let slot = (tick as usize % depth) * self.robots;
         self.history[slot..slot + self.robots].copy_from_slice(truth);
@@ -88,12 +82,7 @@ mod tests {
 
     #[test]
     fn delay_bias_and_noise() {
-        let cfg = ForceSensorConfig {
-            noise_std_n: 0.0,
-            bias_n: [0.0, 1.0, -1.0],
-            delay_ticks: 2,
-            seed: 1,
-        };
+        let cfg = ForceSensorConfig { noise_std_n: 0.0, bias_n: [0.0, 1.0, -1.0], delay_ticks: 2, seed: 1 };
         let mut s = ForceSensor::new(1, cfg);
         let mask = Vector3::new(0.0, 1.0, 1.0);
         let mut out = [RobotSample::default()];
@@ -107,11 +96,7 @@ mod tests {
         assert_eq!(seen[2], [0.0, 1.0, -1.0]); // f at tick 0 is 0
         assert_eq!(seen[4], [0.0, 3.0, -1.0]);
 
-        let noisy = ForceSensorConfig {
-            noise_std_n: 0.5,
-            seed: 7,
-            ..Default::default()
-        };
+        let noisy = ForceSensorConfig { noise_std_n: 0.5, seed: 7, ..Default::default() };
         let mut a = ForceSensor::new(1, noisy);
         let mut b = ForceSensor::new(1, noisy);
         let (mut oa, mut ob) = ([RobotSample::default()], [RobotSample::default()]);

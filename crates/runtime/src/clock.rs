@@ -15,10 +15,7 @@ pub struct LocalClock {
 impl LocalClock {
     /// A clock `offset_s` ahead that runs `drift_ppm` parts per million fast.
     pub fn new(offset_s: f64, drift_ppm: f64) -> Self {
-        Self {
-            offset_s,
-            drift: drift_ppm * 1e-6,
-        }
+        Self { offset_s, drift: drift_ppm * 1e-6 }
     }
 
     /// The clock's reading at reference time `t_s`.

@@ -68,12 +68,7 @@ impl RobotCommand {
     /// A command answering `tick` with force `force`.
     #[inline]
     pub fn new(answers_tick: u64, force: Vector3<f64>) -> Self {
-        Self {
-            answers_tick,
-            force_n: force.into(),
-            received_ns: 0,
-            sent_ns: 0,
-        }
+        Self { answers_tick, force_n: force.into(), received_ns: 0, sent_ns: 0 }
     }
 
     /// `F_i` as a vector.

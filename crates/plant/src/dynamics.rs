@@ -324,7 +324,7 @@ impl Plant {
         let st = &self.state;
         let (sin, cos) = st.pose[0].sin_cos();
         let w = st.velocity[0];
-        for (body, o) in self.model.robots.iter().zip(out.iter_mut()) {
+        for (i, (body, o)) in self.model.robots.iter().zip(out.iter_mut()).enumerate() {
             let (rx, ry) = (body.attach_m.x, body.attach_m.y);
             // φ_i (eq. (2)) and A_i ẋ_c (eqs. (3), (4)) with one sin_cos for all robots.
             let (a1, a2) = (sin * rx + cos * ry, -cos * rx + sin * ry);
@@ -332,6 +332,7 @@ impl Plant {
             o.t_s = t;
             o.position = [st.pose[0], st.pose[1] - (cos * rx - sin * ry), st.pose[2] - (sin * rx + cos * ry)];
             o.velocity = [w, st.velocity[1] + a1 * w, st.velocity[2] + a2 * w];
+            o.robot = i as u32 + 1;
             o.flags = 0;
         }
         self.sensor.read_into(k, &self.forces, self.model.mask, out);

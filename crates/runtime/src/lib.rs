@@ -5,4 +5,4 @@ pub mod clock;
 pub mod message;
 
 pub use clock::LocalClock;
-pub use message::{RobotCommand, RobotSample};
+pub use message::{PlantTelemetry, RobotCommand, RobotSample, MAX_RT_ROBOTS};

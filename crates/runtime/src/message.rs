@@ -1,13 +1,20 @@
 //! Fixed-size `#[repr(C)]` plain-data messages (DESIGN §2). The simulator passes them by value;
-//! the real-time runtime writes them straight into shared memory. Vectors are planar,
-//! orientation first: `(θ, x, y)` and `(τ, fx, fy)`.
+//! the real-time runtime writes them straight into iceoryx2 shared memory
+//! (`loan_uninit` → `write_payload` → `send`). Their type names are stable
+//! (`#[type_name]`), so processes built separately still match. Vectors are planar, orientation
+//! first: `(θ, x, y)` and `(τ, fx, fy)`. Times are `CLOCK_MONOTONIC` nanoseconds.
 
+use iceoryx2::prelude::ZeroCopySend;
 use nalgebra::Vector3;
+
+/// Most robots one real-time domain carries (the size of the telemetry arrays).
+pub const MAX_RT_ROBOTS: usize = 128;
 
 /// Robot `i`'s sample `y_k,i` at tick `k` (DESIGN §3): its own pose, velocity and the force it
 /// exerts on the load, `f_i(t_k⁻)` (zero before the first step). Nothing of any other robot.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, ZeroCopySend)]
+#[type_name("cotransport::RobotSample")]
 pub struct RobotSample {
     /// Tick `k` this sample belongs to.
     pub tick: u64,
@@ -19,10 +26,10 @@ pub struct RobotSample {
     pub velocity: [f64; 3],
     /// `f_i(t_k⁻)` as the robot's force sensor reads it, world frame `(τ, fx, fy)` [N m, N, N].
     pub force_n: [f64; 3],
+    /// The robot (1-based) this sample is for.
+    pub robot: u32,
     /// Status bits set by the plant ([`RobotSample::FLAG_SAFE_MODE`], …).
     pub flags: u32,
-    /// Padding, always zero (keeps the layout explicit).
-    pub reserved: u32,
     /// `CLOCK_MONOTONIC` when the plant published the sample, ns (0 in the simulator).
     pub published_ns: u64,
 }
@@ -30,6 +37,10 @@ pub struct RobotSample {
 impl RobotSample {
     /// The plant holds this robot in safe mode (its commands are not applied).
     pub const FLAG_SAFE_MODE: u32 = 1;
+    /// The last sample of the run: answer it, then stop.
+    pub const FLAG_LAST: u32 = 2;
+    /// The run was stopped early (signal, fault): stop without answering.
+    pub const FLAG_STOP: u32 = 4;
 
     /// `x_i` as a vector.
     #[inline]
@@ -50,30 +61,109 @@ impl RobotSample {
     }
 }
 
-/// Robot `i`'s command: the applied force `F_i` it asks for, computed from one sample.
+/// Robot `i`'s command: the applied force `F_i` it asks for, computed from one sample, with
+/// the controller's own timing.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, ZeroCopySend)]
+#[type_name("cotransport::RobotCommand")]
 pub struct RobotCommand {
     /// The tick of the sample this command answers; on time at tick `k` means `k − 1`.
     pub answers_tick: u64,
     /// `F_i`, world frame `(τ, fx, fy)` [N m, N, N].
     pub force_n: [f64; 3],
-    /// `CLOCK_MONOTONIC` when the controller received the sample, ns (0 in the simulator).
+    /// The controller's local time the trajectory was evaluated at [s].
+    pub t_local_s: f64,
+    /// The robot (1-based) sending it.
+    pub robot: u32,
+    /// Status bits (reserved, zero).
+    pub flags: u32,
+    /// When the controller woke up for this sample, ns (0 in the simulator).
     pub received_ns: u64,
-    /// `CLOCK_MONOTONIC` when the controller sent the command, ns (0 in the simulator).
+    /// When the controller sent this command, ns (0 in the simulator).
     pub sent_ns: u64,
+    /// The controller's wake-up latency for this sample, ns: after the plant's publish in
+    /// lockstep mode, after its own deadline in free mode.
+    pub wake_latency_ns: i64,
+    /// Heap allocations the controller process made since its warm-up ended.
+    pub allocations: u64,
 }
 
 impl RobotCommand {
     /// A command answering `tick` with force `force`.
     #[inline]
     pub fn new(answers_tick: u64, force: Vector3<f64>) -> Self {
-        Self { answers_tick, force_n: force.into(), received_ns: 0, sent_ns: 0 }
+        Self { answers_tick, force_n: force.into(), ..Default::default() }
     }
 
     /// `F_i` as a vector.
     #[inline]
     pub fn force(&self) -> Vector3<f64> {
         Vector3::from(self.force_n)
+    }
+}
+
+/// The plant's ground truth and timing at tick `k`, for observers only (the recorder, the
+/// monitor); no controller subscribes to it.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("cotransport::PlantTelemetry")]
+pub struct PlantTelemetry {
+    /// Tick `k`.
+    pub tick: u64,
+    /// `t_k` [s].
+    pub t_s: f64,
+    /// Number of robots in the arrays.
+    pub robots: u32,
+    /// [`RobotSample`] flags of the run (`FLAG_LAST`, `FLAG_STOP`).
+    pub flags: u32,
+    /// Load pose `x_c(t_k)` [rad, m, m].
+    pub pose: [f64; 3],
+    /// Load velocity `ẋ_c(t_k)`.
+    pub velocity: [f64; 3],
+    /// Deadline of tick `k`, ns.
+    pub deadline_ns: u64,
+    /// Wake-up latency of tick `k` (actual − scheduled), ns.
+    pub wake_latency_ns: i64,
+    /// When the plant took the commands at tick `k`, ns.
+    pub commands_taken_ns: u64,
+    /// When the samples of tick `k` were published, ns.
+    pub published_ns: u64,
+    /// Compute time of tick `k − 1` (wake to end of its step), ns.
+    pub previous_compute_ns: u64,
+    /// Ticks so far that started after the next deadline had passed.
+    pub overruns: u64,
+    /// Heap allocations the plant process made since its warm-up ended.
+    pub allocations: u64,
+    /// Commands applied during `[t_k, t_{k+1})`, per robot.
+    pub applied_n: [[f64; 3]; MAX_RT_ROBOTS],
+    /// True contact forces `f_i(t_k⁻)`, per robot.
+    pub true_force_n: [[f64; 3]; MAX_RT_ROBOTS],
+    /// Late commands so far, per robot.
+    pub late: [u32; MAX_RT_ROBOTS],
+    /// The tick each robot's applied command answered (`u64::MAX`: none yet).
+    pub applied_answers: [u64; MAX_RT_ROBOTS],
+}
+
+impl Default for PlantTelemetry {
+    fn default() -> Self {
+        Self {
+            tick: 0,
+            t_s: 0.0,
+            robots: 0,
+            flags: 0,
+            pose: [0.0; 3],
+            velocity: [0.0; 3],
+            deadline_ns: 0,
+            wake_latency_ns: 0,
+            commands_taken_ns: 0,
+            published_ns: 0,
+            previous_compute_ns: 0,
+            overruns: 0,
+            allocations: 0,
+            applied_n: [[0.0; 3]; MAX_RT_ROBOTS],
+            true_force_n: [[0.0; 3]; MAX_RT_ROBOTS],
+            late: [0; MAX_RT_ROBOTS],
+            applied_answers: [u64::MAX; MAX_RT_ROBOTS],
+        }
     }
 }

@@ -13,7 +13,7 @@ use crate::identify::{apply_identified_setpoint, identify, IdentifyReport};
 use crate::paper;
 use crate::plots;
 use crate::record::{RunRecorder, Summary};
-use crate::scenario::{Scenario, ScenarioError};
+use crate::scenario::{RunMode, Scenario, ScenarioError, TimeMode};
 use crate::sim::Simulator;
 
 /// cotransport: decentralized collaborative load transport (the paper's motion and force
@@ -21,7 +21,8 @@ use crate::sim::Simulator;
 #[derive(Parser, Debug)]
 #[command(name = "cotransport", version, about, long_about = None)]
 pub struct Cli {
-    /// What to do; with none, the paper's three-robot trapezoid through the simulator.
+    /// What to do; with none, the paper's three-robot trapezoid through real processes
+    /// (`cotransport run --plots`).
     #[command(subcommand)]
     pub command: Option<Command>,
 }
@@ -29,37 +30,37 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Run a scenario through real processes at 1 kHz: plant, one controller per robot,
+    /// recorder, over iceoryx2 shared memory (with no scenario: the paper's trapezoid).
+    Run(RunArgs),
     /// Run a scenario through the deterministic in-process simulator (DESIGN §3).
-    Sim(RunArgs),
+    Sim(SimArgs),
     /// Identify the squeeze subspace from infeasible set points (Proposition 2).
     Identify(IdentifyArgs),
     /// Reproduce every paper case through the simulator: figures and a results table.
     Paper(PaperArgs),
     /// List the scenarios shipped with cotransport.
     Scenarios,
+    /// The plant process (normally started by `cotransport run`).
+    Plant(PlantArgs),
+    /// One robot's controller process (normally started by `cotransport run`).
+    Controller(ControllerArgs),
+    /// The recorder process (normally started by `cotransport run`).
+    Record(RecordArgs),
 }
 
-/// Options shared by everything that runs a scenario.
-#[derive(Args, Debug, Clone)]
-pub struct RunArgs {
+/// The scenario and its overrides: what every process of a run must agree on.
+#[derive(Args, Debug, Clone, Default)]
+pub struct ScenarioArgs {
     /// Scenario file, or the name of a shipped one (`cotransport scenarios`).
     #[arg(default_value = "paper-trapezoid")]
     pub scenario: String,
-    /// Run directory for the time series, summary and plots [default: runs/<scenario>-<mode>-<time>].
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Also write the summary JSON here.
-    #[arg(long)]
-    pub summary_json: Option<PathBuf>,
     /// Override the run length [s].
     #[arg(long)]
     pub duration: Option<f64>,
     /// Replace the robots by a generated ring of N.
     #[arg(long)]
     pub robots: Option<usize>,
-    /// Write PNG plots into the run directory.
-    #[arg(long)]
-    pub plots: bool,
     /// Clock skew of one robot: `robot=1,offset=0.4,drift_ppm=100` (repeatable).
     #[arg(long, value_name = "SPEC")]
     pub skew: Vec<String>,
@@ -67,9 +68,152 @@ pub struct RunArgs {
     /// instead of the grasp geometry: the scenario's set point projected on it.
     #[arg(long, value_name = "FILE")]
     pub squeeze_from: Option<PathBuf>,
+}
+
+/// Where results go.
+#[derive(Args, Debug, Clone, Default)]
+pub struct OutputArgs {
+    /// Run directory for the time series, summary and plots [default: runs/<scenario>-<mode>-<time>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Also write the summary JSON here.
+    #[arg(long)]
+    pub summary_json: Option<PathBuf>,
+    /// Write PNG plots into the run directory.
+    #[arg(long)]
+    pub plots: bool,
     /// Print only the summary JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// How the real-time processes run (flags override the scenario's `[runtime]` table).
+#[derive(Args, Debug, Clone)]
+pub struct RuntimeArgs {
+    /// The run's domain id (default: a fresh unique one).
+    #[arg(long)]
+    pub domain: Option<String>,
+    /// Controllers wake on the plant's event (`lockstep`) or on their own timers (`free`).
+    #[arg(long, value_enum)]
+    pub mode: Option<RunMode>,
+    /// The time controllers' clocks transform: the sample's (`sample`) or CLOCK_MONOTONIC (`wall`).
+    #[arg(long, value_enum)]
+    pub time: Option<TimeMode>,
+    /// Core of the plant [default: the last core].
+    #[arg(long)]
+    pub plant_core: Option<usize>,
+    /// Cores of the controllers, round-robin, e.g. `1` or `0,1` [default: the last core].
+    #[arg(long, value_delimiter = ',')]
+    pub controller_cores: Option<Vec<usize>>,
+    /// SCHED_FIFO priority of the plant [default: 80].
+    #[arg(long)]
+    pub plant_priority: Option<u8>,
+    /// SCHED_FIFO priority of the controllers [default: 79].
+    #[arg(long)]
+    pub controller_priority: Option<u8>,
+    /// Normal scheduling (no SCHED_FIFO).
+    #[arg(long)]
+    pub no_rt: bool,
+    /// Fail if SCHED_FIFO, pinning or memory locking is refused (default: warn once).
+    #[arg(long)]
+    pub require_rt: bool,
+    /// How long the plant waits for every controller and the recorder [s].
+    #[arg(long, default_value_t = 10.0)]
+    pub connect_timeout: f64,
+    /// A controller or recorder that sees no sample this long decides the plant is gone [s].
+    #[arg(long, default_value_t = 2.0)]
+    pub plant_timeout: f64,
+}
+
+impl Default for RuntimeArgs {
+    fn default() -> Self {
+        Self {
+            domain: None,
+            mode: None,
+            time: None,
+            plant_core: None,
+            controller_cores: None,
+            plant_priority: None,
+            controller_priority: None,
+            no_rt: false,
+            require_rt: false,
+            connect_timeout: 10.0,
+            plant_timeout: 2.0,
+        }
+    }
+}
+
+/// `cotransport run`.
+#[derive(Args, Debug, Clone)]
+pub struct RunArgs {
+    #[command(flatten)]
+    /// The scenario.
+    pub scenario: ScenarioArgs,
+    #[command(flatten)]
+    /// Outputs.
+    pub output: OutputArgs,
+    #[command(flatten)]
+    /// Real-time settings.
+    pub runtime: RuntimeArgs,
+}
+
+/// `cotransport sim`.
+#[derive(Args, Debug, Clone)]
+pub struct SimArgs {
+    #[command(flatten)]
+    /// The scenario.
+    pub scenario: ScenarioArgs,
+    #[command(flatten)]
+    /// Outputs.
+    pub output: OutputArgs,
+}
+
+/// `cotransport plant`.
+#[derive(Args, Debug, Clone)]
+pub struct PlantArgs {
+    #[command(flatten)]
+    /// The scenario.
+    pub scenario: ScenarioArgs,
+    #[command(flatten)]
+    /// Real-time settings.
+    pub runtime: RuntimeArgs,
+    /// Also wait for the recorder before starting.
+    #[arg(long)]
+    pub expect_recorder: bool,
+    /// Write the end-of-run report here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+/// `cotransport controller`.
+#[derive(Args, Debug, Clone)]
+pub struct ControllerArgs {
+    #[command(flatten)]
+    /// The scenario.
+    pub scenario: ScenarioArgs,
+    #[command(flatten)]
+    /// Real-time settings.
+    pub runtime: RuntimeArgs,
+    /// The robot (1-based) this controller drives.
+    #[arg(long)]
+    pub robot: usize,
+    /// Write the end-of-run report here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+/// `cotransport record`.
+#[derive(Args, Debug, Clone)]
+pub struct RecordArgs {
+    #[command(flatten)]
+    /// The scenario.
+    pub scenario: ScenarioArgs,
+    #[command(flatten)]
+    /// Real-time settings (the domain and mode).
+    pub runtime: RuntimeArgs,
+    /// Run directory.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 /// `cotransport identify`.
@@ -131,18 +275,13 @@ pub struct UsageError(pub String);
 
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
-        None => sim(RunArgs {
-            scenario: "paper-trapezoid".into(),
-            out: None,
-            summary_json: None,
-            duration: None,
-            robots: None,
-            plots: true,
-            skew: Vec::new(),
-            squeeze_from: None,
-            json: false,
-        }),
-        Some(Command::Sim(a)) => sim(a),
+        None => crate::launcher::run(
+            &ScenarioArgs { scenario: "paper-trapezoid".into(), ..Default::default() },
+            &OutputArgs { plots: true, ..Default::default() },
+            &RuntimeArgs::default(),
+        ),
+        Some(Command::Run(a)) => crate::launcher::run(&a.scenario, &a.output, &a.runtime),
+        Some(Command::Sim(a)) => sim(&a.scenario, &a.output),
         Some(Command::Identify(a)) => identify_cmd(a),
         Some(Command::Paper(a)) => {
             paper::reproduce(&a.out)?;
@@ -155,6 +294,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Some(Command::Plant(a)) => {
+            crate::launcher::plant_main(&a.scenario, &a.runtime, a.expect_recorder, a.report.as_deref())
+        }
+        Some(Command::Controller(a)) => {
+            crate::launcher::controller_main(&a.scenario, &a.runtime, a.robot, a.report.as_deref())
+        }
+        Some(Command::Record(a)) => crate::launcher::record_main(&a.scenario, &a.runtime, &a.out),
     }
 }
 
@@ -207,7 +353,7 @@ pub fn parse_skew(spec: &str) -> Result<(usize, LocalClock), UsageError> {
 }
 
 /// The scenario with every override of `a` applied.
-pub fn prepare(a: &RunArgs) -> Result<Scenario> {
+pub fn prepare(a: &ScenarioArgs) -> Result<Scenario> {
     let mut s = load_scenario(&a.scenario)?;
     if let Some(n) = a.robots {
         s.with_ring(n)?;
@@ -279,10 +425,36 @@ pub fn print_summary(s: &Summary) {
     println!("contact angle       max {:.3} deg from the inward normal", s.max_contact_angle_deg);
     println!("force error         max {:.3} N, final {:.2e} N", s.max_force_error_n, s.final_force_error_n);
     println!("squeeze error       max {:.3} N, final {:.2e} N", s.max_squeeze_error_n, s.final_squeeze_error_n);
+    if let Some(t) = s.timing.as_ref().and_then(|t| serde_json::from_value::<crate::recorder::Timing>(t.clone()).ok()) {
+        println!("timing [µs]               p50      p99    p99.9      max    count");
+        for (name, p) in [
+            ("plant wake-up", &t.plant_wake_latency_us),
+            ("plant compute", &t.plant_compute_us),
+            ("round trip", &t.round_trip_us),
+            ("  → plant read", &t.command_read_us),
+            ("controller wake-up", &t.controller_wake_latency_us),
+            ("controller compute", &t.controller_compute_us),
+        ] {
+            println!("  {name:20} {:8.1} {:8.1} {:8.1} {:8.1} {:8}", p.p50, p.p99, p.p999, p.max, p.count);
+        }
+        println!(
+            "allocations/tick    plant {}, controllers {} (max); overruns {}; real time {}",
+            t.allocations_per_tick.plant,
+            t.allocations_per_tick.controller_max,
+            t.overruns,
+            if t.rt_granted { "granted (SCHED_FIFO, pinned, memory locked)" } else { "NOT fully granted (see logs/)" }
+        );
+    }
+    if let Some(r) = &s.recorder {
+        println!(
+            "recorder            {} ticks recorded, {} missed, {} MCAP messages",
+            r["ticks_recorded"], r["missed"], r["mcap_messages"]
+        );
+    }
 }
 
-fn sim(a: RunArgs) -> Result<ExitCode> {
-    let s = prepare(&a)?;
+fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
+    let s = prepare(sa)?;
     let dir = run_dir(a.out.as_deref(), &s.name, "sim")?;
     std::fs::write(dir.join("scenario.toml"), &s.text)?;
     let mut rec = RunRecorder::new(&s, "sim", Some(&dir)).context("creating the series files")?;

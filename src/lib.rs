@@ -7,9 +7,12 @@
 pub mod builtin;
 pub mod cli;
 pub mod identify;
+pub mod launcher;
+pub mod mcap_log;
 pub mod paper;
 pub mod plots;
 pub mod record;
+pub mod recorder;
 pub mod scenario;
 pub mod sim;
 

@@ -102,6 +102,8 @@ struct RawScenario {
     sensor: RawSensor,
     #[serde(default)]
     identify: RawIdentify,
+    #[serde(default)]
+    runtime: RawRuntime,
 }
 
 fn default_period_ms() -> f64 {
@@ -242,6 +244,56 @@ struct RawSensor {
     seed: u64,
 }
 
+/// `[runtime]`: how `cotransport run` places and drives the processes.
+#[derive(Deserialize, Default, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RawRuntime {
+    /// `"lockstep"` or `"free"`.
+    pub mode: Option<RunMode>,
+    /// `"sample"` or `"wall"`.
+    pub time: Option<TimeMode>,
+    /// Core of the plant.
+    pub plant_core: Option<usize>,
+    /// Cores of the controllers (assigned round-robin).
+    pub controller_cores: Option<Vec<usize>>,
+    /// SCHED_FIFO priority of the plant.
+    pub plant_priority: Option<u8>,
+    /// SCHED_FIFO priority of the controllers.
+    pub controller_priority: Option<u8>,
+}
+
+/// How controllers are woken (DESIGN §3).
+#[derive(Deserialize, serde::Serialize, Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum RunMode {
+    /// Controllers wake on the plant's event.
+    #[default]
+    Lockstep,
+    /// Each controller has its own periodic timer.
+    Free,
+}
+
+impl RunMode {
+    /// The name used in summaries.
+    pub fn name(self) -> &'static str {
+        match self {
+            RunMode::Lockstep => "lockstep",
+            RunMode::Free => "free",
+        }
+    }
+}
+
+/// Which time a controller's clock transforms (DESIGN §3).
+#[derive(Deserialize, serde::Serialize, Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum TimeMode {
+    /// The sample's simulated time.
+    #[default]
+    Sample,
+    /// `CLOCK_MONOTONIC` since the run's epoch.
+    Wall,
+}
+
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 struct RawIdentify {
@@ -321,6 +373,8 @@ pub struct Scenario {
     pub sensor: ForceSensorConfig,
     /// Identification settings.
     pub identify: IdentifySettings,
+    /// Real-time placement and modes (`[runtime]`); flags override.
+    pub runtime: RawRuntime,
     ring: Option<RawRing>,
 }
 
@@ -758,6 +812,25 @@ impl Scenario {
             return Err(bad(&[K("identify"), K("threshold")], "identify.threshold must be strictly between 0 and 1"));
         }
 
+        for (key, p) in
+            [("plant_priority", raw.runtime.plant_priority), ("controller_priority", raw.runtime.controller_priority)]
+        {
+            if let Some(p) = p {
+                if !(1..=99).contains(&p) {
+                    return Err(bad(
+                        &[K("runtime"), K(key)],
+                        format!("runtime.{key} = {p}: SCHED_FIFO priorities run from 1 to 99"),
+                    ));
+                }
+            }
+        }
+        if raw.runtime.controller_cores.as_ref().is_some_and(|c| c.is_empty()) {
+            return Err(bad(
+                &[K("runtime"), K("controller_cores")],
+                "runtime.controller_cores must list at least one core",
+            ));
+        }
+
         let motion = |a: &Vector2<f64>| {
             let r2 = a.norm_squared();
             let (kp_rot, kd_rot) = match contact {
@@ -798,6 +871,7 @@ impl Scenario {
             trajectory,
             sensor,
             identify,
+            runtime: raw.runtime.clone(),
             ring: r.ring,
         })
     }

@@ -10,6 +10,7 @@
 pub mod baseline;
 pub mod identify;
 pub mod law;
+pub mod process;
 pub mod trajectory;
 
 pub use baseline::{CentralizedSqueezeLaw, LeaderFollowerLaw, RobotLaw, Role};

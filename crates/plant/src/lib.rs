@@ -5,7 +5,9 @@
 //! state; a step costs O(N) whatever N is (the system matrix is 3×3).
 
 pub mod dynamics;
+pub mod process;
 pub mod sensor;
 
 pub use dynamics::{LoadParams, LoadState, Plant, PlantError, PlantModel, RobotBody};
+pub use process::{PlantLoop, PlantLoopConfig, PlantReport};
 pub use sensor::{ForceSensor, ForceSensorConfig};

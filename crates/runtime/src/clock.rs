@@ -1,6 +1,7 @@
-//! Local clocks with offset and drift: the skew injection of DESIGN §3. A robot whose clock
-//! runs ahead evaluates its desired trajectory early (the paper's asynchronous start,
-//! Figs. 10–12); skew is a clock, not a special case in the controllers.
+//! Clocks: `CLOCK_MONOTONIC` reads and absolute-deadline sleeps (DESIGN §4), and the local
+//! clocks with offset and drift of the skew injection (DESIGN §3). A robot whose clock runs
+//! ahead evaluates its desired trajectory early (the paper's asynchronous start, Figs. 10–12);
+//! skew is a clock, not a special case in the controllers.
 
 /// A robot's local clock as an affine transform of the reference time:
 /// `t_local = (1 + drift) · t + offset`.
@@ -30,6 +31,60 @@ impl LocalClock {
     }
 }
 
+/// `CLOCK_MONOTONIC` now, in nanoseconds (a vDSO read, no system call).
+#[inline]
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: valid pointer to a timespec.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until `CLOCK_MONOTONIC` reaches `deadline_ns` (`clock_nanosleep` with
+/// `TIMER_ABSTIME`; retried on `EINTR`), then returns the time of waking. Never a relative
+/// sleep, never a spin.
+#[inline]
+pub fn sleep_until_ns(deadline_ns: u64) -> u64 {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: valid timespec; no remainder needed for an absolute sleep.
+        let r = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        if r != libc::EINTR {
+            break;
+        }
+    }
+    monotonic_ns()
+}
+
+/// A periodic ticker on one absolute grid of deadlines, `epoch + k · period` (DESIGN §4): a
+/// late tick does not shift the grid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Ticker {
+    /// Deadline of tick 0, ns.
+    pub epoch_ns: u64,
+    /// Period, ns.
+    pub period_ns: u64,
+}
+
+impl Ticker {
+    /// The deadline of tick `k`.
+    #[inline]
+    pub fn deadline(&self, k: u64) -> u64 {
+        self.epoch_ns + k * self.period_ns
+    }
+
+    /// Sleeps until tick `k`'s deadline; returns `(woke_ns, latency_ns)`.
+    #[inline]
+    pub fn wait(&self, k: u64) -> (u64, i64) {
+        let d = self.deadline(k);
+        let woke = sleep_until_ns(d);
+        (woke, woke as i64 - d as i64)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -41,5 +96,17 @@ mod tests {
         assert!((c.read(10.0) - (10.0 * 1.0001 + 0.4)).abs() < 1e-12);
         assert!(LocalClock::default().is_ideal());
         assert_eq!(LocalClock::default().read(3.25), 3.25);
+    }
+
+    #[test]
+    fn absolute_sleep_never_wakes_early() {
+        let t = Ticker { epoch_ns: monotonic_ns() + 1_000_000, period_ns: 500_000 };
+        for k in 0..5 {
+            let (woke, latency) = t.wait(k);
+            assert!(woke >= t.deadline(k) && latency >= 0);
+        }
+        // A deadline in the past returns at once, without sleeping.
+        let (woke, latency) = t.wait(0);
+        assert!(latency > 0 && woke > t.deadline(0));
     }
 }

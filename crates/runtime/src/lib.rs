@@ -1,8 +1,16 @@
 //! The parts every cotransport process shares and that know no physics: the fixed-size
-//! messages exchanged each tick (DESIGN §2), the local clocks with skew (DESIGN §3).
+//! messages exchanged each tick (DESIGN §2), the domain and its iceoryx2 services, clocks
+//! (absolute-deadline ticker, local clocks with skew), real-time setup, timing statistics and
+//! the allocation counter.
 
+pub mod alloc;
 pub mod clock;
+pub mod domain;
+pub mod ipc;
 pub mod message;
+pub mod rt;
+pub mod stats;
 
-pub use clock::LocalClock;
+pub use clock::{monotonic_ns, LocalClock, Ticker};
+pub use domain::Domain;
 pub use message::{PlantTelemetry, RobotCommand, RobotSample, MAX_RT_ROBOTS};

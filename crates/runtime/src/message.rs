@@ -32,6 +32,9 @@ pub struct RobotSample {
     pub flags: u32,
     /// `CLOCK_MONOTONIC` when the plant published the sample, ns (0 in the simulator).
     pub published_ns: u64,
+    /// The run's epoch: the deadline of tick 0, ns (0 in the simulator). A controller in
+    /// `wall` time mode measures its time from it.
+    pub epoch_ns: u64,
 }
 
 impl RobotSample {
@@ -41,6 +44,9 @@ impl RobotSample {
     pub const FLAG_LAST: u32 = 2;
     /// The run was stopped early (signal, fault): stop without answering.
     pub const FLAG_STOP: u32 = 4;
+    /// A warm-up sample before tick 0: exercise every path, answer with
+    /// [`RobotCommand::WARMUP`], change no state.
+    pub const FLAG_WARMUP: u32 = 8;
 
     /// `x_i` as a vector.
     #[inline]
@@ -89,6 +95,9 @@ pub struct RobotCommand {
 }
 
 impl RobotCommand {
+    /// `answers_tick` of a warm-up answer (never applied, never recorded).
+    pub const WARMUP: u64 = u64::MAX;
+
     /// A command answering `tick` with force `force`.
     #[inline]
     pub fn new(answers_tick: u64, force: Vector3<f64>) -> Self {

@@ -1,0 +1,226 @@
+//! The plant process's hard loop (DESIGN §3, §4): on one absolute grid of deadlines, each tick
+//! takes the commands that answer the previous sample, samples, publishes and wakes every
+//! controller, publishes telemetry, and integrates one period. Setup ([`PlantLoop::new`],
+//! [`PlantLoop::publish_initial`]) allocates; [`PlantLoop::run`] does not, takes no lock, logs
+//! nothing, and makes no system call but the deadline sleep, the notifications and the clock
+//! reads.
+//!
+//! Order within a tick: the commands are taken *before* sample `k` is published. A command
+//! answering `k − 1` must have arrived before tick `k`'s deadline either way, so this is the
+//! order of DESIGN §3 for every on-time command; it also keeps a fast controller's answer to
+//! sample `k` from displacing the answer to `k − 1` in the one-sample buffer.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use cotransport_kinematics::Planar;
+use cotransport_runtime::alloc::allocations;
+use cotransport_runtime::ipc::PlantTransport;
+use cotransport_runtime::{monotonic_ns, PlantTelemetry, RobotSample, Ticker, MAX_RT_ROBOTS};
+use nalgebra::Vector3;
+
+use crate::dynamics::Plant;
+
+/// How the loop runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PlantLoopConfig {
+    /// Ticks to run.
+    pub ticks: u64,
+    /// Period [ns].
+    pub period_ns: u64,
+    /// Ticks after which the allocation counter's baseline is taken.
+    pub warmup_ticks: u64,
+}
+
+/// What the loop did.
+#[derive(Clone, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub struct PlantReport {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Ticks that started after the next deadline had passed.
+    pub overruns: u64,
+    /// Late commands per robot.
+    pub late: Vec<u32>,
+    /// Heap allocations after warm-up.
+    pub allocations_after_warmup: u64,
+    /// Ticks counted for the allocations.
+    pub counted_ticks: u64,
+    /// Stopped early (signal).
+    pub stopped: bool,
+    /// Failed publishes, notifications or receives.
+    pub port_errors: u64,
+}
+
+/// The plant loop over a transport.
+pub struct PlantLoop<'a, T: PlantTransport> {
+    plant: Plant,
+    transport: T,
+    samples: Vec<RobotSample>,
+    applied: Vec<Planar>,
+    applied_answers: Vec<u64>,
+    late: Vec<u32>,
+    telemetry: Box<PlantTelemetry>,
+    config: PlantLoopConfig,
+    stop: &'a AtomicBool,
+}
+
+impl<'a, T: PlantTransport> PlantLoop<'a, T> {
+    /// A loop for `plant` over `transport`; it stops at the next tick once `stop` is set.
+    pub fn new(plant: Plant, transport: T, config: PlantLoopConfig, stop: &'a AtomicBool) -> Self {
+        let n = plant.model().robots().len();
+        assert!(n <= MAX_RT_ROBOTS, "at most {MAX_RT_ROBOTS} robots in a real-time domain");
+        let mut telemetry = Box::<PlantTelemetry>::default();
+        telemetry.robots = n as u32;
+        Self {
+            plant,
+            transport,
+            samples: vec![RobotSample::default(); n],
+            applied: vec![Vector3::zeros(); n],
+            applied_answers: vec![u64::MAX; n],
+            late: vec![0; n],
+            telemetry,
+            config,
+            stop,
+        }
+    }
+
+    /// The transport (to inspect connections during setup).
+    pub fn transport(&self) -> &T {
+        &self.transport
+    }
+
+    /// Publishes sample 0 before the start (the state every controller sees while the plant
+    /// waits for them), without waking anyone. It is flagged as warm-up: the run's own
+    /// sample 0 comes at tick 0.
+    pub fn publish_initial(&mut self) {
+        self.plant.sample_into(&mut self.samples);
+        for i in 0..self.samples.len() {
+            let mut s = self.samples[i];
+            s.flags = RobotSample::FLAG_WARMUP;
+            let _ = self.transport.publish(i, &s);
+        }
+    }
+
+    /// Warm-up before tick 0: `rounds` times, one period apart, publishes sample 0 flagged
+    /// [`RobotSample::FLAG_WARMUP`], wakes every controller and drains their answers, so that
+    /// every connection, shared-memory mapping and code path has been used (and every page
+    /// faulted in) before the first real tick. Nothing of the plant's state changes.
+    pub fn warm_up(&mut self, rounds: u32) {
+        let period = self.config.period_ns;
+        let start = monotonic_ns();
+        for r in 0..rounds {
+            cotransport_runtime::clock::sleep_until_ns(start + r as u64 * period);
+            let now = monotonic_ns();
+            for i in 0..self.samples.len() {
+                let _ = self.transport.take(i);
+                let mut s = self.samples[i];
+                s.flags = RobotSample::FLAG_WARMUP;
+                s.published_ns = now;
+                let _ = self.transport.publish(i, &s);
+                let _ = self.transport.notify(i);
+            }
+            let mut t = *self.telemetry;
+            t.flags = RobotSample::FLAG_WARMUP;
+            let _ = self.transport.telemetry(&t);
+            // The integrator's code path too, on a copy.
+            let mut scratch = self.plant.clone();
+            scratch.step(&self.applied);
+        }
+        for i in 0..self.samples.len() {
+            let _ = self.transport.take(i);
+        }
+    }
+
+    /// Runs the ticks on the grid `epoch_ns + k · period`.
+    pub fn run(mut self, epoch_ns: u64) -> PlantReport {
+        let ticker = Ticker { epoch_ns, period_ns: self.config.period_ns };
+        let n = self.samples.len();
+        let mut report = PlantReport { late: vec![0; n], ..Default::default() };
+        let mut previous_compute = 0u64;
+        let mut alloc_base = allocations();
+        let last = self.config.ticks.saturating_sub(1);
+        for k in 0..self.config.ticks {
+            let stopping = self.stop.load(Ordering::Relaxed);
+            let (woke, latency) = ticker.wait(k);
+            if woke > ticker.deadline(k + 1) {
+                report.overruns += 1;
+            }
+            // 3. take the commands answering sample k − 1 (none is due before tick 1).
+            let taken = monotonic_ns();
+            for i in 0..n {
+                match self.transport.take(i) {
+                    Ok(Some(c)) if k > 0 && c.answers_tick == k - 1 => {
+                        self.applied[i] = Vector3::from(c.force_n);
+                        self.applied_answers[i] = c.answers_tick;
+                    }
+                    Ok(_) if k > 0 => self.late[i] += 1,
+                    Ok(_) => {}
+                    Err(_) => {
+                        report.port_errors += 1;
+                        if k > 0 {
+                            self.late[i] += 1;
+                        }
+                    }
+                }
+            }
+            // 1. sample y_k, 2. publish it and wake every controller.
+            self.plant.sample_into(&mut self.samples);
+            let flags = if stopping {
+                RobotSample::FLAG_STOP
+            } else if k == last {
+                RobotSample::FLAG_LAST
+            } else {
+                0
+            };
+            let published = monotonic_ns();
+            for i in 0..n {
+                let s = &mut self.samples[i];
+                s.flags |= flags;
+                s.published_ns = published;
+                s.epoch_ns = epoch_ns;
+                if self.transport.publish(i, s).is_err() || self.transport.notify(i).is_err() {
+                    report.port_errors += 1;
+                }
+            }
+            // Telemetry: the state at t_k and what acts during [t_k, t_{k+1}).
+            let t = &mut *self.telemetry;
+            let state = *self.plant.state();
+            t.tick = k;
+            t.t_s = k as f64 * self.plant.period_s();
+            t.flags = flags;
+            t.pose = state.pose.into();
+            t.velocity = state.velocity.into();
+            t.deadline_ns = ticker.deadline(k);
+            t.wake_latency_ns = latency;
+            t.commands_taken_ns = taken;
+            t.published_ns = published;
+            t.previous_compute_ns = previous_compute;
+            t.overruns = report.overruns;
+            t.allocations = if k > self.config.warmup_ticks { allocations() - alloc_base } else { 0 };
+            for i in 0..n {
+                t.applied_n[i] = self.applied[i].into();
+                t.true_force_n[i] = self.plant.true_forces()[i].into();
+                t.late[i] = self.late[i];
+                t.applied_answers[i] = self.applied_answers[i];
+            }
+            if self.transport.telemetry(t).is_err() {
+                report.port_errors += 1;
+            }
+            report.ticks = k + 1;
+            if stopping {
+                report.stopped = true;
+                break;
+            }
+            // 4. integrate [t_k, t_{k+1}) with the taken commands held.
+            self.plant.step(&self.applied);
+            previous_compute = monotonic_ns().saturating_sub(woke);
+            if k == self.config.warmup_ticks {
+                cotransport_runtime::alloc::arm();
+                alloc_base = allocations();
+            }
+        }
+        report.allocations_after_warmup = allocations() - alloc_base;
+        report.counted_ticks = report.ticks.saturating_sub(self.config.warmup_ticks + 1);
+        report.late = self.late.clone();
+        report
+    }
+}

@@ -1,0 +1,156 @@
+//! Real-time setup of a process (DESIGN §4): memory locked and the stack pre-faulted, the
+//! process pinned to a core, SCHED_FIFO at a priority. Where the machine does not allow it,
+//! one warning and normal scheduling — or an error when real time is required.
+
+use thiserror::Error;
+
+/// What a process asks for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct RtRequest {
+    /// Pin to this core (as numbered by the OS).
+    pub core: Option<usize>,
+    /// SCHED_FIFO at this priority (1–99); `None` keeps normal scheduling.
+    pub fifo_priority: Option<u8>,
+    /// `mlockall` and pre-fault the stack.
+    pub lock_memory: bool,
+    /// Fail instead of warning when something is not granted.
+    pub require: bool,
+}
+
+/// What the process got.
+#[derive(Clone, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub struct RtGranted {
+    /// Pinned to the requested core.
+    pub pinned: bool,
+    /// Running SCHED_FIFO.
+    pub fifo: bool,
+    /// Memory locked.
+    pub locked: bool,
+    /// What was asked for and refused, one line each.
+    pub warnings: Vec<String>,
+}
+
+impl RtGranted {
+    /// Everything requested was granted.
+    pub fn complete(&self, req: &RtRequest) -> bool {
+        (req.core.is_none() || self.pinned)
+            && (req.fifo_priority.is_none() || self.fifo)
+            && (!req.lock_memory || self.locked)
+    }
+}
+
+/// Real time was required and not granted, or the request is impossible.
+#[derive(Debug, Error, Clone, PartialEq, Eq)]
+pub enum RtError {
+    /// The core does not exist on this machine.
+    #[error("core {core} does not exist: this machine has cores 0 to {}", count.saturating_sub(1))]
+    NoSuchCore {
+        /// Requested core.
+        core: usize,
+        /// Cores available.
+        count: usize,
+    },
+    /// The priority is outside 1–99.
+    #[error("SCHED_FIFO priority {0} is outside 1 to 99")]
+    BadPriority(u8),
+    /// `--require-rt` and something was refused.
+    #[error("real time required but not granted: {0}")]
+    Refused(String),
+}
+
+/// Number of cores this process may run on.
+pub fn cores() -> usize {
+    core_affinity::get_core_ids().map_or(1, |c| c.len())
+}
+
+/// Checks a request against the machine without applying it.
+pub fn check(req: &RtRequest) -> Result<(), RtError> {
+    if let Some(core) = req.core {
+        let ids = core_affinity::get_core_ids().unwrap_or_default();
+        if !ids.iter().any(|c| c.id == core) {
+            return Err(RtError::NoSuchCore { core, count: ids.len() });
+        }
+    }
+    if let Some(p) = req.fifo_priority {
+        if !(1..=99).contains(&p) {
+            return Err(RtError::BadPriority(p));
+        }
+    }
+    Ok(())
+}
+
+/// Touches `bytes` of stack so that the loop never page-faults on it.
+#[inline(never)]
+fn prefault_stack() {
+    const BYTES: usize = 256 * 1024;
+    let mut buf = [0u8; BYTES];
+    for i in (0..BYTES).step_by(4096) {
+        // SAFETY: in bounds; volatile so the writes are not elided.
+        unsafe { std::ptr::write_volatile(buf.as_mut_ptr().add(i), 1) };
+    }
+    std::hint::black_box(&buf);
+}
+
+/// Applies a request to the calling process (its main thread). Call it after setup
+/// allocations and before the first tick.
+pub fn apply(req: &RtRequest) -> Result<RtGranted, RtError> {
+    check(req)?;
+    let mut g = RtGranted::default();
+    if req.lock_memory {
+        // SAFETY: plain system call.
+        let r = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if r == 0 {
+            g.locked = true;
+        } else {
+            g.warnings.push(format!("mlockall refused ({}); memory may page", std::io::Error::last_os_error()));
+        }
+        prefault_stack();
+    }
+    if let Some(core) = req.core {
+        if core_affinity::set_for_current(core_affinity::CoreId { id: core }) {
+            g.pinned = true;
+        } else {
+            g.warnings.push(format!("pinning to core {core} refused; running unpinned"));
+        }
+    }
+    if let Some(p) = req.fifo_priority {
+        use thread_priority::unix::{
+            set_thread_priority_and_policy, thread_native_id, RealtimeThreadSchedulePolicy, ThreadSchedulePolicy,
+        };
+        use thread_priority::{ThreadPriority, ThreadPriorityValue};
+        let value = ThreadPriorityValue::try_from(p).map_err(|_| RtError::BadPriority(p))?;
+        match set_thread_priority_and_policy(
+            thread_native_id(),
+            ThreadPriority::Crossplatform(value),
+            ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+        ) {
+            Ok(()) => g.fifo = true,
+            Err(e) => g.warnings.push(format!("SCHED_FIFO {p} refused ({e:?}); running with normal scheduling")),
+        }
+    }
+    if req.require && !g.complete(req) {
+        return Err(RtError::Refused(g.warnings.join("; ")));
+    }
+    Ok(g)
+}
+
+/// The calling thread's scheduling policy is SCHED_FIFO.
+pub fn is_fifo() -> bool {
+    // SAFETY: plain system call on the calling thread.
+    unsafe { libc::sched_getscheduler(0) == libc::SCHED_FIFO }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn impossible_requests_are_refused_before_anything_changes() {
+        assert_eq!(
+            check(&RtRequest { core: Some(10_000), ..Default::default() }),
+            Err(RtError::NoSuchCore { core: 10_000, count: cores() })
+        );
+        assert_eq!(check(&RtRequest { fifo_priority: Some(0), ..Default::default() }), Err(RtError::BadPriority(0)));
+        assert!(check(&RtRequest { core: Some(0), fifo_priority: Some(50), ..Default::default() }).is_ok());
+    }
+}

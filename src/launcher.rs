@@ -1,0 +1,634 @@
+//! The real-time run: the launcher (`cotransport run`) and the entry points of the processes
+//! it starts (`cotransport plant`, `cotransport controller`, `cotransport record`).
+//!
+//! The launcher validates everything first (scenario, flags, cores) so that bad input starts
+//! nothing; then it spawns the plant, the recorder and one controller per robot in their own
+//! process group (the terminal's Ctrl-C reaches only the launcher), supervises them, and at
+//! the end — or on Ctrl-C/SIGTERM — stops them in order (the plant first, so every controller
+//! sees its stop flag; the recorder last, so it flushes), kills by pid whatever does not stop,
+//! and removes the domain's shared memory and iceoryx2 files.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use cotransport_controllers::process::{
+    self as controller_process, ControllerConfig, ControllerReport, Ending, Mode, TimeSource,
+};
+use cotransport_plant::{PlantLoop, PlantLoopConfig, PlantReport};
+use cotransport_runtime::ipc::{ControllerPorts, PlantPorts};
+use cotransport_runtime::rt::{self, RtGranted, RtRequest};
+use cotransport_runtime::{monotonic_ns, Domain, MAX_RT_ROBOTS};
+use serde::{Deserialize, Serialize};
+
+use crate::cli::{prepare, print_summary, run_dir, write_summary, OutputArgs, RuntimeArgs, ScenarioArgs, UsageError};
+use crate::record::Summary;
+use crate::recorder::{record, RecorderOptions, Timing};
+use crate::scenario::{LawKind, RunMode, Scenario, TimeMode};
+
+/// Ticks (and answered samples) before the allocation counters' baselines are taken.
+pub const WARMUP_TICKS: u64 = 100;
+/// Warm-up exchanges (one per period) between the start barrier and tick 0.
+pub const WARMUP_ROUNDS: u32 = 200;
+
+/// Where and how the real-time processes run.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Placement {
+    /// Plant core.
+    pub plant_core: Option<usize>,
+    /// Controller cores, assigned round-robin.
+    pub controller_cores: Vec<usize>,
+    /// Plant SCHED_FIFO priority (`None`: normal scheduling).
+    pub plant_priority: Option<u8>,
+    /// Controller SCHED_FIFO priority.
+    pub controller_priority: Option<u8>,
+    /// Fail instead of warning when real time is refused.
+    pub require: bool,
+    /// Wake-up mode.
+    pub mode: RunMode,
+    /// Time source.
+    pub time: TimeMode,
+}
+
+/// The default placement, chosen by measurement (README "Placement"): every real-time
+/// process on the last core, the launcher and recorder free to use the others.
+pub fn default_core() -> usize {
+    rt::cores().saturating_sub(1)
+}
+
+impl Placement {
+    /// The scenario's `[runtime]` table with the flags on top; checked against the machine.
+    pub fn resolve(s: &Scenario, a: &RuntimeArgs) -> Result<Self> {
+        let r = &s.runtime;
+        let fifo = !a.no_rt;
+        let p = Placement {
+            plant_core: a.plant_core.or(r.plant_core).or(Some(default_core())),
+            controller_cores: a
+                .controller_cores
+                .clone()
+                .or_else(|| r.controller_cores.clone())
+                .unwrap_or_else(|| vec![default_core()]),
+            plant_priority: fifo.then(|| a.plant_priority.or(r.plant_priority).unwrap_or(80)),
+            controller_priority: fifo.then(|| a.controller_priority.or(r.controller_priority).unwrap_or(79)),
+            require: a.require_rt,
+            mode: a.mode.or(r.mode).unwrap_or_default(),
+            time: a.time.or(r.time).unwrap_or_default(),
+        };
+        for (what, core) in std::iter::once(("--plant-core", p.plant_core))
+            .chain(p.controller_cores.iter().map(|c| ("--controller-cores", Some(*c))))
+        {
+            rt::check(&RtRequest { core, ..Default::default() }).map_err(|e| UsageError(format!("{what}: {e}")))?;
+        }
+        for (what, prio) in [("--plant-priority", p.plant_priority), ("--controller-priority", p.controller_priority)] {
+            rt::check(&RtRequest { fifo_priority: prio, ..Default::default() })
+                .map_err(|e| UsageError(format!("{what}: {e}")))?;
+        }
+        Ok(p)
+    }
+
+    fn plant_request(&self) -> RtRequest {
+        RtRequest {
+            core: self.plant_core,
+            fifo_priority: self.plant_priority,
+            lock_memory: true,
+            require: self.require,
+        }
+    }
+
+    fn controller_request(&self, robot: usize) -> RtRequest {
+        RtRequest {
+            core: Some(self.controller_cores[(robot - 1) % self.controller_cores.len()]),
+            fifo_priority: self.controller_priority,
+            lock_memory: true,
+            require: self.require,
+        }
+    }
+
+    /// The flags that reproduce this placement in a child process.
+    fn args(&self) -> Vec<String> {
+        let mut v = vec![
+            "--mode".into(),
+            self.mode.name().into(),
+            "--time".into(),
+            match self.time {
+                TimeMode::Sample => "sample".into(),
+                TimeMode::Wall => "wall".into(),
+            },
+            "--controller-cores".into(),
+            self.controller_cores.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(","),
+        ];
+        if let Some(c) = self.plant_core {
+            v.extend(["--plant-core".into(), c.to_string()]);
+        }
+        match (self.plant_priority, self.controller_priority) {
+            (Some(p), Some(c)) => {
+                v.extend(["--plant-priority".into(), p.to_string(), "--controller-priority".into(), c.to_string()])
+            }
+            _ => v.push("--no-rt".into()),
+        }
+        if self.require {
+            v.push("--require-rt".into());
+        }
+        v
+    }
+}
+
+/// What a plant or controller process reports at its end (`processes/<name>.json`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ProcessReport {
+    /// `plant` or `controller-<i>`.
+    pub name: String,
+    /// Process id.
+    pub pid: u32,
+    /// What real time it got.
+    pub rt: RtGranted,
+    /// Whether it was asked for SCHED_FIFO and pinning at all.
+    pub rt_requested: bool,
+    /// The plant loop's report.
+    pub plant: Option<PlantReport>,
+    /// The controller loop's report.
+    pub controller: Option<ControllerReport>,
+}
+
+fn write_report(path: Option<&Path>, r: &ProcessReport) -> Result<()> {
+    if let Some(p) = path {
+        std::fs::write(p, serde_json::to_string_pretty(r)? + "\n")
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
+
+/// Dies with the launcher: a child asks the kernel for `signal` when its parent exits.
+fn die_with_parent(signal: i32) {
+    // SAFETY: plain prctl.
+    unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, signal as libc::c_ulong, 0, 0, 0) };
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+static SIGNAL: AtomicI32 = AtomicI32::new(0);
+
+extern "C" fn on_signal(sig: i32) {
+    SIGNAL.store(sig, Ordering::Relaxed);
+    STOP.store(true, Ordering::Relaxed);
+}
+
+/// SIGINT and SIGTERM set the stop flag (async-signal-safe: one atomic store).
+fn catch_stop_signals() {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: installs a handler that only stores to atomics.
+        unsafe { libc::signal(sig, on_signal as *const () as libc::sighandler_t) };
+    }
+}
+
+/// `cotransport plant`: creates the domain's services, publishes sample 0, waits for every
+/// controller (and the recorder), then runs the hard loop.
+pub fn plant_main(
+    sa: &ScenarioArgs,
+    ra: &RuntimeArgs,
+    expect_recorder: bool,
+    report: Option<&Path>,
+) -> Result<ExitCode> {
+    die_with_parent(libc::SIGKILL);
+    catch_stop_signals();
+    let s = prepare(sa)?;
+    check_runtime_scenario(&s)?;
+    let placement = Placement::resolve(&s, ra)?;
+    let domain = domain_arg(ra)?;
+    let ports = PlantPorts::create(&domain, s.robots.len())?;
+    let config =
+        PlantLoopConfig { ticks: s.ticks(), period_ns: (s.period_s * 1e9).round() as u64, warmup_ticks: WARMUP_TICKS };
+    let mut lp = PlantLoop::new(s.plant(), ports, config, &STOP);
+    lp.publish_initial();
+    let started = Instant::now();
+    let timeout = Duration::from_secs_f64(ra.connect_timeout);
+    loop {
+        let missing = lp.transport().missing(expect_recorder);
+        if missing.none() {
+            break;
+        }
+        if STOP.load(Ordering::Relaxed) {
+            bail!("stopped while waiting for the controllers");
+        }
+        if started.elapsed() > timeout {
+            let mut what: Vec<String> = missing.controllers.iter().map(|r| format!("robot {r}'s controller")).collect();
+            if missing.recorder {
+                what.push("the recorder".into());
+            }
+            bail!(
+                "{} did not connect to domain {} within {:.1} s (--connect-timeout)",
+                what.join(", "),
+                domain.id(),
+                timeout.as_secs_f64()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    lp.transport().update_connections();
+    let req = placement.plant_request();
+    let granted = rt::apply(&req)?;
+    for w in &granted.warnings {
+        eprintln!("warning: plant: {w}");
+    }
+    lp.warm_up(WARMUP_ROUNDS);
+    // Start on a whole millisecond a little ahead, so every controller is waiting.
+    let epoch = (monotonic_ns() / 1_000_000 + 20) * 1_000_000;
+    let r = lp.run(epoch);
+    write_report(
+        report,
+        &ProcessReport {
+            name: "plant".into(),
+            pid: std::process::id(),
+            rt: granted,
+            rt_requested: req.fifo_priority.is_some(),
+            plant: Some(r.clone()),
+            controller: None,
+        },
+    )?;
+    Ok(if r.stopped { ExitCode::from(130) } else { ExitCode::SUCCESS })
+}
+
+/// `cotransport controller`: one robot's controller process.
+pub fn controller_main(sa: &ScenarioArgs, ra: &RuntimeArgs, robot: usize, report: Option<&Path>) -> Result<ExitCode> {
+    die_with_parent(libc::SIGKILL);
+    // The launcher stops controllers through the plant's stop flag; ignore the terminal's.
+    // SAFETY: setting a signal disposition.
+    unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
+    let s = prepare(sa)?;
+    check_runtime_scenario(&s)?;
+    let n = s.robots.len();
+    if !(1..=n).contains(&robot) {
+        bail!(UsageError(format!("--robot {robot}: out of range, this scenario has robots 1 to {n}")));
+    }
+    let placement = Placement::resolve(&s, ra)?;
+    let domain = domain_arg(ra)?;
+    let mut law = s.robot_law(robot - 1).expect("checked: per-robot law");
+    let mut ports =
+        ControllerPorts::open(&domain, robot, Duration::from_secs_f64(ra.connect_timeout)).map_err(|e| match e {
+            e @ cotransport_runtime::ipc::TransportError::SecondPublisher { .. } => {
+                anyhow::Error::new(UsageError(e.to_string()))
+            }
+            e => anyhow::Error::new(e),
+        })?;
+    ports.update_connections();
+    let req = placement.controller_request(robot);
+    let granted = rt::apply(&req)?;
+    for w in &granted.warnings {
+        eprintln!("warning: controller {robot}: {w}");
+    }
+    let period_ns = (s.period_s * 1e9).round() as u64;
+    let cfg = ControllerConfig {
+        robot: robot as u32,
+        mode: match placement.mode {
+            RunMode::Lockstep => Mode::Lockstep,
+            RunMode::Free => Mode::Free { phase_ns: period_ns / 2 },
+        },
+        time: match placement.time {
+            TimeMode::Sample => TimeSource::Sample,
+            TimeMode::Wall => TimeSource::Wall,
+        },
+        clock: s.robots[robot - 1].clock,
+        period_ns,
+        plant_timeout: Duration::from_secs_f64(ra.plant_timeout),
+        warmup: WARMUP_TICKS,
+    };
+    let r = controller_process::run(&mut law, &mut ports, &cfg);
+    write_report(
+        report,
+        &ProcessReport {
+            name: format!("controller-{robot}"),
+            pid: std::process::id(),
+            rt: granted,
+            rt_requested: req.fifo_priority.is_some(),
+            plant: None,
+            controller: Some(r.clone()),
+        },
+    )?;
+    if r.foreign > 0 {
+        bail!("controller {robot} received {} samples of other robots: the wiring is broken", r.foreign);
+    }
+    Ok(match r.ending {
+        Ending::Last | Ending::Stopped => ExitCode::SUCCESS,
+        Ending::PlantLost => {
+            eprintln!("controller {robot}: no sample for {} s: the plant is gone", ra.plant_timeout);
+            ExitCode::from(3)
+        }
+    })
+}
+
+/// `cotransport record`.
+pub fn record_main(sa: &ScenarioArgs, ra: &RuntimeArgs, out: &Path) -> Result<ExitCode> {
+    die_with_parent(libc::SIGTERM);
+    // SAFETY: setting a signal disposition; the recorder ends with the run, not the terminal.
+    unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
+    let s = prepare(sa)?;
+    let placement = Placement::resolve(&s, ra)?;
+    let domain = domain_arg(ra)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    record(&RecorderOptions {
+        domain: &domain,
+        dir: out,
+        scenario: &s,
+        mode: placement.mode.name(),
+        connect_wait: Duration::from_secs_f64(ra.connect_timeout),
+        plant_timeout: Duration::from_secs_f64(ra.plant_timeout.max(3.0)),
+    })?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn domain_arg(ra: &RuntimeArgs) -> Result<Domain> {
+    match &ra.domain {
+        Some(d) => Ok(Domain::named(d).map_err(|e| UsageError(e.to_string()))?),
+        None => bail!(UsageError("--domain D is required".into())),
+    }
+}
+
+fn check_runtime_scenario(s: &Scenario) -> Result<()> {
+    if s.robots.len() > MAX_RT_ROBOTS {
+        bail!(UsageError(format!(
+            "{} robots: a real-time domain carries at most {MAX_RT_ROBOTS} (one process each); use `cotransport sim` for more",
+            s.robots.len()
+        )));
+    }
+    if s.law == LawKind::Centralized {
+        bail!(UsageError(
+            "law = \"centralized\" is one controller that sees every robot; the real-time runtime runs one isolated process per robot. Run the centralized baseline with `cotransport sim`".into()
+        ));
+    }
+    Ok(())
+}
+
+/// A started process of the run.
+struct Proc {
+    name: String,
+    child: Child,
+    status: Option<std::process::ExitStatus>,
+}
+
+impl Proc {
+    fn poll(&mut self) -> Option<std::process::ExitStatus> {
+        if self.status.is_none() {
+            if let Ok(Some(st)) = self.child.try_wait() {
+                self.status = Some(st);
+            }
+        }
+        self.status
+    }
+
+    fn signal(&self, sig: i32) {
+        if self.status.is_none() {
+            // SAFETY: signals our own child by its pid.
+            unsafe { libc::kill(self.child.id() as i32, sig) };
+        }
+    }
+
+    fn wait_for(&mut self, limit: Duration) -> Option<std::process::ExitStatus> {
+        let t = Instant::now();
+        while t.elapsed() < limit {
+            if let Some(s) = self.poll() {
+                return Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        None
+    }
+
+    /// Ends the process: waits up to `grace`, then SIGKILL by pid, then reaps it.
+    fn end(&mut self, grace: Duration) -> std::process::ExitStatus {
+        if let Some(s) = self.wait_for(grace) {
+            return s;
+        }
+        self.signal(libc::SIGKILL);
+        let s = self.child.wait().expect("reap child");
+        self.status = Some(s);
+        s
+    }
+}
+
+/// Everything the launcher started, ended on drop whatever happens (panic or early return),
+/// and the domain's files removed.
+struct Run {
+    domain: Domain,
+    procs: Vec<Proc>,
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        for p in self.procs.iter_mut() {
+            p.signal(libc::SIGKILL);
+            let _ = p.child.wait();
+        }
+        let _ = self.domain.remove_files();
+    }
+}
+
+/// The child-process arguments that reproduce the scenario and its overrides.
+fn scenario_args(sa: &ScenarioArgs) -> Vec<String> {
+    let abs = |p: &str| std::fs::canonicalize(p).map(|p| p.display().to_string()).unwrap_or_else(|_| p.to_string());
+    let mut v = vec![if Path::new(&sa.scenario).exists() { abs(&sa.scenario) } else { sa.scenario.clone() }];
+    if let Some(d) = sa.duration {
+        v.extend(["--duration".into(), d.to_string()]);
+    }
+    if let Some(n) = sa.robots {
+        v.extend(["--robots".into(), n.to_string()]);
+    }
+    for s in &sa.skew {
+        v.extend(["--skew".into(), s.clone()]);
+    }
+    if let Some(f) = &sa.squeeze_from {
+        v.extend(["--squeeze-from".into(), abs(&f.display().to_string())]);
+    }
+    v
+}
+
+fn spawn(dir: &Path, name: &str, args: &[String]) -> Result<Proc> {
+    let exe = std::env::current_exe().context("locating the cotransport binary")?;
+    let log = std::fs::File::create(dir.join("logs").join(format!("{name}.log")))?;
+    use std::os::unix::process::CommandExt;
+    let child = Command::new(exe)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .process_group(0)
+        .spawn()
+        .with_context(|| format!("starting the {name} process"))?;
+    Ok(Proc { name: name.into(), child, status: None })
+}
+
+fn log_tail(dir: &Path, name: &str) -> String {
+    let text = std::fs::read_to_string(dir.join("logs").join(format!("{name}.log"))).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    lines[lines.len().saturating_sub(3)..].join(" | ")
+}
+
+/// `cotransport run`: the whole real-time run.
+pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitCode> {
+    let s = prepare(sa)?;
+    check_runtime_scenario(&s)?;
+    let placement = Placement::resolve(&s, ra)?;
+    let domain = match &ra.domain {
+        Some(d) => Domain::named(d).map_err(|e| UsageError(e.to_string()))?,
+        None => Domain::unique(),
+    };
+    if !domain.leftovers().is_empty() {
+        bail!(UsageError(format!(
+            "domain {} already has files ({}): another run uses it, or a crashed one left them; pick another --domain",
+            domain.id(),
+            domain.leftovers().iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+        )));
+    }
+    let dir = run_dir(oa.out.as_deref(), &s.name, placement.mode.name())?;
+    std::fs::write(dir.join("scenario.toml"), &s.text)?;
+    for sub in ["logs", "processes"] {
+        std::fs::create_dir_all(dir.join(sub))?;
+    }
+    catch_stop_signals();
+    let n = s.robots.len();
+    let common: Vec<String> = {
+        let mut v = scenario_args(sa);
+        v.extend(placement.args());
+        v.extend(["--domain".into(), domain.id().into()]);
+        v.extend([
+            "--connect-timeout".into(),
+            ra.connect_timeout.to_string(),
+            "--plant-timeout".into(),
+            ra.plant_timeout.to_string(),
+        ]);
+        v
+    };
+    let mut run = Run { domain: domain.clone(), procs: Vec::new() };
+    let report_arg = |name: &str| {
+        vec!["--report".to_string(), dir.join("processes").join(format!("{name}.json")).display().to_string()]
+    };
+    let mut plant_args = vec!["plant".to_string(), "--expect-recorder".into()];
+    plant_args.extend(common.clone());
+    plant_args.extend(report_arg("plant"));
+    run.procs.push(spawn(&dir, "plant", &plant_args)?);
+    let mut rec_args = vec!["record".to_string(), "--out".into(), dir.display().to_string()];
+    rec_args.extend(common.clone());
+    run.procs.push(spawn(&dir, "recorder", &rec_args)?);
+    for r in 1..=n {
+        let name = format!("controller-{r}");
+        let mut a = vec!["controller".to_string(), "--robot".into(), r.to_string()];
+        a.extend(common.clone());
+        a.extend(report_arg(&name));
+        run.procs.push(spawn(&dir, &name, &a)?);
+    }
+    if !oa.json {
+        eprintln!(
+            "running {} with {n} robots in domain {} ({} mode, {} time, plant on core {:?}, controllers on {:?})",
+            s.name,
+            domain.id(),
+            placement.mode.name(),
+            match placement.time {
+                TimeMode::Sample => "sample",
+                TimeMode::Wall => "wall",
+            },
+            placement.plant_core,
+            placement.controller_cores
+        );
+    }
+    // Supervise: the run ends when the plant ends.
+    let mut interrupted = false;
+    let mut failure: Option<String> = None;
+    loop {
+        if STOP.load(Ordering::Relaxed) && !interrupted {
+            interrupted = true;
+            run.procs[0].signal(libc::SIGTERM);
+        }
+        if run.procs[0].poll().is_some() {
+            break;
+        }
+        for p in run.procs.iter_mut().skip(1) {
+            if let Some(st) = p.poll() {
+                if failure.is_none() && !st.success() {
+                    failure = Some(format!("{} exited early ({st}): {}", p.name, log_tail(&dir, &p.name)));
+                    run.procs[0].signal(libc::SIGTERM);
+                    break;
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let plant_status = run.procs[0].end(Duration::ZERO);
+    // Controllers stop on the plant's last (or stop) sample, or notice it is gone.
+    for p in run.procs.iter_mut().skip(2) {
+        p.end(Duration::from_secs_f64(ra.plant_timeout + 1.0));
+    }
+    // The recorder flushes last.
+    let rec_status = run.procs[1].end(Duration::from_secs(60));
+    drop(run); // removes the domain's files
+    let leftovers = domain.leftovers();
+
+    if !plant_status.success() && !interrupted && failure.is_none() {
+        failure = Some(format!("the plant failed ({plant_status}): {}", log_tail(&dir, "plant")));
+    }
+    let summary_path = dir.join("summary.json");
+    let mut summary: Option<Summary> =
+        std::fs::read_to_string(&summary_path).ok().and_then(|t| serde_json::from_str(&t).ok());
+    if let Some(sm) = summary.as_mut() {
+        let reports = read_reports(&dir);
+        let granted = !reports.is_empty()
+            && reports.iter().all(|r| r.rt_requested && r.rt.pinned && r.rt.fifo && r.rt.locked)
+            && reports.len() == n + 1;
+        if let Some(t) = sm.timing.as_mut() {
+            if let Ok(mut timing) = serde_json::from_value::<Timing>(t.clone()) {
+                timing.rt_granted = granted;
+                *t = serde_json::to_value(&timing)?;
+                std::fs::write(dir.join("timing.json"), serde_json::to_string_pretty(&timing)? + "\n")?;
+            }
+        }
+        write_summary(&dir, oa.summary_json.as_deref(), sm)?;
+    } else if failure.is_none() {
+        failure = Some(format!("the recorder wrote no summary ({rec_status}): {}", log_tail(&dir, "recorder")));
+    }
+    let figures = match (&summary, oa.plots) {
+        (Some(_), true) => crate::plots::run_figures(&dir, &s.name)?,
+        _ => Vec::new(),
+    };
+    if let Some(sm) = &summary {
+        if oa.json {
+            println!("{}", serde_json::to_string_pretty(sm)?);
+        } else {
+            print_summary(sm);
+            println!("run directory       {}", dir.display());
+            println!("recording           {}", dir.join("recording.mcap").display());
+            for f in figures {
+                println!("plot                {}", f.display());
+            }
+        }
+    }
+    if !leftovers.is_empty() {
+        eprintln!("error: files of domain {} are left: {leftovers:?}", domain.id());
+        return Ok(ExitCode::from(1));
+    }
+    if let Some(f) = failure {
+        eprintln!("error: {f}");
+        return Ok(ExitCode::from(1));
+    }
+    if interrupted {
+        eprintln!("interrupted: every process stopped, the recording is complete up to the last tick");
+        return Ok(ExitCode::from(130));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The processes' end-of-run reports in a run directory.
+pub fn read_reports(dir: &Path) -> Vec<ProcessReport> {
+    let mut v: Vec<ProcessReport> = std::fs::read_dir(dir.join("processes"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| std::fs::read_to_string(e.path()).ok())
+        .filter_map(|t| serde_json::from_str(&t).ok())
+        .collect();
+    v.sort_by(|a, b| a.name.cmp(&b.name));
+    v
+}
+
+/// The run directory's process reports, keyed for tests.
+pub fn report_path(dir: &Path, name: &str) -> PathBuf {
+    dir.join("processes").join(format!("{name}.json"))
+}

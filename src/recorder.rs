@@ -1,0 +1,408 @@
+//! The recorder process (`cotransport record`): an unprivileged observer that subscribes to
+//! every robot's state and command and to the plant's telemetry, and writes the MCAP
+//! recording (`recording.mcap`), the same time series and summary as the simulator
+//! (`load.csv`, `robots.csv`, `summary.json`), and the timing figures (`timing.json`,
+//! `timing.hlog`). It never slows the loop: it runs at normal priority, drains deep
+//! subscriber buffers every few milliseconds, and what it misses is counted, not waited for.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use cotransport_kinematics::Planar;
+use cotransport_plant::LoadState;
+use cotransport_runtime::ipc::ObserverPorts;
+use cotransport_runtime::stats::{LatencyHistogram, Percentiles};
+use cotransport_runtime::{Domain, PlantTelemetry, RobotCommand, RobotSample};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::mcap_log::McapLog;
+use crate::record::RunRecorder;
+use crate::scenario::Scenario;
+use crate::sim::{Observer, TickView};
+
+/// Timing figures of a real-time run (`timing` in the summary), all in microseconds.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Default)]
+pub struct Timing {
+    /// Plant wake-up latency: actual − scheduled start of each tick.
+    pub plant_wake_latency_us: Percentiles,
+    /// Plant compute per tick: wake to the end of the step.
+    pub plant_compute_us: Percentiles,
+    /// State publish → command send, all robots.
+    pub round_trip_us: Percentiles,
+    /// State publish → the plant's read of the command (at the next tick), all robots.
+    pub command_read_us: Percentiles,
+    /// Controller wake-up latency (after the publish in lockstep, after its deadline in free mode).
+    pub controller_wake_latency_us: Percentiles,
+    /// Controller compute: wake to send.
+    pub controller_compute_us: Percentiles,
+    /// Heap allocations per tick after warm-up.
+    pub allocations_per_tick: Allocations,
+    /// Whether SCHED_FIFO and pinning took effect in every real-time process (filled by the
+    /// launcher from the processes' reports).
+    #[serde(default)]
+    pub rt_granted: bool,
+    /// Ticks that started after the next deadline had passed.
+    pub overruns: u64,
+    /// Late commands per robot (1-based order).
+    pub late_per_robot: Vec<u32>,
+}
+
+/// Allocations per tick after warm-up.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Default)]
+pub struct Allocations {
+    /// The plant loop.
+    pub plant: f64,
+    /// The worst controller loop.
+    pub controller_max: f64,
+}
+
+/// What the recorder saw (`recorder` in the summary).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Default)]
+pub struct RecorderStats {
+    /// Ticks written to the series.
+    pub ticks_recorded: u64,
+    /// Ticks the plant ran that could not be recorded whole (a state or the telemetry lost).
+    pub missed: u64,
+    /// Messages written to the MCAP file.
+    pub mcap_messages: u64,
+}
+
+/// One tick being assembled.
+struct Pending {
+    telemetry: Option<Box<PlantTelemetry>>,
+    states: Vec<Option<RobotSample>>,
+    commands: Vec<Option<RobotCommand>>,
+}
+
+impl Pending {
+    fn new(n: usize) -> Self {
+        Self { telemetry: None, states: vec![None; n], commands: vec![None; n] }
+    }
+    fn complete(&self) -> bool {
+        self.telemetry.is_some() && self.states.iter().all(Option::is_some)
+    }
+}
+
+/// Per-run timing histograms built from the message stamps.
+#[derive(Default)]
+struct Histograms {
+    plant_wake: LatencyHistogram,
+    plant_compute: LatencyHistogram,
+    round_trip: LatencyHistogram,
+    command_read: LatencyHistogram,
+    controller_wake: LatencyHistogram,
+    controller_compute: LatencyHistogram,
+}
+
+/// Options of the recorder.
+pub struct RecorderOptions<'a> {
+    /// The domain to observe.
+    pub domain: &'a Domain,
+    /// The run directory.
+    pub dir: &'a Path,
+    /// The scenario (with every override applied).
+    pub scenario: &'a Scenario,
+    /// Mode name for the summary (`lockstep`, `free`).
+    pub mode: &'a str,
+    /// How long to wait for the plant's services.
+    pub connect_wait: Duration,
+    /// No telemetry for this long after the start means the plant is gone.
+    pub plant_timeout: Duration,
+}
+
+/// Assembles ticks from the three streams (telemetry, states, commands), which arrive in
+/// any order and may lose samples, and hands complete ticks, in order, to the run recorder.
+struct Assembler<'a> {
+    s: &'a Scenario,
+    n: usize,
+    pending: BTreeMap<u64, Pending>,
+    /// The next tick to finalize.
+    next: u64,
+    highest_telemetry: Option<u64>,
+    /// When each tick's commands were taken (for the command-read latency of tick − 1).
+    taken_at: BTreeMap<u64, u64>,
+    /// The run's final telemetry (flag LAST or STOP): no later tick will come, so the
+    /// commands of the last ticks are waited for only briefly (a stopped run answers none).
+    final_seen: Option<(bool, Instant)>,
+    last_telemetry: Option<Box<PlantTelemetry>>,
+    /// Per robot: the newest command's allocation count and how many commands came.
+    command_allocs: Vec<(u64, u64)>,
+    finished: bool,
+    stats: RecorderStats,
+    h: Histograms,
+    samples: Vec<RobotSample>,
+    applied: Vec<Planar>,
+    t_local: Vec<f64>,
+}
+
+/// How far the run must be past a tick before its missing parts are given up on.
+const GIVE_UP_TICKS: u64 = 200;
+
+impl<'a> Assembler<'a> {
+    fn new(s: &'a Scenario) -> Self {
+        let n = s.robots.len();
+        Self {
+            s,
+            n,
+            pending: BTreeMap::new(),
+            next: 0,
+            highest_telemetry: None,
+            taken_at: BTreeMap::new(),
+            final_seen: None,
+            last_telemetry: None,
+            command_allocs: vec![(0, 0); n],
+            finished: false,
+            stats: RecorderStats::default(),
+            h: Histograms::default(),
+            samples: vec![RobotSample::default(); n],
+            applied: vec![Vector3::zeros(); n],
+            t_local: vec![0.0; n],
+        }
+    }
+
+    fn slot(&mut self, tick: u64) -> Option<&mut Pending> {
+        let n = self.n;
+        (tick >= self.next).then(|| self.pending.entry(tick).or_insert_with(|| Pending::new(n)))
+    }
+
+    fn telemetry(&mut self, t: &PlantTelemetry) {
+        self.highest_telemetry = Some(self.highest_telemetry.map_or(t.tick, |h| h.max(t.tick)));
+        if t.flags & (RobotSample::FLAG_LAST | RobotSample::FLAG_STOP) != 0 {
+            self.final_seen = Some((t.flags & RobotSample::FLAG_STOP != 0, Instant::now()));
+        }
+        self.taken_at.insert(t.tick, t.commands_taken_ns);
+        if let Some(p) = self.slot(t.tick) {
+            p.telemetry = Some(Box::new(*t));
+        }
+    }
+
+    fn state(&mut self, robot: usize, x: &RobotSample) {
+        if let Some(p) = self.slot(x.tick) {
+            p.states[robot] = Some(*x);
+        }
+    }
+
+    fn command(&mut self, robot: usize, c: &RobotCommand) {
+        let (_, count) = self.command_allocs[robot];
+        self.command_allocs[robot] = (c.allocations, count + 1);
+        if let Some(p) = self.slot(c.answers_tick) {
+            p.commands[robot] = Some(*c);
+        }
+    }
+
+    fn past(&self, tick: u64) -> bool {
+        self.highest_telemetry.is_some_and(|t| t >= tick + GIVE_UP_TICKS) || self.final_seen.is_some()
+    }
+
+    /// Hands every tick that is ready, in order, to `rec`.
+    fn finalize(&mut self, rec: &mut RunRecorder) {
+        while !self.finished {
+            let Some(p) = self.pending.get(&self.next) else {
+                // Every message of this tick was lost (the recorder fell behind by more than its
+                // buffers): once the run is well past it, count it and move on.
+                if !self.past(self.next) {
+                    return;
+                }
+                let resume = self.pending.keys().next().copied().unwrap_or(self.next + 1).max(self.next + 1);
+                self.stats.missed += resume - self.next;
+                while self.next < resume {
+                    self.taken_at.remove(&self.next);
+                    self.next += 1;
+                }
+                continue;
+            };
+            // Wait for the next tick's telemetry too (it stamps when this tick's commands were
+            // read), unless this was the last.
+            let next_known = self.highest_telemetry.is_some_and(|t| t > self.next) || self.final_seen.is_some();
+            let answered_or_given_up = next_known && p.commands.iter().all(Option::is_some)
+                || self.highest_telemetry.is_some_and(|t| t >= self.next + 2)
+                || self.final_seen.is_some_and(|(stopped, at)| stopped || at.elapsed() > Duration::from_millis(200));
+            let complete = p.complete();
+            let ready = if complete { answered_or_given_up } else { self.past(self.next) };
+            if !ready {
+                return;
+            }
+            let p = self.pending.remove(&self.next).expect("present");
+            if complete {
+                self.record(rec, &p);
+            } else {
+                self.stats.missed += 1;
+            }
+            self.taken_at.remove(&self.next);
+            self.next += 1;
+        }
+    }
+
+    fn record(&mut self, rec: &mut RunRecorder, p: &Pending) {
+        let t = p.telemetry.as_ref().expect("complete");
+        let taken_next = self.taken_at.get(&(self.next + 1)).copied();
+        for (i, ((sample, applied), t_local)) in
+            self.samples.iter_mut().zip(&mut self.applied).zip(&mut self.t_local).enumerate()
+        {
+            *sample = p.states[i].expect("complete");
+            *applied = Vector3::from(t.applied_n[i]);
+            *t_local = p.commands[i].map_or_else(|| self.s.robots[i].clock.read(t.t_s), |c| c.t_local_s);
+            if let Some(c) = &p.commands[i] {
+                self.h.round_trip.record_ns(c.sent_ns as i64 - sample.published_ns as i64);
+                self.h.controller_wake.record_ns(c.wake_latency_ns);
+                self.h.controller_compute.record_ns(c.sent_ns as i64 - c.received_ns as i64);
+                if let Some(taken) = taken_next {
+                    self.h.command_read.record_ns(taken as i64 - sample.published_ns as i64);
+                }
+            }
+        }
+        self.h.plant_wake.record_ns(t.wake_latency_ns);
+        if self.next > 0 {
+            self.h.plant_compute.record_ns(t.previous_compute_ns as i64);
+        }
+        let load = LoadState { pose: Vector3::from(t.pose), velocity: Vector3::from(t.velocity) };
+        rec.observe(&TickView {
+            tick: self.next,
+            t_s: t.t_s,
+            load: &load,
+            samples: &self.samples,
+            applied: &self.applied,
+            t_local_s: &self.t_local,
+        });
+        self.stats.ticks_recorded += 1;
+        if t.flags & (RobotSample::FLAG_LAST | RobotSample::FLAG_STOP) != 0 {
+            self.finished = true;
+        }
+        self.last_telemetry = p.telemetry.clone();
+    }
+
+    /// The plant is gone: what is incomplete is counted as missed.
+    fn abandon(&mut self) {
+        self.stats.missed += self.pending.values().filter(|p| p.telemetry.is_some()).count() as u64;
+        self.pending.clear();
+    }
+
+    fn timing(&self) -> Timing {
+        let last = self.last_telemetry.as_deref().copied().unwrap_or_default();
+        let warmup = crate::launcher::WARMUP_TICKS;
+        let counted = self.stats.ticks_recorded.saturating_sub(warmup + 1).max(1);
+        let h = &self.h;
+        Timing {
+            plant_wake_latency_us: h.plant_wake.percentiles(),
+            plant_compute_us: h.plant_compute.percentiles(),
+            round_trip_us: h.round_trip.percentiles(),
+            command_read_us: h.command_read.percentiles(),
+            controller_wake_latency_us: h.controller_wake.percentiles(),
+            controller_compute_us: h.controller_compute.percentiles(),
+            allocations_per_tick: Allocations {
+                plant: last.allocations as f64 / counted as f64,
+                controller_max: self
+                    .command_allocs
+                    .iter()
+                    .map(|&(a, answered)| a as f64 / answered.saturating_sub(warmup).max(1) as f64)
+                    .fold(0.0, f64::max),
+            },
+            rt_granted: false,
+            overruns: last.overruns,
+            late_per_robot: last.late[..self.n].to_vec(),
+        }
+    }
+}
+
+/// Records a run until its last tick (or the plant's end). Returns the summary path.
+pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
+    let s = o.scenario;
+    let n = s.robots.len();
+    let ports = ObserverPorts::open(o.domain, "recorder", n, o.connect_wait)?;
+    let mut rec = RunRecorder::new(s, o.mode, Some(o.dir)).context("creating the series files")?;
+    let mcap_path = o.dir.join("recording.mcap");
+    let period = s.period_s.to_string();
+    let mut mcap = McapLog::create(
+        &mcap_path,
+        n,
+        &[
+            ("scenario", s.name.as_str()),
+            ("domain", o.domain.id()),
+            ("mode", o.mode),
+            ("period_s", period.as_str()),
+            ("scenario_toml", s.text.as_str()),
+        ],
+    )
+    .with_context(|| format!("creating {}", mcap_path.display()))?;
+    // The first MCAP error stops the recording's file, not the run: it is reported at the end.
+    let mut mcap_error: Option<crate::mcap_log::McapLogError> = None;
+    let mut keep = |r: Result<(), crate::mcap_log::McapLogError>| {
+        if let (Err(e), None) = (r, mcap_error.as_ref()) {
+            mcap_error = Some(e);
+        }
+    };
+    let mut a = Assembler::new(s);
+    let mut last_activity = Instant::now();
+    while !a.finished {
+        std::thread::sleep(Duration::from_millis(2));
+        let mut got = false;
+        ports
+            .drain_telemetry(|t| {
+                got = true;
+                if t.flags & RobotSample::FLAG_WARMUP == 0 {
+                    keep(mcap.telemetry(t));
+                    a.telemetry(t);
+                }
+            })
+            .ok();
+        for i in 0..n {
+            ports
+                .drain_states(i, |x| {
+                    got = true;
+                    if x.flags & RobotSample::FLAG_WARMUP == 0 {
+                        keep(mcap.state(x, s.period_s));
+                        a.state(i, x);
+                    }
+                })
+                .ok();
+            ports
+                .drain_commands(i, |c| {
+                    got = true;
+                    if c.answers_tick != RobotCommand::WARMUP {
+                        keep(mcap.command(c, s.period_s));
+                        a.command(i, c);
+                    }
+                })
+                .ok();
+        }
+        if got {
+            last_activity = Instant::now();
+        }
+        a.finalize(&mut rec);
+        if !a.finished && last_activity.elapsed() > o.plant_timeout {
+            a.abandon();
+            break;
+        }
+    }
+    a.stats.mcap_messages = mcap.messages();
+    let finished = mcap.finish();
+    keep(finished);
+    let timing = a.timing();
+    rec.summary_mut().add_late(timing.late_per_robot.iter().map(|&l| l as u64).sum());
+    let mut summary = rec.finish().context("writing the series")?;
+    summary.timing = Some(serde_json::to_value(&timing)?);
+    summary.recorder = Some(serde_json::to_value(&a.stats)?);
+    crate::cli::write_summary(o.dir, None, &summary)?;
+    std::fs::write(o.dir.join("timing.json"), serde_json::to_string_pretty(&timing)? + "\n")?;
+    let mut log = std::fs::File::create(o.dir.join("timing.hlog"))?;
+    let h = &a.h;
+    cotransport_runtime::stats::write_interval_log(
+        &mut log,
+        s.duration_s,
+        &[
+            ("plant_wake", &h.plant_wake),
+            ("plant_compute", &h.plant_compute),
+            ("round_trip", &h.round_trip),
+            ("command_read", &h.command_read),
+            ("controller_wake", &h.controller_wake),
+            ("controller_compute", &h.controller_compute),
+        ],
+    )?;
+    if let Some(e) = mcap_error {
+        return Err(anyhow::Error::new(e).context(format!("the recording {} is incomplete", mcap_path.display())));
+    }
+    Ok(o.dir.join("summary.json"))
+}

@@ -1,0 +1,142 @@
+//! Shared by the real-process tests: start `cotransport` processes in a fresh domain and make
+//! sure that nothing of them outlives the test, whether it passes or fails.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use cotransport_runtime::Domain;
+
+/// The test binary's `cotransport`.
+pub fn exe() -> &'static str {
+    env!("CARGO_BIN_EXE_cotransport")
+}
+
+/// A fresh domain for one test; `tag` (one letter) tells which in a listing.
+pub fn domain(tag: &str) -> Domain {
+    let d = Domain::unique();
+    Domain::named(&format!("{tag}{}", d.id())).unwrap()
+}
+
+/// Pids of live processes whose command line mentions `needle`.
+pub fn processes_with(needle: &str) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+        if pid == std::process::id() {
+            continue;
+        }
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else { continue };
+        let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+        // Zombies keep their cmdline empty; count only live ones.
+        let state = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+        let zombie = state.split(") ").nth(1).is_some_and(|s| s.starts_with('Z'));
+        if cmd.contains(needle) && !zombie {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+/// Waits until no process of `domain` is alive (they die with their parent), up to `limit`.
+pub fn wait_no_processes(domain: &Domain, limit: Duration) -> Vec<u32> {
+    let t = Instant::now();
+    loop {
+        let left = processes_with(&format!("--domain {}", domain.id()));
+        if left.is_empty() || t.elapsed() > limit {
+            return left;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A process started by a test in a domain: on drop it is killed by its pid, every other
+/// process of the domain is killed by pid, and the domain's files are removed.
+pub struct Started {
+    pub child: Option<Child>,
+    pub domain: Domain,
+}
+
+impl Started {
+    /// Starts `cotransport args...` with stdout and stderr captured.
+    pub fn spawn(domain: &Domain, args: &[&str]) -> Self {
+        let child = Command::new(exe())
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        Self { child: Some(child), domain: domain.clone() }
+    }
+
+    /// Waits for it to end.
+    pub fn wait(mut self) -> Output {
+        self.child.take().unwrap().wait_with_output().unwrap()
+    }
+
+    /// Its pid.
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().unwrap().id()
+    }
+}
+
+impl Drop for Started {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        for pid in processes_with(&format!("--domain {}", self.domain.id())) {
+            // SAFETY: signals a process of this test's own domain by pid.
+            unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+        }
+        wait_no_processes(&self.domain, Duration::from_secs(5));
+        let _ = self.domain.remove_files();
+    }
+}
+
+/// `cotransport run` in `domain` into `dir` with extra args, waited for.
+pub fn run(domain: &Domain, dir: &Path, args: &[&str]) -> Output {
+    let mut a = vec!["run", "--domain", domain.id(), "--out", dir.to_str().unwrap()];
+    a.extend_from_slice(args);
+    Started::spawn(domain, &a).wait()
+}
+
+/// Asserts nothing of the domain is left: no process, no file.
+pub fn assert_nothing_left(domain: &Domain) {
+    let procs = wait_no_processes(domain, Duration::from_secs(5));
+    assert!(procs.is_empty(), "processes of domain {} still alive: {procs:?}", domain.id());
+    let files = domain.leftovers();
+    assert!(files.is_empty(), "files of domain {} left: {files:?}", domain.id());
+}
+
+/// A temporary directory's path.
+pub fn tmp() -> (tempfile::TempDir, PathBuf) {
+    let t = tempfile::tempdir().unwrap();
+    let p = t.path().to_path_buf();
+    (t, p)
+}
+
+/// Reads a JSON file.
+pub fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+}
+
+/// The first tick whose telemetry reports a late command (from the MCAP recording, read
+/// with the mcap crate), if any.
+pub fn first_late_tick(recording: &Path) -> Option<u64> {
+    let bytes = std::fs::read(recording).unwrap();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic != "/plant/telemetry" {
+            continue;
+        }
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        if v["robots"].as_array().unwrap().iter().any(|r| r["late"].as_u64().unwrap() > 0) {
+            return Some(v["tick"].as_u64().unwrap());
+        }
+    }
+    None
+}

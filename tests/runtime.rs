@@ -1,0 +1,252 @@
+//! The real-time runtime through real processes and real iceoryx2 shared memory: the
+//! DESIGN §3 invariant against the simulator, the wiring (decentralization), one publisher per
+//! service, parallel domains, start and stop, and nothing left behind.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::*;
+
+fn lines(p: &std::path::Path) -> Vec<String> {
+    std::fs::read_to_string(p).unwrap().lines().map(str::to_string).collect()
+}
+
+/// Compares a real-time run's series with the simulator's: identical when no command was late,
+/// identical up to the first late tick otherwise (the difference is then reported, not hidden).
+/// Returns the late count.
+fn compare_with_simulator(rt: &std::path::Path, sim: &std::path::Path, robots: usize) -> u64 {
+    let summary = json(&rt.join("summary.json"));
+    let late = summary["late_commands"].as_u64().unwrap();
+    let (a, b) = (lines(&rt.join("load.csv")), lines(&sim.join("load.csv")));
+    let (ra, rb) = (lines(&rt.join("robots.csv")), lines(&sim.join("robots.csv")));
+    assert_eq!(a.len(), b.len(), "every tick recorded");
+    assert_eq!(ra.len(), rb.len());
+    if late == 0 {
+        assert!(a == b, "no late command, yet load.csv differs from the simulator's");
+        assert!(ra == rb, "no late command, yet robots.csv differs from the simulator's");
+        assert_eq!(std::fs::read(rt.join("summary.json")).ok().map(|_| ()), Some(()));
+    } else {
+        let first = first_late_tick(&rt.join("recording.mcap")).expect("a late tick in the telemetry") as usize;
+        // Row k + 1 (after the header) is tick k. The load's state at the late tick is still
+        // exact; the command applied at it (robots.csv's cmd) is the first thing to differ.
+        assert!(a[..=first + 1] == b[..=first + 1], "load.csv differs before the first late tick {first}");
+        assert!(ra[..=first * robots] == rb[..=first * robots], "robots.csv differs before tick {first}");
+        eprintln!("note: {late} late commands (first at tick {first}): the series match the simulator's up to it");
+    }
+    late
+}
+
+#[test]
+fn trapezoid_through_real_processes_matches_the_simulator() {
+    let d = domain("i");
+    let (_t, dir) = tmp();
+    let (rt, sim) = (dir.join("rt"), dir.join("sim"));
+    let out = run(&d, &rt, &[]);
+    assert!(out.status.success(), "run failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert_nothing_left(&d);
+    let s = std::process::Command::new(exe())
+        .args(["sim", "paper-trapezoid", "--out", sim.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(s.status.success());
+    compare_with_simulator(&rt, &sim, 3);
+    let summary = json(&rt.join("summary.json"));
+    assert_eq!(summary["mode"], "lockstep");
+    assert_eq!(summary["ticks"], 10_000);
+    assert_eq!(summary["recorder"]["ticks_recorded"], 10_000);
+    assert_eq!(summary["recorder"]["missed"], 0);
+    let t = &summary["timing"];
+    for key in [
+        "plant_wake_latency_us",
+        "plant_compute_us",
+        "round_trip_us",
+        "controller_wake_latency_us",
+        "controller_compute_us",
+    ] {
+        for p in ["p50", "p99", "p999", "max", "count"] {
+            assert!(t[key][p].is_number(), "timing.{key}.{p} missing");
+        }
+    }
+    assert_eq!(t["plant_wake_latency_us"]["count"], 10_000);
+    // Zero heap allocations per tick in the plant loop and every controller loop (run with
+    // COTRANSPORT_TRACE_ALLOC=1 to see where an allocation comes from).
+    let log = std::fs::read_to_string(rt.join("logs/plant.log")).unwrap_or_default();
+    if t["allocations_per_tick"]["plant"] != 0.0 {
+        let _ = std::fs::write("/tmp/cotransport-failed-plant.log", &log);
+    }
+    assert_eq!(t["allocations_per_tick"]["plant"], 0.0, "{t} (plant log in /tmp/cotransport-failed-plant.log)");
+    assert_eq!(t["allocations_per_tick"]["controller_max"], 0.0, "{t}");
+    assert!(t["rt_granted"].is_boolean());
+    for name in ["plant", "controller-1", "controller-2", "controller-3"] {
+        let r = json(&rt.join("processes").join(format!("{name}.json")));
+        if let Some(c) = r["controller"].as_object() {
+            assert_eq!(c["foreign"], 0);
+            assert_eq!(c["ending"], "Last");
+            assert_eq!(c["allocations_after_warmup"], 0);
+        }
+        if let Some(p) = r["plant"].as_object() {
+            assert_eq!(p["allocations_after_warmup"], 0);
+            assert_eq!(p["ticks"], 10_000);
+        }
+    }
+    // The recording holds every tick of every topic.
+    let bytes = std::fs::read(rt.join("recording.mcap")).unwrap();
+    let mut states = 0;
+    let mut telemetry = 0;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic.ends_with("/state") {
+            states += 1;
+        } else if m.channel.topic == "/plant/telemetry" {
+            telemetry += 1;
+        }
+    }
+    assert_eq!(telemetry, 10_000);
+    assert!(states >= 30_000, "{states} states");
+}
+
+#[test]
+fn each_controller_is_wired_to_its_own_robot_only_and_a_second_one_is_refused() {
+    let d = domain("w");
+    let (_t, dir) = tmp();
+    let started = Started::spawn(&d, &["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "4"]);
+    // Wait until the run is ticking (the telemetry has its recorder). Probe only once the
+    // launcher has started the plant: a probe's own iceoryx2 node would otherwise create the
+    // domain first, and the launcher refuses a domain that already has files.
+    let t0 = Instant::now();
+    while !dir.join("logs/plant.log").exists() || !d.root().join("nodes").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(20), "the plant never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let wiring = loop {
+        let w = cotransport_runtime::ipc::subscribers_by_service(&d, 3);
+        let ready = w.len() == 7 && w.iter().all(|(_, subs)| !subs.is_empty() && !subs.contains(&"?".to_string()));
+        let controllers_in = w.iter().filter(|(n, _)| n.ends_with("/state")).all(|(_, s)| s.len() == 2);
+        if ready && controllers_in {
+            break w;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "the run never connected: {w:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    for (service, mut subs) in wiring {
+        subs.sort();
+        let robot = service.split("/robot/").nth(1).and_then(|r| r.split('/').next()).map(str::to_string);
+        match (robot, service.rsplit('/').next().unwrap()) {
+            (Some(r), "state") => assert_eq!(subs, vec![format!("controller-{r}"), "recorder".into()], "{service}"),
+            (Some(_), "command") => assert_eq!(subs, vec!["plant".to_string(), "recorder".into()], "{service}"),
+            (None, "telemetry") => assert_eq!(subs, vec!["recorder".to_string()], "no controller reads telemetry"),
+            other => panic!("unexpected service {service} {other:?}"),
+        }
+    }
+    // A second controller for robot 2 is refused with a clear error and exit code 2.
+    let second = std::process::Command::new(exe())
+        .args(["controller", "--domain", d.id(), "--robot", "2", "paper-trapezoid", "--duration", "4", "--no-rt"])
+        .output()
+        .unwrap();
+    assert_eq!(second.status.code(), Some(2), "{}", String::from_utf8_lossy(&second.stderr));
+    assert!(String::from_utf8_lossy(&second.stderr).contains("robot 2 already has a controller"));
+    let out = started.wait();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_nothing_left(&d);
+    for r in 1..=3 {
+        let rep = json(&dir.join("processes").join(format!("controller-{r}.json")));
+        assert_eq!(rep["controller"]["foreign"], 0, "controller {r} saw another robot's sample");
+    }
+}
+
+#[test]
+fn parallel_runs_in_their_own_domains_do_not_interfere() {
+    let (_t, dir) = tmp();
+    let (da, db) = (domain("a"), domain("b"));
+    let a =
+        Started::spawn(&da, &["run", "--domain", da.id(), "--out", dir.join("a").to_str().unwrap(), "--duration", "3"]);
+    let b = Started::spawn(
+        &db,
+        &["run", "paper-circle", "--domain", db.id(), "--out", dir.join("b").to_str().unwrap(), "--duration", "3"],
+    );
+    let (oa, ob) = (a.wait(), b.wait());
+    assert!(oa.status.success(), "{}", String::from_utf8_lossy(&oa.stderr));
+    assert!(ob.status.success(), "{}", String::from_utf8_lossy(&ob.stderr));
+    assert_nothing_left(&da);
+    assert_nothing_left(&db);
+    for (sub, scenario) in [("a", "paper-trapezoid"), ("b", "paper-circle")] {
+        let sim = dir.join(format!("{sub}-sim"));
+        let s = std::process::Command::new(exe())
+            .args(["sim", scenario, "--duration", "3", "--out", sim.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(s.status.success());
+        compare_with_simulator(&dir.join(sub), &sim, 3);
+        assert_eq!(json(&dir.join(sub).join("summary.json"))["scenario"], scenario);
+    }
+}
+
+#[test]
+fn ctrl_c_stops_every_process_in_order_and_keeps_the_recording() {
+    let d = domain("s");
+    let (_t, dir) = tmp();
+    let started = Started::spawn(&d, &["run", "--domain", d.id(), "--out", dir.to_str().unwrap()]);
+    // Let it tick for a while, then interrupt the launcher only, as a terminal's Ctrl-C would.
+    let t0 = Instant::now();
+    while !dir.join("logs/recorder.log").exists() || t0.elapsed() < Duration::from_millis(2500) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // SAFETY: signals the launcher this test started, by pid.
+    unsafe { libc::kill(started.pid() as i32, libc::SIGINT) };
+    let out = started.wait();
+    assert_eq!(out.status.code(), Some(130), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_nothing_left(&d);
+    let s = json(&dir.join("summary.json"));
+    let ticks = s["ticks"].as_u64().unwrap();
+    assert!(ticks > 500 && ticks < 10_000, "stopped mid-run, {ticks} ticks recorded");
+    assert_eq!(s["recorder"]["missed"], 0);
+    assert_eq!(lines(&dir.join("load.csv")).len() as u64, ticks + 1);
+    // The recording is complete and readable.
+    let bytes = std::fs::read(dir.join("recording.mcap")).unwrap();
+    let telemetry = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .filter(|m| m.as_ref().unwrap().channel.topic == "/plant/telemetry")
+        .count();
+    assert_eq!(telemetry as u64, ticks);
+}
+
+#[test]
+fn the_plant_names_the_controllers_that_never_connect() {
+    let d = domain("n");
+    let started =
+        Started::spawn(&d, &["plant", "--domain", d.id(), "paper-trapezoid", "--connect-timeout", "1", "--no-rt"]);
+    let out = started.wait();
+    assert_eq!(out.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        e.contains("robot 1's controller, robot 2's controller, robot 3's controller did not connect to domain"),
+        "{e}"
+    );
+    assert_nothing_left(&d);
+}
+
+#[test]
+fn bad_runtime_input_starts_nothing() {
+    let (_t, dir) = tmp();
+    let d = domain("x");
+    for (args, needle) in [
+        (vec!["--plant-core", "64"], "core 64 does not exist"),
+        (vec!["--controller-priority", "0"], "outside 1 to 99"),
+        (vec!["--robots", "200"], "at most 128"),
+    ] {
+        let mut a = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap()];
+        a.extend(args.iter());
+        let out = Started::spawn(&d, &a).wait();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(needle),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(!dir.join("logs").exists(), "nothing was started");
+    }
+    let out = Started::spawn(&d, &["run", "--domain", "Not_A_Domain"]).wait();
+    assert_eq!(out.status.code(), Some(2));
+    assert_nothing_left(&d);
+}

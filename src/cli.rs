@@ -102,7 +102,7 @@ pub struct RuntimeArgs {
     /// Core of the plant [default: the last core].
     #[arg(long)]
     pub plant_core: Option<usize>,
-    /// Cores of the controllers, round-robin, e.g. `1` or `0,1` [default: the last core].
+    /// Cores of the controllers, round-robin, e.g. `1` or `0,1` [default: the plant's core for up to 4 robots, else all cores].
     #[arg(long, value_delimiter = ',')]
     pub controller_cores: Option<Vec<usize>>,
     /// SCHED_FIFO priority of the plant [default: 80].
@@ -123,6 +123,10 @@ pub struct RuntimeArgs {
     /// A controller or recorder that sees no sample this long decides the plant is gone [s].
     #[arg(long, default_value_t = 2.0)]
     pub plant_timeout: f64,
+    /// Let the recorder write straight to the run directory instead of staging the large files
+    /// in RAM (/dev/shm) and moving them at the end.
+    #[arg(long)]
+    pub no_stage: bool,
 }
 
 impl Default for RuntimeArgs {
@@ -139,6 +143,7 @@ impl Default for RuntimeArgs {
             require_rt: false,
             connect_timeout: 10.0,
             plant_timeout: 2.0,
+            no_stage: false,
         }
     }
 }
@@ -214,6 +219,9 @@ pub struct RecordArgs {
     /// Run directory.
     #[arg(long)]
     pub out: PathBuf,
+    /// Write the large files here during the run and move them to the run directory at the end.
+    #[arg(long)]
+    pub stage: Option<PathBuf>,
 }
 
 /// `cotransport identify`.
@@ -300,7 +308,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Some(Command::Controller(a)) => {
             crate::launcher::controller_main(&a.scenario, &a.runtime, a.robot, a.report.as_deref())
         }
-        Some(Command::Record(a)) => crate::launcher::record_main(&a.scenario, &a.runtime, &a.out),
+        Some(Command::Record(a)) => crate::launcher::record_main(&a.scenario, &a.runtime, &a.out, a.stage.as_deref()),
     }
 }
 

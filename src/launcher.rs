@@ -20,7 +20,7 @@ use cotransport_controllers::process::{
 use cotransport_plant::{PlantLoop, PlantLoopConfig, PlantReport};
 use cotransport_runtime::ipc::{ControllerPorts, PlantPorts};
 use cotransport_runtime::rt::{self, RtGranted, RtRequest};
-use cotransport_runtime::{monotonic_ns, Domain, MAX_RT_ROBOTS};
+use cotransport_runtime::{Domain, MAX_RT_ROBOTS};
 use serde::{Deserialize, Serialize};
 
 use crate::cli::{prepare, print_summary, run_dir, write_summary, OutputArgs, RuntimeArgs, ScenarioArgs, UsageError};
@@ -52,10 +52,27 @@ pub struct Placement {
     pub time: TimeMode,
 }
 
-/// The default placement, chosen by measurement (README "Placement"): every real-time
-/// process on the last core, the launcher and recorder free to use the others.
+/// The plant's default core: the last one (the launcher and the recorder, unpinned, get the
+/// others).
 pub fn default_core() -> usize {
     rt::cores().saturating_sub(1)
+}
+
+/// Up to this many robots, the controllers share the plant's core by default.
+pub const SAME_CORE_ROBOTS: usize = 4;
+
+/// The controllers' default cores, chosen by measurement on this 2-vCPU VM (README,
+/// "Placement"): with few robots all real-time processes on the plant's core (a wake-up on the
+/// other, idle vCPU costs more than queueing behind the plant: round trip p50 31 µs against
+/// 43 µs for 3 robots); with more, spread over every core (the serial chain of controllers on
+/// one core costs ~8 µs each: p50 96 µs against 137 µs for 16 robots, 307 µs against 495 µs for
+/// 64).
+pub fn default_controller_cores(robots: usize) -> Vec<usize> {
+    if robots <= SAME_CORE_ROBOTS {
+        vec![default_core()]
+    } else {
+        (0..rt::cores()).collect()
+    }
 }
 
 impl Placement {
@@ -69,7 +86,7 @@ impl Placement {
                 .controller_cores
                 .clone()
                 .or_else(|| r.controller_cores.clone())
-                .unwrap_or_else(|| vec![default_core()]),
+                .unwrap_or_else(|| default_controller_cores(s.robots.len())),
             plant_priority: fifo.then(|| a.plant_priority.or(r.plant_priority).unwrap_or(80)),
             controller_priority: fifo.then(|| a.controller_priority.or(r.controller_priority).unwrap_or(79)),
             require: a.require_rt,
@@ -231,9 +248,7 @@ pub fn plant_main(
     for w in &granted.warnings {
         eprintln!("warning: plant: {w}");
     }
-    lp.warm_up(WARMUP_ROUNDS);
-    // Start on a whole millisecond a little ahead, so every controller is waiting.
-    let epoch = (monotonic_ns() / 1_000_000 + 20) * 1_000_000;
+    let epoch = lp.warm_up(WARMUP_ROUNDS);
     let r = lp.run(epoch);
     write_report(
         report,
@@ -318,7 +333,7 @@ pub fn controller_main(sa: &ScenarioArgs, ra: &RuntimeArgs, robot: usize, report
 }
 
 /// `cotransport record`.
-pub fn record_main(sa: &ScenarioArgs, ra: &RuntimeArgs, out: &Path) -> Result<ExitCode> {
+pub fn record_main(sa: &ScenarioArgs, ra: &RuntimeArgs, out: &Path, stage: Option<&Path>) -> Result<ExitCode> {
     die_with_parent(libc::SIGTERM);
     // SAFETY: setting a signal disposition; the recorder ends with the run, not the terminal.
     unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
@@ -329,6 +344,7 @@ pub fn record_main(sa: &ScenarioArgs, ra: &RuntimeArgs, out: &Path) -> Result<Ex
     record(&RecorderOptions {
         domain: &domain,
         dir: out,
+        stage,
         scenario: &s,
         mode: placement.mode.name(),
         connect_wait: Duration::from_secs_f64(ra.connect_timeout),
@@ -507,6 +523,10 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     plant_args.extend(report_arg("plant"));
     run.procs.push(spawn(&dir, "plant", &plant_args)?);
     let mut rec_args = vec!["record".to_string(), "--out".into(), dir.display().to_string()];
+    let stage = staging_dir(&s, &domain, ra.no_stage);
+    if let Some(st) = &stage {
+        rec_args.extend(["--stage".into(), st.display().to_string()]);
+    }
     rec_args.extend(common.clone());
     run.procs.push(spawn(&dir, "recorder", &rec_args)?);
     for r in 1..=n {
@@ -560,6 +580,12 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     // The recorder flushes last.
     let rec_status = run.procs[1].end(Duration::from_secs(60));
     drop(run); // removes the domain's files
+    if let Some(st) = &stage {
+        // A recorder that did not finish leaves its staged files: keep them in the run directory.
+        if st.exists() {
+            crate::recorder::unstage(st, &dir)?;
+        }
+    }
     let leftovers = domain.leftovers();
 
     if !plant_status.success() && !interrupted && failure.is_none() {
@@ -613,6 +639,25 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
         return Ok(ExitCode::from(130));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Largest estimated size of the staged files (bytes) for which the recorder stages in RAM.
+pub const STAGE_LIMIT_BYTES: f64 = 1024.0 * 1024.0 * 1024.0;
+
+/// Where the recorder stages its large files: `/dev/shm/cotransport-run-<domain>` when the run
+/// is small enough to keep in RAM (about 0.7 kB per robot and tick), else nowhere.
+fn staging_dir(s: &Scenario, domain: &Domain, disabled: bool) -> Option<PathBuf> {
+    let estimate = s.ticks() as f64 * (300.0 + 700.0 * s.robots.len() as f64);
+    if disabled || estimate > STAGE_LIMIT_BYTES || !Path::new(cotransport_runtime::domain::SHM_DIR).is_dir() {
+        if !disabled && estimate > STAGE_LIMIT_BYTES {
+            eprintln!(
+                "note: the recording (~{:.1} GB) is written straight to disk; on a VM this can stall the real-time core",
+                estimate / 1e9
+            );
+        }
+        return None;
+    }
+    Some(Path::new(cotransport_runtime::domain::SHM_DIR).join(format!("cotransport-run-{}", domain.id())))
 }
 
 /// The processes' end-of-run reports in a run directory.

@@ -103,6 +103,10 @@ pub struct RecorderOptions<'a> {
     pub domain: &'a Domain,
     /// The run directory.
     pub dir: &'a Path,
+    /// Where the large files (series, recording) are written during the run, then moved to
+    /// `dir` (a RAM file system: on this VM, disk writes stall the real-time vCPU for up to a
+    /// millisecond). `None` writes them to `dir` directly.
+    pub stage: Option<&'a Path>,
     /// The scenario (with every override applied).
     pub scenario: &'a Scenario,
     /// Mode name for the summary (`lockstep`, `free`).
@@ -245,7 +249,10 @@ impl<'a> Assembler<'a> {
             *sample = p.states[i].expect("complete");
             *applied = Vector3::from(t.applied_n[i]);
             *t_local = p.commands[i].map_or_else(|| self.s.robots[i].clock.read(t.t_s), |c| c.t_local_s);
-            if let Some(c) = &p.commands[i] {
+            // The answer to the run's last sample is never applied and waits behind the
+            // plant's teardown: it is recorded, but not timed.
+            let last = t.flags & (RobotSample::FLAG_LAST | RobotSample::FLAG_STOP) != 0;
+            if let Some(c) = p.commands[i].as_ref().filter(|_| !last) {
                 self.h.round_trip.record_ns(c.sent_ns as i64 - sample.published_ns as i64);
                 self.h.controller_wake.record_ns(c.wake_latency_ns);
                 self.h.controller_compute.record_ns(c.sent_ns as i64 - c.received_ns as i64);
@@ -312,8 +319,10 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     let s = o.scenario;
     let n = s.robots.len();
     let ports = ObserverPorts::open(o.domain, "recorder", n, o.connect_wait)?;
-    let mut rec = RunRecorder::new(s, o.mode, Some(o.dir)).context("creating the series files")?;
-    let mcap_path = o.dir.join("recording.mcap");
+    let work = o.stage.unwrap_or(o.dir);
+    std::fs::create_dir_all(work).with_context(|| format!("creating {}", work.display()))?;
+    let mut rec = RunRecorder::new(s, o.mode, Some(work)).context("creating the series files")?;
+    let mcap_path = work.join("recording.mcap");
     let period = s.period_s.to_string();
     let mut mcap = McapLog::create(
         &mcap_path,
@@ -383,6 +392,9 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     let timing = a.timing();
     rec.summary_mut().add_late(timing.late_per_robot.iter().map(|&l| l as u64).sum());
     let mut summary = rec.finish().context("writing the series")?;
+    if let Some(stage) = o.stage {
+        unstage(stage, o.dir)?;
+    }
     summary.timing = Some(serde_json::to_value(&timing)?);
     summary.recorder = Some(serde_json::to_value(&a.stats)?);
     crate::cli::write_summary(o.dir, None, &summary)?;
@@ -402,7 +414,29 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
         ],
     )?;
     if let Some(e) = mcap_error {
-        return Err(anyhow::Error::new(e).context(format!("the recording {} is incomplete", mcap_path.display())));
+        let path = o.dir.join("recording.mcap");
+        return Err(anyhow::Error::new(e).context(format!("the recording {} is incomplete", path.display())));
     }
     Ok(o.dir.join("summary.json"))
+}
+
+/// The files the recorder writes into its staging directory.
+pub const STAGED_FILES: [&str; 3] = ["load.csv", "robots.csv", "recording.mcap"];
+
+/// Moves the staged files into the run directory (a copy across file systems) and removes the
+/// staging directory. Also used by the launcher after a recorder that did not finish.
+pub fn unstage(stage: &Path, dir: &Path) -> Result<()> {
+    for f in STAGED_FILES {
+        let from = stage.join(f);
+        if from.exists() {
+            let to = dir.join(f);
+            if std::fs::rename(&from, &to).is_err() {
+                std::fs::copy(&from, &to).with_context(|| format!("moving {} to {}", from.display(), to.display()))?;
+                std::fs::remove_file(&from)?;
+            }
+        }
+    }
+    std::fs::remove_dir_all(stage)
+        .or_else(|e| if e.kind() == std::io::ErrorKind::NotFound { Ok(()) } else { Err(e) })?;
+    Ok(())
 }

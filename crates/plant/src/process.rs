@@ -104,9 +104,13 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
     /// [`RobotSample::FLAG_WARMUP`], wakes every controller and drains their answers, so that
     /// every connection, shared-memory mapping and code path has been used (and every page
     /// faulted in) before the first real tick. Nothing of the plant's state changes.
-    pub fn warm_up(&mut self, rounds: u32) {
+    ///
+    /// The rounds run on the grid that the ticks continue: returns the epoch (the deadline of
+    /// tick 0, one period after the last round), so there is no idle gap before the first tick.
+    pub fn warm_up(&mut self, rounds: u32) -> u64 {
         let period = self.config.period_ns;
-        let start = monotonic_ns();
+        // Start on a whole millisecond a little ahead.
+        let start = (monotonic_ns() / 1_000_000 + 2) * 1_000_000;
         for r in 0..rounds {
             cotransport_runtime::clock::sleep_until_ns(start + r as u64 * period);
             let now = monotonic_ns();
@@ -128,6 +132,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
         for i in 0..self.samples.len() {
             let _ = self.transport.take(i);
         }
+        start + rounds as u64 * period
     }
 
     /// Runs the ticks on the grid `epoch_ns + k · period`.

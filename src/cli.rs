@@ -47,6 +47,11 @@ pub enum Command {
     Controller(ControllerArgs),
     /// The recorder process (normally started by `cotransport run`).
     Record(RecordArgs),
+    /// The latency harness: jitter, round trip, clock skew, scale, loop-timing budget.
+    Bench(crate::bench::BenchArgs),
+    /// A baseline process of the latency harness (started by `cotransport bench`).
+    #[command(hide = true)]
+    BenchPeer(crate::bench::PeerArgs),
 }
 
 /// The scenario and its overrides: what every process of a run must agree on.
@@ -308,6 +313,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Some(Command::Controller(a)) => {
             crate::launcher::controller_main(&a.scenario, &a.runtime, a.robot, a.report.as_deref())
         }
+        Some(Command::Bench(a)) => crate::bench::main(&a),
+        Some(Command::BenchPeer(a)) => crate::bench::peer(&a),
         Some(Command::Record(a)) => crate::launcher::record_main(&a.scenario, &a.runtime, &a.out, a.stage.as_deref()),
     }
 }

@@ -4,6 +4,7 @@
 //! Physics lives in `cotransport-plant`, control in `cotransport-controllers`, geometry in
 //! `cotransport-kinematics`, messages and timing in `cotransport-runtime`.
 
+pub mod bench;
 pub mod builtin;
 pub mod cli;
 pub mod identify;

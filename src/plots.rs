@@ -36,7 +36,8 @@ pub enum PlotError {
 static FONT: Once = Once::new();
 const FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
-fn fonts() {
+/// Registers the embedded font (once) for every figure, also ones drawn outside this module.
+pub fn ensure_fonts() {
     FONT.call_once(|| {
         for style in [FontStyle::Normal, FontStyle::Bold, FontStyle::Italic, FontStyle::Oblique] {
             plotters::style::register_font("sans-serif", style, FONT_BYTES).ok();
@@ -125,7 +126,7 @@ fn range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
 
 /// Panels stacked vertically over a shared x axis.
 pub fn panels(path: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Result<(), PlotError> {
-    fonts();
+    ensure_fonts();
     let height = (60 + 260 * panels.len() as u32).max(520);
     let root = BitMapBackend::new(path, (1000, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
@@ -252,7 +253,7 @@ pub enum Marker {
 
 /// A figure in the plane with equal axes (paths, poses).
 pub fn plane(path: &Path, title: &str, lines: &[Line], markers: &[Marker]) -> Result<(), PlotError> {
-    fonts();
+    ensure_fonts();
     let root = BitMapBackend::new(path, (900, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
     let root = root.titled(title, ("sans-serif", 26)).map_err(|e| draw_err(path, e))?;

@@ -92,6 +92,9 @@ struct Histograms {
     plant_wake: LatencyHistogram,
     plant_compute: LatencyHistogram,
     round_trip: LatencyHistogram,
+    /// Robot 1's round trip alone: the first robot woken each tick (the closest analogue of a
+    /// two-process ping-pong; the others also queue behind the robots woken before them).
+    round_trip_first: LatencyHistogram,
     command_read: LatencyHistogram,
     controller_wake: LatencyHistogram,
     controller_compute: LatencyHistogram,
@@ -126,8 +129,12 @@ struct Assembler<'a> {
     /// The next tick to finalize.
     next: u64,
     highest_telemetry: Option<u64>,
-    /// When each tick's commands were taken (for the command-read latency of tick − 1).
-    taken_at: BTreeMap<u64, u64>,
+    /// Per tick: when its commands were taken (the command-read latency of tick − 1) and the
+    /// plant compute of tick − 1.
+    taken_at: BTreeMap<u64, (u64, u64)>,
+    /// Per-tick timing (`timing.csv`), for the budget check.
+    timing_csv: Option<std::io::BufWriter<std::fs::File>>,
+    last_late_total: u64,
     /// The run's final telemetry (flag LAST or STOP): no later tick will come, so the
     /// commands of the last ticks are waited for only briefly (a stopped run answers none).
     final_seen: Option<(bool, Instant)>,
@@ -146,9 +153,11 @@ struct Assembler<'a> {
 const GIVE_UP_TICKS: u64 = 200;
 
 impl<'a> Assembler<'a> {
-    fn new(s: &'a Scenario) -> Self {
+    fn new(s: &'a Scenario, timing_csv: Option<std::io::BufWriter<std::fs::File>>) -> Self {
         let n = s.robots.len();
         Self {
+            timing_csv,
+            last_late_total: 0,
             s,
             n,
             pending: BTreeMap::new(),
@@ -177,7 +186,7 @@ impl<'a> Assembler<'a> {
         if t.flags & (RobotSample::FLAG_LAST | RobotSample::FLAG_STOP) != 0 {
             self.final_seen = Some((t.flags & RobotSample::FLAG_STOP != 0, Instant::now()));
         }
-        self.taken_at.insert(t.tick, t.commands_taken_ns);
+        self.taken_at.insert(t.tick, (t.commands_taken_ns, t.previous_compute_ns));
         if let Some(p) = self.slot(t.tick) {
             p.telemetry = Some(Box::new(*t));
         }
@@ -213,7 +222,7 @@ impl<'a> Assembler<'a> {
                 let resume = self.pending.keys().next().copied().unwrap_or(self.next + 1).max(self.next + 1);
                 self.stats.missed += resume - self.next;
                 while self.next < resume {
-                    self.taken_at.remove(&self.next);
+                    self.taken_at.remove(&self.next.saturating_sub(1));
                     self.next += 1;
                 }
                 continue;
@@ -235,14 +244,17 @@ impl<'a> Assembler<'a> {
             } else {
                 self.stats.missed += 1;
             }
-            self.taken_at.remove(&self.next);
+            // Keep this tick's entry: the next tick's row reads it as "tick − 1"'s compute.
+            self.taken_at.remove(&self.next.saturating_sub(1));
             self.next += 1;
         }
     }
 
     fn record(&mut self, rec: &mut RunRecorder, p: &Pending) {
         let t = p.telemetry.as_ref().expect("complete");
-        let taken_next = self.taken_at.get(&(self.next + 1)).copied();
+        let next_tick = self.taken_at.get(&(self.next + 1)).copied();
+        let taken_next = next_tick.map(|(taken, _)| taken);
+        let mut round_trip_max = 0i64;
         for (i, ((sample, applied), t_local)) in
             self.samples.iter_mut().zip(&mut self.applied).zip(&mut self.t_local).enumerate()
         {
@@ -253,7 +265,12 @@ impl<'a> Assembler<'a> {
             // plant's teardown: it is recorded, but not timed.
             let last = t.flags & (RobotSample::FLAG_LAST | RobotSample::FLAG_STOP) != 0;
             if let Some(c) = p.commands[i].as_ref().filter(|_| !last) {
-                self.h.round_trip.record_ns(c.sent_ns as i64 - sample.published_ns as i64);
+                let rt = c.sent_ns as i64 - sample.published_ns as i64;
+                round_trip_max = round_trip_max.max(rt);
+                self.h.round_trip.record_ns(rt);
+                if i == 0 {
+                    self.h.round_trip_first.record_ns(rt);
+                }
                 self.h.controller_wake.record_ns(c.wake_latency_ns);
                 self.h.controller_compute.record_ns(c.sent_ns as i64 - c.received_ns as i64);
                 if let Some(taken) = taken_next {
@@ -264,6 +281,30 @@ impl<'a> Assembler<'a> {
         self.h.plant_wake.record_ns(t.wake_latency_ns);
         if self.next > 0 {
             self.h.plant_compute.record_ns(t.previous_compute_ns as i64);
+        }
+        let late_total: u64 = t.late[..self.n].iter().map(|&l| l as u64).sum();
+        let woke = t.deadline_ns as i64 + t.wake_latency_ns;
+        let tick = cotransport_runtime::budget::TickTiming {
+            tick: self.next,
+            wake_ns: t.wake_latency_ns,
+            before_publish_ns: t.published_ns as i64 - woke,
+            round_trip_max_ns: round_trip_max,
+            plant_compute_ns: next_tick.map_or(0, |(_, c)| c as i64),
+            late: (late_total - self.last_late_total) as u32,
+        };
+        self.last_late_total = late_total;
+        if let Some(w) = self.timing_csv.as_mut() {
+            use std::io::Write;
+            let _ = writeln!(
+                w,
+                "{},{},{},{},{},{}",
+                tick.tick,
+                tick.wake_ns,
+                tick.before_publish_ns,
+                tick.round_trip_max_ns,
+                tick.plant_compute_ns,
+                tick.late
+            );
         }
         let load = LoadState { pose: Vector3::from(t.pose), velocity: Vector3::from(t.velocity) };
         rec.observe(&TickView {
@@ -343,7 +384,14 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
             mcap_error = Some(e);
         }
     };
-    let mut a = Assembler::new(s);
+    let mut timing_csv = std::io::BufWriter::new(
+        std::fs::File::create(work.join("timing.csv")).with_context(|| format!("creating {}", work.display()))?,
+    );
+    {
+        use std::io::Write;
+        writeln!(timing_csv, "{TIMING_HEADER}")?;
+    }
+    let mut a = Assembler::new(s, Some(timing_csv));
     let mut last_activity = Instant::now();
     while !a.finished {
         std::thread::sleep(Duration::from_millis(2));
@@ -386,6 +434,10 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
             break;
         }
     }
+    if let Some(mut w) = a.timing_csv.take() {
+        use std::io::Write;
+        w.flush()?;
+    }
     a.stats.mcap_messages = mcap.messages();
     let finished = mcap.finish();
     keep(finished);
@@ -408,6 +460,7 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
             ("plant_wake", &h.plant_wake),
             ("plant_compute", &h.plant_compute),
             ("round_trip", &h.round_trip),
+            ("round_trip_first", &h.round_trip_first),
             ("command_read", &h.command_read),
             ("controller_wake", &h.controller_wake),
             ("controller_compute", &h.controller_compute),
@@ -421,7 +474,35 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
 }
 
 /// The files the recorder writes into its staging directory.
-pub const STAGED_FILES: [&str; 3] = ["load.csv", "robots.csv", "recording.mcap"];
+pub const STAGED_FILES: [&str; 4] = ["load.csv", "robots.csv", "recording.mcap", "timing.csv"];
+
+/// Header of `timing.csv` (one row per tick, nanoseconds; see [`cotransport_runtime::budget::TickTiming`]).
+pub const TIMING_HEADER: &str = "tick,wake_ns,before_publish_ns,round_trip_max_ns,plant_compute_ns,late";
+
+/// Reads a run directory's `timing.csv`.
+pub fn read_tick_timing(dir: &Path) -> Result<Vec<cotransport_runtime::budget::TickTiming>> {
+    let t = crate::record::Table::read(&dir.join("timing.csv"))
+        .with_context(|| format!("reading {}/timing.csv", dir.display()))?;
+    let col = |c: &str| t.col(c).to_vec();
+    let (tick, wake, before, rt, compute, late) = (
+        col("tick"),
+        col("wake_ns"),
+        col("before_publish_ns"),
+        col("round_trip_max_ns"),
+        col("plant_compute_ns"),
+        col("late"),
+    );
+    Ok((0..t.rows())
+        .map(|r| cotransport_runtime::budget::TickTiming {
+            tick: tick[r] as u64,
+            wake_ns: wake[r] as i64,
+            before_publish_ns: before[r] as i64,
+            round_trip_max_ns: rt[r] as i64,
+            plant_compute_ns: compute[r] as i64,
+            late: late[r] as u32,
+        })
+        .collect())
+}
 
 /// Moves the staged files into the run directory (a copy across file systems) and removes the
 /// staging directory. Also used by the launcher after a recorder that did not finish.

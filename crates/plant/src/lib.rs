@@ -6,8 +6,10 @@
 
 pub mod dynamics;
 pub mod process;
+pub mod safety;
 pub mod sensor;
 
 pub use dynamics::{LoadParams, LoadState, Plant, PlantError, PlantModel, RobotBody};
 pub use process::{PlantLoop, PlantLoopConfig, PlantReport};
+pub use safety::{Gate, SafeMode, SafetyConfig, SafetyGate};
 pub use sensor::{ForceSensor, ForceSensorConfig};

@@ -1,6 +1,6 @@
 //! The plant process's hard loop (DESIGN §3, §4): on one absolute grid of deadlines, each tick
-//! takes the commands that answer the previous sample, samples, publishes and wakes every
-//! controller, publishes telemetry, and integrates one period. Setup ([`PlantLoop::new`],
+//! takes the commands that answer the previous sample, samples, integrates one period, then
+//! publishes the samples, wakes every controller and publishes the telemetry. Setup ([`PlantLoop::new`],
 //! [`PlantLoop::publish_initial`]) allocates; [`PlantLoop::run`] does not, takes no lock, logs
 //! nothing, and makes no system call but the deadline sleep, the notifications and the clock
 //! reads.
@@ -8,7 +8,10 @@
 //! Order within a tick: the commands are taken *before* sample `k` is published. A command
 //! answering `k − 1` must have arrived before tick `k`'s deadline either way, so this is the
 //! order of DESIGN §3 for every on-time command; it also keeps a fast controller's answer to
-//! sample `k` from displacing the answer to `k − 1` in the one-sample buffer.
+//! sample `k` from displacing the answer to `k − 1` in the one-sample buffer. The step is
+//! integrated before the samples go out (they are `y_k`, taken before it): publishing is the
+//! tick's last real work, so a controller sharing the plant's core answers without waiting
+//! for the integrator.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -167,7 +170,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
                     }
                 }
             }
-            // 1. sample y_k, 2. publish it and wake every controller.
+            // 1. sample y_k.
             self.plant.sample_into(&mut self.samples);
             let flags = if stopping {
                 RobotSample::FLAG_STOP
@@ -176,18 +179,8 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             } else {
                 0
             };
-            let published = monotonic_ns();
-            for i in 0..n {
-                let s = &mut self.samples[i];
-                s.flags |= flags;
-                s.published_ns = published;
-                s.epoch_ns = epoch_ns;
-                if self.transport.publish(i, s).is_err() || self.transport.notify(i).is_err() {
-                    report.port_errors += 1;
-                }
-            }
-            // Telemetry: the state at t_k and what acts during [t_k, t_{k+1}).
-            let t = &mut *self.telemetry;
+            // Telemetry: the state at t_k, f(t_k⁻), and what acts during [t_k, t_{k+1}).
+            let t = &mut self.telemetry;
             let state = *self.plant.state();
             t.tick = k;
             t.t_s = k as f64 * self.plant.period_s();
@@ -197,7 +190,6 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             t.deadline_ns = ticker.deadline(k);
             t.wake_latency_ns = latency;
             t.commands_taken_ns = taken;
-            t.published_ns = published;
             t.previous_compute_ns = previous_compute;
             t.overruns = report.overruns;
             t.allocations = if k > self.config.warmup_ticks { allocations() - alloc_base } else { 0 };
@@ -207,16 +199,34 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
                 t.late[i] = self.late[i];
                 t.applied_answers[i] = self.applied_answers[i];
             }
+            // 4. integrate [t_k, t_{k+1}) with the taken commands held — before publishing, so
+            //    that once the samples are out the plant only sends the telemetry and sleeps:
+            //    the controllers (on its core, at lower priority) then run at once. The samples
+            //    are y_k either way; integrating first changes no number.
+            if !stopping {
+                self.plant.step(&self.applied);
+            }
+            // The telemetry goes first (observers only), stamped with the samples' publish time.
+            let published = monotonic_ns();
+            t.published_ns = published;
             if self.transport.telemetry(t).is_err() {
                 report.port_errors += 1;
+            }
+            // 2. publish y_k and wake every controller: the tick's last work.
+            for i in 0..n {
+                let s = &mut self.samples[i];
+                s.flags |= flags;
+                s.published_ns = published;
+                s.epoch_ns = epoch_ns;
+                if self.transport.publish(i, s).is_err() || self.transport.notify(i).is_err() {
+                    report.port_errors += 1;
+                }
             }
             report.ticks = k + 1;
             if stopping {
                 report.stopped = true;
                 break;
             }
-            // 4. integrate [t_k, t_{k+1}) with the taken commands held.
-            self.plant.step(&self.applied);
             previous_compute = monotonic_ns().saturating_sub(woke);
             if k == self.config.warmup_ticks {
                 cotransport_runtime::alloc::arm();

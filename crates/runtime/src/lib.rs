@@ -4,6 +4,7 @@
 //! the allocation counter.
 
 pub mod alloc;
+pub mod budget;
 pub mod clock;
 pub mod domain;
 pub mod ipc;

@@ -53,6 +53,15 @@ impl LatencyHistogram {
         self.h.saturating_record(ns.max(0) as u64);
     }
 
+    /// Records `n` values of `ns` at once (negative values count as 0).
+    #[inline]
+    pub fn record_n_ns(&mut self, ns: i64, n: u64) {
+        // (A zero count would still move the histogram's min and max.)
+        if n > 0 {
+            self.h.saturating_record_n(ns.max(0) as u64, n);
+        }
+    }
+
     /// Adds every value of `other`.
     pub fn merge(&mut self, other: &LatencyHistogram) {
         self.h.add(&other.h).expect("same bounds");
@@ -104,6 +113,15 @@ impl LatencyHistogram {
     pub fn histogram(&self) -> &Histogram<u64> {
         &self.h
     }
+
+    /// Wraps a histogram read back from a log (its values in nanoseconds).
+    pub fn from_histogram(h: &Histogram<u64>) -> Self {
+        let mut out = Self::new();
+        for v in h.iter_recorded() {
+            out.h.saturating_record_n(v.value_iterated_to(), v.count_at_value());
+        }
+        out
+    }
 }
 
 /// Writes tagged histograms as one HdrHistogram interval log (readable by `HistogramLogProcessor`
@@ -132,6 +150,54 @@ pub fn write_interval_log(
         .map_err(|e| io::Error::other(format!("{e:?}")))?;
     }
     Ok(())
+}
+
+/// Reads the tagged histograms of an interval log written by [`write_interval_log`].
+pub fn read_interval_log(text: &[u8]) -> io::Result<Vec<(String, LatencyHistogram)>> {
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    use hdrhistogram::serialization::Deserializer;
+    let mut de = Deserializer::new();
+    let mut out = Vec::new();
+    for entry in IntervalLogIterator::new(text) {
+        let entry = entry.map_err(|e| io::Error::new(io::ErrorKind::InvalidData, format!("{e:?}")))?;
+        if let LogEntry::Interval(ih) = entry {
+            let bytes = base64_decode(ih.encoded_histogram())
+                .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidData, "bad base64 in the log"))?;
+            let h: Histogram<u64> = de
+                .deserialize(&mut bytes.as_slice())
+                .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, format!("{e:?}")))?;
+            let tag = ih.tag().map(|t| t.as_str().to_string()).unwrap_or_default();
+            out.push((tag, LatencyHistogram::from_histogram(&h)));
+        }
+    }
+    Ok(out)
+}
+
+/// Standard base64 (the interval log's encoding) without a dependency.
+fn base64_decode(s: &str) -> Option<Vec<u8>> {
+    let val = |c: u8| -> Option<u32> {
+        Some(match c {
+            b'A'..=b'Z' => (c - b'A') as u32,
+            b'a'..=b'z' => (c - b'a' + 26) as u32,
+            b'0'..=b'9' => (c - b'0' + 52) as u32,
+            b'+' => 62,
+            b'/' => 63,
+            _ => return None,
+        })
+    };
+    let bytes: Vec<u8> = s.bytes().filter(|&c| c != b'=' && !c.is_ascii_whitespace()).collect();
+    let mut out = Vec::with_capacity(bytes.len() * 3 / 4);
+    for chunk in bytes.chunks(4) {
+        let mut acc = 0u32;
+        for (i, &c) in chunk.iter().enumerate() {
+            acc |= val(c)? << (18 - 6 * i);
+        }
+        let n = chunk.len() * 6 / 8;
+        for i in 0..n {
+            out.push((acc >> (16 - 8 * i)) as u8);
+        }
+    }
+    Some(out)
 }
 
 #[cfg(test)]
@@ -166,7 +232,12 @@ mod tests {
         h.record_ns(42_000);
         let mut buf = Vec::new();
         write_interval_log(&mut buf, 1.0, &[("plant_wake", &h)]).unwrap();
-        let text = String::from_utf8(buf).unwrap();
+        let text = String::from_utf8(buf.clone()).unwrap();
         assert!(text.contains("#[StartTime:") && text.contains("Tag=plant_wake,"), "{text}");
+        let back = read_interval_log(&buf).unwrap();
+        assert_eq!(back.len(), 1);
+        assert_eq!(back[0].0, "plant_wake");
+        assert_eq!(back[0].1.count(), 1);
+        assert_eq!(back[0].1.percentiles(), h.percentiles());
     }
 }

@@ -1,0 +1,978 @@
+//! `cotransport bench`: the latency harness. Every suite measures the real runtime (it starts
+//! `cotransport run` as a child, the same processes a user runs) side by side with the
+//! baselines a user would otherwise pick, in one run, on the same cores and priorities, and
+//! reports distributions (p50 … max, count) and ratios to the baseline measured in that run.
+//!
+//! Output, in the bench directory: `bench.json` (every figure and the machine's description),
+//! `<suite>.hlog` (HdrHistogram interval logs), PNG plots, the run directories of the real-time
+//! runs, and a human table on stdout.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use cotransport_bench::pingpong::{PingConfig, PingResult, PongConfig, Transport};
+use cotransport_runtime::budget::{self, BudgetRule, BudgetVerdict};
+use cotransport_runtime::rt::RtRequest;
+use cotransport_runtime::stats::{read_interval_log, write_interval_log, LatencyHistogram, Percentiles};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use serde_json::{json, Value};
+
+use crate::cli::load_scenario;
+use crate::launcher::{default_controller_cores, default_core};
+use crate::plots::{self, Line, Panel, COLORS};
+use crate::record::{RunRecorder, Summary};
+use crate::sim::Simulator;
+
+/// `cotransport bench`.
+#[derive(Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// The suite.
+    #[command(subcommand)]
+    pub suite: Suite,
+    #[command(flatten)]
+    /// Options of every suite.
+    pub common: BenchCommon,
+}
+
+/// Options shared by the suites.
+#[derive(Args, Debug, Clone)]
+pub struct BenchCommon {
+    /// A short version: fewer and shorter runs.
+    #[arg(long, global = true)]
+    pub quick: bool,
+    /// Load the machine during the measurement (stress-ng where installed, else a built-in
+    /// CPU and memory hog; unpinned, normal priority).
+    #[arg(long, global = true)]
+    pub stress: bool,
+    /// Directory for bench.json, the logs, the plots and the runs [default: runs/bench-<time>].
+    #[arg(long, global = true)]
+    pub out: Option<PathBuf>,
+    /// The loop-timing budget for the critical path [µs, default: the period].
+    #[arg(long, global = true)]
+    pub budget_us: Option<f64>,
+    /// Any late command breaks the budget too.
+    #[arg(long, global = true)]
+    pub fail_on_late: bool,
+}
+
+/// The suites.
+#[derive(Subcommand, Debug, Clone)]
+pub enum Suite {
+    /// Every suite in turn.
+    All,
+    /// Wake-up latency: a bare absolute-deadline timer loop, cyclictest, and the plant's loop.
+    Jitter,
+    /// State → command exchange: the runtime against bare iceoryx2, Unix-socket and UDP ping-pongs.
+    Roundtrip,
+    /// The paper's asynchronous start and more: robot 1's clock offset and drift, real time and simulated.
+    Skew,
+    /// N = 3, 8, 16, 32, 64 robots: round trip, late commands, CPU load.
+    Scale,
+    /// The loop-timing budget check (exit status 1 when broken).
+    Budget {
+        /// Check an existing run directory instead of making a run.
+        #[arg(long)]
+        run: Option<PathBuf>,
+    },
+}
+
+/// One row of a latency table.
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    /// What was measured.
+    pub name: String,
+    /// Its distribution [µs].
+    pub percentiles: Percentiles,
+    /// p99 against the table's baseline (the first row) measured in the same run.
+    pub ratio_p99: Option<f64>,
+}
+
+fn rows(named: &[(&str, &LatencyHistogram)]) -> Vec<Row> {
+    let base = named.first().map(|(_, h)| h.percentiles().p99).unwrap_or(0.0);
+    named
+        .iter()
+        .enumerate()
+        .map(|(i, (n, h))| {
+            let p = h.percentiles();
+            Row { name: n.to_string(), percentiles: p, ratio_p99: (i > 0 && base > 0.0).then(|| p.p99 / base) }
+        })
+        .collect()
+}
+
+fn print_table(title: &str, rows: &[Row]) {
+    println!("\n{title}");
+    println!(
+        "  {:34} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>9}",
+        "[µs]", "p50", "p90", "p99", "p99.9", "max", "count", "p99 ratio"
+    );
+    for r in rows {
+        let p = &r.percentiles;
+        let ratio = r.ratio_p99.map_or("baseline".to_string(), |x| format!("{x:.2}×"));
+        println!(
+            "  {:34} {:9.1} {:9.1} {:9.1} {:9.1} {:9.1} {:8} {:>9}",
+            r.name, p.p50, p.p90, p.p99, p.p999, p.max, p.count, ratio
+        );
+    }
+}
+
+/// Load on the machine during a measurement, ended by pid when dropped.
+struct Stress {
+    child: Child,
+    what: String,
+}
+
+impl Stress {
+    fn start(seconds: u64) -> Result<Self> {
+        let (child, what) = if which("stress-ng") {
+            let c = Command::new("stress-ng")
+                .args(["--cpu", "2", "--vm", "1", "--vm-bytes", "256M", "--timeout", &format!("{seconds}s"), "--quiet"])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .context("starting stress-ng")?;
+            (c, "stress-ng --cpu 2 --vm 1 --vm-bytes 256M".to_string())
+        } else {
+            let c = Command::new(std::env::current_exe()?)
+                .args(["bench-peer", "hog", "--seconds", &seconds.to_string()])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .context("starting the built-in hog")?;
+            (c, "built-in hog (2 CPU threads, 256 MiB memory churn)".to_string())
+        };
+        Ok(Self { child, what })
+    }
+}
+
+impl Drop for Stress {
+    fn drop(&mut self) {
+        // SAFETY: signals our own child by pid; stress-ng forwards SIGTERM to its workers.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(3) {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn which(exe: &str) -> bool {
+    std::env::var_os("PATH").is_some_and(|p| std::env::split_paths(&p).any(|d| d.join(exe).is_file()))
+}
+
+/// The bench's state: where results go, what has been measured.
+struct Bench {
+    dir: PathBuf,
+    common: BenchCommon,
+    results: serde_json::Map<String, Value>,
+    failed_goals: Vec<String>,
+    budget_broken: bool,
+}
+
+fn progress(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{spinner} {msg:40} [{bar:30}] {pos}/{len} {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    pb.set_message(what.to_string());
+    pb
+}
+
+/// A real-time run made by the harness.
+struct RtRun {
+    dir: PathBuf,
+    summary: Summary,
+}
+
+impl RtRun {
+    fn histogram(&self, tag: &str) -> Result<LatencyHistogram> {
+        let text = std::fs::read(self.dir.join("timing.hlog"))?;
+        read_interval_log(&text)?
+            .into_iter()
+            .find(|(t, _)| t == tag)
+            .map(|(_, h)| h)
+            .with_context(|| format!("no {tag} histogram in {}/timing.hlog", self.dir.display()))
+    }
+
+    fn timing(&self) -> Result<crate::recorder::Timing> {
+        serde_json::from_value(self.summary.timing.clone().context("a real-time summary has timing")?)
+            .context("reading the timing")
+    }
+}
+
+impl Bench {
+    /// `cotransport run` with `args` into `runs/<name>`.
+    fn rt_run(&self, name: &str, args: &[String]) -> Result<RtRun> {
+        let dir = self.dir.join("runs").join(name);
+        let out = Command::new(std::env::current_exe()?)
+            .arg("run")
+            .args(args)
+            .args(["--out", &dir.display().to_string(), "--json"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .output()
+            .with_context(|| format!("starting the {name} run"))?;
+        if !out.status.success() {
+            bail!("the {name} run failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr).trim());
+        }
+        let summary: Summary =
+            serde_json::from_slice(&out.stdout).with_context(|| format!("the {name} run's summary"))?;
+        Ok(RtRun { dir, summary })
+    }
+
+    fn seconds(&self, quick: f64, full: f64) -> f64 {
+        if self.common.quick {
+            quick
+        } else {
+            full
+        }
+    }
+
+    fn save(&mut self, suite: &str, value: Value) {
+        self.results.insert(suite.to_string(), value);
+    }
+
+    fn goal(&mut self, what: &str, met: bool, detail: String) -> Value {
+        let line = format!("{} {what}: {detail}", if met { "met    " } else { "NOT met" });
+        println!("  goal {line}");
+        if !met {
+            self.failed_goals.push(format!("{what}: {detail}"));
+        }
+        json!({ "goal": what, "met": met, "detail": detail })
+    }
+
+    fn hlog(&self, suite: &str, seconds: f64, hs: &[(&str, &LatencyHistogram)]) -> Result<()> {
+        let tagged: Vec<(String, &LatencyHistogram)> =
+            hs.iter().map(|(n, h)| (n.replace([' ', '(', ')', ',', '.', '/', '='], "_"), *h)).collect();
+        let refs: Vec<(&str, &LatencyHistogram)> = tagged.iter().map(|(n, h)| (n.as_str(), *h)).collect();
+        let mut f = std::fs::File::create(self.dir.join(format!("{suite}.hlog")))?;
+        write_interval_log(&mut f, seconds, &refs)?;
+        Ok(())
+    }
+
+    fn percentile_plot(&self, file: &str, title: &str, hs: &[(&str, &LatencyHistogram)]) -> Result<PathBuf> {
+        // The HdrHistogram convention: x = percentile on a "number of nines" scale.
+        let lines = hs
+            .iter()
+            .enumerate()
+            .map(|(i, (n, h))| {
+                let pts = h
+                    .percentile_curve()
+                    .into_iter()
+                    .filter(|(_, p)| *p < 100.0)
+                    .map(|(v, p)| (-(1.0 - p / 100.0).log10(), v))
+                    .collect();
+                Line::solid(*n, COLORS[i % COLORS.len()], pts)
+            })
+            .collect();
+        let path = self.dir.join(file);
+        plots::panels(
+            &path,
+            title,
+            "percentile (1 = 90 %, 2 = 99 %, 3 = 99.9 %, 4 = 99.99 %)",
+            &[Panel { y_label: "latency [µs]".into(), lines, log_y: true }],
+        )?;
+        Ok(path)
+    }
+
+    fn peer(&self, args: &[String]) -> Result<Child> {
+        Command::new(std::env::current_exe()?)
+            .arg("bench-peer")
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .context("starting a bench peer")
+    }
+
+    fn peer_output(child: Child, what: &str) -> Result<String> {
+        let out = child.wait_with_output()?;
+        if !out.status.success() {
+            bail!("the {what} failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr).trim());
+        }
+        Ok(String::from_utf8(out.stdout)?)
+    }
+
+    // ----------------------------------------------------------------------------------------
+
+    fn jitter(&mut self) -> Result<()> {
+        let secs = self.seconds(5.0, 30.0);
+        let ticks = (secs * 1000.0) as u64;
+        let core = default_core();
+        let pb = progress(3, "jitter");
+        pb.set_message("jitter: bare timer loop");
+        let timer = self.peer(&[
+            "timer".into(),
+            "--core".into(),
+            core.to_string(),
+            "--priority".into(),
+            "80".into(),
+            "--ticks".into(),
+            ticks.to_string(),
+        ])?;
+        let bare = cotransport_bench::hist::decode(Self::peer_output(timer, "timer loop")?.trim())?;
+        pb.inc(1);
+        pb.set_message("jitter: cyclictest");
+        let cyclic = cotransport_bench::cyclictest::run(core, 80, 1000, ticks)?;
+        pb.inc(1);
+        pb.set_message("jitter: the plant's loop in a real run");
+        let run = self.rt_run("jitter-plant", &["paper-trapezoid".into(), "--duration".into(), secs.to_string()])?;
+        let plant = run.histogram("plant_wake")?;
+        pb.finish_and_clear();
+        let mut named: Vec<(&str, &LatencyHistogram)> = vec![("bare timer loop (baseline)", &bare)];
+        if let Some(c) = &cyclic {
+            named.push(("cyclictest", c));
+        }
+        named.push(("plant loop (real run, 3 robots)", &plant));
+        let table = rows(&named);
+        print_table(&format!("jitter: wake-up latency at 1 kHz, SCHED_FIFO 80, core {core}, {secs} s each"), &table);
+        let (bp, pp) = (bare.percentiles().p99, plant.percentiles().p99);
+        let goal = self.goal(
+            "plant p99 wake-up ≤ 1.1 × bare timer's",
+            pp <= 1.1 * bp,
+            format!("{pp:.1} µs vs {bp:.1} µs ({:.2}×)", pp / bp),
+        );
+        self.hlog("jitter", secs, &named)?;
+        let plot = self.percentile_plot("jitter.png", "Wake-up latency (1 kHz, SCHED_FIFO 80)", &named)?;
+        self.save(
+            "jitter",
+            json!({ "seconds": secs, "core": core, "rows": table, "cyclictest_installed": cyclic.is_some(), "goal": goal, "plot": plot, "run": run.dir }),
+        );
+        Ok(())
+    }
+
+    fn roundtrip(&mut self) -> Result<()> {
+        let secs = self.seconds(5.0, 30.0);
+        let exchanges = (secs * 1000.0) as u64;
+        let plant_core = default_core();
+        let controller_core = default_controller_cores(3)[0];
+        let transports = [Transport::Iceoryx2, Transport::UnixSocket, Transport::Udp];
+        let pb = progress(1 + transports.len() as u64, "roundtrip");
+        let mut base = Vec::new();
+        for t in transports {
+            pb.set_message(format!("roundtrip: {t} ping-pong"));
+            let endpoint = format!("bp{}", cotransport_runtime::Domain::unique().id().replace('-', ""));
+            let endpoint = endpoint[..endpoint.len().min(12)].to_string();
+            let pong = self.peer(&[
+                "pong".into(),
+                "--transport".into(),
+                t.to_string(),
+                "--endpoint".into(),
+                endpoint.clone(),
+                "--core".into(),
+                controller_core.to_string(),
+                "--priority".into(),
+                "79".into(),
+            ])?;
+            let ping = self.peer(&[
+                "ping".into(),
+                "--transport".into(),
+                t.to_string(),
+                "--endpoint".into(),
+                endpoint.clone(),
+                "--core".into(),
+                plant_core.to_string(),
+                "--priority".into(),
+                "80".into(),
+                "--exchanges".into(),
+                exchanges.to_string(),
+            ])?;
+            let r = PingResult::from_json(Self::peer_output(ping, &format!("{t} ping"))?.trim())?;
+            Self::peer_output(pong, &format!("{t} pong"))?;
+            base.push((t, r));
+            pb.inc(1);
+        }
+        pb.set_message("roundtrip: the runtime (3 robots)");
+        let run =
+            self.rt_run("roundtrip-runtime", &["paper-trapezoid".into(), "--duration".into(), secs.to_string()])?;
+        let runtime = run.histogram("round_trip")?;
+        let first = run.histogram("round_trip_first")?;
+        pb.finish_and_clear();
+        let names: Vec<String> = base.iter().map(|(t, _)| format!("{t} ping-pong, publish → reply")).collect();
+        let mut named: Vec<(&str, &LatencyHistogram)> = Vec::new();
+        for ((_, r), n) in base.iter().zip(&names) {
+            named.push((n.as_str(), &r.publish_to_reply));
+        }
+        named.push(("runtime, robot 1 (woken first)", &first));
+        named.push(("runtime, all 3 robots", &runtime));
+        let table = rows(&named);
+        print_table(
+            &format!("roundtrip: {} B request, {} B reply, plant side on core {plant_core} (FIFO 80), controller side on core {controller_core} (FIFO 79), {secs} s", std::mem::size_of::<cotransport_runtime::RobotSample>(), std::mem::size_of::<cotransport_runtime::RobotCommand>()),
+            &table,
+        );
+        let full: Vec<(String, &LatencyHistogram)> =
+            base.iter().map(|(t, r)| (format!("{t} ping-pong, full round trip"), &r.round_trip)).collect();
+        let full_rows = rows(&full.iter().map(|(n, h)| (n.as_str(), *h)).collect::<Vec<_>>());
+        print_table("roundtrip: the baselines' full round trip (reply received back)", &full_rows);
+        let rt99 = runtime.percentiles().p99;
+        let first99 = first.percentiles().p99;
+        let iox99 = base[0].1.publish_to_reply.percentiles().p99;
+        let uds99 = base[1].1.publish_to_reply.percentiles().p99;
+        let udp99 = base[2].1.publish_to_reply.percentiles().p99;
+        let g1 = self.goal(
+            "runtime p99 (robot 1, one exchange like the ping-pong) ≤ 1.2 × bare iceoryx2 ping-pong's",
+            first99 <= 1.2 * iox99,
+            format!("{first99:.1} µs vs {iox99:.1} µs ({:.2}×)", first99 / iox99),
+        );
+        let g1_all = self.goal(
+            "runtime p99 (all 3 robots, queued on one core) ≤ 1.2 × bare iceoryx2 ping-pong's",
+            rt99 <= 1.2 * iox99,
+            format!("{rt99:.1} µs vs {iox99:.1} µs ({:.2}×)", rt99 / iox99),
+        );
+        let g2 = self.goal(
+            "runtime p99 (robot 1) below the socket baselines'",
+            first99 < uds99 && first99 < udp99,
+            format!("{first99:.1} µs vs Unix socket {uds99:.1} µs, UDP {udp99:.1} µs"),
+        );
+        println!(
+            "  (the runtime's robots share the plant's core: each tick robot k also waits for the k − 1 woken before it)"
+        );
+        self.hlog("roundtrip", secs, &named)?;
+        let plot = self.percentile_plot("roundtrip.png", "State publish → command send (1 kHz)", &named)?;
+        let timeouts: Vec<Value> = base
+            .iter()
+            .map(|(t, r)| json!({ "transport": t.to_string(), "timeouts": r.timeouts, "exchanges": r.exchanges }))
+            .collect();
+        self.save(
+            "roundtrip",
+            json!({ "seconds": secs, "plant_core": plant_core, "controller_core": controller_core, "rows": table, "full_round_trip": full_rows, "baseline_timeouts": timeouts, "runtime_late_commands": run.summary.late_commands, "goals": [g1, g1_all, g2], "plot": plot, "run": run.dir }),
+        );
+        Ok(())
+    }
+
+    fn skew(&mut self) -> Result<()> {
+        let quick = self.common.quick;
+        let offsets: &[f64] = if quick { &[0.0, 0.4, 1.0] } else { &[0.0, 0.1, 0.4, 1.0] };
+        let drifts: &[f64] = if quick { &[0.0, 1000.0] } else { &[0.0, 100.0, 1000.0] };
+        let cases = [("paper-trapezoid", self.seconds(6.0, 10.0)), ("paper-circle", self.seconds(9.0, 17.0))];
+        let combos: Vec<(f64, f64)> = offsets
+            .iter()
+            .flat_map(|&o| drifts.iter().map(move |&d| (o, d)))
+            .filter(|&(o, d)| !quick || d == 0.0 || o == 0.0)
+            .collect();
+        let pb = progress((cases.len() * combos.len()) as u64, "skew");
+        let mut table = Vec::new();
+        for (scenario, secs) in cases {
+            let mut sync: Option<(Summary, Summary)> = None;
+            for &(offset, drift) in &combos {
+                pb.set_message(format!("skew: {scenario} +{offset} s, {drift} ppm"));
+                let skew = format!("robot=1,offset={offset},drift_ppm={drift}");
+                let name = format!("skew-{scenario}-{offset}-{drift}");
+                let run = self.rt_run(
+                    &name,
+                    &[scenario.into(), "--duration".into(), secs.to_string(), "--skew".into(), skew.clone()],
+                )?;
+                let mut s = load_scenario(scenario)?;
+                s.set_duration(secs)?;
+                let (robot, clock) = crate::cli::parse_skew(&skew)?;
+                s.set_skew(robot, clock)?;
+                let mut rec = RunRecorder::new(&s, "sim", None)?;
+                Simulator::new(&s).run(&mut rec);
+                let sim = rec.finish()?;
+                if offset == 0.0 && drift == 0.0 {
+                    sync = Some((run.summary.clone(), sim.clone()));
+                }
+                let (rs, ss) = sync.clone().expect("the synchronized case runs first");
+                table.push(json!({
+                    "scenario": scenario, "offset_s": offset, "drift_ppm": drift,
+                    "real_time": figures(&run.summary), "simulated": figures(&sim),
+                    "real_time_vs_sync": ratios(&run.summary, &rs), "simulated_vs_sync": ratios(&sim, &ss),
+                    "late_commands": run.summary.late_commands,
+                }));
+                pb.inc(1);
+            }
+        }
+        pb.finish_and_clear();
+        println!("\nskew: robot 1's clock ahead by an offset and/or fast by a drift (real time | simulated)");
+        println!(
+            "  {:16} {:>6} {:>6} {:>17} {:>17} {:>15} {:>17} {:>17} {:>6}",
+            "scenario",
+            "off s",
+            "ppm",
+            "max track mm",
+            "max angle °",
+            "max force N",
+            "final track mm",
+            "final force N",
+            "late"
+        );
+        for r in &table {
+            let (a, b) = (&r["real_time"], &r["simulated"]);
+            let pair = |k: &str, scale: f64, prec: usize| {
+                format!(
+                    "{:.p$} | {:.p$}",
+                    a[k].as_f64().unwrap_or(f64::NAN) * scale,
+                    b[k].as_f64().unwrap_or(f64::NAN) * scale,
+                    p = prec
+                )
+            };
+            println!(
+                "  {:16} {:>6} {:>6} {:>17} {:>17} {:>15} {:>17} {:>17} {:>6}",
+                r["scenario"].as_str().unwrap_or(""),
+                r["offset_s"],
+                r["drift_ppm"],
+                pair("max_tracking_error_m", 1e3, 2),
+                pair("max_contact_angle_deg", 1.0, 2),
+                pair("max_force_error_n", 1.0, 2),
+                pair("final_tracking_error_m", 1e3, 2),
+                pair("final_force_error_n", 1.0, 3),
+                r["late_commands"]
+            );
+        }
+        // The paper's effect, checked on the simulated figures (the real-time ones equal them
+        // when no command was late).
+        let find = |sc: &str, off: f64| {
+            table.iter().find(|r| {
+                r["scenario"] == sc && r["offset_s"].as_f64() == Some(off) && r["drift_ppm"].as_f64() == Some(0.0)
+            })
+        };
+        let get = |r: Option<&Value>, k: &str| r.and_then(|r| r["simulated"][k].as_f64()).unwrap_or(f64::NAN);
+        let (t0, t4) = (find("paper-trapezoid", 0.0), find("paper-trapezoid", 0.4));
+        let (c0, c1) = (find("paper-circle", 0.0), find("paper-circle", 1.0));
+        let larger = get(t4, "max_force_error_n") > 5.0 * get(t0, "max_force_error_n");
+        let same_end = (get(t4, "final_tracking_error_m") - get(t0, "final_tracking_error_m")).abs() < 1e-3;
+        let persistent = get(c1, "final_force_error_n") > 5.0 * get(c0, "final_force_error_n");
+        let g = self.goal(
+            "the paper's effect (larger force error when early, same trapezoid end, persistent circle error)",
+            larger && same_end && persistent,
+            format!(
+                "trapezoid max force error {:.2} → {:.2} N, final tracking {:.2} → {:.2} mm; circle final force error {:.3} → {:.3} N",
+                get(t0, "max_force_error_n"),
+                get(t4, "max_force_error_n"),
+                get(t0, "final_tracking_error_m") * 1e3,
+                get(t4, "final_tracking_error_m") * 1e3,
+                get(c0, "final_force_error_n"),
+                get(c1, "final_force_error_n")
+            ),
+        );
+        self.save("skew", json!({ "rows": table, "goal": g }));
+        Ok(())
+    }
+
+    fn scale(&mut self) -> Result<()> {
+        let secs = self.seconds(3.0, 10.0);
+        let ns: &[usize] = &[3, 8, 16, 32, 64];
+        let pb = progress(ns.len() as u64, "scale");
+        let mut table = Vec::new();
+        println!();
+        for &n in ns {
+            pb.set_message(format!("scale: {n} robots"));
+            let before = cpu_times();
+            let run = self.rt_run(
+                &format!("scale-{n}"),
+                &["paper-trapezoid".into(), "--robots".into(), n.to_string(), "--duration".into(), secs.to_string()],
+            )?;
+            let load = cpu_load(&before, &cpu_times());
+            let t = run.timing()?;
+            let commands = t.round_trip_us.count + run.summary.late_commands;
+            table.push(json!({
+                "robots": n, "round_trip_us": t.round_trip_us, "plant_compute_us": t.plant_compute_us,
+                "plant_wake_latency_us": t.plant_wake_latency_us, "late_commands": run.summary.late_commands,
+                "commands": commands, "overruns": t.overruns, "cpu_load_per_core": load,
+                "allocations_per_tick": t.allocations_per_tick, "controller_cores": default_controller_cores(n),
+            }));
+            pb.inc(1);
+        }
+        pb.finish_and_clear();
+        println!("scale: {secs} s per run, default placement");
+        println!(
+            "  {:>6} {:>10} {:>10} {:>10} {:>10} {:>14} {:>10} {:>14} {:>16}",
+            "robots",
+            "rt p50 µs",
+            "rt p99",
+            "rt p99.9",
+            "rt max",
+            "late / total",
+            "overruns",
+            "plant p99 µs",
+            "CPU per core %"
+        );
+        for r in &table {
+            let p = &r["round_trip_us"];
+            let load: Vec<String> = r["cpu_load_per_core"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| format!("{:.0}", v.as_f64().unwrap() * 100.0))
+                .collect();
+            println!(
+                "  {:>6} {:10.1} {:10.1} {:10.1} {:10.1} {:>14} {:>10} {:14.1} {:>16}",
+                r["robots"],
+                p["p50"].as_f64().unwrap(),
+                p["p99"].as_f64().unwrap(),
+                p["p999"].as_f64().unwrap(),
+                p["max"].as_f64().unwrap(),
+                format!("{} / {}", r["late_commands"], r["commands"]),
+                r["overruns"],
+                r["plant_compute_us"]["p99"].as_f64().unwrap(),
+                load.join(" ")
+            );
+        }
+        self.save("scale", json!({ "seconds": secs, "rows": table }));
+        Ok(())
+    }
+
+    fn budget(&mut self, existing: Option<&Path>) -> Result<()> {
+        let (dir, period_us) = match existing {
+            Some(d) => {
+                let s: Summary = serde_json::from_str(
+                    &std::fs::read_to_string(d.join("summary.json"))
+                        .with_context(|| format!("{}/summary.json", d.display()))?,
+                )?;
+                (d.to_path_buf(), s.period_s * 1e6)
+            }
+            None => {
+                let pb = progress(1, "budget: a real-time run");
+                let run = self.rt_run(
+                    "budget",
+                    &["paper-trapezoid".into(), "--duration".into(), self.seconds(5.0, 30.0).to_string()],
+                )?;
+                pb.finish_and_clear();
+                (run.dir, run.summary.period_s * 1e6)
+            }
+        };
+        let mut ticks = crate::recorder::read_tick_timing(&dir)?;
+        ticks.pop(); // the last tick's answer is never applied and is not timed
+        let rule = BudgetRule {
+            budget_us: self.common.budget_us.unwrap_or(period_us),
+            quantile: 0.999,
+            fail_on_late: self.common.fail_on_late,
+        };
+        let v = budget::check(&ticks, rule);
+        print_budget(&v, &dir);
+        let plot = budget_plot(&self.dir.join("budget.png"), &v)?;
+        if !v.pass {
+            self.budget_broken = true;
+        }
+        self.save("budget", json!({ "verdict": v, "run": dir, "plot": plot }));
+        Ok(())
+    }
+}
+
+fn figures(s: &Summary) -> Value {
+    json!({
+        "max_tracking_error_m": s.max_tracking_error_m, "max_path_deviation_m": s.max_path_deviation_m,
+        "max_contact_angle_deg": s.max_contact_angle_deg, "max_force_error_n": s.max_force_error_n,
+        "final_tracking_error_m": s.final_tracking_error_m, "final_force_error_n": s.final_force_error_n,
+        "final_squeeze_error_n": s.final_squeeze_error_n,
+    })
+}
+
+fn ratios(s: &Summary, sync: &Summary) -> Value {
+    let r = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+    json!({
+        "max_tracking_error": r(s.max_tracking_error_m, sync.max_tracking_error_m),
+        "max_contact_angle": r(s.max_contact_angle_deg, sync.max_contact_angle_deg),
+        "max_force_error": r(s.max_force_error_n, sync.max_force_error_n),
+    })
+}
+
+fn print_budget(v: &BudgetVerdict, dir: &Path) {
+    println!("\nbudget: deadline → last command sent, per tick ({} ticks of {})", v.ticks, dir.display());
+    println!("  {:34} {:>9} {:>9} {:>9} {:>9} {:>9}", "[µs]", "p50", "p99", "p99.9", "max", "count");
+    for (n, p) in [
+        ("plant wake-up", &v.wake_us),
+        ("plant work before publishing", &v.before_publish_us),
+        ("slowest round trip", &v.round_trip_max_us),
+        ("critical path (sum per tick)", &v.critical_us),
+        ("plant compute (whole tick)", &v.plant_compute_us),
+    ] {
+        println!("  {:34} {:9.1} {:9.1} {:9.1} {:9.1} {:9}", n, p.p50, p.p99, p.p999, p.max, p.count);
+    }
+    println!(
+        "  budget {:.0} µs at p{}{}: {} ({} ticks over, {} late commands){}",
+        v.rule.budget_us,
+        v.rule.quantile * 100.0,
+        if v.rule.fail_on_late { ", no late command" } else { "" },
+        if v.pass { "PASS" } else { "FAIL" },
+        v.ticks_over_budget,
+        v.late,
+        if v.pass { String::new() } else { format!(" — {}", v.reason) }
+    );
+}
+
+/// The budget breakdown: stacked bars of the critical path's components at each percentile.
+fn budget_plot(path: &Path, v: &BudgetVerdict) -> Result<PathBuf> {
+    use plotters::prelude::*;
+    crate::plots::ensure_fonts();
+    let root = BitMapBackend::new(path, (1000, 560)).into_drawing_area();
+    let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("drawing {}: {e}", path.display());
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    type Pick = fn(&Percentiles) -> f64;
+    let cols: [(&str, Pick); 4] = [("p50", |p| p.p50), ("p99", |p| p.p99), ("p99.9", |p| p.p999), ("max", |p| p.max)];
+    let comps = [
+        ("plant wake-up", &v.wake_us),
+        ("plant work before publishing", &v.before_publish_us),
+        ("slowest round trip", &v.round_trip_max_us),
+    ];
+    let top =
+        cols.iter().map(|(_, f)| comps.iter().map(|(_, p)| f(p)).sum::<f64>()).fold(v.rule.budget_us, f64::max) * 1.15;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("Loop-timing budget: components of deadline → last command (budget {:.0} µs)", v.rule.budget_us),
+            ("sans-serif", 22),
+        )
+        .margin(16)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..4.0, 0.0..top)
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(4)
+        .x_label_formatter(&|x| cols.get(*x as usize).map_or(String::new(), |c| c.0.to_string()))
+        .y_desc("µs (each component at that percentile, stacked)")
+        .label_style(("sans-serif", 16))
+        .draw()
+        .map_err(|e| err(&e))?;
+    for (ci, (_, f)) in cols.iter().enumerate() {
+        let mut y0 = 0.0;
+        for (k, (name, p)) in comps.iter().enumerate() {
+            let y1 = y0 + f(p);
+            let x0 = ci as f64 + 0.2;
+            let s = chart
+                .draw_series(std::iter::once(Rectangle::new([(x0, y0), (x0 + 0.6, y1)], COLORS[k].filled())))
+                .map_err(|e| err(&e))?;
+            if ci == 0 {
+                let c = COLORS[k];
+                s.label(*name).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], c.filled()));
+            }
+            y0 = y1;
+        }
+    }
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            vec![(0.0, v.rule.budget_us), (4.0, v.rule.budget_us)],
+            RED.stroke_width(2),
+        )))
+        .map_err(|e| err(&e))?
+        .label("budget")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], RED.stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(path.to_path_buf())
+}
+
+/// Per-core `(busy, total)` jiffies from /proc/stat.
+fn cpu_times() -> Vec<(u64, u64)> {
+    std::fs::read_to_string("/proc/stat")
+        .unwrap_or_default()
+        .lines()
+        .filter(|l| l.starts_with("cpu") && l.as_bytes().get(3).is_some_and(u8::is_ascii_digit))
+        .map(|l| {
+            let v: Vec<u64> = l.split_whitespace().skip(1).filter_map(|x| x.parse().ok()).collect();
+            let idle = v.get(3).copied().unwrap_or(0) + v.get(4).copied().unwrap_or(0);
+            let total: u64 = v.iter().sum();
+            (total - idle, total)
+        })
+        .collect()
+}
+
+/// Busy fraction of each core between two readings.
+fn cpu_load(a: &[(u64, u64)], b: &[(u64, u64)]) -> Vec<f64> {
+    a.iter().zip(b).map(|(x, y)| (y.0 - x.0) as f64 / (y.1 - x.1).max(1) as f64).collect()
+}
+
+/// Runs `cotransport bench`.
+pub fn main(a: &BenchArgs) -> Result<ExitCode> {
+    let dir = crate::cli::run_dir(a.common.out.as_deref(), "bench", if a.common.quick { "quick" } else { "full" })?;
+    let machine = cotransport_bench::machine::describe();
+    let mut b = Bench {
+        dir: dir.clone(),
+        common: a.common.clone(),
+        results: Default::default(),
+        failed_goals: Vec::new(),
+        budget_broken: false,
+    };
+    let started = Instant::now();
+    println!(
+        "cotransport bench on {} ({} cores, kernel {}, {}), SCHED_FIFO {}{}",
+        machine.cpu_model,
+        machine.cores,
+        machine.kernel_release,
+        machine.preemption,
+        if machine.sched_fifo { "granted" } else { "NOT granted" },
+        if a.common.quick { ", quick" } else { "" }
+    );
+    let _stress = if a.common.stress {
+        let s = Stress::start(if a.common.quick { 600 } else { 3600 })?;
+        println!("load: {} (unpinned, normal priority)", s.what);
+        Some(s)
+    } else {
+        None
+    };
+    match &a.suite {
+        Suite::All => {
+            b.jitter()?;
+            b.roundtrip()?;
+            b.skew()?;
+            b.scale()?;
+            b.budget(None)?;
+        }
+        Suite::Jitter => b.jitter()?,
+        Suite::Roundtrip => b.roundtrip()?,
+        Suite::Skew => b.skew()?,
+        Suite::Scale => b.scale()?,
+        Suite::Budget { run } => b.budget(run.as_deref())?,
+    }
+    let report = json!({
+        "machine": machine,
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "quick": a.common.quick,
+        "stress": _stress.as_ref().map(|s| s.what.clone()),
+        "seconds": started.elapsed().as_secs_f64(),
+        "suites": b.results,
+        "goals_not_met": b.failed_goals,
+        "budget_broken": b.budget_broken,
+    });
+    std::fs::write(dir.join("bench.json"), serde_json::to_string_pretty(&report)? + "\n")?;
+    println!("\nresults in {} (bench.json, *.hlog, *.png, runs/)", dir.display());
+    Ok(if b.budget_broken { ExitCode::from(1) } else { ExitCode::SUCCESS })
+}
+
+/// `cotransport bench-peer`: the baselines' processes (started by the harness).
+#[derive(Args, Debug, Clone)]
+pub struct PeerArgs {
+    /// Which peer.
+    #[command(subcommand)]
+    pub role: PeerRole,
+}
+
+/// A baseline process.
+#[derive(Subcommand, Debug, Clone)]
+pub enum PeerRole {
+    /// The bare timer loop: prints its encoded histogram.
+    Timer {
+        /// Core.
+        #[arg(long)]
+        core: usize,
+        /// SCHED_FIFO priority.
+        #[arg(long)]
+        priority: u8,
+        /// Ticks at 1 kHz.
+        #[arg(long)]
+        ticks: u64,
+    },
+    /// The plant side of a ping-pong: prints its result as JSON.
+    Ping {
+        /// Transport.
+        #[arg(long)]
+        transport: Transport,
+        /// Endpoint name shared with the pong.
+        #[arg(long)]
+        endpoint: String,
+        /// Core.
+        #[arg(long)]
+        core: usize,
+        /// SCHED_FIFO priority.
+        #[arg(long)]
+        priority: u8,
+        /// Exchanges at 1 kHz.
+        #[arg(long)]
+        exchanges: u64,
+    },
+    /// The controller side of a ping-pong.
+    Pong {
+        /// Transport.
+        #[arg(long)]
+        transport: Transport,
+        /// Endpoint name shared with the ping.
+        #[arg(long)]
+        endpoint: String,
+        /// Core.
+        #[arg(long)]
+        core: usize,
+        /// SCHED_FIFO priority.
+        #[arg(long)]
+        priority: u8,
+    },
+    /// A CPU and memory hog for `--stress` where stress-ng is missing.
+    Hog {
+        /// How long.
+        #[arg(long)]
+        seconds: u64,
+    },
+}
+
+fn rt_request(core: usize, priority: u8) -> RtRequest {
+    RtRequest { core: Some(core), fifo_priority: Some(priority), lock_memory: true, require: false }
+}
+
+/// Runs a baseline process.
+pub fn peer(a: &PeerArgs) -> Result<ExitCode> {
+    match &a.role {
+        PeerRole::Timer { core, priority, ticks } => {
+            let h = cotransport_bench::timer::run(1_000_000, *ticks, &rt_request(*core, *priority))?;
+            println!("{}", cotransport_bench::hist::encode(&h));
+        }
+        PeerRole::Ping { transport, endpoint, core, priority, exchanges } => {
+            let r = cotransport_bench::pingpong::ping(&PingConfig {
+                transport: *transport,
+                endpoint: endpoint.clone(),
+                exchanges: *exchanges,
+                period_ns: 1_000_000,
+                rt: rt_request(*core, *priority),
+                warmup: 200,
+            })?;
+            println!("{}", r.to_json());
+        }
+        PeerRole::Pong { transport, endpoint, core, priority } => {
+            cotransport_bench::pingpong::pong(&PongConfig {
+                transport: *transport,
+                endpoint: endpoint.clone(),
+                rt: rt_request(*core, *priority),
+            })?;
+        }
+        PeerRole::Hog { seconds } => hog(*seconds),
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Two spinning threads and one that churns 256 MiB, at normal priority, for `seconds`.
+fn hog(seconds: u64) {
+    let end = Instant::now() + Duration::from_secs(seconds);
+    let mut threads = Vec::new();
+    for _ in 0..2 {
+        threads.push(std::thread::spawn(move || {
+            let mut x = 1u64;
+            while Instant::now() < end {
+                for _ in 0..100_000 {
+                    x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+                }
+                std::hint::black_box(x);
+            }
+        }));
+    }
+    threads.push(std::thread::spawn(move || {
+        while Instant::now() < end {
+            let mut v = vec![0u8; 256 << 20];
+            for i in (0..v.len()).step_by(4096) {
+                v[i] = i as u8;
+            }
+            std::hint::black_box(&v);
+        }
+    }));
+    for t in threads {
+        let _ = t.join();
+    }
+}

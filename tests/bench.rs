@@ -1,0 +1,85 @@
+//! The latency harness itself: its budget verdict and exit status on synthetic runs, the shape
+//! of bench.json, and one real (short) suite.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use common::{exe, json, tmp};
+
+/// A run directory with a synthetic timing.csv: `slow_every` ticks in `n` take 1.5 ms.
+fn synthetic_run(dir: &Path, n: u64, slow_every: u64, late_at: Option<u64>) {
+    std::fs::create_dir_all(dir).unwrap();
+    let s = Command::new(exe())
+        .args(["sim", "paper-trapezoid", "--duration", "1", "--out", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(s.status.success());
+    let mut csv = String::from(cotransport::recorder::TIMING_HEADER);
+    csv.push('\n');
+    for k in 0..n {
+        let rt = if slow_every > 0 && k % slow_every == 0 { 1_460_000 } else { 60_000 };
+        let late = u32::from(late_at == Some(k));
+        csv.push_str(&format!("{k},30000,10000,{rt},25000,{late}\n"));
+    }
+    std::fs::write(dir.join("timing.csv"), csv).unwrap();
+}
+
+fn budget(run: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut a = vec!["bench", "budget", "--run", run.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    a.extend_from_slice(extra);
+    Command::new(exe()).args(&a).output().unwrap()
+}
+
+#[test]
+fn budget_verdict_gates_with_the_exit_status() {
+    let (_t, dir) = tmp();
+    // 0.2 % of the ticks over a 1 ms period: p99.9 broken, exit 1.
+    synthetic_run(&dir.join("slow"), 10_000, 500, None);
+    let o = budget(&dir.join("slow"), &dir.join("b1"), &[]);
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("FAIL") && out.contains("exceeds the budget of 1000.0 µs"), "{out}");
+    let report = json(&dir.join("b1/bench.json"));
+    let v = &report["suites"]["budget"]["verdict"];
+    assert_eq!(v["pass"], false);
+    assert_eq!(v["ticks_over_budget"], 20); // ticks 0, 500, …, 9500
+    assert!(report["budget_broken"].as_bool().unwrap());
+    for key in ["kernel_release", "cpu_model", "cores", "preemption", "sched_fifo"] {
+        assert!(!report["machine"][key].is_null(), "machine.{key} missing: {}", report["machine"]);
+    }
+    assert!(dir.join("b1/budget.png").exists());
+    // Within budget: exit 0; a late command breaks it only with --fail-on-late.
+    synthetic_run(&dir.join("ok"), 10_000, 0, Some(42));
+    let o = budget(&dir.join("ok"), &dir.join("b2"), &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
+    let o = budget(&dir.join("ok"), &dir.join("b3"), &["--fail-on-late"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("1 late commands"));
+    // A tighter budget than the period.
+    let o = budget(&dir.join("ok"), &dir.join("b4"), &["--budget-us", "50"]);
+    assert_eq!(o.status.code(), Some(1));
+}
+
+#[test]
+fn jitter_suite_measures_the_timer_the_plant_and_cyclictest_side_by_side() {
+    let (_t, dir) = tmp();
+    let o = Command::new(exe()).args(["bench", "jitter", "--quick", "--out", dir.to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report = json(&dir.join("bench.json"));
+    let rows = report["suites"]["jitter"]["rows"].as_array().unwrap();
+    assert_eq!(rows[0]["name"], "bare timer loop (baseline)");
+    assert!(rows[0]["ratio_p99"].is_null());
+    let plant = rows.iter().find(|r| r["name"].as_str().unwrap().starts_with("plant loop")).unwrap();
+    assert_eq!(plant["percentiles"]["count"], 5000);
+    assert!(plant["ratio_p99"].as_f64().unwrap() > 0.0);
+    assert_eq!(rows[0]["percentiles"]["count"].as_u64().unwrap(), 5000);
+    assert!(report["suites"]["jitter"]["goal"]["met"].is_boolean());
+    let installed = report["suites"]["jitter"]["cyclictest_installed"].as_bool().unwrap();
+    assert_eq!(installed, rows.iter().any(|r| r["name"] == "cyclictest"));
+    assert!(dir.join("jitter.hlog").exists() && dir.join("jitter.png").exists());
+    let log = std::fs::read(dir.join("jitter.hlog")).unwrap();
+    let back = cotransport_runtime::stats::read_interval_log(&log).unwrap();
+    assert_eq!(back.len(), rows.len());
+}

@@ -521,8 +521,8 @@ impl Bench {
             println!(
                 "  {:16} {:>6} {:>6} {:>17} {:>17} {:>15} {:>17} {:>17} {:>6}",
                 r["scenario"].as_str().unwrap_or(""),
-                r["offset_s"],
-                r["drift_ppm"],
+                format!("{:.1}", r["offset_s"].as_f64().unwrap_or(0.0)),
+                format!("{:.0}", r["drift_ppm"].as_f64().unwrap_or(0.0)),
                 pair("max_tracking_error_m", 1e3, 2),
                 pair("max_contact_angle_deg", 1.0, 2),
                 pair("max_force_error_n", 1.0, 2),
@@ -732,8 +732,16 @@ fn budget_plot(path: &Path, v: &BudgetVerdict) -> Result<PathBuf> {
     chart
         .configure_mesh()
         .disable_x_mesh()
-        .x_labels(4)
-        .x_label_formatter(&|x| cols.get(*x as usize).map_or(String::new(), |c| c.0.to_string()))
+        .x_labels(9)
+        .x_label_formatter(&|x: &f64| {
+            // Bars are centred on 0.5, 1.5, …: label those ticks only.
+            let i: f64 = (*x - 0.5).round();
+            if (*x - 0.5 - i).abs() < 1e-6 && i >= 0.0 {
+                cols.get(i as usize).map_or(String::new(), |c| c.0.to_string())
+            } else {
+                String::new()
+            }
+        })
         .y_desc("µs (each component at that percentile, stacked)")
         .label_style(("sans-serif", 16))
         .draw()

@@ -83,3 +83,24 @@ fn jitter_suite_measures_the_timer_the_plant_and_cyclictest_side_by_side() {
     let back = cotransport_runtime::stats::read_interval_log(&log).unwrap();
     assert_eq!(back.len(), rows.len());
 }
+
+/// The skew transform of a controller's local clock, read back from a real run: robot 1's
+/// process evaluated its trajectory at `t_local = (1 + drift) t_k + offset` for every sample,
+/// the other robots at `t_k`.
+#[test]
+fn controllers_apply_the_skew_transform_of_their_clock() {
+    let (_t, dir) = tmp();
+    let d = common::domain("k");
+    let out = common::run(&d, &dir, &["--duration", "1", "--skew", "robot=1,offset=0.4,drift_ppm=1000"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    common::assert_nothing_left(&d);
+    let t = cotransport::record::Table::read(&dir.join("robots.csv")).unwrap();
+    let (ts, robot, local) = (t.col("t_s"), t.col("robot"), t.col("t_local_s"));
+    let mut checked = 0;
+    for r in 0..t.rows() {
+        let expect = if robot[r] == 1.0 { (1.0 + 1000e-6) * ts[r] + 0.4 } else { ts[r] };
+        assert_eq!(local[r], expect, "row {r}: robot {} at t = {}", robot[r], ts[r]);
+        checked += 1;
+    }
+    assert_eq!(checked, 3000);
+}

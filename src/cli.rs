@@ -41,6 +41,13 @@ pub enum Command {
     Paper(PaperArgs),
     /// List the scenarios shipped with cotransport.
     Scenarios,
+    /// Remove the files of stale domains (runs whose processes are all gone, e.g. after a
+    /// crashed launcher).
+    Clean {
+        /// Only list them.
+        #[arg(long)]
+        dry_run: bool,
+    },
     /// The plant process (normally started by `cotransport run`).
     Plant(PlantArgs),
     /// One robot's controller process (normally started by `cotransport run`).
@@ -73,6 +80,12 @@ pub struct ScenarioArgs {
     /// instead of the grasp geometry: the scenario's set point projected on it.
     #[arg(long, value_name = "FILE")]
     pub squeeze_from: Option<PathBuf>,
+    /// Inject a fault: `KIND:key=value,...`, e.g. `kill:robot=2,at=3.0`,
+    /// `stall:robot=1,at=2,for=0.5`, `delay:robot=1,at=2,for=1,by=0.005`,
+    /// `drop:robot=3,at=1,for=2,every=5`, `garbage:robot=2,at=2,for=0.1,value=nan`,
+    /// `clock-jump:robot=1,at=3,by=0.5`, `kill-recorder:at=2`, `kill-plant:at=4` (repeatable).
+    #[arg(long, value_name = "SPEC")]
+    pub fault: Vec<String>,
 }
 
 /// Where results go.
@@ -126,12 +139,21 @@ pub struct RuntimeArgs {
     #[arg(long, default_value_t = 10.0)]
     pub connect_timeout: f64,
     /// A controller or recorder that sees no sample this long decides the plant is gone [s].
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 0.5)]
     pub plant_timeout: f64,
     /// Let the recorder write straight to the run directory instead of staging the large files
     /// in RAM (/dev/shm) and moving them at the end.
     #[arg(long)]
     pub no_stage: bool,
+    /// Restart a controller that dies (`on-failure`, default) or not (`never`).
+    #[arg(long, value_enum)]
+    pub restart: Option<crate::scenario::RestartPolicy>,
+    /// Restarts allowed per controller [default: 3].
+    #[arg(long)]
+    pub max_restarts: Option<u32>,
+    /// Wait before restarting a controller [s, default: 0.1].
+    #[arg(long)]
+    pub restart_backoff: Option<f64>,
 }
 
 impl Default for RuntimeArgs {
@@ -147,8 +169,11 @@ impl Default for RuntimeArgs {
             no_rt: false,
             require_rt: false,
             connect_timeout: 10.0,
-            plant_timeout: 2.0,
+            plant_timeout: 0.5,
             no_stage: false,
+            restart: None,
+            max_restarts: None,
+            restart_backoff: None,
         }
     }
 }
@@ -193,6 +218,9 @@ pub struct PlantArgs {
     /// Write the end-of-run report here.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// Write the run's epoch (CLOCK_MONOTONIC ns of tick 0) here before the warm-up.
+    #[arg(long)]
+    pub epoch_file: Option<PathBuf>,
 }
 
 /// `cotransport controller`.
@@ -210,6 +238,10 @@ pub struct ControllerArgs {
     /// Write the end-of-run report here.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// Rejoin a running domain after this robot's controller died: wait for iceoryx2 to clean
+    /// up the dead one's publisher (a live second controller is still refused).
+    #[arg(long)]
+    pub rejoin: bool,
 }
 
 /// `cotransport record`.
@@ -227,6 +259,9 @@ pub struct RecordArgs {
     /// Write the large files here during the run and move them to the run directory at the end.
     #[arg(long)]
     pub stage: Option<PathBuf>,
+    /// Which recorder of the run this is (2, 3, … after restarts: it appends to the series).
+    #[arg(long, default_value_t = 1)]
+    pub instance: u32,
 }
 
 /// `cotransport identify`.
@@ -288,12 +323,13 @@ pub struct UsageError(pub String);
 
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
-        None => crate::launcher::run(
+        None => crate::supervisor::run(
             &ScenarioArgs { scenario: "paper-trapezoid".into(), ..Default::default() },
             &OutputArgs { plots: true, ..Default::default() },
             &RuntimeArgs::default(),
         ),
-        Some(Command::Run(a)) => crate::launcher::run(&a.scenario, &a.output, &a.runtime),
+        Some(Command::Run(a)) => crate::supervisor::run(&a.scenario, &a.output, &a.runtime),
+        Some(Command::Clean { dry_run }) => crate::supervisor::clean(dry_run),
         Some(Command::Sim(a)) => sim(&a.scenario, &a.output),
         Some(Command::Identify(a)) => identify_cmd(a),
         Some(Command::Paper(a)) => {
@@ -307,15 +343,21 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Some(Command::Plant(a)) => {
-            crate::launcher::plant_main(&a.scenario, &a.runtime, a.expect_recorder, a.report.as_deref())
-        }
+        Some(Command::Plant(a)) => crate::launcher::plant_main(
+            &a.scenario,
+            &a.runtime,
+            a.expect_recorder,
+            a.report.as_deref(),
+            a.epoch_file.as_deref(),
+        ),
         Some(Command::Controller(a)) => {
-            crate::launcher::controller_main(&a.scenario, &a.runtime, a.robot, a.report.as_deref())
+            crate::launcher::controller_main(&a.scenario, &a.runtime, a.robot, a.report.as_deref(), a.rejoin)
         }
         Some(Command::Bench(a)) => crate::bench::main(&a),
         Some(Command::BenchPeer(a)) => crate::bench::peer(&a),
-        Some(Command::Record(a)) => crate::launcher::record_main(&a.scenario, &a.runtime, &a.out, a.stage.as_deref()),
+        Some(Command::Record(a)) => {
+            crate::launcher::record_main(&a.scenario, &a.runtime, &a.out, a.stage.as_deref(), a.instance)
+        }
     }
 }
 
@@ -379,6 +421,13 @@ pub fn prepare(a: &ScenarioArgs) -> Result<Scenario> {
     for spec in &a.skew {
         let (robot, clock) = parse_skew(spec)?;
         s.set_skew(robot, clock)?;
+    }
+    for spec in &a.fault {
+        let raw = crate::faults::parse_flag(spec).map_err(UsageError)?;
+        let f = raw
+            .validate(s.robots.len(), s.duration_s)
+            .map_err(|(_, msg)| UsageError(format!("--fault {spec}: {msg}")))?;
+        s.faults.push(f);
     }
     if let Some(file) = &a.squeeze_from {
         let text = std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;

@@ -9,7 +9,7 @@
 //! and removes the domain's shared memory and iceoryx2 files.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitCode, Stdio};
+use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 use std::time::{Duration, Instant};
 
@@ -23,9 +23,8 @@ use cotransport_runtime::rt::{self, RtGranted, RtRequest};
 use cotransport_runtime::{Domain, MAX_RT_ROBOTS};
 use serde::{Deserialize, Serialize};
 
-use crate::cli::{prepare, print_summary, run_dir, write_summary, OutputArgs, RuntimeArgs, ScenarioArgs, UsageError};
-use crate::record::Summary;
-use crate::recorder::{record, RecorderOptions, Timing};
+use crate::cli::{prepare, RuntimeArgs, ScenarioArgs, UsageError};
+use crate::recorder::{record, RecorderOptions};
 use crate::scenario::{LawKind, RunMode, Scenario, TimeMode};
 
 /// Ticks (and answered samples) before the allocation counters' baselines are taken.
@@ -124,7 +123,7 @@ impl Placement {
     }
 
     /// The flags that reproduce this placement in a child process.
-    fn args(&self) -> Vec<String> {
+    pub(crate) fn args(&self) -> Vec<String> {
         let mut v = vec![
             "--mode".into(),
             self.mode.name().into(),
@@ -191,8 +190,13 @@ extern "C" fn on_signal(sig: i32) {
     STOP.store(true, Ordering::Relaxed);
 }
 
+/// Whether SIGINT or SIGTERM arrived.
+pub(crate) fn stop_requested() -> bool {
+    STOP.load(Ordering::Relaxed)
+}
+
 /// SIGINT and SIGTERM set the stop flag (async-signal-safe: one atomic store).
-fn catch_stop_signals() {
+pub(crate) fn catch_stop_signals() {
     for sig in [libc::SIGINT, libc::SIGTERM] {
         // SAFETY: installs a handler that only stores to atomics.
         unsafe { libc::signal(sig, on_signal as *const () as libc::sighandler_t) };
@@ -206,6 +210,7 @@ pub fn plant_main(
     ra: &RuntimeArgs,
     expect_recorder: bool,
     report: Option<&Path>,
+    epoch_file: Option<&Path>,
 ) -> Result<ExitCode> {
     die_with_parent(libc::SIGKILL);
     catch_stop_signals();
@@ -216,7 +221,7 @@ pub fn plant_main(
     let ports = PlantPorts::create(&domain, s.robots.len())?;
     let config =
         PlantLoopConfig { ticks: s.ticks(), period_ns: (s.period_s * 1e9).round() as u64, warmup_ticks: WARMUP_TICKS };
-    let mut lp = PlantLoop::new(s.plant(), ports, config, &STOP);
+    let mut lp = PlantLoop::new(s.plant(), ports, s.safety_gate(), config, &STOP);
     lp.publish_initial();
     let started = Instant::now();
     let timeout = Duration::from_secs_f64(ra.connect_timeout);
@@ -248,7 +253,13 @@ pub fn plant_main(
     for w in &granted.warnings {
         eprintln!("warning: plant: {w}");
     }
-    let epoch = lp.warm_up(WARMUP_ROUNDS);
+    let start = PlantLoop::<PlantPorts>::warm_up_start();
+    let epoch = start + WARMUP_ROUNDS as u64 * config.period_ns;
+    if let Some(f) = epoch_file {
+        // Before the warm-up: the launcher times its faults from the epoch.
+        std::fs::write(f, epoch.to_string()).with_context(|| format!("writing {}", f.display()))?;
+    }
+    let epoch = lp.warm_up_from(start, WARMUP_ROUNDS);
     let r = lp.run(epoch);
     write_report(
         report,
@@ -265,7 +276,13 @@ pub fn plant_main(
 }
 
 /// `cotransport controller`: one robot's controller process.
-pub fn controller_main(sa: &ScenarioArgs, ra: &RuntimeArgs, robot: usize, report: Option<&Path>) -> Result<ExitCode> {
+pub fn controller_main(
+    sa: &ScenarioArgs,
+    ra: &RuntimeArgs,
+    robot: usize,
+    report: Option<&Path>,
+    rejoin: bool,
+) -> Result<ExitCode> {
     die_with_parent(libc::SIGKILL);
     // The launcher stops controllers through the plant's stop flag; ignore the terminal's.
     // SAFETY: setting a signal disposition.
@@ -279,8 +296,8 @@ pub fn controller_main(sa: &ScenarioArgs, ra: &RuntimeArgs, robot: usize, report
     let placement = Placement::resolve(&s, ra)?;
     let domain = domain_arg(ra)?;
     let mut law = s.robot_law(robot - 1).expect("checked: per-robot law");
-    let mut ports =
-        ControllerPorts::open(&domain, robot, Duration::from_secs_f64(ra.connect_timeout)).map_err(|e| match e {
+    let mut ports = ControllerPorts::open(&domain, robot, Duration::from_secs_f64(ra.connect_timeout), rejoin)
+        .map_err(|e| match e {
             e @ cotransport_runtime::ipc::TransportError::SecondPublisher { .. } => {
                 anyhow::Error::new(UsageError(e.to_string()))
             }
@@ -307,8 +324,9 @@ pub fn controller_main(sa: &ScenarioArgs, ra: &RuntimeArgs, robot: usize, report
         period_ns,
         plant_timeout: Duration::from_secs_f64(ra.plant_timeout),
         warmup: WARMUP_TICKS,
+        faults: crate::faults::controller_plan(&s.faults, robot, s.period_s),
     };
-    let r = controller_process::run(&mut law, &mut ports, &cfg);
+    let r = controller_process::run(&mut law, &mut ports, &cfg, rejoin);
     write_report(
         report,
         &ProcessReport {
@@ -333,7 +351,13 @@ pub fn controller_main(sa: &ScenarioArgs, ra: &RuntimeArgs, robot: usize, report
 }
 
 /// `cotransport record`.
-pub fn record_main(sa: &ScenarioArgs, ra: &RuntimeArgs, out: &Path, stage: Option<&Path>) -> Result<ExitCode> {
+pub fn record_main(
+    sa: &ScenarioArgs,
+    ra: &RuntimeArgs,
+    out: &Path,
+    stage: Option<&Path>,
+    instance: u32,
+) -> Result<ExitCode> {
     die_with_parent(libc::SIGTERM);
     // SAFETY: setting a signal disposition; the recorder ends with the run, not the terminal.
     unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
@@ -345,6 +369,7 @@ pub fn record_main(sa: &ScenarioArgs, ra: &RuntimeArgs, out: &Path, stage: Optio
         domain: &domain,
         dir: out,
         stage,
+        instance,
         scenario: &s,
         mode: placement.mode.name(),
         connect_wait: Duration::from_secs_f64(ra.connect_timeout),
@@ -360,7 +385,7 @@ fn domain_arg(ra: &RuntimeArgs) -> Result<Domain> {
     }
 }
 
-fn check_runtime_scenario(s: &Scenario) -> Result<()> {
+pub(crate) fn check_runtime_scenario(s: &Scenario) -> Result<()> {
     if s.robots.len() > MAX_RT_ROBOTS {
         bail!(UsageError(format!(
             "{} robots: a real-time domain carries at most {MAX_RT_ROBOTS} (one process each); use `cotransport sim` for more",
@@ -375,278 +400,12 @@ fn check_runtime_scenario(s: &Scenario) -> Result<()> {
     Ok(())
 }
 
-/// A started process of the run.
-struct Proc {
-    name: String,
-    child: Child,
-    status: Option<std::process::ExitStatus>,
-}
-
-impl Proc {
-    fn poll(&mut self) -> Option<std::process::ExitStatus> {
-        if self.status.is_none() {
-            if let Ok(Some(st)) = self.child.try_wait() {
-                self.status = Some(st);
-            }
-        }
-        self.status
-    }
-
-    fn signal(&self, sig: i32) {
-        if self.status.is_none() {
-            // SAFETY: signals our own child by its pid.
-            unsafe { libc::kill(self.child.id() as i32, sig) };
-        }
-    }
-
-    fn wait_for(&mut self, limit: Duration) -> Option<std::process::ExitStatus> {
-        let t = Instant::now();
-        while t.elapsed() < limit {
-            if let Some(s) = self.poll() {
-                return Some(s);
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        None
-    }
-
-    /// Ends the process: waits up to `grace`, then SIGKILL by pid, then reaps it.
-    fn end(&mut self, grace: Duration) -> std::process::ExitStatus {
-        if let Some(s) = self.wait_for(grace) {
-            return s;
-        }
-        self.signal(libc::SIGKILL);
-        let s = self.child.wait().expect("reap child");
-        self.status = Some(s);
-        s
-    }
-}
-
-/// Everything the launcher started, ended on drop whatever happens (panic or early return),
-/// and the domain's files removed.
-struct Run {
-    domain: Domain,
-    procs: Vec<Proc>,
-}
-
-impl Drop for Run {
-    fn drop(&mut self) {
-        for p in self.procs.iter_mut() {
-            p.signal(libc::SIGKILL);
-            let _ = p.child.wait();
-        }
-        let _ = self.domain.remove_files();
-    }
-}
-
-/// The child-process arguments that reproduce the scenario and its overrides.
-fn scenario_args(sa: &ScenarioArgs) -> Vec<String> {
-    let abs = |p: &str| std::fs::canonicalize(p).map(|p| p.display().to_string()).unwrap_or_else(|_| p.to_string());
-    let mut v = vec![if Path::new(&sa.scenario).exists() { abs(&sa.scenario) } else { sa.scenario.clone() }];
-    if let Some(d) = sa.duration {
-        v.extend(["--duration".into(), d.to_string()]);
-    }
-    if let Some(n) = sa.robots {
-        v.extend(["--robots".into(), n.to_string()]);
-    }
-    for s in &sa.skew {
-        v.extend(["--skew".into(), s.clone()]);
-    }
-    if let Some(f) = &sa.squeeze_from {
-        v.extend(["--squeeze-from".into(), abs(&f.display().to_string())]);
-    }
-    v
-}
-
-fn spawn(dir: &Path, name: &str, args: &[String]) -> Result<Proc> {
-    let exe = std::env::current_exe().context("locating the cotransport binary")?;
-    let log = std::fs::File::create(dir.join("logs").join(format!("{name}.log")))?;
-    use std::os::unix::process::CommandExt;
-    let child = Command::new(exe)
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(log.try_clone()?)
-        .stderr(log)
-        .process_group(0)
-        .spawn()
-        .with_context(|| format!("starting the {name} process"))?;
-    Ok(Proc { name: name.into(), child, status: None })
-}
-
-fn log_tail(dir: &Path, name: &str) -> String {
-    let text = std::fs::read_to_string(dir.join("logs").join(format!("{name}.log"))).unwrap_or_default();
-    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
-    lines[lines.len().saturating_sub(3)..].join(" | ")
-}
-
-/// `cotransport run`: the whole real-time run.
-pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitCode> {
-    let s = prepare(sa)?;
-    check_runtime_scenario(&s)?;
-    let placement = Placement::resolve(&s, ra)?;
-    let domain = match &ra.domain {
-        Some(d) => Domain::named(d).map_err(|e| UsageError(e.to_string()))?,
-        None => Domain::unique(),
-    };
-    if !domain.leftovers().is_empty() {
-        bail!(UsageError(format!(
-            "domain {} already has files ({}): another run uses it, or a crashed one left them; pick another --domain",
-            domain.id(),
-            domain.leftovers().iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
-        )));
-    }
-    let dir = run_dir(oa.out.as_deref(), &s.name, placement.mode.name())?;
-    std::fs::write(dir.join("scenario.toml"), &s.text)?;
-    for sub in ["logs", "processes"] {
-        std::fs::create_dir_all(dir.join(sub))?;
-    }
-    catch_stop_signals();
-    let n = s.robots.len();
-    let common: Vec<String> = {
-        let mut v = scenario_args(sa);
-        v.extend(placement.args());
-        v.extend(["--domain".into(), domain.id().into()]);
-        v.extend([
-            "--connect-timeout".into(),
-            ra.connect_timeout.to_string(),
-            "--plant-timeout".into(),
-            ra.plant_timeout.to_string(),
-        ]);
-        v
-    };
-    let mut run = Run { domain: domain.clone(), procs: Vec::new() };
-    let report_arg = |name: &str| {
-        vec!["--report".to_string(), dir.join("processes").join(format!("{name}.json")).display().to_string()]
-    };
-    let mut plant_args = vec!["plant".to_string(), "--expect-recorder".into()];
-    plant_args.extend(common.clone());
-    plant_args.extend(report_arg("plant"));
-    run.procs.push(spawn(&dir, "plant", &plant_args)?);
-    let mut rec_args = vec!["record".to_string(), "--out".into(), dir.display().to_string()];
-    let stage = staging_dir(&s, &domain, ra.no_stage);
-    if let Some(st) = &stage {
-        rec_args.extend(["--stage".into(), st.display().to_string()]);
-    }
-    rec_args.extend(common.clone());
-    run.procs.push(spawn(&dir, "recorder", &rec_args)?);
-    for r in 1..=n {
-        let name = format!("controller-{r}");
-        let mut a = vec!["controller".to_string(), "--robot".into(), r.to_string()];
-        a.extend(common.clone());
-        a.extend(report_arg(&name));
-        run.procs.push(spawn(&dir, &name, &a)?);
-    }
-    if !oa.json {
-        eprintln!(
-            "running {} with {n} robots in domain {} ({} mode, {} time, plant on core {:?}, controllers on {:?})",
-            s.name,
-            domain.id(),
-            placement.mode.name(),
-            match placement.time {
-                TimeMode::Sample => "sample",
-                TimeMode::Wall => "wall",
-            },
-            placement.plant_core,
-            placement.controller_cores
-        );
-    }
-    // Supervise: the run ends when the plant ends.
-    let mut interrupted = false;
-    let mut failure: Option<String> = None;
-    loop {
-        if STOP.load(Ordering::Relaxed) && !interrupted {
-            interrupted = true;
-            run.procs[0].signal(libc::SIGTERM);
-        }
-        if run.procs[0].poll().is_some() {
-            break;
-        }
-        for p in run.procs.iter_mut().skip(1) {
-            if let Some(st) = p.poll() {
-                if failure.is_none() && !st.success() {
-                    failure = Some(format!("{} exited early ({st}): {}", p.name, log_tail(&dir, &p.name)));
-                    run.procs[0].signal(libc::SIGTERM);
-                    break;
-                }
-            }
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let plant_status = run.procs[0].end(Duration::ZERO);
-    // Controllers stop on the plant's last (or stop) sample, or notice it is gone.
-    for p in run.procs.iter_mut().skip(2) {
-        p.end(Duration::from_secs_f64(ra.plant_timeout + 1.0));
-    }
-    // The recorder flushes last.
-    let rec_status = run.procs[1].end(Duration::from_secs(60));
-    drop(run); // removes the domain's files
-    if let Some(st) = &stage {
-        // A recorder that did not finish leaves its staged files: keep them in the run directory.
-        if st.exists() {
-            crate::recorder::unstage(st, &dir)?;
-        }
-    }
-    let leftovers = domain.leftovers();
-
-    if !plant_status.success() && !interrupted && failure.is_none() {
-        failure = Some(format!("the plant failed ({plant_status}): {}", log_tail(&dir, "plant")));
-    }
-    let summary_path = dir.join("summary.json");
-    let mut summary: Option<Summary> =
-        std::fs::read_to_string(&summary_path).ok().and_then(|t| serde_json::from_str(&t).ok());
-    if let Some(sm) = summary.as_mut() {
-        let reports = read_reports(&dir);
-        let granted = !reports.is_empty()
-            && reports.iter().all(|r| r.rt_requested && r.rt.pinned && r.rt.fifo && r.rt.locked)
-            && reports.len() == n + 1;
-        if let Some(t) = sm.timing.as_mut() {
-            if let Ok(mut timing) = serde_json::from_value::<Timing>(t.clone()) {
-                timing.rt_granted = granted;
-                *t = serde_json::to_value(&timing)?;
-                std::fs::write(dir.join("timing.json"), serde_json::to_string_pretty(&timing)? + "\n")?;
-            }
-        }
-        write_summary(&dir, oa.summary_json.as_deref(), sm)?;
-    } else if failure.is_none() {
-        failure = Some(format!("the recorder wrote no summary ({rec_status}): {}", log_tail(&dir, "recorder")));
-    }
-    let figures = match (&summary, oa.plots) {
-        (Some(_), true) => crate::plots::run_figures(&dir, &s.name)?,
-        _ => Vec::new(),
-    };
-    if let Some(sm) = &summary {
-        if oa.json {
-            println!("{}", serde_json::to_string_pretty(sm)?);
-        } else {
-            print_summary(sm);
-            println!("run directory       {}", dir.display());
-            println!("recording           {}", dir.join("recording.mcap").display());
-            for f in figures {
-                println!("plot                {}", f.display());
-            }
-        }
-    }
-    if !leftovers.is_empty() {
-        eprintln!("error: files of domain {} are left: {leftovers:?}", domain.id());
-        return Ok(ExitCode::from(1));
-    }
-    if let Some(f) = failure {
-        eprintln!("error: {f}");
-        return Ok(ExitCode::from(1));
-    }
-    if interrupted {
-        eprintln!("interrupted: every process stopped, the recording is complete up to the last tick");
-        return Ok(ExitCode::from(130));
-    }
-    Ok(ExitCode::SUCCESS)
-}
-
 /// Largest estimated size of the staged files (bytes) for which the recorder stages in RAM.
 pub const STAGE_LIMIT_BYTES: f64 = 1024.0 * 1024.0 * 1024.0;
 
 /// Where the recorder stages its large files: `/dev/shm/cotransport-run-<domain>` when the run
 /// is small enough to keep in RAM (about 0.7 kB per robot and tick), else nowhere.
-fn staging_dir(s: &Scenario, domain: &Domain, disabled: bool) -> Option<PathBuf> {
+pub(crate) fn staging_dir(s: &Scenario, domain: &Domain, disabled: bool) -> Option<PathBuf> {
     let estimate = s.ticks() as f64 * (300.0 + 700.0 * s.robots.len() as f64);
     if disabled || estimate > STAGE_LIMIT_BYTES || !Path::new(cotransport_runtime::domain::SHM_DIR).is_dir() {
         if !disabled && estimate > STAGE_LIMIT_BYTES {

@@ -7,6 +7,7 @@
 pub mod bench;
 pub mod builtin;
 pub mod cli;
+pub mod faults;
 pub mod identify;
 pub mod launcher;
 pub mod mcap_log;
@@ -16,6 +17,7 @@ pub mod record;
 pub mod recorder;
 pub mod scenario;
 pub mod sim;
+pub mod supervisor;
 
 pub use record::{RunRecorder, Summary};
 pub use scenario::{Scenario, ScenarioError};

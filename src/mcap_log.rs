@@ -257,6 +257,13 @@ impl McapLog {
         j.u64(s.published_ns);
         j.raw(",\"epoch_ns\":");
         j.u64(s.epoch_ns);
+        j.raw(",\"applied_answers\":");
+        match s.applied_answers {
+            u64::MAX => j.raw("null"),
+            k => j.u64(k),
+        }
+        j.raw(",\"law_state\":");
+        j.law_state(&s.law_state);
         j.raw("}");
         self.write(Slot::State(index), log_time, stamp_or(s.published_ns, log_time))
     }
@@ -288,6 +295,8 @@ impl McapLog {
         j.i64(c.wake_latency_ns);
         j.raw(",\"allocations\":");
         j.u64(c.allocations);
+        j.raw(",\"law_state\":");
+        j.law_state(&c.law_state);
         j.raw("}");
         self.write(Slot::Command(index), log_time, stamp_or(c.sent_ns, log_time))
     }
@@ -341,6 +350,10 @@ impl McapLog {
             j.wrench(&t.true_force_n[i]);
             j.raw(",\"late\":");
             j.u64(t.late[i].into());
+            j.raw(",\"rejected\":");
+            j.u64(t.rejected[i].into());
+            j.raw(",\"safe\":");
+            j.raw(if t.safe[i] != 0 { "true" } else { "false" });
             j.raw(",\"applied_answers\":");
             match t.applied_answers[i] {
                 u64::MAX => j.raw("null"),
@@ -471,6 +484,19 @@ struct Json<'a> {
 
 impl Json<'_> {
     #[inline]
+    /// The integral force law's state `(z_τ, z_x, z_y, k_f)` as an object.
+    fn law_state(&mut self, v: &[f64; 4]) {
+        self.raw("{\"z_tau\":");
+        self.f64(v[0]);
+        self.raw(",\"z_x\":");
+        self.f64(v[1]);
+        self.raw(",\"z_y\":");
+        self.f64(v[2]);
+        self.raw(",\"kf\":");
+        self.f64(v[3]);
+        self.raw("}");
+    }
+
     fn raw(&mut self, s: &str) {
         self.out.push_str(s);
     }
@@ -674,6 +700,11 @@ fn state_schema() -> Value {
                      wall time mode measures its time from it.",
                 ),
             ),
+            (
+                "applied_answers",
+                unsigned("The tick answered by the command the drive applies now; null: none applied yet."),
+            ),
+            ("law_state", law_state("The law state of that command, echoed so that a restarted controller resumes")),
         ],
     )
 }
@@ -714,6 +745,20 @@ fn command_schema() -> Value {
                 ),
             ),
             ("allocations", unsigned("Heap allocations the controller process made since its warm-up ended.")),
+            ("law_state", law_state("The law's state after this answer")),
+        ],
+    )
+}
+
+/// The integral force law's state as an object schema.
+fn law_state(what: &str) -> Value {
+    object(
+        &format!("{what}: the integral force law's integrator z (contact frame) and gain k_f."),
+        vec![
+            ("z_tau", number("Integrator, torque component [N m s].")),
+            ("z_x", number("Integrator, x component [N s].")),
+            ("z_y", number("Integrator, y component [N s].")),
+            ("kf", number("Integral gain k_f [1/s].")),
         ],
     )
 }
@@ -726,6 +771,11 @@ fn telemetry_schema() -> Value {
             ("applied_n", wrench("Command F_i applied during [t_k, t_{k+1})")),
             ("true_force_n", wrench("True contact force f_i(t_k⁻)")),
             ("late", unsigned("Late commands of this robot so far.")),
+            (
+                "rejected",
+                unsigned("Commands of this robot rejected so far (NaN, infinite or over the actuator limit)."),
+            ),
+            ("safe", json!({ "type": "boolean", "description": "The robot is in safe mode (its watchdog fired)." })),
             ("applied_answers", unsigned("The tick the applied command answered; null: no command applied yet.")),
         ],
     );
@@ -770,4 +820,49 @@ fn event_schema() -> Value {
             ("text", string("Human-readable description.")),
         ],
     )
+}
+
+/// Makes a recording whose writer was killed readable again: an MCAP file without its summary
+/// section (the recorder died before `finish`) has its complete chunks read back, in order, and
+/// rewritten as a complete file. A complete file is left alone. Returns the messages kept.
+pub fn repair(path: &Path) -> Result<u64, McapLogError> {
+    let bytes = std::fs::read(path).map_err(|source| McapLogError::Create { path: path.to_path_buf(), source })?;
+    let mcap_err = |context: &str, source: McapError| McapLogError::Mcap {
+        path: path.to_path_buf(),
+        context: context.into(),
+        source,
+    };
+    let mut messages = Vec::new();
+    let mut complete = true;
+    match mcap::MessageStream::new(&bytes) {
+        Ok(stream) => {
+            for m in stream {
+                match m {
+                    Ok(m) => messages.push(m),
+                    Err(_) => {
+                        complete = false;
+                        break;
+                    }
+                }
+            }
+        }
+        Err(e) => return Err(mcap_err("reading the recording", e)),
+    }
+    if complete && mcap::Summary::read(&bytes).ok().flatten().is_some() {
+        return Ok(messages.len() as u64);
+    }
+    let tmp = path.with_extension("repaired");
+    let file = File::create(&tmp).map_err(|source| McapLogError::Create { path: tmp.clone(), source })?;
+    let mut w = WriteOptions::new()
+        .compression(Some(Compression::Lz4))
+        .profile("cotransport")
+        .create(BufWriter::new(file))
+        .map_err(|e| mcap_err("creating the repaired file", e))?;
+    for m in &messages {
+        w.write(m).map_err(|e| mcap_err("rewriting a message", e))?;
+    }
+    w.finish().map_err(|e| mcap_err("finishing the repaired file", e))?;
+    drop(w);
+    std::fs::rename(&tmp, path).map_err(|source| McapLogError::Flush { path: path.to_path_buf(), source })?;
+    Ok(messages.len() as u64)
 }

@@ -9,7 +9,8 @@
 //! - `robots.csv`: one row per tick and robot (1-based `robot`): its sample (`x`, `v`, `f`),
 //!   the command applied during the step (`cmd`), its set point turned to the world (`fsd`),
 //!   its desired pose at its local time (`xdes`), the contact-angle deviation, its block of the
-//!   squeeze component (`fs`) and its local time.
+//!   squeeze component (`fs`), its local time, and its watchdog status (`safe`, and the
+//!   `late` and `rejected` commands so far).
 //! - `summary.json`: see [`Summary`].
 //!
 //! Numbers are written in the shortest form that reads back to the same `f64` (ryu), so two
@@ -32,7 +33,7 @@ use crate::sim::{Observer, TickView};
 pub const LOAD_HEADER: &str =
     "tick,t_s,theta,x,y,theta_dot,x_dot,y_dot,theta_des,x_des,y_des,tracking_error_m,path_deviation_m,squeeze_error_n";
 /// Header of `robots.csv`.
-pub const ROBOTS_HEADER: &str = "tick,t_s,robot,x_theta,x_x,x_y,v_theta,v_x,v_y,f_tau,f_x,f_y,cmd_tau,cmd_x,cmd_y,fsd_tau,fsd_x,fsd_y,xdes_theta,xdes_x,xdes_y,contact_angle_deg,fs_tau,fs_x,fs_y,t_local_s";
+pub const ROBOTS_HEADER: &str = "tick,t_s,robot,x_theta,x_x,x_y,v_theta,v_x,v_y,f_tau,f_x,f_y,cmd_tau,cmd_x,cmd_y,fsd_tau,fsd_x,fsd_y,xdes_theta,xdes_x,xdes_y,contact_angle_deg,fs_tau,fs_x,fs_y,t_local_s,safe,late,rejected";
 
 /// One robot's analysed signals at one tick.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -51,6 +52,8 @@ pub struct RobotRow {
     pub squeeze: Planar,
     /// Its local time [s].
     pub t_local_s: f64,
+    /// Its watchdog status.
+    pub status: crate::sim::RobotStatus,
 }
 
 /// The analysed tick.
@@ -127,6 +130,7 @@ impl Analysis {
                 contact_angle_deg: angle,
                 squeeze: self.squeeze[i],
                 t_local_s: v.t_local_s[i],
+                status: v.status[i],
             };
         }
         let desired = self.scenario.trajectory.pose(v.t_s);
@@ -191,6 +195,9 @@ pub struct Summary {
     /// What the recorder saw (absent for the simulator).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recorder: Option<serde_json::Value>,
+    /// The injected faults and what became of them (absent without faults).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub faults: Option<serde_json::Value>,
 }
 
 /// Accumulates the summary tick by tick.
@@ -227,6 +234,7 @@ impl SummaryBuilder {
                 final_squeeze_error_n: 0.0,
                 timing: None,
                 recorder: None,
+                faults: None,
             },
             sum_sq: 0.0,
             counted: 0,
@@ -304,6 +312,41 @@ impl SeriesWriter {
         Ok(Self { load, robots, buf: ryu::Buffer::new() })
     }
 
+    /// Opens both files in `dir` to append to them (a recorder restarted mid-run): a partial
+    /// last line (its predecessor was killed mid-write) is cut off first; missing files are
+    /// created with their headers.
+    pub fn append(dir: &Path) -> io::Result<Self> {
+        let open = |name: &str, header: &str, cap: usize| -> io::Result<BufWriter<File>> {
+            let path = dir.join(name);
+            if !path.exists() {
+                let mut w = BufWriter::with_capacity(cap, File::create(&path)?);
+                writeln!(w, "{header}")?;
+                return Ok(w);
+            }
+            let bytes = std::fs::read(&path)?;
+            let keep = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+            let f = std::fs::OpenOptions::new().write(true).open(&path)?;
+            f.set_len(keep as u64)?;
+            let mut f = std::fs::OpenOptions::new().append(true).open(&path)?;
+            if keep == 0 {
+                writeln!(f, "{header}")?;
+            }
+            Ok(BufWriter::with_capacity(cap, f))
+        };
+        Ok(Self {
+            load: open("load.csv", LOAD_HEADER, 1 << 16)?,
+            robots: open("robots.csv", ROBOTS_HEADER, 1 << 18)?,
+            buf: ryu::Buffer::new(),
+        })
+    }
+
+    /// Pushes what is buffered to the files (a recorder flushes every few milliseconds, so a
+    /// killed one loses at most the last moments).
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.load.flush()?;
+        self.robots.flush()
+    }
+
     /// Writes one analysed tick.
     pub fn write(&mut self, row: &TickRow<'_>) -> io::Result<()> {
         let b = &mut self.buf;
@@ -331,6 +374,7 @@ impl SeriesWriter {
             put(w, b, r.contact_angle_deg)?;
             put3(w, b, r.squeeze.as_slice())?;
             put(w, b, r.t_local_s)?;
+            write!(w, ",{},{},{}", u8::from(r.status.safe), r.status.late, r.status.rejected)?;
             w.write_all(b"\n")?;
         }
         Ok(())
@@ -360,6 +404,24 @@ impl RunRecorder {
             writer: dir.map(SeriesWriter::create).transpose()?,
             error: None,
         })
+    }
+
+    /// A recorder that appends to the series files in `dir` (see [`SeriesWriter::append`]).
+    pub fn appending(scenario: &Scenario, mode: &str, dir: &Path) -> io::Result<Self> {
+        Ok(Self {
+            analysis: Analysis::new(scenario),
+            summary: SummaryBuilder::new(scenario, mode),
+            writer: Some(SeriesWriter::append(dir)?),
+            error: None,
+        })
+    }
+
+    /// Flushes the series files.
+    pub fn flush(&mut self) -> io::Result<()> {
+        match self.writer.as_mut() {
+            Some(w) => w.flush(),
+            None => Ok(()),
+        }
     }
 
     /// The summary builder (to add late commands or timing).
@@ -429,4 +491,57 @@ impl Table {
     pub fn rows(&self) -> usize {
         self.columns.first().map_or(0, Vec::len)
     }
+}
+
+/// Recomputes a run's summary from its series files: the same numbers the streaming summary
+/// gives, also for a run whose recorder was restarted (its rows then have a gap). Late
+/// commands are the last row's counts.
+pub fn replay(scenario: &Scenario, mode: &str, dir: &Path) -> io::Result<Summary> {
+    let load = Table::read(&dir.join("load.csv"))?;
+    let robots = Table::read(&dir.join("robots.csv"))?;
+    let n = scenario.robots.len();
+    if robots.rows() != load.rows() * n {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidData,
+            format!("{}: {} robot rows for {} ticks of {n} robots", dir.display(), robots.rows(), load.rows()),
+        ));
+    }
+    let mut b = SummaryBuilder::new(scenario, mode);
+    let l = |c: &str| load.col(c);
+    let (tick, t_s) = (l("tick"), l("t_s"));
+    let pose = [l("theta"), l("x"), l("y")];
+    let vel = [l("theta_dot"), l("x_dot"), l("y_dot")];
+    let des = [l("theta_des"), l("x_des"), l("y_des")];
+    let (track, path, squeeze) = (l("tracking_error_m"), l("path_deviation_m"), l("squeeze_error_n"));
+    let r = |c: &str| robots.col(c);
+    let f = [r("f_tau"), r("f_x"), r("f_y")];
+    let fsd = [r("fsd_tau"), r("fsd_x"), r("fsd_y")];
+    let (angle, late) = (r("contact_angle_deg"), r("late"));
+    let mut rows = vec![RobotRow::default(); n];
+    for k in 0..load.rows() {
+        for (i, row) in rows.iter_mut().enumerate() {
+            let j = k * n + i;
+            row.sample.force_n = [f[0][j], f[1][j], f[2][j]];
+            row.setpoint_world = Vector3::new(fsd[0][j], fsd[1][j], fsd[2][j]);
+            row.contact_angle_deg = angle[j];
+        }
+        b.add(&TickRow {
+            tick: tick[k] as u64,
+            t_s: t_s[k],
+            load: LoadState {
+                pose: Vector3::new(pose[0][k], pose[1][k], pose[2][k]),
+                velocity: Vector3::new(vel[0][k], vel[1][k], vel[2][k]),
+            },
+            desired: Vector3::new(des[0][k], des[1][k], des[2][k]),
+            tracking_error_m: track[k],
+            squeeze_error_n: squeeze[k],
+            path_deviation_m: path[k],
+            robots: &rows,
+        });
+    }
+    if load.rows() > 0 {
+        let last = (load.rows() - 1) * n;
+        b.add_late((0..n).map(|i| late[last + i] as u64).sum());
+    }
+    Ok(b.finish())
 }

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::mcap_log::McapLog;
 use crate::record::RunRecorder;
 use crate::scenario::Scenario;
-use crate::sim::{Observer, TickView};
+use crate::sim::{Observer, RobotStatus, TickView};
 
 /// Timing figures of a real-time run (`timing` in the summary), all in microseconds.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Default)]
@@ -110,6 +110,8 @@ pub struct RecorderOptions<'a> {
     /// `dir` (a RAM file system: on this VM, disk writes stall the real-time vCPU for up to a
     /// millisecond). `None` writes them to `dir` directly.
     pub stage: Option<&'a Path>,
+    /// Which recorder of the run this is (1; 2, 3, … after restarts).
+    pub instance: u32,
     /// The scenario (with every override applied).
     pub scenario: &'a Scenario,
     /// Mode name for the summary (`lockstep`, `free`).
@@ -142,6 +144,10 @@ struct Assembler<'a> {
     /// Per robot: the newest command's allocation count and how many commands came.
     command_allocs: Vec<(u64, u64)>,
     finished: bool,
+    /// A rejoining recorder starts after the last tick its predecessor wrote.
+    start_after: Option<u64>,
+    started: bool,
+    status: Vec<RobotStatus>,
     stats: RecorderStats,
     h: Histograms,
     samples: Vec<RobotSample>,
@@ -168,6 +174,9 @@ impl<'a> Assembler<'a> {
             last_telemetry: None,
             command_allocs: vec![(0, 0); n],
             finished: false,
+            start_after: None,
+            started: false,
+            status: vec![RobotStatus::default(); n],
             stats: RecorderStats::default(),
             h: Histograms::default(),
             samples: vec![RobotSample::default(); n],
@@ -182,6 +191,14 @@ impl<'a> Assembler<'a> {
     }
 
     fn telemetry(&mut self, t: &PlantTelemetry) {
+        if !self.started {
+            // The first tick this recorder assembles: the first it sees (0 from the start), or
+            // after a restart the one after the last tick written (the ticks in between, lost
+            // with the dead recorder, are counted as missed).
+            self.started = true;
+            self.next = self.start_after.map_or(t.tick, |last| last + 1);
+            self.pending = self.pending.split_off(&self.next);
+        }
         self.highest_telemetry = Some(self.highest_telemetry.map_or(t.tick, |h| h.max(t.tick)));
         if t.flags & (RobotSample::FLAG_LAST | RobotSample::FLAG_STOP) != 0 {
             self.final_seen = Some((t.flags & RobotSample::FLAG_STOP != 0, Instant::now()));
@@ -210,8 +227,20 @@ impl<'a> Assembler<'a> {
         self.highest_telemetry.is_some_and(|t| t >= tick + GIVE_UP_TICKS) || self.final_seen.is_some()
     }
 
-    /// Hands every tick that is ready, in order, to `rec`.
-    fn finalize(&mut self, rec: &mut RunRecorder) {
+    fn flush_timing(&mut self) -> std::io::Result<()> {
+        use std::io::Write;
+        match self.timing_csv.as_mut() {
+            Some(w) => w.flush(),
+            None => Ok(()),
+        }
+    }
+
+    /// Hands every tick that is ready, in order, to `rec`; pushes what changed in the robots'
+    /// watchdog status to `events`.
+    fn finalize(&mut self, rec: &mut RunRecorder, events: &mut Vec<(u64, &'static str, Option<u32>, String)>) {
+        if !self.started {
+            return;
+        }
         while !self.finished {
             let Some(p) = self.pending.get(&self.next) else {
                 // Every message of this tick was lost (the recorder fell behind by more than its
@@ -240,7 +269,7 @@ impl<'a> Assembler<'a> {
             }
             let p = self.pending.remove(&self.next).expect("present");
             if complete {
-                self.record(rec, &p);
+                self.record(rec, &p, events);
             } else {
                 self.stats.missed += 1;
             }
@@ -250,7 +279,12 @@ impl<'a> Assembler<'a> {
         }
     }
 
-    fn record(&mut self, rec: &mut RunRecorder, p: &Pending) {
+    fn record(
+        &mut self,
+        rec: &mut RunRecorder,
+        p: &Pending,
+        events: &mut Vec<(u64, &'static str, Option<u32>, String)>,
+    ) {
         let t = p.telemetry.as_ref().expect("complete");
         let next_tick = self.taken_at.get(&(self.next + 1)).copied();
         let taken_next = next_tick.map(|(taken, _)| taken);
@@ -306,6 +340,33 @@ impl<'a> Assembler<'a> {
                 tick.late
             );
         }
+        for (i, st) in self.status.iter_mut().enumerate() {
+            let now = RobotStatus { safe: t.safe[i] != 0, late: t.late[i], rejected: t.rejected[i] };
+            let robot = Some(i as u32 + 1);
+            if now.safe && !st.safe {
+                events.push((
+                    self.next,
+                    "safe-mode",
+                    robot,
+                    format!("robot {} in safe mode ({} commands missing)", i + 1, now.late),
+                ));
+            }
+            if !now.safe && st.safe {
+                events.push((self.next, "recovered", robot, format!("robot {} left safe mode", i + 1)));
+            }
+            if now.rejected > st.rejected && st.rejected == 0 {
+                events.push((
+                    self.next,
+                    "rejected",
+                    robot,
+                    format!("robot {}: a command was rejected (NaN, infinite or over the limit)", i + 1),
+                ));
+            }
+            if now.late > st.late && (st.late == 0 || now.late > st.late + 100 * (st.late / 100 + 1)) {
+                events.push((self.next, "late", robot, format!("robot {}: {} late commands so far", i + 1, now.late)));
+            }
+            *st = now;
+        }
         let load = LoadState { pose: Vector3::from(t.pose), velocity: Vector3::from(t.velocity) };
         rec.observe(&TickView {
             tick: self.next,
@@ -314,6 +375,7 @@ impl<'a> Assembler<'a> {
             samples: &self.samples,
             applied: &self.applied,
             t_local_s: &self.t_local,
+            status: &self.status,
         });
         self.stats.ticks_recorded += 1;
         if t.flags & (RobotSample::FLAG_LAST | RobotSample::FLAG_STOP) != 0 {
@@ -355,16 +417,71 @@ impl<'a> Assembler<'a> {
     }
 }
 
+/// The MCAP file of recorder instance `instance` (1: `recording.mcap`, then
+/// `recording.2.mcap`, …: an MCAP file cannot be appended to).
+pub fn mcap_name(instance: u32) -> String {
+    if instance <= 1 {
+        "recording.mcap".into()
+    } else {
+        format!("recording.{instance}.mcap")
+    }
+}
+
+impl Histograms {
+    fn tagged(&self) -> [(&'static str, &LatencyHistogram); 7] {
+        [
+            ("plant_wake", &self.plant_wake),
+            ("plant_compute", &self.plant_compute),
+            ("round_trip", &self.round_trip),
+            ("round_trip_first", &self.round_trip_first),
+            ("command_read", &self.command_read),
+            ("controller_wake", &self.controller_wake),
+            ("controller_compute", &self.controller_compute),
+        ]
+    }
+}
+
+/// Writes `text` to `path` through a temporary file and a rename, so a reader (or a kill)
+/// never sees half a file.
+fn write_atomic(path: &Path, text: &[u8]) -> std::io::Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(&tmp, path)
+}
+
+/// Writes this instance's timing snapshot: `timing.<instance>.json` and `.hlog` in `dir`.
+fn snapshot(dir: &Path, instance: u32, seconds: f64, a: &Assembler<'_>) -> Result<Timing> {
+    let timing = a.timing();
+    write_atomic(
+        &dir.join(format!("timing.{instance}.json")),
+        (serde_json::to_string_pretty(&timing)? + "\n").as_bytes(),
+    )?;
+    let mut log = Vec::new();
+    cotransport_runtime::stats::write_interval_log(&mut log, seconds, &a.h.tagged())?;
+    write_atomic(&dir.join(format!("timing.{instance}.hlog")), &log)?;
+    Ok(timing)
+}
+
 /// Records a run until its last tick (or the plant's end). Returns the summary path.
+///
+/// Instance 1 creates the series files; a later instance (the launcher restarted a dead
+/// recorder) appends to them from the first tick it sees after the last one written, and
+/// writes its own MCAP file. Every instance flushes the series every 50 ms and writes a timing
+/// snapshot every second, so a killed recorder loses only its last moments.
 pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     let s = o.scenario;
     let n = s.robots.len();
     let ports = ObserverPorts::open(o.domain, "recorder", n, o.connect_wait)?;
     let work = o.stage.unwrap_or(o.dir);
     std::fs::create_dir_all(work).with_context(|| format!("creating {}", work.display()))?;
-    let mut rec = RunRecorder::new(s, o.mode, Some(work)).context("creating the series files")?;
-    let mcap_path = work.join("recording.mcap");
+    let rejoin = o.instance > 1;
+    let mut rec =
+        if rejoin { RunRecorder::appending(s, o.mode, work) } else { RunRecorder::new(s, o.mode, Some(work)) }
+            .context("opening the series files")?;
+    let resume_after = if rejoin { last_tick_written(work) } else { None };
+    let mcap_path = work.join(mcap_name(o.instance));
     let period = s.period_s.to_string();
+    let instance = o.instance.to_string();
     let mut mcap = McapLog::create(
         &mcap_path,
         n,
@@ -373,6 +490,7 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
             ("domain", o.domain.id()),
             ("mode", o.mode),
             ("period_s", period.as_str()),
+            ("recorder_instance", instance.as_str()),
             ("scenario_toml", s.text.as_str()),
         ],
     )
@@ -384,15 +502,34 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
             mcap_error = Some(e);
         }
     };
-    let mut timing_csv = std::io::BufWriter::new(
-        std::fs::File::create(work.join("timing.csv")).with_context(|| format!("creating {}", work.display()))?,
-    );
-    {
+    let timing_path = work.join("timing.csv");
+    let timing_csv = if rejoin && timing_path.exists() {
+        std::fs::OpenOptions::new().append(true).open(&timing_path)
+    } else {
+        std::fs::File::create(&timing_path)
+    }
+    .with_context(|| format!("opening {}", timing_path.display()))?;
+    let mut timing_csv = std::io::BufWriter::new(timing_csv);
+    if !rejoin || timing_path.metadata().map(|m| m.len() == 0).unwrap_or(true) {
         use std::io::Write;
         writeln!(timing_csv, "{TIMING_HEADER}")?;
     }
     let mut a = Assembler::new(s, Some(timing_csv));
+    a.start_after = resume_after;
+    // The faults planned for this run, logged at their ticks.
+    let mut planned: Vec<(u64, String)> = s
+        .faults
+        .iter()
+        .map(|f| {
+            let robot = f.robot.map_or(String::new(), |r| format!(" of robot {r}"));
+            ((f.at_s / s.period_s).round() as u64, format!("{}{robot} injected", f.kind.name()))
+        })
+        .collect();
+    planned.sort();
     let mut last_activity = Instant::now();
+    let mut last_flush = Instant::now();
+    let mut last_snapshot = Instant::now();
+    let mut events: Vec<(u64, &'static str, Option<u32>, String)> = Vec::new();
     while !a.finished {
         std::thread::sleep(Duration::from_millis(2));
         let mut got = false;
@@ -428,20 +565,34 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
         if got {
             last_activity = Instant::now();
         }
-        a.finalize(&mut rec);
+        a.finalize(&mut rec, &mut events);
+        while planned.first().is_some_and(|(k, _)| *k <= a.next) {
+            let (k, text) = planned.remove(0);
+            keep(mcap.event(k, k as f64 * s.period_s, "fault", None, &text));
+        }
+        for (k, kind, robot, text) in events.drain(..) {
+            keep(mcap.event(k, k as f64 * s.period_s, kind, robot, &text));
+        }
+        if last_flush.elapsed() > Duration::from_millis(50) {
+            rec.flush().context("writing the series")?;
+            a.flush_timing()?;
+            last_flush = Instant::now();
+        }
+        if last_snapshot.elapsed() > Duration::from_secs(1) {
+            snapshot(work, o.instance, s.duration_s, &a)?;
+            last_snapshot = Instant::now();
+        }
         if !a.finished && last_activity.elapsed() > o.plant_timeout {
             a.abandon();
+            keep(mcap.event(a.next, a.next as f64 * s.period_s, "plant-lost", None, "no telemetry: the plant is gone"));
             break;
         }
     }
-    if let Some(mut w) = a.timing_csv.take() {
-        use std::io::Write;
-        w.flush()?;
-    }
+    a.flush_timing()?;
     a.stats.mcap_messages = mcap.messages();
     let finished = mcap.finish();
     keep(finished);
-    let timing = a.timing();
+    let timing = snapshot(work, o.instance, s.duration_s, &a)?;
     rec.summary_mut().add_late(timing.late_per_robot.iter().map(|&l| l as u64).sum());
     let mut summary = rec.finish().context("writing the series")?;
     if let Some(stage) = o.stage {
@@ -450,31 +601,23 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     summary.timing = Some(serde_json::to_value(&timing)?);
     summary.recorder = Some(serde_json::to_value(&a.stats)?);
     crate::cli::write_summary(o.dir, None, &summary)?;
-    std::fs::write(o.dir.join("timing.json"), serde_json::to_string_pretty(&timing)? + "\n")?;
-    let mut log = std::fs::File::create(o.dir.join("timing.hlog"))?;
-    let h = &a.h;
-    cotransport_runtime::stats::write_interval_log(
-        &mut log,
-        s.duration_s,
-        &[
-            ("plant_wake", &h.plant_wake),
-            ("plant_compute", &h.plant_compute),
-            ("round_trip", &h.round_trip),
-            ("round_trip_first", &h.round_trip_first),
-            ("command_read", &h.command_read),
-            ("controller_wake", &h.controller_wake),
-            ("controller_compute", &h.controller_compute),
-        ],
-    )?;
+    if o.instance <= 1 {
+        std::fs::write(o.dir.join("timing.json"), serde_json::to_string_pretty(&timing)? + "\n")?;
+        let mut log = std::fs::File::create(o.dir.join("timing.hlog"))?;
+        cotransport_runtime::stats::write_interval_log(&mut log, s.duration_s, &a.h.tagged())?;
+    }
     if let Some(e) = mcap_error {
-        let path = o.dir.join("recording.mcap");
+        let path = o.dir.join(mcap_name(o.instance));
         return Err(anyhow::Error::new(e).context(format!("the recording {} is incomplete", path.display())));
     }
     Ok(o.dir.join("summary.json"))
 }
 
-/// The files the recorder writes into its staging directory.
-pub const STAGED_FILES: [&str; 4] = ["load.csv", "robots.csv", "recording.mcap", "timing.csv"];
+/// The last tick in a series directory's `load.csv`, if any row is there.
+fn last_tick_written(dir: &Path) -> Option<u64> {
+    let text = std::fs::read_to_string(dir.join("load.csv")).ok()?;
+    text.lines().rev().find_map(|l| l.split(',').next()?.parse::<u64>().ok())
+}
 
 /// Header of `timing.csv` (one row per tick, nanoseconds; see [`cotransport_runtime::budget::TickTiming`]).
 pub const TIMING_HEADER: &str = "tick,wake_ns,before_publish_ns,round_trip_max_ns,plant_compute_ns,late";
@@ -507,14 +650,15 @@ pub fn read_tick_timing(dir: &Path) -> Result<Vec<cotransport_runtime::budget::T
 /// Moves the staged files into the run directory (a copy across file systems) and removes the
 /// staging directory. Also used by the launcher after a recorder that did not finish.
 pub fn unstage(stage: &Path, dir: &Path) -> Result<()> {
-    for f in STAGED_FILES {
-        let from = stage.join(f);
-        if from.exists() {
-            let to = dir.join(f);
-            if std::fs::rename(&from, &to).is_err() {
-                std::fs::copy(&from, &to).with_context(|| format!("moving {} to {}", from.display(), to.display()))?;
-                std::fs::remove_file(&from)?;
-            }
+    for e in std::fs::read_dir(stage).into_iter().flatten().flatten() {
+        let from = e.path();
+        if !from.is_file() {
+            continue;
+        }
+        let to = dir.join(e.file_name());
+        if std::fs::rename(&from, &to).is_err() {
+            std::fs::copy(&from, &to).with_context(|| format!("moving {} to {}", from.display(), to.display()))?;
+            std::fs::remove_file(&from)?;
         }
     }
     std::fs::remove_dir_all(stage)

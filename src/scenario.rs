@@ -13,7 +13,9 @@ use cotransport_controllers::{
     MotionGains, RobotLaw, RobotTrajectory, Role, SetpointFrame, Trajectory,
 };
 use cotransport_kinematics::{ring, ContactModel, Grasp, GraspDefect, Planar};
-use cotransport_plant::{ForceSensor, ForceSensorConfig, LoadParams, LoadState, Plant, PlantModel, RobotBody};
+use cotransport_plant::{
+    ForceSensor, ForceSensorConfig, LoadParams, LoadState, Plant, PlantModel, RobotBody, SafetyConfig, SafetyGate,
+};
 use cotransport_runtime::LocalClock;
 use nalgebra::{DVector, Vector2, Vector3};
 use serde::Deserialize;
@@ -104,6 +106,48 @@ struct RawScenario {
     identify: RawIdentify,
     #[serde(default)]
     runtime: RawRuntime,
+    #[serde(default)]
+    safety: RawSafety,
+    #[serde(default)]
+    fault: Vec<crate::faults::RawFault>,
+    #[serde(default)]
+    supervision: RawSupervision,
+}
+
+/// `[safety]`: the plant's watchdog and actuator limits.
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawSafety {
+    watchdog_ticks: Option<u32>,
+    mode: Option<cotransport_plant::SafeMode>,
+    max_force_n: Option<f64>,
+    max_torque_nm: Option<f64>,
+    hold_kp: Option<f64>,
+    hold_kd: Option<f64>,
+    damping_nspm: Option<f64>,
+}
+
+/// `[supervision]`: what the launcher does when a controller or the recorder dies.
+#[derive(Deserialize, Default, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RawSupervision {
+    /// `"never"` or `"on-failure"`.
+    pub restart: Option<RestartPolicy>,
+    /// Restarts allowed per controller.
+    pub max_restarts: Option<u32>,
+    /// Wait before a restart [s].
+    pub backoff_s: Option<f64>,
+}
+
+/// Whether the launcher restarts a dead controller.
+#[derive(Deserialize, serde::Serialize, Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// A dead controller stays dead (its robot stays in safe mode).
+    Never,
+    /// A controller that exits with an error or is killed is restarted.
+    #[default]
+    OnFailure,
 }
 
 fn default_period_ms() -> f64 {
@@ -375,6 +419,12 @@ pub struct Scenario {
     pub identify: IdentifySettings,
     /// Real-time placement and modes (`[runtime]`); flags override.
     pub runtime: RawRuntime,
+    /// The plant's watchdog and actuator limits (`[safety]`).
+    pub safety: SafetyConfig,
+    /// Faults to inject (`[[fault]]`).
+    pub faults: Vec<crate::faults::Fault>,
+    /// Supervision (`[supervision]`); flags override.
+    pub supervision: RawSupervision,
     ring: Option<RawRing>,
 }
 
@@ -831,6 +881,41 @@ impl Scenario {
             ));
         }
 
+        let sf = &raw.safety;
+        let d = SafetyConfig::default();
+        let safety = SafetyConfig {
+            watchdog_ticks: sf.watchdog_ticks.unwrap_or(d.watchdog_ticks),
+            mode: sf.mode.unwrap_or(d.mode),
+            max_force_n: sf.max_force_n.unwrap_or(d.max_force_n),
+            max_torque_nm: sf.max_torque_nm.unwrap_or(d.max_torque_nm),
+            hold_kp: sf.hold_kp.unwrap_or(d.hold_kp),
+            hold_kd: sf.hold_kd.unwrap_or(d.hold_kd),
+            damping_nspm: sf.damping_nspm.unwrap_or(d.damping_nspm),
+        };
+        if !(1..=10_000).contains(&safety.watchdog_ticks) {
+            return Err(bad(&[K("safety"), K("watchdog_ticks")], "safety.watchdog_ticks must be between 1 and 10000"));
+        }
+        for (key, v) in [
+            ("max_force_n", safety.max_force_n),
+            ("max_torque_nm", safety.max_torque_nm),
+            ("hold_kp", safety.hold_kp),
+            ("hold_kd", safety.hold_kd),
+            ("damping_nspm", safety.damping_nspm),
+        ] {
+            finite_positive(&[K("safety"), K(key)], v, &format!("safety.{key}"))?;
+        }
+        let mut faults = Vec::with_capacity(raw.fault.len());
+        for (j, f) in raw.fault.iter().enumerate() {
+            faults.push(f.validate(n, raw.duration_s).map_err(|(key, msg)| bad(&[K("fault"), I(j), K(key)], msg))?);
+        }
+        let sup = &raw.supervision;
+        if let Some(b) = sup.backoff_s {
+            finite_non_negative(&[K("supervision"), K("backoff_s")], b, "supervision.backoff_s")?;
+        }
+        if sup.max_restarts.is_some_and(|m| m > 1000) {
+            return Err(bad(&[K("supervision"), K("max_restarts")], "supervision.max_restarts must be at most 1000"));
+        }
+
         let motion = |a: &Vector2<f64>| {
             let r2 = a.norm_squared();
             let (kp_rot, kd_rot) = match contact {
@@ -872,6 +957,9 @@ impl Scenario {
             sensor,
             identify,
             runtime: raw.runtime.clone(),
+            safety,
+            faults,
+            supervision: raw.supervision.clone(),
             ring: r.ring,
         })
     }
@@ -975,6 +1063,12 @@ impl Scenario {
             ForceSensor::new(self.robots.len(), self.sensor),
         )
         .expect("validated scenario")
+    }
+
+    /// The plant's watchdog for this scenario's robots.
+    pub fn safety_gate(&self) -> SafetyGate {
+        let radii: Vec<f64> = self.robots.iter().map(|r| r.body.attach_m.norm()).collect();
+        SafetyGate::new(self.safety, self.contact.mask(), &radii)
     }
 
     /// Robot `i`'s (0-based) own desired trajectory.

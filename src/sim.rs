@@ -4,7 +4,7 @@
 
 use cotransport_controllers::{CentralizedSqueezeLaw, ControlLaw, RobotLaw};
 use cotransport_kinematics::Planar;
-use cotransport_plant::{LoadState, Plant};
+use cotransport_plant::{LoadState, Plant, SafetyGate};
 use cotransport_runtime::{LocalClock, RobotCommand, RobotSample};
 use nalgebra::Vector3;
 
@@ -60,6 +60,19 @@ pub struct TickView<'a> {
     pub applied: &'a [Planar],
     /// Every robot's local time at sample `k`.
     pub t_local_s: &'a [f64],
+    /// Every robot's watchdog status at tick `k`.
+    pub status: &'a [RobotStatus],
+}
+
+/// A robot's watchdog status at a tick, as the plant sees it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct RobotStatus {
+    /// In safe mode (its commands are not applied).
+    pub safe: bool,
+    /// Late (missing) commands so far.
+    pub late: u32,
+    /// Rejected commands (NaN, infinite, over the limit) so far.
+    pub rejected: u32,
 }
 
 /// Something that watches a run tick by tick.
@@ -85,6 +98,8 @@ pub struct Simulator {
     /// Commands computed from the last sample; they act during the next step.
     commands: Vec<RobotCommand>,
     applied: Vec<Planar>,
+    gate: SafetyGate,
+    status: Vec<RobotStatus>,
     ticks: u64,
 }
 
@@ -106,6 +121,8 @@ impl Simulator {
             t_local_s: vec![0.0; n],
             commands: vec![RobotCommand::default(); n],
             applied: vec![Vector3::zeros(); n],
+            gate: scenario.safety_gate(),
+            status: vec![RobotStatus::default(); n],
             ticks: scenario.ticks(),
         }
     }
@@ -133,9 +150,17 @@ impl Simulator {
         self.plant.sample_into(&mut self.samples);
         let k = self.plant.tick();
         let t = k as f64 * self.plant.period_s();
-        // 3. take: the commands answering sample k − 1 (none before the first: zero).
-        for (a, c) in self.applied.iter_mut().zip(&self.commands) {
-            *a = if k == 0 { Vector3::zeros() } else { c.force() };
+        // 3. take: the commands answering sample k − 1 (none before the first: zero), through
+        //    the plant's watchdog (it only acts on an invalid command here: none is ever late).
+        if k > 0 {
+            for i in 0..self.applied.len() {
+                let (x, v) = (self.samples[i].position(), self.samples[i].velocity());
+                self.gate.gate(i, Some(&self.commands[i]), &x, &v, &mut self.applied[i]);
+                self.status[i] = RobotStatus { safe: self.gate.is_safe(i), late: 0, rejected: self.gate.rejected(i) };
+                if self.status[i].safe {
+                    self.samples[i].flags |= RobotSample::FLAG_SAFE_MODE;
+                }
+            }
         }
         // 2. publish: every controller answers y_k at its own local time; its command acts
         //    from t_{k+1}.
@@ -149,6 +174,7 @@ impl Simulator {
             samples: &self.samples,
             applied: &self.applied,
             t_local_s: &self.t_local_s,
+            status: &self.status,
         });
         self.controllers.update_all(&self.samples, &self.t_local_s, &mut self.commands);
         // 4. integrate with the taken commands held.

@@ -54,6 +54,7 @@ fn command(answers: u64, robot: u32) -> RobotCommand {
         sent_ns: if robot == 2 { 5_000_000_700 + answers * 1_000 } else { 0 },
         wake_latency_ns: -42,
         allocations: 0,
+        law_state: [0.0; 4],
     }
 }
 
@@ -172,7 +173,10 @@ fn conforms(value: &Value, schema: &Value, at: &str) {
                 conforms(v, &schema["items"], &format!("{at}[{i}]"));
             }
         }
-        ("number", Value::Number(_)) | ("number" | "integer", Value::Null) | ("string", Value::String(_)) => {}
+        ("number", Value::Number(_))
+        | ("number" | "integer", Value::Null)
+        | ("string", Value::String(_))
+        | ("boolean", Value::Bool(_)) => {}
         ("integer", Value::Number(n)) => {
             assert!(n.is_u64() || n.is_i64(), "{at}: {n} is not an integer");
             if schema["minimum"] == 0 {

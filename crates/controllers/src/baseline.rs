@@ -5,7 +5,7 @@ use cotransport_kinematics::{to_contact, to_world, Grasp, Planar};
 use cotransport_runtime::{RobotCommand, RobotSample};
 use nalgebra::{DVector, Vector3};
 
-use crate::law::{ControlLaw, IntegralForceLaw, MotionGains};
+use crate::law::{ControlLaw, ForceState, IntegralForceLaw, MotionGains};
 use crate::trajectory::RobotTrajectory;
 
 /// Centralized squeeze control (18) of [4]: one controller that sees every robot's force and
@@ -134,6 +134,29 @@ impl ControlLaw for LeaderFollowerLaw {
     fn setpoint_world(&self, theta: f64) -> Planar {
         self.force.setpoint_world(theta)
     }
+
+    fn start_from(&mut self, sample: &RobotSample) {
+        if self.role == Role::Follower {
+            self.force.start_from(sample.position[0], &sample.force());
+        }
+    }
+
+    fn force_state(&self) -> Option<ForceState> {
+        (self.role == Role::Follower).then(|| self.force.state())
+    }
+
+    fn set_force_state(&mut self, state: ForceState) {
+        if self.role == Role::Follower {
+            self.force.set_state(state);
+        }
+    }
+
+    #[inline]
+    fn catch_up(&mut self, sample: &RobotSample) {
+        if self.role == Role::Follower {
+            self.force.step(sample.position[0], &sample.force());
+        }
+    }
 }
 
 /// Any law that one robot runs on its own: what a controller process (or the simulator, per
@@ -166,6 +189,35 @@ impl ControlLaw for RobotLaw {
         match self {
             RobotLaw::Decentralized(l) => l.setpoint_world(theta),
             RobotLaw::LeaderFollower(l) => l.setpoint_world(theta),
+        }
+    }
+
+    fn start_from(&mut self, sample: &RobotSample) {
+        match self {
+            RobotLaw::Decentralized(l) => l.start_from(sample),
+            RobotLaw::LeaderFollower(l) => l.start_from(sample),
+        }
+    }
+
+    fn force_state(&self) -> Option<ForceState> {
+        match self {
+            RobotLaw::Decentralized(l) => l.force_state(),
+            RobotLaw::LeaderFollower(l) => l.force_state(),
+        }
+    }
+
+    fn set_force_state(&mut self, state: ForceState) {
+        match self {
+            RobotLaw::Decentralized(l) => l.set_force_state(state),
+            RobotLaw::LeaderFollower(l) => l.set_force_state(state),
+        }
+    }
+
+    #[inline]
+    fn catch_up(&mut self, sample: &RobotSample) {
+        match self {
+            RobotLaw::Decentralized(l) => l.catch_up(sample),
+            RobotLaw::LeaderFollower(l) => l.catch_up(sample),
         }
     }
 }

@@ -29,6 +29,33 @@ pub trait ControlLaw {
     /// The squeeze set point this robot regulates to, turned into the world by the wrist
     /// angle `theta` (zero if it runs no force control).
     fn setpoint_world(&self, theta: f64) -> Planar;
+
+    /// Prepares a bumpless start from `sample` (a controller joining a running system, e.g.
+    /// restarted after a crash): the force law's integrator is set so that its output equals
+    /// the force the robot measures now, so the first command has no force step.
+    fn start_from(&mut self, sample: &RobotSample);
+
+    /// The force law's state (`None` without force control).
+    fn force_state(&self) -> Option<ForceState>;
+
+    /// Replaces the force law's state (a restart resumes from its last command's).
+    fn set_force_state(&mut self, state: ForceState);
+
+    /// Integrates a sample the controller did not answer (it was stalled or late): the state
+    /// advances exactly as if it had answered, so nothing is forgotten; no command is made.
+    fn catch_up(&mut self, sample: &RobotSample);
+}
+
+impl ForceState {
+    /// As carried in a command (`z_τ, z_x, z_y, k_f`).
+    pub fn to_array(self) -> [f64; 4] {
+        [self.z[0], self.z[1], self.z[2], self.kf_per_s]
+    }
+
+    /// From a command's `law_state`.
+    pub fn from_array(a: [f64; 4]) -> Self {
+        Self { z: Vector3::new(a[0], a[1], a[2]), kf_per_s: a[3] }
+    }
 }
 
 /// Diagonal PD gains per axis `(θ, x, y)` of eq. (14). A point contact has zero rotational
@@ -142,6 +169,14 @@ impl IntegralForceLaw {
         self.setpoint_frame_to_world(theta, &self.gains.setpoint_n)
     }
 
+    /// Sets the integrator so that the output `R(θ)(k_f z + f_sd)` equals `force` (world
+    /// frame): a bumpless start from the force the robot measures.
+    pub fn start_from(&mut self, theta: f64, force: &Planar) {
+        if self.state.kf_per_s > 0.0 {
+            self.state.z = (self.world_to_setpoint_frame(theta, force) - self.gains.setpoint_n) / self.state.kf_per_s;
+        }
+    }
+
     /// One sample of eq. (20): returns `F_s,i = R(θ) (k_f z_k + f_sd)` (world frame), then
     /// updates `z_{k+1} = z_k − T (R(θ)ᵀ f_k − f_sd)` (and `k_f` if adaptation is on).
     #[inline]
@@ -188,6 +223,29 @@ impl ControlLaw for DecentralizedLaw {
 
     fn setpoint_world(&self, theta: f64) -> Planar {
         self.force.map_or_else(Vector3::zeros, |f| f.setpoint_world(theta))
+    }
+
+    fn start_from(&mut self, sample: &RobotSample) {
+        if let Some(f) = self.force.as_mut() {
+            f.start_from(sample.position[0], &sample.force());
+        }
+    }
+
+    fn force_state(&self) -> Option<ForceState> {
+        self.force.map(|f| f.state())
+    }
+
+    fn set_force_state(&mut self, state: ForceState) {
+        if let Some(f) = self.force.as_mut() {
+            f.set_state(state);
+        }
+    }
+
+    #[inline]
+    fn catch_up(&mut self, sample: &RobotSample) {
+        if let Some(f) = self.force.as_mut() {
+            f.step(sample.position[0], &sample.force());
+        }
     }
 }
 
@@ -249,6 +307,19 @@ mod tests {
         let mut l = law(SetpointFrame::Contact);
         l.update(&sample([theta, x[1], x[2]], [0.0; 3], [0.0, 0.0, -10.0]), 0.0);
         assert!(l.force.unwrap().state().z.norm() < 1e-15);
+    }
+
+    #[test]
+    fn bumpless_start_outputs_the_measured_force() {
+        let mut l = law(SetpointFrame::Contact);
+        let x = l.trajectory.desired(0.0);
+        let measured = [0.0, -7.5, 2.5];
+        let s = RobotSample { tick: 500, position: [0.3, x[1], x[2]], force_n: measured, ..Default::default() };
+        l.start_from(&s);
+        // The first command is the motion part plus exactly the measured force.
+        let c = l.update(&s, 0.0);
+        let motion = l.motion.force(&s.position(), &x, &s.velocity());
+        assert!((c.force() - motion - Vector3::from(measured)).norm() < 1e-12, "{:?}", c.force_n);
     }
 
     #[test]

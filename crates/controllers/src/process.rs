@@ -10,7 +10,8 @@ use cotransport_runtime::alloc::allocations;
 use cotransport_runtime::ipc::ControllerTransport;
 use cotransport_runtime::{monotonic_ns, LocalClock, RobotCommand, RobotSample, Ticker};
 
-use crate::law::ControlLaw;
+use crate::law::{ControlLaw, ForceState};
+use nalgebra::Vector3;
 
 /// How the controller is woken.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -36,6 +37,48 @@ pub enum TimeSource {
     Wall,
 }
 
+/// What a `garbage` fault sends.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Garbage {
+    /// NaN.
+    Nan,
+    /// +∞.
+    Inf,
+    /// −∞.
+    NegInf,
+    /// 1e6 N.
+    Huge,
+}
+
+impl Garbage {
+    fn value(self) -> f64 {
+        match self {
+            Garbage::Nan => f64::NAN,
+            Garbage::Inf => f64::INFINITY,
+            Garbage::NegInf => f64::NEG_INFINITY,
+            Garbage::Huge => 1e6,
+        }
+    }
+}
+
+/// Faults this controller injects into its own answers (fault injection), by sample tick:
+/// each window is `[from, to)`.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct FaultPlan {
+    /// Delay every answer by `ns` (late commands).
+    pub delay: Option<(u64, u64, u64)>,
+    /// Drop every `k`-th command.
+    pub drop: Option<(u64, u64, u64)>,
+    /// Send garbage instead of the command.
+    pub garbage: Option<(u64, u64, Garbage)>,
+    /// From this tick on, the local clock reads `by` seconds more.
+    pub clock_jump: Option<(u64, f64)>,
+}
+
+fn within<V: Copy>(w: Option<(u64, u64, V)>, tick: u64) -> Option<V> {
+    w.filter(|&(a, b, _)| tick >= a && tick < b).map(|(_, _, v)| v)
+}
+
 /// A controller loop's settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ControllerConfig {
@@ -53,6 +96,8 @@ pub struct ControllerConfig {
     pub plant_timeout: Duration,
     /// Samples answered before the allocation counter's baseline is taken.
     pub warmup: u64,
+    /// Injected faults (none normally).
+    pub faults: FaultPlan,
 }
 
 /// How the loop ended.
@@ -83,15 +128,37 @@ pub struct ControllerReport {
     pub counted: u64,
     /// Failed sends or receives.
     pub port_errors: u64,
+    /// The first sample answered (greater than 0: a rejoining controller started bumpless).
+    pub first_tick: Option<u64>,
+    /// Commands dropped, delayed or garbled by injected faults.
+    pub faulted: u64,
     /// How it ended.
     pub ending: Ending,
 }
 
+/// How long a resumed controller takes to move its integrator from the bumpless value to the
+/// one it would have had (time constant): no force step at the hand-over from the plant's safe
+/// mode, and, after it, the state the law would have had without the fault, so the load still
+/// reaches its target.
+pub const RESUME_BLEND_S: f64 = 0.3;
+
 /// Runs the controller until the run's last sample, a stop, or the plant's disappearance.
+///
+/// Every queued sample is taken in order: the older ones (missed while stalled, late, or —
+/// after a restart — while dead, from the service's history) only advance the law's state
+/// ([`ControlLaw::catch_up`]), the newest is answered. When the robot comes back from the
+/// plant's safe mode, the force integrator starts bumpless (its output equal to the measured
+/// force) and is blended, with time constant [`RESUME_BLEND_S`], into the state it would have had.
+///
+/// With `rejoin` (a restart after a crash), the first samples come from the state service's
+/// history (the last 512): the newest carries, echoed by the plant, the law state of the last
+/// command the dead controller got applied and the tick it answered; the law resumes from it
+/// and catches up on every later sample in the history.
 pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
     law: &mut L,
     transport: &mut T,
     cfg: &ControllerConfig,
+    rejoin: bool,
 ) -> ControllerReport {
     let mut r = ControllerReport {
         robot: cfg.robot,
@@ -101,10 +168,21 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
         allocations_after_warmup: 0,
         counted: 0,
         port_errors: 0,
+        first_tick: None,
+        faulted: 0,
         ending: Ending::PlantLost,
     };
+    let mut dropped_window = 0u64;
     let mut alloc_base = allocations();
     let mut last_tick: Option<u64> = None;
+    let mut resuming = rejoin;
+    // A restart's history, taken before the live samples (allocated once, at the start).
+    let mut backlog: Vec<RobotSample> = Vec::new();
+    let mut backlog_next = 0usize;
+    // The blend of a resumed integrator: what remains to be moved, and the fraction per tick.
+    let mut blend: Option<Vector3<f64>> = None;
+    let alpha = (cfg.period_ns as f64 * 1e-9 / RESUME_BLEND_S).min(1.0);
+    let mut was_safe = false;
     let mut last_seen = monotonic_ns();
     let timeout_ns = cfg.plant_timeout.as_nanos() as u64;
     let poll = cfg.plant_timeout.min(Duration::from_millis(100));
@@ -134,57 +212,137 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
                 (w, Some(d))
             }
         };
-        let sample = match transport.newest() {
-            Ok(Some(s)) => s,
-            Ok(None) => {
-                r.idle_wakeups += 1;
-                if monotonic_ns().saturating_sub(last_seen) > timeout_ns {
-                    r.ending = Ending::PlantLost;
-                    break;
+        // A restart: read the history first (setup, once) to find where the dead one stopped.
+        if resuming {
+            let mut history = Vec::new();
+            while let Ok(Some(s)) = transport.next_sample() {
+                if s.robot == cfg.robot && s.flags & (RobotSample::FLAG_WARMUP | RobotSample::FLAG_STOP) == 0 {
+                    history.push(s);
+                }
+            }
+            let Some(last) = history.last() else { continue };
+            resuming = false;
+            if last.applied_answers != u64::MAX {
+                law.set_force_state(ForceState::from_array(last.law_state));
+                last_tick = Some(last.applied_answers);
+            }
+            backlog = history;
+            backlog_next = 0;
+        }
+        // Take every queued sample: catch up on all but the newest, answer the newest.
+        let mut newest: Option<RobotSample> = None;
+        let mut stop = false;
+        loop {
+            let s = if backlog_next < backlog.len() {
+                backlog_next += 1;
+                backlog[backlog_next - 1]
+            } else {
+                match transport.next_sample() {
+                    Ok(Some(s)) => s,
+                    Ok(None) => break,
+                    Err(_) => {
+                        r.port_errors += 1;
+                        break;
+                    }
+                }
+            };
+            if s.robot != cfg.robot {
+                r.foreign += 1;
+                continue;
+            }
+            if s.flags & RobotSample::FLAG_STOP != 0 {
+                stop = true;
+                break;
+            }
+            if s.flags & RobotSample::FLAG_WARMUP != 0 {
+                // Exercise the law on a copy (its state stays untouched) and the send path.
+                let mut scratch = *law;
+                let mut c = scratch.update(&s, cfg.clock.read(s.t_s));
+                c.answers_tick = RobotCommand::WARMUP;
+                c.robot = cfg.robot;
+                c.sent_ns = monotonic_ns();
+                if transport.send(&c).is_err() {
+                    r.port_errors += 1;
                 }
                 continue;
             }
-            Err(_) => {
-                r.port_errors += 1;
+            if last_tick.is_some_and(|t| s.tick <= t) {
                 continue;
             }
-        };
-        last_seen = woke;
-        if sample.robot != cfg.robot {
-            r.foreign += 1;
-            continue;
+            if let Some(prev) = newest.replace(s) {
+                law.catch_up(&prev);
+                last_tick = Some(prev.tick);
+            }
         }
-        if sample.flags & RobotSample::FLAG_STOP != 0 {
+        if stop {
             r.ending = Ending::Stopped;
             break;
         }
-        if sample.flags & RobotSample::FLAG_WARMUP != 0 {
-            // Exercise the law on a copy (its state stays untouched) and the send path.
-            let mut scratch = *law;
-            let mut c = scratch.update(&sample, cfg.clock.read(sample.t_s));
-            c.answers_tick = RobotCommand::WARMUP;
-            c.robot = cfg.robot;
-            c.sent_ns = monotonic_ns();
-            if transport.send(&c).is_err() {
-                r.port_errors += 1;
+        let Some(sample) = newest else {
+            r.idle_wakeups += 1;
+            if monotonic_ns().saturating_sub(last_seen) > timeout_ns {
+                r.ending = Ending::PlantLost;
+                break;
             }
             continue;
-        }
+        };
+        last_seen = woke;
         if let (Mode::Free { phase_ns }, None) = (cfg.mode, grid) {
             // Own grid: T/(1 + drift), starting `phase` after the plant's deadline of this tick.
             let period = (cfg.period_ns as f64 / (1.0 + cfg.clock.drift)).round() as u64;
             let start = sample.epoch_ns + sample.tick * cfg.period_ns + phase_ns;
             grid = Some(Ticker { epoch_ns: start, period_ns: period });
         }
-        if last_tick.is_some_and(|t| sample.tick <= t) {
-            r.idle_wakeups += 1;
-            continue;
+        if r.first_tick.is_none() {
+            r.first_tick = Some(sample.tick);
+            if sample.tick > 0 && last_tick.is_none() {
+                // Joining a running system with nothing to resume from: no force step.
+                law.start_from(&sample);
+            }
         }
-        let t_local = match cfg.time {
-            TimeSource::Sample => cfg.clock.read(sample.t_s),
-            TimeSource::Wall => cfg.clock.read(woke.saturating_sub(sample.epoch_ns) as f64 * 1e-9),
-        };
+        // Back from the plant's safe mode: start bumpless, then blend into the state the law
+        // has caught up to.
+        let safe = sample.flags & RobotSample::FLAG_SAFE_MODE != 0;
+        if safe && !was_safe {
+            if let Some(cont) = law.force_state() {
+                law.start_from(&sample);
+                if let Some(b) = law.force_state() {
+                    blend = Some(cont.z - b.z);
+                }
+            }
+        }
+        was_safe = safe;
+        if let (Some(rest), Some(mut st)) = (blend, law.force_state()) {
+            let step = rest * alpha;
+            st.z += step;
+            law.set_force_state(st);
+            let rest = rest - step;
+            blend = (rest.norm() > 1e-12).then_some(rest);
+        }
+        let jump = cfg.faults.clock_jump.filter(|&(at, _)| sample.tick >= at).map_or(0.0, |(_, by)| by);
+        let t_local = jump
+            + match cfg.time {
+                TimeSource::Sample => cfg.clock.read(sample.t_s),
+                TimeSource::Wall => cfg.clock.read(woke.saturating_sub(sample.epoch_ns) as f64 * 1e-9),
+            };
         let mut c = law.update(&sample, t_local);
+        c.law_state = law.force_state().map_or([0.0; 4], ForceState::to_array);
+        last_tick = Some(sample.tick);
+        if let Some(g) = within(cfg.faults.garbage, sample.tick) {
+            c.force_n = [g.value(); 3];
+            r.faulted += 1;
+        }
+        if let Some(every) = within(cfg.faults.drop, sample.tick) {
+            dropped_window += 1;
+            if dropped_window % every == 0 {
+                r.faulted += 1;
+                continue;
+            }
+        }
+        if let Some(ns) = within(cfg.faults.delay, sample.tick) {
+            cotransport_runtime::clock::sleep_until_ns(woke + ns);
+            r.faulted += 1;
+        }
         c.robot = cfg.robot;
         c.t_local_s = t_local;
         c.received_ns = woke;
@@ -202,7 +360,6 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
         if transport.send(&c).is_err() {
             r.port_errors += 1;
         }
-        last_tick = Some(sample.tick);
         if sample.flags & RobotSample::FLAG_LAST != 0 {
             r.ending = Ending::Last;
             break;

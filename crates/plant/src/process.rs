@@ -22,6 +22,7 @@ use cotransport_runtime::{monotonic_ns, PlantTelemetry, RobotSample, Ticker, MAX
 use nalgebra::Vector3;
 
 use crate::dynamics::Plant;
+use crate::safety::{Gate, SafetyGate};
 
 /// How the loop runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -43,6 +44,10 @@ pub struct PlantReport {
     pub overruns: u64,
     /// Late commands per robot.
     pub late: Vec<u32>,
+    /// Rejected commands per robot.
+    pub rejected: Vec<u32>,
+    /// Safe-mode entries per robot.
+    pub safe_entries: Vec<u32>,
     /// Heap allocations after warm-up.
     pub allocations_after_warmup: u64,
     /// Ticks counted for the allocations.
@@ -61,6 +66,8 @@ pub struct PlantLoop<'a, T: PlantTransport> {
     applied: Vec<Planar>,
     applied_answers: Vec<u64>,
     late: Vec<u32>,
+    law_state: Vec<[f64; 4]>,
+    safety: SafetyGate,
     telemetry: Box<PlantTelemetry>,
     config: PlantLoopConfig,
     stop: &'a AtomicBool,
@@ -68,7 +75,7 @@ pub struct PlantLoop<'a, T: PlantTransport> {
 
 impl<'a, T: PlantTransport> PlantLoop<'a, T> {
     /// A loop for `plant` over `transport`; it stops at the next tick once `stop` is set.
-    pub fn new(plant: Plant, transport: T, config: PlantLoopConfig, stop: &'a AtomicBool) -> Self {
+    pub fn new(plant: Plant, transport: T, safety: SafetyGate, config: PlantLoopConfig, stop: &'a AtomicBool) -> Self {
         let n = plant.model().robots().len();
         assert!(n <= MAX_RT_ROBOTS, "at most {MAX_RT_ROBOTS} robots in a real-time domain");
         let mut telemetry = Box::<PlantTelemetry>::default();
@@ -80,6 +87,8 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             applied: vec![Vector3::zeros(); n],
             applied_answers: vec![u64::MAX; n],
             late: vec![0; n],
+            law_state: vec![[0.0; 4]; n],
+            safety,
             telemetry,
             config,
             stop,
@@ -111,9 +120,18 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
     /// The rounds run on the grid that the ticks continue: returns the epoch (the deadline of
     /// tick 0, one period after the last round), so there is no idle gap before the first tick.
     pub fn warm_up(&mut self, rounds: u32) -> u64 {
+        self.warm_up_from(Self::warm_up_start(), rounds)
+    }
+
+    /// A start for [`PlantLoop::warm_up_from`]: a whole millisecond a little ahead. The run's
+    /// epoch is then `start + rounds · period`, known before the warm-up begins.
+    pub fn warm_up_start() -> u64 {
+        (monotonic_ns() / 1_000_000 + 2) * 1_000_000
+    }
+
+    /// [`PlantLoop::warm_up`] from a given start; returns the epoch.
+    pub fn warm_up_from(&mut self, start: u64, rounds: u32) -> u64 {
         let period = self.config.period_ns;
-        // Start on a whole millisecond a little ahead.
-        let start = (monotonic_ns() / 1_000_000 + 2) * 1_000_000;
         for r in 0..rounds {
             cotransport_runtime::clock::sleep_until_ns(start + r as u64 * period);
             let now = monotonic_ns();
@@ -152,26 +170,45 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             if woke > ticker.deadline(k + 1) {
                 report.overruns += 1;
             }
-            // 3. take the commands answering sample k − 1 (none is due before tick 1).
+            // 1. sample y_k (the robots' own poses, velocities and forces at t_k).
+            self.plant.sample_into(&mut self.samples);
+            // 3. take the commands answering sample k − 1 (none is due before tick 1), through
+            //    the watchdog: a missing one is held, an invalid one rejected, a robot lost for
+            //    too long put in safe mode.
             let taken = monotonic_ns();
             for i in 0..n {
-                match self.transport.take(i) {
-                    Ok(Some(c)) if k > 0 && c.answers_tick == k - 1 => {
-                        self.applied[i] = Vector3::from(c.force_n);
-                        self.applied_answers[i] = c.answers_tick;
-                    }
-                    Ok(_) if k > 0 => self.late[i] += 1,
-                    Ok(_) => {}
+                let fresh = match self.transport.take(i) {
+                    Ok(Some(c)) if k > 0 && c.answers_tick == k - 1 => Some(c),
+                    Ok(_) => None,
                     Err(_) => {
                         report.port_errors += 1;
-                        if k > 0 {
+                        None
+                    }
+                };
+                if k == 0 {
+                    continue;
+                }
+                let (x, v) = (self.samples[i].position(), self.samples[i].velocity());
+                match self.safety.gate(i, fresh.as_ref(), &x, &v, &mut self.applied[i]) {
+                    Gate::Applied => {
+                        self.applied_answers[i] = k - 1;
+                        self.law_state[i] = fresh.map_or([0.0; 4], |c| c.law_state);
+                    }
+                    Gate::Rejected => {}
+                    Gate::Held | Gate::Safe => {
+                        if fresh.is_none() {
                             self.late[i] += 1;
                         }
                     }
                 }
+                if self.safety.is_safe(i) {
+                    self.samples[i].flags |= RobotSample::FLAG_SAFE_MODE;
+                }
             }
-            // 1. sample y_k.
-            self.plant.sample_into(&mut self.samples);
+            for i in 0..n {
+                self.samples[i].applied_answers = self.applied_answers[i];
+                self.samples[i].law_state = self.law_state[i];
+            }
             let flags = if stopping {
                 RobotSample::FLAG_STOP
             } else if k == last {
@@ -198,6 +235,8 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
                 t.true_force_n[i] = self.plant.true_forces()[i].into();
                 t.late[i] = self.late[i];
                 t.applied_answers[i] = self.applied_answers[i];
+                t.rejected[i] = self.safety.rejected(i);
+                t.safe[i] = u8::from(self.safety.is_safe(i));
             }
             // 4. integrate [t_k, t_{k+1}) with the taken commands held — before publishing, so
             //    that once the samples are out the plant only sends the telemetry and sleeps:
@@ -236,6 +275,8 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
         report.allocations_after_warmup = allocations() - alloc_base;
         report.counted_ticks = report.ticks.saturating_sub(self.config.warmup_ticks + 1);
         report.late = self.late.clone();
+        report.rejected = (0..n).map(|i| self.safety.rejected(i)).collect();
+        report.safe_entries = (0..n).map(|i| self.safety.entries(i)).collect();
         report
     }
 }

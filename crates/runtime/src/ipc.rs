@@ -4,8 +4,9 @@
 //! `robot/<i>/command` (controller i → plant, and observers) and the event `robot/<i>/wake`
 //! ("sample k is out"); and `plant/telemetry` (plant → observers only). Every service has
 //! exactly one publisher (a second one is refused), a buffer sized for the newest sample for
-//! the loop's subscribers and deeper ones for observers, history 1 (a late observer still
-//! sees the last sample), and safe overflow (a slow observer loses its oldest samples; the
+//! the loop's subscribers and deeper ones for observers, a history as deep as the observers'
+//! buffers (a restarted recorder receives the last 512 samples of every service, so a
+//! restart within half a second loses nothing), and safe overflow (a slow observer loses its oldest samples; the
 //! publisher never blocks).
 //!
 //! Setup and the hot path are different types: [`PlantPorts::create`],
@@ -130,8 +131,18 @@ pub trait PlantTransport {
 pub trait ControllerTransport {
     /// Waits up to `timeout` for the plant's wake-up event; `true` if it came.
     fn wait_wake(&mut self, timeout: Duration) -> Result<bool, PortError>;
-    /// The newest sample, if one arrived since the last call.
-    fn newest(&mut self) -> Result<Option<RobotSample>, PortError>;
+    /// The oldest sample not yet taken (the buffer holds up to 512: after a stall the
+    /// controller catches up on every sample it missed, in order).
+    fn next_sample(&mut self) -> Result<Option<RobotSample>, PortError>;
+
+    /// The newest sample, draining the older ones.
+    fn newest(&mut self) -> Result<Option<RobotSample>, PortError> {
+        let mut newest = None;
+        while let Some(s) = self.next_sample()? {
+            newest = Some(s);
+        }
+        Ok(newest)
+    }
     /// Sends a command.
     fn send(&mut self, command: &RobotCommand) -> Result<(), PortError>;
 }
@@ -169,7 +180,7 @@ fn create_ps<T: std::fmt::Debug + ZeroCopySend + 'static>(
         .max_publishers(1)
         .max_subscribers(MAX_SUBSCRIBERS)
         .subscriber_max_buffer_size(OBSERVER_BUFFER)
-        .history_size(1)
+        .history_size(OBSERVER_BUFFER)
         .enable_safe_overflow(true)
         .create()
         .map_err(|e| TransportError::Service {
@@ -422,21 +433,32 @@ impl ControllerPorts {
     /// Opens robot `robot`'s (1-based) services, waiting up to `wait` for the plant to create
     /// them. The command publisher comes first, so a second controller for the same robot is
     /// refused before it touches anything else.
-    pub fn open(domain: &Domain, robot: usize, wait: Duration) -> Result<Self, TransportError> {
+    ///
+    /// With `rejoin` (a restart after this robot's controller died), a publisher still
+    /// registered by the dead process is cleaned up (iceoryx2's dead-node cleanup) and the
+    /// creation retried until `wait` has passed; a live second controller is refused either way.
+    pub fn open(domain: &Domain, robot: usize, wait: Duration, rejoin: bool) -> Result<Self, TransportError> {
         let node = node(domain, &format!("controller-{robot}"))?;
         let (sn, cn, wn) = robot_services(domain, robot);
         let started = Instant::now();
         let command_service = open_ps::<RobotCommand>(&node, domain, &cn, started, wait)?;
-        let command = command_service.publisher_builder().create().map_err(|e| match e {
-            PublisherCreateError::ExceedsMaxSupportedPublishers => {
-                TransportError::SecondPublisher { robot, domain: domain.id().into() }
+        let command = loop {
+            match command_service.publisher_builder().create() {
+                Ok(p) => break p,
+                Err(PublisherCreateError::ExceedsMaxSupportedPublishers) if rejoin && started.elapsed() < wait => {
+                    Node::<Ipc>::try_cleanup_dead_nodes(&domain.config());
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => {
+                    return Err(TransportError::SecondPublisher { robot, domain: domain.id().into() })
+                }
+                Err(e) => return Err(port_err("publisher", &cn)(format!("{e:?}"))),
             }
-            e => port_err("publisher", &cn)(format!("{e:?}")),
-        })?;
+        };
         let state_service = open_ps::<RobotSample>(&node, domain, &sn, started, wait)?;
         let state = state_service
             .subscriber_builder()
-            .buffer_size(1)
+            .buffer_size(OBSERVER_BUFFER)
             .create()
             .map_err(|e| port_err("subscriber", &sn)(format!("{e:?}")))?;
         let wake_service = open_event(&node, domain, &wn, started, wait)?;
@@ -471,12 +493,8 @@ impl ControllerTransport for ControllerPorts {
     }
 
     #[inline]
-    fn newest(&mut self) -> Result<Option<RobotSample>, PortError> {
-        let mut newest = None;
-        while let Some(s) = self.state.receive().map_err(|_| PortError::Receive)? {
-            newest = Some(*s.payload());
-        }
-        Ok(newest)
+    fn next_sample(&mut self) -> Result<Option<RobotSample>, PortError> {
+        Ok(self.state.receive().map_err(|_| PortError::Receive)?.map(|s| *s.payload()))
     }
 
     #[inline]

@@ -35,6 +35,12 @@ pub struct RobotSample {
     /// The run's epoch: the deadline of tick 0, ns (0 in the simulator). A controller in
     /// `wall` time mode measures its time from it.
     pub epoch_ns: u64,
+    /// The tick answered by the command the drive applies now (`u64::MAX`: none yet).
+    pub applied_answers: u64,
+    /// The law state carried by that command: the drive echoes its own controller's last
+    /// applied command, so a controller restarted after a crash resumes where it stopped (its
+    /// own signal, nothing of another robot).
+    pub law_state: [f64; 4],
 }
 
 impl RobotSample {
@@ -92,6 +98,9 @@ pub struct RobotCommand {
     pub wake_latency_ns: i64,
     /// Heap allocations the controller process made since its warm-up ended.
     pub allocations: u64,
+    /// The law's state after this answer (`z_τ, z_x, z_y, k_f` of the integral force law),
+    /// echoed back in the robot's samples (see [`RobotSample::law_state`]).
+    pub law_state: [f64; 4],
 }
 
 impl RobotCommand {
@@ -151,6 +160,10 @@ pub struct PlantTelemetry {
     pub late: [u32; MAX_RT_ROBOTS],
     /// The tick each robot's applied command answered (`u64::MAX`: none yet).
     pub applied_answers: [u64; MAX_RT_ROBOTS],
+    /// Commands rejected so far (NaN, infinite or over the actuator limit), per robot.
+    pub rejected: [u32; MAX_RT_ROBOTS],
+    /// 1 while the robot is in safe mode (its watchdog fired), per robot.
+    pub safe: [u8; MAX_RT_ROBOTS],
 }
 
 impl Default for PlantTelemetry {
@@ -173,6 +186,8 @@ impl Default for PlantTelemetry {
             true_force_n: [[0.0; 3]; MAX_RT_ROBOTS],
             late: [0; MAX_RT_ROBOTS],
             applied_answers: [u64::MAX; MAX_RT_ROBOTS],
+            rejected: [0; MAX_RT_ROBOTS],
+            safe: [0; MAX_RT_ROBOTS],
         }
     }
 }

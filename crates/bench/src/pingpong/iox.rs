@@ -171,7 +171,7 @@ impl IoxPong {
     }
 
     fn open_ports(domain: &Domain, started: Instant, wait: Duration) -> Result<Self, BenchError> {
-        let ports = ControllerPorts::open(domain, 1, wait).map_err(|e| match e {
+        let ports = ControllerPorts::open(domain, 1, wait, false).map_err(|e| match e {
             TransportError::NoPlant { .. } => super::no_peer(Transport::Iceoryx2, domain.id(), "ping", started),
             e => e.into(),
         })?;

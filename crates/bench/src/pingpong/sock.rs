@@ -29,8 +29,8 @@ unsafe trait Pod: Copy {}
 unsafe impl Pod for RobotSample {}
 // SAFETY: as above.
 unsafe impl Pod for RobotCommand {}
-const _: () = assert!(size_of::<RobotSample>() == 8 + 8 + 3 * 24 + 4 + 4 + 8 + 8);
-const _: () = assert!(size_of::<RobotCommand>() == 8 + 24 + 8 + 4 + 4 + 8 + 8 + 8 + 8);
+const _: () = assert!(size_of::<RobotSample>() == 8 + 8 + 3 * 24 + 4 + 4 + 8 + 8 + 8 + 32);
+const _: () = assert!(size_of::<RobotCommand>() == 8 + 24 + 8 + 4 + 4 + 8 + 8 + 8 + 8 + 32);
 
 fn errno() -> i32 {
     std::io::Error::last_os_error().raw_os_error().unwrap_or(0)

@@ -1,0 +1,720 @@
+//! `cotransport run`: the launcher's supervision of a real-time run.
+//!
+//! It validates everything first (so bad input starts nothing), spawns the plant, the recorder
+//! and one controller per robot in their own process group (the terminal's Ctrl-C reaches only
+//! the launcher), and then, every few milliseconds:
+//! - injects the faults that are its to inject (`kill`, `stall`, `kill-recorder`, `kill-plant`)
+//!   at their time on the run's clock (the plant writes its epoch before the warm-up);
+//! - restarts a controller that died (policy `on-failure`, with a maximum count and a back-off;
+//!   the new one rejoins the running domain and starts bumpless) and a recorder that died (it
+//!   appends to the series; the services' history of 512 samples bridges the gap);
+//! - ends the run when the plant ends (normally, on a stop, or by dying).
+//!
+//! At the end it stops everything in order, kills by pid whatever does not stop, removes the
+//! domain's files, moves the staged files, repairs the MCAP files of recorders that were killed,
+//! and writes the run's summary from the series (so it covers every recorder's part), with the
+//! merged timing and the faults: when each was injected, detected and recovered from.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use cotransport_runtime::stats::{read_interval_log, write_interval_log, LatencyHistogram};
+use cotransport_runtime::{monotonic_ns, Domain};
+use serde::{Deserialize, Serialize};
+
+use crate::cli::{prepare, print_summary, run_dir, write_summary, OutputArgs, RuntimeArgs, ScenarioArgs, UsageError};
+use crate::faults::{Fault, FaultKind};
+use crate::launcher::{check_runtime_scenario, read_reports, staging_dir, Placement};
+use crate::record::{replay, Summary, Table};
+use crate::recorder::{mcap_name, Allocations, Timing};
+use crate::scenario::{RestartPolicy, Scenario, TimeMode};
+
+/// A started process of the run.
+struct Proc {
+    child: Child,
+    status: Option<ExitStatus>,
+}
+
+impl Proc {
+    fn poll(&mut self) -> Option<ExitStatus> {
+        if self.status.is_none() {
+            if let Ok(Some(st)) = self.child.try_wait() {
+                self.status = Some(st);
+            }
+        }
+        self.status
+    }
+
+    fn signal(&self, sig: i32) {
+        if self.status.is_none() {
+            // SAFETY: signals our own child by its pid.
+            unsafe { libc::kill(self.child.id() as i32, sig) };
+        }
+    }
+
+    fn wait_for(&mut self, limit: Duration) -> Option<ExitStatus> {
+        let t = Instant::now();
+        loop {
+            if let Some(s) = self.poll() {
+                return Some(s);
+            }
+            if t.elapsed() >= limit {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Ends the process: waits up to `grace`, then SIGCONT (a stalled one) and SIGKILL by pid,
+    /// then reaps it.
+    fn end(&mut self, grace: Duration) -> ExitStatus {
+        if let Some(s) = self.wait_for(grace) {
+            return s;
+        }
+        self.signal(libc::SIGCONT);
+        self.signal(libc::SIGKILL);
+        let s = self.child.wait().expect("reap child");
+        self.status = Some(s);
+        s
+    }
+}
+
+/// Everything the launcher started, ended on drop whatever happens (panic or early return),
+/// and the domain's files removed.
+struct Run {
+    domain: Domain,
+    procs: Vec<Proc>,
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        for p in self.procs.iter_mut() {
+            p.signal(libc::SIGCONT);
+            p.signal(libc::SIGKILL);
+            let _ = p.child.wait();
+        }
+        let _ = self.domain.remove_files();
+    }
+}
+
+/// The child-process arguments that reproduce the scenario and its overrides.
+fn scenario_args(sa: &ScenarioArgs) -> Vec<String> {
+    let abs = |p: &str| std::fs::canonicalize(p).map(|p| p.display().to_string()).unwrap_or_else(|_| p.to_string());
+    let mut v = vec![if Path::new(&sa.scenario).exists() { abs(&sa.scenario) } else { sa.scenario.clone() }];
+    if let Some(d) = sa.duration {
+        v.extend(["--duration".into(), d.to_string()]);
+    }
+    if let Some(n) = sa.robots {
+        v.extend(["--robots".into(), n.to_string()]);
+    }
+    for s in &sa.skew {
+        v.extend(["--skew".into(), s.clone()]);
+    }
+    for f in &sa.fault {
+        v.extend(["--fault".into(), f.clone()]);
+    }
+    if let Some(f) = &sa.squeeze_from {
+        v.extend(["--squeeze-from".into(), abs(&f.display().to_string())]);
+    }
+    v
+}
+
+fn spawn(dir: &Path, name: &str, args: &[String]) -> Result<Proc> {
+    let exe = std::env::current_exe().context("locating the cotransport binary")?;
+    let log =
+        std::fs::OpenOptions::new().create(true).append(true).open(dir.join("logs").join(format!("{name}.log")))?;
+    use std::os::unix::process::CommandExt;
+    let child = Command::new(exe)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .process_group(0)
+        .spawn()
+        .with_context(|| format!("starting the {name} process"))?;
+    Ok(Proc { child, status: None })
+}
+
+fn log_tail(dir: &Path, name: &str) -> String {
+    let text = std::fs::read_to_string(dir.join("logs").join(format!("{name}.log"))).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    lines[lines.len().saturating_sub(3)..].join(" | ")
+}
+
+/// What happened to one injected fault (`faults` in the summary).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct FaultOutcome {
+    /// The fault's kind.
+    pub kind: String,
+    /// Its robot (1-based), for controller faults.
+    pub robot: Option<usize>,
+    /// The tick it was injected at.
+    pub injected_tick: Option<u64>,
+    /// The first tick the system saw it: a missing or rejected command at the plant, the
+    /// recorder's or plant's death at the launcher. `null` when nothing could see it (a
+    /// clock jump leaves the commands valid and on time).
+    pub detected_tick: Option<u64>,
+    /// The first tick its robot was in safe mode, if it got there.
+    pub safe_tick: Option<u64>,
+    /// The first tick from which everything was back to normal (commands applied on time, no
+    /// safe mode; a restarted recorder recording), or `null`.
+    pub recovered_tick: Option<u64>,
+    /// Restarts of the process it hit.
+    pub restarts: u32,
+    /// Largest distance of the load from its desired position from the injection to 1 s after
+    /// the recovery (or the end) [m].
+    pub peak_tracking_error_m: f64,
+    /// Largest ‖f_i − f_sd,i‖ over the robots in the same window [N].
+    pub peak_force_error_n: f64,
+    /// Ticks the recording lacks because of it.
+    pub ticks_lost: u64,
+}
+
+/// A fault the launcher injected, or one the controllers inject on their own.
+struct Injection {
+    fault: Fault,
+    done: bool,
+    injected_tick: Option<u64>,
+    detected_tick: Option<u64>,
+    cont_at: Option<u64>,
+}
+
+/// Supervision settings.
+struct Policy {
+    restart: RestartPolicy,
+    max_restarts: u32,
+    backoff: Duration,
+}
+
+/// `cotransport run`: the whole real-time run.
+pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitCode> {
+    let s = prepare(sa)?;
+    check_runtime_scenario(&s)?;
+    let placement = Placement::resolve(&s, ra)?;
+    let policy = Policy {
+        restart: ra.restart.or(s.supervision.restart).unwrap_or_default(),
+        max_restarts: ra.max_restarts.or(s.supervision.max_restarts).unwrap_or(3),
+        backoff: Duration::from_secs_f64(ra.restart_backoff.or(s.supervision.backoff_s).unwrap_or(0.1)),
+    };
+    if ra.restart_backoff.is_some_and(|b| !(b.is_finite() && b >= 0.0)) {
+        bail!(UsageError("--restart-backoff must be zero or a positive number of seconds".into()));
+    }
+    let domain = match &ra.domain {
+        Some(d) => Domain::named(d).map_err(|e| UsageError(e.to_string()))?,
+        None => Domain::unique(),
+    };
+    if !domain.leftovers().is_empty() {
+        bail!(UsageError(format!(
+            "domain {} already has files ({}): another run uses it, or a crashed one left them (`cotransport clean`); pick another --domain",
+            domain.id(),
+            domain.leftovers().iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+        )));
+    }
+    let dir = run_dir(oa.out.as_deref(), &s.name, placement.mode.name())?;
+    std::fs::write(dir.join("scenario.toml"), &s.text)?;
+    for sub in ["logs", "processes"] {
+        std::fs::create_dir_all(dir.join(sub))?;
+    }
+    crate::launcher::catch_stop_signals();
+    let n = s.robots.len();
+    let period_ns = (s.period_s * 1e9).round() as u64;
+    let common: Vec<String> = {
+        let mut v = scenario_args(sa);
+        v.extend(placement.args());
+        v.extend(["--domain".into(), domain.id().into()]);
+        v.extend([
+            "--connect-timeout".into(),
+            ra.connect_timeout.to_string(),
+            "--plant-timeout".into(),
+            ra.plant_timeout.to_string(),
+        ]);
+        v
+    };
+    let epoch_file = dir.join("processes").join("epoch");
+    let report_arg = |name: &str| {
+        vec!["--report".to_string(), dir.join("processes").join(format!("{name}.json")).display().to_string()]
+    };
+    let stage = staging_dir(&s, &domain, ra.no_stage);
+    let recorder_args = |instance: u32| {
+        let mut a = vec![
+            "record".to_string(),
+            "--out".into(),
+            dir.display().to_string(),
+            "--instance".into(),
+            instance.to_string(),
+        ];
+        if let Some(st) = &stage {
+            a.extend(["--stage".into(), st.display().to_string()]);
+        }
+        a.extend(common.clone());
+        a
+    };
+    let controller_args = |robot: usize, rejoin: bool| {
+        let mut a = vec!["controller".to_string(), "--robot".into(), robot.to_string()];
+        if rejoin {
+            a.push("--rejoin".into());
+        }
+        a.extend(common.clone());
+        a.extend(report_arg(&format!("controller-{robot}")));
+        a
+    };
+
+    let mut run = Run { domain: domain.clone(), procs: Vec::new() };
+    let mut plant_args =
+        vec!["plant".to_string(), "--expect-recorder".into(), "--epoch-file".into(), epoch_file.display().to_string()];
+    plant_args.extend(common.clone());
+    plant_args.extend(report_arg("plant"));
+    run.procs.push(spawn(&dir, "plant", &plant_args)?);
+    let mut recorder_instance = 1u32;
+    run.procs.push(spawn(&dir, "recorder", &recorder_args(1))?);
+    for r in 1..=n {
+        run.procs.push(spawn(&dir, &format!("controller-{r}"), &controller_args(r, false))?);
+    }
+    if !oa.json {
+        eprintln!(
+            "running {} with {n} robots in domain {} ({} mode, {} time, plant on core {:?}, controllers on {:?}){}",
+            s.name,
+            domain.id(),
+            placement.mode.name(),
+            match placement.time {
+                TimeMode::Sample => "sample",
+                TimeMode::Wall => "wall",
+            },
+            placement.plant_core,
+            placement.controller_cores,
+            if s.faults.is_empty() { String::new() } else { format!(", {} faults", s.faults.len()) }
+        );
+    }
+
+    let mut injections: Vec<Injection> = s
+        .faults
+        .iter()
+        .map(|f| Injection { fault: *f, done: false, injected_tick: None, detected_tick: None, cont_at: None })
+        .collect();
+    let mut restarts = vec![0u32; n + 1];
+    let mut recorder_restarts = 0u32;
+    let mut pending_restart: Vec<Option<Instant>> = vec![None; n + 1];
+    let mut epoch: Option<u64> = None;
+    let tick_now = |epoch: Option<u64>| epoch.map(|e| monotonic_ns().saturating_sub(e) / period_ns);
+    let mut interrupted = false;
+    let mut failure: Option<String> = None;
+    let mut plant_killed = false;
+    let mut lost_for_good: Vec<usize> = Vec::new();
+    // The supervision loop: the run ends when the plant ends.
+    loop {
+        if crate::launcher::stop_requested() && !interrupted {
+            interrupted = true;
+            run.procs[0].signal(libc::SIGTERM);
+        }
+        if epoch.is_none() {
+            epoch = std::fs::read_to_string(&epoch_file).ok().and_then(|t| t.trim().parse().ok());
+        }
+        if let Some(e) = epoch {
+            let now = monotonic_ns();
+            for inj in injections.iter_mut().filter(|i| i.fault.kind.by_launcher()) {
+                let at = e + (inj.fault.at_s * 1e9) as u64;
+                if !inj.done && now >= at {
+                    inj.done = true;
+                    inj.injected_tick = tick_now(epoch);
+                    let target = match inj.fault.kind {
+                        FaultKind::KillPlant => Some(0),
+                        FaultKind::KillRecorder => Some(1),
+                        _ => inj.fault.robot.map(|r| 1 + r),
+                    };
+                    if let Some(p) = target.and_then(|t| run.procs.get(t)) {
+                        match inj.fault.kind {
+                            FaultKind::Stall => {
+                                p.signal(libc::SIGSTOP);
+                                inj.cont_at = Some(at + (inj.fault.duration_s.unwrap_or(0.0) * 1e9) as u64);
+                            }
+                            _ => p.signal(libc::SIGKILL),
+                        }
+                        if inj.fault.kind == FaultKind::KillPlant {
+                            plant_killed = true;
+                        }
+                    }
+                }
+                if let Some(c) = inj.cont_at {
+                    if now >= c {
+                        if let Some(p) = inj.fault.robot.and_then(|r| run.procs.get(1 + r)) {
+                            p.signal(libc::SIGCONT);
+                        }
+                        inj.cont_at = None;
+                    }
+                }
+            }
+        }
+        if run.procs[0].poll().is_some() {
+            break;
+        }
+        // A dead recorder is restarted at once: it appends to the series.
+        if let Some(st) = run.procs[1].poll() {
+            let killed_by_us = injections.iter().any(|i| i.fault.kind == FaultKind::KillRecorder && i.done);
+            if !st.success() {
+                if let Some(inj) =
+                    injections.iter_mut().find(|i| i.fault.kind == FaultKind::KillRecorder && i.detected_tick.is_none())
+                {
+                    inj.detected_tick = tick_now(epoch);
+                }
+                if !killed_by_us && failure.is_none() {
+                    eprintln!("warning: the recorder died ({st}): {}; restarting it", log_tail(&dir, "recorder"));
+                }
+                recorder_instance += 1;
+                recorder_restarts += 1;
+                run.procs[1] = spawn(&dir, "recorder", &recorder_args(recorder_instance))?;
+            }
+        }
+        // Dead controllers: restarted after the back-off (policy on-failure), or left dead.
+        for r in 1..=n {
+            let idx = 1 + r;
+            if let Some(st) = run.procs[idx].poll() {
+                if st.success() || lost_for_good.contains(&r) {
+                    continue;
+                }
+                match pending_restart[r] {
+                    None if policy.restart == RestartPolicy::OnFailure && restarts[r] < policy.max_restarts => {
+                        pending_restart[r] = Some(Instant::now() + policy.backoff);
+                    }
+                    None => {
+                        eprintln!(
+                            "warning: controller {r} died ({st}) and is not restarted: robot {r} stays in safe mode"
+                        );
+                        lost_for_good.push(r);
+                    }
+                    Some(at) if Instant::now() >= at => {
+                        pending_restart[r] = None;
+                        restarts[r] += 1;
+                        run.procs[idx] = spawn(&dir, &format!("controller-{r}"), &controller_args(r, true))?;
+                    }
+                    Some(_) => {}
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let plant_status = run.procs[0].end(Duration::ZERO);
+    let plant_died = !plant_status.success() && !interrupted;
+    if let Some(inj) = injections.iter_mut().find(|i| i.fault.kind == FaultKind::KillPlant && i.done) {
+        inj.detected_tick = tick_now(epoch);
+    }
+    // Controllers stop on the plant's last (or stop) sample, or notice it is gone.
+    let grace = Duration::from_secs_f64(ra.plant_timeout + 1.0);
+    for p in run.procs.iter_mut().skip(2) {
+        p.end(grace);
+    }
+    // The recorder flushes last.
+    let rec_status = run.procs[1].end(Duration::from_secs(60));
+    drop(run); // removes the domain's files
+    let leftovers = domain.leftovers();
+    if let Some(st) = &stage {
+        if st.exists() {
+            crate::recorder::unstage(st, &dir)?;
+        }
+    }
+    for i in 1..=recorder_instance {
+        crate::mcap_log::repair(&dir.join(mcap_name(i))).ok();
+    }
+
+    if plant_died && !plant_killed && failure.is_none() {
+        failure = Some(format!("the plant failed ({plant_status}): {}", log_tail(&dir, "plant")));
+    }
+    // The summary, from the series (every recorder's part), timing and faults.
+    let summary = match final_summary(&s, &placement, &dir, n, &injections, &restarts, recorder_restarts) {
+        Ok(sm) => {
+            write_summary(&dir, oa.summary_json.as_deref(), &sm)?;
+            Some(sm)
+        }
+        Err(e) => {
+            if failure.is_none() {
+                failure = Some(format!("no summary ({rec_status}): {e:#}; recorder: {}", log_tail(&dir, "recorder")));
+            }
+            None
+        }
+    };
+    let figures = match (&summary, oa.plots) {
+        (Some(_), true) => crate::plots::run_figures(&dir, &s.name)?,
+        _ => Vec::new(),
+    };
+    if let Some(sm) = &summary {
+        if oa.json {
+            println!("{}", serde_json::to_string_pretty(sm)?);
+        } else {
+            print_summary(sm);
+            println!("run directory       {}", dir.display());
+            println!("recording           {}", dir.join("recording.mcap").display());
+            for f in figures {
+                println!("plot                {}", f.display());
+            }
+        }
+    }
+    if !leftovers.is_empty() {
+        eprintln!("error: files of domain {} are left: {leftovers:?}", domain.id());
+        return Ok(ExitCode::from(1));
+    }
+    if plant_died {
+        eprintln!(
+            "error: the plant died ({plant_status}) at tick {}: the run ended; every process stopped, the recording covers every tick that happened",
+            tick_now(epoch).map_or("?".into(), |t| t.to_string())
+        );
+        return Ok(ExitCode::from(3));
+    }
+    if let Some(f) = failure {
+        eprintln!("error: {f}");
+        return Ok(ExitCode::from(1));
+    }
+    if interrupted {
+        eprintln!("interrupted: every process stopped, the recording is complete up to the last tick");
+        return Ok(ExitCode::from(130));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Merges the recorder instances' timing snapshots (`timing.<i>.json`, `timing.<i>.hlog`).
+fn merged_timing(dir: &Path, late_per_robot: Vec<u32>) -> Result<(Timing, Vec<(String, LatencyHistogram)>)> {
+    let mut hs: Vec<(String, LatencyHistogram)> = Vec::new();
+    let mut alloc = Allocations::default();
+    let mut overruns = 0;
+    let mut found = false;
+    for i in 1.. {
+        let (j, h) = (dir.join(format!("timing.{i}.json")), dir.join(format!("timing.{i}.hlog")));
+        if !j.exists() {
+            if i > 8 {
+                break;
+            }
+            continue;
+        }
+        found = true;
+        let t: Timing = serde_json::from_str(&std::fs::read_to_string(&j)?)?;
+        alloc.plant = alloc.plant.max(t.allocations_per_tick.plant);
+        alloc.controller_max = alloc.controller_max.max(t.allocations_per_tick.controller_max);
+        overruns = overruns.max(t.overruns);
+        for (tag, hist) in read_interval_log(&std::fs::read(&h)?)? {
+            match hs.iter_mut().find(|(t, _)| *t == tag) {
+                Some((_, m)) => m.merge(&hist),
+                None => hs.push((tag, hist)),
+            }
+        }
+    }
+    if !found {
+        bail!("no timing snapshot in {}", dir.display());
+    }
+    let get = |tag: &str| hs.iter().find(|(t, _)| t == tag).map(|(_, h)| h.percentiles()).unwrap_or_default();
+    let timing = Timing {
+        plant_wake_latency_us: get("plant_wake"),
+        plant_compute_us: get("plant_compute"),
+        round_trip_us: get("round_trip"),
+        command_read_us: get("command_read"),
+        controller_wake_latency_us: get("controller_wake"),
+        controller_compute_us: get("controller_compute"),
+        allocations_per_tick: alloc,
+        rt_granted: false,
+        overruns,
+        late_per_robot,
+    };
+    Ok((timing, hs))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn final_summary(
+    s: &Scenario,
+    placement: &Placement,
+    dir: &Path,
+    n: usize,
+    injections: &[Injection],
+    restarts: &[u32],
+    recorder_restarts: u32,
+) -> Result<Summary> {
+    let mut sm = replay(s, placement.mode.name(), dir).context("reading the series back")?;
+    let robots = Table::read(&dir.join("robots.csv"))?;
+    let load = Table::read(&dir.join("load.csv"))?;
+    let late_col = robots.col("late");
+    let last = load.rows().saturating_sub(1) * n;
+    let late: Vec<u32> = (0..n).map(|i| late_col.get(last + i).copied().unwrap_or(0.0) as u32).collect();
+    let (mut timing, hs) = merged_timing(dir, late)?;
+    let reports = read_reports(dir);
+    timing.rt_granted = reports.iter().filter(|r| r.name == "plant" || r.name.starts_with("controller-")).count() > n
+        && reports.iter().all(|r| r.rt_requested && r.rt.pinned && r.rt.fifo && r.rt.locked);
+    // The merged timing as the single-recorder files a run normally has.
+    std::fs::write(dir.join("timing.json"), serde_json::to_string_pretty(&timing)? + "\n")?;
+    let mut log = std::fs::File::create(dir.join("timing.hlog"))?;
+    let refs: Vec<(&str, &LatencyHistogram)> = hs.iter().map(|(t, h)| (t.as_str(), h)).collect();
+    write_interval_log(&mut log, s.duration_s, &refs)?;
+    // Ticks: the plant's report, or (a killed plant) the last tick recorded.
+    let ticks_run = reports.iter().find(|r| r.name == "plant").and_then(|r| r.plant.as_ref()).map(|p| p.ticks);
+    let ticks_col = load.col("tick");
+    let recorded = load.rows() as u64;
+    let last_tick = ticks_col.last().map_or(0, |t| *t as u64);
+    let ticks_run = ticks_run.unwrap_or(last_tick + 1);
+    let gaps: u64 = ticks_col.windows(2).map(|w| (w[1] - w[0]) as u64 - 1).sum::<u64>()
+        + ticks_col.first().map_or(0, |t| *t as u64);
+    let mut mcap_messages = 0;
+    for e in std::fs::read_dir(dir)?.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with("recording") && name.ends_with(".mcap") {
+            if let Ok(bytes) = std::fs::read(e.path()) {
+                mcap_messages +=
+                    mcap::MessageStream::new(&bytes).map(|s| s.take_while(|m| m.is_ok()).count()).unwrap_or(0) as u64;
+            }
+        }
+    }
+    sm.ticks = recorded;
+    sm.timing = Some(serde_json::to_value(&timing)?);
+    sm.recorder = Some(serde_json::json!({
+        "ticks_recorded": recorded,
+        "ticks_run": ticks_run,
+        "missed": ticks_run.saturating_sub(recorded),
+        "gaps": gaps,
+        "restarts": recorder_restarts,
+        "mcap_messages": mcap_messages,
+    }));
+    if !injections.is_empty() {
+        let outcomes = outcomes(s, &robots, &load, n, injections, restarts, recorder_restarts);
+        sm.faults = Some(serde_json::to_value(outcomes)?);
+    }
+    Ok(sm)
+}
+
+/// When each fault was detected and recovered from, and what it cost, from the series.
+fn outcomes(
+    s: &Scenario,
+    robots: &Table,
+    load: &Table,
+    n: usize,
+    injections: &[Injection],
+    restarts: &[u32],
+    recorder_restarts: u32,
+) -> Vec<FaultOutcome> {
+    let ticks = load.col("tick");
+    let track = load.col("tracking_error_m");
+    let (safe, late, rejected) = (robots.col("safe"), robots.col("late"), robots.col("rejected"));
+    let force_err = |row: usize| {
+        let g = |c: &str| robots.col(c)[row];
+        ((g("f_tau") - g("fsd_tau")).powi(2) + (g("f_x") - g("fsd_x")).powi(2) + (g("f_y") - g("fsd_y")).powi(2)).sqrt()
+    };
+    let row_of = |tick: u64| ticks.iter().position(|&t| t as u64 >= tick);
+    let per_second = (1.0 / s.period_s).round() as u64;
+    injections
+        .iter()
+        .map(|inj| {
+            let f = &inj.fault;
+            let planned = (f.at_s / s.period_s).round() as u64;
+            let injected = inj.injected_tick.or(if f.kind.by_launcher() { None } else { Some(planned) });
+            let mut o = FaultOutcome {
+                kind: f.kind.name().into(),
+                robot: f.robot,
+                injected_tick: injected,
+                detected_tick: inj.detected_tick,
+                safe_tick: None,
+                recovered_tick: None,
+                restarts: f.robot.map_or(0, |r| restarts[r]),
+                peak_tracking_error_m: 0.0,
+                peak_force_error_n: 0.0,
+                ticks_lost: 0,
+            };
+            let Some(start) = injected.and_then(row_of) else { return o };
+            if let Some(r) = f.robot {
+                let i = r - 1;
+                let at = |row: usize| row * n + i;
+                let changed = |row: usize| {
+                    row > 0 && (late[at(row)] > late[at(row - 1)] || rejected[at(row)] > rejected[at(row - 1)])
+                };
+                let detected = (start..load.rows()).find(|&row| changed(row) || safe[at(row)] > 0.0);
+                o.detected_tick = detected.map(|row| ticks[row] as u64);
+                o.safe_tick = (start..load.rows()).find(|&row| safe[at(row)] > 0.0).map(|row| ticks[row] as u64);
+                if let Some(d) = detected {
+                    // Recovered: on time, valid and out of safe mode for 10 ticks in a row.
+                    const CALM: usize = 10;
+                    o.recovered_tick = (d + 1..load.rows().saturating_sub(CALM))
+                        .find(|&row| (row..row + CALM).all(|q| safe[at(q)] == 0.0 && !changed(q)))
+                        .map(|row| ticks[row] as u64);
+                }
+            } else if f.kind == FaultKind::KillRecorder {
+                // Recovered when the restarted recorder's rows resume; lost what is missing.
+                let gap_start = (start.max(1)..load.rows()).find(|&row| ticks[row] - ticks[row - 1] > 1.0);
+                o.ticks_lost = gap_start.map_or(0, |row| (ticks[row] - ticks[row - 1]) as u64 - 1);
+                o.recovered_tick = o.detected_tick.map(|d| d.max(gap_start.map_or(d, |row| ticks[row] as u64)));
+                o.restarts = recorder_restarts;
+            }
+            let end_tick = o.recovered_tick.map_or(u64::MAX, |t| t + per_second);
+            let end = row_of(end_tick).unwrap_or(load.rows());
+            for (row, tr) in track.iter().enumerate().take(end).skip(start) {
+                o.peak_tracking_error_m = o.peak_tracking_error_m.max(*tr);
+                for i in 0..n {
+                    o.peak_force_error_n = o.peak_force_error_n.max(force_err(row * n + i));
+                }
+            }
+            o
+        })
+        .collect()
+}
+
+/// Stale domains: directories under the domains' root (and shared-memory objects) of which no
+/// process is alive.
+pub fn stale_domains() -> Vec<(Domain, Vec<PathBuf>)> {
+    let mut ids: Vec<String> = std::fs::read_dir(cotransport_runtime::domain::DOMAINS_ROOT)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    for e in std::fs::read_dir(cotransport_runtime::domain::SHM_DIR).into_iter().flatten().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if let Some(rest) = name.strip_prefix("cotransport-run-") {
+            ids.push(rest.to_string());
+        }
+        if let Some(rest) = name.strip_prefix("iox2ct_") {
+            // iox2ct_<id with _ for ->_<rest>: recover the id from a known directory, or guess
+            // it as everything before the last two underscore-separated fields.
+            let parts: Vec<&str> = rest.split('_').collect();
+            if parts.len() >= 3 {
+                ids.push(parts[..parts.len() - 2].join("-"));
+            }
+        }
+    }
+    ids.sort();
+    ids.dedup();
+    ids.into_iter()
+        .filter_map(|id| Domain::named(&id).ok())
+        .filter(|d| !domain_alive(d))
+        .map(|d| {
+            let mut files = d.leftovers();
+            let stage = Path::new(cotransport_runtime::domain::SHM_DIR).join(format!("cotransport-run-{}", d.id()));
+            if stage.exists() {
+                files.push(stage);
+            }
+            (d, files)
+        })
+        .filter(|(_, f)| !f.is_empty())
+        .collect()
+}
+
+/// Whether any process of the domain is alive (its id is on a command line).
+pub fn domain_alive(d: &Domain) -> bool {
+    let needle = format!("--domain {}", d.id());
+    std::fs::read_dir("/proc").into_iter().flatten().flatten().any(|e| {
+        e.file_name().to_string_lossy().parse::<u32>().is_ok_and(|pid| pid != std::process::id())
+            && std::fs::read(e.path().join("cmdline"))
+                .is_ok_and(|c| String::from_utf8_lossy(&c).replace('\0', " ").contains(&needle))
+    })
+}
+
+/// `cotransport clean`: removes stale domains' files.
+pub fn clean(dry_run: bool) -> Result<ExitCode> {
+    let stale = stale_domains();
+    if stale.is_empty() {
+        println!("no stale domain");
+    }
+    for (d, files) in stale {
+        println!("{} domain {} ({} files)", if dry_run { "stale" } else { "removing" }, d.id(), files.len());
+        if !dry_run {
+            d.remove_files()?;
+            let stage = Path::new(cotransport_runtime::domain::SHM_DIR).join(format!("cotransport-run-{}", d.id()));
+            if stage.exists() {
+                std::fs::remove_dir_all(&stage).with_context(|| format!("removing {}", stage.display()))?;
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -474,6 +474,11 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     let ports = ObserverPorts::open(o.domain, "recorder", n, o.connect_wait)?;
     let work = o.stage.unwrap_or(o.dir);
     std::fs::create_dir_all(work).with_context(|| format!("creating {}", work.display()))?;
+    if o.stage.is_some() {
+        // The staging directory is in the world-readable /dev/shm: the run's data stay private.
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(work, std::fs::Permissions::from_mode(0o700))?;
+    }
     let rejoin = o.instance > 1;
     let mut rec =
         if rejoin { RunRecorder::appending(s, o.mode, work) } else { RunRecorder::new(s, o.mode, Some(work)) }

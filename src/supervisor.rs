@@ -396,8 +396,9 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     }
     let plant_status = run.procs[0].end(Duration::ZERO);
     let plant_died = !plant_status.success() && !interrupted;
+    let died_at = tick_now(epoch);
     if let Some(inj) = injections.iter_mut().find(|i| i.fault.kind == FaultKind::KillPlant && i.done) {
-        inj.detected_tick = tick_now(epoch);
+        inj.detected_tick = died_at;
     }
     // Controllers stop on the plant's last (or stop) sample, or notice it is gone.
     let grace = Duration::from_secs_f64(ra.plant_timeout + 1.0);
@@ -456,7 +457,7 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     if plant_died {
         eprintln!(
             "error: the plant died ({plant_status}) at tick {}: the run ended; every process stopped, the recording covers every tick that happened",
-            tick_now(epoch).map_or("?".into(), |t| t.to_string())
+            died_at.map_or("?".into(), |t| t.to_string())
         );
         return Ok(ExitCode::from(3));
     }
@@ -614,7 +615,10 @@ fn outcomes(
                 ticks_lost: 0,
             };
             let Some(start) = injected.and_then(row_of) else { return o };
-            if let Some(r) = f.robot {
+            if f.kind == FaultKind::ClockJump {
+                // The commands stay valid and on time: nothing in the plant can see it (a late
+                // command now would be the machine's, not the fault's). Only its cost is measured.
+            } else if let Some(r) = f.robot {
                 let i = r - 1;
                 let at = |row: usize| row * n + i;
                 let changed = |row: usize| {

@@ -298,7 +298,8 @@ pub fn controller_main(
     let mut law = s.robot_law(robot - 1).expect("checked: per-robot law");
     let mut ports = ControllerPorts::open(&domain, robot, Duration::from_secs_f64(ra.connect_timeout), rejoin)
         .map_err(|e| match e {
-            e @ cotransport_runtime::ipc::TransportError::SecondPublisher { .. } => {
+            e @ (cotransport_runtime::ipc::TransportError::SecondPublisher { .. }
+            | cotransport_runtime::ipc::TransportError::NoPlant { .. }) => {
                 anyhow::Error::new(UsageError(e.to_string()))
             }
             e => anyhow::Error::new(e),
@@ -365,7 +366,7 @@ pub fn record_main(
     let placement = Placement::resolve(&s, ra)?;
     let domain = domain_arg(ra)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    record(&RecorderOptions {
+    let recorded = record(&RecorderOptions {
         domain: &domain,
         dir: out,
         stage,
@@ -374,8 +375,17 @@ pub fn record_main(
         mode: placement.mode.name(),
         connect_wait: Duration::from_secs_f64(ra.connect_timeout),
         plant_timeout: Duration::from_secs_f64(ra.plant_timeout.max(3.0)),
-    })?;
-    Ok(ExitCode::SUCCESS)
+    });
+    match recorded {
+        Ok(_) => Ok(ExitCode::SUCCESS),
+        Err(e)
+            if e.downcast_ref::<cotransport_runtime::ipc::TransportError>()
+                .is_some_and(|t| matches!(t, cotransport_runtime::ipc::TransportError::NoPlant { .. })) =>
+        {
+            Err(anyhow::Error::new(UsageError(e.to_string())))
+        }
+        Err(e) => Err(e),
+    }
 }
 
 fn domain_arg(ra: &RuntimeArgs) -> Result<Domain> {

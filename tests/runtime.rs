@@ -4,6 +4,7 @@
 
 mod common;
 
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -248,5 +249,54 @@ fn bad_runtime_input_starts_nothing() {
     }
     let out = Started::spawn(&d, &["run", "--domain", "Not_A_Domain"]).wait();
     assert_eq!(out.status.code(), Some(2));
+    assert_nothing_left(&d);
+}
+
+#[test]
+fn a_domain_without_a_plant_is_an_error_and_leaves_nothing() {
+    let d = domain("z");
+    for args in [
+        vec!["controller", "--domain", d.id(), "--robot", "1", "--connect-timeout", "0.3", "--no-rt"],
+        vec!["record", "--domain", d.id(), "--out", "/tmp/cotransport-test-no-plant", "--connect-timeout", "0.3"],
+    ] {
+        let out = Started::spawn(&d, &args).wait();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(String::from_utf8_lossy(&out.stderr).contains(&format!("no plant in domain {}", d.id())));
+        assert!(d.leftovers().is_empty(), "{:?}", d.leftovers());
+    }
+    let _ = std::fs::remove_dir_all("/tmp/cotransport-test-no-plant");
+    assert_nothing_left(&d);
+}
+
+#[test]
+fn clean_removes_what_a_crashed_launcher_left() {
+    let d = domain("l");
+    let (_t, dir) = tmp();
+    let started = Started::spawn(&d, &["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "30"]);
+    let t0 = Instant::now();
+    while d.leftovers().len() < 10 {
+        assert!(t0.elapsed() < Duration::from_secs(20), "the run never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    // The launcher dies without cleaning up; its children die with it (PR_SET_PDEATHSIG).
+    // SAFETY: signals the launcher this test started, by pid.
+    unsafe { libc::kill(started.pid() as i32, libc::SIGKILL) };
+    let procs = wait_no_processes(&d, Duration::from_secs(10));
+    assert!(procs.is_empty(), "children outlived the launcher: {procs:?}");
+    assert!(!d.leftovers().is_empty(), "a crashed run leaves its files");
+    let list = std::process::Command::new(exe()).args(["clean", "--dry-run"]).output().unwrap();
+    assert!(
+        String::from_utf8_lossy(&list.stdout).contains(&format!("stale domain {}", d.id())),
+        "{}",
+        String::from_utf8_lossy(&list.stdout)
+    );
+    assert!(!d.leftovers().is_empty(), "--dry-run removes nothing");
+    let out = std::process::Command::new(exe()).arg("clean").output().unwrap();
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stdout).contains(&format!("removing domain {}", d.id())));
+    assert!(d.leftovers().is_empty(), "{:?}", d.leftovers());
+    assert!(!Path::new(&format!("/dev/shm/cotransport-run-{}", d.id())).exists());
+    drop(started);
     assert_nothing_left(&d);
 }

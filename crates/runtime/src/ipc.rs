@@ -438,6 +438,10 @@ impl ControllerPorts {
     /// registered by the dead process is cleaned up (iceoryx2's dead-node cleanup) and the
     /// creation retried until `wait` has passed; a live second controller is refused either way.
     pub fn open(domain: &Domain, robot: usize, wait: Duration, rejoin: bool) -> Result<Self, TransportError> {
+        Self::try_open(domain, robot, wait, rejoin).inspect_err(|_| remove_if_unused(domain))
+    }
+
+    fn try_open(domain: &Domain, robot: usize, wait: Duration, rejoin: bool) -> Result<Self, TransportError> {
         let node = node(domain, &format!("controller-{robot}"))?;
         let (sn, cn, wn) = robot_services(domain, robot);
         let started = Instant::now();
@@ -520,6 +524,10 @@ impl ObserverPorts {
     /// Subscribes `name` (a node name: `recorder`, `monitor`) to every service of `robots`
     /// robots, waiting up to `wait` for the plant.
     pub fn open(domain: &Domain, name: &str, robots: usize, wait: Duration) -> Result<Self, TransportError> {
+        Self::try_open(domain, name, robots, wait).inspect_err(|_| remove_if_unused(domain))
+    }
+
+    fn try_open(domain: &Domain, name: &str, robots: usize, wait: Duration) -> Result<Self, TransportError> {
         let node = node(domain, name)?;
         let started = Instant::now();
         let tn = telemetry_service(domain);
@@ -587,6 +595,15 @@ impl ObserverPorts {
             f(s.payload());
         }
         Ok(())
+    }
+}
+
+/// After a failed open (this process's node is gone again): when no node of the domain is
+/// alive any more — there was no plant, or everything ended — the files this process's
+/// iceoryx2 node created are removed, so a failure leaves nothing behind.
+fn remove_if_unused(domain: &Domain) {
+    if !nodes(domain).iter().any(|(_, alive)| *alive) {
+        let _ = domain.remove_files();
     }
 }
 

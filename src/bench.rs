@@ -78,6 +78,16 @@ pub enum Suite {
         #[arg(long)]
         run: Option<PathBuf>,
     },
+    /// The paper's scenarios back to back with random faults (seeded), for a while: totals of
+    /// ticks, faults, detections, restarts, late commands, leftovers and memory.
+    Soak {
+        /// How long [minutes].
+        #[arg(long, default_value_t = 10.0)]
+        minutes: f64,
+        /// Seed of the scenario and fault choices.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
 }
 
 /// One row of a latency table.
@@ -213,6 +223,11 @@ impl RtRun {
 impl Bench {
     /// `cotransport run` with `args` into `runs/<name>`.
     fn rt_run(&self, name: &str, args: &[String]) -> Result<RtRun> {
+        self.rt_run_allowing(name, args, &[0]).map(|(r, _)| r)
+    }
+
+    /// The same, accepting the exit codes in `ok` (a run whose plant is killed ends with 3).
+    fn rt_run_allowing(&self, name: &str, args: &[String], ok: &[i32]) -> Result<(RtRun, i32)> {
         let dir = self.dir.join("runs").join(name);
         let out = Command::new(std::env::current_exe()?)
             .arg("run")
@@ -223,12 +238,13 @@ impl Bench {
             .stderr(Stdio::piped())
             .output()
             .with_context(|| format!("starting the {name} run"))?;
-        if !out.status.success() {
+        let code = out.status.code().unwrap_or(-1);
+        if !ok.contains(&code) {
             bail!("the {name} run failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr).trim());
         }
         let summary: Summary =
             serde_json::from_slice(&out.stdout).with_context(|| format!("the {name} run's summary"))?;
-        Ok(RtRun { dir, summary })
+        Ok((RtRun { dir, summary }, code))
     }
 
     fn seconds(&self, quick: f64, full: f64) -> f64 {
@@ -624,6 +640,104 @@ impl Bench {
         Ok(())
     }
 
+    fn soak(&mut self, minutes: f64, seed: u64) -> Result<()> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let cases =
+            ["paper-trapezoid", "paper-circle", "paper-trapezoid-async-0.4", "paper-circle-async-1.0", "dual-arm"];
+        let budget = Duration::from_secs_f64(minutes * 60.0);
+        let started = Instant::now();
+        let (rss0, avail0) = memory();
+        let pb = ProgressBar::new(budget.as_secs());
+        pb.set_style(
+            ProgressStyle::with_template("{spinner} soak {msg:50} [{bar:30}] {elapsed}/{len}s")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        let mut totals = json!({"runs": 0, "ticks": 0, "faults": 0, "detected": 0, "recovered": 0, "restarts": 0,
+            "late_commands": 0, "missed_ticks": 0, "runs_with_leftovers": 0, "failed_runs": 0, "plant_killed": 0});
+        let mut runs = Vec::new();
+        let add = |t: &mut Value, k: &str, v: u64| t[k] = json!(t[k].as_u64().unwrap_or(0) + v);
+        let mut i = 0;
+        while started.elapsed() < budget {
+            i += 1;
+            let scenario = cases[rng.gen_range(0..cases.len())];
+            let s = load_scenario(scenario)?;
+            let seconds = s.duration_s.min(self.seconds(4.0, 10.0));
+            let faults: Vec<String> =
+                (0..rng.gen_range(0..=2)).map(|_| random_fault(&mut rng, seconds, s.robots.len())).collect();
+            pb.set_message(format!(
+                "run {i}: {scenario}, {}",
+                if faults.is_empty() { "no fault".into() } else { faults.join(" ") }
+            ));
+            pb.set_position(started.elapsed().as_secs().min(budget.as_secs()));
+            let mut args = vec![scenario.to_string(), "--duration".into(), seconds.to_string()];
+            for f in &faults {
+                args.extend(["--fault".into(), f.clone()]);
+            }
+            let name = format!("soak-{i:04}");
+            add(&mut totals, "runs", 1);
+            add(&mut totals, "faults", faults.len() as u64);
+            match self.rt_run_allowing(&name, &args, &[0, 3]) {
+                Ok((run, code)) => {
+                    add(&mut totals, "ticks", run.summary.ticks);
+                    add(&mut totals, "late_commands", run.summary.late_commands);
+                    add(&mut totals, "plant_killed", u64::from(code == 3));
+                    let rec = run.summary.recorder.clone().unwrap_or_default();
+                    add(&mut totals, "missed_ticks", rec["missed"].as_u64().unwrap_or(0));
+                    for f in run.summary.faults.as_ref().and_then(|f| f.as_array().cloned()).unwrap_or_default() {
+                        add(&mut totals, "detected", u64::from(!f["detected_tick"].is_null()));
+                        add(&mut totals, "recovered", u64::from(!f["recovered_tick"].is_null()));
+                        add(&mut totals, "restarts", f["restarts"].as_u64().unwrap_or(0));
+                    }
+                    runs.push(json!({"run": name, "scenario": scenario, "faults": faults, "exit": code,
+                        "ticks": run.summary.ticks, "late": run.summary.late_commands, "outcomes": run.summary.faults}));
+                    // Keep the disk bounded: a soak's runs are summarized, their series dropped.
+                    for f in ["robots.csv", "load.csv"] {
+                        let _ = std::fs::remove_file(run.dir.join(f));
+                    }
+                }
+                Err(e) => {
+                    add(&mut totals, "failed_runs", 1);
+                    runs.push(json!({"run": name, "scenario": scenario, "faults": faults, "error": format!("{e:#}")}));
+                }
+            }
+            let stale = crate::supervisor::stale_domains();
+            add(&mut totals, "runs_with_leftovers", u64::from(!stale.is_empty()));
+        }
+        pb.finish_and_clear();
+        let (rss1, avail1) = memory();
+        totals["resident_kb_start"] = json!(rss0);
+        totals["resident_kb_end"] = json!(rss1);
+        totals["available_kb_start"] = json!(avail0);
+        totals["available_kb_end"] = json!(avail1);
+        totals["minutes"] = json!(started.elapsed().as_secs_f64() / 60.0);
+        println!(
+            "\nsoak: {:.1} minutes, seed {seed}{}",
+            started.elapsed().as_secs_f64() / 60.0,
+            if self.common.stress { ", under load" } else { "" }
+        );
+        for k in [
+            "runs",
+            "ticks",
+            "faults",
+            "detected",
+            "recovered",
+            "restarts",
+            "late_commands",
+            "missed_ticks",
+            "plant_killed",
+            "failed_runs",
+            "runs_with_leftovers",
+        ] {
+            println!("  {k:22} {}", totals[k]);
+        }
+        println!("  {:22} {} kB → {} kB (this process)", "resident memory", rss0, rss1);
+        println!("  {:22} {} MB → {} MB (machine)", "available memory", avail0 / 1024, avail1 / 1024);
+        self.save("soak", json!({ "seed": seed, "totals": totals, "runs": runs }));
+        Ok(())
+    }
+
     fn budget(&mut self, existing: Option<&Path>) -> Result<()> {
         let (dir, period_us) = match existing {
             Some(d) => {
@@ -658,6 +772,45 @@ impl Bench {
         }
         self.save("budget", json!({ "verdict": v, "run": dir, "plot": plot }));
         Ok(())
+    }
+}
+
+/// Resident memory of this process [kB] and the machine's available memory [kB].
+fn memory() -> (u64, u64) {
+    let field = |text: &str, key: &str| {
+        text.lines()
+            .find(|l| l.starts_with(key))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0)
+    };
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let meminfo = std::fs::read_to_string("/proc/meminfo").unwrap_or_default();
+    (field(&status, "VmRSS:"), field(&meminfo, "MemAvailable:"))
+}
+
+/// One random fault for a run of `seconds` with `robots` robots.
+fn random_fault(rng: &mut impl rand::Rng, seconds: f64, robots: usize) -> String {
+    let robot = rng.gen_range(1..=robots);
+    let at = rng.gen_range(0.2..0.7) * seconds;
+    match rng.gen_range(0..100) {
+        0..=19 => format!("kill:robot={robot},at={at:.3}"),
+        20..=34 => format!("stall:robot={robot},at={at:.3},for={:.3}", rng.gen_range(0.05..0.5)),
+        35..=49 => format!(
+            "delay:robot={robot},at={at:.3},for={:.3},by={:.4}",
+            rng.gen_range(0.1..1.0),
+            rng.gen_range(0.0012..0.003)
+        ),
+        50..=62 => {
+            format!("drop:robot={robot},at={at:.3},for={:.3},every={}", rng.gen_range(0.2..2.0), rng.gen_range(2..10))
+        }
+        63..=77 => {
+            let v = ["nan", "inf", "-inf", "huge"][rng.gen_range(0..4)];
+            format!("garbage:robot={robot},at={at:.3},for={:.3},value={v}", rng.gen_range(0.001..0.05))
+        }
+        78..=87 => format!("clock-jump:robot={robot},at={at:.3},by={:.3}", rng.gen_range(-0.5..0.5)),
+        88..=95 => format!("kill-recorder:at={at:.3}"),
+        _ => format!("kill-plant:at={at:.3}"),
     }
 }
 
@@ -842,6 +995,12 @@ pub fn main(a: &BenchArgs) -> Result<ExitCode> {
         Suite::Skew => b.skew()?,
         Suite::Scale => b.scale()?,
         Suite::Budget { run } => b.budget(run.as_deref())?,
+        Suite::Soak { minutes, seed } => {
+            if !(minutes.is_finite() && *minutes > 0.0) {
+                bail!(crate::cli::UsageError(format!("--minutes {minutes}: must be a positive number")));
+            }
+            b.soak(*minutes, *seed)?
+        }
     }
     let report = json!({
         "machine": machine,

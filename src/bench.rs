@@ -23,7 +23,7 @@ use serde_json::{json, Value};
 
 use crate::cli::load_scenario;
 use crate::launcher::{default_controller_cores, default_core};
-use crate::plots::{self, Line, Panel, COLORS};
+use crate::plots;
 use crate::record::{RunRecorder, Summary};
 use crate::sim::Simulator;
 
@@ -78,6 +78,9 @@ pub enum Suite {
         #[arg(long)]
         run: Option<PathBuf>,
     },
+    /// One run per fault kind on the paper's trapezoid: detection, peak errors, recovery, data
+    /// lost, leftovers (the README's robustness table).
+    Faults,
     /// The paper's scenarios back to back with random faults (seeded), for a while: totals of
     /// ticks, faults, detections, restarts, late commands, leftovers and memory.
     Soak {
@@ -278,27 +281,8 @@ impl Bench {
     }
 
     fn percentile_plot(&self, file: &str, title: &str, hs: &[(&str, &LatencyHistogram)]) -> Result<PathBuf> {
-        // The HdrHistogram convention: x = percentile on a "number of nines" scale.
-        let lines = hs
-            .iter()
-            .enumerate()
-            .map(|(i, (n, h))| {
-                let pts = h
-                    .percentile_curve()
-                    .into_iter()
-                    .filter(|(_, p)| *p < 100.0)
-                    .map(|(v, p)| (-(1.0 - p / 100.0).log10(), v))
-                    .collect();
-                Line::solid(*n, COLORS[i % COLORS.len()], pts)
-            })
-            .collect();
         let path = self.dir.join(file);
-        plots::panels(
-            &path,
-            title,
-            "percentile (1 = 90 %, 2 = 99 %, 3 = 99.9 %, 4 = 99.99 %)",
-            &[Panel { y_label: "latency [µs]".into(), lines, log_y: true }],
-        )?;
+        plots::percentile_plot(&path, title, hs)?;
         Ok(path)
     }
 
@@ -640,6 +624,81 @@ impl Bench {
         Ok(())
     }
 
+    fn faults(&mut self) -> Result<()> {
+        let specs = [
+            "kill:robot=2,at=2.0",
+            "stall:robot=1,at=2.0,for=0.3",
+            "delay:robot=1,at=2.0,for=0.5,by=0.0015",
+            "drop:robot=3,at=2.0,for=1.0,every=5",
+            "garbage:robot=3,at=2.0,for=0.005,value=nan",
+            "garbage:robot=3,at=2.0,for=0.1,value=huge",
+            "clock-jump:robot=1,at=2.0,by=0.3",
+            "kill-recorder:at=2.0",
+            "kill-plant:at=3.0",
+        ];
+        let reference = self.rt_run("faults-none", &["paper-trapezoid".into(), "--duration".into(), "6".into()])?;
+        let pb = progress(specs.len() as u64, "faults");
+        let mut rows = Vec::new();
+        for (i, spec) in specs.iter().enumerate() {
+            pb.set_message(format!("faults: {spec}"));
+            let args =
+                vec!["paper-trapezoid".into(), "--duration".into(), "6".into(), "--fault".into(), spec.to_string()];
+            let (run, code) = self.rt_run_allowing(&format!("faults-{i}"), &args, &[0, 3])?;
+            let f = run
+                .summary
+                .faults
+                .as_ref()
+                .and_then(|f| f.as_array())
+                .and_then(|f| f.first())
+                .cloned()
+                .unwrap_or_default();
+            let rec = run.summary.recorder.clone().unwrap_or_default();
+            let tick = |k: &str| f[k].as_i64();
+            let ms = |a: Option<i64>, b: Option<i64>| match (a, b) {
+                (Some(a), Some(b)) => format!("{} ms", b - a),
+                _ => "—".into(),
+            };
+            let lost = rec["missed"].as_u64().unwrap_or(0) + f["ticks_lost"].as_u64().unwrap_or(0);
+            let leftovers = crate::supervisor::stale_domains().len();
+            rows.push(json!({
+                "fault": spec, "exit": code,
+                "detection": ms(tick("injected_tick"), tick("detected_tick")),
+                "safe_mode_after": ms(tick("injected_tick"), tick("safe_tick")),
+                "recovery": ms(tick("injected_tick"), tick("recovered_tick")),
+                "peak_tracking_error_mm": f["peak_tracking_error_m"].as_f64().unwrap_or(0.0) * 1e3,
+                "peak_force_error_n": f["peak_force_error_n"].as_f64().unwrap_or(0.0),
+                "final_tracking_error_mm": run.summary.final_tracking_error_m * 1e3,
+                "restarts": f["restarts"], "ticks_lost": lost, "leftovers": leftovers, "outcome": f,
+            }));
+            pb.inc(1);
+        }
+        pb.finish_and_clear();
+        println!(
+            "\nfaults: one run each, paper-trapezoid 6 s (without a fault: max tracking error {:.1} mm, max force error {:.2} N)",
+            reference.summary.max_tracking_error_m * 1e3,
+            reference.summary.max_force_error_n
+        );
+        println!("| fault | detection | safe mode after | recovery | peak tracking error | peak force error | final tracking error | restarts | data lost | leftovers |");
+        println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+        for r in &rows {
+            println!(
+                "| `{}` | {} | {} | {} | {:.1} mm | {:.2} N | {:.2} mm | {} | {} ticks | {} |",
+                r["fault"].as_str().unwrap_or(""),
+                r["detection"].as_str().unwrap_or(""),
+                r["safe_mode_after"].as_str().unwrap_or(""),
+                r["recovery"].as_str().unwrap_or(""),
+                r["peak_tracking_error_mm"].as_f64().unwrap_or(0.0),
+                r["peak_force_error_n"].as_f64().unwrap_or(0.0),
+                r["final_tracking_error_mm"].as_f64().unwrap_or(0.0),
+                r["restarts"],
+                r["ticks_lost"],
+                r["leftovers"]
+            );
+        }
+        self.save("faults", json!({ "rows": rows, "reference": figures(&reference.summary) }));
+        Ok(())
+    }
+
     fn soak(&mut self, minutes: f64, seed: u64) -> Result<()> {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -766,7 +825,7 @@ impl Bench {
         };
         let v = budget::check(&ticks, rule);
         print_budget(&v, &dir);
-        let plot = budget_plot(&self.dir.join("budget.png"), &v)?;
+        let plot = plots::budget_plot(&self.dir.join("budget.png"), &v)?;
         if !v.pass {
             self.budget_broken = true;
         }
@@ -856,84 +915,6 @@ fn print_budget(v: &BudgetVerdict, dir: &Path) {
     );
 }
 
-/// The budget breakdown: stacked bars of the critical path's components at each percentile.
-fn budget_plot(path: &Path, v: &BudgetVerdict) -> Result<PathBuf> {
-    use plotters::prelude::*;
-    crate::plots::ensure_fonts();
-    let root = BitMapBackend::new(path, (1000, 560)).into_drawing_area();
-    let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("drawing {}: {e}", path.display());
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    type Pick = fn(&Percentiles) -> f64;
-    let cols: [(&str, Pick); 4] = [("p50", |p| p.p50), ("p99", |p| p.p99), ("p99.9", |p| p.p999), ("max", |p| p.max)];
-    let comps = [
-        ("plant wake-up", &v.wake_us),
-        ("plant work before publishing", &v.before_publish_us),
-        ("slowest round trip", &v.round_trip_max_us),
-    ];
-    let top =
-        cols.iter().map(|(_, f)| comps.iter().map(|(_, p)| f(p)).sum::<f64>()).fold(v.rule.budget_us, f64::max) * 1.15;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!("Loop-timing budget: components of deadline → last command (budget {:.0} µs)", v.rule.budget_us),
-            ("sans-serif", 22),
-        )
-        .margin(16)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..4.0, 0.0..top)
-        .map_err(|e| err(&e))?;
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(9)
-        .x_label_formatter(&|x: &f64| {
-            // Bars are centred on 0.5, 1.5, …: label those ticks only.
-            let i: f64 = (*x - 0.5).round();
-            if (*x - 0.5 - i).abs() < 1e-6 && i >= 0.0 {
-                cols.get(i as usize).map_or(String::new(), |c| c.0.to_string())
-            } else {
-                String::new()
-            }
-        })
-        .y_desc("µs (each component at that percentile, stacked)")
-        .label_style(("sans-serif", 16))
-        .draw()
-        .map_err(|e| err(&e))?;
-    for (ci, (_, f)) in cols.iter().enumerate() {
-        let mut y0 = 0.0;
-        for (k, (name, p)) in comps.iter().enumerate() {
-            let y1 = y0 + f(p);
-            let x0 = ci as f64 + 0.2;
-            let s = chart
-                .draw_series(std::iter::once(Rectangle::new([(x0, y0), (x0 + 0.6, y1)], COLORS[k].filled())))
-                .map_err(|e| err(&e))?;
-            if ci == 0 {
-                let c = COLORS[k];
-                s.label(*name).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], c.filled()));
-            }
-            y0 = y1;
-        }
-    }
-    chart
-        .draw_series(std::iter::once(PathElement::new(
-            vec![(0.0, v.rule.budget_us), (4.0, v.rule.budget_us)],
-            RED.stroke_width(2),
-        )))
-        .map_err(|e| err(&e))?
-        .label("budget")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], RED.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.3))
-        .label_font(("sans-serif", 15))
-        .draw()
-        .map_err(|e| err(&e))?;
-    root.present().map_err(|e| err(&e))?;
-    Ok(path.to_path_buf())
-}
-
 /// Per-core `(busy, total)` jiffies from /proc/stat.
 fn cpu_times() -> Vec<(u64, u64)> {
     std::fs::read_to_string("/proc/stat")
@@ -995,6 +976,7 @@ pub fn main(a: &BenchArgs) -> Result<ExitCode> {
         Suite::Skew => b.skew()?,
         Suite::Scale => b.scale()?,
         Suite::Budget { run } => b.budget(run.as_deref())?,
+        Suite::Faults => b.faults()?,
         Suite::Soak { minutes, seed } => {
             if !(minutes.is_finite() && *minutes > 0.0) {
                 bail!(crate::cli::UsageError(format!("--minutes {minutes}: must be a positive number")));

@@ -41,6 +41,22 @@ pub enum Command {
     Paper(PaperArgs),
     /// List the scenarios shipped with cotransport.
     Scenarios,
+    /// A report from run directories: paper-style and timing plots, report.md; with two, a
+    /// comparison on the same axes.
+    Report {
+        /// The run directory (and, to compare, a second one).
+        #[arg(required = true, num_args = 1..=2)]
+        runs: Vec<PathBuf>,
+        /// Print the files written as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the running and stale domains on this machine (processes, age, robots).
+    Domains {
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Remove the files of stale domains (runs whose processes are all gone, e.g. after a
     /// crashed launcher).
     Clean {
@@ -62,7 +78,7 @@ pub enum Command {
 }
 
 /// The scenario and its overrides: what every process of a run must agree on.
-#[derive(Args, Debug, Clone, Default)]
+#[derive(Args, Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct ScenarioArgs {
     /// Scenario file, or the name of a shipped one (`cotransport scenarios`).
     #[arg(default_value = "paper-trapezoid")]
@@ -330,6 +346,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
         ),
         Some(Command::Run(a)) => crate::supervisor::run(&a.scenario, &a.output, &a.runtime),
         Some(Command::Clean { dry_run }) => crate::supervisor::clean(dry_run),
+        Some(Command::Domains { json }) => crate::supervisor::domains(json),
+        Some(Command::Report { runs, json }) => crate::report::main(&runs, json),
         Some(Command::Sim(a)) => sim(&a.scenario, &a.output),
         Some(Command::Identify(a)) => identify_cmd(a),
         Some(Command::Paper(a)) => {

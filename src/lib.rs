@@ -15,6 +15,7 @@ pub mod paper;
 pub mod plots;
 pub mod record;
 pub mod recorder;
+pub mod report;
 pub mod scenario;
 pub mod sim;
 pub mod supervisor;

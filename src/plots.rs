@@ -554,3 +554,109 @@ pub fn identify_figures(dir: &Path, report: &IdentifyReport, radius_m: f64) -> R
     out.push(p);
     Ok(out)
 }
+
+/// A latency percentile plot in the HdrHistogram convention: x = percentile on a "number of
+/// nines" scale, y = latency on a log scale, one line per distribution.
+pub fn percentile_plot(
+    path: &Path,
+    title: &str,
+    hs: &[(&str, &cotransport_runtime::stats::LatencyHistogram)],
+) -> Result<(), PlotError> {
+    let lines = hs
+        .iter()
+        .enumerate()
+        .map(|(i, (n, h))| {
+            let pts = h
+                .percentile_curve()
+                .into_iter()
+                .filter(|(_, p)| *p < 100.0)
+                .map(|(v, p)| (-(1.0 - p / 100.0).log10(), v))
+                .collect();
+            Line::solid(*n, COLORS[i % COLORS.len()], pts)
+        })
+        .collect();
+    panels(
+        path,
+        title,
+        "percentile (1 = 90 %, 2 = 99 %, 3 = 99.9 %, 4 = 99.99 %)",
+        &[Panel { y_label: "latency [µs]".into(), lines, log_y: true }],
+    )
+}
+
+/// The budget breakdown: stacked bars of the critical path's components at each percentile.
+pub fn budget_plot(path: &Path, v: &cotransport_runtime::budget::BudgetVerdict) -> anyhow::Result<PathBuf> {
+    use plotters::prelude::*;
+    ensure_fonts();
+    let root = BitMapBackend::new(path, (1000, 560)).into_drawing_area();
+    let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("drawing {}: {e}", path.display());
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    type Pick = fn(&cotransport_runtime::stats::Percentiles) -> f64;
+    let cols: [(&str, Pick); 4] = [("p50", |p| p.p50), ("p99", |p| p.p99), ("p99.9", |p| p.p999), ("max", |p| p.max)];
+    let comps = [
+        ("plant wake-up", &v.wake_us),
+        ("plant work before publishing", &v.before_publish_us),
+        ("slowest round trip", &v.round_trip_max_us),
+    ];
+    let top =
+        cols.iter().map(|(_, f)| comps.iter().map(|(_, p)| f(p)).sum::<f64>()).fold(v.rule.budget_us, f64::max) * 1.15;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("Loop-timing budget: components of deadline → last command (budget {:.0} µs)", v.rule.budget_us),
+            ("sans-serif", 22),
+        )
+        .margin(16)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..4.0, 0.0..top)
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(9)
+        .x_label_formatter(&|x: &f64| {
+            // Bars are centred on 0.5, 1.5, …: label those ticks only.
+            let i: f64 = (*x - 0.5).round();
+            if (*x - 0.5 - i).abs() < 1e-6 && i >= 0.0 {
+                cols.get(i as usize).map_or(String::new(), |c| c.0.to_string())
+            } else {
+                String::new()
+            }
+        })
+        .y_desc("µs (each component at that percentile, stacked)")
+        .label_style(("sans-serif", 16))
+        .draw()
+        .map_err(|e| err(&e))?;
+    for (ci, (_, f)) in cols.iter().enumerate() {
+        let mut y0 = 0.0;
+        for (k, (name, p)) in comps.iter().enumerate() {
+            let y1 = y0 + f(p);
+            let x0 = ci as f64 + 0.2;
+            let s = chart
+                .draw_series(std::iter::once(Rectangle::new([(x0, y0), (x0 + 0.6, y1)], COLORS[k].filled())))
+                .map_err(|e| err(&e))?;
+            if ci == 0 {
+                let c = COLORS[k];
+                s.label(*name).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], c.filled()));
+            }
+            y0 = y1;
+        }
+    }
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            vec![(0.0, v.rule.budget_us), (4.0, v.rule.budget_us)],
+            RED.stroke_width(2),
+        )))
+        .map_err(|e| err(&e))?
+        .label("budget")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], RED.stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(path.to_path_buf())
+}

@@ -143,6 +143,131 @@ fn log_tail(dir: &Path, name: &str) -> String {
     lines[lines.len().saturating_sub(3)..].join(" | ")
 }
 
+/// A running domain's descriptor (`<domain root>/run.json`), written by the launcher.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RunDescriptor {
+    /// Domain id.
+    pub domain: String,
+    /// The scenario and its overrides, as every process of the run got them.
+    pub scenario: ScenarioArgs,
+    /// The scenario's name.
+    pub name: String,
+    /// Number of robots.
+    pub robots: usize,
+    /// `lockstep` or `free`.
+    pub mode: String,
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// The launcher's pid.
+    pub launcher_pid: u32,
+    /// When the run started (Unix time) [s].
+    pub started_unix_s: f64,
+}
+
+impl RunDescriptor {
+    /// The descriptor of `domain`, if it has one.
+    pub fn read(domain: &Domain) -> Option<Self> {
+        serde_json::from_str(&std::fs::read_to_string(domain.root().join("run.json")).ok()?).ok()
+    }
+}
+
+/// A domain on this machine, as `cotransport domains` lists it.
+#[derive(Clone, Debug, Serialize)]
+pub struct DomainInfo {
+    /// Domain id.
+    pub domain: String,
+    /// `running` or `stale`.
+    pub state: String,
+    /// Live processes of the domain (pids).
+    pub processes: Vec<u32>,
+    /// Seconds since the run started, if known.
+    pub age_s: Option<f64>,
+    /// Robots, if known.
+    pub robots: Option<usize>,
+    /// Scenario name, if known.
+    pub scenario: Option<String>,
+    /// Run directory, if known.
+    pub run_dir: Option<PathBuf>,
+    /// Files of the domain on the machine.
+    pub files: usize,
+}
+
+/// Every domain with files on this machine, newest first.
+pub fn list_domains() -> Vec<DomainInfo> {
+    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+    let mut out: Vec<DomainInfo> = std::fs::read_dir(cotransport_runtime::domain::DOMAINS_ROOT)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| Domain::named(&e.file_name().to_string_lossy()).ok())
+        .map(|d| {
+            let desc = RunDescriptor::read(&d);
+            let procs = domain_processes(&d);
+            DomainInfo {
+                domain: d.id().into(),
+                state: if procs.is_empty() { "stale".into() } else { "running".into() },
+                processes: procs,
+                age_s: desc.as_ref().map(|r| now - r.started_unix_s),
+                robots: desc.as_ref().map(|r| r.robots),
+                scenario: desc.as_ref().map(|r| r.name.clone()),
+                run_dir: desc.map(|r| r.run_dir),
+                files: d.leftovers().len(),
+            }
+        })
+        .collect();
+    out.sort_by(|a, b| a.age_s.unwrap_or(f64::MAX).total_cmp(&b.age_s.unwrap_or(f64::MAX)));
+    out
+}
+
+/// `cotransport domains`.
+pub fn domains(json: bool) -> Result<ExitCode> {
+    let list = list_domains();
+    if json {
+        println!("{}", serde_json::to_string_pretty(&list)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    if list.is_empty() {
+        println!("no domain");
+    }
+    println!(
+        "{:14} {:8} {:>6} {:>9} {:>7}  {:28} run directory",
+        "domain", "state", "procs", "age", "robots", "scenario"
+    );
+    for d in &list {
+        println!(
+            "{:14} {:8} {:>6} {:>9} {:>7}  {:28} {}",
+            d.domain,
+            d.state,
+            d.processes.len(),
+            d.age_s.map_or("?".into(), |a| format!("{a:.0} s")),
+            d.robots.map_or("?".into(), |r| r.to_string()),
+            d.scenario.clone().unwrap_or_else(|| "?".into()),
+            d.run_dir.as_ref().map_or("?".into(), |p| p.display().to_string())
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Pids of the live processes of a domain (its id is on their command line).
+pub fn domain_processes(d: &Domain) -> Vec<u32> {
+    let needle = format!("--domain {}", d.id());
+    std::fs::read_dir("/proc")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let pid: u32 = e.file_name().to_string_lossy().parse().ok()?;
+            if pid == std::process::id() {
+                return None;
+            }
+            let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
+            let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+            let zombie = stat.split(") ").nth(1).is_some_and(|s| s.starts_with('Z'));
+            (!zombie && String::from_utf8_lossy(&cmd).replace('\0', " ").contains(&needle)).then_some(pid)
+        })
+        .collect()
+}
+
 /// What happened to one injected fault (`faults` in the summary).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct FaultOutcome {
@@ -220,6 +345,21 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     crate::launcher::catch_stop_signals();
     let n = s.robots.len();
     let period_ns = (s.period_s * 1e9).round() as u64;
+    // The domain's descriptor, for `cotransport domains` and `cotransport monitor`.
+    std::fs::create_dir_all(domain.root())?;
+    let descriptor = RunDescriptor {
+        domain: domain.id().into(),
+        scenario: sa.clone(),
+        name: s.name.clone(),
+        robots: n,
+        mode: placement.mode.name().into(),
+        run_dir: std::fs::canonicalize(&dir).unwrap_or_else(|_| dir.clone()),
+        launcher_pid: std::process::id(),
+        started_unix_s: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64()),
+    };
+    std::fs::write(domain.root().join("run.json"), serde_json::to_string_pretty(&descriptor)?)?;
     let common: Vec<String> = {
         let mut v = scenario_args(sa);
         v.extend(placement.args());

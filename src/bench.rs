@@ -17,15 +17,30 @@ use cotransport_bench::pingpong::{PingConfig, PingResult, PongConfig, Transport}
 use cotransport_runtime::budget::{self, BudgetRule, BudgetVerdict};
 use cotransport_runtime::rt::RtRequest;
 use cotransport_runtime::stats::{read_interval_log, write_interval_log, LatencyHistogram, Percentiles};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use serde::Serialize;
 use serde_json::{json, Value};
 
 use crate::cli::load_scenario;
 use crate::launcher::{default_controller_cores, default_core};
 use crate::plots;
+use crate::progress;
 use crate::record::{RunRecorder, Summary};
 use crate::sim::Simulator;
+
+/// `println!` unless `--quiet` (the first argument).
+macro_rules! say {
+    ($quiet:expr) => {
+        if !$quiet {
+            println!()
+        }
+    };
+    ($quiet:expr, $($arg:tt)*) => {
+        if !$quiet {
+            println!($($arg)*)
+        }
+    };
+}
 
 /// `cotransport bench`.
 #[derive(Args, Debug, Clone)]
@@ -57,6 +72,9 @@ pub struct BenchCommon {
     /// Any late command breaks the budget too.
     #[arg(long, global = true)]
     pub fail_on_late: bool,
+    /// Print nothing but errors; the exit code tells the outcome (bench.json is written all the same).
+    #[arg(long, short, global = true)]
+    pub quiet: bool,
 }
 
 /// The suites.
@@ -81,6 +99,13 @@ pub enum Suite {
     /// One run per fault kind on the paper's trapezoid: detection, peak errors, recovery, data
     /// lost, leftovers (the README's robustness table).
     Faults,
+    /// A live monitor attached mid-run against none, alternating: late commands, round trips,
+    /// plant wake-ups and allocations of the real-time processes (it must not disturb them).
+    Monitor {
+        /// Pairs of runs (one without, one with a monitor).
+        #[arg(long, default_value_t = 3)]
+        pairs: usize,
+    },
     /// The paper's scenarios back to back with random faults (seeded), for a while: totals of
     /// ticks, faults, detections, restarts, late commands, leftovers and memory.
     Soak {
@@ -116,18 +141,34 @@ fn rows(named: &[(&str, &LatencyHistogram)]) -> Vec<Row> {
         .collect()
 }
 
-fn print_table(title: &str, rows: &[Row]) {
-    println!("\n{title}");
-    println!(
+fn print_table(title: &str, rows: &[Row], quiet: bool) {
+    say!(quiet, "\n{title}");
+    say!(
+        quiet,
         "  {:34} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>9}",
-        "[µs]", "p50", "p90", "p99", "p99.9", "max", "count", "p99 ratio"
+        "[µs]",
+        "p50",
+        "p90",
+        "p99",
+        "p99.9",
+        "max",
+        "count",
+        "p99 ratio"
     );
     for r in rows {
         let p = &r.percentiles;
         let ratio = r.ratio_p99.map_or("baseline".to_string(), |x| format!("{x:.2}×"));
-        println!(
+        say!(
+            quiet,
             "  {:34} {:9.1} {:9.1} {:9.1} {:9.1} {:9.1} {:8} {:>9}",
-            r.name, p.p50, p.p90, p.p99, p.p999, p.max, p.count, ratio
+            r.name,
+            p.p50,
+            p.p90,
+            p.p99,
+            p.p999,
+            p.max,
+            p.count,
+            ratio
         );
     }
 }
@@ -190,17 +231,6 @@ struct Bench {
     budget_broken: bool,
 }
 
-fn progress(len: u64, what: &str) -> ProgressBar {
-    let pb = ProgressBar::new(len);
-    pb.set_style(
-        ProgressStyle::with_template("{spinner} {msg:40} [{bar:30}] {pos}/{len} {elapsed}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    pb.set_message(what.to_string());
-    pb
-}
-
 /// A real-time run made by the harness.
 struct RtRun {
     dir: PathBuf,
@@ -224,6 +254,11 @@ impl RtRun {
 }
 
 impl Bench {
+    /// A progress bar of `len` steps (hidden with `--quiet` or when stdout is not a terminal).
+    fn bar(&self, len: u64, what: &str) -> ProgressBar {
+        progress::bar(len, what, progress::wanted(self.common.quiet, false))
+    }
+
     /// `cotransport run` with `args` into `runs/<name>`.
     fn rt_run(&self, name: &str, args: &[String]) -> Result<RtRun> {
         self.rt_run_allowing(name, args, &[0]).map(|(r, _)| r)
@@ -264,7 +299,7 @@ impl Bench {
 
     fn goal(&mut self, what: &str, met: bool, detail: String) -> Value {
         let line = format!("{} {what}: {detail}", if met { "met    " } else { "NOT met" });
-        println!("  goal {line}");
+        say!(self.common.quiet, "  goal {line}");
         if !met {
             self.failed_goals.push(format!("{what}: {detail}"));
         }
@@ -311,7 +346,7 @@ impl Bench {
         let secs = self.seconds(5.0, 30.0);
         let ticks = (secs * 1000.0) as u64;
         let core = default_core();
-        let pb = progress(3, "jitter");
+        let pb = self.bar(3, "jitter");
         pb.set_message("jitter: bare timer loop");
         let timer = self.peer(&[
             "timer".into(),
@@ -337,7 +372,11 @@ impl Bench {
         }
         named.push(("plant loop (real run, 3 robots)", &plant));
         let table = rows(&named);
-        print_table(&format!("jitter: wake-up latency at 1 kHz, SCHED_FIFO 80, core {core}, {secs} s each"), &table);
+        print_table(
+            &format!("jitter: wake-up latency at 1 kHz, SCHED_FIFO 80, core {core}, {secs} s each"),
+            &table,
+            self.common.quiet,
+        );
         let (bp, pp) = (bare.percentiles().p99, plant.percentiles().p99);
         let goal = self.goal(
             "plant p99 wake-up ≤ 1.1 × bare timer's",
@@ -359,7 +398,7 @@ impl Bench {
         let plant_core = default_core();
         let controller_core = default_controller_cores(3)[0];
         let transports = [Transport::Iceoryx2, Transport::UnixSocket, Transport::Udp];
-        let pb = progress(1 + transports.len() as u64, "roundtrip");
+        let pb = self.bar(1 + transports.len() as u64, "roundtrip");
         let mut base = Vec::new();
         for t in transports {
             pb.set_message(format!("roundtrip: {t} ping-pong"));
@@ -411,11 +450,12 @@ impl Bench {
         print_table(
             &format!("roundtrip: {} B request, {} B reply, plant side on core {plant_core} (FIFO 80), controller side on core {controller_core} (FIFO 79), {secs} s", std::mem::size_of::<cotransport_runtime::RobotSample>(), std::mem::size_of::<cotransport_runtime::RobotCommand>()),
             &table,
+            self.common.quiet,
         );
         let full: Vec<(String, &LatencyHistogram)> =
             base.iter().map(|(t, r)| (format!("{t} ping-pong, full round trip"), &r.round_trip)).collect();
         let full_rows = rows(&full.iter().map(|(n, h)| (n.as_str(), *h)).collect::<Vec<_>>());
-        print_table("roundtrip: the baselines' full round trip (reply received back)", &full_rows);
+        print_table("roundtrip: the baselines' full round trip (reply received back)", &full_rows, self.common.quiet);
         let rt99 = runtime.percentiles().p99;
         let first99 = first.percentiles().p99;
         let iox99 = base[0].1.publish_to_reply.percentiles().p99;
@@ -436,7 +476,7 @@ impl Bench {
             first99 < uds99 && first99 < udp99,
             format!("{first99:.1} µs vs Unix socket {uds99:.1} µs, UDP {udp99:.1} µs"),
         );
-        println!(
+        say!(self.common.quiet,
             "  (the runtime's robots share the plant's core: each tick robot k also waits for the k − 1 woken before it)"
         );
         self.hlog("roundtrip", secs, &named)?;
@@ -462,7 +502,7 @@ impl Bench {
             .flat_map(|&o| drifts.iter().map(move |&d| (o, d)))
             .filter(|&(o, d)| !quick || d == 0.0 || o == 0.0)
             .collect();
-        let pb = progress((cases.len() * combos.len()) as u64, "skew");
+        let pb = self.bar((cases.len() * combos.len()) as u64, "skew");
         let mut table = Vec::new();
         for (scenario, secs) in cases {
             let mut sync: Option<(Summary, Summary)> = None;
@@ -495,8 +535,12 @@ impl Bench {
             }
         }
         pb.finish_and_clear();
-        println!("\nskew: robot 1's clock ahead by an offset and/or fast by a drift (real time | simulated)");
-        println!(
+        say!(
+            self.common.quiet,
+            "\nskew: robot 1's clock ahead by an offset and/or fast by a drift (real time | simulated)"
+        );
+        say!(
+            self.common.quiet,
             "  {:16} {:>6} {:>6} {:>17} {:>17} {:>15} {:>17} {:>17} {:>6}",
             "scenario",
             "off s",
@@ -518,7 +562,8 @@ impl Bench {
                     p = prec
                 )
             };
-            println!(
+            say!(
+                self.common.quiet,
                 "  {:16} {:>6} {:>6} {:>17} {:>17} {:>15} {:>17} {:>17} {:>6}",
                 r["scenario"].as_str().unwrap_or(""),
                 format!("{:.1}", r["offset_s"].as_f64().unwrap_or(0.0)),
@@ -564,9 +609,9 @@ impl Bench {
     fn scale(&mut self) -> Result<()> {
         let secs = self.seconds(3.0, 10.0);
         let ns: &[usize] = &[3, 8, 16, 32, 64];
-        let pb = progress(ns.len() as u64, "scale");
+        say!(self.common.quiet);
+        let pb = self.bar(ns.len() as u64, "scale");
         let mut table = Vec::new();
-        println!();
         for &n in ns {
             pb.set_message(format!("scale: {n} robots"));
             let before = cpu_times();
@@ -586,8 +631,9 @@ impl Bench {
             pb.inc(1);
         }
         pb.finish_and_clear();
-        println!("scale: {secs} s per run, default placement");
-        println!(
+        say!(self.common.quiet, "scale: {secs} s per run, default placement");
+        say!(
+            self.common.quiet,
             "  {:>6} {:>10} {:>10} {:>10} {:>10} {:>14} {:>10} {:>14} {:>16}",
             "robots",
             "rt p50 µs",
@@ -607,7 +653,8 @@ impl Bench {
                 .iter()
                 .map(|v| format!("{:.0}", v.as_f64().unwrap() * 100.0))
                 .collect();
-            println!(
+            say!(
+                self.common.quiet,
                 "  {:>6} {:10.1} {:10.1} {:10.1} {:10.1} {:>14} {:>10} {:14.1} {:>16}",
                 r["robots"],
                 p["p50"].as_f64().unwrap(),
@@ -636,8 +683,9 @@ impl Bench {
             "kill-recorder:at=2.0",
             "kill-plant:at=3.0",
         ];
+        let pb = self.bar(1 + specs.len() as u64, "faults: without a fault");
         let reference = self.rt_run("faults-none", &["paper-trapezoid".into(), "--duration".into(), "6".into()])?;
-        let pb = progress(specs.len() as u64, "faults");
+        pb.inc(1);
         let mut rows = Vec::new();
         for (i, spec) in specs.iter().enumerate() {
             pb.set_message(format!("faults: {spec}"));
@@ -673,15 +721,16 @@ impl Bench {
             pb.inc(1);
         }
         pb.finish_and_clear();
-        println!(
+        say!(self.common.quiet,
             "\nfaults: one run each, paper-trapezoid 6 s (without a fault: max tracking error {:.1} mm, max force error {:.2} N)",
             reference.summary.max_tracking_error_m * 1e3,
             reference.summary.max_force_error_n
         );
-        println!("| fault | detection | safe mode after | recovery | peak tracking error | peak force error | final tracking error | restarts | data lost | leftovers |");
-        println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+        say!(self.common.quiet, "| fault | detection | safe mode after | recovery | peak tracking error | peak force error | final tracking error | restarts | data lost | leftovers |");
+        say!(self.common.quiet, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
         for r in &rows {
-            println!(
+            say!(
+                self.common.quiet,
                 "| `{}` | {} | {} | {} | {:.1} mm | {:.2} N | {:.2} mm | {} | {} ticks | {} |",
                 r["fault"].as_str().unwrap_or(""),
                 r["detection"].as_str().unwrap_or(""),
@@ -699,6 +748,146 @@ impl Bench {
         Ok(())
     }
 
+    /// A run with `cotransport monitor` attached `attach_after` into it (in batch mode, the
+    /// way a script would): the run and how many ticks the monitor saw.
+    fn monitored_run(&self, name: &str, args: &[String], attach_after: Duration) -> Result<(RtRun, u64)> {
+        let dir = self.dir.join("runs").join(name);
+        let domain = cotransport_runtime::Domain::unique();
+        let exe = std::env::current_exe()?;
+        let run = Command::new(&exe)
+            .arg("run")
+            .args(args)
+            .args(["--domain", domain.id(), "--out", &dir.display().to_string(), "--json"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .with_context(|| format!("starting the {name} run"))?;
+        std::thread::sleep(attach_after);
+        let monitor = Command::new(&exe)
+            .args(["monitor", domain.id(), "--batch", "--last-only", "--interval-ms", "100", "--wait", "20"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .context("starting the monitor")?;
+        let out = run.wait_with_output()?;
+        let mon = monitor.wait_with_output()?;
+        if !out.status.success() {
+            bail!("the {name} run failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr).trim());
+        }
+        if !mon.status.success() {
+            bail!("the monitor of {name} failed ({}): {}", mon.status, String::from_utf8_lossy(&mon.stderr).trim());
+        }
+        let screen = String::from_utf8_lossy(&mon.stdout);
+        let seen = screen
+            .split("ticks seen ")
+            .nth(1)
+            .and_then(|r| r.split_whitespace().next())
+            .and_then(|n| n.parse().ok())
+            .with_context(|| format!("the monitor's last frame has no tick count:\n{screen}"))?;
+        let summary: Summary =
+            serde_json::from_slice(&out.stdout).with_context(|| format!("the {name} run's summary"))?;
+        Ok((RtRun { dir, summary }, seen))
+    }
+
+    fn monitor(&mut self, pairs: usize) -> Result<()> {
+        let seconds = self.seconds(5.0, 10.0);
+        let args = vec!["paper-trapezoid".to_string(), "--duration".into(), seconds.to_string()];
+        let attach = Duration::from_secs_f64(seconds * 0.3);
+        let pb = self.bar(2 * pairs as u64, "monitor");
+        #[derive(Default)]
+        struct Arm {
+            runs: u64,
+            late: u64,
+            missed: u64,
+            plant_alloc: f64,
+            controller_alloc: f64,
+            seen: u64,
+            round_trip: LatencyHistogram,
+            plant_wake: LatencyHistogram,
+        }
+        let mut arms = [Arm::default(), Arm::default()];
+        for i in 0..pairs {
+            // Alternate the order, so a drift of the machine's load does not favour one arm.
+            let order = if i % 2 == 0 { [false, true] } else { [true, false] };
+            for with in order {
+                pb.set_message(format!("monitor: pair {}/{pairs}, {}", i + 1, if with { "with" } else { "without" }));
+                let name = format!("monitor-{i}-{}", if with { "with" } else { "without" });
+                let (run, seen) =
+                    if with { self.monitored_run(&name, &args, attach)? } else { (self.rt_run(&name, &args)?, 0) };
+                let t = run.timing()?;
+                let a = &mut arms[with as usize];
+                a.runs += 1;
+                a.seen += seen;
+                a.late += run.summary.late_commands;
+                a.missed += run.summary.recorder.as_ref().and_then(|r| r["missed"].as_u64()).unwrap_or(0);
+                a.plant_alloc = a.plant_alloc.max(t.allocations_per_tick.plant);
+                a.controller_alloc = a.controller_alloc.max(t.allocations_per_tick.controller_max);
+                a.round_trip.merge(&run.histogram("round_trip")?);
+                a.plant_wake.merge(&run.histogram("plant_wake")?);
+                pb.inc(1);
+            }
+        }
+        pb.finish_and_clear();
+        let ticks_per_run = (seconds * 1000.0).round() as u64;
+        say!(
+            self.common.quiet,
+            "\nmonitor: {pairs} pairs of paper-trapezoid {seconds} s runs; the monitor attaches {:.1} s in",
+            attach.as_secs_f64()
+        );
+        say!(self.common.quiet, "| | runs | late commands | recorder missed | round trip p50 / p99 / p99.9 [µs] | plant wake-up p99 / p99.9 [µs] | allocations per tick (plant, controllers) | ticks the monitor saw |");
+        say!(self.common.quiet, "|---|---:|---:|---:|---:|---:|---:|---:|");
+        let mut rows = Vec::new();
+        for (label, a) in [("without a monitor", &arms[0]), ("with a monitor", &arms[1])] {
+            let (rt, w) = (a.round_trip.percentiles(), a.plant_wake.percentiles());
+            say!(
+                self.common.quiet,
+                "| {label} | {} | {} | {} | {:.1} / {:.1} / {:.1} | {:.1} / {:.1} | {}, {} | {} |",
+                a.runs,
+                a.late,
+                a.missed,
+                rt.p50,
+                rt.p99,
+                rt.p999,
+                w.p99,
+                w.p999,
+                a.plant_alloc,
+                a.controller_alloc,
+                if label.starts_with("with ") {
+                    format!("{} of {}", a.seen, a.runs * ticks_per_run)
+                } else {
+                    "—".into()
+                }
+            );
+            rows.push(json!({ "arm": label, "runs": a.runs, "late_commands": a.late, "recorder_missed": a.missed,
+                "round_trip_us": rt, "plant_wake_us": w, "allocations_per_tick_plant": a.plant_alloc,
+                "allocations_per_tick_controller_max": a.controller_alloc, "ticks_seen_by_monitor": a.seen }));
+        }
+        let ratio = |f: fn(&Percentiles) -> f64, h: fn(&Arm) -> &LatencyHistogram| {
+            let (a, b) = (f(&h(&arms[1]).percentiles()), f(&h(&arms[0]).percentiles()));
+            if b > 0.0 {
+                a / b
+            } else {
+                f64::NAN
+            }
+        };
+        let rt_ratio = ratio(|p| p.p99, |a| &a.round_trip);
+        let wake_ratio = ratio(|p| p.p99, |a| &a.plant_wake);
+        say!(self.common.quiet, "  with / without: round trip p99 {rt_ratio:.2}×, plant wake-up p99 {wake_ratio:.2}×");
+        let goal = self.goal(
+            "a monitor makes the real-time processes allocate nothing",
+            arms[1].plant_alloc == 0.0 && arms[1].controller_alloc == 0.0,
+            format!("{} (plant), {} (controllers) allocations per tick", arms[1].plant_alloc, arms[1].controller_alloc),
+        );
+        self.save(
+            "monitor",
+            json!({ "seconds": seconds, "attach_after_s": attach.as_secs_f64(), "rows": rows,
+                "ratio_round_trip_p99": rt_ratio, "ratio_plant_wake_p99": wake_ratio, "goal": goal }),
+        );
+        Ok(())
+    }
+
     fn soak(&mut self, minutes: f64, seed: u64) -> Result<()> {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -707,12 +896,7 @@ impl Bench {
         let budget = Duration::from_secs_f64(minutes * 60.0);
         let started = Instant::now();
         let (rss0, avail0) = memory();
-        let pb = ProgressBar::new(budget.as_secs());
-        pb.set_style(
-            ProgressStyle::with_template("{spinner} soak {msg:50} [{bar:30}] {elapsed}/{len}s")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
+        let pb = progress::bar_in(budget.as_secs(), "soak", " s", progress::wanted(self.common.quiet, false));
         let mut totals = json!({"runs": 0, "ticks": 0, "faults": 0, "detected": 0, "recovered": 0, "restarts": 0,
             "late_commands": 0, "missed_ticks": 0, "runs_with_leftovers": 0, "failed_runs": 0, "plant_killed": 0});
         let mut runs = Vec::new();
@@ -771,7 +955,8 @@ impl Bench {
         totals["available_kb_start"] = json!(avail0);
         totals["available_kb_end"] = json!(avail1);
         totals["minutes"] = json!(started.elapsed().as_secs_f64() / 60.0);
-        println!(
+        say!(
+            self.common.quiet,
             "\nsoak: {:.1} minutes, seed {seed}{}",
             started.elapsed().as_secs_f64() / 60.0,
             if self.common.stress { ", under load" } else { "" }
@@ -789,10 +974,10 @@ impl Bench {
             "failed_runs",
             "runs_with_leftovers",
         ] {
-            println!("  {k:22} {}", totals[k]);
+            say!(self.common.quiet, "  {k:22} {}", totals[k]);
         }
-        println!("  {:22} {} kB → {} kB (this process)", "resident memory", rss0, rss1);
-        println!("  {:22} {} MB → {} MB (machine)", "available memory", avail0 / 1024, avail1 / 1024);
+        say!(self.common.quiet, "  {:22} {} kB → {} kB (this process)", "resident memory", rss0, rss1);
+        say!(self.common.quiet, "  {:22} {} MB → {} MB (machine)", "available memory", avail0 / 1024, avail1 / 1024);
         self.save("soak", json!({ "seed": seed, "totals": totals, "runs": runs }));
         Ok(())
     }
@@ -807,7 +992,7 @@ impl Bench {
                 (d.to_path_buf(), s.period_s * 1e6)
             }
             None => {
-                let pb = progress(1, "budget: a real-time run");
+                let pb = self.bar(1, "budget: a real-time run");
                 let run = self.rt_run(
                     "budget",
                     &["paper-trapezoid".into(), "--duration".into(), self.seconds(5.0, 30.0).to_string()],
@@ -824,7 +1009,7 @@ impl Bench {
             fail_on_late: self.common.fail_on_late,
         };
         let v = budget::check(&ticks, rule);
-        print_budget(&v, &dir);
+        print_budget(&v, &dir, self.common.quiet);
         let plot = plots::budget_plot(&self.dir.join("budget.png"), &v)?;
         if !v.pass {
             self.budget_broken = true;
@@ -891,9 +1076,9 @@ fn ratios(s: &Summary, sync: &Summary) -> Value {
     })
 }
 
-fn print_budget(v: &BudgetVerdict, dir: &Path) {
-    println!("\nbudget: deadline → last command sent, per tick ({} ticks of {})", v.ticks, dir.display());
-    println!("  {:34} {:>9} {:>9} {:>9} {:>9} {:>9}", "[µs]", "p50", "p99", "p99.9", "max", "count");
+fn print_budget(v: &BudgetVerdict, dir: &Path, quiet: bool) {
+    say!(quiet, "\nbudget: deadline → last command sent, per tick ({} ticks of {})", v.ticks, dir.display());
+    say!(quiet, "  {:34} {:>9} {:>9} {:>9} {:>9} {:>9}", "[µs]", "p50", "p99", "p99.9", "max", "count");
     for (n, p) in [
         ("plant wake-up", &v.wake_us),
         ("plant work before publishing", &v.before_publish_us),
@@ -901,9 +1086,10 @@ fn print_budget(v: &BudgetVerdict, dir: &Path) {
         ("critical path (sum per tick)", &v.critical_us),
         ("plant compute (whole tick)", &v.plant_compute_us),
     ] {
-        println!("  {:34} {:9.1} {:9.1} {:9.1} {:9.1} {:9}", n, p.p50, p.p99, p.p999, p.max, p.count);
+        say!(quiet, "  {:34} {:9.1} {:9.1} {:9.1} {:9.1} {:9}", n, p.p50, p.p99, p.p999, p.max, p.count);
     }
-    println!(
+    say!(
+        quiet,
         "  budget {:.0} µs at p{}{}: {} ({} ticks over, {} late commands){}",
         v.rule.budget_us,
         v.rule.quantile * 100.0,
@@ -947,7 +1133,8 @@ pub fn main(a: &BenchArgs) -> Result<ExitCode> {
         budget_broken: false,
     };
     let started = Instant::now();
-    println!(
+    say!(
+        a.common.quiet,
         "cotransport bench on {} ({} cores, kernel {}, {}), SCHED_FIFO {}{}",
         machine.cpu_model,
         machine.cores,
@@ -958,7 +1145,7 @@ pub fn main(a: &BenchArgs) -> Result<ExitCode> {
     );
     let _stress = if a.common.stress {
         let s = Stress::start(if a.common.quick { 600 } else { 3600 })?;
-        println!("load: {} (unpinned, normal priority)", s.what);
+        say!(a.common.quiet, "load: {} (unpinned, normal priority)", s.what);
         Some(s)
     } else {
         None
@@ -977,6 +1164,12 @@ pub fn main(a: &BenchArgs) -> Result<ExitCode> {
         Suite::Scale => b.scale()?,
         Suite::Budget { run } => b.budget(run.as_deref())?,
         Suite::Faults => b.faults()?,
+        Suite::Monitor { pairs } => {
+            if *pairs == 0 {
+                bail!(crate::cli::UsageError("--pairs 0: at least one pair of runs".into()));
+            }
+            b.monitor(*pairs)?
+        }
         Suite::Soak { minutes, seed } => {
             if !(minutes.is_finite() && *minutes > 0.0) {
                 bail!(crate::cli::UsageError(format!("--minutes {minutes}: must be a positive number")));
@@ -995,7 +1188,7 @@ pub fn main(a: &BenchArgs) -> Result<ExitCode> {
         "budget_broken": b.budget_broken,
     });
     std::fs::write(dir.join("bench.json"), serde_json::to_string_pretty(&report)? + "\n")?;
-    println!("\nresults in {} (bench.json, *.hlog, *.png, runs/)", dir.display());
+    say!(a.common.quiet, "\nresults in {} (bench.json, *.hlog, *.png, runs/)", dir.display());
     Ok(if b.budget_broken { ExitCode::from(1) } else { ExitCode::SUCCESS })
 }
 

@@ -12,6 +12,7 @@ use cotransport_runtime::LocalClock;
 use crate::identify::{apply_identified_setpoint, identify, IdentifyReport};
 use crate::paper;
 use crate::plots;
+use crate::progress;
 use crate::record::{RunRecorder, Summary};
 use crate::scenario::{RunMode, Scenario, ScenarioError, TimeMode};
 use crate::sim::Simulator;
@@ -63,6 +64,20 @@ pub enum Command {
         /// Only list them.
         #[arg(long)]
         dry_run: bool,
+    },
+    /// A live terminal dashboard of a running domain (the newest by default), read-only.
+    Monitor(crate::monitor::MonitorArgs),
+    /// Shell completions for bash, zsh, fish, elvish or PowerShell, on stdout.
+    Completions {
+        /// The shell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+    /// The man pages (cotransport.1 and one per subcommand), generated from this command line.
+    Man {
+        /// Directory to write them to.
+        #[arg(long, default_value = "man")]
+        out: PathBuf,
     },
     /// The plant process (normally started by `cotransport run`).
     Plant(PlantArgs),
@@ -119,6 +134,9 @@ pub struct OutputArgs {
     /// Print only the summary JSON.
     #[arg(long)]
     pub json: bool,
+    /// Print nothing but errors; the exit code tells the outcome.
+    #[arg(long, short, conflicts_with = "json")]
+    pub quiet: bool,
 }
 
 /// How the real-time processes run (flags override the scenario's `[runtime]` table).
@@ -304,6 +322,12 @@ pub struct IdentifyArgs {
     /// Directory for plots and the report [default: runs/<scenario>-identify-<time>].
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Print only the identification report (the `--summary-json` document) on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Print nothing but errors; the exit code tells the outcome.
+    #[arg(long, short, conflicts_with = "json")]
+    pub quiet: bool,
 }
 
 /// `cotransport paper`.
@@ -312,6 +336,9 @@ pub struct PaperArgs {
     /// Directory for the figures and the results table.
     #[arg(long, default_value = "runs/paper")]
     pub out: PathBuf,
+    /// Print nothing but errors; the exit code tells the outcome.
+    #[arg(long, short)]
+    pub quiet: bool,
 }
 
 /// Runs the command line and maps errors to exit codes.
@@ -348,10 +375,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Some(Command::Clean { dry_run }) => crate::supervisor::clean(dry_run),
         Some(Command::Domains { json }) => crate::supervisor::domains(json),
         Some(Command::Report { runs, json }) => crate::report::main(&runs, json),
+        Some(Command::Monitor(a)) => crate::monitor::main(&a),
+        Some(Command::Completions { shell }) => crate::shell::completions(shell),
+        Some(Command::Man { out }) => crate::shell::man_pages(&out),
         Some(Command::Sim(a)) => sim(&a.scenario, &a.output),
         Some(Command::Identify(a)) => identify_cmd(a),
         Some(Command::Paper(a)) => {
-            paper::reproduce(&a.out)?;
+            paper::reproduce(&a.out, a.quiet)?;
             Ok(ExitCode::SUCCESS)
         }
         Some(Command::Scenarios) => {
@@ -548,7 +578,7 @@ fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
     let figures = if a.plots { plots::run_figures(&dir, &s.name)? } else { Vec::new() };
     if a.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
-    } else {
+    } else if !a.quiet {
         print_summary(&summary);
         println!("simulated           {} s in {:.1} ms", s.duration_s, elapsed.as_secs_f64() * 1e3);
         println!("run directory       {}", dir.display());
@@ -576,30 +606,48 @@ fn identify_cmd(a: IdentifyArgs) -> Result<ExitCode> {
     if let Some(seed) = a.seed {
         s.identify.seed = seed;
     }
-    let report = identify(&s, &mut |_, _| {})?;
+    let pb =
+        progress::bar(s.identify.setpoints as u64, &format!("identify {}", s.name), progress::wanted(a.quiet, a.json));
+    let report = identify(&s, &mut |done, _| pb.set_position(done as u64));
+    pb.finish_and_clear();
+    let report = report?;
     let text = serde_json::to_string_pretty(&report)? + "\n";
     if let Some(p) = &a.summary_json {
         std::fs::write(p, &text).with_context(|| format!("writing {}", p.display()))?;
     }
-    println!("scenario            {} ({} robots, {} contact)", report.scenario, report.robots, report.contact_model);
-    println!("experiments         {} (σ = {} m, seed {})", report.setpoints, report.sigma_m, report.seed);
+    // What is printed: the human lines, the JSON report, or nothing.
+    let human = !a.json && !a.quiet;
+    let say = |line: String| {
+        if human {
+            println!("{line}");
+        }
+    };
+    say(format!(
+        "scenario            {} ({} robots, {} contact)",
+        report.scenario, report.robots, report.contact_model
+    ));
+    say(format!("experiments         {} (σ = {} m, seed {})", report.setpoints, report.sigma_m, report.seed));
     let last = report.singular_values.last().cloned().unwrap_or_default();
-    println!("singular values     {}", last.iter().map(|v| format!("{v:.3e}")).collect::<Vec<_>>().join(" "));
-    println!(
+    say(format!("singular values     {}", last.iter().map(|v| format!("{v:.3e}")).collect::<Vec<_>>().join(" ")));
+    say(format!(
         "squeeze dimension   {} found (threshold {} of the largest), {} from the geometry",
         report.squeeze_dim, report.threshold, report.expected_dim
-    );
-    println!("principal angle     {:.4} deg (largest, against the true N(Aᵀ))", report.principal_angle_deg);
+    ));
+    say(format!("principal angle     {:.4} deg (largest, against the true N(Aᵀ))", report.principal_angle_deg));
     if a.plots || a.out.is_some() {
         let dir = run_dir(a.out.as_deref(), &s.name, "identify")?;
-        std::fs::write(dir.join("identify.json"), &text)?;
+        std::fs::write(dir.join("identify.json"), &text)
+            .with_context(|| format!("writing {}/identify.json", dir.display()))?;
         if a.plots {
             let r = s.robots[0].body.attach_m.norm();
             for f in plots::identify_figures(&dir, &report, r)? {
-                println!("plot                {}", f.display());
+                say(format!("plot                {}", f.display()));
             }
         }
-        println!("run directory       {}", dir.display());
+        say(format!("run directory       {}", dir.display()));
+    }
+    if a.json {
+        print!("{text}");
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -11,12 +11,15 @@ pub mod faults;
 pub mod identify;
 pub mod launcher;
 pub mod mcap_log;
+pub mod monitor;
 pub mod paper;
 pub mod plots;
+pub mod progress;
 pub mod record;
 pub mod recorder;
 pub mod report;
 pub mod scenario;
+pub mod shell;
 pub mod sim;
 pub mod supervisor;
 

@@ -12,6 +12,7 @@ use serde::Serialize;
 use crate::cli::load_scenario;
 use crate::identify::{identify, IdentifyReport};
 use crate::plots::{self, Line, Panel, RunSeries, COLORS, INK};
+use crate::progress;
 use crate::record::{RunRecorder, Summary};
 use crate::scenario::{LawKind, Scenario};
 use crate::sim::Simulator;
@@ -93,23 +94,44 @@ fn overlay(
     Ok(path)
 }
 
-/// Runs every case into `out` and writes `results.md` and `results.json` there.
-pub fn reproduce(out: &Path) -> Result<()> {
+/// The identifications `cotransport paper` makes: scenario and figure prefix.
+const IDENTIFICATIONS: &[(&str, &str)] =
+    &[("identify", "fig02_03"), ("identify-rigid", "rigid"), ("dual-arm", "fig15_dual_arm")];
+
+/// The baselines' move durations [s], each under every scheme.
+const BASELINE_MOVES_S: [f64; 3] = [2.0, 1.0, 0.5];
+
+/// The baselines' schemes.
+const BASELINE_LAWS: [LawKind; 3] = [LawKind::Decentralized, LawKind::Centralized, LawKind::LeaderFollower];
+
+/// Runs every case into `out` and writes `results.md` and `results.json` there; with `quiet`
+/// nothing is printed (and no progress bar is drawn).
+pub fn reproduce(out: &Path, quiet: bool) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    // One step per simulated case, identification and baseline run.
+    let steps = CASES.len() + IDENTIFICATIONS.len() + BASELINE_LAWS.len() * BASELINE_MOVES_S.len();
+    let pb = progress::bar(steps as u64, "paper", progress::wanted(quiet, false));
+    let say = |line: String| {
+        if !quiet {
+            pb.suspend(|| println!("{line}"));
+        }
+    };
     let mut cases = Vec::new();
     for name in CASES {
+        pb.set_message(format!("paper: {name}"));
         let s = load_scenario(name)?;
         let dir = out.join(name);
         let summary = simulate_into(&s, &dir)?;
         plots::run_figures(&dir, name)?;
-        println!(
+        pb.inc(1);
+        say(format!(
             "{name:28} max tracking {:7.2} mm  path {:6.2} mm  angle {:6.2}°  force err {:6.3} N  final squeeze err {:.1e} N",
             summary.max_tracking_error_m * 1e3,
             summary.max_path_deviation_m * 1e3,
             summary.max_contact_angle_deg,
             summary.max_force_error_n,
             summary.final_squeeze_error_n
-        );
+        ));
         cases.push(summary);
     }
     // The figures in the paper's numbering.
@@ -173,7 +195,8 @@ pub fn reproduce(out: &Path) -> Result<()> {
 
     // Identification (Figs. 2, 3, 15).
     let mut ids = Vec::new();
-    for (name, prefix) in [("identify", "fig02_03"), ("identify-rigid", "rigid"), ("dual-arm", "fig15_dual_arm")] {
+    for &(name, prefix) in IDENTIFICATIONS {
+        pb.set_message(format!("paper: identify {name}"));
         let s = load_scenario(name)?;
         let report = identify(&s, &mut |_, _| {})?;
         let dir = out.join(format!("identify-{name}"));
@@ -183,20 +206,21 @@ pub fn reproduce(out: &Path) -> Result<()> {
             let file = f.file_name().unwrap().to_string_lossy().into_owned();
             std::fs::copy(&f, out.join(format!("{prefix}_{file}")))?;
         }
-        println!(
+        pb.inc(1);
+        say(format!(
             "identify {name:19} {} of {} directions found, principal angle {:.3}°, singular values {}",
             report.squeeze_dim,
             report.expected_dim,
             report.principal_angle_deg,
             report.singular_values.last().unwrap().iter().map(|v| format!("{v:.2e}")).collect::<Vec<_>>().join(" ")
-        );
+        ));
         ids.push(report);
     }
 
     // Baselines: the same move at three speeds under each scheme.
     let mut baselines = Vec::new();
-    for law in [LawKind::Decentralized, LawKind::Centralized, LawKind::LeaderFollower] {
-        for move_s in [2.0, 1.0, 0.5] {
+    for law in BASELINE_LAWS {
+        for move_s in BASELINE_MOVES_S {
             let mut s = load_scenario("paper-trapezoid")?;
             s.law = law;
             if let Trajectory::Trapezoid { duration_s, accel_s, .. } = &mut s.trajectory {
@@ -204,7 +228,9 @@ pub fn reproduce(out: &Path) -> Result<()> {
                 *accel_s = move_s / 4.0;
             }
             s.name = format!("baseline-{}-{move_s}s", law.name());
+            pb.set_message(format!("paper: {}", s.name));
             let summary = simulate_into(&s, &out.join("baselines").join(&s.name))?;
+            pb.inc(1);
             baselines.push(BaselineRow { law: law.name().into(), move_s, summary });
         }
     }
@@ -215,8 +241,11 @@ pub fn reproduce(out: &Path) -> Result<()> {
     std::fs::write(out.join("results.json"), serde_json::to_string_pretty(&results)? + "\n")?;
     let md = results_markdown(&results);
     std::fs::write(out.join("results.md"), &md)?;
-    println!("\n{md}");
-    println!("figures and run directories in {}", out.display());
+    pb.finish_and_clear();
+    if !quiet {
+        println!("\n{md}");
+        println!("figures and run directories in {}", out.display());
+    }
     Ok(())
 }
 

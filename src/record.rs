@@ -200,6 +200,22 @@ pub struct Summary {
     pub faults: Option<serde_json::Value>,
 }
 
+impl Summary {
+    /// The summary of the run directory `dir` (its `summary.json`). A directory that is not a
+    /// run's is a usage error (exit 2) that says which directories are.
+    pub fn read_run_dir(dir: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(dir.join("summary.json")).map_err(|e| {
+            crate::cli::UsageError(format!(
+                "{} is not a run directory ({e} reading its summary.json; `cotransport run` and `cotransport sim` make them, see --out)",
+                dir.display()
+            ))
+        })?;
+        Ok(serde_json::from_str(&text).map_err(|e| {
+            crate::cli::UsageError(format!("{}/summary.json is not a cotransport summary: {e}", dir.display()))
+        })?)
+    }
+}
+
 /// Accumulates the summary tick by tick.
 #[derive(Clone, Debug)]
 pub struct SummaryBuilder {
@@ -441,8 +457,9 @@ impl RunRecorder {
     }
 }
 
-impl Observer for RunRecorder {
-    fn observe(&mut self, view: &TickView<'_>) {
+impl RunRecorder {
+    /// Analyses one tick, adds it to the summary and the series, and returns it analysed.
+    pub fn record(&mut self, view: &TickView<'_>) -> TickRow<'_> {
         let row = self.analysis.analyse(view);
         self.summary.add(&row);
         if let (Some(w), None) = (self.writer.as_mut(), self.error.as_ref()) {
@@ -450,6 +467,13 @@ impl Observer for RunRecorder {
                 self.error = Some(e);
             }
         }
+        row
+    }
+}
+
+impl Observer for RunRecorder {
+    fn observe(&mut self, view: &TickView<'_>) {
+        self.record(view);
     }
 }
 

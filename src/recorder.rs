@@ -12,16 +12,16 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use cotransport_kinematics::Planar;
 use cotransport_plant::LoadState;
-use cotransport_runtime::ipc::ObserverPorts;
+use cotransport_runtime::ipc::{ObserverPorts, RelayPublisher};
 use cotransport_runtime::stats::{LatencyHistogram, Percentiles};
-use cotransport_runtime::{Domain, PlantTelemetry, RobotCommand, RobotSample};
+use cotransport_runtime::{Domain, MonitorTick, PlantTelemetry, RobotCommand, RobotSample};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::mcap_log::McapLog;
 use crate::record::RunRecorder;
 use crate::scenario::Scenario;
-use crate::sim::{Observer, RobotStatus, TickView};
+use crate::sim::{RobotStatus, TickView};
 
 /// Timing figures of a real-time run (`timing` in the summary), all in microseconds.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Default)]
@@ -153,6 +153,17 @@ struct Assembler<'a> {
     samples: Vec<RobotSample>,
     applied: Vec<Planar>,
     t_local: Vec<f64>,
+    /// This tick's round trip per robot (−1: not timed), for the relay.
+    round_trips: Vec<i64>,
+    /// The relay of analysed ticks to monitors.
+    relay: Option<Relay>,
+}
+
+/// The recorder's relay to monitors, and the tick it fills.
+struct Relay {
+    publisher: RelayPublisher,
+    tick: Box<MonitorTick>,
+    mask: Planar,
 }
 
 /// How far the run must be past a tick before its missing parts are given up on.
@@ -182,6 +193,8 @@ impl<'a> Assembler<'a> {
             samples: vec![RobotSample::default(); n],
             applied: vec![Vector3::zeros(); n],
             t_local: vec![0.0; n],
+            round_trips: vec![-1; n],
+            relay: None,
         }
     }
 
@@ -295,11 +308,13 @@ impl<'a> Assembler<'a> {
             *sample = p.states[i].expect("complete");
             *applied = Vector3::from(t.applied_n[i]);
             *t_local = p.commands[i].map_or_else(|| self.s.robots[i].clock.read(t.t_s), |c| c.t_local_s);
+            self.round_trips[i] = -1;
             // The answer to the run's last sample is never applied and waits behind the
             // plant's teardown: it is recorded, but not timed.
             let last = t.flags & (RobotSample::FLAG_LAST | RobotSample::FLAG_STOP) != 0;
             if let Some(c) = p.commands[i].as_ref().filter(|_| !last) {
                 let rt = c.sent_ns as i64 - sample.published_ns as i64;
+                self.round_trips[i] = rt;
                 round_trip_max = round_trip_max.max(rt);
                 self.h.round_trip.record_ns(rt);
                 if i == 0 {
@@ -368,7 +383,7 @@ impl<'a> Assembler<'a> {
             *st = now;
         }
         let load = LoadState { pose: Vector3::from(t.pose), velocity: Vector3::from(t.velocity) };
-        rec.observe(&TickView {
+        let row = rec.record(&TickView {
             tick: self.next,
             t_s: t.t_s,
             load: &load,
@@ -377,6 +392,11 @@ impl<'a> Assembler<'a> {
             t_local_s: &self.t_local,
             status: &self.status,
         });
+        if let Some(r) = self.relay.as_mut() {
+            crate::monitor::fill_relay_tick(&mut r.tick, &row, &r.mask, t, &self.round_trips, self.stats.missed);
+            // A monitor is a convenience: the recording never waits for or fails on one.
+            let _ = r.publisher.publish(&r.tick);
+        }
         self.stats.ticks_recorded += 1;
         if t.flags & (RobotSample::FLAG_LAST | RobotSample::FLAG_STOP) != 0 {
             self.finished = true;
@@ -384,8 +404,12 @@ impl<'a> Assembler<'a> {
         self.last_telemetry = p.telemetry.clone();
     }
 
-    /// The plant is gone: what is incomplete is counted as missed.
+    /// The plant is gone: what is incomplete is counted as missed, and the monitors are told.
     fn abandon(&mut self) {
+        if let Some(r) = self.relay.as_mut() {
+            r.tick.flags |= RobotSample::FLAG_STOP;
+            let _ = r.publisher.publish(&r.tick);
+        }
         self.stats.missed += self.pending.values().filter(|p| p.telemetry.is_some()).count() as u64;
         self.pending.clear();
     }
@@ -521,6 +545,12 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     }
     let mut a = Assembler::new(s, Some(timing_csv));
     a.start_after = resume_after;
+    match RelayPublisher::create(&ports, o.domain) {
+        Ok(publisher) => {
+            a.relay = Some(Relay { publisher, tick: Box::default(), mask: s.contact.mask() });
+        }
+        Err(e) => eprintln!("warning: no relay for monitors ({e}); the recording is not affected"),
+    }
     // The faults planned for this run, logged at their ticks.
     let mut planned: Vec<(u64, String)> = s
         .faults

@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use cotransport_runtime::budget::{self, BudgetRule};
 use cotransport_runtime::stats::read_interval_log;
 
@@ -25,9 +25,7 @@ pub struct Report {
 }
 
 fn summary(dir: &Path) -> Result<Summary> {
-    let p = dir.join("summary.json");
-    serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?)
-        .with_context(|| format!("{} is not a cotransport summary", p.display()))
+    Summary::read_run_dir(dir)
 }
 
 fn rel(dir: &Path, p: &Path) -> String {
@@ -136,8 +134,10 @@ pub fn compare(a: &Path, b: &Path) -> Result<Report> {
     let (sa, sb) = (summary(a)?, summary(b)?);
     let (ra, rb) = (RunSeries::read(a)?, RunSeries::read(b)?);
     let name_b = b.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "b".into());
-    let la = format!("{} ({})", sa.scenario, sa.mode);
-    let lb = format!("{} ({})", sb.scenario, sb.mode);
+    // The mode only when it tells the runs apart (titles stay within the figure's width).
+    let label =
+        |s: &Summary| if sa.mode == sb.mode { s.scenario.clone() } else { format!("{} ({})", s.scenario, s.mode) };
+    let (la, lb) = (label(&sa), label(&sb));
     let pair = |col: &str| {
         vec![Line::solid(la.clone(), COLORS[0], ra.load_xy(col)), Line::solid(lb.clone(), COLORS[1], rb.load_xy(col))]
     };
@@ -190,8 +190,13 @@ pub fn compare(a: &Path, b: &Path) -> Result<Report> {
         ("final force error", sa.final_force_error_n, sb.final_force_error_n, "N", 1.0),
         ("late commands", sa.late_commands as f64, sb.late_commands as f64, "", 1.0),
     ] {
-        let ratio = if va > 0.0 { format!("{:.2}×", vb / va) } else { "—".into() };
-        let _ = writeln!(md, "| {k} | {:.3} {unit} | {:.3} {unit} | {ratio} |", va * scale, vb * scale);
+        let (va, vb) = (va * scale, vb * scale);
+        // Counts print whole; a ratio to a value that prints as zero (round-off, e.g. 1e-16 mm
+        // off the path) would be noise, so it is left out.
+        let digits = if unit.is_empty() { 0 } else { 3 };
+        let ratio = if va >= 0.5 * 10f64.powi(-digits) { format!("{:.2}×", vb / va) } else { "—".into() };
+        let unit = if unit.is_empty() { String::new() } else { format!(" {unit}") };
+        let _ = writeln!(md, "| {k} | {va:.digits$}{unit} | {vb:.digits$}{unit} | {ratio} |", digits = digits as usize);
     }
     for f in &figures {
         let _ = writeln!(md, "\n![{}]({})", rel(a, f), rel(a, f));

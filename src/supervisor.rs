@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::cli::{prepare, print_summary, run_dir, write_summary, OutputArgs, RuntimeArgs, ScenarioArgs, UsageError};
 use crate::faults::{Fault, FaultKind};
 use crate::launcher::{check_runtime_scenario, read_reports, staging_dir, Placement};
+use crate::progress;
 use crate::record::{replay, Summary, Table};
 use crate::recorder::{mcap_name, Allocations, Timing};
 use crate::scenario::{RestartPolicy, Scenario, TimeMode};
@@ -160,6 +161,12 @@ pub struct RunDescriptor {
     pub run_dir: PathBuf,
     /// The launcher's pid.
     pub launcher_pid: u32,
+    /// The plant's core, if pinned (an observer keeps off it).
+    #[serde(default)]
+    pub plant_core: Option<usize>,
+    /// The run's period [s].
+    #[serde(default)]
+    pub period_s: f64,
     /// When the run started (Unix time) [s].
     pub started_unix_s: f64,
 }
@@ -228,6 +235,7 @@ pub fn domains(json: bool) -> Result<ExitCode> {
     }
     if list.is_empty() {
         println!("no domain");
+        return Ok(ExitCode::SUCCESS);
     }
     println!(
         "{:14} {:8} {:>6} {:>9} {:>7}  {:28} run directory",
@@ -349,17 +357,29 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     std::fs::create_dir_all(domain.root())?;
     let descriptor = RunDescriptor {
         domain: domain.id().into(),
-        scenario: sa.clone(),
+        scenario: {
+            // Absolute paths: an observer started elsewhere reads the same files.
+            let mut a = sa.clone();
+            if Path::new(&a.scenario).exists() {
+                a.scenario = std::fs::canonicalize(&a.scenario)?.display().to_string();
+            }
+            a.squeeze_from = a.squeeze_from.map(|p| std::fs::canonicalize(&p).unwrap_or(p));
+            a
+        },
         name: s.name.clone(),
         robots: n,
         mode: placement.mode.name().into(),
         run_dir: std::fs::canonicalize(&dir).unwrap_or_else(|_| dir.clone()),
         launcher_pid: std::process::id(),
+        plant_core: placement.plant_core,
+        period_s: s.period_s,
         started_unix_s: std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0.0, |d| d.as_secs_f64()),
     };
-    std::fs::write(domain.root().join("run.json"), serde_json::to_string_pretty(&descriptor)?)?;
+    let descriptor = serde_json::to_string_pretty(&descriptor)?;
+    std::fs::write(domain.root().join("run.json"), &descriptor)?;
+    std::fs::write(dir.join("run.json"), &descriptor)?;
     let common: Vec<String> = {
         let mut v = scenario_args(sa);
         v.extend(placement.args());
@@ -412,7 +432,7 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     for r in 1..=n {
         run.procs.push(spawn(&dir, &format!("controller-{r}"), &controller_args(r, false))?);
     }
-    if !oa.json {
+    if !oa.json && !oa.quiet {
         eprintln!(
             "running {} with {n} robots in domain {} ({} mode, {} time, plant on core {:?}, controllers on {:?}){}",
             s.name,
@@ -442,6 +462,15 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     let mut failure: Option<String> = None;
     let mut plant_killed = false;
     let mut lost_for_good: Vec<usize> = Vec::new();
+    // Progress in ticks of the run's clock (hidden with --quiet, --json or no terminal); what
+    // the loop prints meanwhile goes through `pb.suspend`.
+    let total_ticks = s.ticks();
+    let pb = progress::bar_in(
+        total_ticks,
+        &format!("run {}: starting", s.name),
+        " ticks",
+        progress::wanted(oa.quiet, oa.json),
+    );
     // The supervision loop: the run ends when the plant ends.
     loop {
         if crate::launcher::stop_requested() && !interrupted {
@@ -450,9 +479,13 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
         }
         if epoch.is_none() {
             epoch = std::fs::read_to_string(&epoch_file).ok().and_then(|t| t.trim().parse().ok());
+            if epoch.is_some() {
+                pb.set_message(format!("run {}", s.name));
+            }
         }
         if let Some(e) = epoch {
             let now = monotonic_ns();
+            pb.set_position((now.saturating_sub(e) / period_ns).min(total_ticks));
             for inj in injections.iter_mut().filter(|i| i.fault.kind.by_launcher()) {
                 let at = e + (inj.fault.at_s * 1e9) as u64;
                 if !inj.done && now >= at {
@@ -499,7 +532,8 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
                     inj.detected_tick = tick_now(epoch);
                 }
                 if !killed_by_us && failure.is_none() {
-                    eprintln!("warning: the recorder died ({st}): {}; restarting it", log_tail(&dir, "recorder"));
+                    let tail = log_tail(&dir, "recorder");
+                    pb.suspend(|| eprintln!("warning: the recorder died ({st}): {tail}; restarting it"));
                 }
                 recorder_instance += 1;
                 recorder_restarts += 1;
@@ -518,9 +552,11 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
                         pending_restart[r] = Some(Instant::now() + policy.backoff);
                     }
                     None => {
-                        eprintln!(
-                            "warning: controller {r} died ({st}) and is not restarted: robot {r} stays in safe mode"
-                        );
+                        pb.suspend(|| {
+                            eprintln!(
+                                "warning: controller {r} died ({st}) and is not restarted: robot {r} stays in safe mode"
+                            )
+                        });
                         lost_for_good.push(r);
                     }
                     Some(at) if Instant::now() >= at => {
@@ -534,6 +570,7 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
         }
         std::thread::sleep(Duration::from_millis(2));
     }
+    pb.set_message(format!("run {}: stopping, writing the summary", s.name));
     let plant_status = run.procs[0].end(Duration::ZERO);
     let plant_died = !plant_status.success() && !interrupted;
     let died_at = tick_now(epoch);
@@ -578,10 +615,11 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
         (Some(_), true) => crate::plots::run_figures(&dir, &s.name)?,
         _ => Vec::new(),
     };
+    pb.finish_and_clear();
     if let Some(sm) = &summary {
         if oa.json {
             println!("{}", serde_json::to_string_pretty(sm)?);
-        } else {
+        } else if !oa.quiet {
             print_summary(sm);
             println!("run directory       {}", dir.display());
             println!("recording           {}", dir.join("recording.mcap").display());

@@ -1,9 +1,18 @@
-//! The command line as a user meets it: bad input gets a located message and exit code 2.
+//! The command line as a user meets it: bad input gets a located message and exit code 2;
+//! completions, man pages, `--quiet` and `--json` for scripts.
+
+mod common;
 
 use std::process::{Command, Output};
 
+use common::{assert_nothing_left, domain, exe, json, tmp};
+
 fn cotransport(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cotransport")).args(args).output().unwrap()
+    Command::new(exe()).args(args).output().unwrap()
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
 fn stderr(o: &Output) -> String {
@@ -123,4 +132,137 @@ fn identify_writes_a_report_that_sim_can_use() {
     let o = cotransport(&["sim", "paper-trapezoid", "--squeeze-from", report.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("identify this scenario's grasp"), "{}", stderr(&o));
+}
+
+#[test]
+fn bash_completions_name_the_subcommands() {
+    let o = cotransport(&["completions", "bash"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let script = stdout(&o);
+    assert!(script.contains("_cotransport()") && script.contains("complete -F _cotransport"), "{script}");
+    // The top-level word list: the first `opts="..."` that offers subcommands.
+    let top = script
+        .lines()
+        .map(str::trim)
+        .filter_map(|l| l.strip_prefix("opts=\"").and_then(|l| l.strip_suffix('"')))
+        .find(|opts| opts.split(' ').any(|w| w == "sim"))
+        .unwrap_or_else(|| panic!("no top-level word list in\n{script}"));
+    let words: Vec<&str> = top.split(' ').collect();
+    for sub in ["run", "sim", "monitor", "report", "identify", "paper", "bench", "completions", "man"] {
+        assert!(words.contains(&sub), "{sub} missing from the top-level completions: {top}");
+    }
+    // `run`'s own flags are completed too.
+    assert!(script.contains("--duration") && script.contains("--quiet"), "no run flags in the script");
+    // It is a valid bash script.
+    if let Ok(check) = Command::new("bash").arg("-n").arg("/dev/stdin").stdin(std::process::Stdio::piped()).spawn() {
+        use std::io::Write;
+        let mut check = check;
+        check.stdin.take().unwrap().write_all(script.as_bytes()).unwrap();
+        assert!(check.wait().unwrap().success(), "bash -n rejects the completion script");
+    }
+}
+
+#[test]
+fn zsh_completions_work_and_a_bad_shell_exits_2() {
+    let o = cotransport(&["completions", "zsh"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let script = stdout(&o);
+    assert!(script.starts_with("#compdef cotransport"), "{}", &script[..script.len().min(200)]);
+    for sub in ["'run:", "'sim:", "'monitor:", "'report:"] {
+        assert!(script.contains(sub), "{sub} missing from the zsh completions");
+    }
+    let o = cotransport(&["completions", "tcsh"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("invalid value 'tcsh'") && stderr(&o).contains("bash"), "{}", stderr(&o));
+    assert!(o.stdout.is_empty());
+}
+
+#[test]
+fn man_writes_a_page_per_visible_subcommand() {
+    let (_t, dir) = tmp();
+    let out = dir.join("man");
+    let o = cotransport(&["man", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let listed: Vec<String> = stdout(&o).lines().map(str::to_string).collect();
+    for (file, title) in [("cotransport.1", "cotransport"), ("cotransport-run.1", "cotransport-run")] {
+        let path = out.join(file);
+        assert!(listed.contains(&path.display().to_string()), "{file} not listed in {listed:?}");
+        let page = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        // The title comes first: only the preamble's string definitions (.ie/.el) precede it.
+        let first = page.lines().find(|l| !l.starts_with(".ie") && !l.starts_with(".el")).unwrap_or("");
+        assert!(first.starts_with(&format!(".TH {title} 1 ")), "{file} starts with {first:?}");
+        assert!(page.contains(".SH NAME") && page.contains(".SH SYNOPSIS"), "{file}:\n{page}");
+    }
+    let run = std::fs::read_to_string(out.join("cotransport-run.1")).unwrap();
+    assert!(run.contains("\\-\\-duration") && run.contains("\\-\\-quiet"), "{run}");
+    let top = std::fs::read_to_string(out.join("cotransport.1")).unwrap();
+    assert!(top.contains(".SH SUBCOMMANDS") && top.contains("cotransport\\-run(1)"), "{top}");
+    // One page per visible subcommand, nested ones too; none for the hidden bench peer.
+    for file in ["cotransport-sim.1", "cotransport-monitor.1", "cotransport-report.1", "cotransport-bench-jitter.1"] {
+        assert!(out.join(file).is_file(), "{file} missing");
+    }
+    assert!(!out.join("cotransport-bench-peer.1").exists());
+    assert_eq!(listed.len(), std::fs::read_dir(&out).unwrap().count(), "every file written is listed");
+    // A directory that cannot be made: exit 1, naming it.
+    std::fs::write(dir.join("file"), "").unwrap();
+    let bad = dir.join("file").join("man");
+    let o = cotransport(&["man", "--out", bad.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).starts_with("error: ") && stderr(&o).contains(bad.to_str().unwrap()), "{}", stderr(&o));
+}
+
+#[test]
+fn sim_quiet_prints_nothing_and_still_writes_the_summary() {
+    let (_t, dir) = tmp();
+    let run = dir.join("run");
+    let o = cotransport(&["sim", "paper-trapezoid", "--duration", "0.5", "--quiet", "--out", run.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(o.stdout.is_empty(), "stdout: {}", stdout(&o));
+    let s = json(&run.join("summary.json"));
+    assert_eq!(s["scenario"], "paper-trapezoid");
+    assert_eq!(s["ticks"], 500);
+    // Without --quiet the same run prints its summary: the flag is what silenced it.
+    let o = cotransport(&["sim", "paper-trapezoid", "--duration", "0.5", "--out", run.to_str().unwrap()]);
+    assert!(o.status.success() && stdout(&o).contains("tracking error"), "{}", stdout(&o));
+    // --quiet and --json contradict each other.
+    let o = cotransport(&["sim", "paper-trapezoid", "--quiet", "--json", "--out", run.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    // Bad input is still reported on stderr.
+    let o = cotransport(&["sim", "no-such-scenario", "--quiet"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(o.stdout.is_empty() && stderr(&o).starts_with("error: "), "{}", stderr(&o));
+}
+
+#[test]
+fn identify_json_is_the_report_and_quiet_is_silent() {
+    let (_t, dir) = tmp();
+    let file = dir.join("id.json");
+    let args = ["identify", "identify", "--setpoints", "5", "--sigma", "0.001"];
+    let o = cotransport(&[&args[..], &["--json", "--summary-json", file.to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let printed: serde_json::Value = serde_json::from_slice(&o.stdout).expect("stdout is the JSON report only");
+    assert_eq!(printed["squeeze_dim"], 3);
+    assert_eq!(printed["singular_values"].as_array().unwrap().len(), 5);
+    assert_eq!(printed, json(&file), "--json prints what --summary-json writes");
+    let o = cotransport(&[&args[..], &["--quiet"]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(o.stdout.is_empty(), "stdout: {}", stdout(&o));
+    // No progress bar without a terminal either.
+    let o = cotransport(&args);
+    assert!(o.status.success() && stdout(&o).contains("squeeze dimension   3"), "{}", stdout(&o));
+    assert!(!stderr(&o).contains("identify identify"), "a bar was drawn: {}", stderr(&o));
+}
+
+#[test]
+fn run_quiet_prints_nothing_and_writes_the_summary() {
+    let d = domain("q");
+    let (_t, dir) = tmp();
+    let o = common::run(&d, &dir, &["--duration", "0.5", "--quiet"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(o.stdout.is_empty(), "stdout: {}", stdout(&o));
+    assert!(!stderr(&o).contains("running paper-trapezoid"), "{}", stderr(&o));
+    assert!(!stderr(&o).contains(" ticks"), "a progress bar was drawn: {}", stderr(&o));
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(s["ticks"], 500);
+    assert_nothing_left(&d);
 }

@@ -268,6 +268,15 @@ fn a_domain_without_a_plant_is_an_error_and_leaves_nothing() {
     assert_nothing_left(&d);
 }
 
+/// This domain's entry in `cotransport domains --json`.
+fn domain_entry(d: &cotransport_runtime::Domain) -> serde_json::Value {
+    let out = std::process::Command::new(exe()).args(["domains", "--json"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let all: serde_json::Value = serde_json::from_slice(&out.stdout).expect("domains --json is JSON");
+    let found = all.as_array().unwrap().iter().find(|e| e["domain"] == d.id()).cloned();
+    found.unwrap_or_else(|| panic!("domain {} not listed: {all}", d.id()))
+}
+
 #[test]
 fn clean_removes_what_a_crashed_launcher_left() {
     let d = domain("l");
@@ -279,12 +288,23 @@ fn clean_removes_what_a_crashed_launcher_left() {
         std::thread::sleep(Duration::from_millis(20));
     }
     std::thread::sleep(Duration::from_millis(300));
+    let listed = domain_entry(&d);
+    assert_eq!(listed["state"], "running", "{listed}");
+    // The launcher, the plant, three controllers and the recorder.
+    assert_eq!(listed["processes"].as_array().unwrap().len(), 6, "{listed}");
+    assert_eq!(listed["robots"], 3, "{listed}");
+    assert_eq!(listed["scenario"], "paper-trapezoid", "{listed}");
+    assert!(listed["processes"].as_array().unwrap().contains(&serde_json::json!(started.pid())), "{listed}");
     // The launcher dies without cleaning up; its children die with it (PR_SET_PDEATHSIG).
     // SAFETY: signals the launcher this test started, by pid.
     unsafe { libc::kill(started.pid() as i32, libc::SIGKILL) };
     let procs = wait_no_processes(&d, Duration::from_secs(10));
     assert!(procs.is_empty(), "children outlived the launcher: {procs:?}");
     assert!(!d.leftovers().is_empty(), "a crashed run leaves its files");
+    let listed = domain_entry(&d);
+    assert_eq!(listed["state"], "stale", "{listed}");
+    assert_eq!(listed["processes"], serde_json::json!([]), "{listed}");
+    assert_eq!(listed["robots"], 3, "its descriptor survives: {listed}");
     let list = std::process::Command::new(exe()).args(["clean", "--dry-run"]).output().unwrap();
     assert!(
         String::from_utf8_lossy(&list.stdout).contains(&format!("stale domain {}", d.id())),

@@ -33,14 +33,18 @@ use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe 
 use thiserror::Error;
 
 use crate::domain::Domain;
-use crate::message::{PlantTelemetry, RobotCommand, RobotSample};
+use crate::message::{MonitorTick, PlantTelemetry, RobotCommand, RobotSample};
 
 /// The iceoryx2 service type (inter-process).
 pub type Ipc = iceoryx2::service::ipc::Service;
 
-/// Subscribers a state, command or telemetry service accepts: the loop's, the recorder's, a
-/// monitor's and one spare.
+/// Subscribers a state, command or telemetry service accepts: the loop's, the recorder's and
+/// two spare (monitors subscribe to the recorder's relay instead, see [`RelayPublisher`]).
 pub const MAX_SUBSCRIBERS: usize = 4;
+/// Monitors the recorder's relay accepts at once.
+pub const MAX_MONITORS: usize = 4;
+/// A monitor's buffer of relayed ticks (it drains every few tens of milliseconds).
+pub const RELAY_BUFFER: usize = 256;
 /// Deepest subscriber buffer (observers, which drain every few milliseconds).
 pub const OBSERVER_BUFFER: usize = 512;
 
@@ -592,6 +596,83 @@ impl ObserverPorts {
     /// Hands every waiting telemetry sample to `f`, oldest first.
     pub fn drain_telemetry(&self, mut f: impl FnMut(&PlantTelemetry)) -> Result<(), PortError> {
         while let Some(s) = self.telemetry.receive().map_err(|_| PortError::Receive)? {
+            f(s.payload());
+        }
+        Ok(())
+    }
+}
+
+/// Name of the recorder's relay service (analysed ticks for monitors).
+pub fn relay_service(domain: &Domain) -> ServiceName {
+    domain.service("recorder/monitor")
+}
+
+fn relay_factory(node: &Node<Ipc>, name: &ServiceName) -> Result<PsFactory<MonitorTick>, TransportError> {
+    node.service_builder(name)
+        .publish_subscribe::<MonitorTick>()
+        // A restarted recorder takes over while its dead predecessor's publisher is cleaned up.
+        .max_publishers(2)
+        .max_subscribers(MAX_MONITORS)
+        .subscriber_max_buffer_size(RELAY_BUFFER)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| TransportError::Service { service: name.to_string(), cause: format!("cannot create it ({e:?})") })
+}
+
+/// The recorder's relay of analysed ticks to monitors. Monitors subscribe here, never to the
+/// real-time processes' services, so attaching one costs the plant and the controllers
+/// nothing; a slow monitor loses its oldest ticks (safe overflow), it never slows the recorder.
+pub struct RelayPublisher {
+    publisher: Publisher<Ipc, MonitorTick, ()>,
+    _service: PsFactory<MonitorTick>,
+}
+
+impl RelayPublisher {
+    /// Creates (or, after a recorder restart, reopens) the relay of `domain` on the
+    /// observer's node.
+    pub fn create(observer: &ObserverPorts, domain: &Domain) -> Result<Self, TransportError> {
+        let name = relay_service(domain);
+        let service = relay_factory(&observer._node, &name)?;
+        let publisher =
+            service.publisher_builder().create().map_err(|e| port_err("publisher", &name)(format!("{e:?}")))?;
+        Ok(Self { publisher, _service: service })
+    }
+
+    /// Sends one tick to every monitor.
+    pub fn publish(&self, tick: &MonitorTick) -> Result<(), PortError> {
+        let s = self.publisher.loan_uninit().map_err(|_| PortError::Loan)?;
+        s.write_payload(*tick).send().map_err(|_| PortError::Send)?;
+        Ok(())
+    }
+}
+
+/// A monitor's subscription to the recorder's relay.
+pub struct RelaySubscriber {
+    subscriber: Subscriber<Ipc, MonitorTick, ()>,
+    _service: PsFactory<MonitorTick>,
+    _node: Node<Ipc>,
+}
+
+impl RelaySubscriber {
+    /// Subscribes to the relay of `domain`, waiting up to `wait` for the recorder to create it.
+    pub fn open(domain: &Domain, wait: Duration) -> Result<Self, TransportError> {
+        let node = node(domain, "monitor")?;
+        let name = relay_service(domain);
+        let started = Instant::now();
+        let service =
+            open_ps::<MonitorTick>(&node, domain, &name, started, wait).inspect_err(|_| remove_if_unused(domain))?;
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(RELAY_BUFFER)
+            .create()
+            .map_err(|e| port_err("subscriber", &name)(format!("{e:?}")))?;
+        Ok(Self { subscriber, _service: service, _node: node })
+    }
+
+    /// Hands every waiting tick to `f`, oldest first.
+    pub fn drain(&self, mut f: impl FnMut(&MonitorTick)) -> Result<(), PortError> {
+        while let Some(s) = self.subscriber.receive().map_err(|_| PortError::Receive)? {
             f(s.payload());
         }
         Ok(())

@@ -14,4 +14,4 @@ pub mod stats;
 
 pub use clock::{monotonic_ns, LocalClock, Ticker};
 pub use domain::Domain;
-pub use message::{PlantTelemetry, RobotCommand, RobotSample, MAX_RT_ROBOTS};
+pub use message::{MonitorTick, PlantTelemetry, RobotCommand, RobotSample, MAX_RT_ROBOTS};

@@ -191,3 +191,80 @@ impl Default for PlantTelemetry {
         }
     }
 }
+
+/// One analysed tick as the recorder relays it to monitors (`cotransport monitor`): monitors
+/// subscribe to the recorder, never to the real-time processes, so attaching or detaching one
+/// makes the plant and the controllers do nothing (no connection set-up, no allocation).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("cotransport::MonitorTick")]
+pub struct MonitorTick {
+    /// Tick `k`.
+    pub tick: u64,
+    /// `t_k` [s].
+    pub t_s: f64,
+    /// Number of robots in the arrays.
+    pub robots: u32,
+    /// The run's flags at this tick ([`RobotSample::FLAG_LAST`], [`RobotSample::FLAG_STOP`]).
+    pub flags: u32,
+    /// Load pose `x_c(t_k)` [rad, m, m].
+    pub pose: [f64; 3],
+    /// The nominal desired load pose at `t_k`.
+    pub desired: [f64; 3],
+    /// ‖p_c − p_des‖ [m].
+    pub tracking_error_m: f64,
+    /// ‖f_s − f_sd‖ [N].
+    pub squeeze_error_n: f64,
+    /// The plant's wake-up latency at this tick [ns].
+    pub wake_latency_ns: i64,
+    /// The plant's overruns so far.
+    pub overruns: u64,
+    /// The plant's heap allocations since its warm-up.
+    pub plant_allocations: u64,
+    /// Ticks the recorder has missed so far.
+    pub recorder_missed: u64,
+    /// Per robot: distance of its attachment point from its desired one [m].
+    pub position_error_m: [f64; MAX_RT_ROBOTS],
+    /// Per robot: magnitude of its contact force (translational part) [N].
+    pub force_n: [f64; MAX_RT_ROBOTS],
+    /// Per robot: angle of its contact force from its inward normal [deg] (NaN: no force).
+    pub contact_angle_deg: [f64; MAX_RT_ROBOTS],
+    /// Per robot: its block of the squeeze error, ‖f_s,i − f_sd,i‖ [N].
+    pub squeeze_error_robot_n: [f64; MAX_RT_ROBOTS],
+    /// Per robot: the round trip of this tick's sample (publish → answer sent) [ns]; −1 when
+    /// it was not timed (no answer, or the run's last sample).
+    pub round_trip_ns: [i64; MAX_RT_ROBOTS],
+    /// Per robot: late commands so far.
+    pub late: [u32; MAX_RT_ROBOTS],
+    /// Per robot: rejected commands so far.
+    pub rejected: [u32; MAX_RT_ROBOTS],
+    /// Per robot: 1 while in safe mode.
+    pub safe: [u8; MAX_RT_ROBOTS],
+}
+
+impl Default for MonitorTick {
+    fn default() -> Self {
+        Self {
+            tick: 0,
+            t_s: 0.0,
+            robots: 0,
+            flags: 0,
+            pose: [0.0; 3],
+            desired: [0.0; 3],
+            tracking_error_m: 0.0,
+            squeeze_error_n: 0.0,
+            wake_latency_ns: 0,
+            overruns: 0,
+            plant_allocations: 0,
+            recorder_missed: 0,
+            position_error_m: [0.0; MAX_RT_ROBOTS],
+            force_n: [0.0; MAX_RT_ROBOTS],
+            contact_angle_deg: [f64::NAN; MAX_RT_ROBOTS],
+            squeeze_error_robot_n: [0.0; MAX_RT_ROBOTS],
+            round_trip_ns: [-1; MAX_RT_ROBOTS],
+            late: [0; MAX_RT_ROBOTS],
+            rejected: [0; MAX_RT_ROBOTS],
+            safe: [0; MAX_RT_ROBOTS],
+        }
+    }
+}

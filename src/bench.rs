@@ -397,8 +397,8 @@ impl Bench {
         let exchanges = (secs * 1000.0) as u64;
         let plant_core = default_core();
         let controller_core = default_controller_cores(3)[0];
-        let transports = [Transport::Iceoryx2, Transport::UnixSocket, Transport::Udp];
-        let pb = self.bar(1 + transports.len() as u64, "roundtrip");
+        let transports = Transport::ALL;
+        let pb = self.bar(2 + transports.len() as u64, "roundtrip");
         let mut base = Vec::new();
         for t in transports {
             pb.set_message(format!("roundtrip: {t} ping-pong"));
@@ -438,6 +438,14 @@ impl Bench {
             self.rt_run("roundtrip-runtime", &["paper-trapezoid".into(), "--duration".into(), secs.to_string()])?;
         let runtime = run.histogram("round_trip")?;
         let first = run.histogram("round_trip_first")?;
+        pb.inc(1);
+        pb.set_message("roundtrip: the runtime over Zenoh (3 robots)");
+        let zrun = self.rt_run(
+            "roundtrip-runtime-zenoh",
+            &["paper-trapezoid".into(), "--duration".into(), secs.to_string(), "--transport".into(), "zenoh".into()],
+        )?;
+        let zruntime = zrun.histogram("round_trip")?;
+        let zfirst = zrun.histogram("round_trip_first")?;
         pb.finish_and_clear();
         let names: Vec<String> = base.iter().map(|(t, _)| format!("{t} ping-pong, publish → reply")).collect();
         let mut named: Vec<(&str, &LatencyHistogram)> = Vec::new();
@@ -446,6 +454,8 @@ impl Bench {
         }
         named.push(("runtime, robot 1 (woken first)", &first));
         named.push(("runtime, all 3 robots", &runtime));
+        named.push(("runtime over Zenoh, robot 1", &zfirst));
+        named.push(("runtime over Zenoh, all 3 robots", &zruntime));
         let table = rows(&named);
         print_table(
             &format!("roundtrip: {} B request, {} B reply, plant side on core {plant_core} (FIFO 80), controller side on core {controller_core} (FIFO 79), {secs} s", std::mem::size_of::<cotransport_runtime::RobotSample>(), std::mem::size_of::<cotransport_runtime::RobotCommand>()),
@@ -479,6 +489,16 @@ impl Bench {
         say!(self.common.quiet,
             "  (the runtime's robots share the plant's core: each tick robot k also waits for the k − 1 woken before it)"
         );
+        let z99 = zruntime.percentiles().p99;
+        let zen99 = base[3].1.publish_to_reply.percentiles().p99;
+        say!(
+            self.common.quiet,
+            "  over Zenoh (bridged in the plant, TCP on loopback): round trip p99 {z99:.1} µs, {:.1}× the runtime on iceoryx2, {:.2}× the bare Zenoh ping-pong; {} late commands against {} on iceoryx2",
+            z99 / rt99.max(1e-9),
+            z99 / zen99.max(1e-9),
+            zrun.summary.late_commands,
+            run.summary.late_commands
+        );
         self.hlog("roundtrip", secs, &named)?;
         let plot = self.percentile_plot("roundtrip.png", "State publish → command send (1 kHz)", &named)?;
         let timeouts: Vec<Value> = base
@@ -487,7 +507,7 @@ impl Bench {
             .collect();
         self.save(
             "roundtrip",
-            json!({ "seconds": secs, "plant_core": plant_core, "controller_core": controller_core, "rows": table, "full_round_trip": full_rows, "baseline_timeouts": timeouts, "runtime_late_commands": run.summary.late_commands, "goals": [g1, g1_all, g2], "plot": plot, "run": run.dir }),
+            json!({ "seconds": secs, "plant_core": plant_core, "controller_core": controller_core, "rows": table, "full_round_trip": full_rows, "baseline_timeouts": timeouts, "runtime_late_commands": run.summary.late_commands, "zenoh_runtime_late_commands": zrun.summary.late_commands, "goals": [g1, g1_all, g2], "plot": plot, "run": run.dir, "zenoh_run": zrun.dir }),
         );
         Ok(())
     }

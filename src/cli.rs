@@ -188,6 +188,35 @@ pub struct RuntimeArgs {
     /// Wait before restarting a controller [s, default: 0.1].
     #[arg(long)]
     pub restart_backoff: Option<f64>,
+    /// The controllers' transport: iceoryx2 shared memory, or Zenoh over the network (every
+    /// robot; see --zenoh-robots for a mix) [default: iceoryx2].
+    #[arg(long, value_parser = parse_transport)]
+    pub transport: Option<cotransport_runtime::net::TransportKind>,
+    /// Robots whose controllers talk Zenoh (bridged in the plant's process), the others
+    /// iceoryx2, e.g. `3` or `2,3`.
+    #[arg(long, value_delimiter = ',')]
+    pub zenoh_robots: Option<Vec<usize>>,
+    /// The plant's Zenoh endpoints, e.g. `tcp/169.254.1.1:7447` [default: loopback, a port
+    /// derived from the domain].
+    #[arg(long, value_delimiter = ',')]
+    pub listen: Option<Vec<String>>,
+    /// The plant's endpoint a Zenoh controller connects to; `{robot}` is replaced by the
+    /// robot's number [default: the plant's first endpoint].
+    #[arg(long)]
+    pub connect: Option<String>,
+    /// (`run`) Start each controller through this command, `{robot}` replaced, e.g.
+    /// `ip netns exec robot{robot}` (it must exec the controller, so that its pid is the
+    /// controller's).
+    #[arg(long)]
+    pub controller_wrapper: Option<String>,
+}
+
+fn parse_transport(s: &str) -> Result<cotransport_runtime::net::TransportKind, String> {
+    use cotransport_runtime::net::TransportKind;
+    [TransportKind::Iceoryx2, TransportKind::Zenoh]
+        .into_iter()
+        .find(|t| t.name() == s)
+        .ok_or_else(|| format!("'{s}': expected iceoryx2 or zenoh"))
 }
 
 impl Default for RuntimeArgs {
@@ -208,6 +237,11 @@ impl Default for RuntimeArgs {
             restart: None,
             max_restarts: None,
             restart_backoff: None,
+            transport: None,
+            zenoh_robots: None,
+            listen: None,
+            connect: None,
+            controller_wrapper: None,
         }
     }
 }
@@ -391,15 +425,21 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Some(Command::Plant(a)) => crate::launcher::plant_main(
-            &a.scenario,
-            &a.runtime,
-            a.expect_recorder,
-            a.report.as_deref(),
-            a.epoch_file.as_deref(),
-        ),
+        Some(Command::Plant(a)) => {
+            let r = crate::launcher::plant_main(
+                &a.scenario,
+                &a.runtime,
+                a.expect_recorder,
+                a.report.as_deref(),
+                a.epoch_file.as_deref(),
+            );
+            crate::launcher::leave_domain(&a.runtime, a.report.is_some());
+            r
+        }
         Some(Command::Controller(a)) => {
-            crate::launcher::controller_main(&a.scenario, &a.runtime, a.robot, a.report.as_deref(), a.rejoin)
+            let r = crate::launcher::controller_main(&a.scenario, &a.runtime, a.robot, a.report.as_deref(), a.rejoin);
+            crate::launcher::leave_domain(&a.runtime, a.report.is_some());
+            r
         }
         Some(Command::Bench(a)) => crate::bench::main(&a),
         Some(Command::BenchPeer(a)) => crate::bench::peer(&a),

@@ -18,7 +18,8 @@ use cotransport_controllers::process::{
     self as controller_process, ControllerConfig, ControllerReport, Ending, Mode, TimeSource,
 };
 use cotransport_plant::{PlantLoop, PlantLoopConfig, PlantReport};
-use cotransport_runtime::ipc::{ControllerPorts, PlantPorts};
+use cotransport_runtime::ipc::{ControllerPorts, PlantPorts, TransportError};
+use cotransport_runtime::net::{self, Bridge, BridgeReport, TransportKind, ZenohControllerPorts};
 use cotransport_runtime::rt::{self, RtGranted, RtRequest};
 use cotransport_runtime::{Domain, MAX_RT_ROBOTS};
 use serde::{Deserialize, Serialize};
@@ -49,6 +50,15 @@ pub struct Placement {
     pub mode: RunMode,
     /// Time source.
     pub time: TimeMode,
+    /// Robots (1-based) whose controllers talk Zenoh, bridged in the plant's process.
+    #[serde(default)]
+    pub zenoh_robots: Vec<usize>,
+    /// The plant's Zenoh endpoints (empty: [`net::default_endpoint`]).
+    #[serde(default)]
+    pub listen: Vec<String>,
+    /// The endpoint Zenoh controllers connect to, `{robot}` replaced (none: the plant's first).
+    #[serde(default)]
+    pub connect: Option<String>,
 }
 
 /// The plant's default core: the last one (the launcher and the recorder, unpinned, get the
@@ -91,7 +101,16 @@ impl Placement {
             require: a.require_rt,
             mode: a.mode.or(r.mode).unwrap_or_default(),
             time: a.time.or(r.time).unwrap_or_default(),
+            zenoh_robots: Self::zenoh_robots(s, a)?,
+            listen: a.listen.clone().or_else(|| r.listen.clone()).unwrap_or_default(),
+            connect: a.connect.clone().or_else(|| r.connect.clone()),
         };
+        for e in &p.listen {
+            net::check_endpoint(e).map_err(|m| UsageError(format!("--listen: {m}")))?;
+        }
+        if let Some(c) = &p.connect {
+            net::check_endpoint(&c.replace("{robot}", "1")).map_err(|m| UsageError(format!("--connect: {m}")))?;
+        }
         for (what, core) in std::iter::once(("--plant-core", p.plant_core))
             .chain(p.controller_cores.iter().map(|c| ("--controller-cores", Some(*c))))
         {
@@ -102,6 +121,53 @@ impl Placement {
                 .map_err(|e| UsageError(format!("{what}: {e}")))?;
         }
         Ok(p)
+    }
+
+    /// Robots over Zenoh: `--zenoh-robots` (or the scenario's), else every robot with
+    /// `--transport zenoh`, else none.
+    fn zenoh_robots(s: &Scenario, a: &RuntimeArgs) -> Result<Vec<usize>> {
+        let r = &s.runtime;
+        let n = s.robots.len();
+        let transport = a.transport.or(r.transport).unwrap_or_default();
+        let list = match a.zenoh_robots.clone().or_else(|| r.zenoh_robots.clone()) {
+            Some(l) => l,
+            None if transport == TransportKind::Zenoh => (1..=n).collect(),
+            None => Vec::new(),
+        };
+        if transport == TransportKind::Iceoryx2 && a.transport.is_some() && !list.is_empty() {
+            bail!(UsageError("--transport iceoryx2 and --zenoh-robots contradict each other: drop one".into()));
+        }
+        for (i, &robot) in list.iter().enumerate() {
+            if !(1..=n).contains(&robot) {
+                bail!(UsageError(format!("--zenoh-robots {robot}: out of range, this scenario has robots 1 to {n}")));
+            }
+            if list[..i].contains(&robot) {
+                bail!(UsageError(format!("--zenoh-robots: robot {robot} is listed twice")));
+            }
+        }
+        Ok(list)
+    }
+
+    /// Whether robot `robot`'s controller talks Zenoh.
+    pub fn over_zenoh(&self, robot: usize) -> bool {
+        self.zenoh_robots.contains(&robot)
+    }
+
+    /// The plant's Zenoh endpoints in `domain`.
+    pub fn listen_endpoints(&self, domain: &Domain) -> Vec<String> {
+        if self.listen.is_empty() {
+            vec![net::default_endpoint(domain)]
+        } else {
+            self.listen.clone()
+        }
+    }
+
+    /// The endpoint robot `robot`'s Zenoh controller connects to.
+    pub fn connect_endpoint(&self, domain: &Domain, robot: usize) -> String {
+        match &self.connect {
+            Some(c) => c.replace("{robot}", &robot.to_string()),
+            None => self.listen_endpoints(domain).swap_remove(0),
+        }
     }
 
     fn plant_request(&self) -> RtRequest {
@@ -147,6 +213,18 @@ impl Placement {
         if self.require {
             v.push("--require-rt".into());
         }
+        if !self.zenoh_robots.is_empty() {
+            v.extend([
+                "--zenoh-robots".into(),
+                self.zenoh_robots.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(","),
+            ]);
+        }
+        if !self.listen.is_empty() {
+            v.extend(["--listen".into(), self.listen.join(",")]);
+        }
+        if let Some(c) = &self.connect {
+            v.extend(["--connect".into(), c.clone()]);
+        }
         v
     }
 }
@@ -166,6 +244,12 @@ pub struct ProcessReport {
     pub plant: Option<PlantReport>,
     /// The controller loop's report.
     pub controller: Option<ControllerReport>,
+    /// The plant's Zenoh bridges, one per remote robot (none without Zenoh).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub bridges: Vec<BridgeReport>,
+    /// The controller's transport.
+    #[serde(default)]
+    pub transport: TransportKind,
 }
 
 fn write_report(path: Option<&Path>, r: &ProcessReport) -> Result<()> {
@@ -219,6 +303,22 @@ pub fn plant_main(
     let placement = Placement::resolve(&s, ra)?;
     let domain = domain_arg(ra)?;
     let ports = PlantPorts::create(&domain, s.robots.len())?;
+    // Remote robots: their bridge threads start now, before real time is applied, so they
+    // (and Zenoh's own threads) run at normal priority, off the loop.
+    let bridge = if placement.zenoh_robots.is_empty() {
+        None
+    } else {
+        let listen = placement.listen_endpoints(&domain);
+        let b = Bridge::start(&domain, &placement.zenoh_robots, &listen, Duration::from_secs_f64(ra.connect_timeout))
+            .map_err(|e| match e {
+            TransportError::Zenoh { .. } => anyhow::Error::new(UsageError(format!(
+                "{e} (listening on {}; is the address this host's, and the port free? --listen)",
+                listen.join(", ")
+            ))),
+            e => anyhow::Error::new(e),
+        })?;
+        Some(b)
+    };
     let config =
         PlantLoopConfig { ticks: s.ticks(), period_ns: (s.period_s * 1e9).round() as u64, warmup_ticks: WARMUP_TICKS };
     let mut lp = PlantLoop::new(s.plant(), ports, s.safety_gate(), config, &STOP);
@@ -261,6 +361,11 @@ pub fn plant_main(
     }
     let epoch = lp.warm_up_from(start, WARMUP_ROUNDS);
     let r = lp.run(epoch);
+    // The loop is over: give the bridges time to forward the last sample and its answer.
+    let bridges = bridge.map(|b| {
+        std::thread::sleep(Duration::from_millis(50));
+        b.stop()
+    });
     write_report(
         report,
         &ProcessReport {
@@ -270,9 +375,17 @@ pub fn plant_main(
             rt_requested: req.fifo_priority.is_some(),
             plant: Some(r.clone()),
             controller: None,
+            bridges: bridges.unwrap_or_default(),
+            transport: TransportKind::Iceoryx2,
         },
     )?;
     Ok(if r.stopped { ExitCode::from(130) } else { ExitCode::SUCCESS })
+}
+
+/// A controller's ports: the loop is generic over [`ControllerTransport`]; this picks one.
+enum Transport {
+    Iceoryx2(Box<ControllerPorts>),
+    Zenoh(Box<ZenohControllerPorts>),
 }
 
 /// `cotransport controller`: one robot's controller process.
@@ -296,15 +409,22 @@ pub fn controller_main(
     let placement = Placement::resolve(&s, ra)?;
     let domain = domain_arg(ra)?;
     let mut law = s.robot_law(robot - 1).expect("checked: per-robot law");
-    let mut ports = ControllerPorts::open(&domain, robot, Duration::from_secs_f64(ra.connect_timeout), rejoin)
-        .map_err(|e| match e {
-            e @ (cotransport_runtime::ipc::TransportError::SecondPublisher { .. }
-            | cotransport_runtime::ipc::TransportError::NoPlant { .. }) => {
-                anyhow::Error::new(UsageError(e.to_string()))
-            }
-            e => anyhow::Error::new(e),
-        })?;
-    ports.update_connections();
+    let usage = |e: TransportError| match e {
+        e @ (TransportError::SecondPublisher { .. } | TransportError::NoPlant { .. }) => {
+            anyhow::Error::new(UsageError(e.to_string()))
+        }
+        e => anyhow::Error::new(e),
+    };
+    let wait = Duration::from_secs_f64(ra.connect_timeout);
+    let mut ports = if placement.over_zenoh(robot) {
+        // Before real time: Zenoh's threads start at normal priority.
+        let connect = placement.connect_endpoint(&domain, robot);
+        Transport::Zenoh(Box::new(ZenohControllerPorts::open(&domain, robot, &[connect], wait, rejoin).map_err(usage)?))
+    } else {
+        let p = ControllerPorts::open(&domain, robot, wait, rejoin).map_err(usage)?;
+        p.update_connections();
+        Transport::Iceoryx2(Box::new(p))
+    };
     let req = placement.controller_request(robot);
     let granted = rt::apply(&req)?;
     for w in &granted.warnings {
@@ -324,10 +444,19 @@ pub fn controller_main(
         clock: s.robots[robot - 1].clock,
         period_ns,
         plant_timeout: Duration::from_secs_f64(ra.plant_timeout),
+        start_timeout: wait,
         warmup: WARMUP_TICKS,
         faults: crate::faults::controller_plan(&s.faults, robot, s.period_s),
     };
-    let r = controller_process::run(&mut law, &mut ports, &cfg, rejoin);
+    let r = match &mut ports {
+        Transport::Iceoryx2(p) => controller_process::run(&mut law, p.as_mut(), &cfg, rejoin),
+        Transport::Zenoh(p) => controller_process::run(&mut law, p.as_mut(), &cfg, rejoin),
+    };
+    let transport = match &ports {
+        Transport::Iceoryx2(_) => TransportKind::Iceoryx2,
+        Transport::Zenoh(_) => TransportKind::Zenoh,
+    };
+    drop(ports);
     write_report(
         report,
         &ProcessReport {
@@ -337,6 +466,8 @@ pub fn controller_main(
             rt_requested: req.fifo_priority.is_some(),
             plant: None,
             controller: Some(r.clone()),
+            bridges: Vec::new(),
+            transport,
         },
     )?;
     if r.foreign > 0 {
@@ -349,6 +480,14 @@ pub fn controller_main(
             ExitCode::from(3)
         }
     })
+}
+
+/// A process started by hand (not by a launcher, which passes `--report` and cleans up after
+/// the run) that leaves its domain last removes the domain's files.
+pub fn leave_domain(ra: &RuntimeArgs, launched: bool) {
+    if let (false, Some(d)) = (launched, ra.domain.as_deref().and_then(|id| Domain::named(id).ok())) {
+        cotransport_runtime::ipc::remove_if_unused(&d);
+    }
 }
 
 /// `cotransport record`.

@@ -198,6 +198,10 @@ pub struct Summary {
     /// The injected faults and what became of them (absent without faults).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub faults: Option<serde_json::Value>,
+    /// Robots whose controllers ran over Zenoh and what their bridges forwarded (absent when
+    /// every controller used iceoryx2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transport: Option<serde_json::Value>,
 }
 
 impl Summary {
@@ -251,6 +255,7 @@ impl SummaryBuilder {
                 timing: None,
                 recorder: None,
                 faults: None,
+                transport: None,
             },
             sum_sq: 0.0,
             counted: 0,

@@ -304,6 +304,14 @@ pub struct RawRuntime {
     pub plant_priority: Option<u8>,
     /// SCHED_FIFO priority of the controllers.
     pub controller_priority: Option<u8>,
+    /// `"iceoryx2"` or `"zenoh"` (every controller over the network).
+    pub transport: Option<cotransport_runtime::net::TransportKind>,
+    /// Robots whose controllers talk Zenoh, the others iceoryx2.
+    pub zenoh_robots: Option<Vec<usize>>,
+    /// The plant's Zenoh endpoints.
+    pub listen: Option<Vec<String>>,
+    /// The endpoint Zenoh controllers connect to (`{robot}` replaced).
+    pub connect: Option<String>,
 }
 
 /// How controllers are woken (DESIGN §3).

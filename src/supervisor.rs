@@ -123,11 +123,25 @@ fn scenario_args(sa: &ScenarioArgs) -> Vec<String> {
 }
 
 fn spawn(dir: &Path, name: &str, args: &[String]) -> Result<Proc> {
+    spawn_through(dir, name, &[], args)
+}
+
+/// Spawns the binary with `args`, through `wrapper` (a command that execs it, e.g.
+/// `ip netns exec NS`) when not empty.
+fn spawn_through(dir: &Path, name: &str, wrapper: &[String], args: &[String]) -> Result<Proc> {
     let exe = std::env::current_exe().context("locating the cotransport binary")?;
     let log =
         std::fs::OpenOptions::new().create(true).append(true).open(dir.join("logs").join(format!("{name}.log")))?;
     use std::os::unix::process::CommandExt;
-    let child = Command::new(exe)
+    let mut cmd = match wrapper.split_first() {
+        Some((first, rest)) => {
+            let mut c = Command::new(first);
+            c.args(rest).arg(exe);
+            c
+        }
+        None => Command::new(exe),
+    };
+    let child = cmd
         .args(args)
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
@@ -421,6 +435,13 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
         a
     };
 
+    // `--controller-wrapper`, per robot.
+    let wrapper = |robot: usize| -> Vec<String> {
+        ra.controller_wrapper
+            .as_deref()
+            .map(|w| w.split_whitespace().map(|p| p.replace("{robot}", &robot.to_string())).collect())
+            .unwrap_or_default()
+    };
     let mut run = Run { domain: domain.clone(), procs: Vec::new() };
     let mut plant_args =
         vec!["plant".to_string(), "--expect-recorder".into(), "--epoch-file".into(), epoch_file.display().to_string()];
@@ -430,7 +451,7 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     let mut recorder_instance = 1u32;
     run.procs.push(spawn(&dir, "recorder", &recorder_args(1))?);
     for r in 1..=n {
-        run.procs.push(spawn(&dir, &format!("controller-{r}"), &controller_args(r, false))?);
+        run.procs.push(spawn_through(&dir, &format!("controller-{r}"), &wrapper(r), &controller_args(r, false))?);
     }
     if !oa.json && !oa.quiet {
         eprintln!(
@@ -562,7 +583,8 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
                     Some(at) if Instant::now() >= at => {
                         pending_restart[r] = None;
                         restarts[r] += 1;
-                        run.procs[idx] = spawn(&dir, &format!("controller-{r}"), &controller_args(r, true))?;
+                        run.procs[idx] =
+                            spawn_through(&dir, &format!("controller-{r}"), &wrapper(r), &controller_args(r, true))?;
                     }
                     Some(_) => {}
                 }
@@ -600,7 +622,17 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     }
     // The summary, from the series (every recorder's part), timing and faults.
     let summary = match final_summary(&s, &placement, &dir, n, &injections, &restarts, recorder_restarts) {
-        Ok(sm) => {
+        Ok(mut sm) => {
+            if !placement.zenoh_robots.is_empty() {
+                let reports = crate::launcher::read_reports(&dir);
+                let bridges = reports.iter().find(|r| r.name == "plant").map(|r| r.bridges.clone()).unwrap_or_default();
+                sm.transport = Some(serde_json::json!({
+                    "zenoh_robots": placement.zenoh_robots,
+                    "listen": placement.listen_endpoints(&domain),
+                    "connect": (1..=n).filter(|r| placement.over_zenoh(*r)).map(|r| placement.connect_endpoint(&domain, r)).collect::<Vec<_>>(),
+                    "bridges": bridges,
+                }));
+            }
             write_summary(&dir, oa.summary_json.as_deref(), &sm)?;
             Some(sm)
         }

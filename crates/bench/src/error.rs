@@ -24,6 +24,14 @@ pub enum BenchError {
     /// The runtime's iceoryx2 services or ports could not be set up.
     #[error("iceoryx2: {0}")]
     Transport(#[from] TransportError),
+    /// A Zenoh session or declaration of the Zenoh ping-pong failed.
+    #[error("zenoh {what}: {cause}")]
+    Zenoh {
+        /// What was being set up.
+        what: String,
+        /// Zenoh's error.
+        cause: String,
+    },
     /// The benchmark's own iceoryx2 service (the reply event) could not be set up.
     #[error("iceoryx2 {what}: {cause}")]
     Iceoryx2 {

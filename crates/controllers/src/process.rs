@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use cotransport_runtime::alloc::allocations;
+use cotransport_runtime::alloc::thread_allocations as allocations;
 use cotransport_runtime::ipc::ControllerTransport;
 use cotransport_runtime::{monotonic_ns, LocalClock, RobotCommand, RobotSample, Ticker};
 
@@ -94,6 +94,9 @@ pub struct ControllerConfig {
     pub period_ns: u64,
     /// No sample for this long means the plant is gone.
     pub plant_timeout: Duration,
+    /// Before the first sample, how long to wait for it (the plant's start barrier may wait
+    /// for other, slower controllers first).
+    pub start_timeout: Duration,
     /// Samples answered before the allocation counter's baseline is taken.
     pub warmup: u64,
     /// Injected faults (none normally).
@@ -184,7 +187,8 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
     let alpha = (cfg.period_ns as f64 * 1e-9 / RESUME_BLEND_S).min(1.0);
     let mut was_safe = false;
     let mut last_seen = monotonic_ns();
-    let timeout_ns = cfg.plant_timeout.as_nanos() as u64;
+    // Until the first sample, the start barrier's patience; then the plant's timeout.
+    let mut timeout_ns = cfg.start_timeout.max(cfg.plant_timeout).as_nanos() as u64;
     let poll = cfg.plant_timeout.min(Duration::from_millis(100));
     // Free mode: the timer grid starts at the run's epoch, known from the first sample.
     let mut grid: Option<Ticker> = None;
@@ -287,6 +291,7 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
             continue;
         };
         last_seen = woke;
+        timeout_ns = cfg.plant_timeout.as_nanos() as u64;
         if let (Mode::Free { phase_ns }, None) = (cfg.mode, grid) {
             // Own grid: T/(1 + drift), starting `phase` after the plant's deadline of this tick.
             let period = (cfg.period_ns as f64 / (1.0 + cfg.clock.drift)).round() as u64;

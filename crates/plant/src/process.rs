@@ -16,7 +16,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use cotransport_kinematics::Planar;
-use cotransport_runtime::alloc::allocations;
+use cotransport_runtime::alloc::thread_allocations as allocations;
 use cotransport_runtime::ipc::PlantTransport;
 use cotransport_runtime::{monotonic_ns, PlantTelemetry, RobotSample, Ticker, MAX_RT_ROBOTS};
 use nalgebra::Vector3;

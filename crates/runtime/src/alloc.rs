@@ -13,6 +13,14 @@ static TRACED: AtomicU64 = AtomicU64::new(0);
 
 thread_local! {
     static IN_TRACE: Cell<bool> = const { Cell::new(false) };
+    // Const-initialized, no destructor: safe to touch from the allocator at any time.
+    static THREAD_ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+#[inline]
+fn count() {
+    ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    let _ = THREAD_ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
 }
 
 /// Allocations traced after [`arm`], at most.
@@ -55,12 +63,12 @@ pub struct CountingAllocator;
 // SAFETY: forwards to the system allocator unchanged.
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         trace();
         unsafe { System.alloc(layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         trace();
         unsafe { System.alloc_zeroed(layout) }
     }
@@ -68,7 +76,7 @@ unsafe impl GlobalAlloc for CountingAllocator {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         trace();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -79,6 +87,13 @@ unsafe impl GlobalAlloc for CountingAllocator {
 #[inline]
 pub fn allocations() -> u64 {
     ALLOCATIONS.load(Ordering::Relaxed)
+}
+
+/// Allocations so far on the calling thread: what a loop counts, so that the threads of a
+/// network transport beside it (Zenoh's runtime, the plant's bridge) are not charged to it.
+#[inline]
+pub fn thread_allocations() -> u64 {
+    THREAD_ALLOCATIONS.try_with(Cell::get).unwrap_or(0)
 }
 
 /// Whether the counting allocator is installed (it allocates once and looks).

@@ -87,6 +87,14 @@ pub enum TransportError {
         /// iceoryx2's error.
         cause: String,
     },
+    /// A Zenoh session, declaration or setting failed.
+    #[error("zenoh: {what}: {cause}")]
+    Zenoh {
+        /// What was being done.
+        what: String,
+        /// Zenoh's error.
+        cause: String,
+    },
     /// The plant's services did not appear in time.
     #[error("no plant in domain {domain} after {waited_s:.1} s (service {service} does not exist); is `cotransport plant --domain {domain}` running?")]
     NoPlant {
@@ -423,6 +431,38 @@ impl PlantTransport for PlantPorts {
     }
 }
 
+/// A robot's state subscriber (deep buffer) and wake-up listener, as a controller (or a
+/// bridge standing in for one) holds them.
+struct StateSide {
+    state: Subscriber<Ipc, RobotSample, ()>,
+    wake: Listener<Ipc>,
+    fd: i32,
+    state_service: PsFactory<RobotSample>,
+    wake_service: EventFactory,
+}
+
+impl StateSide {
+    fn open(
+        node: &Node<Ipc>,
+        domain: &Domain,
+        (sn, wn): (&ServiceName, &ServiceName),
+        started: Instant,
+        wait: Duration,
+    ) -> Result<Self, TransportError> {
+        let state_service = open_ps::<RobotSample>(node, domain, sn, started, wait)?;
+        let state = state_service
+            .subscriber_builder()
+            .buffer_size(OBSERVER_BUFFER)
+            .create()
+            .map_err(|e| port_err("subscriber", sn)(format!("{e:?}")))?;
+        let wake_service = open_event(node, domain, wn, started, wait)?;
+        let wake = wake_service.listener_builder().create().map_err(|e| port_err("listener", wn)(format!("{e:?}")))?;
+        // SAFETY: the descriptor stays owned by the listener, which its owner keeps as long as it.
+        let fd = unsafe { wake.file_descriptor().native_handle() };
+        Ok(Self { state, wake, fd, state_service, wake_service })
+    }
+}
+
 /// One controller's ports: its own robot's state, command and wake-up, nothing else.
 pub struct ControllerPorts {
     state: Subscriber<Ipc, RobotSample, ()>,
@@ -463,16 +503,8 @@ impl ControllerPorts {
                 Err(e) => return Err(port_err("publisher", &cn)(format!("{e:?}"))),
             }
         };
-        let state_service = open_ps::<RobotSample>(&node, domain, &sn, started, wait)?;
-        let state = state_service
-            .subscriber_builder()
-            .buffer_size(OBSERVER_BUFFER)
-            .create()
-            .map_err(|e| port_err("subscriber", &sn)(format!("{e:?}")))?;
-        let wake_service = open_event(&node, domain, &wn, started, wait)?;
-        let wake = wake_service.listener_builder().create().map_err(|e| port_err("listener", &wn)(format!("{e:?}")))?;
-        // SAFETY: the descriptor stays owned by the listener, which lives as long as `self`.
-        let fd = unsafe { wake.file_descriptor().native_handle() };
+        let StateSide { state, wake, fd, state_service, wake_service } =
+            StateSide::open(&node, domain, (&sn, &wn), started, wait)?;
         Ok(Self { state, command, wake, fd, _services: (state_service, command_service, wake_service), _node: node })
     }
 
@@ -482,22 +514,29 @@ impl ControllerPorts {
     }
 }
 
+/// Waits up to `timeout` on a listener's descriptor, then drains its events (`poll` and
+/// `try_wait_all`: both allocation-free, unlike the WaitSet); `true` if an event came.
+#[inline]
+fn wait_listener(fd: i32, listener: &Listener<Ipc>, timeout: Duration) -> Result<bool, PortError> {
+    let mut pfd = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
+    let ms = timeout.as_millis().min(i32::MAX as u128) as i32;
+    // SAFETY: one valid pollfd.
+    let r = unsafe { libc::poll(&mut pfd, 1, ms) };
+    if r < 0 {
+        let e = std::io::Error::last_os_error();
+        return if e.kind() == std::io::ErrorKind::Interrupted { Ok(false) } else { Err(PortError::Wait) };
+    }
+    if r == 0 {
+        return Ok(false);
+    }
+    listener.try_wait_all(|_| {}).map_err(|_| PortError::Wait)?;
+    Ok(true)
+}
+
 impl ControllerTransport for ControllerPorts {
     #[inline]
     fn wait_wake(&mut self, timeout: Duration) -> Result<bool, PortError> {
-        let mut pfd = libc::pollfd { fd: self.fd, events: libc::POLLIN, revents: 0 };
-        let ms = timeout.as_millis().min(i32::MAX as u128) as i32;
-        // SAFETY: one valid pollfd.
-        let r = unsafe { libc::poll(&mut pfd, 1, ms) };
-        if r < 0 {
-            let e = std::io::Error::last_os_error();
-            return if e.kind() == std::io::ErrorKind::Interrupted { Ok(false) } else { Err(PortError::Wait) };
-        }
-        if r == 0 {
-            return Ok(false);
-        }
-        self.wake.try_wait_all(|_| {}).map_err(|_| PortError::Wait)?;
-        Ok(true)
+        wait_listener(self.fd, &self.wake, timeout)
     }
 
     #[inline]
@@ -507,6 +546,73 @@ impl ControllerTransport for ControllerPorts {
 
     #[inline]
     fn send(&mut self, command: &RobotCommand) -> Result<(), PortError> {
+        let s = self.command.loan_uninit().map_err(|_| PortError::Loan)?;
+        s.write_payload(*command).send().map_err(|_| PortError::Send)?;
+        Ok(())
+    }
+}
+
+/// The plant-side half of a bridged robot's ports, the direction plant → controller: robot
+/// `robot`'s state (subscriber, deep buffer) and wake-up (listener), as its controller would
+/// hold them. A bridge thread in the plant's process forwards what arrives to a remote
+/// controller ([`crate::net`]).
+pub struct StateTap {
+    state: Subscriber<Ipc, RobotSample, ()>,
+    wake: Listener<Ipc>,
+    fd: i32,
+    _services: (PsFactory<RobotSample>, EventFactory),
+    _node: Node<Ipc>,
+}
+
+impl StateTap {
+    /// Opens robot `robot`'s (1-based) state and wake-up services, waiting up to `wait`.
+    pub fn open(domain: &Domain, robot: usize, wait: Duration) -> Result<Self, TransportError> {
+        let node = node(domain, &format!("bridge-{robot}-state"))?;
+        let (sn, _, wn) = robot_services(domain, robot);
+        let started = Instant::now();
+        let StateSide { state, wake, fd, state_service, wake_service } =
+            StateSide::open(&node, domain, (&sn, &wn), started, wait)?;
+        Ok(Self { state, wake, fd, _services: (state_service, wake_service), _node: node })
+    }
+
+    /// Waits up to `timeout` for the plant's wake-up event; `true` if it came.
+    pub fn wait_wake(&self, timeout: Duration) -> Result<bool, PortError> {
+        wait_listener(self.fd, &self.wake, timeout)
+    }
+
+    /// The oldest sample not yet taken.
+    pub fn next_sample(&self) -> Result<Option<RobotSample>, PortError> {
+        Ok(self.state.receive().map_err(|_| PortError::Receive)?.map(|s| *s.payload()))
+    }
+}
+
+/// The plant-side half of a bridged robot's ports, the direction controller → plant: robot
+/// `robot`'s command publisher (the one publisher of the service, so a local controller for a
+/// bridged robot is refused).
+pub struct CommandPort {
+    command: Publisher<Ipc, RobotCommand, ()>,
+    _service: PsFactory<RobotCommand>,
+    _node: Node<Ipc>,
+}
+
+impl CommandPort {
+    /// Opens robot `robot`'s (1-based) command service and its publisher, waiting up to `wait`.
+    pub fn open(domain: &Domain, robot: usize, wait: Duration) -> Result<Self, TransportError> {
+        let node = node(domain, &format!("bridge-{robot}-command"))?;
+        let (_, cn, _) = robot_services(domain, robot);
+        let service = open_ps::<RobotCommand>(&node, domain, &cn, Instant::now(), wait)?;
+        let command = service.publisher_builder().create().map_err(|e| match e {
+            PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                TransportError::SecondPublisher { robot, domain: domain.id().into() }
+            }
+            e => port_err("publisher", &cn)(format!("{e:?}")),
+        })?;
+        let _ = command.update_connections();
+        Ok(Self { command, _service: service, _node: node })
+    }
+
+    /// Publishes a command.
+    pub fn send(&self, command: &RobotCommand) -> Result<(), PortError> {
         let s = self.command.loan_uninit().map_err(|_| PortError::Loan)?;
         s.write_payload(*command).send().map_err(|_| PortError::Send)?;
         Ok(())
@@ -682,7 +788,9 @@ impl RelaySubscriber {
 /// After a failed open (this process's node is gone again): when no node of the domain is
 /// alive any more — there was no plant, or everything ended — the files this process's
 /// iceoryx2 node created are removed, so a failure leaves nothing behind.
-fn remove_if_unused(domain: &Domain) {
+/// Removes the domain's files if none of its nodes is alive (the last process out of a domain
+/// that no launcher cleans up after).
+pub fn remove_if_unused(domain: &Domain) {
     if !nodes(domain).iter().any(|(_, alive)| *alive) {
         let _ = domain.remove_files();
     }

@@ -1,7 +1,7 @@
 //! The parts every cotransport process shares and that know no physics: the fixed-size
 //! messages exchanged each tick (DESIGN §2), the domain and its iceoryx2 services, clocks
 //! (absolute-deadline ticker, local clocks with skew), real-time setup, timing statistics and
-//! the allocation counter.
+//! the allocation counter; and the Zenoh bridge for controllers on other hosts.
 
 pub mod alloc;
 pub mod budget;
@@ -9,6 +9,7 @@ pub mod clock;
 pub mod domain;
 pub mod ipc;
 pub mod message;
+pub mod net;
 pub mod rt;
 pub mod stats;
 

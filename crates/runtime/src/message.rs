@@ -268,3 +268,43 @@ impl Default for MonitorTick {
         }
     }
 }
+
+/// A message that travels as its bytes over a byte transport (sockets, Zenoh): the bytes of
+/// the `#[repr(C)]` struct, as both ends are the same binary (same layout and endianness).
+///
+/// # Safety
+/// `#[repr(C)]`, `Copy`, no padding (every byte of a value is initialized, so a byte view of
+/// it is sound) and every bit pattern a valid value (so bytes from a peer make a valid one).
+pub unsafe trait Wire: Copy {
+    /// The value's bytes.
+    #[inline]
+    fn as_bytes(&self) -> &[u8] {
+        // SAFETY: `Self: Wire`, so all `size_of::<Self>()` bytes behind `self` are initialized.
+        unsafe { std::slice::from_raw_parts((self as *const Self).cast::<u8>(), std::mem::size_of::<Self>()) }
+    }
+
+    /// The value whose bytes these are; `None` when the length is not the type's size (a
+    /// message of another type or version).
+    #[inline]
+    fn from_bytes(bytes: &[u8]) -> Option<Self> {
+        if bytes.len() != std::mem::size_of::<Self>() {
+            return None;
+        }
+        let mut v = std::mem::MaybeUninit::<Self>::uninit();
+        // SAFETY: copies exactly size_of::<Self>() bytes into `v`; every bit pattern is a valid
+        // `Self` (`Wire`).
+        unsafe {
+            std::ptr::copy_nonoverlapping(bytes.as_ptr(), v.as_mut_ptr().cast::<u8>(), bytes.len());
+            Some(v.assume_init())
+        }
+    }
+}
+
+// SAFETY: #[repr(C)], fields only u64, u32, i64, f64 and arrays of f64, laid out without
+// padding: the sizes below are the sums of the fields' sizes (a new field that brings padding
+// breaks the build here), and every bit pattern of those types is valid.
+unsafe impl Wire for RobotSample {}
+// SAFETY: as above.
+unsafe impl Wire for RobotCommand {}
+const _: () = assert!(std::mem::size_of::<RobotSample>() == 8 + 8 + 3 * 24 + 4 + 4 + 8 + 8 + 8 + 32);
+const _: () = assert!(std::mem::size_of::<RobotCommand>() == 8 + 24 + 8 + 4 + 4 + 8 + 8 + 8 + 8 + 32);

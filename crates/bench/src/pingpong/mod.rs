@@ -44,6 +44,7 @@
 
 mod iox;
 mod sock;
+mod zen;
 
 use std::fmt;
 use std::path::PathBuf;
@@ -73,11 +74,14 @@ pub enum Transport {
     /// Loopback UDP.
     #[serde(rename = "udp")]
     Udp,
+    /// Zenoh peers over loopback TCP: the runtime's network transport.
+    #[serde(rename = "zenoh")]
+    Zenoh,
 }
 
 impl Transport {
     /// Every transport.
-    pub const ALL: [Transport; 3] = [Transport::Iceoryx2, Transport::UnixSocket, Transport::Udp];
+    pub const ALL: [Transport; 4] = [Transport::Iceoryx2, Transport::UnixSocket, Transport::Udp, Transport::Zenoh];
 
     /// `iceoryx2`, `uds` or `udp`.
     pub fn name(self) -> &'static str {
@@ -85,6 +89,7 @@ impl Transport {
             Transport::Iceoryx2 => "iceoryx2",
             Transport::UnixSocket => "uds",
             Transport::Udp => "udp",
+            Transport::Zenoh => "zenoh",
         }
     }
 }
@@ -291,7 +296,7 @@ pub fn leftovers(transport: Transport, endpoint: &str) -> Vec<PathBuf> {
     match transport {
         Transport::Iceoryx2 => Domain::named(endpoint).map(|d| d.leftovers()).unwrap_or_default(),
         Transport::UnixSocket => [uds_path(endpoint), uds_dir(endpoint)].into_iter().filter(|p| p.exists()).collect(),
-        Transport::Udp => Vec::new(),
+        Transport::Udp | Transport::Zenoh => Vec::new(),
     }
 }
 
@@ -386,6 +391,7 @@ pub fn ping_with(cfg: &PingConfig, timeouts: &Timeouts) -> Result<PingResult, Be
             run_ping(sock::SocketLink::uds_ping(&cfg.endpoint, started, deadline)?, cfg, t, started)?
         }
         Transport::Udp => run_ping(sock::SocketLink::udp_ping(&cfg.endpoint)?, cfg, t, started)?,
+        Transport::Zenoh => run_ping(zen::ping(&domain)?, cfg, t, started)?,
     };
     result.leftovers = leftovers(cfg.transport, &cfg.endpoint);
     Ok(result)
@@ -549,6 +555,7 @@ pub fn pong_with(cfg: &PongConfig, timeouts: &Timeouts) -> Result<PongReport, Be
         Transport::Iceoryx2 => run_pong(iox::IoxPong::open(&domain, started, timeouts.connect)?, cfg, idle),
         Transport::UnixSocket => run_pong(sock::SocketLink::uds_pong(&cfg.endpoint, started, deadline)?, cfg, idle),
         Transport::Udp => run_pong(sock::SocketLink::udp_pong(&cfg.endpoint)?, cfg, idle),
+        Transport::Zenoh => run_pong(zen::pong(&domain, deadline)?, cfg, idle),
     }
 }
 

@@ -11,26 +11,11 @@ use std::os::unix::fs::DirBuilderExt;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use cotransport_runtime::message::Wire as Pod;
 use cotransport_runtime::{RobotCommand, RobotSample};
 
 use super::{no_peer, LinkError, PingLink, PongLink, Transport};
 use crate::BenchError;
-
-/// Plain data that may be sent as its bytes and received from bytes.
-///
-/// # Safety
-/// `#[repr(C)]`, `Copy`, no padding (every byte of a value is initialized, so a byte view of
-/// it is sound) and every bit pattern a valid value (so bytes from the peer make a valid one).
-unsafe trait Pod: Copy {}
-
-// SAFETY: #[repr(C)], fields only u64, u32, i64, f64 and arrays of f64, laid out without
-// padding: the sizes below are the sums of the fields' sizes (a new field that brings padding
-// breaks the build here), and every bit pattern of those types is valid.
-unsafe impl Pod for RobotSample {}
-// SAFETY: as above.
-unsafe impl Pod for RobotCommand {}
-const _: () = assert!(size_of::<RobotSample>() == 8 + 8 + 3 * 24 + 4 + 4 + 8 + 8 + 8 + 32);
-const _: () = assert!(size_of::<RobotCommand>() == 8 + 24 + 8 + 4 + 4 + 8 + 8 + 8 + 8 + 32);
 
 fn errno() -> i32 {
     std::io::Error::last_os_error().raw_os_error().unwrap_or(0)

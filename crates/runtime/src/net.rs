@@ -1,0 +1,503 @@
+//! Zenoh: the network transport for controllers on other hosts (iceoryx2 stops at the
+//! machine's edge).
+//!
+//! The plant's loop does not change: it still talks iceoryx2 to every robot. For a robot whose
+//! controller is remote, a [`Bridge`] in the plant's process holds that robot's iceoryx2 ports
+//! as its controller would ([`StateTap`], [`CommandPort`]) and forwards each sample to Zenoh
+//! and each command back, on two threads of its own (normal priority: Zenoh allocates and
+//! locks; none of that enters the plant's loop, whose allocation count is its own thread's).
+//! The remote controller runs the same loop over [`ZenohControllerPorts`], an implementation
+//! of the same [`ControllerTransport`]. Messages travel as their bytes ([`Wire`]).
+//!
+//! Keys carry the domain: `cotransport/<domain>/robot/<i>/state` (plant → controller) and
+//! `…/command` (controller → plant). Liveliness tokens make the start barrier and the
+//! isolation: the plant declares `cotransport/<domain>/plant` once its bridges run; a
+//! controller declares `…/robot/<i>/controller` once its ports exist, and refuses to start
+//! while another one holds it (one controller per robot). A bridge opens its iceoryx2 ports
+//! only when its controller's token appears, so the plant's start barrier waits for remote
+//! controllers exactly as for local ones, and names the missing robots.
+//!
+//! Sessions are Zenoh peers (no router), with multicast and gossip scouting off: they talk to
+//! the endpoints they are given and to no other address.
+
+use std::str::FromStr;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use zenoh::handlers::{FifoChannel, FifoChannelHandler};
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::CongestionControl;
+use zenoh::sample::Sample;
+use zenoh::{Session, Wait};
+
+use crate::ipc::{CommandPort, ControllerTransport, PortError, StateTap, TransportError, OBSERVER_BUFFER};
+use crate::message::Wire;
+use crate::{Domain, RobotCommand, RobotSample};
+
+/// How long a bridge thread or a wait on a token sleeps between looks.
+const POLL: Duration = Duration::from_millis(20);
+
+/// The transport a robot's controller talks over.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TransportKind {
+    /// iceoryx2 shared memory (same machine; the default).
+    #[default]
+    Iceoryx2,
+    /// Zenoh over the network, bridged in the plant's process.
+    Zenoh,
+}
+
+impl TransportKind {
+    /// `iceoryx2` or `zenoh`.
+    pub fn name(self) -> &'static str {
+        match self {
+            TransportKind::Iceoryx2 => "iceoryx2",
+            TransportKind::Zenoh => "zenoh",
+        }
+    }
+}
+
+/// Checks a Zenoh endpoint (`tcp/HOST:PORT`, `tcp/[fe80::1%veth0]:7447`, ...); the error says
+/// what is wrong.
+pub fn check_endpoint(endpoint: &str) -> Result<(), String> {
+    let bad = |why: String| format!("'{endpoint}' is not a Zenoh endpoint ({why}); expected e.g. tcp/127.0.0.1:7447");
+    let e = zenoh::config::EndPoint::from_str(endpoint).map_err(|e| bad(e.to_string()))?;
+    if e.protocol().as_str() != "tcp" {
+        return Err(bad(format!("protocol '{}': this build has Zenoh's TCP transport only", e.protocol().as_str())));
+    }
+    Ok(())
+}
+
+/// The plant's default endpoint for a domain: loopback, a port derived from the domain id
+/// (10000–29999, below Linux's ephemeral range), so parallel runs do not meet.
+pub fn default_endpoint(domain: &Domain) -> String {
+    let h =
+        domain.id().bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3));
+    format!("tcp/127.0.0.1:{}", 10_000 + h % 20_000)
+}
+
+fn zerr(what: &str) -> impl Fn(zenoh::Error) -> TransportError + '_ {
+    move |e| TransportError::Zenoh { what: what.into(), cause: e.to_string() }
+}
+
+/// Opens a Zenoh peer session that listens on `listen` and connects to `connect`, with
+/// scouting off (it reaches no address it was not given).
+pub fn open_session(listen: &[String], connect: &[String]) -> Result<Session, TransportError> {
+    let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+    let mut c = zenoh::Config::default();
+    for (key, value) in [
+        ("mode", "\"peer\"".to_string()),
+        ("scouting/multicast/enabled", "false".into()),
+        ("scouting/gossip/enabled", "false".into()),
+        ("listen/endpoints", list(listen)),
+        ("connect/endpoints", list(connect)),
+        // Keep trying the plant forever (a link that comes back reconnects), without failing
+        // the session's opening when it is not up yet.
+        ("connect/timeout_ms", "-1".into()),
+        ("connect/exit_on_failure", "false".into()),
+        ("listen/exit_on_failure", "true".into()),
+    ] {
+        c.insert_json5(key, &value)
+            .map_err(|e| TransportError::Zenoh { what: format!("config {key}"), cause: e.to_string() })?;
+    }
+    zenoh::open(c).wait().map_err(zerr("opening the Zenoh session"))
+}
+
+/// Key of robot `robot`'s `what` (`state`, `command`, `controller`) in `domain`.
+pub fn robot_key(domain: &Domain, robot: usize, what: &str) -> String {
+    format!("cotransport/{}/robot/{robot}/{what}", domain.id())
+}
+
+/// Key of the plant's liveliness token in `domain`.
+pub fn plant_key(domain: &Domain) -> String {
+    format!("cotransport/{}/plant", domain.id())
+}
+
+/// Whether a liveliness token matching `key` is alive (asks the connected peers).
+fn token_alive(session: &Session, key: &str) -> Result<bool, TransportError> {
+    let replies =
+        session.liveliness().get(key).timeout(Duration::from_millis(200)).wait().map_err(zerr("liveliness query"))?;
+    while let Ok(reply) = replies.recv() {
+        if reply.result().is_ok() {
+            return Ok(true);
+        }
+    }
+    Ok(false)
+}
+
+/// Waits until a token matching `key` is alive, up to `wait` (or until `stop`).
+fn wait_token(session: &Session, key: &str, wait: Duration, stop: &AtomicBool) -> Result<bool, TransportError> {
+    let started = Instant::now();
+    loop {
+        if token_alive(session, key)? {
+            return Ok(true);
+        }
+        if started.elapsed() >= wait || stop.load(Ordering::Relaxed) {
+            return Ok(false);
+        }
+        std::thread::sleep(POLL);
+    }
+}
+
+/// A controller's ports over Zenoh: its own robot's state (subscriber, a FIFO of 512 samples so
+/// that it catches up after a stall as on iceoryx2) and command (publisher), and its
+/// liveliness token. The sample that wakes it is kept for the next [`next_sample`]. A
+/// restarted controller first gets the bridge's history of the robot's last 512 samples (as
+/// the iceoryx2 service's history gives it), so it resumes the dead one's law state and
+/// catches up on every sample since.
+///
+/// [`next_sample`]: ControllerTransport::next_sample
+pub struct ZenohControllerPorts {
+    state: Subscriber<FifoChannelHandler<Sample>>,
+    command: Publisher<'static>,
+    pending: Option<RobotSample>,
+    backlog: std::collections::VecDeque<RobotSample>,
+    /// Live samples up to this tick are in the backlog already.
+    backlog_until: Option<u64>,
+    malformed: u64,
+    _token: LivelinessToken,
+    session: Session,
+}
+
+impl ZenohControllerPorts {
+    /// Connects to the plant at `connect`, waits up to `wait` for its token (else
+    /// [`TransportError::NoPlant`]), refuses to start while another controller holds robot
+    /// `robot`'s token ([`TransportError::SecondPublisher`]; with `rejoin`, a restart, it waits
+    /// up to `wait` for the dead one's to go), then opens its ports and declares its token.
+    pub fn open(
+        domain: &Domain,
+        robot: usize,
+        connect: &[String],
+        wait: Duration,
+        rejoin: bool,
+    ) -> Result<Self, TransportError> {
+        let session = open_session(&[], connect)?;
+        let never = AtomicBool::new(false);
+        let started = Instant::now();
+        if !wait_token(&session, &plant_key(domain), wait, &never)? {
+            let _ = session.close().wait();
+            return Err(TransportError::NoPlant {
+                domain: domain.id().into(),
+                service: format!("{} at {}", plant_key(domain), connect.join(", ")),
+                waited_s: started.elapsed().as_secs_f64(),
+            });
+        }
+        let token_key = robot_key(domain, robot, "controller");
+        while token_alive(&session, &token_key)? {
+            if !rejoin || started.elapsed() >= wait {
+                let _ = session.close().wait();
+                return Err(TransportError::SecondPublisher { robot, domain: domain.id().into() });
+            }
+            std::thread::sleep(POLL);
+        }
+        let state = session
+            .declare_subscriber(robot_key(domain, robot, "state"))
+            .with(FifoChannel::new(OBSERVER_BUFFER))
+            .wait()
+            .map_err(zerr("state subscriber"))?;
+        let command = session
+            .declare_publisher(robot_key(domain, robot, "command"))
+            .congestion_control(CongestionControl::Drop)
+            .express(true)
+            .wait()
+            .map_err(zerr("command publisher"))?;
+        // A restart: the history, asked for after subscribing (so nothing falls between).
+        let mut backlog = std::collections::VecDeque::new();
+        if rejoin {
+            let replies = session
+                .get(robot_key(domain, robot, "history"))
+                .timeout(wait.min(Duration::from_secs(2)))
+                .wait()
+                .map_err(zerr("history query"))?;
+            while let Ok(reply) = replies.recv() {
+                if let Ok(s) = reply.result() {
+                    let bytes = s.payload().to_bytes();
+                    backlog.extend(
+                        bytes.chunks_exact(std::mem::size_of::<RobotSample>()).filter_map(RobotSample::from_bytes),
+                    );
+                }
+            }
+        }
+        let backlog_until = backlog.back().map(|s: &RobotSample| s.tick);
+        // Last: the bridge opens the plant's side when it sees the token, and by then both
+        // declarations above have reached it (one link, in order).
+        let token = session.liveliness().declare_token(token_key).wait().map_err(zerr("liveliness token"))?;
+        Ok(Self { state, command, pending: None, backlog, backlog_until, malformed: 0, _token: token, session })
+    }
+
+    /// Messages of the wrong size received so far (dropped).
+    pub fn malformed(&self) -> u64 {
+        self.malformed
+    }
+
+    /// The sample's value; `None` for a malformed one (counted) or a live one the history
+    /// already gave.
+    fn decode(&mut self, s: Sample) -> Option<RobotSample> {
+        let bytes = s.payload().to_bytes();
+        let v = RobotSample::from_bytes(&bytes);
+        self.malformed += u64::from(v.is_none());
+        v.filter(|v| self.backlog_until.is_none_or(|t| v.tick > t || v.flags & RobotSample::FLAG_WARMUP != 0))
+    }
+}
+
+impl Drop for ZenohControllerPorts {
+    fn drop(&mut self) {
+        let _ = self.session.close().wait();
+    }
+}
+
+impl ControllerTransport for ZenohControllerPorts {
+    fn wait_wake(&mut self, timeout: Duration) -> Result<bool, PortError> {
+        if self.pending.is_some() || !self.backlog.is_empty() {
+            return Ok(true);
+        }
+        match self.state.recv_timeout(timeout) {
+            Ok(Some(s)) => {
+                self.pending = self.decode(s);
+                Ok(true)
+            }
+            Ok(None) => Ok(false),
+            Err(_) => Err(PortError::Wait),
+        }
+    }
+
+    fn next_sample(&mut self) -> Result<Option<RobotSample>, PortError> {
+        if let Some(s) = self.backlog.pop_front() {
+            return Ok(Some(s));
+        }
+        if let Some(s) = self.pending.take() {
+            return Ok(Some(s));
+        }
+        loop {
+            match self.state.try_recv() {
+                Ok(Some(s)) => {
+                    if let Some(v) = self.decode(s) {
+                        return Ok(Some(v));
+                    }
+                }
+                Ok(None) => return Ok(None),
+                Err(_) => return Err(PortError::Receive),
+            }
+        }
+    }
+
+    fn send(&mut self, command: &RobotCommand) -> Result<(), PortError> {
+        self.command.put(command.as_bytes().to_vec()).wait().map_err(|_| PortError::Send)
+    }
+}
+
+/// What one robot's bridge did, for the plant's report.
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct BridgeReport {
+    /// The robot (1-based).
+    pub robot: usize,
+    /// Samples forwarded to the remote controller.
+    pub samples: u64,
+    /// Commands forwarded to the plant.
+    pub commands: u64,
+    /// Messages of the wrong size (dropped).
+    pub malformed: u64,
+    /// Failed sends or receives.
+    pub errors: u64,
+    /// Why a direction gave up early, if it did.
+    pub failure: Option<String>,
+}
+
+/// Counters shared by a bridge's two threads.
+#[derive(Default)]
+struct BridgeCounters {
+    samples: AtomicU64,
+    commands: AtomicU64,
+    malformed: AtomicU64,
+    errors: AtomicU64,
+}
+
+/// The plant's side of the remote robots: per robot, two threads that forward between its
+/// iceoryx2 services and Zenoh, opened when its controller's token appears. The plant's token
+/// is declared as soon as they run.
+pub struct Bridge {
+    threads: Vec<(usize, JoinHandle<Option<String>>)>,
+    counters: Vec<(usize, Arc<BridgeCounters>)>,
+    done: Arc<AtomicBool>,
+    _token: LivelinessToken,
+    session: Session,
+}
+
+impl Bridge {
+    /// Listens on `listen` and bridges `robots` (1-based) of `domain`, whose iceoryx2 services
+    /// the plant has created. A bridge waits for its controller as long as the plant's start
+    /// barrier does (`wait`).
+    pub fn start(domain: &Domain, robots: &[usize], listen: &[String], wait: Duration) -> Result<Self, TransportError> {
+        let session = open_session(listen, &[])?;
+        let done = Arc::new(AtomicBool::new(false));
+        let mut threads = Vec::new();
+        let mut counters = Vec::new();
+        for &robot in robots {
+            let c = Arc::new(BridgeCounters::default());
+            counters.push((robot, c.clone()));
+            let spawn = |name: String, f: Box<dyn FnOnce() -> Result<(), TransportError> + Send>| {
+                std::thread::Builder::new()
+                    .name(name)
+                    .spawn(move || f().err().map(|e| e.to_string()))
+                    .map_err(|e| TransportError::Zenoh { what: "bridge thread".into(), cause: e.to_string() })
+            };
+            let (s, d, dn, cc) = (session.clone(), domain.clone(), done.clone(), c.clone());
+            threads.push((
+                robot,
+                spawn(format!("bridge-{robot}-down"), Box::new(move || down(&s, &d, robot, wait, &dn, &cc)))?,
+            ));
+            let (s, d, dn, cc) = (session.clone(), domain.clone(), done.clone(), c);
+            threads.push((
+                robot,
+                spawn(format!("bridge-{robot}-up"), Box::new(move || up(&s, &d, robot, wait, &dn, &cc)))?,
+            ));
+        }
+        let token = session.liveliness().declare_token(plant_key(domain)).wait().map_err(zerr("plant token"))?;
+        Ok(Self { threads, counters, done, _token: token, session })
+    }
+
+    /// Stops the threads, closes the session, and says what each robot's bridge did.
+    pub fn stop(self) -> Vec<BridgeReport> {
+        self.done.store(true, Ordering::Relaxed);
+        // Closing first unblocks a sender stuck on a cut link.
+        let _ = self.session.close().wait();
+        let mut failures: Vec<(usize, String)> = Vec::new();
+        for (robot, t) in self.threads {
+            if let Ok(Some(f)) = t.join() {
+                failures.push((robot, f));
+            }
+        }
+        self.counters
+            .iter()
+            .map(|(robot, c)| BridgeReport {
+                robot: *robot,
+                samples: c.samples.load(Ordering::Relaxed),
+                commands: c.commands.load(Ordering::Relaxed),
+                malformed: c.malformed.load(Ordering::Relaxed),
+                errors: c.errors.load(Ordering::Relaxed),
+                failure: failures.iter().find(|(r, _)| r == robot).map(|(_, f)| f.clone()),
+            })
+            .collect()
+    }
+}
+
+/// Plant → controller: every sample of the robot, in order, as the plant wakes it.
+fn down(
+    s: &Session,
+    d: &Domain,
+    robot: usize,
+    wait: Duration,
+    done: &AtomicBool,
+    c: &BridgeCounters,
+) -> Result<(), TransportError> {
+    if !wait_token(s, &robot_key(d, robot, "controller"), wait, done)? {
+        return Ok(());
+    }
+    let tap = StateTap::open(d, robot, wait)?;
+    // Every sample reaches the controller (its law integrates each one): while the link is
+    // full (cut, slow), the sender blocks and this thread keeps draining the tap into the
+    // queue between them, so the tap's buffer (512 samples) never overflows.
+    let publisher = s
+        .declare_publisher(robot_key(d, robot, "state"))
+        .congestion_control(CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(zerr("state publisher"))?;
+    // The last samples, for a restarted controller (the iceoryx2 service's history, over Zenoh).
+    let history =
+        Arc::new(std::sync::Mutex::new(std::collections::VecDeque::<RobotSample>::with_capacity(OBSERVER_BUFFER)));
+    let h = history.clone();
+    let _queryable = s
+        .declare_queryable(robot_key(d, robot, "history"))
+        .callback(move |q| {
+            let bytes: Vec<u8> =
+                h.lock().map(|v| v.iter().flat_map(|s| s.as_bytes().to_vec()).collect()).unwrap_or_default();
+            let _ = q.reply(q.key_expr().clone(), bytes).wait();
+        })
+        .wait()
+        .map_err(zerr("history queryable"))?;
+    let (queue, outbox) = std::sync::mpsc::channel::<RobotSample>();
+    std::thread::scope(|scope| {
+        scope.spawn(move || {
+            while let Ok(sample) = outbox.recv() {
+                match publisher.put(sample.as_bytes().to_vec()).wait() {
+                    Ok(()) => c.samples.fetch_add(1, Ordering::Relaxed),
+                    Err(_) => c.errors.fetch_add(1, Ordering::Relaxed),
+                };
+            }
+        });
+        while !done.load(Ordering::Relaxed) {
+            if tap.wait_wake(Duration::from_millis(100)).is_err() {
+                c.errors.fetch_add(1, Ordering::Relaxed);
+            }
+            loop {
+                match tap.next_sample() {
+                    Ok(Some(sample)) => {
+                        if let Ok(mut v) = history.lock() {
+                            if v.len() == OBSERVER_BUFFER {
+                                v.pop_front();
+                            }
+                            v.push_back(sample);
+                        }
+                        let _ = queue.send(sample);
+                    }
+                    Ok(None) => break,
+                    Err(_) => {
+                        c.errors.fetch_add(1, Ordering::Relaxed);
+                        break;
+                    }
+                }
+            }
+        }
+        // Ends the sender once it has sent what is queued (or, on a cut link, when the
+        // session closes).
+        drop(queue);
+    });
+    Ok(())
+}
+
+/// Controller → plant: every command, published into the robot's iceoryx2 command service.
+fn up(
+    s: &Session,
+    d: &Domain,
+    robot: usize,
+    wait: Duration,
+    done: &AtomicBool,
+    c: &BridgeCounters,
+) -> Result<(), TransportError> {
+    if !wait_token(s, &robot_key(d, robot, "controller"), wait, done)? {
+        return Ok(());
+    }
+    let port = CommandPort::open(d, robot, wait)?;
+    let commands = s
+        .declare_subscriber(robot_key(d, robot, "command"))
+        .with(FifoChannel::new(64))
+        .wait()
+        .map_err(zerr("command subscriber"))?;
+    while !done.load(Ordering::Relaxed) {
+        match commands.recv_timeout(Duration::from_millis(100)) {
+            Ok(Some(sample)) => match RobotCommand::from_bytes(&sample.payload().to_bytes()) {
+                Some(cmd) => {
+                    if port.send(&cmd).is_ok() {
+                        c.commands.fetch_add(1, Ordering::Relaxed);
+                    } else {
+                        c.errors.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                None => {
+                    c.malformed.fetch_add(1, Ordering::Relaxed);
+                }
+            },
+            Ok(None) => {}
+            Err(_) => {
+                c.errors.fetch_add(1, Ordering::Relaxed);
+                std::thread::sleep(POLL);
+            }
+        }
+    }
+    Ok(())
+}

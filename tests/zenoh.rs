@@ -1,0 +1,369 @@
+//! Controllers over Zenoh: the paper's trapezoid with every controller in its own network
+//! namespace, reaching the plant over a veth pair with link-local addresses only; a mixed
+//! deployment (one robot over Zenoh, the others on iceoryx2); and faults over the network (a
+//! remote controller killed and restarted, a link cut and restored).
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use common::*;
+use cotransport_runtime::Domain;
+use serde_json::Value;
+
+/// The port of the plant's default endpoint for `d` (derived from the domain id).
+fn port(d: &Domain) -> u16 {
+    cotransport_runtime::net::default_endpoint(d).rsplit(':').next().unwrap().parse().unwrap()
+}
+
+/// A short tag of `d` for namespace and interface names (at most 15 characters in all).
+fn short(d: &Domain) -> String {
+    let id = d.id();
+    format!("{}{}", &id[..2], &id[id.len() - 3..])
+}
+
+fn ip(args: &[&str]) -> Result<(), String> {
+    let o = Command::new("ip").args(args).output().map_err(|e| format!("ip: {e}"))?;
+    if o.status.success() {
+        Ok(())
+    } else {
+        Err(format!("ip {}: {}", args.join(" "), String::from_utf8_lossy(&o.stderr).trim()))
+    }
+}
+
+/// One network namespace per robot, `ct<tag><robot>`, joined to this one by a veth pair:
+/// `ct<tag>h<robot>` here with 169.254.<10·block + robot>.1/24, `ct<tag>n<robot>` in the
+/// namespace with .2. No route beyond the pair exists in the namespace. Removed on drop (the
+/// veth pair goes with its namespace).
+struct Hosts {
+    tag: String,
+    block: u8,
+    made: Vec<String>,
+}
+
+impl Hosts {
+    fn make(tag: &str, block: u8, robots: usize) -> Result<Self, String> {
+        let mut h = Hosts { tag: tag.into(), block, made: Vec::new() };
+        for r in 1..=robots {
+            let ns = h.ns(r);
+            ip(&["netns", "add", &ns])?;
+            h.made.push(ns.clone());
+            let (host, inner) = (h.host_if(r), format!("ct{tag}n{r}"));
+            ip(&["link", "add", &host, "type", "veth", "peer", "name", &inner])?;
+            ip(&["link", "set", &inner, "netns", &ns])?;
+            ip(&["addr", "add", &format!("{}/24", h.host_ip(r)), "dev", &host])?;
+            ip(&["link", "set", &host, "up"])?;
+            ip(&["netns", "exec", &ns, "ip", "addr", "add", &format!("{}/24", h.inner_ip(r)), "dev", &inner])?;
+            ip(&["netns", "exec", &ns, "ip", "link", "set", &inner, "up"])?;
+            ip(&["netns", "exec", &ns, "ip", "link", "set", "lo", "up"])?;
+        }
+        Ok(h)
+    }
+
+    fn ns(&self, r: usize) -> String {
+        format!("ct{}{r}", self.tag)
+    }
+
+    fn host_if(&self, r: usize) -> String {
+        format!("ct{}h{r}", self.tag)
+    }
+
+    fn host_ip(&self, r: usize) -> String {
+        format!("169.254.{}{r}.1", self.block)
+    }
+
+    fn inner_ip(&self, r: usize) -> String {
+        format!("169.254.{}{r}.2", self.block)
+    }
+
+    /// `run` flags: the plant listens on every host-side address, robot r's controller runs in
+    /// namespace r and connects to its own pair's host side.
+    fn run_args(&self, robots: usize, port: u16) -> Vec<String> {
+        let listen: Vec<String> = (1..=robots).map(|r| format!("tcp/{}:{port}", self.host_ip(r))).collect();
+        vec![
+            "--transport".into(),
+            "zenoh".into(),
+            "--listen".into(),
+            listen.join(","),
+            "--connect".into(),
+            format!("tcp/169.254.{}{{robot}}.1:{port}", self.block),
+            "--controller-wrapper".into(),
+            format!("ip netns exec ct{}{{robot}}", self.tag),
+        ]
+    }
+
+    /// The peers of every TCP connection in robot r's namespace.
+    fn peers(&self, r: usize) -> Vec<String> {
+        let o = Command::new("ip").args(["netns", "exec", &self.ns(r), "ss", "-Htn"]).output().unwrap();
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .filter_map(|l| l.split_whitespace().nth(4).map(|p| p.rsplit_once(':').map_or(p, |(a, _)| a).to_string()))
+            .collect()
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for ns in &self.made {
+            let _ = ip(&["netns", "del", ns]);
+        }
+    }
+}
+
+/// Network namespaces, or `None` (said on stderr) where they are not permitted.
+fn hosts(tag: &str, block: u8, robots: usize) -> Option<Hosts> {
+    match Hosts::make(tag, block, robots) {
+        Ok(h) => Some(h),
+        Err(e) => {
+            eprintln!("network namespaces are not permitted here ({e}): running the same over loopback");
+            None
+        }
+    }
+}
+
+fn namespaces_left(tag: &str) -> Vec<String> {
+    let o = Command::new("ip").args(["netns", "list"]).output().unwrap();
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .filter(|n| n.starts_with(&format!("ct{tag}")))
+        .map(String::from)
+        .collect()
+}
+
+fn report(dir: &Path, name: &str) -> Value {
+    json(&dir.join("processes").join(format!("{name}.json")))
+}
+
+/// What every Zenoh run must show: the bridges forwarded every sample of every remote robot,
+/// the late commands are counted per robot, the plant's loop allocated nothing.
+fn check_transport(dir: &Path, s: &Value, remote: &[usize], ticks: u64) {
+    let t = &s["transport"];
+    assert_eq!(t["zenoh_robots"], serde_json::json!(remote), "{t}");
+    let bridges = t["bridges"].as_array().unwrap();
+    assert_eq!(bridges.len(), remote.len(), "{t}");
+    for b in bridges {
+        // The initial sample, 200 warm-up rounds, then every tick.
+        assert!(b["samples"].as_u64().unwrap() >= ticks + 200, "{b}");
+        assert!(b["commands"].as_u64().unwrap() > 0, "{b}");
+        assert_eq!(b["malformed"], 0, "{b}");
+        assert!(b["failure"].is_null(), "{b}");
+    }
+    let late: u64 = s["timing"]["late_per_robot"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).sum();
+    assert_eq!(late, s["late_commands"].as_u64().unwrap(), "{}", s["timing"]);
+    assert_eq!(s["timing"]["allocations_per_tick"]["plant"], 0.0, "{}", s["timing"]);
+    for r in 1..=3 {
+        let want = if remote.contains(&r) { "zenoh" } else { "iceoryx2" };
+        assert_eq!(report(dir, &format!("controller-{r}"))["transport"], want, "controller {r}");
+    }
+}
+
+#[test]
+fn trapezoid_with_every_controller_in_its_own_network_namespace() {
+    let d = domain("zn");
+    let (_t, dir) = tmp();
+    let tag = &short(&d);
+    let hosts = hosts(tag, 1, 3);
+    let mut args: Vec<String> = vec!["--duration".into(), "8".into()];
+    match &hosts {
+        Some(h) => args.extend(h.run_args(3, port(&d))),
+        None => args.extend(["--transport".into(), "zenoh".into()]),
+    }
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut full = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap()];
+    full.extend_from_slice(&a);
+    let launcher = Started::spawn(&d, &full);
+    // Mid-run: each namespace's connections go to its own pair's host side, nowhere else.
+    if let Some(h) = &hosts {
+        let t0 = Instant::now();
+        while !dir.join("processes/epoch").exists() {
+            assert!(t0.elapsed() < Duration::from_secs(30), "the run never started");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        std::thread::sleep(Duration::from_secs(1));
+        for r in 1..=3 {
+            let peers = h.peers(r);
+            assert!(!peers.is_empty(), "robot {r}'s namespace has no connection");
+            assert!(
+                peers.iter().all(|p| *p == h.host_ip(r)),
+                "robot {r} talks to {peers:?}, not only {}",
+                h.host_ip(r)
+            );
+        }
+    }
+    let out = launcher.wait();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_nothing_left(&d);
+    let s = json(&dir.join("summary.json"));
+    // The load reaches its target (the damping offset of 1.3 mm, as on iceoryx2).
+    assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
+    assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);
+    assert_eq!(s["recorder"]["missed"], 0);
+    check_transport(&dir, &s, &[1, 2, 3], 8000);
+    if let Some(h) = &hosts {
+        assert_eq!(s["transport"]["connect"][1], format!("tcp/{}:{}", h.host_ip(2), port(&d)));
+    }
+    drop(hosts);
+    assert!(namespaces_left(tag).is_empty(), "{:?}", namespaces_left(tag));
+}
+
+#[test]
+fn mixed_deployment_bridges_only_the_remote_robot() {
+    let d = domain("zm");
+    let (_t, dir) = tmp();
+    let out = run(&d, &dir, &["--duration", "3", "--zenoh-robots", "3"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_nothing_left(&d);
+    let s = json(&dir.join("summary.json"));
+    check_transport(&dir, &s, &[3], 3000);
+    // The local controllers stay allocation-free; the Zenoh one allocates in Zenoh's put/recv.
+    let alloc = |r: usize| report(&dir, &format!("controller-{r}"))["controller"]["allocations_after_warmup"].as_u64();
+    assert_eq!((alloc(1), alloc(2)), (Some(0), Some(0)));
+    assert!(alloc(3).unwrap() > 0, "the Zenoh controller's allocations are counted, not hidden");
+}
+
+#[test]
+fn zenoh_bad_input_is_refused_with_exit_2_and_nothing_started() {
+    let d = domain("zb");
+    for (args, want) in [
+        (vec!["--zenoh-robots", "4"], "--zenoh-robots 4: out of range, this scenario has robots 1 to 3"),
+        (vec!["--zenoh-robots", "2,2"], "--zenoh-robots: robot 2 is listed twice"),
+        (
+            vec!["--transport", "zenoh", "--listen", "carrier-pigeon/x"],
+            "--listen: 'carrier-pigeon/x' is not a Zenoh endpoint",
+        ),
+        (vec!["--transport", "udp"], "'udp': expected iceoryx2 or zenoh"),
+    ] {
+        let (_t, dir) = tmp();
+        let out = run(&d, &dir, &args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert_nothing_left(&d);
+    }
+    // A controller over Zenoh with no plant at its endpoint says so.
+    let out = Started::spawn(
+        &d,
+        &[
+            "controller",
+            "--domain",
+            d.id(),
+            "--robot",
+            "1",
+            "--transport",
+            "zenoh",
+            "--connect-timeout",
+            "0.5",
+            "--no-rt",
+        ],
+    )
+    .wait();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains(&format!("no plant in domain {}", d.id())));
+    assert_nothing_left(&d);
+}
+
+fn the_fault(s: &Value) -> &Value {
+    let f = s["faults"].as_array().expect("faults in the summary");
+    assert_eq!(f.len(), 1);
+    &f[0]
+}
+
+#[test]
+fn remote_controller_killed_is_detected_held_restarted_and_recovers() {
+    let d = domain("zk");
+    let (_t, dir) = tmp();
+    let tag = &short(&d);
+    let hosts = hosts(tag, 2, 3);
+    let mut args: Vec<String> = ["--duration", "7", "--fault", "kill:robot=2,at=2.0"].map(String::from).to_vec();
+    match &hosts {
+        Some(h) => args.extend(h.run_args(3, port(&d))),
+        None => args.extend(["--transport".into(), "zenoh".into()]),
+    }
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = run(&d, &dir, &a);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_nothing_left(&d);
+    let s = json(&dir.join("summary.json"));
+    let f = the_fault(&s);
+    let t = |k: &str| f[k].as_i64().unwrap_or_else(|| panic!("{k}: {f}"));
+    assert!(t("detected_tick") - t("injected_tick") <= 5, "detected within 5 ticks: {f}");
+    assert!(t("safe_tick") >= t("detected_tick"), "{f}");
+    assert_eq!(f["restarts"], 1, "{f}");
+    // A restart over the network: a new process, a new Zenoh session, the bridge resumes.
+    assert!(t("recovered_tick") - t("injected_tick") < 2000, "recovered within 2 s: {f}");
+    assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
+    assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);
+    assert_eq!(s["recorder"]["missed"], 0);
+    check_transport(&dir, &s, &[1, 2, 3], 7000);
+    drop(hosts);
+    assert!(namespaces_left(tag).is_empty());
+}
+
+#[test]
+fn link_cut_and_restored_sends_the_robot_to_safe_mode_and_back() {
+    let d = domain("zl");
+    let (_t, dir) = tmp();
+    let tag = &short(&d);
+    let Some(h) = hosts(tag, 3, 3) else {
+        // Loopback cannot be cut per robot; the stall fault is the same condition for the plant.
+        eprintln!("no network namespaces: the link cut is tested as a stall of robot 2's controller");
+        let out = run(&d, &dir, &["--duration", "6", "--transport", "zenoh", "--fault", "stall:robot=2,at=2,for=0.5"]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert_nothing_left(&d);
+        return;
+    };
+    let args = h.run_args(3, port(&d));
+    let mut full = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "7"];
+    full.extend(args.iter().map(String::as_str));
+    let launcher = Started::spawn(&d, &full);
+    let t0 = Instant::now();
+    let epoch_ns: u64 = loop {
+        if let Some(e) = std::fs::read_to_string(dir.join("processes/epoch")).ok().and_then(|t| t.trim().parse().ok()) {
+            break e;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "the run never started");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let until = |t_s: f64| {
+        let at = epoch_ns + (t_s * 1e9) as u64;
+        let now = cotransport_runtime::monotonic_ns();
+        std::thread::sleep(Duration::from_nanos(at.saturating_sub(now)));
+    };
+    // Robot 2's link goes down at 2.0 s of the run, for 0.2 s. (TCP then retransmits after
+    // its backoff, so the robot is lost for longer than the cut. An outage much beyond 0.3 s
+    // leaves the load off its target for good, on iceoryx2 as here: the law catches up on the
+    // force errors integrated while its robot was held — a stall of 0.85 s on iceoryx2 ends
+    // 36 mm off; README, "Beyond one machine".)
+    until(2.0);
+    ip(&["link", "set", &h.host_if(2), "down"]).unwrap();
+    until(2.2);
+    ip(&["link", "set", &h.host_if(2), "up"]).unwrap();
+    let out = launcher.wait();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_nothing_left(&d);
+    let s = json(&dir.join("summary.json"));
+    let robots = cotransport::record::Table::read(&dir.join("robots.csv")).unwrap();
+    let (tick, robot, safe) = (robots.col("tick"), robots.col("robot"), robots.col("safe"));
+    let safe_ticks = |r: usize| -> Vec<u64> {
+        (0..robots.rows()).filter(|&i| robot[i] as usize == r && safe[i] == 1.0).map(|i| tick[i] as u64).collect()
+    };
+    let lost = safe_ticks(2);
+    eprintln!("robot 2 in safe mode at ticks {:?}..{:?} ({} ticks)", lost.first(), lost.last(), lost.len());
+    // Detection: the watchdog holds robot 2 soon after the cut (2000) ...
+    let first = *lost.first().expect("robot 2 went to safe mode while its link was down");
+    assert!((2000..2100).contains(&first), "safe mode from tick {first}");
+    // ... it recovers once the link is back (TCP retransmits what was queued) ...
+    let last = *lost.last().unwrap();
+    assert!((2200..3200).contains(&last), "safe mode until tick {last}");
+    // ... and the other robots never lost theirs.
+    assert!(safe_ticks(1).is_empty() && safe_ticks(3).is_empty());
+    assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
+    assert!(s["max_tracking_error_m"].as_f64().unwrap() < 0.1, "{}", s["max_tracking_error_m"]);
+    assert_eq!(s["recorder"]["missed"], 0);
+    check_transport(&dir, &s, &[1, 2, 3], 7000);
+    drop(h);
+    assert!(namespaces_left(tag).is_empty());
+}

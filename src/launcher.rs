@@ -309,14 +309,16 @@ pub fn plant_main(
         None
     } else {
         let listen = placement.listen_endpoints(&domain);
-        let b = Bridge::start(&domain, &placement.zenoh_robots, &listen, Duration::from_secs_f64(ra.connect_timeout))
-            .map_err(|e| match e {
-            TransportError::Zenoh { .. } => anyhow::Error::new(UsageError(format!(
-                "{e} (listening on {}; is the address this host's, and the port free? --listen)",
-                listen.join(", ")
-            ))),
-            e => anyhow::Error::new(e),
-        })?;
+        let wait = Duration::from_secs_f64(ra.connect_timeout);
+        let b = Bridge::start(&domain, &placement.zenoh_robots, &listen, wait, placement.controller_priority).map_err(
+            |e| match e {
+                TransportError::Zenoh { .. } => anyhow::Error::new(UsageError(format!(
+                    "{e} (listening on {}; is the address this host's, and the port free? --listen)",
+                    listen.join(", ")
+                ))),
+                e => anyhow::Error::new(e),
+            },
+        )?;
         Some(b)
     };
     let config =

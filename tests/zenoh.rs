@@ -149,6 +149,8 @@ fn check_transport(dir: &Path, s: &Value, remote: &[usize], ticks: u64) {
         assert!(b["samples"].as_u64().unwrap() >= ticks + 200, "{b}");
         assert!(b["commands"].as_u64().unwrap() > 0, "{b}");
         assert_eq!(b["malformed"], 0, "{b}");
+        assert_eq!(b["lost"], 0, "the bridge saw every tick: {b}");
+        assert_eq!(b["refused"], 0, "{b}");
         assert!(b["failure"].is_null(), "{b}");
     }
     let late: u64 = s["timing"]["late_per_robot"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).sum();
@@ -213,7 +215,28 @@ fn trapezoid_with_every_controller_in_its_own_network_namespace() {
 fn mixed_deployment_bridges_only_the_remote_robot() {
     let d = domain("zm");
     let (_t, dir) = tmp();
-    let out = run(&d, &dir, &["--duration", "3", "--zenoh-robots", "3"]);
+    let launcher = Started::spawn(
+        &d,
+        &["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "3", "--zenoh-robots", "3"],
+    );
+    let t0 = Instant::now();
+    while !dir.join("processes/epoch").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(30), "the run never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // One controller per robot, whatever the transport: a second one for the bridged robot is
+    // refused over Zenoh (its token is held) and over iceoryx2 (the bridge holds the publisher).
+    for transport in ["zenoh", "iceoryx2"] {
+        let rogue = Command::new(exe())
+            .args(["controller", "--domain", d.id(), "--robot", "3", "--transport", transport])
+            .args(["--connect-timeout", "2", "--no-rt"])
+            .output()
+            .unwrap();
+        assert_eq!(rogue.status.code(), Some(2), "{transport}");
+        let err = String::from_utf8_lossy(&rogue.stderr);
+        assert!(err.contains(&format!("robot 3 already has a controller in domain {}", d.id())), "{transport}: {err}");
+    }
+    let out = launcher.wait();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_nothing_left(&d);
     let s = json(&dir.join("summary.json"));

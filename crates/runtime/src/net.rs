@@ -10,12 +10,14 @@
 //! of the same [`ControllerTransport`]. Messages travel as their bytes ([`Wire`]).
 //!
 //! Keys carry the domain: `cotransport/<domain>/robot/<i>/state` (plant → controller) and
-//! `…/command` (controller → plant). Liveliness tokens make the start barrier and the
-//! isolation: the plant declares `cotransport/<domain>/plant` once its bridges run; a
-//! controller declares `…/robot/<i>/controller` once its ports exist, and refuses to start
-//! while another one holds it (one controller per robot). A bridge opens its iceoryx2 ports
-//! only when its controller's token appears, so the plant's start barrier waits for remote
-//! controllers exactly as for local ones, and names the missing robots.
+//! `…/command/<zid>` (controller → plant, `zid` its Zenoh session id). The plant declares the
+//! liveliness token `cotransport/<domain>/plant` once its bridges run. A controller asks the
+//! bridge for admission (`…/robot/<i>/admit/<zid>`, a queryable of the bridge, which sees the
+//! tokens of every peer connected to it) and is refused while another controller holds the
+//! robot (one controller per robot); admitted, it declares `…/robot/<i>/controller/<zid>`. The
+//! bridge forwards commands of the admitted controller only. It opens its iceoryx2 ports when
+//! a controller token appears, so the plant's start barrier waits for remote controllers
+//! exactly as for local ones, and names the missing robots.
 //!
 //! Sessions are Zenoh peers (no router), with multicast and gossip scouting off: they talk to
 //! the endpoints they are given and to no other address.
@@ -143,6 +145,77 @@ fn wait_token(session: &Session, key: &str, wait: Duration, stop: &AtomicBool) -
     }
 }
 
+/// Asks the plant's bridge whether the controller `zid` may take robot `robot`: `Some(true)`
+/// admitted, `Some(false)` another controller holds it, `None` no bridge for this robot.
+fn admission(session: &Session, domain: &Domain, robot: usize, zid: &str) -> Result<Option<bool>, TransportError> {
+    let replies = session
+        .get(robot_key(domain, robot, &format!("admit/{zid}")))
+        .timeout(Duration::from_secs(1))
+        .wait()
+        .map_err(zerr("admission query"))?;
+    while let Ok(reply) = replies.recv() {
+        if let Ok(s) = reply.result() {
+            return Ok(Some(s.payload().to_bytes().as_ref() == b"ok"));
+        }
+    }
+    Ok(None)
+}
+
+/// How long an admitted controller has to declare its token before the robot is free again.
+const ADMIT_GRACE: Duration = Duration::from_secs(5);
+
+/// Who may command a bridged robot: the controller the bridge admitted, while its token is
+/// alive (the bridge sees the tokens of the peers connected to it).
+#[derive(Default)]
+struct Admission {
+    /// Session ids with a live controller token for the robot.
+    live: std::sync::Mutex<Vec<String>>,
+    /// The admitted session id and when it was admitted.
+    holder: std::sync::Mutex<Option<(String, Instant)>>,
+}
+
+impl Admission {
+    /// Admits `zid` unless another live or just-admitted controller holds the robot.
+    fn admit(&self, zid: &str) -> bool {
+        let (Ok(live), Ok(mut holder)) = (self.live.lock(), self.holder.lock()) else { return false };
+        let other_live = live.iter().any(|z| z != zid);
+        let other_pending =
+            holder.as_ref().is_some_and(|(z, at)| z != zid && (live.contains(z) || at.elapsed() < ADMIT_GRACE));
+        if other_live || other_pending {
+            return false;
+        }
+        *holder = Some((zid.to_string(), Instant::now()));
+        true
+    }
+
+    /// Whether commands from `zid` are the admitted controller's.
+    fn accepts(&self, zid: &str) -> bool {
+        self.holder.lock().is_ok_and(|h| h.as_ref().is_some_and(|(z, _)| z == zid))
+    }
+
+    /// A controller token appeared (`alive`) or went.
+    fn token(&self, zid: &str, alive: bool) {
+        if let Ok(mut live) = self.live.lock() {
+            live.retain(|z| z != zid);
+            if alive {
+                live.push(zid.to_string());
+            }
+        }
+        if !alive {
+            if let Ok(mut holder) = self.holder.lock() {
+                if holder.as_ref().is_some_and(|(z, _)| z == zid) {
+                    *holder = None;
+                }
+            }
+        }
+    }
+}
+
+/// The last chunk of a key expression (a session id in `…/controller/<zid>`).
+fn last_chunk(key: &str) -> &str {
+    key.rsplit('/').next().unwrap_or("")
+}
+
 /// A controller's ports over Zenoh: its own robot's state (subscriber, a FIFO of 512 samples so
 /// that it catches up after a stall as on iceoryx2) and command (publisher), and its
 /// liveliness token. The sample that wakes it is kept for the next [`next_sample`]. A
@@ -186,21 +259,38 @@ impl ZenohControllerPorts {
                 waited_s: started.elapsed().as_secs_f64(),
             });
         }
-        let token_key = robot_key(domain, robot, "controller");
-        while token_alive(&session, &token_key)? {
-            if !rejoin || started.elapsed() >= wait {
-                let _ = session.close().wait();
-                return Err(TransportError::SecondPublisher { robot, domain: domain.id().into() });
+        // Admission: the plant's bridge, which sees every controller's token, says whether
+        // this robot is free (peers do not relay each other's tokens, so asking around would
+        // not see a controller connected to the plant only).
+        let zid = session.zid().to_string();
+        loop {
+            match admission(&session, domain, robot, &zid)? {
+                Some(true) => break,
+                Some(false) if rejoin && started.elapsed() < wait => std::thread::sleep(POLL),
+                Some(false) => {
+                    let _ = session.close().wait();
+                    return Err(TransportError::SecondPublisher { robot, domain: domain.id().into() });
+                }
+                None => {
+                    let _ = session.close().wait();
+                    return Err(TransportError::Zenoh {
+                        what: format!("robot {robot}"),
+                        cause: format!(
+                            "the plant of domain {} does not bridge it over Zenoh (see its --zenoh-robots)",
+                            domain.id()
+                        ),
+                    });
+                }
             }
-            std::thread::sleep(POLL);
         }
+        let token_key = robot_key(domain, robot, &format!("controller/{zid}"));
         let state = session
             .declare_subscriber(robot_key(domain, robot, "state"))
             .with(FifoChannel::new(OBSERVER_BUFFER))
             .wait()
             .map_err(zerr("state subscriber"))?;
         let command = session
-            .declare_publisher(robot_key(domain, robot, "command"))
+            .declare_publisher(robot_key(domain, robot, &format!("command/{zid}")))
             .congestion_control(CongestionControl::Drop)
             .express(true)
             .wait()
@@ -299,6 +389,12 @@ pub struct BridgeReport {
     pub samples: u64,
     /// Commands forwarded to the plant.
     pub commands: u64,
+    /// Commands from a controller the bridge did not admit (dropped).
+    #[serde(default)]
+    pub refused: u64,
+    /// Samples the bridge never saw (ticks missing between two it forwarded).
+    #[serde(default)]
+    pub lost: u64,
     /// Messages of the wrong size (dropped).
     pub malformed: u64,
     /// Failed sends or receives.
@@ -312,6 +408,8 @@ pub struct BridgeReport {
 struct BridgeCounters {
     samples: AtomicU64,
     commands: AtomicU64,
+    refused: AtomicU64,
+    lost: AtomicU64,
     malformed: AtomicU64,
     errors: AtomicU64,
 }
@@ -323,6 +421,7 @@ pub struct Bridge {
     threads: Vec<(usize, JoinHandle<Option<String>>)>,
     counters: Vec<(usize, Arc<BridgeCounters>)>,
     done: Arc<AtomicBool>,
+    _admission: Vec<(Subscriber<()>, zenoh::query::Queryable<()>)>,
     _token: LivelinessToken,
     session: Session,
 }
@@ -331,14 +430,46 @@ impl Bridge {
     /// Listens on `listen` and bridges `robots` (1-based) of `domain`, whose iceoryx2 services
     /// the plant has created. A bridge waits for its controller as long as the plant's start
     /// barrier does (`wait`).
-    pub fn start(domain: &Domain, robots: &[usize], listen: &[String], wait: Duration) -> Result<Self, TransportError> {
+    ///
+    /// `tap_priority`: the SCHED_FIFO priority of the threads that drain the robots' taps (the
+    /// controllers' priority), so that other real-time processes on the machine cannot starve
+    /// them past the tap's 512 samples; `None` leaves them at normal priority.
+    pub fn start(
+        domain: &Domain,
+        robots: &[usize],
+        listen: &[String],
+        wait: Duration,
+        tap_priority: Option<u8>,
+    ) -> Result<Self, TransportError> {
         let session = open_session(listen, &[])?;
         let done = Arc::new(AtomicBool::new(false));
         let mut threads = Vec::new();
         let mut counters = Vec::new();
+        let mut declarations = Vec::new();
         for &robot in robots {
             let c = Arc::new(BridgeCounters::default());
             counters.push((robot, c.clone()));
+            let adm = Arc::new(Admission::default());
+            let a = adm.clone();
+            let tokens = session
+                .liveliness()
+                .declare_subscriber(robot_key(domain, robot, "controller/*"))
+                .history(true)
+                .callback(move |s| {
+                    a.token(last_chunk(s.key_expr().as_str()), s.kind() == zenoh::sample::SampleKind::Put)
+                })
+                .wait()
+                .map_err(zerr("controller token subscriber"))?;
+            let a = adm.clone();
+            let admit = session
+                .declare_queryable(robot_key(domain, robot, "admit/*"))
+                .callback(move |q| {
+                    let verdict: &[u8] = if a.admit(last_chunk(q.key_expr().as_str())) { b"ok" } else { b"taken" };
+                    let _ = q.reply(q.key_expr().clone(), verdict.to_vec()).wait();
+                })
+                .wait()
+                .map_err(zerr("admission queryable"))?;
+            declarations.push((tokens, admit));
             let spawn = |name: String, f: Box<dyn FnOnce() -> Result<(), TransportError> + Send>| {
                 std::thread::Builder::new()
                     .name(name)
@@ -348,16 +479,19 @@ impl Bridge {
             let (s, d, dn, cc) = (session.clone(), domain.clone(), done.clone(), c.clone());
             threads.push((
                 robot,
-                spawn(format!("bridge-{robot}-down"), Box::new(move || down(&s, &d, robot, wait, &dn, &cc)))?,
+                spawn(
+                    format!("bridge-{robot}-down"),
+                    Box::new(move || down(&s, &d, robot, wait, tap_priority, &dn, &cc)),
+                )?,
             ));
             let (s, d, dn, cc) = (session.clone(), domain.clone(), done.clone(), c);
             threads.push((
                 robot,
-                spawn(format!("bridge-{robot}-up"), Box::new(move || up(&s, &d, robot, wait, &dn, &cc)))?,
+                spawn(format!("bridge-{robot}-up"), Box::new(move || up(&s, &d, robot, wait, &dn, &cc, &adm)))?,
             ));
         }
         let token = session.liveliness().declare_token(plant_key(domain)).wait().map_err(zerr("plant token"))?;
-        Ok(Self { threads, counters, done, _token: token, session })
+        Ok(Self { threads, counters, done, _admission: declarations, _token: token, session })
     }
 
     /// Stops the threads, closes the session, and says what each robot's bridge did.
@@ -377,6 +511,8 @@ impl Bridge {
                 robot: *robot,
                 samples: c.samples.load(Ordering::Relaxed),
                 commands: c.commands.load(Ordering::Relaxed),
+                refused: c.refused.load(Ordering::Relaxed),
+                lost: c.lost.load(Ordering::Relaxed),
                 malformed: c.malformed.load(Ordering::Relaxed),
                 errors: c.errors.load(Ordering::Relaxed),
                 failure: failures.iter().find(|(r, _)| r == robot).map(|(_, f)| f.clone()),
@@ -391,10 +527,11 @@ fn down(
     d: &Domain,
     robot: usize,
     wait: Duration,
+    tap_priority: Option<u8>,
     done: &AtomicBool,
     c: &BridgeCounters,
 ) -> Result<(), TransportError> {
-    if !wait_token(s, &robot_key(d, robot, "controller"), wait, done)? {
+    if !wait_token(s, &robot_key(d, robot, "controller/*"), wait, done)? {
         return Ok(());
     }
     let tap = StateTap::open(d, robot, wait)?;
@@ -430,6 +567,13 @@ fn down(
                 };
             }
         });
+        // The sender (and Zenoh's threads) stay at normal priority: only this reader must keep
+        // up with the plant, the queue behind it is unbounded.
+        if tap_priority.is_some() {
+            let req = crate::rt::RtRequest { fifo_priority: tap_priority, ..Default::default() };
+            let _ = crate::rt::apply(&req);
+        }
+        let mut last: Option<u64> = None;
         while !done.load(Ordering::Relaxed) {
             if tap.wait_wake(Duration::from_millis(100)).is_err() {
                 c.errors.fetch_add(1, Ordering::Relaxed);
@@ -437,6 +581,13 @@ fn down(
             loop {
                 match tap.next_sample() {
                     Ok(Some(sample)) => {
+                        // Ticks the tap's buffer dropped (it was not drained in time).
+                        if sample.flags & RobotSample::FLAG_WARMUP == 0 {
+                            if let Some(l) = last {
+                                c.lost.fetch_add(sample.tick.saturating_sub(l + 1), Ordering::Relaxed);
+                            }
+                            last = Some(sample.tick);
+                        }
                         if let Ok(mut v) = history.lock() {
                             if v.len() == OBSERVER_BUFFER {
                                 v.pop_front();
@@ -468,18 +619,23 @@ fn up(
     wait: Duration,
     done: &AtomicBool,
     c: &BridgeCounters,
+    admission: &Admission,
 ) -> Result<(), TransportError> {
-    if !wait_token(s, &robot_key(d, robot, "controller"), wait, done)? {
+    if !wait_token(s, &robot_key(d, robot, "controller/*"), wait, done)? {
         return Ok(());
     }
     let port = CommandPort::open(d, robot, wait)?;
     let commands = s
-        .declare_subscriber(robot_key(d, robot, "command"))
+        .declare_subscriber(robot_key(d, robot, "command/*"))
         .with(FifoChannel::new(64))
         .wait()
         .map_err(zerr("command subscriber"))?;
     while !done.load(Ordering::Relaxed) {
         match commands.recv_timeout(Duration::from_millis(100)) {
+            Ok(Some(sample)) if !admission.accepts(last_chunk(sample.key_expr().as_str())) => {
+                // Not the admitted controller's: never reaches the plant.
+                c.refused.fetch_add(1, Ordering::Relaxed);
+            }
             Ok(Some(sample)) => match RobotCommand::from_bytes(&sample.payload().to_bytes()) {
                 Some(cmd) => {
                     if port.send(&cmd).is_ok() {

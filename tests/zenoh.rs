@@ -13,6 +13,15 @@ use common::*;
 use cotransport_runtime::Domain;
 use serde_json::Value;
 
+/// One Zenoh run at a time: each starts a plant and three controllers at SCHED_FIFO plus
+/// Zenoh's threads; five at once on two cores starve a restarted controller's start-up (a
+/// restart that takes longer than the 512-sample history cannot resume the dead one's state).
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// The port of the plant's default endpoint for `d` (derived from the domain id).
 fn port(d: &Domain) -> u16 {
     cotransport_runtime::net::default_endpoint(d).rsplit(':').next().unwrap().parse().unwrap()
@@ -164,6 +173,7 @@ fn check_transport(dir: &Path, s: &Value, remote: &[usize], ticks: u64) {
 
 #[test]
 fn trapezoid_with_every_controller_in_its_own_network_namespace() {
+    let _one = serial();
     let d = domain("zn");
     let (_t, dir) = tmp();
     let tag = &short(&d);
@@ -213,6 +223,7 @@ fn trapezoid_with_every_controller_in_its_own_network_namespace() {
 
 #[test]
 fn mixed_deployment_bridges_only_the_remote_robot() {
+    let _one = serial();
     let d = domain("zm");
     let (_t, dir) = tmp();
     let launcher = Started::spawn(
@@ -249,6 +260,7 @@ fn mixed_deployment_bridges_only_the_remote_robot() {
 
 #[test]
 fn zenoh_bad_input_is_refused_with_exit_2_and_nothing_started() {
+    let _one = serial();
     let d = domain("zb");
     for (args, want) in [
         (vec!["--zenoh-robots", "4"], "--zenoh-robots 4: out of range, this scenario has robots 1 to 3"),
@@ -296,6 +308,7 @@ fn the_fault(s: &Value) -> &Value {
 
 #[test]
 fn remote_controller_killed_is_detected_held_restarted_and_recovers() {
+    let _one = serial();
     let d = domain("zk");
     let (_t, dir) = tmp();
     let tag = &short(&d);
@@ -327,6 +340,7 @@ fn remote_controller_killed_is_detected_held_restarted_and_recovers() {
 
 #[test]
 fn link_cut_and_restored_sends_the_robot_to_safe_mode_and_back() {
+    let _one = serial();
     let d = domain("zl");
     let (_t, dir) = tmp();
     let tag = &short(&d);

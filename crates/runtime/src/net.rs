@@ -147,9 +147,16 @@ fn wait_token(session: &Session, key: &str, wait: Duration, stop: &AtomicBool) -
 
 /// Asks the plant's bridge whether the controller `zid` may take robot `robot`: `Some(true)`
 /// admitted, `Some(false)` another controller holds it, `None` no bridge for this robot.
-fn admission(session: &Session, domain: &Domain, robot: usize, zid: &str) -> Result<Option<bool>, TransportError> {
+fn admission(
+    session: &Session,
+    domain: &Domain,
+    robot: usize,
+    zid: &str,
+    rejoin: bool,
+) -> Result<Option<bool>, TransportError> {
     let replies = session
         .get(robot_key(domain, robot, &format!("admit/{zid}")))
+        .payload(if rejoin { "rejoin" } else { "join" })
         .timeout(Duration::from_secs(1))
         .wait()
         .map_err(zerr("admission query"))?;
@@ -164,33 +171,61 @@ fn admission(session: &Session, domain: &Domain, robot: usize, zid: &str) -> Res
 /// How long an admitted controller has to declare its token before the robot is free again.
 const ADMIT_GRACE: Duration = Duration::from_secs(5);
 
+/// A restarted controller takes over from a holder that has sent no command for this long
+/// (the plant's watchdog has long given up on it): the dead one's token may outlive it until
+/// its link is found closed.
+const STALE_HOLDER: Duration = Duration::from_millis(250);
+
 /// Who may command a bridged robot: the controller the bridge admitted, while its token is
 /// alive (the bridge sees the tokens of the peers connected to it).
 #[derive(Default)]
 struct Admission {
     /// Session ids with a live controller token for the robot.
     live: std::sync::Mutex<Vec<String>>,
-    /// The admitted session id and when it was admitted.
-    holder: std::sync::Mutex<Option<(String, Instant)>>,
+    /// The admitted session: its id, when it was admitted or last sent a command, and whether
+    /// its token has been seen (it stays the holder after its token goes, so that its last
+    /// commands in flight still count; a newcomer may then take the robot).
+    holder: std::sync::Mutex<Option<Holder>>,
+}
+
+/// The admitted controller of a bridged robot.
+struct Holder {
+    zid: String,
+    at: Instant,
+    had_token: bool,
 }
 
 impl Admission {
-    /// Admits `zid` unless another live or just-admitted controller holds the robot.
-    fn admit(&self, zid: &str) -> bool {
+    /// Admits `zid` unless another live or just-admitted controller holds the robot; a
+    /// restart (`rejoin`) takes over from a holder silent for [`STALE_HOLDER`].
+    fn admit(&self, zid: &str, rejoin: bool) -> bool {
         let (Ok(live), Ok(mut holder)) = (self.live.lock(), self.holder.lock()) else { return false };
-        let other_live = live.iter().any(|z| z != zid);
-        let other_pending =
-            holder.as_ref().is_some_and(|(z, at)| z != zid && (live.contains(z) || at.elapsed() < ADMIT_GRACE));
+        let admitted = Some(Holder { zid: zid.to_string(), at: Instant::now(), had_token: false });
+        if rejoin && holder.as_ref().is_none_or(|h| h.zid == zid || h.at.elapsed() > STALE_HOLDER) {
+            *holder = admitted;
+            return true;
+        }
+        let other_live = live.iter().any(|z| z != zid && holder.as_ref().is_none_or(|h| h.zid == *z));
+        let other_pending = holder
+            .as_ref()
+            .is_some_and(|h| h.zid != zid && (live.contains(&h.zid) || (!h.had_token && h.at.elapsed() < ADMIT_GRACE)));
         if other_live || other_pending {
             return false;
         }
-        *holder = Some((zid.to_string(), Instant::now()));
+        *holder = admitted;
         true
     }
 
-    /// Whether commands from `zid` are the admitted controller's.
+    /// Whether commands from `zid` are the admitted controller's (and notes that it is alive).
     fn accepts(&self, zid: &str) -> bool {
-        self.holder.lock().is_ok_and(|h| h.as_ref().is_some_and(|(z, _)| z == zid))
+        let Ok(mut h) = self.holder.lock() else { return false };
+        match h.as_mut() {
+            Some(holder) if holder.zid == zid => {
+                holder.at = Instant::now();
+                true
+            }
+            _ => false,
+        }
     }
 
     /// A controller token appeared (`alive`) or went.
@@ -201,11 +236,9 @@ impl Admission {
                 live.push(zid.to_string());
             }
         }
-        if !alive {
-            if let Ok(mut holder) = self.holder.lock() {
-                if holder.as_ref().is_some_and(|(z, _)| z == zid) {
-                    *holder = None;
-                }
+        if let Ok(mut holder) = self.holder.lock() {
+            if let Some(h) = holder.as_mut().filter(|h| h.zid == zid) {
+                h.had_token |= alive;
             }
         }
     }
@@ -264,7 +297,7 @@ impl ZenohControllerPorts {
         // not see a controller connected to the plant only).
         let zid = session.zid().to_string();
         loop {
-            match admission(&session, domain, robot, &zid)? {
+            match admission(&session, domain, robot, &zid, rejoin)? {
                 Some(true) => break,
                 Some(false) if rejoin && started.elapsed() < wait => std::thread::sleep(POLL),
                 Some(false) => {
@@ -464,7 +497,9 @@ impl Bridge {
             let admit = session
                 .declare_queryable(robot_key(domain, robot, "admit/*"))
                 .callback(move |q| {
-                    let verdict: &[u8] = if a.admit(last_chunk(q.key_expr().as_str())) { b"ok" } else { b"taken" };
+                    let rejoin = q.payload().is_some_and(|p| p.to_bytes().as_ref() == b"rejoin");
+                    let ok = a.admit(last_chunk(q.key_expr().as_str()), rejoin);
+                    let verdict: &[u8] = if ok { b"ok" } else { b"taken" };
                     let _ = q.reply(q.key_expr().clone(), verdict.to_vec()).wait();
                 })
                 .wait()

@@ -24,17 +24,13 @@ pub struct Report {
     pub markdown: PathBuf,
 }
 
-fn summary(dir: &Path) -> Result<Summary> {
-    Summary::read_run_dir(dir)
-}
-
 fn rel(dir: &Path, p: &Path) -> String {
     p.strip_prefix(dir).unwrap_or(p).display().to_string()
 }
 
 /// The report of one run directory.
 pub fn report(dir: &Path) -> Result<Report> {
-    let s = summary(dir)?;
+    let s = Summary::read_run_dir(dir)?;
     let mut figures = plots::run_figures(dir, &s.scenario)?;
     let mut md = String::new();
     let _ = writeln!(md, "# Run report: {}\n", s.scenario);
@@ -131,7 +127,7 @@ pub fn report(dir: &Path) -> Result<Report> {
 
 /// Compares run `b` with run `a` on the same axes, into `a`.
 pub fn compare(a: &Path, b: &Path) -> Result<Report> {
-    let (sa, sb) = (summary(a)?, summary(b)?);
+    let (sa, sb) = (Summary::read_run_dir(a)?, Summary::read_run_dir(b)?);
     let (ra, rb) = (RunSeries::read(a)?, RunSeries::read(b)?);
     let name_b = b.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "b".into());
     // The mode only when it tells the runs apart (titles stay within the figure's width).

@@ -556,6 +556,18 @@ impl Bridge {
     }
 }
 
+/// Whether a controller token of `robot` appeared within `wait` (before `done`): a bridge
+/// opens the robot's iceoryx2 side only then, which is what the plant's start barrier sees.
+fn controller_arrived(
+    s: &Session,
+    d: &Domain,
+    robot: usize,
+    wait: Duration,
+    done: &AtomicBool,
+) -> Result<bool, TransportError> {
+    wait_token(s, &robot_key(d, robot, "controller/*"), wait, done)
+}
+
 /// Plant → controller: every sample of the robot, in order, as the plant wakes it.
 fn down(
     s: &Session,
@@ -566,7 +578,7 @@ fn down(
     done: &AtomicBool,
     c: &BridgeCounters,
 ) -> Result<(), TransportError> {
-    if !wait_token(s, &robot_key(d, robot, "controller/*"), wait, done)? {
+    if !controller_arrived(s, d, robot, wait, done)? {
         return Ok(());
     }
     let tap = StateTap::open(d, robot, wait)?;
@@ -656,7 +668,7 @@ fn up(
     c: &BridgeCounters,
     admission: &Admission,
 ) -> Result<(), TransportError> {
-    if !wait_token(s, &robot_key(d, robot, "controller/*"), wait, done)? {
+    if !controller_arrived(s, d, robot, wait, done)? {
         return Ok(());
     }
     let port = CommandPort::open(d, robot, wait)?;

@@ -303,22 +303,21 @@ pub fn plant_main(
     let placement = Placement::resolve(&s, ra)?;
     let domain = domain_arg(ra)?;
     let ports = PlantPorts::create(&domain, s.robots.len())?;
-    // Remote robots: their bridge threads start now, before real time is applied, so they
-    // (and Zenoh's own threads) run at normal priority, off the loop.
+    // Remote robots: their bridge threads start now, before real time is applied, on the
+    // plant's core below its priority (Zenoh's own threads too), off the loop's thread.
     let bridge = if placement.zenoh_robots.is_empty() {
         None
     } else {
         let listen = placement.listen_endpoints(&domain);
         let wait = Duration::from_secs_f64(ra.connect_timeout);
-        let b = Bridge::start(&domain, &placement.zenoh_robots, &listen, wait, placement.controller_priority).map_err(
-            |e| match e {
-                TransportError::Zenoh { .. } => anyhow::Error::new(UsageError(format!(
-                    "{e} (listening on {}; is the address this host's, and the port free? --listen)",
-                    listen.join(", ")
-                ))),
-                e => anyhow::Error::new(e),
-            },
-        )?;
+        let (prio, core) = (placement.controller_priority, placement.plant_core);
+        let b = Bridge::start(&domain, &placement.zenoh_robots, &listen, wait, prio, core).map_err(|e| match e {
+            TransportError::Zenoh { .. } => anyhow::Error::new(UsageError(format!(
+                "{e} (listening on {}; is the address this host's, and the port free? --listen)",
+                listen.join(", ")
+            ))),
+            e => anyhow::Error::new(e),
+        })?;
         Some(b)
     };
     let config =
@@ -419,9 +418,13 @@ pub fn controller_main(
     };
     let wait = Duration::from_secs_f64(ra.connect_timeout);
     let mut ports = if placement.over_zenoh(robot) {
-        // Before real time: Zenoh's threads start at normal priority.
+        // Before real time: Zenoh's threads start on the controller's core, one priority below
+        // its loop.
         let connect = placement.connect_endpoint(&domain, robot);
-        Transport::Zenoh(Box::new(ZenohControllerPorts::open(&domain, robot, &[connect], wait, rejoin).map_err(usage)?))
+        let net = net::network_request(&placement.controller_request(robot));
+        Transport::Zenoh(Box::new(
+            ZenohControllerPorts::open(&domain, robot, &[connect], wait, rejoin, &net).map_err(usage)?,
+        ))
     } else {
         let p = ControllerPorts::open(&domain, robot, wait, rejoin).map_err(usage)?;
         p.update_connections();

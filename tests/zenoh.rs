@@ -171,53 +171,102 @@ fn check_transport(dir: &Path, s: &Value, remote: &[usize], ticks: u64) {
     }
 }
 
+/// The plant's own wake-up lateness that only the machine causes: the plant is the
+/// highest-priority process on its core, so only this VM's host (not running the vCPU) delays
+/// it this long, and such a stall alone uses half of the watchdog's 20 ticks before any message
+/// is even sent (the catch-up ticks after it run back to back, faster than any round trip can
+/// answer them: on iceoryx2 too, a 28 ms stall sent every robot to safe mode for 11 ticks).
+const MACHINE_STALL_US: f64 = 10_000.0;
+
+/// How often a run that failed while the machine stalled the plant is run again.
+const ATTEMPTS: usize = 3;
+
+/// Whether the machine stalled the plant itself during the run, and how.
+fn machine_stalled(s: &Value) -> Option<String> {
+    let max_us = s["timing"]["plant_wake_latency_us"]["max"].as_f64().expect("the plant's wake-up latency");
+    (max_us >= MACHINE_STALL_US).then(|| {
+        format!(
+            "the machine stalled the plant itself ({:.1} ms late; {} overruns)",
+            max_us / 1e3,
+            s["timing"]["overruns"]
+        )
+    })
+}
+
+/// Runs `attempt` (a whole run, returning its summary) and judges it with `check`. Every run is
+/// judged; a run that fails while the machine stalled the plant itself ([`machine_stalled`]) is
+/// said on stderr and run again, up to [`ATTEMPTS`] in all. A failure without such a stall fails
+/// at once.
+fn judged(mut attempt: impl FnMut() -> (Value, tempfile::TempDir), check: impl Fn(&Value, &Path)) {
+    for n in 1..=ATTEMPTS {
+        let (s, t) = attempt();
+        let verdict = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| check(&s, t.path())));
+        let Err(failure) = verdict else { return };
+        match machine_stalled(&s) {
+            Some(why) if n < ATTEMPTS => eprintln!("attempt {n} failed while {why} (above); running it again"),
+            Some(why) => {
+                eprintln!("all {ATTEMPTS} attempts failed, the last while {why}");
+                std::panic::resume_unwind(failure)
+            }
+            None => std::panic::resume_unwind(failure),
+        }
+    }
+}
+
 #[test]
-#[ignore = "flaky on this 2-vCPU VM: Zenoh outages under VM noise end the load off target (issue 7 stays open); run with `scripts/test --test zenoh -- --ignored`"]
 fn trapezoid_with_every_controller_in_its_own_network_namespace() {
     let _one = serial();
-    let d = domain("zn");
-    let (_t, dir) = tmp();
-    let tag = &short(&d);
+    let tag = &short(&domain("zn"));
     let hosts = hosts(tag, 1, 3);
-    let mut args: Vec<String> = vec!["--duration".into(), "8".into()];
-    match &hosts {
-        Some(h) => args.extend(h.run_args(3, port(&d))),
-        None => args.extend(["--transport".into(), "zenoh".into()]),
-    }
-    let a: Vec<&str> = args.iter().map(String::as_str).collect();
-    let mut full = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap()];
-    full.extend_from_slice(&a);
-    let launcher = Started::spawn(&d, &full);
-    // Mid-run: each namespace's connections go to its own pair's host side, nowhere else.
-    if let Some(h) = &hosts {
-        let t0 = Instant::now();
-        while !dir.join("processes/epoch").exists() {
-            assert!(t0.elapsed() < Duration::from_secs(30), "the run never started");
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        std::thread::sleep(Duration::from_secs(1));
-        for r in 1..=3 {
-            let peers = h.peers(r);
-            assert!(!peers.is_empty(), "robot {r}'s namespace has no connection");
-            assert!(
-                peers.iter().all(|p| *p == h.host_ip(r)),
-                "robot {r} talks to {peers:?}, not only {}",
-                h.host_ip(r)
-            );
-        }
-    }
-    let out = launcher.wait();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert_nothing_left(&d);
-    let s = json(&dir.join("summary.json"));
-    // The load reaches its target (the damping offset of 1.3 mm, as on iceoryx2).
-    assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
-    assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);
-    assert_eq!(s["recorder"]["missed"], 0);
-    check_transport(&dir, &s, &[1, 2, 3], 8000);
-    if let Some(h) = &hosts {
-        assert_eq!(s["transport"]["connect"][1], format!("tcp/{}:{}", h.host_ip(2), port(&d)));
-    }
+    let port_used = std::cell::Cell::new(0);
+    judged(
+        || {
+            let d = domain("zn");
+            port_used.set(port(&d));
+            let (t, dir) = tmp();
+            let mut args: Vec<String> = vec!["--duration".into(), "8".into()];
+            match &hosts {
+                Some(h) => args.extend(h.run_args(3, port(&d))),
+                None => args.extend(["--transport".into(), "zenoh".into()]),
+            }
+            let a: Vec<&str> = args.iter().map(String::as_str).collect();
+            let mut full = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap()];
+            full.extend_from_slice(&a);
+            let launcher = Started::spawn(&d, &full);
+            // Mid-run: each namespace's connections go to its own pair's host side, nowhere else.
+            if let Some(h) = &hosts {
+                let t0 = Instant::now();
+                while !dir.join("processes/epoch").exists() {
+                    assert!(t0.elapsed() < Duration::from_secs(30), "the run never started");
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                std::thread::sleep(Duration::from_secs(1));
+                for r in 1..=3 {
+                    let peers = h.peers(r);
+                    assert!(!peers.is_empty(), "robot {r}'s namespace has no connection");
+                    assert!(
+                        peers.iter().all(|p| *p == h.host_ip(r)),
+                        "robot {r} talks to {peers:?}, not only {}",
+                        h.host_ip(r)
+                    );
+                }
+            }
+            let out = launcher.wait();
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            assert_nothing_left(&d);
+            (json(&dir.join("summary.json")), t)
+        },
+        |s, dir| {
+            // The load reaches its target (the damping offset of 1.3 mm, as on iceoryx2).
+            assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
+            assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);
+            assert_eq!(s["recorder"]["missed"], 0);
+            check_transport(dir, s, &[1, 2, 3], 8000);
+            if let Some(h) = &hosts {
+                assert_eq!(s["transport"]["connect"][1], format!("tcp/{}:{}", h.host_ip(2), port_used.get()));
+            }
+        },
+    );
     drop(hosts);
     assert!(namespaces_left(tag).is_empty(), "{:?}", namespaces_left(tag));
 }
@@ -308,102 +357,154 @@ fn the_fault(s: &Value) -> &Value {
 }
 
 #[test]
-#[ignore = "flaky on this 2-vCPU VM: Zenoh outages under VM noise end the load off target (issue 7 stays open); run with `scripts/test --test zenoh -- --ignored`"]
 fn remote_controller_killed_is_detected_held_restarted_and_recovers() {
     let _one = serial();
-    let d = domain("zk");
-    let (_t, dir) = tmp();
-    let tag = &short(&d);
+    let tag = &short(&domain("zk"));
     let hosts = hosts(tag, 2, 3);
-    let mut args: Vec<String> = ["--duration", "7", "--fault", "kill:robot=2,at=2.0"].map(String::from).to_vec();
-    match &hosts {
-        Some(h) => args.extend(h.run_args(3, port(&d))),
-        None => args.extend(["--transport".into(), "zenoh".into()]),
-    }
-    let a: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = run(&d, &dir, &a);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert_nothing_left(&d);
-    let s = json(&dir.join("summary.json"));
-    let f = the_fault(&s);
-    let t = |k: &str| f[k].as_i64().unwrap_or_else(|| panic!("{k}: {f}"));
-    assert!(t("detected_tick") - t("injected_tick") <= 5, "detected within 5 ticks: {f}");
-    assert!(t("safe_tick") >= t("detected_tick"), "{f}");
-    assert_eq!(f["restarts"], 1, "{f}");
-    // A restart over the network: a new process, a new Zenoh session, the bridge resumes.
-    assert!(t("recovered_tick") - t("injected_tick") < 2000, "recovered within 2 s: {f}");
-    assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
-    assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);
-    assert_eq!(s["recorder"]["missed"], 0);
-    check_transport(&dir, &s, &[1, 2, 3], 7000);
+    judged(
+        || {
+            let d = domain("zk");
+            let (t, dir) = tmp();
+            let mut args: Vec<String> =
+                ["--duration", "7", "--fault", "kill:robot=2,at=2.0"].map(String::from).to_vec();
+            match &hosts {
+                Some(h) => args.extend(h.run_args(3, port(&d))),
+                None => args.extend(["--transport".into(), "zenoh".into()]),
+            }
+            let a: Vec<&str> = args.iter().map(String::as_str).collect();
+            let out = run(&d, &dir, &a);
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            assert_nothing_left(&d);
+            (json(&dir.join("summary.json")), t)
+        },
+        |s, dir| {
+            let f = the_fault(s);
+            let t = |k: &str| f[k].as_i64().unwrap_or_else(|| panic!("{k}: {f}"));
+            assert!(t("detected_tick") - t("injected_tick") <= 5, "detected within 5 ticks: {f}");
+            assert!(t("safe_tick") >= t("detected_tick"), "{f}");
+            assert_eq!(f["restarts"], 1, "{f}");
+            // A restart over the network: a new process, a new Zenoh session, the bridge resumes.
+            assert!(t("recovered_tick") - t("injected_tick") < 2000, "recovered within 2 s: {f}");
+            assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
+            assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);
+            assert_eq!(s["recorder"]["missed"], 0);
+            check_transport(dir, s, &[1, 2, 3], 7000);
+        },
+    );
     drop(hosts);
     assert!(namespaces_left(tag).is_empty());
 }
 
 #[test]
-#[ignore = "flaky on this 2-vCPU VM: Zenoh outages under VM noise end the load off target (issue 7 stays open); run with `scripts/test --test zenoh -- --ignored`"]
 fn link_cut_and_restored_sends_the_robot_to_safe_mode_and_back() {
     let _one = serial();
     let d = domain("zl");
-    let (_t, dir) = tmp();
     let tag = &short(&d);
     let Some(h) = hosts(tag, 3, 3) else {
         // Loopback cannot be cut per robot; the stall fault is the same condition for the plant.
         eprintln!("no network namespaces: the link cut is tested as a stall of robot 2's controller");
+        let (_t, dir) = tmp();
         let out = run(&d, &dir, &["--duration", "6", "--transport", "zenoh", "--fault", "stall:robot=2,at=2,for=0.5"]);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         assert_nothing_left(&d);
         return;
     };
-    let args = h.run_args(3, port(&d));
-    let mut full = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "7"];
-    full.extend(args.iter().map(String::as_str));
-    let launcher = Started::spawn(&d, &full);
-    let t0 = Instant::now();
-    let epoch_ns: u64 = loop {
-        if let Some(e) = std::fs::read_to_string(dir.join("processes/epoch")).ok().and_then(|t| t.trim().parse().ok()) {
-            break e;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(30), "the run never started");
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    let until = |t_s: f64| {
-        let at = epoch_ns + (t_s * 1e9) as u64;
-        let now = cotransport_runtime::monotonic_ns();
-        std::thread::sleep(Duration::from_nanos(at.saturating_sub(now)));
-    };
-    // Robot 2's link goes down at 2.0 s of the run, for 0.2 s. (TCP then retransmits after
-    // its backoff, so the robot is lost for longer than the cut. An outage much beyond 0.3 s
-    // leaves the load off its target for good, on iceoryx2 as here: the law catches up on the
-    // force errors integrated while its robot was held — a stall of 0.85 s on iceoryx2 ends
-    // 36 mm off; README, "Beyond one machine".)
-    until(2.0);
-    ip(&["link", "set", &h.host_if(2), "down"]).unwrap();
-    until(2.2);
-    ip(&["link", "set", &h.host_if(2), "up"]).unwrap();
-    let out = launcher.wait();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert_nothing_left(&d);
-    let s = json(&dir.join("summary.json"));
-    let robots = cotransport::record::Table::read(&dir.join("robots.csv")).unwrap();
-    let (tick, robot, safe) = (robots.col("tick"), robots.col("robot"), robots.col("safe"));
-    let safe_ticks = |r: usize| -> Vec<u64> {
-        (0..robots.rows()).filter(|&i| robot[i] as usize == r && safe[i] == 1.0).map(|i| tick[i] as u64).collect()
-    };
-    let lost = safe_ticks(2);
-    eprintln!("robot 2 in safe mode at ticks {:?}..{:?} ({} ticks)", lost.first(), lost.last(), lost.len());
-    // Detection: the watchdog holds robot 2 soon after the cut (2000) ...
-    let first = *lost.first().expect("robot 2 went to safe mode while its link was down");
-    assert!((2000..2100).contains(&first), "safe mode from tick {first}");
-    // ... it recovers once the link is back (TCP retransmits what was queued) ...
-    let last = *lost.last().unwrap();
-    assert!((2200..3200).contains(&last), "safe mode until tick {last}");
-    // ... and the other robots never lost theirs.
-    assert!(safe_ticks(1).is_empty() && safe_ticks(3).is_empty());
-    assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
-    assert!(s["max_tracking_error_m"].as_f64().unwrap() < 0.1, "{}", s["max_tracking_error_m"]);
-    assert_eq!(s["recorder"]["missed"], 0);
-    check_transport(&dir, &s, &[1, 2, 3], 7000);
+    judged(
+        || {
+            let d = domain("zl");
+            let (t, dir) = tmp();
+            let args = h.run_args(3, port(&d));
+            let mut full = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "7"];
+            full.extend(args.iter().map(String::as_str));
+            let launcher = Started::spawn(&d, &full);
+            let t0 = Instant::now();
+            let epoch_ns: u64 = loop {
+                if let Some(e) =
+                    std::fs::read_to_string(dir.join("processes/epoch")).ok().and_then(|t| t.trim().parse().ok())
+                {
+                    break e;
+                }
+                assert!(t0.elapsed() < Duration::from_secs(30), "the run never started");
+                std::thread::sleep(Duration::from_millis(20));
+            };
+            let until = |t_s: f64| {
+                let at = epoch_ns + (t_s * 1e9) as u64;
+                let now = cotransport_runtime::monotonic_ns();
+                std::thread::sleep(Duration::from_nanos(at.saturating_sub(now)));
+            };
+            // Robot 2's link goes down at 2.0 s of the run, for 0.2 s. (TCP then retransmits
+            // after its backoff, so the robot is lost for longer than the cut. An outage much
+            // beyond 0.3 s leaves the load off its target for good, on iceoryx2 as here: the
+            // law catches up on the force errors integrated while its robot was held — a stall
+            // of 0.85 s on iceoryx2 ends 36 mm off; README, "Beyond one machine".)
+            until(2.0);
+            ip(&["link", "set", &h.host_if(2), "down"]).unwrap();
+            until(2.2);
+            ip(&["link", "set", &h.host_if(2), "up"]).unwrap();
+            let out = launcher.wait();
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            assert_nothing_left(&d);
+            (json(&dir.join("summary.json")), t)
+        },
+        |s, dir| {
+            let robots = cotransport::record::Table::read(&dir.join("robots.csv")).unwrap();
+            let (tick, robot, safe) = (robots.col("tick"), robots.col("robot"), robots.col("safe"));
+            let safe_ticks = |r: usize| -> Vec<u64> {
+                (0..robots.rows())
+                    .filter(|&i| robot[i] as usize == r && safe[i] == 1.0)
+                    .map(|i| tick[i] as u64)
+                    .collect()
+            };
+            let lost = safe_ticks(2);
+            eprintln!("robot 2 in safe mode at ticks {:?}..{:?} ({} ticks)", lost.first(), lost.last(), lost.len());
+            // Detection: the watchdog holds robot 2 soon after the cut (2000) ...
+            let first = *lost.first().expect("robot 2 went to safe mode while its link was down");
+            assert!((2000..2100).contains(&first), "safe mode from tick {first}");
+            // ... it recovers once the link is back (TCP retransmits what was queued) ...
+            let last = *lost.last().unwrap();
+            assert!((2200..3200).contains(&last), "safe mode until tick {last}");
+            // ... and the other robots never lost theirs.
+            assert!(safe_ticks(1).is_empty() && safe_ticks(3).is_empty());
+            assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
+            assert!(s["max_tracking_error_m"].as_f64().unwrap() < 0.1, "{}", s["max_tracking_error_m"]);
+            assert_eq!(s["recorder"]["missed"], 0);
+            check_transport(dir, s, &[1, 2, 3], 7000);
+        },
+    );
     drop(h);
     assert!(namespaces_left(tag).is_empty());
+}
+
+/// The rule the fault and trapezoid tests above are judged by: a failure is forgiven (run
+/// again) only while the machine stalled the plant itself, and never more than [`ATTEMPTS`]
+/// times; a failure without a stall, or a pass, ends the test at once.
+#[test]
+fn only_a_failure_during_a_machine_stall_is_run_again() {
+    // Runs `judged` over runs whose plant woke at most `walls_us` late: (runs made, passed).
+    let judge = |walls_us: &[f64], check: &dyn Fn(&Value, &Path)| {
+        let mut walls = walls_us.iter().copied().cycle();
+        let runs = std::cell::Cell::new(0);
+        let verdict = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            judged(
+                || {
+                    runs.set(runs.get() + 1);
+                    let wall = walls.next().unwrap();
+                    let s = serde_json::json!({"timing": {"plant_wake_latency_us": {"max": wall}, "overruns": 0}});
+                    (s, tempfile::tempdir().unwrap())
+                },
+                check,
+            )
+        }));
+        (runs.get(), verdict.is_ok())
+    };
+    let fails_when_stalled = |s: &Value, _: &Path| assert!(machine_stalled(s).is_none(), "off target");
+    let always_fails = |_: &Value, _: &Path| panic!("off target");
+    // Stalled and failed, then a clean pass: two attempts, passed.
+    assert_eq!(judge(&[50_000.0, 900.0], &fails_when_stalled), (2, true));
+    // A failure without a stall is not run again.
+    assert_eq!(judge(&[900.0], &always_fails), (1, false));
+    // Stalled and failing every time: ATTEMPTS runs, then the failure stands.
+    assert_eq!(judge(&[30_000.0], &fails_when_stalled), (ATTEMPTS, false));
+    // A stall during a run that passes changes nothing.
+    assert_eq!(judge(&[30_000.0], &|_, _| {}), (1, true));
 }

@@ -4,10 +4,16 @@
 //! The plant's loop does not change: it still talks iceoryx2 to every robot. For a robot whose
 //! controller is remote, a [`Bridge`] in the plant's process holds that robot's iceoryx2 ports
 //! as its controller would ([`StateTap`], [`CommandPort`]) and forwards each sample to Zenoh
-//! and each command back, on two threads of its own (normal priority: Zenoh allocates and
-//! locks; none of that enters the plant's loop, whose allocation count is its own thread's).
-//! The remote controller runs the same loop over [`ZenohControllerPorts`], an implementation
-//! of the same [`ControllerTransport`]. Messages travel as their bytes ([`Wire`]).
+//! and each command back, on threads of its own (Zenoh allocates and locks; none of that
+//! enters the plant's loop, whose allocation count is its own thread's). The remote
+//! controller runs the same loop over [`ZenohControllerPorts`], an implementation of the same
+//! [`ControllerTransport`]. Messages travel as their bytes ([`Wire`]).
+//!
+//! Placement: the whole network path (Zenoh's threads, the bridge's) runs on its loop's core
+//! at SCHED_FIFO one below the loop's priority ([`network_request`]): at normal priority, or on
+//! the other, idle core of this VM, each of its six thread hops per round trip could wait for
+//! a time slice or for a vCPU to wake, and a round trip took twice as long at the median and
+//! at p99 (README, "Beyond one machine").
 //!
 //! Keys carry the domain: `cotransport/<domain>/robot/<i>/state` (plant → controller) and
 //! `…/command/<zid>` (controller → plant, `zid` its Zenoh session id). The plant declares the
@@ -109,6 +115,24 @@ pub fn open_session(listen: &[String], connect: &[String]) -> Result<Session, Tr
     zenoh::open(c).wait().map_err(zerr("opening the Zenoh session"))
 }
 
+/// The SCHED_FIFO priority of the network path (Zenoh's threads, the bridge's sender and
+/// command threads) for controllers at `controller_priority`: one below them, so that the
+/// plant's loop and the controllers' preempt it and normal-priority work never delays it.
+/// Zenoh's threads sleep on their sockets and channels between messages (no spinning).
+pub fn network_priority(controller_priority: Option<u8>) -> Option<u8> {
+    controller_priority.map(|p| p.saturating_sub(1).max(1))
+}
+
+/// Where the network path of a loop placed by `loop_req` runs: the loop's core, at
+/// [`network_priority`] (memory locking is the process's, not asked again).
+pub fn network_request(loop_req: &crate::rt::RtRequest) -> crate::rt::RtRequest {
+    crate::rt::RtRequest {
+        core: loop_req.core,
+        fifo_priority: network_priority(loop_req.fifo_priority),
+        ..Default::default()
+    }
+}
+
 /// Key of robot `robot`'s `what` (`state`, `command`, `controller`) in `domain`.
 pub fn robot_key(domain: &Domain, robot: usize, what: &str) -> String {
     format!("cotransport/{}/robot/{robot}/{what}", domain.id())
@@ -167,6 +191,10 @@ fn admission(
     }
     Ok(None)
 }
+
+/// Samples a bridge queues for a slow or cut link (10 s at 1 kHz, 1.6 MB, allocated once);
+/// beyond, a sample is dropped and counted as `lost`.
+const OUTBOX_SAMPLES: usize = 10_000;
 
 /// How long an admitted controller has to declare its token before the robot is free again.
 const ADMIT_GRACE: Duration = Duration::from_secs(5);
@@ -274,7 +302,23 @@ impl ZenohControllerPorts {
     /// [`TransportError::NoPlant`]), refuses to start while another controller holds robot
     /// `robot`'s token ([`TransportError::SecondPublisher`]; with `rejoin`, a restart, it waits
     /// up to `wait` for the dead one's to go), then opens its ports and declares its token.
+    ///
+    /// `net`: where Zenoh's threads in this process run (they inherit it,
+    /// [`crate::rt::spawning_at`]): the controller's core, at [`network_priority`], so that
+    /// the network path to the controller's loop is never queued behind normal-priority work
+    /// nor waits for another core to wake up; the default leaves them as the caller is.
     pub fn open(
+        domain: &Domain,
+        robot: usize,
+        connect: &[String],
+        wait: Duration,
+        rejoin: bool,
+        net: &crate::rt::RtRequest,
+    ) -> Result<Self, TransportError> {
+        crate::rt::spawning_at(net, || Self::open_here(domain, robot, connect, wait, rejoin)).0
+    }
+
+    fn open_here(
         domain: &Domain,
         robot: usize,
         connect: &[String],
@@ -425,7 +469,8 @@ pub struct BridgeReport {
     /// Commands from a controller the bridge did not admit (dropped).
     #[serde(default)]
     pub refused: u64,
-    /// Samples the bridge never saw (ticks missing between two it forwarded).
+    /// Samples the bridge never saw (ticks missing between two it forwarded), or dropped
+    /// because the link was stuck for longer than its queue (10 s).
     #[serde(default)]
     pub lost: u64,
     /// Messages of the wrong size (dropped).
@@ -466,8 +511,23 @@ impl Bridge {
     ///
     /// `tap_priority`: the SCHED_FIFO priority of the threads that drain the robots' taps (the
     /// controllers' priority), so that other real-time processes on the machine cannot starve
-    /// them past the tap's 512 samples; `None` leaves them at normal priority.
+    /// them past the tap's 512 samples. The rest of the path (the bridge's sender and command
+    /// threads, Zenoh's own) runs one below it ([`network_priority`]), above every
+    /// normal-priority thread; `None` leaves them all at normal priority. `core`: where all
+    /// of them run (the plant's core: a wake-up on another, idle core of a VM is slow).
     pub fn start(
+        domain: &Domain,
+        robots: &[usize],
+        listen: &[String],
+        wait: Duration,
+        tap_priority: Option<u8>,
+        core: Option<usize>,
+    ) -> Result<Self, TransportError> {
+        let net = network_request(&crate::rt::RtRequest { core, fifo_priority: tap_priority, ..Default::default() });
+        crate::rt::spawning_at(&net, || Self::start_here(domain, robots, listen, wait, tap_priority)).0
+    }
+
+    fn start_here(
         domain: &Domain,
         robots: &[usize],
         listen: &[String],
@@ -584,7 +644,8 @@ fn down(
     let tap = StateTap::open(d, robot, wait)?;
     // Every sample reaches the controller (its law integrates each one): while the link is
     // full (cut, slow), the sender blocks and this thread keeps draining the tap into the
-    // queue between them, so the tap's buffer (512 samples) never overflows.
+    // queue between them (10 s of samples), so the tap's buffer (512 samples) never
+    // overflows.
     let publisher = s
         .declare_publisher(robot_key(d, robot, "state"))
         .congestion_control(CongestionControl::Block)
@@ -604,7 +665,8 @@ fn down(
         })
         .wait()
         .map_err(zerr("history queryable"))?;
-    let (queue, outbox) = std::sync::mpsc::channel::<RobotSample>();
+    // Preallocated: the reader runs at the controllers' priority and must not allocate.
+    let (queue, outbox) = std::sync::mpsc::sync_channel::<RobotSample>(OUTBOX_SAMPLES);
     std::thread::scope(|scope| {
         scope.spawn(move || {
             while let Ok(sample) = outbox.recv() {
@@ -614,8 +676,8 @@ fn down(
                 };
             }
         });
-        // The sender (and Zenoh's threads) stay at normal priority: only this reader must keep
-        // up with the plant, the queue behind it is unbounded.
+        // The sender (spawned above, at the network priority like Zenoh's threads) may fall
+        // behind; this reader must keep up with the plant, the queue behind it holds 10 s.
         if tap_priority.is_some() {
             let req = crate::rt::RtRequest { fifo_priority: tap_priority, ..Default::default() };
             let _ = crate::rt::apply(&req);
@@ -641,7 +703,16 @@ fn down(
                             }
                             v.push_back(sample);
                         }
-                        let _ = queue.send(sample);
+                        match queue.try_send(sample) {
+                            Ok(()) => {}
+                            // The link has been stuck for OUTBOX_SAMPLES ticks.
+                            Err(std::sync::mpsc::TrySendError::Full(_)) => {
+                                c.lost.fetch_add(1, Ordering::Relaxed);
+                            }
+                            Err(std::sync::mpsc::TrySendError::Disconnected(_)) => {
+                                c.errors.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
                     }
                     Ok(None) => break,
                     Err(_) => {

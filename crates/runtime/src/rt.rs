@@ -91,6 +91,65 @@ fn prefault_stack() {
     std::hint::black_box(&buf);
 }
 
+/// The other half of locking memory (the classic real-time recipe, with `mlockall`): the
+/// allocator never gives memory back (no heap trimming) and never maps a block of its own
+/// (`M_MMAP_MAX` 0), so a thread that allocates — Zenoh's do, per message — reuses the pages it
+/// has instead of shrinking its heap and growing it again: each growth of a locked heap is
+/// faulted in at once inside `mprotect` (~80 µs a page here, measured with `strace`), and
+/// an unmapped block likewise at its next `mmap`. Process-wide, from now on.
+fn keep_heap() {
+    // SAFETY: mallopt only sets the allocator's parameters.
+    unsafe {
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+        libc::mallopt(libc::M_MMAP_MAX, 0);
+    }
+}
+
+/// Runs `f` with the calling thread pinned to `req.core` and at SCHED_FIFO
+/// `req.fifo_priority`, then restores the thread's own affinity and policy: the threads `f`
+/// spawns inherit both (glibc's default `PTHREAD_INHERIT_SCHED`; the affinity mask is always
+/// inherited), and so do the threads those spawn later. This is how a library's own threads
+/// (Zenoh's runtime) are placed without a hook in the library. What is `None`, or refused, is
+/// left as it was (`lock_memory` and `require` are not looked at). Returns `f`'s value and
+/// whether everything asked for was granted.
+pub fn spawning_at<R>(req: &RtRequest, f: impl FnOnce() -> R) -> (R, bool) {
+    // SAFETY: plain system calls on the calling thread (0), with valid `cpu_set_t` and
+    // `sched_param` values that live across the calls.
+    unsafe {
+        let mut granted = true;
+        let mut old_mask: libc::cpu_set_t = std::mem::zeroed();
+        let size = std::mem::size_of::<libc::cpu_set_t>();
+        let mut pinned = false;
+        if let Some(core) = req.core {
+            let mut mask: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(core, &mut mask);
+            pinned =
+                libc::sched_getaffinity(0, size, &mut old_mask) == 0 && libc::sched_setaffinity(0, size, &mask) == 0;
+            granted &= pinned;
+        }
+        let policy = libc::sched_getscheduler(0);
+        let mut old_param = libc::sched_param { sched_priority: 0 };
+        let mut fifo = false;
+        if let Some(p) = req.fifo_priority.filter(|p| (1..=99).contains(p)) {
+            let param = libc::sched_param { sched_priority: i32::from(p) };
+            fifo = policy >= 0
+                && libc::sched_getparam(0, &mut old_param) == 0
+                && libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0;
+            granted &= fifo;
+        } else if req.fifo_priority.is_some() {
+            granted = false;
+        }
+        let r = f();
+        if fifo {
+            libc::sched_setscheduler(0, policy, &old_param);
+        }
+        if pinned {
+            libc::sched_setaffinity(0, size, &old_mask);
+        }
+        (r, granted)
+    }
+}
+
 /// Applies a request to the calling process (its main thread). Call it after setup
 /// allocations and before the first tick.
 pub fn apply(req: &RtRequest) -> Result<RtGranted, RtError> {
@@ -105,6 +164,7 @@ pub fn apply(req: &RtRequest) -> Result<RtGranted, RtError> {
             g.warnings.push(format!("mlockall refused ({}); memory may page", std::io::Error::last_os_error()));
         }
         prefault_stack();
+        keep_heap();
     }
     if let Some(core) = req.core {
         if core_affinity::set_for_current(core_affinity::CoreId { id: core }) {

@@ -391,7 +391,7 @@ pub fn ping_with(cfg: &PingConfig, timeouts: &Timeouts) -> Result<PingResult, Be
             run_ping(sock::SocketLink::uds_ping(&cfg.endpoint, started, deadline)?, cfg, t, started)?
         }
         Transport::Udp => run_ping(sock::SocketLink::udp_ping(&cfg.endpoint)?, cfg, t, started)?,
-        Transport::Zenoh => run_ping(zen::ping(&domain)?, cfg, t, started)?,
+        Transport::Zenoh => run_ping(zen::ping(&domain, &cfg.rt)?, cfg, t, started)?,
     };
     result.leftovers = leftovers(cfg.transport, &cfg.endpoint);
     Ok(result)
@@ -555,7 +555,7 @@ pub fn pong_with(cfg: &PongConfig, timeouts: &Timeouts) -> Result<PongReport, Be
         Transport::Iceoryx2 => run_pong(iox::IoxPong::open(&domain, started, timeouts.connect)?, cfg, idle),
         Transport::UnixSocket => run_pong(sock::SocketLink::uds_pong(&cfg.endpoint, started, deadline)?, cfg, idle),
         Transport::Udp => run_pong(sock::SocketLink::udp_pong(&cfg.endpoint)?, cfg, idle),
-        Transport::Zenoh => run_pong(zen::pong(&domain, deadline)?, cfg, idle),
+        Transport::Zenoh => run_pong(zen::pong(&domain, deadline, &cfg.rt)?, cfg, idle),
     }
 }
 

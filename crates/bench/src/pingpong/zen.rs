@@ -2,12 +2,14 @@
 //! controllers use it ([`cotransport_runtime::net`]). A listens on the endpoint's port
 //! ([`net::default_endpoint`] of its name) and publishes `bench/<endpoint>/ping`; B connects
 //! and answers on `…/pong`. Both publishers are express (no batching); each side blocks in its
-//! subscriber's FIFO until the message or the deadline. No files.
+//! subscriber's FIFO until the message or the deadline. Zenoh's threads run on the side's core,
+//! one priority below it, as the runtime places them. No files.
 
 use std::time::{Duration, Instant};
 
 use cotransport_runtime::message::Wire;
 use cotransport_runtime::net::{self, open_session};
+use cotransport_runtime::rt::{self, RtRequest};
 use cotransport_runtime::{monotonic_ns, Domain, RobotCommand, RobotSample};
 use zenoh::handlers::{FifoChannel, FifoChannelHandler};
 use zenoh::pubsub::{Publisher, Subscriber};
@@ -86,19 +88,23 @@ impl<T> Drop for ZenohLink<T> {
     }
 }
 
+/// Opens a session whose Zenoh threads run where the runtime puts a controller's
+/// ([`net::network_request`] of the side's own placement `rt`).
+fn session(rt: &RtRequest, listen: &[String], connect: &[String]) -> Result<Session, BenchError> {
+    rt::spawning_at(&net::network_request(rt), || open_session(listen, connect))
+        .0
+        .map_err(|e| BenchError::Zenoh { what: "session".into(), cause: e.to_string() })
+}
+
 /// A's side: listens.
-pub(crate) fn ping(domain: &Domain) -> Result<ZenohLink<RobotCommand>, BenchError> {
-    let session = open_session(&[net::default_endpoint(domain)], &[])
-        .map_err(|e| BenchError::Zenoh { what: "session".into(), cause: e.to_string() })?;
-    ZenohLink::open(session, domain.id(), "ping", "pong")
+pub(crate) fn ping(domain: &Domain, rt: &RtRequest) -> Result<ZenohLink<RobotCommand>, BenchError> {
+    ZenohLink::open(session(rt, &[net::default_endpoint(domain)], &[])?, domain.id(), "ping", "pong")
 }
 
 /// B's side: connects (Zenoh retries until A listens), and waits until `deadline` for A's
 /// publisher to be there.
-pub(crate) fn pong(domain: &Domain, _deadline: Instant) -> Result<ZenohLink<RobotSample>, BenchError> {
-    let session = open_session(&[], &[net::default_endpoint(domain)])
-        .map_err(|e| BenchError::Zenoh { what: "session".into(), cause: e.to_string() })?;
-    ZenohLink::open(session, domain.id(), "pong", "ping")
+pub(crate) fn pong(domain: &Domain, _deadline: Instant, rt: &RtRequest) -> Result<ZenohLink<RobotSample>, BenchError> {
+    ZenohLink::open(session(rt, &[], &[net::default_endpoint(domain)])?, domain.id(), "pong", "ping")
 }
 
 impl PingLink for ZenohLink<RobotCommand> {

@@ -142,6 +142,48 @@ fn namespaces_left(tag: &str) -> Vec<String> {
         .collect()
 }
 
+/// A thread of the network path (Zenoh's runtime, `rx-0`, `tx-0`, …, and the bridge's uplink)
+/// as the kernel schedules it.
+#[derive(Debug)]
+#[allow(dead_code)]
+struct NetThread {
+    name: String,
+    /// Scheduling policy (1: SCHED_FIFO).
+    policy: u32,
+    priority: u32,
+    /// `Cpus_allowed_list`.
+    cpus: String,
+}
+
+/// The network path's threads of process `pid`.
+fn net_threads(pid: u32) -> Vec<NetThread> {
+    let zenoh = |n: &str| {
+        n.split_once('-').is_some_and(|(k, i)| {
+            ["rx", "tx", "net", "acc", "app"].contains(&k) && i.chars().all(|c| c.is_ascii_digit())
+        })
+    };
+    let mut v = Vec::new();
+    for e in std::fs::read_dir(format!("/proc/{pid}/task")).into_iter().flatten().flatten() {
+        let path = e.path();
+        let name = std::fs::read_to_string(path.join("comm")).unwrap_or_default().trim().to_string();
+        if !(zenoh(&name) || name.ends_with("-up")) {
+            continue;
+        }
+        let stat = std::fs::read_to_string(path.join("stat")).unwrap_or_default();
+        // Fields after the command: state is field 3, rt_priority 40, policy 41.
+        let f: Vec<&str> = stat.rsplit_once(") ").map_or("", |(_, r)| r).split_whitespace().collect();
+        let status = std::fs::read_to_string(path.join("status")).unwrap_or_default();
+        let cpus = status.lines().find_map(|l| l.strip_prefix("Cpus_allowed_list:")).unwrap_or("").trim();
+        v.push(NetThread {
+            name,
+            priority: f.get(37).and_then(|x| x.parse().ok()).unwrap_or(0),
+            policy: f.get(38).and_then(|x| x.parse().ok()).unwrap_or(0),
+            cpus: cpus.to_string(),
+        });
+    }
+    v
+}
+
 fn report(dir: &Path, name: &str) -> Value {
     json(&dir.join("processes").join(format!("{name}.json")))
 }
@@ -285,6 +327,21 @@ fn mixed_deployment_bridges_only_the_remote_robot() {
         assert!(t0.elapsed() < Duration::from_secs(30), "the run never started");
         std::thread::sleep(Duration::from_millis(20));
     }
+    // Mid-run, where the network path's threads are: the plant's and the Zenoh controller's.
+    let placed: Vec<(String, Vec<NetThread>)> = processes_with(&format!("--domain {}", d.id()))
+        .into_iter()
+        .filter_map(|pid| {
+            let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).ok()?;
+            let args: Vec<String> = cmd.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+            let robot = args.iter().position(|a| a == "--robot").and_then(|i| args.get(i + 1));
+            let name = match (args.get(1).map(String::as_str), robot.map(String::as_str)) {
+                (Some("plant"), _) => "plant".to_string(),
+                (Some("controller"), Some("3")) => "controller-3".to_string(),
+                _ => return None,
+            };
+            Some((name, net_threads(pid)))
+        })
+        .collect();
     // One controller per robot, whatever the transport: a second one for the bridged robot is
     // refused over Zenoh (its token is held) and over iceoryx2 (the bridge holds the publisher).
     for transport in ["zenoh", "iceoryx2"] {
@@ -302,6 +359,27 @@ fn mixed_deployment_bridges_only_the_remote_robot() {
     assert_nothing_left(&d);
     let s = json(&dir.join("summary.json"));
     check_transport(&dir, &s, &[3], 3000);
+    // Zenoh's threads (and the bridge's uplink) run on their loop's core, SCHED_FIFO one below
+    // the controllers' 79: the plant's and the controller's (default placement: the last core).
+    assert_eq!(
+        placed.iter().map(|(n, _)| n.as_str()).collect::<std::collections::BTreeSet<_>>().len(),
+        2,
+        "{placed:?}"
+    );
+    if report(&dir, "plant")["rt"]["fifo"] == true {
+        let core = (cotransport_runtime::rt::cores() - 1).to_string();
+        for (name, threads) in &placed {
+            assert!(
+                threads.iter().any(|t| t.name.starts_with("rx-")),
+                "{name}: no Zenoh receive thread in {threads:?}"
+            );
+            for t in threads {
+                assert_eq!((t.policy, t.priority, t.cpus.as_str()), (1, 78, core.as_str()), "{name}: {t:?}");
+            }
+        }
+    } else {
+        eprintln!("real time not granted here: the network path's placement is not checked");
+    }
     // The local controllers stay allocation-free; the Zenoh one allocates in Zenoh's put/recv.
     let alloc = |r: usize| report(&dir, &format!("controller-{r}"))["controller"]["allocations_after_warmup"].as_u64();
     assert_eq!((alloc(1), alloc(2)), (Some(0), Some(0)));
@@ -401,12 +479,29 @@ fn link_cut_and_restored_sends_the_robot_to_safe_mode_and_back() {
     let d = domain("zl");
     let tag = &short(&d);
     let Some(h) = hosts(tag, 3, 3) else {
-        // Loopback cannot be cut per robot; the stall fault is the same condition for the plant.
-        eprintln!("no network namespaces: the link cut is tested as a stall of robot 2's controller");
-        let (_t, dir) = tmp();
-        let out = run(&d, &dir, &["--duration", "6", "--transport", "zenoh", "--fault", "stall:robot=2,at=2,for=0.5"]);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        assert_nothing_left(&d);
+        // Loopback cannot be cut per robot; a stall of robot 2's controller as long as the cut
+        // is the same condition for the plant: detection, safe mode, recovery, target.
+        eprintln!("no network namespaces: the link cut is tested as a 0.2 s stall of robot 2's controller");
+        judged(
+            || {
+                let d = domain("zl");
+                let (t, dir) = tmp();
+                let fault = ["--fault", "stall:robot=2,at=2,for=0.2"];
+                let out = run(&d, &dir, &[&["--duration", "7", "--transport", "zenoh"][..], &fault].concat());
+                assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+                assert_nothing_left(&d);
+                (json(&dir.join("summary.json")), t)
+            },
+            |s, dir| {
+                let f = the_fault(s);
+                let t = |k: &str| f[k].as_i64().unwrap_or_else(|| panic!("{k}: {f}"));
+                assert!(t("detected_tick") - t("injected_tick") <= 5, "{f}");
+                assert!(t("safe_tick") >= t("detected_tick"), "{f}");
+                assert!((200..400).contains(&(t("recovered_tick") - t("injected_tick"))), "{f}");
+                assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
+                check_transport(dir, s, &[1, 2, 3], 7000);
+            },
+        );
         return;
     };
     judged(

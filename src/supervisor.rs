@@ -521,7 +521,9 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
                         match inj.fault.kind {
                             FaultKind::Stall => {
                                 p.signal(libc::SIGSTOP);
-                                inj.cont_at = Some(at + (inj.fault.duration_s.unwrap_or(0.0) * 1e9) as u64);
+                                // For its whole duration from when it began (this loop may
+                                // notice `at` a few ms late; the injected tick says when).
+                                inj.cont_at = Some(now + (inj.fault.duration_s.unwrap_or(0.0) * 1e9) as u64);
                             }
                             _ => p.signal(libc::SIGKILL),
                         }

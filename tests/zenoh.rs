@@ -132,6 +132,15 @@ fn hosts(tag: &str, block: u8, robots: usize) -> Option<Hosts> {
     }
 }
 
+/// The `run` flags for every controller over Zenoh in domain `d`: through the namespaces of
+/// `hosts`, or over loopback where there are none.
+fn over_zenoh(hosts: Option<&Hosts>, d: &Domain) -> Vec<String> {
+    match hosts {
+        Some(h) => h.run_args(3, port(d)),
+        None => vec!["--transport".into(), "zenoh".into()],
+    }
+}
+
 fn namespaces_left(tag: &str) -> Vec<String> {
     let o = Command::new("ip").args(["netns", "list"]).output().unwrap();
     String::from_utf8_lossy(&o.stdout)
@@ -267,10 +276,7 @@ fn trapezoid_with_every_controller_in_its_own_network_namespace() {
             port_used.set(port(&d));
             let (t, dir) = tmp();
             let mut args: Vec<String> = vec!["--duration".into(), "8".into()];
-            match &hosts {
-                Some(h) => args.extend(h.run_args(3, port(&d))),
-                None => args.extend(["--transport".into(), "zenoh".into()]),
-            }
+            args.extend(over_zenoh(hosts.as_ref(), &d));
             let a: Vec<&str> = args.iter().map(String::as_str).collect();
             let mut full = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap()];
             full.extend_from_slice(&a);
@@ -434,6 +440,28 @@ fn the_fault(s: &Value) -> &Value {
     &f[0]
 }
 
+/// One whole `run` in a fresh domain with the flags `args` gives for it: it succeeds and leaves
+/// nothing behind. Its summary, and the directory that holds it.
+fn run_in_fresh_domain(tag: &str, args: impl Fn(&Domain) -> Vec<String>) -> (Value, tempfile::TempDir) {
+    let d = domain(tag);
+    let (t, dir) = tmp();
+    let a = args(&d);
+    let out = run(&d, &dir, &a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_nothing_left(&d);
+    (json(&dir.join("summary.json")), t)
+}
+
+/// The run's one fault, checked detected within 5 ticks of its injection and held after its
+/// detection; its ticks by name.
+fn detected_and_held(s: &Value) -> impl Fn(&str) -> i64 + '_ {
+    let f = the_fault(s);
+    let t = move |k: &str| f[k].as_i64().unwrap_or_else(|| panic!("{k}: {f}"));
+    assert!(t("detected_tick") - t("injected_tick") <= 5, "detected within 5 ticks: {f}");
+    assert!(t("safe_tick") >= t("detected_tick"), "{f}");
+    t
+}
+
 #[test]
 fn remote_controller_killed_is_detected_held_restarted_and_recovers() {
     let _one = serial();
@@ -441,28 +469,18 @@ fn remote_controller_killed_is_detected_held_restarted_and_recovers() {
     let hosts = hosts(tag, 2, 3);
     judged(
         || {
-            let d = domain("zk");
-            let (t, dir) = tmp();
-            let mut args: Vec<String> =
-                ["--duration", "7", "--fault", "kill:robot=2,at=2.0"].map(String::from).to_vec();
-            match &hosts {
-                Some(h) => args.extend(h.run_args(3, port(&d))),
-                None => args.extend(["--transport".into(), "zenoh".into()]),
-            }
-            let a: Vec<&str> = args.iter().map(String::as_str).collect();
-            let out = run(&d, &dir, &a);
-            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-            assert_nothing_left(&d);
-            (json(&dir.join("summary.json")), t)
+            run_in_fresh_domain("zk", |d| {
+                let mut args: Vec<String> =
+                    ["--duration", "7", "--fault", "kill:robot=2,at=2.0"].map(String::from).to_vec();
+                args.extend(over_zenoh(hosts.as_ref(), d));
+                args
+            })
         },
         |s, dir| {
-            let f = the_fault(s);
-            let t = |k: &str| f[k].as_i64().unwrap_or_else(|| panic!("{k}: {f}"));
-            assert!(t("detected_tick") - t("injected_tick") <= 5, "detected within 5 ticks: {f}");
-            assert!(t("safe_tick") >= t("detected_tick"), "{f}");
-            assert_eq!(f["restarts"], 1, "{f}");
+            let t = detected_and_held(s);
+            assert_eq!(the_fault(s)["restarts"], 1, "{}", the_fault(s));
             // A restart over the network: a new process, a new Zenoh session, the bridge resumes.
-            assert!(t("recovered_tick") - t("injected_tick") < 2000, "recovered within 2 s: {f}");
+            assert!(t("recovered_tick") - t("injected_tick") < 2000, "recovered within 2 s: {}", the_fault(s));
             assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
             assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);
             assert_eq!(s["recorder"]["missed"], 0);
@@ -484,20 +502,15 @@ fn link_cut_and_restored_sends_the_robot_to_safe_mode_and_back() {
         eprintln!("no network namespaces: the link cut is tested as a 0.2 s stall of robot 2's controller");
         judged(
             || {
-                let d = domain("zl");
-                let (t, dir) = tmp();
-                let fault = ["--fault", "stall:robot=2,at=2,for=0.2"];
-                let out = run(&d, &dir, &[&["--duration", "7", "--transport", "zenoh"][..], &fault].concat());
-                assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-                assert_nothing_left(&d);
-                (json(&dir.join("summary.json")), t)
+                run_in_fresh_domain("zl", |_| {
+                    ["--duration", "7", "--transport", "zenoh", "--fault", "stall:robot=2,at=2,for=0.2"]
+                        .map(String::from)
+                        .to_vec()
+                })
             },
             |s, dir| {
-                let f = the_fault(s);
-                let t = |k: &str| f[k].as_i64().unwrap_or_else(|| panic!("{k}: {f}"));
-                assert!(t("detected_tick") - t("injected_tick") <= 5, "{f}");
-                assert!(t("safe_tick") >= t("detected_tick"), "{f}");
-                assert!((200..400).contains(&(t("recovered_tick") - t("injected_tick"))), "{f}");
+                let t = detected_and_held(s);
+                assert!((200..400).contains(&(t("recovered_tick") - t("injected_tick"))), "{}", the_fault(s));
                 assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
                 check_transport(dir, s, &[1, 2, 3], 7000);
             },

@@ -115,20 +115,15 @@ pub fn open_session(listen: &[String], connect: &[String]) -> Result<Session, Tr
     zenoh::open(c).wait().map_err(zerr("opening the Zenoh session"))
 }
 
-/// The SCHED_FIFO priority of the network path (Zenoh's threads, the bridge's sender and
-/// command threads) for controllers at `controller_priority`: one below them, so that the
-/// plant's loop and the controllers' preempt it and normal-priority work never delays it.
-/// Zenoh's threads sleep on their sockets and channels between messages (no spinning).
-pub fn network_priority(controller_priority: Option<u8>) -> Option<u8> {
-    controller_priority.map(|p| p.saturating_sub(1).max(1))
-}
-
-/// Where the network path of a loop placed by `loop_req` runs: the loop's core, at
-/// [`network_priority`] (memory locking is the process's, not asked again).
+/// Where the network path (Zenoh's threads, the bridge's sender and command threads) of a
+/// loop placed by `loop_req` runs: the loop's core, at SCHED_FIFO one below the loop, so that
+/// the loops preempt it and normal-priority work never delays it (Zenoh's threads sleep on
+/// their sockets and channels between messages: no spinning). Memory locking is the process's,
+/// not asked again.
 pub fn network_request(loop_req: &crate::rt::RtRequest) -> crate::rt::RtRequest {
     crate::rt::RtRequest {
         core: loop_req.core,
-        fifo_priority: network_priority(loop_req.fifo_priority),
+        fifo_priority: loop_req.fifo_priority.map(|p| p.saturating_sub(1).max(1)),
         ..Default::default()
     }
 }
@@ -304,7 +299,7 @@ impl ZenohControllerPorts {
     /// up to `wait` for the dead one's to go), then opens its ports and declares its token.
     ///
     /// `net`: where Zenoh's threads in this process run (they inherit it,
-    /// [`crate::rt::spawning_at`]): the controller's core, at [`network_priority`], so that
+    /// [`crate::rt::spawning_at`]): the controller's core, one priority below its loop ([`network_request`]), so that
     /// the network path to the controller's loop is never queued behind normal-priority work
     /// nor waits for another core to wake up; the default leaves them as the caller is.
     pub fn open(
@@ -512,7 +507,7 @@ impl Bridge {
     /// `tap_priority`: the SCHED_FIFO priority of the threads that drain the robots' taps (the
     /// controllers' priority), so that other real-time processes on the machine cannot starve
     /// them past the tap's 512 samples. The rest of the path (the bridge's sender and command
-    /// threads, Zenoh's own) runs one below it ([`network_priority`]), above every
+    /// threads, Zenoh's own) runs one below it ([`network_request`]), above every
     /// normal-priority thread; `None` leaves them all at normal priority. `core`: where all
     /// of them run (the plant's core: a wake-up on another, idle core of a VM is slow).
     pub fn start(

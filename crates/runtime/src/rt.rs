@@ -113,41 +113,30 @@ fn keep_heap() {
 /// left as it was (`lock_memory` and `require` are not looked at). Returns `f`'s value and
 /// whether everything asked for was granted.
 pub fn spawning_at<R>(req: &RtRequest, f: impl FnOnce() -> R) -> (R, bool) {
-    // SAFETY: plain system calls on the calling thread (0), with valid `cpu_set_t` and
-    // `sched_param` values that live across the calls.
+    let size = std::mem::size_of::<libc::cpu_set_t>();
+    // SAFETY: plain system calls on the calling thread (0) into values that live across them.
+    let (mut old_mask, mut old_param): (libc::cpu_set_t, _) =
+        (unsafe { std::mem::zeroed() }, libc::sched_param { sched_priority: 0 });
+    let saved =
+        unsafe { libc::sched_getaffinity(0, size, &mut old_mask) == 0 && libc::sched_getparam(0, &mut old_param) == 0 };
+    let policy = unsafe { libc::sched_getscheduler(0) };
+    if !saved || policy < 0 {
+        return (f(), false);
+    }
+    // The same setting as a loop's own (pin, then SCHED_FIFO), without memory locking.
+    let one = RtRequest { core: req.core, fifo_priority: req.fifo_priority, lock_memory: false, require: false };
+    let g = apply(&one).unwrap_or_default();
+    let r = f();
+    // SAFETY: restores what was read above, on the same thread.
     unsafe {
-        let mut granted = true;
-        let mut old_mask: libc::cpu_set_t = std::mem::zeroed();
-        let size = std::mem::size_of::<libc::cpu_set_t>();
-        let mut pinned = false;
-        if let Some(core) = req.core {
-            let mut mask: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(core, &mut mask);
-            pinned =
-                libc::sched_getaffinity(0, size, &mut old_mask) == 0 && libc::sched_setaffinity(0, size, &mask) == 0;
-            granted &= pinned;
-        }
-        let policy = libc::sched_getscheduler(0);
-        let mut old_param = libc::sched_param { sched_priority: 0 };
-        let mut fifo = false;
-        if let Some(p) = req.fifo_priority.filter(|p| (1..=99).contains(p)) {
-            let param = libc::sched_param { sched_priority: i32::from(p) };
-            fifo = policy >= 0
-                && libc::sched_getparam(0, &mut old_param) == 0
-                && libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0;
-            granted &= fifo;
-        } else if req.fifo_priority.is_some() {
-            granted = false;
-        }
-        let r = f();
-        if fifo {
+        if g.fifo {
             libc::sched_setscheduler(0, policy, &old_param);
         }
-        if pinned {
+        if g.pinned {
             libc::sched_setaffinity(0, size, &old_mask);
         }
-        (r, granted)
     }
+    (r, g.complete(&one))
 }
 
 /// Applies a request to the calling process (its main thread). Call it after setup

@@ -209,6 +209,20 @@ pub struct RuntimeArgs {
     /// controller's).
     #[arg(long)]
     pub controller_wrapper: Option<String>,
+    /// What the plant does when a tick cannot start on time: `delay` (default) waits, slipping
+    /// the grid by whole periods, until every controller has had its period of CPU after a
+    /// stall of the machine or an overrun; `catch-up` runs the missed ticks back to back on the
+    /// fixed grid (the behaviour before; the controllers on the plant's core are then late).
+    #[arg(long, value_parser = parse_overrun)]
+    pub overrun: Option<cotransport_plant::OverrunPolicy>,
+}
+
+fn parse_overrun(s: &str) -> Result<cotransport_plant::OverrunPolicy, String> {
+    match s {
+        "delay" => Ok(cotransport_plant::OverrunPolicy::Delay),
+        "catch-up" => Ok(cotransport_plant::OverrunPolicy::CatchUp),
+        _ => Err(format!("'{s}' is not an overrun policy: use delay or catch-up")),
+    }
 }
 
 fn parse_transport(s: &str) -> Result<cotransport_runtime::net::TransportKind, String> {
@@ -233,6 +247,7 @@ impl Default for RuntimeArgs {
             require_rt: false,
             connect_timeout: 10.0,
             plant_timeout: 0.5,
+            overrun: None,
             no_stage: false,
             restart: None,
             max_restarts: None,

@@ -17,10 +17,12 @@ use anyhow::{bail, Context, Result};
 use cotransport_controllers::process::{
     self as controller_process, ControllerConfig, ControllerReport, Ending, Mode, TimeSource,
 };
-use cotransport_plant::{PlantLoop, PlantLoopConfig, PlantReport};
+use cotransport_plant::{OverrunPolicy, PlantLoop, PlantLoopConfig, PlantReport};
 use cotransport_runtime::ipc::{ControllerPorts, PlantPorts, TransportError};
 use cotransport_runtime::net::{self, Bridge, BridgeReport, TransportKind, ZenohControllerPorts};
 use cotransport_runtime::rt::{self, RtGranted, RtRequest};
+use cotransport_runtime::stall::{StallWatch, StallWatchConfig};
+use cotransport_runtime::status::PlantStatus;
 use cotransport_runtime::{Domain, MAX_RT_ROBOTS};
 use serde::{Deserialize, Serialize};
 
@@ -59,6 +61,10 @@ pub struct Placement {
     /// The endpoint Zenoh controllers connect to, `{robot}` replaced (none: the plant's first).
     #[serde(default)]
     pub connect: Option<String>,
+    /// What the plant does when a tick cannot start on time (docs/DESIGN.md, "Stalls are the
+    /// machine's").
+    #[serde(default)]
+    pub overrun: OverrunPolicy,
 }
 
 /// The plant's default core: the last one (the launcher and the recorder, unpinned, get the
@@ -104,6 +110,7 @@ impl Placement {
             zenoh_robots: Self::zenoh_robots(s, a)?,
             listen: a.listen.clone().or_else(|| r.listen.clone()).unwrap_or_default(),
             connect: a.connect.clone().or_else(|| r.connect.clone()),
+            overrun: a.overrun.unwrap_or_default(),
         };
         for e in &p.listen {
             net::check_endpoint(e).map_err(|m| UsageError(format!("--listen: {m}")))?;
@@ -179,9 +186,26 @@ impl Placement {
         }
     }
 
+    /// Robot `robot`'s (1-based) controller core.
+    pub fn controller_core(&self, robot: usize) -> usize {
+        self.controller_cores[(robot - 1) % self.controller_cores.len()]
+    }
+
+    /// The cores the stall watch covers: the plant's and every local controller's.
+    pub fn watched_cores(&self, robots: usize) -> Vec<usize> {
+        let mut v: Vec<usize> = self.plant_core.into_iter().collect();
+        for r in (1..=robots).filter(|r| !self.over_zenoh(*r)) {
+            let c = self.controller_core(r);
+            if !v.contains(&c) {
+                v.push(c);
+            }
+        }
+        v
+    }
+
     fn controller_request(&self, robot: usize) -> RtRequest {
         RtRequest {
-            core: Some(self.controller_cores[(robot - 1) % self.controller_cores.len()]),
+            core: Some(self.controller_core(robot)),
             fifo_priority: self.controller_priority,
             lock_memory: true,
             require: self.require,
@@ -225,6 +249,7 @@ impl Placement {
         if let Some(c) = &self.connect {
             v.extend(["--connect".into(), c.clone()]);
         }
+        v.extend(["--overrun".into(), self.overrun.name().into()]);
         v
     }
 }
@@ -320,9 +345,21 @@ pub fn plant_main(
         })?;
         Some(b)
     };
-    let config =
-        PlantLoopConfig { ticks: s.ticks(), period_ns: (s.period_s * 1e9).round() as u64, warmup_ticks: WARMUP_TICKS };
-    let mut lp = PlantLoop::new(s.plant(), ports, s.safety_gate(), config, &STOP);
+    let period_ns = (s.period_s * 1e9).round() as u64;
+    let mut config = PlantLoopConfig::new(s.ticks(), period_ns, WARMUP_TICKS);
+    config.overrun = placement.overrun;
+    // Waiting for a stalled core never outlasts the controllers' patience with the plant.
+    config.max_stall_wait_ns = config.max_stall_wait_ns.min((ra.plant_timeout * 0.5e9) as u64);
+    let watched = placement.watched_cores(s.robots.len());
+    config.plant_slot = placement.plant_core.and_then(|c| watched.iter().position(|&w| w == c));
+    config.controller_slots = (1..=s.robots.len())
+        .map(|r| {
+            let core = (!placement.over_zenoh(r)).then(|| placement.controller_core(r));
+            core.and_then(|c| watched.iter().position(|&w| w == c))
+        })
+        .collect();
+    let status = PlantStatus::create(&domain).with_context(|| format!("creating {}", PlantStatus::path(&domain).display()))?;
+    let mut lp = PlantLoop::new(s.plant(), ports, s.safety_gate(), config.clone(), &STOP).with_status(status);
     lp.publish_initial();
     let started = Instant::now();
     let timeout = Duration::from_secs_f64(ra.connect_timeout);
@@ -354,6 +391,22 @@ pub fn plant_main(
     for w in &granted.warnings {
         eprintln!("warning: plant: {w}");
     }
+    // The stall watch, one priority above the plant on every core of the run (only under
+    // SCHED_FIFO: at normal priority it would take the run's own load for stalls).
+    let watch = match (granted.fifo, placement.plant_priority) {
+        (true, Some(p)) if placement.overrun == OverrunPolicy::Delay => {
+            let cfg = StallWatchConfig::for_period(period_ns, Some(p.saturating_add(1).min(99)));
+            let w = StallWatch::start(&watched, cfg).context("starting the stall watch")?;
+            for m in &w.warnings {
+                eprintln!("warning: plant: {m}");
+            }
+            Some(w)
+        }
+        _ => None,
+    };
+    if let Some(w) = &watch {
+        lp = lp.with_stall_view(w.view());
+    }
     let start = PlantLoop::<PlantPorts>::warm_up_start();
     let epoch = start + WARMUP_ROUNDS as u64 * config.period_ns;
     if let Some(f) = epoch_file {
@@ -362,6 +415,7 @@ pub fn plant_main(
     }
     let epoch = lp.warm_up_from(start, WARMUP_ROUNDS);
     let r = lp.run(epoch);
+    drop(watch);
     // The loop is over: give the bridges time to forward the last sample and its answer.
     let bridges = bridge.map(|b| {
         std::thread::sleep(Duration::from_millis(50));

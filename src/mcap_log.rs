@@ -264,6 +264,10 @@ impl McapLog {
         }
         j.raw(",\"law_state\":");
         j.law_state(&s.law_state);
+        j.raw(",\"force_integral_ns\":");
+        j.wrench(&s.force_integral_ns);
+        j.raw(",\"force_integral_world_ns\":");
+        j.wrench(&s.force_integral_world_ns);
         j.raw("}");
         self.write(Slot::State(index), log_time, stamp_or(s.published_ns, log_time))
     }
@@ -484,16 +488,14 @@ struct Json<'a> {
 
 impl Json<'_> {
     #[inline]
-    /// The integral force law's state `(z_τ, z_x, z_y, k_f)` as an object.
-    fn law_state(&mut self, v: &[f64; 4]) {
-        self.raw("{\"z_tau\":");
-        self.f64(v[0]);
-        self.raw(",\"z_x\":");
-        self.f64(v[1]);
-        self.raw(",\"z_y\":");
-        self.f64(v[2]);
-        self.raw(",\"kf\":");
-        self.f64(v[3]);
+    /// The built-in force law's rejoin state `(z_τ, z_x, z_y, k_f, I_τ, I_x, I_y)` as an object.
+    fn law_state(&mut self, v: &[f64; cotransport_runtime::LAW_STATE_LEN]) {
+        for (i, key) in ["z_tau", "z_x", "z_y", "kf", "integral_tau", "integral_x", "integral_y"].iter().enumerate() {
+            self.raw(if i == 0 { "{\"" } else { ",\"" });
+            self.raw(key);
+            self.raw("\":");
+            self.f64(v[i]);
+        }
         self.raw("}");
     }
 
@@ -705,6 +707,15 @@ fn state_schema() -> Value {
                 unsigned("The tick answered by the command the drive applies now; null: none applied yet."),
             ),
             ("law_state", law_state("The law state of that command, echoed so that a restarted controller resumes")),
+            (
+                "force_integral_ns",
+                wrench(
+                    "The force sensor's integrating channel in the wrist frame, sum over earlier samples of \
+                     T R(theta_j)^T f_j [N m s, N s]: a controller back from an outage advances its integral law over \
+                     the samples it missed",
+                ),
+            ),
+            ("force_integral_world_ns", wrench("The same integral in the world frame, sum of T f_j [N m s, N s]")),
         ],
     )
 }
@@ -753,12 +764,18 @@ fn command_schema() -> Value {
 /// The integral force law's state as an object schema.
 fn law_state(what: &str) -> Value {
     object(
-        &format!("{what}: the integral force law's integrator z (contact frame) and gain k_f."),
+        &format!(
+            "{what}: the integral force law's integrator z (contact frame), gain k_f, and the sensor's integral \
+             that goes with z."
+        ),
         vec![
             ("z_tau", number("Integrator, torque component [N m s].")),
             ("z_x", number("Integrator, x component [N s].")),
             ("z_y", number("Integrator, y component [N s].")),
             ("kf", number("Integral gain k_f [1/s].")),
+            ("integral_tau", number("The sensor's integral at the next sample, torque component [N m s].")),
+            ("integral_x", number("The same, x component [N s].")),
+            ("integral_y", number("The same, y component [N s].")),
         ],
     )
 }

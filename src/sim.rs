@@ -154,8 +154,7 @@ impl Simulator {
         //    the plant's watchdog (it only acts on an invalid command here: none is ever late).
         if k > 0 {
             for i in 0..self.applied.len() {
-                let (x, v) = (self.samples[i].position(), self.samples[i].velocity());
-                self.gate.gate(i, Some(&self.commands[i]), &x, &v, &mut self.applied[i]);
+                self.gate.gate(i, Some(&self.commands[i]), &self.samples[i], &mut self.applied[i]);
                 self.status[i] = RobotStatus { safe: self.gate.is_safe(i), late: 0, rejected: self.gate.rejected(i) };
                 if self.status[i].safe {
                     self.samples[i].flags |= RobotSample::FLAG_SAFE_MODE;

@@ -54,7 +54,7 @@ fn command(answers: u64, robot: u32) -> RobotCommand {
         sent_ns: if robot == 2 { 5_000_000_700 + answers * 1_000 } else { 0 },
         wake_latency_ns: -42,
         allocations: 0,
-        law_state: [0.0; 4],
+        law_state: [0.0; cotransport_runtime::LAW_STATE_LEN],
     }
 }
 

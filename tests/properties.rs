@@ -79,8 +79,7 @@ proptest! {
             plant.sample_into(&mut samples);
             for i in 0..3 {
                 let cmd = RobotCommand { answers_tick: k as u64, force_n: [a, b * (i as f64 + 1.0), c], ..Default::default() };
-                let (x, v) = (samples[i].position(), samples[i].velocity());
-                gate.gate(i, (!missing).then_some(&cmd), &x, &v, &mut applied[i]);
+                gate.gate(i, (!missing).then_some(&cmd), &samples[i], &mut applied[i]);
                 prop_assert!(applied[i].iter().all(|v| v.is_finite()));
                 prop_assert!(applied[i][1].hypot(applied[i][2]) <= SafetyConfig::default().max_force_n + 1e-9
                     || gate.is_safe(i), "applied {}", applied[i]);

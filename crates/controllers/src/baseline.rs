@@ -122,7 +122,7 @@ impl ControlLaw for LeaderFollowerLaw {
             Role::Leader => {
                 self.motion.force(&x, &self.trajectory.desired(t_local_s), &v) + self.force.setpoint_world(x[0])
             }
-            Role::Follower => -self.motion.kd.component_mul(&v) + self.force.step(x[0], &sample.force()),
+            Role::Follower => -self.motion.kd.component_mul(&v) + self.force.step(sample),
         };
         RobotCommand::new(sample.tick, u)
     }
@@ -154,7 +154,13 @@ impl ControlLaw for LeaderFollowerLaw {
     #[inline]
     fn catch_up(&mut self, sample: &RobotSample) {
         if self.role == Role::Follower {
-            self.force.step(sample.position[0], &sample.force());
+            self.force.step(sample);
+        }
+    }
+
+    fn skip_to(&mut self, missed: u64, sample: &RobotSample) {
+        if self.role == Role::Follower {
+            self.force.skip_to(missed, sample);
         }
     }
 }
@@ -218,6 +224,13 @@ impl ControlLaw for RobotLaw {
         match self {
             RobotLaw::Decentralized(l) => l.catch_up(sample),
             RobotLaw::LeaderFollower(l) => l.catch_up(sample),
+        }
+    }
+
+    fn skip_to(&mut self, missed: u64, sample: &RobotSample) {
+        match self {
+            RobotLaw::Decentralized(l) => l.skip_to(missed, sample),
+            RobotLaw::LeaderFollower(l) => l.skip_to(missed, sample),
         }
     }
 }

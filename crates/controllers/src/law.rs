@@ -12,7 +12,7 @@
 //! once the load rotates.
 
 use cotransport_kinematics::{to_contact, to_world, Planar};
-use cotransport_runtime::{RobotCommand, RobotSample};
+use cotransport_runtime::{RobotCommand, RobotSample, LAW_STATE_LEN};
 use nalgebra::Vector3;
 
 use crate::trajectory::RobotTrajectory;
@@ -44,17 +44,26 @@ pub trait ControlLaw {
     /// Integrates a sample the controller did not answer (it was stalled or late): the state
     /// advances exactly as if it had answered, so nothing is forgotten; no command is made.
     fn catch_up(&mut self, sample: &RobotSample);
+
+    /// Advances the state over `missed` samples that never reached the controller (it was
+    /// paused, or dead, for longer than its queue holds), up to — not including — `sample`,
+    /// from the robot's own integrating force channel ([`RobotSample::force_integral_ns`]):
+    /// the same state as [`ControlLaw::catch_up`] on each of them would give, for an outage of
+    /// any length (docs/DESIGN.md, "Exact recovery").
+    fn skip_to(&mut self, missed: u64, sample: &RobotSample);
 }
 
 impl ForceState {
-    /// As carried in a command (`z_τ, z_x, z_y, k_f`).
-    pub fn to_array(self) -> [f64; 4] {
-        [self.z[0], self.z[1], self.z[2], self.kf_per_s]
+    /// As carried in a command's rejoin state (`z_τ, z_x, z_y, k_f, I_τ, I_x, I_y, 0`): the
+    /// integrator, the gain, and the sensor's integral that goes with it.
+    pub fn to_array(self) -> [f64; LAW_STATE_LEN] {
+        let (z, i) = (self.z, self.integral_next_ns);
+        [z[0], z[1], z[2], self.kf_per_s, i[0], i[1], i[2], 0.0]
     }
 
     /// From a command's `law_state`.
-    pub fn from_array(a: [f64; 4]) -> Self {
-        Self { z: Vector3::new(a[0], a[1], a[2]), kf_per_s: a[3] }
+    pub fn from_array(a: [f64; LAW_STATE_LEN]) -> Self {
+        Self { z: Vector3::new(a[0], a[1], a[2]), kf_per_s: a[3], integral_next_ns: Vector3::new(a[4], a[5], a[6]) }
     }
 }
 
@@ -109,13 +118,17 @@ pub struct ForceGains {
     pub adaptation: Option<GainAdaptation>,
 }
 
-/// The integral force law's whole state: the integrator `z` and the current gain.
+/// The integral force law's whole state: the integrator `z` and the current gain, with the
+/// reading of the sensor's integrating channel that goes with `z` (what it will read at the
+/// next sample if that sample reaches the law).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ForceState {
     /// The integrator `z_i` (set-point frame) [N s].
     pub z: Planar,
     /// The current integral gain `k_f,i` [1/s].
     pub kf_per_s: f64,
+    /// `I_{k+1}` in the set point's frame after the law took sample `k` [N s].
+    pub integral_next_ns: Planar,
 }
 
 /// The decentralized integral force law (20) with `C(s) = k_f/s`, in discrete time.
@@ -129,7 +142,11 @@ pub struct IntegralForceLaw {
 impl IntegralForceLaw {
     /// A force law with `z_0 = 0`, stepping every `period_s`.
     pub fn new(gains: ForceGains, period_s: f64) -> Self {
-        Self { state: ForceState { z: Vector3::zeros(), kf_per_s: gains.kf_per_s }, gains, period_s }
+        Self {
+            state: ForceState { z: Vector3::zeros(), kf_per_s: gains.kf_per_s, integral_next_ns: Vector3::zeros() },
+            gains,
+            period_s,
+        }
     }
 
     /// The parameters.
@@ -177,20 +194,42 @@ impl IntegralForceLaw {
         }
     }
 
+    /// The sample's integrating channel in the set point's frame.
+    #[inline]
+    fn integral_of(&self, sample: &RobotSample) -> Planar {
+        match self.gains.frame {
+            SetpointFrame::Contact => Vector3::from(sample.force_integral_ns),
+            SetpointFrame::World => Vector3::from(sample.force_integral_world_ns),
+        }
+    }
+
     /// One sample of eq. (20): returns `F_s,i = R(θ) (k_f z_k + f_sd)` (world frame), then
     /// updates `z_{k+1} = z_k − T (R(θ)ᵀ f_k − f_sd)` (and `k_f` if adaptation is on).
     #[inline]
-    pub fn step(&mut self, theta: f64, force: &Planar) -> Planar {
+    pub fn step(&mut self, sample: &RobotSample) -> Planar {
+        let (theta, force) = (sample.position[0], sample.force());
         let fsd = self.gains.setpoint_n;
         let out = self.setpoint_frame_to_world(theta, &(self.state.z * self.state.kf_per_s + fsd));
-        let err = self.world_to_setpoint_frame(theta, force) - fsd;
+        let measured = self.world_to_setpoint_frame(theta, &force);
+        let err = measured - fsd;
         self.state.z -= err * self.period_s;
+        self.state.integral_next_ns = self.integral_of(sample) + measured * self.period_s;
         if let Some(GainAdaptation { alpha_per_s, beta }) = self.gains.adaptation {
             let kf = self.state.kf_per_s;
             self.state.kf_per_s =
                 kf + self.period_s * (-alpha_per_s * (kf - self.gains.kf_per_s) + beta * err.norm_squared());
         }
         out
+    }
+
+    /// [`ControlLaw::skip_to`] for eq. (20): over samples `k0+1 … k−1` that the law never saw,
+    /// `z_k = z_{k0+1} − (I_k − I_{k0+1}) + (k − k0 − 1) T f_sd`, exact for any outage since
+    /// the sensor's channel `I` integrated the same readings (to rounding). The adapted gain,
+    /// which depends on each error's square, is kept as it was (docs/DESIGN.md).
+    pub fn skip_to(&mut self, missed: u64, sample: &RobotSample) {
+        let now = self.integral_of(sample);
+        self.state.z -= now - self.state.integral_next_ns - self.gains.setpoint_n * (missed as f64 * self.period_s);
+        self.state.integral_next_ns = now;
     }
 }
 
@@ -212,7 +251,7 @@ impl ControlLaw for DecentralizedLaw {
         let x = sample.position();
         let mut u = self.motion.force(&x, &self.trajectory.desired(t_local_s), &sample.velocity());
         if let Some(force) = self.force.as_mut() {
-            u += force.step(x[0], &sample.force());
+            u += force.step(sample);
         }
         RobotCommand::new(sample.tick, u)
     }
@@ -244,7 +283,13 @@ impl ControlLaw for DecentralizedLaw {
     #[inline]
     fn catch_up(&mut self, sample: &RobotSample) {
         if let Some(f) = self.force.as_mut() {
-            f.step(sample.position[0], &sample.force());
+            f.step(sample);
+        }
+    }
+
+    fn skip_to(&mut self, missed: u64, sample: &RobotSample) {
+        if let Some(f) = self.force.as_mut() {
+            f.skip_to(missed, sample);
         }
     }
 }
@@ -320,6 +365,46 @@ mod tests {
         let c = l.update(&s, 0.0);
         let motion = l.motion.force(&s.position(), &x, &s.velocity());
         assert!((c.force() - motion - Vector3::from(measured)).norm() < 1e-12, "{:?}", c.force_n);
+    }
+
+    /// Skipping samples through the sensor's integral gives the state that catching up on
+    /// each of them gives (the plant's channel integrates the very readings the samples carry).
+    #[test]
+    fn skipping_over_the_integral_equals_catching_up() {
+        use cotransport_kinematics::to_contact;
+        for frame in [SetpointFrame::Contact, SetpointFrame::World] {
+            let (mut stepped, mut skipped) = (law(frame), law(frame));
+            let mut integral = (Vector3::zeros(), Vector3::zeros());
+            let mut samples = Vec::new();
+            for k in 0..2000u64 {
+                let theta = 0.3 * (k as f64 * 1e-3).sin();
+                let f = [0.0, -10.0 + (k as f64 * 0.01).cos(), 2.0 * (k as f64 * 0.003).sin()];
+                let s = RobotSample {
+                    tick: k,
+                    position: [theta, 0.1, 0.0],
+                    force_n: f,
+                    force_integral_ns: integral.0.into(),
+                    force_integral_world_ns: integral.1.into(),
+                    ..Default::default()
+                };
+                integral.0 += to_contact(theta, &Vector3::from(f)) * 1e-3;
+                integral.1 += Vector3::from(f) * 1e-3;
+                samples.push(s);
+            }
+            // Both answer samples 0..10; then one catches up on 10..1990, the other skips them.
+            for s in &samples[..10] {
+                stepped.update(s, 0.0);
+                skipped.update(s, 0.0);
+            }
+            for s in &samples[10..1990] {
+                stepped.catch_up(s);
+            }
+            skipped.skip_to(1980, &samples[1990]);
+            let (a, b) = (stepped.force.unwrap().state(), skipped.force.unwrap().state());
+            assert!((a.z - b.z).norm() < 1e-10 * a.z.norm().max(1.0), "{frame:?}: {} vs {}", a.z, b.z);
+            let (ca, cb) = (stepped.update(&samples[1990], 0.0), skipped.update(&samples[1990], 0.0));
+            assert!((ca.force() - cb.force()).norm() < 1e-9, "{frame:?}");
+        }
     }
 
     #[test]

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use cotransport_runtime::alloc::thread_allocations as allocations;
 use cotransport_runtime::ipc::ControllerTransport;
-use cotransport_runtime::{monotonic_ns, LocalClock, RobotCommand, RobotSample, Ticker};
+use cotransport_runtime::{monotonic_ns, LocalClock, RobotCommand, RobotSample, Ticker, LAW_STATE_LEN};
 
 use crate::law::{ControlLaw, ForceState};
 use nalgebra::Vector3;
@@ -145,6 +145,17 @@ pub struct ControllerReport {
 /// reaches its target.
 pub const RESUME_BLEND_S: f64 = 0.3;
 
+/// Advances `law` over the samples between the last one it took (`last_tick`) and `s` that it
+/// never saw ([`ControlLaw::skip_to`]); nothing when there is no gap.
+#[inline]
+fn bridge_gap<L: ControlLaw>(law: &mut L, last_tick: Option<u64>, s: &RobotSample) {
+    if let Some(t) = last_tick {
+        if s.tick > t + 1 {
+            law.skip_to(s.tick - t - 1, s);
+        }
+    }
+}
+
 /// Runs the controller until the run's last sample, a stop, or the plant's disappearance.
 ///
 /// Every queued sample is taken in order: the older ones (missed while stalled, late, or —
@@ -154,9 +165,11 @@ pub const RESUME_BLEND_S: f64 = 0.3;
 /// force) and is blended, with time constant [`RESUME_BLEND_S`], into the state it would have had.
 ///
 /// With `rejoin` (a restart after a crash), the first samples come from the state service's
-/// history (the last 512): the newest carries, echoed by the plant, the law state of the last
-/// command the dead controller got applied and the tick it answered; the law resumes from it
-/// and catches up on every later sample in the history.
+/// history: the newest carries, echoed by the plant, the law state of the last command the
+/// dead controller got applied and the tick it answered; the law resumes from it and catches
+/// up on every later sample in the history, and over any gap (an outage longer than the
+/// history, or a queue that overflowed while it was paused) through the sensor's integrating
+/// channel ([`ControlLaw::skip_to`]), so an outage of any length is caught up exactly.
 pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
     law: &mut L,
     transport: &mut T,
@@ -274,6 +287,7 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
                 continue;
             }
             if let Some(prev) = newest.replace(s) {
+                bridge_gap(law, last_tick, &prev);
                 law.catch_up(&prev);
                 last_tick = Some(prev.tick);
             }
@@ -292,6 +306,9 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
         };
         last_seen = woke;
         timeout_ns = cfg.plant_timeout.as_nanos() as u64;
+        // Samples that never reached this controller (paused, or dead, longer than its queue
+        // holds): the law's state advances over them from the sensor's integral.
+        bridge_gap(law, last_tick, &sample);
         if let (Mode::Free { phase_ns }, None) = (cfg.mode, grid) {
             // Own grid: T/(1 + drift), starting `phase` after the plant's deadline of this tick.
             let period = (cfg.period_ns as f64 / (1.0 + cfg.clock.drift)).round() as u64;
@@ -331,7 +348,7 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
                 TimeSource::Wall => cfg.clock.read(woke.saturating_sub(sample.epoch_ns) as f64 * 1e-9),
             };
         let mut c = law.update(&sample, t_local);
-        c.law_state = law.force_state().map_or([0.0; 4], ForceState::to_array);
+        c.law_state = law.force_state().map_or([0.0; LAW_STATE_LEN], ForceState::to_array);
         last_tick = Some(sample.tick);
         if let Some(g) = within(cfg.faults.garbage, sample.tick) {
             c.force_n = [g.value(); 3];

@@ -273,6 +273,12 @@ pub struct Plant {
     sensor: ForceSensor,
     /// Steps taken so far (`k` of the next sample).
     tick: u64,
+    /// The last sample's readings per robot: wrist angle and measured force (for the
+    /// integrating channel).
+    readings: Vec<(f64, Planar)>,
+    /// The integrating channel per robot, contact frame and world frame:
+    /// `Σ_{j<k} T R(θ_j)ᵀ f_j` and `Σ_{j<k} T f_j` over the readings [N s].
+    integral: Vec<(Planar, Planar)>,
 }
 
 impl Plant {
@@ -288,7 +294,17 @@ impl Plant {
             return Err(PlantError::BadTiming { period_s, substeps });
         }
         let n = model.robots.len();
-        Ok(Self { forces: vec![Vector3::zeros(); n], model, state: initial, period_s, substeps, sensor, tick: 0 })
+        Ok(Self {
+            forces: vec![Vector3::zeros(); n],
+            model,
+            state: initial,
+            period_s,
+            substeps,
+            sensor,
+            tick: 0,
+            readings: vec![(0.0, Vector3::zeros()); n],
+            integral: vec![(Vector3::zeros(), Vector3::zeros()); n],
+        })
     }
 
     /// The model.
@@ -317,7 +333,8 @@ impl Plant {
     }
 
     /// Step 1 of DESIGN §3: every robot's sample `y_k,i = (x_i(t_k), ẋ_i(t_k), f_i(t_k⁻))`,
-    /// the force through the sensor model.
+    /// the force through the sensor model, with the sensor's integrating channel over the
+    /// readings of every earlier sample ([`RobotSample::force_integral_ns`]).
     pub fn sample_into(&mut self, out: &mut [RobotSample]) {
         let k = self.tick;
         let t = k as f64 * self.period_s;
@@ -336,6 +353,11 @@ impl Plant {
             o.flags = 0;
         }
         self.sensor.read_into(k, &self.forces, self.model.mask, out);
+        for ((o, r), (contact, world)) in out.iter_mut().zip(self.readings.iter_mut()).zip(&self.integral) {
+            *r = (o.position[0], o.force());
+            o.force_integral_ns = (*contact).into();
+            o.force_integral_world_ns = (*world).into();
+        }
     }
 
     /// Step 4 of DESIGN §3: integrate `[t_k, t_{k+1})` with `applied` held, then store
@@ -346,6 +368,10 @@ impl Plant {
             self.state = self.model.rk4(&self.state, applied, h);
         }
         self.model.contact_forces(&self.state, applied, &mut self.forces);
+        for ((theta, f), (contact, world)) in self.readings.iter().zip(self.integral.iter_mut()) {
+            *contact += cotransport_kinematics::to_contact(*theta, f) * self.period_s;
+            *world += f * self.period_s;
+        }
         self.tick += 1;
     }
 }

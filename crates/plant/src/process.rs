@@ -5,6 +5,14 @@
 //! nothing, and makes no system call but the deadline sleep, the notifications and the clock
 //! reads.
 //!
+//! The tick's start is the timing contract of docs/DESIGN.md ("Stalls are the machine's"):
+//! with [`OverrunPolicy::Delay`] (the default) a tick waits — the grid slips by whole periods —
+//! until every controller has had its period of CPU after the previous sample's publish: after
+//! a late publish (the plant's own overrun or a stall during its tick), after the plant's own
+//! late wake-up (its core stalled, or the process was stopped), and, for a robot whose answer
+//! is missing, after any stall the [`StallWatch`](cotransport_runtime::stall::StallWatch) saw
+//! on that robot's core. A command still missing then is late: its controller had its period.
+//!
 //! Order within a tick: the commands are taken *before* sample `k` is published. A command
 //! answering `k − 1` must have arrived before tick `k`'s deadline either way, so this is the
 //! order of DESIGN §3 for every on-time command; it also keeps a fast controller's answer to
@@ -17,15 +25,43 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use cotransport_kinematics::Planar;
 use cotransport_runtime::alloc::thread_allocations as allocations;
+use cotransport_runtime::clock::sleep_until_ns;
 use cotransport_runtime::ipc::PlantTransport;
-use cotransport_runtime::{monotonic_ns, PlantTelemetry, RobotSample, Ticker, MAX_RT_ROBOTS};
+use cotransport_runtime::stall::StallView;
+use cotransport_runtime::status::PlantStatus;
+use cotransport_runtime::{monotonic_ns, PlantTelemetry, RobotCommand, RobotSample, LAW_STATE_LEN, MAX_RT_ROBOTS};
 use nalgebra::Vector3;
 
 use crate::dynamics::Plant;
 use crate::safety::{Gate, SafetyGate};
 
+/// What the plant does when a tick cannot start on time (docs/DESIGN.md, "Stalls are the
+/// machine's").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OverrunPolicy {
+    /// The tick waits (the grid slips by whole periods) until every controller has had its
+    /// period of CPU: a stall delays ticks, never compresses them.
+    #[default]
+    Delay,
+    /// The missed ticks run back to back on the fixed grid (the controllers sharing the
+    /// plant's core get no CPU in between and are counted late): the behaviour before the
+    /// contract, kept so that the harness can show the difference.
+    CatchUp,
+}
+
+impl OverrunPolicy {
+    /// The CLI's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            OverrunPolicy::Delay => "delay",
+            OverrunPolicy::CatchUp => "catch-up",
+        }
+    }
+}
+
 /// How the loop runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct PlantLoopConfig {
     /// Ticks to run.
     pub ticks: u64,
@@ -33,7 +69,64 @@ pub struct PlantLoopConfig {
     pub period_ns: u64,
     /// Ticks after which the allocation counter's baseline is taken.
     pub warmup_ticks: u64,
+    /// What a tick that cannot start on time does.
+    pub overrun: OverrunPolicy,
+    /// A wake-up later than this after its deadline is the plant's own stall [ns].
+    pub stall_threshold_ns: u64,
+    /// The longest a tick waits for a stalled core to come back before it charges the
+    /// missing commands as late [ns].
+    pub max_stall_wait_ns: u64,
+    /// Per robot: the slot of its controller's core in the stall watch (`None`: unknown, e.g.
+    /// on another host; the plant's own core is then the one that counts).
+    pub controller_slots: Vec<Option<usize>>,
+    /// The slot of the plant's own core in the stall watch.
+    pub plant_slot: Option<usize>,
 }
+
+impl PlantLoopConfig {
+    /// A configuration with the contract's defaults: `delay`, a stall from 200 µs (or a fifth
+    /// of the period), at most 2 s of waiting for a stalled core, no stall watch.
+    pub fn new(ticks: u64, period_ns: u64, warmup_ticks: u64) -> Self {
+        Self {
+            ticks,
+            period_ns,
+            warmup_ticks,
+            overrun: OverrunPolicy::Delay,
+            stall_threshold_ns: (period_ns / 5).min(200_000),
+            max_stall_wait_ns: 2_000_000_000,
+            controller_slots: Vec::new(),
+            plant_slot: None,
+        }
+    }
+}
+
+/// Why a tick was late or delayed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StallCause {
+    /// The machine did not run a core of the run (the plant woke late, the stall watch saw a
+    /// stall, or the process was stopped).
+    Machine,
+    /// The plant's own work overran its period.
+    Own,
+}
+
+/// One tick that started late or was delayed (the plant's own lateness, apart from the
+/// robots').
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct PlantStall {
+    /// The tick.
+    pub tick: u64,
+    /// How late the plant woke for it, after its (possibly slipped) deadline [ns].
+    pub late_ns: u64,
+    /// How far the tick was moved past its deadline to keep the controllers' period [ns].
+    pub delay_ns: u64,
+    /// Why.
+    pub cause: StallCause,
+}
+
+/// Most [`PlantStall`] entries a report keeps (preallocated; more are counted).
+pub const MAX_STALL_ENTRIES: usize = 4096;
 
 /// What the loop did.
 #[derive(Clone, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -56,6 +149,22 @@ pub struct PlantReport {
     pub stopped: bool,
     /// Failed publishes, notifications or receives.
     pub port_errors: u64,
+    /// Ticks that started late or were delayed (at most [`MAX_STALL_ENTRIES`]).
+    #[serde(default)]
+    pub stalls: Vec<PlantStall>,
+    /// Such ticks beyond [`MAX_STALL_ENTRIES`].
+    #[serde(default)]
+    pub stalls_dropped: u64,
+    /// How far the grid slipped in all [ns] (the wall time the run took beyond its simulated
+    /// time, but for the last tick's own work).
+    #[serde(default)]
+    pub slip_ns: u64,
+    /// Of it, slipped because of the plant's own work (no stall seen) [ns].
+    #[serde(default)]
+    pub slip_own_ns: u64,
+    /// Wall time from tick 0's deadline to the end of the last tick [ns].
+    #[serde(default)]
+    pub wall_ns: u64,
 }
 
 /// The plant loop over a transport.
@@ -66,10 +175,14 @@ pub struct PlantLoop<'a, T: PlantTransport> {
     applied: Vec<Planar>,
     applied_answers: Vec<u64>,
     late: Vec<u32>,
-    law_state: Vec<[f64; 4]>,
+    law_state: Vec<[f64; LAW_STATE_LEN]>,
+    /// This tick's on-time command per robot, as taken so far.
+    fresh: Vec<Option<RobotCommand>>,
     safety: SafetyGate,
     telemetry: Box<PlantTelemetry>,
     config: PlantLoopConfig,
+    stalls: Option<StallView>,
+    status: Option<PlantStatus>,
     stop: &'a AtomicBool,
 }
 
@@ -87,12 +200,28 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             applied: vec![Vector3::zeros(); n],
             applied_answers: vec![u64::MAX; n],
             late: vec![0; n],
-            law_state: vec![[0.0; 4]; n],
+            law_state: vec![[0.0; LAW_STATE_LEN]; n],
+            fresh: vec![None; n],
             safety,
             telemetry,
             config,
+            stalls: None,
+            status: None,
             stop,
         }
+    }
+
+    /// Reads the stall watch's stamps when a command is missing (without it, only the
+    /// plant's own late wake-ups and publishes are seen).
+    pub fn with_stall_view(mut self, view: StallView) -> Self {
+        self.stalls = Some(view);
+        self
+    }
+
+    /// Writes its tick and slip into the domain's status page.
+    pub fn with_status(mut self, status: PlantStatus) -> Self {
+        self.status = Some(status);
+        self
     }
 
     /// The transport (to inspect connections during setup).
@@ -102,9 +231,10 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
 
     /// Publishes sample 0 before the start (the state every controller sees while the plant
     /// waits for them), without waking anyone. It is flagged as warm-up: the run's own
-    /// sample 0 comes at tick 0.
+    /// sample 0 comes at tick 0. Sampled from a copy of the plant, so that the sensor's noise
+    /// stream is drawn for the run's samples only (as in the simulator).
     pub fn publish_initial(&mut self) {
-        self.plant.sample_into(&mut self.samples);
+        self.plant.clone().sample_into(&mut self.samples);
         for i in 0..self.samples.len() {
             let mut s = self.samples[i];
             s.flags = RobotSample::FLAG_WARMUP;
@@ -156,54 +286,35 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
         start + rounds as u64 * period
     }
 
-    /// Runs the ticks on the grid `epoch_ns + k · period`.
+    /// Runs the ticks on the grid `epoch_ns + k · period + slip`, the slip growing by whole
+    /// periods as the timing contract needs (module docs).
     pub fn run(mut self, epoch_ns: u64) -> PlantReport {
-        let ticker = Ticker { epoch_ns, period_ns: self.config.period_ns };
+        let period = self.config.period_ns;
         let n = self.samples.len();
         let mut report = PlantReport { late: vec![0; n], ..Default::default() };
+        report.stalls.reserve_exact(MAX_STALL_ENTRIES);
+        let mut grid = Grid { epoch_ns, period_ns: period, slip_ns: 0 };
         let mut previous_compute = 0u64;
+        let mut previous = Previous { woke_ns: epoch_ns, published_ns: epoch_ns.saturating_sub(period), late: false };
         let mut alloc_base = allocations();
         let last = self.config.ticks.saturating_sub(1);
+        if let Some(st) = &self.status {
+            st.set_epoch(epoch_ns);
+        }
         for k in 0..self.config.ticks {
             let stopping = self.stop.load(Ordering::Relaxed);
-            let (woke, latency) = ticker.wait(k);
-            if woke > ticker.deadline(k + 1) {
+            let start = self.start_tick(k, &mut grid, &previous, &mut report);
+            if start.woke_ns > grid.deadline(k + 1) {
                 report.overruns += 1;
             }
             // 1. sample y_k (the robots' own poses, velocities and forces at t_k).
             self.plant.sample_into(&mut self.samples);
-            // 3. take the commands answering sample k − 1 (none is due before tick 1), through
-            //    the watchdog: a missing one is held, an invalid one rejected, a robot lost for
-            //    too long put in safe mode.
-            let taken = monotonic_ns();
-            for i in 0..n {
-                let fresh = match self.transport.take(i) {
-                    Ok(Some(c)) if k > 0 && c.answers_tick == k - 1 => Some(c),
-                    Ok(_) => None,
-                    Err(_) => {
-                        report.port_errors += 1;
-                        None
-                    }
-                };
-                if k == 0 {
-                    continue;
-                }
-                let (x, v) = (self.samples[i].position(), self.samples[i].velocity());
-                match self.safety.gate(i, fresh.as_ref(), &x, &v, &mut self.applied[i]) {
-                    Gate::Applied => {
-                        self.applied_answers[i] = k - 1;
-                        self.law_state[i] = fresh.map_or([0.0; 4], |c| c.law_state);
-                    }
-                    Gate::Rejected => {}
-                    Gate::Held | Gate::Safe => {
-                        if fresh.is_none() {
-                            self.late[i] += 1;
-                        }
-                    }
-                }
-                if self.safety.is_safe(i) {
-                    self.samples[i].flags |= RobotSample::FLAG_SAFE_MODE;
-                }
+            // 3. the commands answering sample k − 1 were taken by `start_tick` (none is due
+            //    before tick 1); through the watchdog: a missing one is held, an invalid one
+            //    rejected, a robot lost for too long put in safe mode.
+            let taken = start.taken_ns;
+            if k > 0 {
+                self.gate_commands(k);
             }
             for i in 0..n {
                 self.samples[i].applied_answers = self.applied_answers[i];
@@ -224,11 +335,13 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             t.flags = flags;
             t.pose = state.pose.into();
             t.velocity = state.velocity.into();
-            t.deadline_ns = ticker.deadline(k);
-            t.wake_latency_ns = latency;
+            t.deadline_ns = start.deadline_ns;
+            t.wake_latency_ns = start.latency_ns;
             t.commands_taken_ns = taken;
             t.previous_compute_ns = previous_compute;
             t.overruns = report.overruns;
+            t.slip_ns = grid.slip_ns;
+            t.stall_delay_ns = start.delay_ns;
             t.allocations = if k > self.config.warmup_ticks { allocations() - alloc_base } else { 0 };
             for i in 0..n {
                 t.applied_n[i] = self.applied[i].into();
@@ -262,16 +375,24 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
                 }
             }
             report.ticks = k + 1;
+            if let Some(st) = &self.status {
+                st.publish(k + 1, grid.slip_ns);
+            }
+            let done = monotonic_ns();
+            previous = Previous { woke_ns: start.woke_ns, published_ns: published, late: start.machine };
             if stopping {
                 report.stopped = true;
+                report.wall_ns = done.saturating_sub(epoch_ns);
                 break;
             }
-            previous_compute = monotonic_ns().saturating_sub(woke);
+            previous_compute = done.saturating_sub(start.woke_ns);
+            report.wall_ns = done.saturating_sub(epoch_ns);
             if k == self.config.warmup_ticks {
                 cotransport_runtime::alloc::arm();
                 alloc_base = allocations();
             }
         }
+        report.slip_ns = grid.slip_ns;
         report.allocations_after_warmup = allocations() - alloc_base;
         report.counted_ticks = report.ticks.saturating_sub(self.config.warmup_ticks + 1);
         report.late = self.late.clone();
@@ -279,4 +400,194 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
         report.safe_entries = (0..n).map(|i| self.safety.entries(i)).collect();
         report
     }
+
+    /// The start of tick `k` under the timing contract: sleeps to its deadline, takes the
+    /// commands answering `k − 1`, and — with [`OverrunPolicy::Delay`] — slips the grid and
+    /// waits again while a controller has not had its period (module docs). Records a
+    /// [`PlantStall`] for a late or delayed tick. No allocation (the stall list is reserved).
+    #[inline]
+    fn start_tick(&mut self, k: u64, grid: &mut Grid, previous: &Previous, report: &mut PlantReport) -> TickStart {
+        let period = self.config.period_ns;
+        let (threshold, max_wait) = (self.config.stall_threshold_ns, self.config.max_stall_wait_ns);
+        let delay = self.config.overrun == OverrunPolicy::Delay && k > 0;
+        let scheduled = grid.deadline(k);
+        let mut cause = StallCause::Own;
+        // A late publish leaves the controllers less than their period: at least half a
+        // period after it (the plant's own overrun, or a stall during its tick).
+        if delay {
+            let earliest = previous.published_ns + period / 2;
+            if grid.deadline(k) < earliest {
+                grid.slip_to(k, earliest);
+                let stalled = previous.late
+                    || self.plant_core_stalled_after(previous.woke_ns, previous.published_ns).is_some();
+                if stalled {
+                    cause = StallCause::Machine;
+                }
+            }
+        }
+        let own_slip = grid.deadline(k) - scheduled;
+        let deadline = grid.deadline(k);
+        let woke = sleep_until_ns(deadline);
+        let late_ns = woke.saturating_sub(deadline);
+        let woke_late = late_ns > threshold;
+        if woke_late {
+            cause = StallCause::Machine;
+        }
+        for f in self.fresh.iter_mut() {
+            *f = None;
+        }
+        let mut missing = if k > 0 { self.take_fresh(k, report) } else { 0 };
+        let mut taken = monotonic_ns();
+        if delay && missing > 0 {
+            let give_up = woke + max_wait;
+            loop {
+                let now = taken;
+                // Until when a missing robot's controller could not run: after the plant's own
+                // late wake-up (its core was stalled or the process stopped), and after any
+                // stall of the robot's core seen since the sample went out.
+                let mut until = if woke_late { woke + period } else { 0 };
+                if let Some(v) = &self.stalls {
+                    for i in 0..self.fresh.len() {
+                        if self.fresh[i].is_some() {
+                            continue;
+                        }
+                        let slot = self.config.controller_slots.get(i).copied().flatten().or(self.config.plant_slot);
+                        if let Some(slot) = slot {
+                            if let Some(t) = v.unavailable_after(slot, previous.published_ns, now) {
+                                until = until.max(t + period);
+                            }
+                        }
+                    }
+                }
+                if until <= now || now >= give_up {
+                    break;
+                }
+                cause = StallCause::Machine;
+                grid.slip_to(k, until);
+                sleep_until_ns(grid.deadline(k));
+                missing = self.take_fresh(k, report);
+                taken = monotonic_ns();
+                if missing == 0 {
+                    break;
+                }
+            }
+        }
+        let delay_ns = grid.deadline(k) - scheduled;
+        if cause == StallCause::Own {
+            report.slip_own_ns += own_slip;
+        }
+        if woke_late || delay_ns > 0 {
+            let entry = PlantStall { tick: k, late_ns, delay_ns, cause };
+            if report.stalls.len() < MAX_STALL_ENTRIES {
+                report.stalls.push(entry);
+            } else {
+                report.stalls_dropped += 1;
+            }
+        }
+        TickStart {
+            deadline_ns: deadline,
+            woke_ns: woke,
+            latency_ns: woke as i64 - deadline as i64,
+            taken_ns: taken,
+            delay_ns,
+            machine: cause == StallCause::Machine,
+        }
+    }
+
+    /// When the plant's own core was last unavailable after `since_ns` (stall watch).
+    fn plant_core_stalled_after(&self, since_ns: u64, now_ns: u64) -> Option<u64> {
+        let (v, slot) = (self.stalls.as_ref()?, self.config.plant_slot?);
+        v.unavailable_after(slot, since_ns, now_ns)
+    }
+
+    /// Takes every robot's newest command; keeps those answering sample `k − 1` in `fresh`.
+    /// Returns how many robots still have none.
+    #[inline]
+    fn take_fresh(&mut self, k: u64, report: &mut PlantReport) -> usize {
+        let mut missing = 0;
+        for i in 0..self.fresh.len() {
+            if self.fresh[i].is_some() {
+                continue;
+            }
+            match self.transport.take(i) {
+                Ok(Some(c)) if c.answers_tick == k - 1 => self.fresh[i] = Some(c),
+                Ok(_) => {}
+                Err(_) => report.port_errors += 1,
+            }
+            if self.fresh[i].is_none() {
+                missing += 1;
+            }
+        }
+        missing
+    }
+
+    /// Step 3 of docs/DESIGN.md §3 for tick `k`: every robot's taken command through the
+    /// watchdog; a missing one counts late (its controller had its period).
+    #[inline]
+    fn gate_commands(&mut self, k: u64) {
+        for i in 0..self.samples.len() {
+            let fresh = self.fresh[i];
+            let sample = &self.samples[i];
+            match self.safety.gate(i, fresh.as_ref(), sample, &mut self.applied[i]) {
+                Gate::Applied => {
+                    self.applied_answers[i] = k - 1;
+                    self.law_state[i] = fresh.map_or([0.0; LAW_STATE_LEN], |c| c.law_state);
+                }
+                Gate::Rejected => {}
+                Gate::Held | Gate::Safe => {
+                    if fresh.is_none() {
+                        self.late[i] += 1;
+                    }
+                }
+            }
+            if self.safety.is_safe(i) {
+                self.samples[i].flags |= RobotSample::FLAG_SAFE_MODE;
+            }
+        }
+    }
+}
+
+/// The tick grid: `epoch + k · period + slip`, the slip a whole number of periods (so a
+/// free-running controller keeps its phase to the plant's grid).
+#[derive(Clone, Copy, Debug)]
+struct Grid {
+    epoch_ns: u64,
+    period_ns: u64,
+    slip_ns: u64,
+}
+
+impl Grid {
+    #[inline]
+    fn deadline(&self, k: u64) -> u64 {
+        self.epoch_ns + k * self.period_ns + self.slip_ns
+    }
+
+    /// Slips by whole periods until tick `k`'s deadline is at or after `t_ns`.
+    #[inline]
+    fn slip_to(&mut self, k: u64, t_ns: u64) {
+        let d = self.deadline(k);
+        if d < t_ns {
+            self.slip_ns += (t_ns - d).div_ceil(self.period_ns) * self.period_ns;
+        }
+    }
+}
+
+/// What the previous tick left for the contract.
+#[derive(Clone, Copy, Debug)]
+struct Previous {
+    woke_ns: u64,
+    published_ns: u64,
+    /// The machine delayed it.
+    late: bool,
+}
+
+/// How a tick started.
+#[derive(Clone, Copy, Debug)]
+struct TickStart {
+    deadline_ns: u64,
+    woke_ns: u64,
+    latency_ns: i64,
+    taken_ns: u64,
+    delay_ns: u64,
+    machine: bool,
 }

@@ -4,23 +4,32 @@
 //! whose command is missing for more than `watchdog_ticks` ticks goes to its safe mode and is
 //! flagged in its samples and the telemetry; it recovers on the first valid, on-time command.
 //!
-//! Safe modes: `hold` (the drive holds the position it had when the controller was lost, a
-//! stiff PD: the brake of a real arm), `damping` (`−D ẋ_i`) or `zero` (no force). `hold` is the
-//! default because it is the only one that keeps the load bounded: the other robots' integral
-//! force laws keep pushing towards their squeeze set points, which a limp robot no longer
-//! balances, so with `zero` or `damping` their integrators wind up and the load drifts for as
-//! long as the robot is lost (measured in the README's robustness table).
+//! Safe modes (docs/DESIGN.md, "Safe mode keeps the grasp"): a robot whose controller is
+//! silent is holding a load together with others, so the default, `hold-squeeze`, holds the
+//! position it had when the controller was lost (a stiff PD: the brake of a real arm) *and*
+//! keeps pushing with the force its own sensor read then, turned with its wrist: the squeeze
+//! goes on, the others' integral force laws see no change, and the grasp holds. `hold-command`
+//! adds the last applied command instead of the measured force; `hold` is the stiff PD alone
+//! (the robot stops squeezing and the others' squeeze pushes it: at rest its force turns to
+//! pull); `damping` (`−D ẋ_i`) and `zero` (no force) let go, so the others' integrators wind
+//! up and the load drifts for as long as the robot is lost. The README's table measures each.
 
-use cotransport_kinematics::Planar;
-use cotransport_runtime::RobotCommand;
+use cotransport_kinematics::{to_contact, to_world, Planar};
+use cotransport_runtime::{RobotCommand, RobotSample};
 use nalgebra::Vector3;
 
 /// What a robot's drive does without valid commands.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "kebab-case")]
 pub enum SafeMode {
-    /// Hold the position at the loss (stiff PD).
+    /// Hold the position at the loss (stiff PD) and keep the force measured then (turned with
+    /// the wrist): the squeeze goes on.
     #[default]
+    HoldSqueeze,
+    /// Hold the position at the loss (stiff PD) plus the last applied command (turned with
+    /// the wrist).
+    HoldCommand,
+    /// Hold the position at the loss (stiff PD) only.
     Hold,
     /// Damping only, `−D ẋ_i`.
     Damping,
@@ -48,11 +57,28 @@ pub struct SafetyConfig {
     pub damping_nspm: f64,
 }
 
+impl SafeMode {
+    /// The name in scenarios and on the CLI.
+    pub fn name(self) -> &'static str {
+        match self {
+            SafeMode::HoldSqueeze => "hold-squeeze",
+            SafeMode::HoldCommand => "hold-command",
+            SafeMode::Hold => "hold",
+            SafeMode::Damping => "damping",
+            SafeMode::Zero => "zero",
+        }
+    }
+
+    /// Every mode, the default first.
+    pub const ALL: [SafeMode; 5] =
+        [SafeMode::HoldSqueeze, SafeMode::HoldCommand, SafeMode::Hold, SafeMode::Damping, SafeMode::Zero];
+}
+
 impl Default for SafetyConfig {
     fn default() -> Self {
         Self {
             watchdog_ticks: 20,
-            mode: SafeMode::Hold,
+            mode: SafeMode::HoldSqueeze,
             max_force_n: 500.0,
             max_torque_nm: 50.0,
             hold_kp: 2000.0,
@@ -81,6 +107,9 @@ struct Watch {
     missing: u32,
     safe: bool,
     hold: Planar,
+    /// The force kept while held (`hold-squeeze`, `hold-command`), in the wrist frame at the
+    /// loss.
+    keep_contact: Planar,
 }
 
 /// The watchdog of every robot. Preallocated; [`SafetyGate::gate`] never allocates.
@@ -125,17 +154,11 @@ impl SafetyGate {
     }
 
     /// Decides robot `i`'s applied force for this tick. `fresh` is its command if it answers
-    /// the previous sample (else `None`); `x`, `v` its current pose and velocity; `applied` holds
-    /// the last applied force on entry and this tick's on exit.
+    /// the previous sample (else `None`); `sample` its own sample of this tick (pose, velocity,
+    /// measured force); `applied` holds the last applied force on entry and this tick's on exit.
     #[inline]
-    pub fn gate(
-        &mut self,
-        i: usize,
-        fresh: Option<&RobotCommand>,
-        x: &Planar,
-        v: &Planar,
-        applied: &mut Planar,
-    ) -> Gate {
+    pub fn gate(&mut self, i: usize, fresh: Option<&RobotCommand>, sample: &RobotSample, applied: &mut Planar) -> Gate {
+        let (x, v) = (&sample.position(), &sample.velocity());
         let valid = fresh.filter(|c| self.valid(c));
         let rejected = fresh.is_some() && valid.is_none();
         if rejected {
@@ -152,6 +175,11 @@ impl SafetyGate {
         if !w.safe && w.missing > self.config.watchdog_ticks {
             w.safe = true;
             w.hold = *x;
+            w.keep_contact = match self.config.mode {
+                SafeMode::HoldSqueeze => to_contact(x[0], &sample.force()),
+                SafeMode::HoldCommand => to_contact(x[0], applied),
+                _ => Vector3::zeros(),
+            };
             self.entries[i] += 1;
         }
         if !w.safe {
@@ -161,11 +189,11 @@ impl SafetyGate {
         *applied = match c.mode {
             SafeMode::Zero => Vector3::zeros(),
             SafeMode::Damping => -c.damping_nspm * v,
-            SafeMode::Hold => {
+            SafeMode::Hold | SafeMode::HoldSqueeze | SafeMode::HoldCommand => {
                 let r2 = self.radius2[i];
                 let kp = Vector3::new(c.hold_kp * r2, c.hold_kp, c.hold_kp);
                 let kd = Vector3::new(c.hold_kd * r2, c.hold_kd, c.hold_kd);
-                -kp.component_mul(&(x - w.hold)) - kd.component_mul(v)
+                -kp.component_mul(&(x - w.hold)) - kd.component_mul(v) + to_world(x[0], &w.keep_contact)
             }
         }
         .component_mul(&self.mask);
@@ -197,6 +225,10 @@ mod tests {
         RobotCommand { force_n: f, ..Default::default() }
     }
 
+    fn at(x: Planar, v: Planar, f: [f64; 3]) -> RobotSample {
+        RobotSample { position: x.into(), velocity: v.into(), force_n: f, ..Default::default() }
+    }
+
     #[test]
     fn invalid_commands_are_rejected_and_count_as_missing() {
         let mut g = SafetyGate::new(
@@ -204,46 +236,58 @@ mod tests {
             Vector3::new(0.0, 1.0, 1.0),
             &[0.1],
         );
-        let (x, v) = (Vector3::new(0.0, 0.1, 0.2), Vector3::zeros());
+        let s = at(Vector3::new(0.0, 0.1, 0.2), Vector3::zeros(), [0.0; 3]);
         let mut a = Vector3::zeros();
-        assert_eq!(g.gate(0, Some(&cmd([0.0, 3.0, 4.0])), &x, &v, &mut a), Gate::Applied);
+        assert_eq!(g.gate(0, Some(&cmd([0.0, 3.0, 4.0])), &s, &mut a), Gate::Applied);
         assert_eq!(a, Vector3::new(0.0, 3.0, 4.0));
         for bad in [[0.0, f64::NAN, 0.0], [0.0, f64::INFINITY, 0.0], [0.0, 400.0, 400.0]] {
             let before = a;
-            assert_eq!(g.gate(0, Some(&cmd(bad)), &x, &v, &mut a), Gate::Rejected, "{bad:?}");
+            assert_eq!(g.gate(0, Some(&cmd(bad)), &s, &mut a), Gate::Rejected, "{bad:?}");
             assert_eq!(a, before, "a rejected command is never applied");
-            g.gate(0, Some(&cmd([0.0, 1.0, 1.0])), &x, &v, &mut a);
+            g.gate(0, Some(&cmd([0.0, 1.0, 1.0])), &s, &mut a);
         }
         assert_eq!(g.rejected(0), 3);
         // A torque through a point contact is not applied, so it is not limited either.
-        assert_eq!(g.gate(0, Some(&cmd([1e6, 1.0, 1.0])), &x, &v, &mut a), Gate::Applied);
+        assert_eq!(g.gate(0, Some(&cmd([1e6, 1.0, 1.0])), &s, &mut a), Gate::Applied);
     }
 
     #[test]
     fn the_watchdog_enters_safe_mode_and_recovers() {
-        for mode in [SafeMode::Hold, SafeMode::Damping, SafeMode::Zero] {
+        for mode in SafeMode::ALL {
             let mut g = SafetyGate::new(
                 SafetyConfig { watchdog_ticks: 3, mode, ..Default::default() },
                 Vector3::new(0.0, 1.0, 1.0),
                 &[0.1],
             );
             let mut a = Vector3::new(0.0, 5.0, 0.0);
-            let x0 = Vector3::new(0.0, 0.1, 0.0);
+            // At the loss the sensor reads a squeeze of (−4, 1) N.
+            let s0 = at(Vector3::new(0.0, 0.1, 0.0), Vector3::zeros(), [0.0, -4.0, 1.0]);
             for k in 0..3 {
-                assert_eq!(g.gate(0, None, &x0, &Vector3::zeros(), &mut a), Gate::Held, "tick {k}");
+                assert_eq!(g.gate(0, None, &s0, &mut a), Gate::Held, "tick {k}");
                 assert_eq!(a, Vector3::new(0.0, 5.0, 0.0), "the last command is held");
             }
-            assert_eq!(g.gate(0, None, &x0, &Vector3::zeros(), &mut a), Gate::Safe);
+            assert_eq!(g.gate(0, None, &s0, &mut a), Gate::Safe);
             assert!(g.is_safe(0));
-            let (x, v) = (Vector3::new(0.0, 0.11, 0.0), Vector3::new(0.0, 0.5, 0.0));
-            g.gate(0, None, &x, &v, &mut a);
+            let s = at(Vector3::new(0.0, 0.11, 0.0), Vector3::new(0.0, 0.5, 0.0), [0.0; 3]);
+            g.gate(0, None, &s, &mut a);
+            let hold = Vector3::new(0.0, -2000.0 * 0.01 - 100.0 * 0.5, 0.0);
             let expect = match mode {
-                SafeMode::Hold => Vector3::new(0.0, -2000.0 * 0.01 - 100.0 * 0.5, 0.0),
+                SafeMode::HoldSqueeze => hold + Vector3::new(0.0, -4.0, 1.0),
+                SafeMode::HoldCommand => hold + Vector3::new(0.0, 5.0, 0.0),
+                SafeMode::Hold => hold,
                 SafeMode::Damping => Vector3::new(0.0, -40.0 * 0.5, 0.0),
                 SafeMode::Zero => Vector3::zeros(),
             };
             assert!((a - expect).norm() < 1e-12, "{mode:?}: {a}");
-            assert_eq!(g.gate(0, Some(&cmd([0.0, 1.0, 2.0])), &x, &v, &mut a), Gate::Applied);
+            // The kept force turns with the wrist.
+            if mode == SafeMode::HoldSqueeze {
+                let turned = at(Vector3::new(std::f64::consts::FRAC_PI_2, 0.1, 0.0), Vector3::zeros(), [0.0; 3]);
+                let mask = Vector3::new(0.0, 1.0, 1.0);
+                let mut b = a;
+                g.gate(0, None, &turned, &mut b);
+                assert!((b - Vector3::new(0.0, -1.0, -4.0).component_mul(&mask)).norm() < 1e-9, "{b}");
+            }
+            assert_eq!(g.gate(0, Some(&cmd([0.0, 1.0, 2.0])), &s, &mut a), Gate::Applied);
             assert!(!g.is_safe(0));
             assert_eq!(g.entries(0), 1);
         }

@@ -11,8 +11,10 @@ pub mod ipc;
 pub mod message;
 pub mod net;
 pub mod rt;
+pub mod stall;
 pub mod stats;
+pub mod status;
 
 pub use clock::{monotonic_ns, LocalClock, Ticker};
 pub use domain::Domain;
-pub use message::{MonitorTick, PlantTelemetry, RobotCommand, RobotSample, MAX_RT_ROBOTS};
+pub use message::{MonitorTick, PlantTelemetry, RobotCommand, RobotSample, LAW_STATE_LEN, MAX_RT_ROBOTS};

@@ -10,6 +10,11 @@ use nalgebra::Vector3;
 /// Most robots one real-time domain carries (the size of the telemetry arrays).
 pub const MAX_RT_ROBOTS: usize = 128;
 
+/// Capacity of a law's rejoin state ([`RobotCommand::law_state`], echoed in
+/// [`RobotSample::law_state`]): numbers the law keeps so that a restarted controller resumes
+/// where the dead one stopped. Opaque to the plant; each law documents its own layout.
+pub const LAW_STATE_LEN: usize = 8;
+
 /// Robot `i`'s sample `y_k,i` at tick `k` (DESIGN §3): its own pose, velocity and the force it
 /// exerts on the load, `f_i(t_k⁻)` (zero before the first step). Nothing of any other robot.
 #[repr(C)]
@@ -40,7 +45,15 @@ pub struct RobotSample {
     /// The law state carried by that command: the drive echoes its own controller's last
     /// applied command, so a controller restarted after a crash resumes where it stopped (its
     /// own signal, nothing of another robot).
-    pub law_state: [f64; 4],
+    pub law_state: [f64; LAW_STATE_LEN],
+    /// The integrating channel of the robot's own force sensor, in its contact (wrist) frame:
+    /// `I_k = Σ_{j<k} T R(θ_j)ᵀ f_j` over the readings of every earlier sample [N s, N m s].
+    /// The drive keeps integrating while the controller is silent, so a controller that comes
+    /// back after an outage of any length advances its integral force law exactly over the
+    /// samples it never saw (docs/DESIGN.md, "Exact recovery"). Only the robot's own reading.
+    pub force_integral_ns: [f64; 3],
+    /// The same integral in the world frame, `Σ_{j<k} T f_j` (for the world-frame set point).
+    pub force_integral_world_ns: [f64; 3],
 }
 
 impl RobotSample {
@@ -98,9 +111,9 @@ pub struct RobotCommand {
     pub wake_latency_ns: i64,
     /// Heap allocations the controller process made since its warm-up ended.
     pub allocations: u64,
-    /// The law's state after this answer (`z_τ, z_x, z_y, k_f` of the integral force law),
-    /// echoed back in the robot's samples (see [`RobotSample::law_state`]).
-    pub law_state: [f64; 4],
+    /// The law's rejoin state after this answer (its own layout, at most [`LAW_STATE_LEN`]
+    /// numbers), echoed back in the robot's samples (see [`RobotSample::law_state`]).
+    pub law_state: [f64; LAW_STATE_LEN],
 }
 
 impl RobotCommand {
@@ -150,6 +163,12 @@ pub struct PlantTelemetry {
     pub previous_compute_ns: u64,
     /// Ticks so far that started after the next deadline had passed.
     pub overruns: u64,
+    /// How far the tick grid has slipped so far (whole periods; docs/DESIGN.md, "Stalls are
+    /// the machine's"), ns: deadline of tick `k` = epoch + k T + slip.
+    pub slip_ns: u64,
+    /// How much this tick was delayed past its grid deadline to give every controller its
+    /// period after a stall or an overrun, ns (0 on an undisturbed tick).
+    pub stall_delay_ns: u64,
     /// Heap allocations the plant process made since its warm-up ended.
     pub allocations: u64,
     /// Commands applied during `[t_k, t_{k+1})`, per robot.
@@ -181,6 +200,8 @@ impl Default for PlantTelemetry {
             published_ns: 0,
             previous_compute_ns: 0,
             overruns: 0,
+            slip_ns: 0,
+            stall_delay_ns: 0,
             allocations: 0,
             applied_n: [[0.0; 3]; MAX_RT_ROBOTS],
             true_force_n: [[0.0; 3]; MAX_RT_ROBOTS],
@@ -306,5 +327,7 @@ pub unsafe trait Wire: Copy {
 unsafe impl Wire for RobotSample {}
 // SAFETY: as above.
 unsafe impl Wire for RobotCommand {}
-const _: () = assert!(std::mem::size_of::<RobotSample>() == 8 + 8 + 3 * 24 + 4 + 4 + 8 + 8 + 8 + 32);
-const _: () = assert!(std::mem::size_of::<RobotCommand>() == 8 + 24 + 8 + 4 + 4 + 8 + 8 + 8 + 8 + 32);
+const _: () =
+    assert!(std::mem::size_of::<RobotSample>() == 8 + 8 + 3 * 24 + 4 + 4 + 8 + 8 + 8 + 8 * LAW_STATE_LEN + 2 * 24);
+const _: () =
+    assert!(std::mem::size_of::<RobotCommand>() == 8 + 24 + 8 + 4 + 4 + 8 + 8 + 8 + 8 + 8 * LAW_STATE_LEN);

@@ -358,7 +358,8 @@ pub fn plant_main(
             core.and_then(|c| watched.iter().position(|&w| w == c))
         })
         .collect();
-    let status = PlantStatus::create(&domain).with_context(|| format!("creating {}", PlantStatus::path(&domain).display()))?;
+    let status =
+        PlantStatus::create(&domain).with_context(|| format!("creating {}", PlantStatus::path(&domain).display()))?;
     let mut lp = PlantLoop::new(s.plant(), ports, s.safety_gate(), config.clone(), &STOP).with_status(status);
     lp.publish_initial();
     let started = Instant::now();

@@ -418,8 +418,8 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             let earliest = previous.published_ns + period / 2;
             if grid.deadline(k) < earliest {
                 grid.slip_to(k, earliest);
-                let stalled = previous.late
-                    || self.plant_core_stalled_after(previous.woke_ns, previous.published_ns).is_some();
+                let stalled =
+                    previous.late || self.plant_core_stalled_after(previous.woke_ns, previous.published_ns).is_some();
                 if stalled {
                     cause = StallCause::Machine;
                 }

@@ -329,5 +329,4 @@ unsafe impl Wire for RobotSample {}
 unsafe impl Wire for RobotCommand {}
 const _: () =
     assert!(std::mem::size_of::<RobotSample>() == 8 + 8 + 3 * 24 + 4 + 4 + 8 + 8 + 8 + 8 * LAW_STATE_LEN + 2 * 24);
-const _: () =
-    assert!(std::mem::size_of::<RobotCommand>() == 8 + 24 + 8 + 4 + 4 + 8 + 8 + 8 + 8 + 8 * LAW_STATE_LEN);
+const _: () = assert!(std::mem::size_of::<RobotCommand>() == 8 + 24 + 8 + 4 + 4 + 8 + 8 + 8 + 8 + 8 * LAW_STATE_LEN);

@@ -125,7 +125,8 @@ impl StallWatch {
         for (slot, &core) in unique.iter().enumerate() {
             let (view, stop, tx) = (view.clone(), stop.clone(), tx.clone());
             threads.push(std::thread::Builder::new().name(format!("stall-watch-{core}")).spawn(move || {
-                let req = RtRequest { core: Some(core), fifo_priority: config.priority, lock_memory: false, require: false };
+                let req =
+                    RtRequest { core: Some(core), fifo_priority: config.priority, lock_memory: false, require: false };
                 let warning = match rt::apply(&req) {
                     Ok(g) if g.complete(&req) => None,
                     Ok(g) => Some(format!("stall watch on core {core}: {}", g.warnings.join("; "))),
@@ -136,7 +137,8 @@ impl StallWatch {
             })?);
         }
         drop(tx);
-        let warnings = rx.iter().flatten().collect();
+        // One word from each thread once it has placed itself (its sender lives on with it).
+        let warnings = rx.iter().take(unique.len()).flatten().collect();
         // Every thread beats once before the watch is handed out.
         for slot in 0..unique.len() {
             while view.beats[slot].last_ns.load(Ordering::Acquire) == 0 {

@@ -46,8 +46,7 @@ impl PlantStatus {
         use std::os::unix::fs::OpenOptionsExt;
         let path = Self::path(domain);
         let file = OpenOptions::new().read(true).write(true).create(true).truncate(false).mode(0o600).open(&path)?;
-        file.set_len(SIZE as u64)
-            .map_err(|e| io::Error::new(e.kind(), format!("sizing {}: {e}", path.display())))?;
+        file.set_len(SIZE as u64).map_err(|e| io::Error::new(e.kind(), format!("sizing {}: {e}", path.display())))?;
         let s = Self::map(file)?;
         s.words().tick.store(u64::MAX, Ordering::Relaxed);
         s.words().slip_ns.store(0, Ordering::Relaxed);

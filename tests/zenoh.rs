@@ -222,46 +222,12 @@ fn check_transport(dir: &Path, s: &Value, remote: &[usize], ticks: u64) {
     }
 }
 
-/// The plant's own wake-up lateness that only the machine causes: the plant is the
-/// highest-priority process on its core, so only this VM's host (not running the vCPU) delays
-/// it this long, and such a stall alone uses half of the watchdog's 20 ticks before any message
-/// is even sent (the catch-up ticks after it run back to back, faster than any round trip can
-/// answer them: on iceoryx2 too, a 28 ms stall sent every robot to safe mode for 11 ticks).
-const MACHINE_STALL_US: f64 = 10_000.0;
-
-/// How often a run that failed while the machine stalled the plant is run again.
-const ATTEMPTS: usize = 3;
-
-/// Whether the machine stalled the plant itself during the run, and how.
-fn machine_stalled(s: &Value) -> Option<String> {
-    let max_us = s["timing"]["plant_wake_latency_us"]["max"].as_f64().expect("the plant's wake-up latency");
-    (max_us >= MACHINE_STALL_US).then(|| {
-        format!(
-            "the machine stalled the plant itself ({:.1} ms late; {} overruns)",
-            max_us / 1e3,
-            s["timing"]["overruns"]
-        )
-    })
-}
-
-/// Runs `attempt` (a whole run, returning its summary) and judges it with `check`. Every run is
-/// judged; a run that fails while the machine stalled the plant itself ([`machine_stalled`]) is
-/// said on stderr and run again, up to [`ATTEMPTS`] in all. A failure without such a stall fails
-/// at once.
-fn judged(mut attempt: impl FnMut() -> (Value, tempfile::TempDir), check: impl Fn(&Value, &Path)) {
-    for n in 1..=ATTEMPTS {
-        let (s, t) = attempt();
-        let verdict = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| check(&s, t.path())));
-        let Err(failure) = verdict else { return };
-        match machine_stalled(&s) {
-            Some(why) if n < ATTEMPTS => eprintln!("attempt {n} failed while {why} (above); running it again"),
-            Some(why) => {
-                eprintln!("all {ATTEMPTS} attempts failed, the last while {why}");
-                std::panic::resume_unwind(failure)
-            }
-            None => std::panic::resume_unwind(failure),
-        }
-    }
+/// Runs `attempt` (a whole run, returning its summary) once and judges it with `check`. There
+/// is no second attempt: a host stall delays the plant's ticks and cannot fail a run
+/// (docs/DESIGN.md, "Stalls are the machine's"; `timing.plant_stalls` says what it did).
+fn judged(attempt: impl FnOnce() -> (Value, tempfile::TempDir), check: impl FnOnce(&Value, &Path)) {
+    let (s, t) = attempt();
+    check(&s, t.path());
 }
 
 #[test]
@@ -581,38 +547,4 @@ fn link_cut_and_restored_sends_the_robot_to_safe_mode_and_back() {
     );
     drop(h);
     assert!(namespaces_left(tag).is_empty());
-}
-
-/// The rule the fault and trapezoid tests above are judged by: a failure is forgiven (run
-/// again) only while the machine stalled the plant itself, and never more than [`ATTEMPTS`]
-/// times; a failure without a stall, or a pass, ends the test at once.
-#[test]
-fn only_a_failure_during_a_machine_stall_is_run_again() {
-    // Runs `judged` over runs whose plant woke at most `walls_us` late: (runs made, passed).
-    let judge = |walls_us: &[f64], check: &dyn Fn(&Value, &Path)| {
-        let mut walls = walls_us.iter().copied().cycle();
-        let runs = std::cell::Cell::new(0);
-        let verdict = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            judged(
-                || {
-                    runs.set(runs.get() + 1);
-                    let wall = walls.next().unwrap();
-                    let s = serde_json::json!({"timing": {"plant_wake_latency_us": {"max": wall}, "overruns": 0}});
-                    (s, tempfile::tempdir().unwrap())
-                },
-                check,
-            )
-        }));
-        (runs.get(), verdict.is_ok())
-    };
-    let fails_when_stalled = |s: &Value, _: &Path| assert!(machine_stalled(s).is_none(), "off target");
-    let always_fails = |_: &Value, _: &Path| panic!("off target");
-    // Stalled and failed, then a clean pass: two attempts, passed.
-    assert_eq!(judge(&[50_000.0, 900.0], &fails_when_stalled), (2, true));
-    // A failure without a stall is not run again.
-    assert_eq!(judge(&[900.0], &always_fails), (1, false));
-    // Stalled and failing every time: ATTEMPTS runs, then the failure stands.
-    assert_eq!(judge(&[30_000.0], &fails_when_stalled), (ATTEMPTS, false));
-    // A stall during a run that passes changes nothing.
-    assert_eq!(judge(&[30_000.0], &|_, _| {}), (1, true));
 }

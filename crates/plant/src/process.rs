@@ -178,6 +178,9 @@ pub struct PlantLoop<'a, T: PlantTransport> {
     law_state: Vec<[f64; LAW_STATE_LEN]>,
     /// This tick's on-time command per robot, as taken so far.
     fresh: Vec<Option<RobotCommand>>,
+    /// Per robot: its previous command was on time (only such a robot's missing answer can be
+    /// a stall's doing: one already late is not waited for).
+    was_on_time: Vec<bool>,
     safety: SafetyGate,
     telemetry: Box<PlantTelemetry>,
     config: PlantLoopConfig,
@@ -202,6 +205,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             late: vec![0; n],
             law_state: vec![[0.0; LAW_STATE_LEN]; n],
             fresh: vec![None; n],
+            was_on_time: vec![true; n],
             safety,
             telemetry,
             config,
@@ -445,10 +449,14 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
                 // Until when a missing robot's controller could not run: after the plant's own
                 // late wake-up (its core was stalled or the process stopped), and after any
                 // stall of the robot's core seen since the sample went out.
+                let excusable = (0..self.fresh.len()).any(|i| self.fresh[i].is_none() && self.was_on_time[i]);
+                if !excusable {
+                    break;
+                }
                 let mut until = if woke_late { woke + period } else { 0 };
                 if let Some(v) = &self.stalls {
                     for i in 0..self.fresh.len() {
-                        if self.fresh[i].is_some() {
+                        if self.fresh[i].is_some() || !self.was_on_time[i] {
                             continue;
                         }
                         let slot = self.config.controller_slots.get(i).copied().flatten().or(self.config.plant_slot);
@@ -527,6 +535,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
     fn gate_commands(&mut self, k: u64) {
         for i in 0..self.samples.len() {
             let fresh = self.fresh[i];
+            self.was_on_time[i] = fresh.is_some();
             let sample = &self.samples[i];
             match self.safety.gate(i, fresh.as_ref(), sample, &mut self.applied[i]) {
                 Gate::Applied => {

@@ -1,0 +1,109 @@
+//! A silent controller keeps the grasp, and one that comes back resumes its law exactly
+//! (docs/DESIGN.md, "Safe mode keeps the grasp; an outage is caught up"), through real
+//! processes: robot 2's controller paused 1.5 s at rest and mid-move, killed and restarted
+//! after 2 s. At rest the load ends where the fault-free run ends (the simulator's end, which
+//! a fault-free real-time run equals) and every robot's force stays near its inward normal
+//! for the whole run; mid-move it ends near it (what is left is the paper's law, said below).
+//! No test here asserts a wall-clock time.
+
+mod common;
+
+use std::path::Path;
+
+use common::*;
+use serde_json::Value;
+
+/// `cotransport sim paper-trapezoid` into `dir`: the fault-free end.
+fn simulated(dir: &Path) -> Value {
+    let out = std::process::Command::new(exe())
+        .args(["sim", "paper-trapezoid", "--out", dir.to_str().unwrap(), "--quiet"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    json(&dir.join("summary.json"))
+}
+
+/// The paper's trapezoid through real processes with `extra` flags; asserts exit 0 and that
+/// nothing is left; returns the summary.
+fn faulted(tag: &str, dir: &Path, extra: &[&str]) -> Value {
+    let d = domain(tag);
+    let out = run(&d, dir, extra);
+    assert_nothing_left(&d);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    json(&dir.join("summary.json"))
+}
+
+/// Distance between the final load positions of two summaries [m].
+fn end_apart(a: &Value, b: &Value) -> f64 {
+    let (p, q) = (&a["final_load_pose"], &b["final_load_pose"]);
+    let d = |i: usize| p[i].as_f64().unwrap() - q[i].as_f64().unwrap();
+    d(1).hypot(d(2))
+}
+
+/// Robot 2's safe-mode ticks from the series: (first, last, count).
+fn safe_ticks(dir: &Path, robot: usize) -> Option<(u64, u64, usize)> {
+    let t = cotransport::record::Table::read(&dir.join("robots.csv")).unwrap();
+    let (tick, r, safe) = (t.col("tick"), t.col("robot"), t.col("safe"));
+    let ticks: Vec<u64> =
+        (0..t.rows()).filter(|&i| r[i] as usize == robot && safe[i] == 1.0).map(|i| tick[i] as u64).collect();
+    Some((*ticks.first()?, *ticks.last()?, ticks.len()))
+}
+
+fn report(what: &str, s: &Value, fault_free: &Value, dir: &Path) {
+    eprintln!(
+        "{what}: end {:.4} mm from the fault-free end, max contact angle {:.2}°, late {}, robot 2 in safe mode {:?}",
+        end_apart(s, fault_free) * 1e3,
+        s["max_contact_angle_deg"],
+        s["late_commands"],
+        safe_ticks(dir, 2)
+    );
+}
+
+#[test]
+fn a_controller_paused_at_rest_keeps_the_grasp_and_the_load_ends_where_it_would() {
+    let (_s, sim_dir) = tmp();
+    let fault_free = simulated(&sim_dir);
+    let (_t, dir) = tmp();
+    let s = faulted("ra", &dir, &["--fault", "stall:robot=2,at=5,for=1.5"]);
+    report("paused 1.5 s at rest", &s, &fault_free, &dir);
+    let (first, last, n) = safe_ticks(&dir, 2).expect("robot 2 went to safe mode while paused");
+    assert!(n > 1000 && first > 5000 && last < 10_000, "safe mode {first}..{last} ({n} ticks)");
+    assert!(end_apart(&s, &fault_free) < 1e-4, "ends within 0.1 mm of the fault-free end");
+    // The episode and the re-entry: every robot's force within 10° of its inward normal.
+    let angle = s["max_contact_angle_deg"].as_f64().unwrap();
+    assert!(angle < 10.0, "max contact angle {angle}°");
+    assert_eq!(s["recorder"]["missed"], 0);
+}
+
+#[test]
+fn a_controller_paused_mid_move_rejoins_and_the_load_ends_near_where_it_would() {
+    let (_s, sim_dir) = tmp();
+    let fault_free = simulated(&sim_dir);
+    let (_t, dir) = tmp();
+    let s = faulted("rm", &dir, &["--fault", "stall:robot=2,at=1.5,for=1.5"]);
+    report("paused 1.5 s mid-move", &s, &fault_free, &dir);
+    assert!(safe_ticks(&dir, 2).is_some(), "robot 2 went to safe mode while paused");
+    // What is left is the paper's law, not the recovery: the held robot turns the load (up to
+    // ~19° here), and the integral force law's invariant Σ A_i(θ)ᵀ z_i holds only while θ
+    // stays put, so the final pose moves by about 1 mm (a run whose load turns less ends
+    // nearer: README, "When a controller goes quiet"). The bound is that measurement's.
+    let apart = end_apart(&s, &fault_free);
+    assert!(apart < 2e-3, "ends {:.3} mm from the fault-free end", apart * 1e3);
+    assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);
+}
+
+#[test]
+fn a_controller_killed_and_restarted_after_2_s_resumes_exactly() {
+    let (_s, sim_dir) = tmp();
+    let fault_free = simulated(&sim_dir);
+    let (_t, dir) = tmp();
+    let s = faulted("rk", &dir, &["--fault", "kill:robot=2,at=4.5", "--restart-backoff", "2"]);
+    report("killed at rest, restarted after 2 s", &s, &fault_free, &dir);
+    let f = &s["faults"][0];
+    assert_eq!(f["restarts"], 1, "{f}");
+    let (_, _, n) = safe_ticks(&dir, 2).expect("robot 2 in safe mode while its controller was dead");
+    assert!(n > 1500, "{n} ticks in safe mode (a 2 s back-off)");
+    assert!(end_apart(&s, &fault_free) < 1e-4, "ends within 0.1 mm of the fault-free end");
+    let angle = s["max_contact_angle_deg"].as_f64().unwrap();
+    assert!(angle < 10.0, "max contact angle {angle}°");
+}

@@ -508,9 +508,18 @@ pub fn controller_main(
         warmup: WARMUP_TICKS,
         faults: crate::faults::controller_plan(&s.faults, robot, s.period_s),
     };
+    // A paused plant is waited for; only a gone one ends the controller (on this host: its
+    // status page names its pid; a remote controller has no page and goes by the timeout).
+    let mut status: Option<PlantStatus> = None;
+    let plant_alive = || {
+        if status.is_none() {
+            status = PlantStatus::open(&domain);
+        }
+        status.as_ref().is_some_and(PlantStatus::plant_alive)
+    };
     let r = match &mut ports {
-        Transport::Iceoryx2(p) => controller_process::run(&mut law, p.as_mut(), &cfg, rejoin),
-        Transport::Zenoh(p) => controller_process::run(&mut law, p.as_mut(), &cfg, rejoin),
+        Transport::Iceoryx2(p) => controller_process::run(&mut law, p.as_mut(), &cfg, rejoin, plant_alive),
+        Transport::Zenoh(p) => controller_process::run(&mut law, p.as_mut(), &cfg, rejoin, plant_alive),
     };
     let transport = match &ports {
         Transport::Iceoryx2(_) => TransportKind::Iceoryx2,

@@ -170,11 +170,16 @@ fn bridge_gap<L: ControlLaw>(law: &mut L, last_tick: Option<u64>, s: &RobotSampl
 /// up on every later sample in the history, and over any gap (an outage longer than the
 /// history, or a queue that overflowed while it was paused) through the sensor's integrating
 /// channel ([`ControlLaw::skip_to`]), so an outage of any length is caught up exactly.
+///
+/// `plant_alive` is asked only when no sample came for the plant timeout: a plant that is
+/// alive but paused (its process stopped, its host stalled — docs/DESIGN.md, "Stalls are the
+/// machine's") is waited for; only a plant that is gone ends the loop.
 pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
     law: &mut L,
     transport: &mut T,
     cfg: &ControllerConfig,
     rejoin: bool,
+    mut plant_alive: impl FnMut() -> bool,
 ) -> ControllerReport {
     let mut r = ControllerReport {
         robot: cfg.robot,
@@ -211,7 +216,12 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
             (Mode::Lockstep, _) | (Mode::Free { .. }, None) => match transport.wait_wake(poll) {
                 Ok(true) => (monotonic_ns(), None),
                 Ok(false) => {
-                    if monotonic_ns().saturating_sub(last_seen) > timeout_ns {
+                    let now = monotonic_ns();
+                    if now.saturating_sub(last_seen) > timeout_ns {
+                        if plant_alive() {
+                            last_seen = now;
+                            continue;
+                        }
                         r.ending = Ending::PlantLost;
                         break;
                     }
@@ -298,7 +308,12 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
         }
         let Some(sample) = newest else {
             r.idle_wakeups += 1;
-            if monotonic_ns().saturating_sub(last_seen) > timeout_ns {
+            let now = monotonic_ns();
+            if now.saturating_sub(last_seen) > timeout_ns {
+                if plant_alive() {
+                    last_seen = now;
+                    continue;
+                }
                 r.ending = Ending::PlantLost;
                 break;
             }

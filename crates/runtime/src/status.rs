@@ -20,6 +20,8 @@ struct Words {
     slip_ns: AtomicU64,
     /// The run's epoch (deadline of tick 0) [ns], 0 before it is known.
     epoch_ns: AtomicU64,
+    /// The plant's process id.
+    pid: AtomicU64,
 }
 
 const SIZE: usize = 4096;
@@ -51,6 +53,7 @@ impl PlantStatus {
         s.words().tick.store(u64::MAX, Ordering::Relaxed);
         s.words().slip_ns.store(0, Ordering::Relaxed);
         s.words().epoch_ns.store(0, Ordering::Relaxed);
+        s.words().pid.store(std::process::id().into(), Ordering::Release);
         Ok(s)
     }
 
@@ -109,6 +112,14 @@ impl PlantStatus {
     /// How far the grid has slipped so far [ns].
     pub fn slip_ns(&self) -> u64 {
         self.words().slip_ns.load(Ordering::Relaxed)
+    }
+
+    /// Whether the plant process that made the page still exists (it may be stopped: a paused
+    /// plant is alive). A system call; not for a loop's every tick.
+    pub fn plant_alive(&self) -> bool {
+        let pid = self.words().pid.load(Ordering::Acquire) as i32;
+        // SAFETY: signal 0 only checks that the process exists.
+        pid > 0 && (unsafe { libc::kill(pid, 0) } == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM))
     }
 
     /// The run's epoch [ns] (`None` before it is known).

@@ -387,24 +387,31 @@ pub fn plant_main(
         std::thread::sleep(Duration::from_millis(2));
     }
     lp.transport().update_connections();
-    let req = placement.plant_request();
-    let granted = rt::apply(&req)?;
-    for w in &granted.warnings {
-        eprintln!("warning: plant: {w}");
-    }
     // The stall watch, one priority above the plant on every core of the run (only under
-    // SCHED_FIFO: at normal priority it would take the run's own load for stalls).
-    let watch = match (granted.fifo, placement.plant_priority) {
-        (true, Some(p)) if placement.overrun == OverrunPolicy::Delay => {
+    // SCHED_FIFO: at normal priority it would take the run's own load for stalls). Started
+    // before the plant pins itself: its threads must be free to go to every core.
+    let watch = match placement.plant_priority {
+        Some(p) if placement.overrun == OverrunPolicy::Delay => {
             let cfg = StallWatchConfig::for_period(period_ns, Some(p.saturating_add(1).min(99)));
             let w = StallWatch::start(&watched, cfg).context("starting the stall watch")?;
             for m in &w.warnings {
                 eprintln!("warning: plant: {m}");
             }
-            Some(w)
+            // A watch that is not above the run everywhere would take its load for stalls.
+            if w.warnings.is_empty() {
+                Some(w)
+            } else {
+                eprintln!("warning: plant: the stall watch is off; only the plant's own stalls are seen");
+                None
+            }
         }
         _ => None,
     };
+    let req = placement.plant_request();
+    let granted = rt::apply(&req)?;
+    for w in &granted.warnings {
+        eprintln!("warning: plant: {w}");
+    }
     if let Some(w) = &watch {
         lp = lp.with_stall_view(w.view());
     }

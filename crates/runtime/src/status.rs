@@ -119,7 +119,9 @@ impl PlantStatus {
     pub fn plant_alive(&self) -> bool {
         let pid = self.words().pid.load(Ordering::Acquire) as i32;
         // SAFETY: signal 0 only checks that the process exists.
-        pid > 0 && (unsafe { libc::kill(pid, 0) } == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM))
+        pid > 0
+            && (unsafe { libc::kill(pid, 0) } == 0
+                || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM))
     }
 
     /// The run's epoch [ns] (`None` before it is known).

@@ -163,6 +163,11 @@ pub struct RuntimeArgs {
     /// SCHED_FIFO priority of the controllers [default: 79].
     #[arg(long)]
     pub controller_priority: Option<u8>,
+    /// SCHED_FIFO priority of the recorder, below every controller (and the network path one
+    /// below them), so that no normal-priority load can starve it; 0 keeps it at normal
+    /// scheduling [default: 50].
+    #[arg(long)]
+    pub recorder_priority: Option<u8>,
     /// Normal scheduling (no SCHED_FIFO).
     #[arg(long)]
     pub no_rt: bool,
@@ -243,6 +248,7 @@ impl Default for RuntimeArgs {
             controller_cores: None,
             plant_priority: None,
             controller_priority: None,
+            recorder_priority: None,
             no_rt: false,
             require_rt: false,
             connect_timeout: 10.0,

@@ -30,6 +30,12 @@ use crate::cli::{prepare, RuntimeArgs, ScenarioArgs, UsageError};
 use crate::recorder::{record, RecorderOptions};
 use crate::scenario::{LawKind, RunMode, Scenario, TimeMode};
 
+/// The recorder's default SCHED_FIFO priority: below the controllers (79) and their network
+/// path (78), above every normal-priority program, so that a loaded machine cannot starve it
+/// (measured: at 64 robots under `stress-ng --cpu 2` it recorded 1 458 of 8 000 ticks at normal
+/// priority, every tick at SCHED_FIFO 50).
+pub const RECORDER_PRIORITY: u8 = 50;
+
 /// Ticks (and answered samples) before the allocation counters' baselines are taken.
 pub const WARMUP_TICKS: u64 = 100;
 /// Warm-up exchanges (one per period) between the start barrier and tick 0.
@@ -46,6 +52,10 @@ pub struct Placement {
     pub plant_priority: Option<u8>,
     /// Controller SCHED_FIFO priority.
     pub controller_priority: Option<u8>,
+    /// Recorder SCHED_FIFO priority (unpinned: measured, pinning it to the other core made
+    /// more late commands at 64 robots).
+    #[serde(default)]
+    pub recorder_priority: Option<u8>,
     /// Fail instead of warning when real time is refused.
     pub require: bool,
     /// Wake-up mode.
@@ -104,6 +114,7 @@ impl Placement {
                 .unwrap_or_else(|| default_controller_cores(s.robots.len())),
             plant_priority: fifo.then(|| a.plant_priority.or(r.plant_priority).unwrap_or(80)),
             controller_priority: fifo.then(|| a.controller_priority.or(r.controller_priority).unwrap_or(79)),
+            recorder_priority: fifo.then(|| a.recorder_priority.unwrap_or(RECORDER_PRIORITY)).filter(|&p| p > 0),
             require: a.require_rt,
             mode: a.mode.or(r.mode).unwrap_or_default(),
             time: a.time.or(r.time).unwrap_or_default(),
@@ -123,9 +134,21 @@ impl Placement {
         {
             rt::check(&RtRequest { core, ..Default::default() }).map_err(|e| UsageError(format!("{what}: {e}")))?;
         }
-        for (what, prio) in [("--plant-priority", p.plant_priority), ("--controller-priority", p.controller_priority)] {
+        for (what, prio) in [
+            ("--plant-priority", p.plant_priority),
+            ("--controller-priority", p.controller_priority),
+            ("--recorder-priority", p.recorder_priority),
+        ] {
             rt::check(&RtRequest { fifo_priority: prio, ..Default::default() })
                 .map_err(|e| UsageError(format!("{what}: {e}")))?;
+        }
+        if let (Some(rec), Some(c)) = (p.recorder_priority, p.controller_priority) {
+            if rec + 1 >= c {
+                bail!(UsageError(format!(
+                    "--recorder-priority {rec} must be below the controllers' {c} and their network path's {}: it must never delay a loop",
+                    c.saturating_sub(1)
+                )));
+            }
         }
         Ok(p)
     }
@@ -233,6 +256,9 @@ impl Placement {
                 v.extend(["--plant-priority".into(), p.to_string(), "--controller-priority".into(), c.to_string()])
             }
             _ => v.push("--no-rt".into()),
+        }
+        if let Some(r) = self.recorder_priority {
+            v.extend(["--recorder-priority".into(), r.to_string()]);
         }
         if self.require {
             v.push("--require-rt".into());
@@ -581,6 +607,14 @@ pub fn record_main(
     let placement = Placement::resolve(&s, ra)?;
     let domain = domain_arg(ra)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    // Real time below every loop, unpinned (docs/RUNTIME.md, "Real time and placement").
+    if placement.recorder_priority.is_some() {
+        let req =
+            RtRequest { core: None, fifo_priority: placement.recorder_priority, lock_memory: false, require: false };
+        for w in rt::apply(&req)?.warnings {
+            eprintln!("warning: recorder: {w}");
+        }
+    }
     let recorded = record(&RecorderOptions {
         domain: &domain,
         dir: out,

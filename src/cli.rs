@@ -114,7 +114,8 @@ pub struct ScenarioArgs {
     /// Inject a fault: `KIND:key=value,...`, e.g. `kill:robot=2,at=3.0`,
     /// `stall:robot=1,at=2,for=0.5`, `delay:robot=1,at=2,for=1,by=0.005`,
     /// `drop:robot=3,at=1,for=2,every=5`, `garbage:robot=2,at=2,for=0.1,value=nan`,
-    /// `clock-jump:robot=1,at=3,by=0.5`, `kill-recorder:at=2`, `kill-plant:at=4` (repeatable).
+    /// `clock-jump:robot=1,at=3,by=0.5`, `kill-recorder:at=2`, `kill-plant:at=4`,
+    /// `stall-plant:at=4,for=0.08` (repeatable).
     #[arg(long, value_name = "SPEC")]
     pub fault: Vec<String>,
 }
@@ -617,6 +618,9 @@ pub fn print_summary(s: &Summary) {
             t.overruns,
             if t.rt_granted { "granted (SCHED_FIFO, pinned, memory locked)" } else { "NOT fully granted (see logs/)" }
         );
+        if let Some(line) = plant_stalls_line(&t) {
+            println!("plant stalls        {line}");
+        }
     }
     if let Some(r) = &s.recorder {
         println!(
@@ -624,6 +628,48 @@ pub fn print_summary(s: &Summary) {
             r["ticks_recorded"], r["missed"], r["mcap_messages"]
         );
     }
+    if !s.incidents.is_empty() || s.timing.is_some() {
+        println!(
+            "incidents           {}",
+            if s.incidents.is_empty() { "none".to_string() } else { s.incidents.len().to_string() }
+        );
+    }
+    for line in incident_lines(&s.incidents, SHOWN_INCIDENTS) {
+        println!("  {line}");
+    }
+}
+
+/// Incidents listed one by one in the printed summary; the rest are counted.
+pub const SHOWN_INCIDENTS: usize = 10;
+
+/// The first `shown` incidents, one line each, then `and N more`.
+pub fn incident_lines(incidents: &[crate::incidents::Incident], shown: usize) -> Vec<String> {
+    let mut v: Vec<String> = incidents.iter().take(shown).map(|i| i.describe()).collect();
+    if incidents.len() > shown {
+        v.push(format!("and {} more (summary.json lists them all)", incidents.len() - shown));
+    }
+    v
+}
+
+/// `3 (92.1 ms in all, longest 80.0 ms); grid slip 86.0 ms, real-time factor 1.021`, from a
+/// real-time run's timing (`None` without the plant's report).
+pub fn plant_stalls_line(t: &crate::recorder::Timing) -> Option<String> {
+    let p = t.plant_stalls.as_ref()?;
+    let mut line = if p.count == 0 {
+        "none".to_string()
+    } else {
+        format!("{} ({:.1} ms in all, longest {:.1} ms)", p.count, p.total_ms, p.longest_ms)
+    };
+    if let Some(slip) = t.slip_ms {
+        line.push_str(&format!("; grid slip {slip:.1} ms"));
+    }
+    if let Some(o) = t.own_overruns.as_ref().filter(|o| o.count > 0) {
+        line.push_str(&format!("; own overruns {} ({:.1} ms)", o.count, o.total_ms));
+    }
+    if let Some(f) = t.real_time_factor {
+        line.push_str(&format!("; real-time factor {f:.4}"));
+    }
+    Some(line)
 }
 
 fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {

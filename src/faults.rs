@@ -10,9 +10,11 @@
 //! | `clock-jump` | its local clock jumps by `by_s` at `at_s` | the controller |
 //! | `kill-recorder` | SIGKILL the recorder at `at_s` | the launcher |
 //! | `kill-plant` | SIGKILL the plant at `at_s` | the launcher |
+//! | `stall-plant` | SIGSTOP the plant at `at_s`, SIGCONT after `duration_s` (what a host stall looks like to it) | the launcher |
 //!
-//! Controller-side faults act on the samples' ticks, so they are exactly reproducible; the
-//! launcher's act on the run's clock (`CLOCK_MONOTONIC` since its epoch).
+//! Controller-side faults act on the samples' ticks, so they are exactly reproducible. The
+//! launcher's fire when the plant reaches tick `at_s / period` (its status page; the grid may
+//! have slipped behind the wall clock), and a stall lasts `duration_s` of wall time.
 
 use cotransport_controllers::process::{FaultPlan, Garbage};
 use serde::{Deserialize, Serialize};
@@ -37,6 +39,8 @@ pub enum FaultKind {
     KillRecorder,
     /// SIGKILL the plant.
     KillPlant,
+    /// SIGSTOP the plant for a while (a host stall, as the plant sees it).
+    StallPlant,
 }
 
 impl FaultKind {
@@ -51,20 +55,29 @@ impl FaultKind {
             FaultKind::ClockJump => "clock-jump",
             FaultKind::KillRecorder => "kill-recorder",
             FaultKind::KillPlant => "kill-plant",
+            FaultKind::StallPlant => "stall-plant",
         }
     }
 
     /// Whether it targets one robot's controller.
     pub fn needs_robot(self) -> bool {
-        !matches!(self, FaultKind::KillRecorder | FaultKind::KillPlant)
+        !matches!(self, FaultKind::KillRecorder | FaultKind::KillPlant | FaultKind::StallPlant)
     }
 
     /// Whether the launcher (not the controller) injects it.
     pub fn by_launcher(self) -> bool {
-        matches!(self, FaultKind::Kill | FaultKind::Stall | FaultKind::KillRecorder | FaultKind::KillPlant)
+        matches!(
+            self,
+            FaultKind::Kill | FaultKind::Stall | FaultKind::KillRecorder | FaultKind::KillPlant | FaultKind::StallPlant
+        )
     }
 
-    const ALL: [FaultKind; 8] = [
+    /// Whether it stops a process for a while (SIGSTOP, then SIGCONT after `duration_s`).
+    pub fn pauses(self) -> bool {
+        matches!(self, FaultKind::Stall | FaultKind::StallPlant)
+    }
+
+    const ALL: [FaultKind; 9] = [
         FaultKind::Kill,
         FaultKind::Stall,
         FaultKind::Delay,
@@ -73,6 +86,7 @@ impl FaultKind {
         FaultKind::ClockJump,
         FaultKind::KillRecorder,
         FaultKind::KillPlant,
+        FaultKind::StallPlant,
     ];
 }
 
@@ -148,7 +162,7 @@ impl RawFault {
         }
         let allowed: &[&str] = match k {
             FaultKind::Kill | FaultKind::KillRecorder | FaultKind::KillPlant => &[],
-            FaultKind::Stall => &["duration_s"],
+            FaultKind::Stall | FaultKind::StallPlant => &["duration_s"],
             FaultKind::Delay => &["duration_s", "by_s"],
             FaultKind::Drop => &["duration_s", "every"],
             FaultKind::Garbage => &["duration_s", "value"],
@@ -177,6 +191,9 @@ impl RawFault {
         }
         if k == FaultKind::Stall && self.duration_s.is_none() {
             return Err(("kind", "stall needs duration_s (how long the controller is stopped)".into()));
+        }
+        if k == FaultKind::StallPlant && self.duration_s.is_none() {
+            return Err(("kind", "stall-plant needs duration_s (how long the plant is stopped)".into()));
         }
         match k {
             FaultKind::Delay => match self.by_s {
@@ -302,6 +319,9 @@ mod tests {
         assert_eq!((f.kind, f.robot, f.at_s), (FaultKind::Kill, Some(2), 3.0));
         let g = parse_flag("garbage:robot=1,at=2,for=0.1,value=inf").unwrap().validate(3, 10.0).unwrap();
         assert_eq!(g.value, Some(GarbageValue::Inf));
+        let p = parse_flag("stall-plant:at=4,for=0.08").unwrap().validate(3, 10.0).unwrap();
+        assert_eq!((p.kind, p.robot, p.at_s, p.duration_s), (FaultKind::StallPlant, None, 4.0, Some(0.08)));
+        assert!(p.kind.by_launcher() && p.kind.pauses() && !p.kind.needs_robot());
         for (spec, needle) in [
             ("explode:robot=1,at=1", "unknown kind 'explode'"),
             ("kill:robot=1", "at=SECONDS is required"),
@@ -319,6 +339,11 @@ mod tests {
             ("delay:robot=1,at=1", "by_s"),
             ("drop:robot=1,at=1,every=0", "every"),
             ("kill:robot=1,at=1,for=2", "duration_s"),
+            ("stall-plant:robot=1,at=1,for=0.1", "robot"),
+            ("stall-plant:at=1", "kind"),
+            ("stall-plant:at=1,for=0", "duration_s"),
+            ("stall-plant:at=1,for=0.1,by=2", "by_s"),
+            ("stall-plant:at=11,for=0.1", "at_s"),
         ] {
             assert_eq!(parse_flag(spec).unwrap().validate(3, 10.0).unwrap_err().0, key, "{spec}");
         }

@@ -9,6 +9,7 @@ pub mod builtin;
 pub mod cli;
 pub mod faults;
 pub mod identify;
+pub mod incidents;
 pub mod launcher;
 pub mod mcap_log;
 pub mod monitor;

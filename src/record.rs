@@ -26,6 +26,7 @@ use cotransport_runtime::RobotSample;
 use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::incidents::Incident;
 use crate::scenario::Scenario;
 use crate::sim::{Observer, TickView};
 
@@ -202,6 +203,11 @@ pub struct Summary {
     /// every controller used iceoryx2).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub transport: Option<serde_json::Value>,
+    /// What happened to the run, injected or not: safe-mode episodes, controller stalls,
+    /// restarts, plant stalls (see [`crate::incidents`]), in the order they began. A summary
+    /// written before incidents were derived reads as none.
+    #[serde(default)]
+    pub incidents: Vec<Incident>,
 }
 
 impl Summary {
@@ -256,6 +262,7 @@ impl SummaryBuilder {
                 recorder: None,
                 faults: None,
                 transport: None,
+                incidents: Vec::new(),
             },
             sum_sq: 0.0,
             counted: 0,

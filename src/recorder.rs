@@ -18,6 +18,7 @@ use cotransport_runtime::{Domain, MonitorTick, PlantTelemetry, RobotCommand, Rob
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+use crate::incidents::{OwnOverruns, PlantStalls};
 use crate::mcap_log::McapLog;
 use crate::record::RunRecorder;
 use crate::scenario::Scenario;
@@ -48,6 +49,22 @@ pub struct Timing {
     pub overruns: u64,
     /// Late commands per robot (1-based order).
     pub late_per_robot: Vec<u32>,
+    /// The machine's stalls of the plant (from the plant's report; absent without one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant_stalls: Option<PlantStalls>,
+    /// Ticks that the plant's own work delayed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub own_overruns: Option<OwnOverruns>,
+    /// How far the tick grid slipped in all [ms] (the wall time the run took beyond its
+    /// simulated time).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slip_ms: Option<f64>,
+    /// Of it, slipped because of the plant's own work [ms].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slip_own_ms: Option<f64>,
+    /// The run's wall time over its simulated time (ticks × period).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub real_time_factor: Option<f64>,
 }
 
 /// Allocations per tick after warm-up.
@@ -437,6 +454,7 @@ impl<'a> Assembler<'a> {
             rt_granted: false,
             overruns: last.overruns,
             late_per_robot: last.late[..self.n].to_vec(),
+            ..Default::default()
         }
     }
 }

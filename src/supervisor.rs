@@ -21,11 +21,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use cotransport_runtime::stats::{read_interval_log, write_interval_log, LatencyHistogram};
+use cotransport_runtime::status::PlantStatus;
 use cotransport_runtime::{monotonic_ns, Domain};
 use serde::{Deserialize, Serialize};
 
 use crate::cli::{prepare, print_summary, run_dir, write_summary, OutputArgs, RuntimeArgs, ScenarioArgs, UsageError};
 use crate::faults::{Fault, FaultKind};
+use crate::incidents::{self, Incident, IncidentKind, PlantTiming, StallEpisode};
 use crate::launcher::{check_runtime_scenario, read_reports, staging_dir, Placement};
 use crate::progress;
 use crate::record::{replay, Summary, Table};
@@ -328,6 +330,64 @@ struct Injection {
     cont_at: Option<u64>,
 }
 
+impl Injection {
+    /// The index in the run's processes of what the launcher signals for it.
+    fn target(&self) -> Option<usize> {
+        match self.fault.kind {
+            FaultKind::KillPlant | FaultKind::StallPlant => Some(0),
+            FaultKind::KillRecorder => Some(1),
+            _ => self.fault.robot.map(|r| 1 + r),
+        }
+    }
+}
+
+/// A process the launcher restarted: a robot's controller, or (`robot: None`) the recorder.
+struct Restarted {
+    robot: Option<usize>,
+    /// The plant's tick when the launcher saw it dead.
+    died_tick: Option<u64>,
+    /// … and when it started the new one.
+    started_tick: Option<u64>,
+}
+
+/// The run's clock in ticks, as the launcher reads it: the plant's status page (the tick the
+/// plant is at; the grid slips behind the wall clock in a stall), or, until the plant runs its
+/// first tick, `CLOCK_MONOTONIC` since the epoch the plant wrote before its warm-up.
+struct RunClock {
+    domain: Domain,
+    epoch_file: PathBuf,
+    period_ns: u64,
+    epoch: Option<u64>,
+    status: Option<PlantStatus>,
+}
+
+impl RunClock {
+    fn new(domain: &Domain, epoch_file: &Path, period_ns: u64) -> Self {
+        Self { domain: domain.clone(), epoch_file: epoch_file.into(), period_ns, epoch: None, status: None }
+    }
+
+    /// Looks for the epoch and the status page until it has both; true when the epoch has
+    /// just become known.
+    fn poll(&mut self) -> bool {
+        if self.status.is_none() {
+            self.status = PlantStatus::open(&self.domain);
+        }
+        if self.epoch.is_some() {
+            return false;
+        }
+        self.epoch = std::fs::read_to_string(&self.epoch_file).ok().and_then(|t| t.trim().parse().ok());
+        self.epoch.is_some()
+    }
+
+    /// The tick the plant is at (`None` before its epoch).
+    fn tick(&self) -> Option<u64> {
+        // The page's tick counts once the plant has started its ticks (it sets the epoch then;
+        // a page just made reads zeros).
+        let paged = self.status.as_ref().filter(|p| p.epoch_ns().is_some()).and_then(PlantStatus::tick);
+        paged.or_else(|| self.epoch.and_then(|e| monotonic_ns().checked_sub(e)).map(|d| d / self.period_ns))
+    }
+}
+
 /// Supervision settings.
 struct Policy {
     restart: RestartPolicy,
@@ -347,6 +407,16 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     };
     if ra.restart_backoff.is_some_and(|b| !(b.is_finite() && b >= 0.0)) {
         bail!(UsageError("--restart-backoff must be zero or a positive number of seconds".into()));
+    }
+    // A plant paused for longer than the controllers' patience would be taken for dead.
+    if let Some(f) =
+        s.faults.iter().find(|f| f.kind == FaultKind::StallPlant && f.duration_s.unwrap_or(0.0) >= ra.plant_timeout)
+    {
+        bail!(UsageError(format!(
+            "stall-plant: duration_s = {} s is not shorter than --plant-timeout ({} s): the controllers would take the paused plant for dead; raise --plant-timeout",
+            f.duration_s.unwrap_or(0.0),
+            ra.plant_timeout
+        )));
     }
     let domain = match &ra.domain {
         Some(d) => Domain::named(d).map_err(|e| UsageError(e.to_string()))?,
@@ -475,16 +545,16 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
         .map(|f| Injection { fault: *f, done: false, injected_tick: None, detected_tick: None, cont_at: None })
         .collect();
     let mut restarts = vec![0u32; n + 1];
+    let mut restarted: Vec<Restarted> = Vec::new();
     let mut recorder_restarts = 0u32;
-    let mut pending_restart: Vec<Option<Instant>> = vec![None; n + 1];
-    let mut epoch: Option<u64> = None;
-    let tick_now = |epoch: Option<u64>| epoch.map(|e| monotonic_ns().saturating_sub(e) / period_ns);
+    let mut pending_restart: Vec<Option<(Instant, Option<u64>)>> = vec![None; n + 1];
+    let mut clock = RunClock::new(&domain, &epoch_file, period_ns);
     let mut interrupted = false;
     let mut failure: Option<String> = None;
     let mut plant_killed = false;
     let mut lost_for_good: Vec<usize> = Vec::new();
-    // Progress in ticks of the run's clock (hidden with --quiet, --json or no terminal); what
-    // the loop prints meanwhile goes through `pb.suspend`.
+    // Progress in the plant's ticks (hidden with --quiet, --json or no terminal); what the
+    // loop prints meanwhile goes through `pb.suspend`.
     let total_ticks = s.ticks();
     let pb = progress::bar_in(
         total_ticks,
@@ -498,48 +568,42 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
             interrupted = true;
             run.procs[0].signal(libc::SIGTERM);
         }
-        if epoch.is_none() {
-            epoch = std::fs::read_to_string(&epoch_file).ok().and_then(|t| t.trim().parse().ok());
-            if epoch.is_some() {
-                pb.set_message(format!("run {}", s.name));
-            }
+        if clock.poll() {
+            pb.set_message(format!("run {}", s.name));
         }
-        if let Some(e) = epoch {
+        if let Some(tick) = clock.tick() {
             let now = monotonic_ns();
-            pb.set_position((now.saturating_sub(e) / period_ns).min(total_ticks));
+            pb.set_position(tick.min(total_ticks));
             for inj in injections.iter_mut().filter(|i| i.fault.kind.by_launcher()) {
-                let at = e + (inj.fault.at_s * 1e9) as u64;
-                if !inj.done && now >= at {
+                let at = (inj.fault.at_s / s.period_s).round() as u64;
+                if !inj.done && tick >= at {
                     inj.done = true;
-                    inj.injected_tick = tick_now(epoch);
-                    let target = match inj.fault.kind {
-                        FaultKind::KillPlant => Some(0),
-                        FaultKind::KillRecorder => Some(1),
-                        _ => inj.fault.robot.map(|r| 1 + r),
-                    };
-                    if let Some(p) = target.and_then(|t| run.procs.get(t)) {
-                        match inj.fault.kind {
-                            FaultKind::Stall => {
-                                p.signal(libc::SIGSTOP);
-                                // For its whole duration from when it began (this loop may
-                                // notice `at` a few ms late; the injected tick says when).
-                                inj.cont_at = Some(now + (inj.fault.duration_s.unwrap_or(0.0) * 1e9) as u64);
-                            }
-                            _ => p.signal(libc::SIGKILL),
+                    inj.injected_tick = Some(tick);
+                    if let Some(p) = inj.target().and_then(|t| run.procs.get(t)) {
+                        if inj.fault.kind.pauses() {
+                            p.signal(libc::SIGSTOP);
+                            // For its whole duration of wall time from when it began (this loop
+                            // may notice `at` a few ms late; the injected tick says when).
+                            inj.cont_at = Some(now + (inj.fault.duration_s.unwrap_or(0.0) * 1e9) as u64);
+                        } else {
+                            p.signal(libc::SIGKILL);
                         }
                         if inj.fault.kind == FaultKind::KillPlant {
                             plant_killed = true;
                         }
                     }
                 }
-                if let Some(c) = inj.cont_at {
-                    if now >= c {
-                        if let Some(p) = inj.fault.robot.and_then(|r| run.procs.get(1 + r)) {
-                            p.signal(libc::SIGCONT);
-                        }
-                        inj.cont_at = None;
-                    }
+            }
+        }
+        // A stopped process is let go after its duration, whatever the plant's tick (a
+        // stopped plant's does not move).
+        let now = monotonic_ns();
+        for inj in injections.iter_mut() {
+            if inj.cont_at.is_some_and(|c| now >= c) {
+                if let Some(p) = inj.target().and_then(|t| run.procs.get(t)) {
+                    p.signal(libc::SIGCONT);
                 }
+                inj.cont_at = None;
             }
         }
         if run.procs[0].poll().is_some() {
@@ -549,10 +613,11 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
         if let Some(st) = run.procs[1].poll() {
             let killed_by_us = injections.iter().any(|i| i.fault.kind == FaultKind::KillRecorder && i.done);
             if !st.success() {
+                let died = clock.tick();
                 if let Some(inj) =
                     injections.iter_mut().find(|i| i.fault.kind == FaultKind::KillRecorder && i.detected_tick.is_none())
                 {
-                    inj.detected_tick = tick_now(epoch);
+                    inj.detected_tick = died;
                 }
                 if !killed_by_us && failure.is_none() {
                     let tail = log_tail(&dir, "recorder");
@@ -561,6 +626,7 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
                 recorder_instance += 1;
                 recorder_restarts += 1;
                 run.procs[1] = spawn(&dir, "recorder", &recorder_args(recorder_instance))?;
+                restarted.push(Restarted { robot: None, died_tick: died, started_tick: clock.tick() });
             }
         }
         // Dead controllers: restarted after the back-off (policy on-failure), or left dead.
@@ -572,7 +638,7 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
                 }
                 match pending_restart[r] {
                     None if policy.restart == RestartPolicy::OnFailure && restarts[r] < policy.max_restarts => {
-                        pending_restart[r] = Some(Instant::now() + policy.backoff);
+                        pending_restart[r] = Some((Instant::now() + policy.backoff, clock.tick()));
                     }
                     None => {
                         pb.suspend(|| {
@@ -582,11 +648,12 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
                         });
                         lost_for_good.push(r);
                     }
-                    Some(at) if Instant::now() >= at => {
+                    Some((at, died)) if Instant::now() >= at => {
                         pending_restart[r] = None;
                         restarts[r] += 1;
                         run.procs[idx] =
                             spawn_through(&dir, &format!("controller-{r}"), &wrapper(r), &controller_args(r, true))?;
+                        restarted.push(Restarted { robot: Some(r), died_tick: died, started_tick: clock.tick() });
                     }
                     Some(_) => {}
                 }
@@ -597,7 +664,7 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     pb.set_message(format!("run {}: stopping, writing the summary", s.name));
     let plant_status = run.procs[0].end(Duration::ZERO);
     let plant_died = !plant_status.success() && !interrupted;
-    let died_at = tick_now(epoch);
+    let died_at = clock.tick();
     if let Some(inj) = injections.iter_mut().find(|i| i.fault.kind == FaultKind::KillPlant && i.done) {
         inj.detected_tick = died_at;
     }
@@ -623,7 +690,7 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
         failure = Some(format!("the plant failed ({plant_status}): {}", log_tail(&dir, "plant")));
     }
     // The summary, from the series (every recorder's part), timing and faults.
-    let summary = match final_summary(&s, &placement, &dir, n, &injections, &restarts, recorder_restarts) {
+    let summary = match final_summary(&s, &placement, &dir, n, &injections, &restarts, &restarted, recorder_restarts) {
         Ok(mut sm) => {
             if !placement.zenoh_robots.is_empty() {
                 let reports = crate::launcher::read_reports(&dir);
@@ -725,6 +792,7 @@ fn merged_timing(dir: &Path, late_per_robot: Vec<u32>) -> Result<(Timing, Vec<(S
         rt_granted: false,
         overruns,
         late_per_robot,
+        ..Default::default()
     };
     Ok((timing, hs))
 }
@@ -737,6 +805,7 @@ fn final_summary(
     n: usize,
     injections: &[Injection],
     restarts: &[u32],
+    restarted: &[Restarted],
     recorder_restarts: u32,
 ) -> Result<Summary> {
     let mut sm = replay(s, placement.mode.name(), dir).context("reading the series back")?;
@@ -749,6 +818,21 @@ fn final_summary(
     let reports = read_reports(dir);
     timing.rt_granted = reports.iter().filter(|r| r.name == "plant" || r.name.starts_with("controller-")).count() > n
         && reports.iter().all(|r| r.rt_requested && r.rt.pinned && r.rt.fifo && r.rt.locked);
+    // The plant's own lateness, apart from the robots' (none from a killed plant).
+    let period_ns = (s.period_s * 1e9).round() as u64;
+    let plant = reports
+        .iter()
+        .find(|r| r.name == "plant")
+        .and_then(|r| r.plant.as_ref())
+        .map(|p| PlantTiming::from_report(p, period_ns));
+    if let Some(t) = &plant {
+        timing.slip_ms = Some(t.slip_ms);
+        timing.slip_own_ms = Some(t.slip_own_ms);
+        timing.real_time_factor = Some(t.real_time_factor);
+        timing.plant_stalls = Some(t.plant_stalls.clone());
+        timing.own_overruns = Some(t.own_overruns.clone());
+    }
+    let plant = plant.unwrap_or_default();
     // The merged timing as the single-recorder files a run normally has.
     std::fs::write(dir.join("timing.json"), serde_json::to_string_pretty(&timing)? + "\n")?;
     let mut log = std::fs::File::create(dir.join("timing.hlog"))?;
@@ -783,13 +867,31 @@ fn final_summary(
         "mcap_messages": mcap_messages,
     }));
     if !injections.is_empty() {
-        let outcomes = outcomes(s, &robots, &load, n, injections, restarts, recorder_restarts);
+        let outcomes = outcomes(s, &robots, &load, n, injections, restarts, recorder_restarts, &plant.episodes);
         sm.faults = Some(serde_json::to_value(outcomes)?);
     }
+    // Incidents, whoever caused them.
+    let mut incidents = incidents::from_series(&robots, &load, n, s.period_s);
+    incidents.extend(plant.incidents(period_ns));
+    incidents.extend(restarted.iter().filter_map(|r| {
+        let first = r.died_tick.or(r.started_tick)?;
+        let last = r.started_tick.unwrap_or(first).max(first);
+        Some(Incident {
+            kind: if r.robot.is_some() { IncidentKind::Restart } else { IncidentKind::RecorderRestart },
+            robot: r.robot,
+            first_tick: first,
+            last_tick: last,
+            duration_ms: (last - first + 1) as f64 * s.period_s * 1e3,
+        })
+    }));
+    incidents::sort(&mut incidents);
+    sm.incidents = incidents;
     Ok(sm)
 }
 
-/// When each fault was detected and recovered from, and what it cost, from the series.
+/// When each fault was detected and recovered from, and what it cost, from the series (and,
+/// for a stalled plant, from its stall episodes).
+#[allow(clippy::too_many_arguments)]
 fn outcomes(
     s: &Scenario,
     robots: &Table,
@@ -798,6 +900,7 @@ fn outcomes(
     injections: &[Injection],
     restarts: &[u32],
     recorder_restarts: u32,
+    plant_stalls: &[StallEpisode],
 ) -> Vec<FaultOutcome> {
     let ticks = load.col("tick");
     let track = load.col("tracking_error_m");
@@ -846,6 +949,18 @@ fn outcomes(
                         .find(|&row| (row..row + CALM).all(|q| safe[at(q)] == 0.0 && !changed(q)))
                         .map(|row| ticks[row] as u64);
                 }
+            } else if f.kind == FaultKind::StallPlant {
+                // Seen by the plant itself: the stall episode that the pause is (it woke late);
+                // over when the ticks run on time again. A robot in safe mode meanwhile would be
+                // the machine's stall charged to a controller.
+                let tick = injected.unwrap_or(0);
+                if let Some(e) = plant_stalls.iter().find(|e| e.last_tick >= tick) {
+                    o.detected_tick = Some(e.first_tick.max(tick));
+                    o.recovered_tick = Some(e.last_tick + 1);
+                }
+                let end = o.recovered_tick.map_or(load.rows(), |t| row_of(t + per_second).unwrap_or(load.rows()));
+                o.safe_tick =
+                    (start..end).find(|&row| (0..n).any(|i| safe[row * n + i] > 0.0)).map(|row| ticks[row] as u64);
             } else if f.kind == FaultKind::KillRecorder {
                 // Recovered when the restarted recorder's rows resume; lost what is missing.
                 let gap_start = (start.max(1)..load.rows()).find(|&row| ticks[row] - ticks[row - 1] > 1.0);

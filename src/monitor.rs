@@ -33,6 +33,7 @@ use ratatui::widgets::{Axis, Block, Chart, Dataset, GraphType, LineGauge, Paragr
 use ratatui::{Frame, Terminal};
 
 use crate::cli::UsageError;
+use crate::incidents::{Incident, IncidentTracker, WakeStalls};
 use crate::record::{Table as SeriesTable, TickRow};
 use crate::scenario::Scenario;
 use crate::sim::RobotStatus;
@@ -193,6 +194,12 @@ pub struct MonitorState {
     pub desired_path: Vec<(f64, f64)>,
     /// The run's state.
     pub state: RunState,
+    /// Safe-mode episodes and controller stalls seen so far.
+    pub tracker: IncidentTracker,
+    /// Plant stalls seen so far (from the plant's wake-ups).
+    pub wake_stalls: WakeStalls,
+    /// A finished run's incidents, from its summary (they replace what was seen).
+    pub recorded_incidents: Option<Vec<Incident>>,
     mask: Planar,
     last_path_t: f64,
 }
@@ -232,6 +239,9 @@ impl MonitorState {
             path: Vec::new(),
             desired_path,
             state: RunState::Waiting,
+            tracker: IncidentTracker::new(scenario.robots.len(), scenario.period_s),
+            wake_stalls: WakeStalls::new(scenario.period_s),
+            recorded_incidents: None,
             mask: scenario.contact.mask(),
             last_path_t: f64::NEG_INFINITY,
         }
@@ -254,6 +264,20 @@ impl MonitorState {
         p.late = status.late;
         p.rejected = status.rejected;
         p.safe = status.safe;
+        self.tracker.observe(i, tick, status);
+    }
+
+    /// The incidents: a finished run's from its summary, else those seen so far (the open ones
+    /// up to now), in the order they began. Seen live, a plant stall is a wake-up more than a
+    /// period late; the summary also has the ticks that waited for a stalled controller's core.
+    pub fn incidents(&self) -> Vec<Incident> {
+        if let Some(v) = &self.recorded_incidents {
+            return v.clone();
+        }
+        let mut v = self.tracker.incidents();
+        v.extend(self.wake_stalls.incidents().copied());
+        crate::incidents::sort(&mut v);
+        v
     }
 
     /// Takes in one tick relayed by the recorder (a live run).
@@ -274,6 +298,7 @@ impl MonitorState {
             }
         }
         self.plant_wake.record_ns(m.wake_latency_ns);
+        self.wake_stalls.observe(m.tick, m.wake_latency_ns);
         self.overruns = m.overruns;
         self.plant_allocations = m.plant_allocations;
         self.load_at(m.tick, m.t_s, &m.pose, &m.desired, m.tracking_error_m, m.squeeze_error_n);
@@ -357,6 +382,7 @@ impl MonitorState {
             }
         }
         st.ticks_total = summary.ticks;
+        st.recorded_incidents = Some(summary.incidents.clone());
         st.overruns = summary.timing.as_ref().and_then(|t| t["overruns"].as_u64()).unwrap_or(0);
         st.state =
             RunState::Ended(format!("recorded run, {} ticks, {} late commands", summary.ticks, summary.late_commands));
@@ -517,15 +543,17 @@ fn percentile_spans(p: &Percentiles) -> String {
 /// Draws the dashboard.
 pub fn draw(f: &mut Frame<'_>, st: &MonitorState) {
     let n = st.robots.len() as u16;
-    let [header, robots, bottom, footer] = Layout::vertical([
+    let [header, robots, incidents, bottom, footer] = Layout::vertical([
         Constraint::Length(4),
         Constraint::Length((n + 3).min(16)),
+        Constraint::Length(SHOWN_INCIDENTS as u16 + 2),
         Constraint::Min(8),
         Constraint::Length(1),
     ])
     .areas(f.area());
     draw_header(f, header, st);
     draw_robots(f, robots, st);
+    draw_incidents(f, incidents, st);
     let [chart, side] = Layout::horizontal([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(bottom);
     draw_path(f, chart, st);
     draw_plant(f, side, st);
@@ -638,6 +666,24 @@ fn draw_robots(f: &mut Frame<'_>, area: Rect, st: &MonitorState) {
         Table::new(rows, widths).header(header).block(Block::bordered().title(format!(" robots{more} "))),
         area,
     );
+}
+
+/// The latest incidents the dashboard lists.
+const SHOWN_INCIDENTS: usize = 3;
+
+fn draw_incidents(f: &mut Frame<'_>, area: Rect, st: &MonitorState) {
+    let all = st.incidents();
+    let lines: Vec<Line> = if all.is_empty() {
+        vec![Line::from("none so far").green()]
+    } else {
+        all.iter().rev().take(SHOWN_INCIDENTS).map(|i| Line::from(i.describe()).yellow()).collect()
+    };
+    let title = match all.len() {
+        0 => " incidents ".to_string(),
+        n if n > SHOWN_INCIDENTS => format!(" incidents: {n}, the latest {SHOWN_INCIDENTS} "),
+        n => format!(" incidents: {n} "),
+    };
+    f.render_widget(Paragraph::new(lines).block(Block::bordered().title(title)), area);
 }
 
 fn draw_path(f: &mut Frame<'_>, area: Rect, st: &MonitorState) {

@@ -94,6 +94,29 @@ pub fn report(dir: &Path) -> Result<Report> {
         );
         figures.push(p);
     }
+    let timing = s.timing.as_ref().and_then(|t| serde_json::from_value::<crate::recorder::Timing>(t.clone()).ok());
+    if let Some(line) = timing.as_ref().and_then(crate::cli::plant_stalls_line) {
+        let _ = writeln!(md, "\nPlant stalls (ticks the machine delayed, never charged to a robot): {line}.");
+    }
+    if !s.incidents.is_empty() || timing.is_some() {
+        let _ = writeln!(md, "\n## Incidents\n");
+        if s.incidents.is_empty() {
+            let _ = writeln!(md, "None: no robot in safe mode, no controller stall or restart, no plant stall.");
+        } else {
+            let _ = writeln!(md, "| incident | robot | first tick | last tick | duration |\n|---|---:|---:|---:|---:|");
+            for i in &s.incidents {
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {} | {} | {:.1} ms |",
+                    i.kind.name(),
+                    i.robot.map_or("—".into(), |r| r.to_string()),
+                    i.first_tick,
+                    i.last_tick,
+                    i.duration_ms
+                );
+            }
+        }
+    }
     if let Some(faults) = s.faults.as_ref().and_then(|f| f.as_array()) {
         let _ = writeln!(
             md,

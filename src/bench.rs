@@ -692,35 +692,47 @@ impl Bench {
     }
 
     fn faults(&mut self) -> Result<()> {
-        let specs = [
-            "kill:robot=2,at=2.0",
-            "stall:robot=1,at=2.0,for=0.3",
-            "delay:robot=1,at=2.0,for=0.5,by=0.0015",
-            "drop:robot=3,at=2.0,for=1.0,every=5",
-            "garbage:robot=3,at=2.0,for=0.005,value=nan",
-            "garbage:robot=3,at=2.0,for=0.1,value=huge",
-            "clock-jump:robot=1,at=2.0,by=0.3",
-            "kill-recorder:at=2.0",
-            "kill-plant:at=3.0",
+        // (fault, with both overrun policies): the stalls show the timing contract against the
+        // back-to-back catch-up it replaced.
+        let specs: [(&str, bool); 12] = [
+            ("kill:robot=2,at=2.0", false),
+            ("stall:robot=1,at=2.0,for=0.3", false),
+            ("delay:robot=1,at=2.0,for=0.5,by=0.0015", false),
+            ("drop:robot=3,at=2.0,for=1.0,every=5", false),
+            ("garbage:robot=3,at=2.0,for=0.005,value=nan", false),
+            ("garbage:robot=3,at=2.0,for=0.1,value=huge", false),
+            ("clock-jump:robot=1,at=2.0,by=0.3", false),
+            ("kill-recorder:at=2.0", false),
+            ("kill-plant:at=3.0", false),
+            ("stall-plant:at=2.0,for=0.08", true),
+            ("stall:robot=2,at=2.0,for=1.5", true),
+            ("stall:robot=2,at=2.0,for=5", true),
         ];
-        let pb = self.bar(1 + specs.len() as u64, "faults: without a fault");
-        let reference = self.rt_run("faults-none", &["paper-trapezoid".into(), "--duration".into(), "6".into()])?;
+        let runs: Vec<(&str, Option<&str>)> = specs
+            .iter()
+            .flat_map(|&(spec, both)| {
+                let policies: &[Option<&str>] = if both { &[Some("delay"), Some("catch-up")] } else { &[None] };
+                policies.iter().map(move |&p| (spec, p))
+            })
+            .collect();
+        const SECONDS: &str = "10";
+        let pb = self.bar(1 + runs.len() as u64, "faults: without a fault");
+        let reference = self.rt_run("faults-none", &["paper-trapezoid".into(), "--duration".into(), SECONDS.into()])?;
+        let end = reference.summary.final_load_pose;
         pb.inc(1);
         let mut rows = Vec::new();
-        for (i, spec) in specs.iter().enumerate() {
-            pb.set_message(format!("faults: {spec}"));
-            let args =
-                vec!["paper-trapezoid".into(), "--duration".into(), "6".into(), "--fault".into(), spec.to_string()];
+        for (i, (spec, overrun)) in runs.iter().enumerate() {
+            let label = overrun.map_or(spec.to_string(), |p| format!("{spec} --overrun {p}"));
+            pb.set_message(format!("faults: {label}"));
+            let mut args: Vec<String> =
+                vec!["paper-trapezoid".into(), "--duration".into(), SECONDS.into(), "--fault".into(), spec.to_string()];
+            if let Some(p) = overrun {
+                args.extend(["--overrun".into(), p.to_string()]);
+            }
             let (run, code) = self.rt_run_allowing(&format!("faults-{i}"), &args, &[0, 3])?;
-            let f = run
-                .summary
-                .faults
-                .as_ref()
-                .and_then(|f| f.as_array())
-                .and_then(|f| f.first())
-                .cloned()
-                .unwrap_or_default();
-            let rec = run.summary.recorder.clone().unwrap_or_default();
+            let sm = &run.summary;
+            let f = sm.faults.as_ref().and_then(|f| f.as_array()).and_then(|f| f.first()).cloned().unwrap_or_default();
+            let rec = sm.recorder.clone().unwrap_or_default();
             let tick = |k: &str| f[k].as_i64();
             let ms = |a: Option<i64>, b: Option<i64>| match (a, b) {
                 (Some(a), Some(b)) => format!("{} ms", b - a),
@@ -728,31 +740,49 @@ impl Bench {
             };
             let lost = rec["missed"].as_u64().unwrap_or(0) + f["ticks_lost"].as_u64().unwrap_or(0);
             let leftovers = crate::supervisor::stale_domains().len();
+            let safe_ticks: u64 = sm
+                .incidents
+                .iter()
+                .filter(|i| i.kind == crate::incidents::IncidentKind::SafeMode)
+                .map(|i| i.last_tick - i.first_tick + 1)
+                .sum();
+            let stalls = run.timing().ok().and_then(|t| t.plant_stalls);
             rows.push(json!({
-                "fault": spec, "exit": code,
+                "fault": spec, "overrun": overrun, "exit": code,
                 "detection": ms(tick("injected_tick"), tick("detected_tick")),
                 "safe_mode_after": ms(tick("injected_tick"), tick("safe_tick")),
                 "recovery": ms(tick("injected_tick"), tick("recovered_tick")),
                 "peak_tracking_error_mm": f["peak_tracking_error_m"].as_f64().unwrap_or(0.0) * 1e3,
                 "peak_force_error_n": f["peak_force_error_n"].as_f64().unwrap_or(0.0),
-                "final_tracking_error_mm": run.summary.final_tracking_error_m * 1e3,
+                "final_tracking_error_mm": sm.final_tracking_error_m * 1e3,
+                "end_off_fault_free_mm": (sm.final_load_pose[1] - end[1]).hypot(sm.final_load_pose[2] - end[2]) * 1e3,
+                "late_commands": sm.late_commands, "safe_mode_ticks": safe_ticks,
+                "max_contact_angle_deg": sm.max_contact_angle_deg, "max_force_error_n": sm.max_force_error_n,
+                "plant_stalls": stalls.as_ref().map(|p| p.count), "plant_stall_longest_ms": stalls.as_ref().map(|p| p.longest_ms),
+                "incidents": sm.incidents.len(),
                 "restarts": f["restarts"], "ticks_lost": lost, "leftovers": leftovers, "outcome": f,
             }));
             pb.inc(1);
         }
         pb.finish_and_clear();
-        say!(self.common.quiet,
-            "\nfaults: one run each, paper-trapezoid 6 s (without a fault: max tracking error {:.1} mm, max force error {:.2} N)",
+        let q = self.common.quiet;
+        let label = |r: &Value| {
+            let fault = r["fault"].as_str().unwrap_or("");
+            r["overrun"].as_str().map_or(format!("`{fault}`"), |p| format!("`{fault}` `--overrun {p}`"))
+        };
+        say!(q,
+            "\nfaults: one run each, paper-trapezoid {SECONDS} s (without a fault: max tracking error {:.1} mm, max force error {:.2} N, final error {:.2} mm)",
             reference.summary.max_tracking_error_m * 1e3,
-            reference.summary.max_force_error_n
+            reference.summary.max_force_error_n,
+            reference.summary.final_tracking_error_m * 1e3
         );
-        say!(self.common.quiet, "| fault | detection | safe mode after | recovery | peak tracking error | peak force error | final tracking error | restarts | data lost | leftovers |");
-        say!(self.common.quiet, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+        say!(q, "| fault | detection | safe mode after | recovery | peak tracking error | peak force error | final tracking error | restarts | data lost | leftovers |");
+        say!(q, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
         for r in &rows {
             say!(
-                self.common.quiet,
-                "| `{}` | {} | {} | {} | {:.1} mm | {:.2} N | {:.2} mm | {} | {} ticks | {} |",
-                r["fault"].as_str().unwrap_or(""),
+                q,
+                "| {} | {} | {} | {} | {:.1} mm | {:.2} N | {:.2} mm | {} | {} ticks | {} |",
+                label(r),
                 r["detection"].as_str().unwrap_or(""),
                 r["safe_mode_after"].as_str().unwrap_or(""),
                 r["recovery"].as_str().unwrap_or(""),
@@ -764,7 +794,28 @@ impl Bench {
                 r["leftovers"]
             );
         }
-        self.save("faults", json!({ "rows": rows, "reference": figures(&reference.summary) }));
+        say!(
+            q,
+            "\nstalls, the timing contract (`--overrun delay`, the default) against back-to-back catch-up (without a fault: max contact angle {:.2}°)",
+            reference.summary.max_contact_angle_deg
+        );
+        say!(q, "| fault | late commands | safe-mode ticks | max contact angle | max force error | end off the fault-free end | plant stalls (longest) |");
+        say!(q, "|---|---:|---:|---:|---:|---:|---:|");
+        for r in rows.iter().filter(|r| !r["overrun"].is_null()) {
+            say!(
+                q,
+                "| {} | {} | {} | {:.2}° | {:.2} N | {:.3} mm | {} ({:.1} ms) |",
+                label(r),
+                r["late_commands"],
+                r["safe_mode_ticks"],
+                r["max_contact_angle_deg"].as_f64().unwrap_or(0.0),
+                r["max_force_error_n"].as_f64().unwrap_or(0.0),
+                r["end_off_fault_free_mm"].as_f64().unwrap_or(0.0),
+                r["plant_stalls"],
+                r["plant_stall_longest_ms"].as_f64().unwrap_or(0.0)
+            );
+        }
+        self.save("faults", json!({ "seconds": SECONDS, "rows": rows, "reference": figures(&reference.summary) }));
         Ok(())
     }
 
@@ -1073,7 +1124,8 @@ fn random_fault(rng: &mut impl rand::Rng, seconds: f64, robots: usize) -> String
             format!("garbage:robot={robot},at={at:.3},for={:.3},value={v}", rng.gen_range(0.001..0.05))
         }
         78..=87 => format!("clock-jump:robot={robot},at={at:.3},by={:.3}", rng.gen_range(-0.5..0.5)),
-        88..=95 => format!("kill-recorder:at={at:.3}"),
+        88..=92 => format!("kill-recorder:at={at:.3}"),
+        93..=96 => format!("stall-plant:at={at:.3},for={:.3}", rng.gen_range(0.01..0.2)),
         _ => format!("kill-plant:at={at:.3}"),
     }
 }

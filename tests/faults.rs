@@ -70,6 +70,27 @@ fn covers_every_tick_but(dir: &Path, s: &Value, ticks: u64, cut: u64) {
 
 const WATCHDOG: i64 = 20;
 
+/// The summary's incidents of `kind` (of robot `robot`, 1-based, or of no robot).
+fn incidents<'a>(s: &'a Value, kind: &str, robot: Option<u64>) -> Vec<&'a Value> {
+    s["incidents"]
+        .as_array()
+        .expect("incidents in the summary")
+        .iter()
+        .filter(|i| i["kind"] == kind && i["robot"].as_u64() == robot)
+        .collect()
+}
+
+/// The summary's incidents of robots other than `robot`.
+fn other_robots_incidents(s: &Value, robot: u64) -> Vec<&Value> {
+    s["incidents"].as_array().unwrap().iter().filter(|i| i["robot"].as_u64().is_some_and(|r| r != robot)).collect()
+}
+
+/// The grid's slip of a real-time run, in ticks (what a stall of the machine took from a
+/// wall-clock window of the run).
+fn slip_ticks(s: &Value) -> i64 {
+    (s["timing"]["slip_ms"].as_f64().expect("timing.slip_ms") / (s["period_s"].as_f64().unwrap() * 1e3)).ceil() as i64
+}
+
 #[test]
 fn killed_controller_is_restarted_and_the_load_still_reaches_its_target() {
     let (_t, dir) = tmp();
@@ -86,6 +107,19 @@ fn killed_controller_is_restarted_and_the_load_still_reaches_its_target() {
     // squeeze force converges again.
     assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
     assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);
+    // The incidents name it: the restart, the silence and the safe mode, all of robot 2.
+    let restart = incidents(&s, "restart", Some(2));
+    assert_eq!(restart.len(), 1, "{}", s["incidents"]);
+    assert!(
+        tick(&restart[0]["first_tick"]) >= injected
+            && restart[0]["last_tick"].as_u64() >= restart[0]["first_tick"].as_u64()
+    );
+    let stall = incidents(&s, "controller-stall", Some(2));
+    assert_eq!(stall.len(), 1, "{}", s["incidents"]);
+    assert!(tick(&stall[0]["first_tick"]) - injected <= 5, "{}", s["incidents"]);
+    assert!(tick(&stall[0]["last_tick"]) >= tick(&restart[0]["last_tick"]), "silent until the new one answers");
+    assert_eq!(incidents(&s, "safe-mode", Some(2)).len(), 1, "{}", s["incidents"]);
+    assert!(other_robots_incidents(&s, 2).is_empty(), "{}", s["incidents"]);
     covers_every_tick(&dir, &s, 7000);
     let rep = json(&dir.join("processes/controller-2.json"));
     assert!(rep["controller"]["first_tick"].as_u64().unwrap() > 2000, "the report is the restarted one's");
@@ -117,8 +151,22 @@ fn stalled_controller_is_detected_held_and_resumes_where_it_left() {
     let injected = tick(&f["injected_tick"]);
     assert!(tick(&f["detected_tick"]) - injected <= 5, "{f}");
     assert!(tick(&f["safe_tick"]) - tick(&f["detected_tick"]) <= WATCHDOG + 2, "{f}");
+    // The incidents name it: robot 1's controller was silent, and in safe mode meanwhile.
+    let stall = incidents(&s, "controller-stall", Some(1));
+    assert_eq!(stall.len(), 1, "{}", s["incidents"]);
+    let (first, last) = (tick(&stall[0]["first_tick"]), tick(&stall[0]["last_tick"]));
+    assert!(first - injected <= 5, "{}", s["incidents"]);
+    // Silent for the 300 ms it was stopped, less what a stall of the machine took from them
+    // (the plant's grid slips then: fewer ticks in the same wall time).
+    assert!(last - first + 1 + slip_ticks(&s) >= 295, "{}; slip {} ticks", s["incidents"], slip_ticks(&s));
+    let safe = incidents(&s, "safe-mode", Some(1));
+    assert_eq!(safe.len(), 1, "{}", s["incidents"]);
+    assert_eq!(tick(&safe[0]["first_tick"]), tick(&f["safe_tick"]));
+    assert!(tick(&safe[0]["last_tick"]) <= last + 1, "out of safe mode at its first answer: {}", s["incidents"]);
+    assert!(other_robots_incidents(&s, 1).is_empty(), "{}", s["incidents"]);
+    // Recovers as the stall ends (in the plant's ticks, whatever the machine did meanwhile).
     let recovered = tick(&f["recovered_tick"]);
-    assert!(recovered >= injected + 300 && recovered <= injected + 400, "recovers as the stall ends: {f}");
+    assert!(recovered > last && recovered <= last + 20, "recovers as the stall ends: {f}; {}", s["incidents"]);
     assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3);
     covers_every_tick(&dir, &s, 6000);
 }
@@ -188,6 +236,7 @@ fn a_killed_recorder_is_restarted_and_nothing_is_lost() {
     assert_eq!(f["restarts"], 1);
     assert_eq!(f["ticks_lost"], 0, "the services' history bridges the restart: {f}");
     assert_eq!(s["recorder"]["restarts"], 1);
+    assert_eq!(incidents(&s, "recorder-restart", None).len(), 1, "{}", s["incidents"]);
     assert!(dir.join("recording.2.mcap").exists());
     // The loop did not notice: no robot ever went to safe mode.
     let robots = cotransport::record::Table::read(&dir.join("robots.csv")).unwrap();
@@ -209,6 +258,105 @@ fn a_dead_plant_ends_the_run_cleanly_with_exit_code_3() {
         let log = std::fs::read_to_string(dir.join(format!("logs/controller-{r}.log"))).unwrap();
         assert!(log.contains("the plant is gone"), "controller {r} noticed: {log}");
     }
+}
+
+/// The figures of merit: what the timing contract makes equal to the simulator's.
+const FIGURES: [&str; 12] = [
+    "ticks",
+    "late_commands",
+    "final_load_pose",
+    "final_desired_pose",
+    "max_tracking_error_m",
+    "final_tracking_error_m",
+    "rms_tracking_error_m",
+    "max_path_deviation_m",
+    "max_contact_angle_deg",
+    "max_force_error_n",
+    "final_force_error_n",
+    "max_squeeze_error_n",
+];
+
+#[test]
+fn a_stalled_plant_is_the_machines_stall_and_changes_no_number() {
+    // What a host stall looks like to the plant: the launcher stops it for 80 ms mid-move.
+    let (_t, dir) = tmp();
+    let (code, s) = faulty_run("t", &dir, "4", &["--fault", "stall-plant:at=2,for=0.08"]);
+    assert_eq!(code, Some(0), "a run with incidents completes with 0");
+    let f = the_fault(&s);
+    assert_eq!(f["kind"], "stall-plant");
+    assert!(f["robot"].is_null());
+    let injected = tick(&f["injected_tick"]);
+    assert!((0..=2).contains(&(tick(&f["detected_tick"]) - injected)), "the plant sees its own late wake-up: {f}");
+    assert!(tick(&f["recovered_tick"]) > tick(&f["detected_tick"]), "{f}");
+    assert!(f["safe_tick"].is_null(), "no robot in safe mode: {f}");
+    // No late command is charged to any robot: each had its period in CPU time.
+    assert_eq!(s["late_commands"], 0, "{}", s["timing"]["late_per_robot"]);
+    assert!(s["timing"]["late_per_robot"].as_array().unwrap().iter().all(|l| l == 0));
+    // `plant_stalls` reports it, and the incidents name it (and nothing of any robot).
+    let stalls = &s["timing"]["plant_stalls"];
+    assert!(stalls["count"].as_u64().unwrap() >= 1, "{stalls}");
+    assert!(stalls["ticks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|t| t[0].as_i64().is_some_and(|k| k - injected <= 2 && k >= injected)));
+    let plant = incidents(&s, "plant-stall", None);
+    let this = plant
+        .iter()
+        .find(|i| tick(&i["first_tick"]) <= injected + 2 && tick(&i["last_tick"]) >= injected)
+        .unwrap_or_else(|| panic!("a plant-stall incident at tick {injected}: {}", s["incidents"]));
+    // At least the pause (less the part of a period it may have overlapped a sleep with).
+    assert!(this["duration_ms"].as_f64().unwrap() >= 40.0, "{this}");
+    assert!(stalls["longest_ms"].as_f64().unwrap() >= this["duration_ms"].as_f64().unwrap());
+    let robots: Vec<&Value> = s["incidents"].as_array().unwrap().iter().filter(|i| !i["robot"].is_null()).collect();
+    assert!(robots.is_empty(), "no safe mode, no controller stall: {robots:?}");
+    assert!(s["timing"]["real_time_factor"].as_f64().unwrap() > 1.0, "the pause made the run longer than real time");
+    // The figures of merit are the simulator's, exactly: the timing contract delays the
+    // ticks, it does not change them.
+    let (_t2, sim_dir) = tmp();
+    let o = std::process::Command::new(exe())
+        .args(["sim", "paper-trapezoid", "--duration", "4", "--quiet", "--out", sim_dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sim = json(&sim_dir.join("summary.json"));
+    for k in FIGURES {
+        assert_eq!(s[k], sim[k], "{k}: real time {} vs simulator {}", s[k], sim[k]);
+    }
+    covers_every_tick(&dir, &s, 4000);
+}
+
+#[test]
+fn a_stall_plant_fault_is_checked_before_anything_starts() {
+    for (spec, needle) in [
+        ("stall-plant:robot=1,at=1,for=0.05", "stall-plant takes no robot"),
+        ("stall-plant:at=1", "stall-plant needs duration_s"),
+        ("stall-plant:at=1,for=-0.1", "duration_s must be positive"),
+        ("stall-plant:at=1,for=0.05,every=3", "stall-plant does not take every"),
+        ("stall-plant:at=99,for=0.05", "must lie within the run"),
+        ("stall-plant:at=1,for=0.5", "not shorter than --plant-timeout"),
+    ] {
+        let d = domain("v");
+        let (_t, dir) = tmp();
+        let out = run(&d, &dir.join("run"), &["--duration", "2", "--fault", spec]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{spec}: {err}");
+        assert!(err.contains(needle), "{spec}: {err}");
+        assert!(!dir.join("run").exists(), "{spec}: nothing started");
+        assert_nothing_left(&d);
+    }
+    // The same in a scenario file, located.
+    let text = cotransport::builtin::get("paper-trapezoid").unwrap().to_string()
+        + "\n[[fault]]\nkind = \"stall-plant\"\nat_s = 2.0\nduration_s = 0.08\n";
+    let s = cotransport::Scenario::parse(&text, "stalls.toml", "stalls").unwrap();
+    let f = s.faults[0];
+    assert_eq!(
+        (f.kind, f.robot, f.at_s, f.duration_s),
+        (cotransport::faults::FaultKind::StallPlant, None, 2.0, Some(0.08))
+    );
+    let bad = text.replace("duration_s = 0.08\n", "robot = 2\n");
+    let e = cotransport::Scenario::parse(&bad, "stalls.toml", "stalls").unwrap_err().to_string();
+    assert!(e.contains("stalls.toml") && e.contains("stall-plant takes no robot"), "{e}");
 }
 
 #[test]

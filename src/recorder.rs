@@ -14,6 +14,7 @@ use cotransport_kinematics::Planar;
 use cotransport_plant::LoadState;
 use cotransport_runtime::ipc::{ObserverPorts, RelayPublisher};
 use cotransport_runtime::stats::{LatencyHistogram, Percentiles};
+use cotransport_runtime::status::PlantStatus;
 use cotransport_runtime::{Domain, MonitorTick, PlantTelemetry, RobotCommand, RobotSample};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -135,7 +136,8 @@ pub struct RecorderOptions<'a> {
     pub mode: &'a str,
     /// How long to wait for the plant's services.
     pub connect_wait: Duration,
-    /// No telemetry for this long after the start means the plant is gone.
+    /// No telemetry for this long after the start means the plant is gone, unless its
+    /// process is still there (a paused plant is waited for).
     pub plant_timeout: Duration,
 }
 
@@ -583,6 +585,7 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     let mut last_flush = Instant::now();
     let mut last_snapshot = Instant::now();
     let mut events: Vec<(u64, &'static str, Option<u32>, String)> = Vec::new();
+    let mut status: Option<PlantStatus> = None;
     while !a.finished {
         std::thread::sleep(Duration::from_millis(2));
         let mut got = false;
@@ -636,6 +639,15 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
             last_snapshot = Instant::now();
         }
         if !a.finished && last_activity.elapsed() > o.plant_timeout {
+            // A paused plant (its process stopped, its host stalled) is waited for; only a
+            // plant that is gone ends the recording.
+            if status.is_none() {
+                status = PlantStatus::open(o.domain);
+            }
+            if status.as_ref().is_some_and(PlantStatus::plant_alive) {
+                last_activity = Instant::now();
+                continue;
+            }
             a.abandon();
             keep(mcap.event(a.next, a.next as f64 * s.period_s, "plant-lost", None, "no telemetry: the plant is gone"));
             break;

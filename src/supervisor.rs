@@ -408,12 +408,15 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     if ra.restart_backoff.is_some_and(|b| !(b.is_finite() && b >= 0.0)) {
         bail!(UsageError("--restart-backoff must be zero or a positive number of seconds".into()));
     }
-    // A plant paused for longer than the controllers' patience would be taken for dead.
-    if let Some(f) =
-        s.faults.iter().find(|f| f.kind == FaultKind::StallPlant && f.duration_s.unwrap_or(0.0) >= ra.plant_timeout)
-    {
+    // A controller on this host waits for a paused plant (it sees the plant's process); one
+    // over Zenoh goes by --plant-timeout and would take a longer pause for the plant's death.
+    if let Some(f) = s.faults.iter().find(|f| {
+        f.kind == FaultKind::StallPlant
+            && f.duration_s.unwrap_or(0.0) >= ra.plant_timeout
+            && !placement.zenoh_robots.is_empty()
+    }) {
         bail!(UsageError(format!(
-            "stall-plant: duration_s = {} s is not shorter than --plant-timeout ({} s): the controllers would take the paused plant for dead; raise --plant-timeout",
+            "stall-plant: duration_s = {} s is not shorter than --plant-timeout ({} s): the controllers over Zenoh would take the paused plant for dead; raise --plant-timeout",
             f.duration_s.unwrap_or(0.0),
             ra.plant_timeout
         )));

@@ -276,6 +276,24 @@ const FIGURES: [&str; 12] = [
     "max_squeeze_error_n",
 ];
 
+/// `cotransport sim` of the paper's trapezoid for `seconds`: its summary.
+fn simulated(seconds: &str) -> Value {
+    let (_t, dir) = tmp();
+    let o = std::process::Command::new(exe())
+        .args(["sim", "paper-trapezoid", "--duration", seconds, "--quiet", "--out", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    json(&dir.join("summary.json"))
+}
+
+/// The figures of merit of `s` are `sim`'s, exactly.
+fn assert_figures_equal(s: &Value, sim: &Value) {
+    for k in FIGURES {
+        assert_eq!(s[k], sim[k], "{k}: real time {} vs simulator {}", s[k], sim[k]);
+    }
+}
+
 #[test]
 fn a_stalled_plant_is_the_machines_stall_and_changes_no_number() {
     // What a host stall looks like to the plant: the launcher stops it for 80 ms mid-move.
@@ -313,32 +331,46 @@ fn a_stalled_plant_is_the_machines_stall_and_changes_no_number() {
     assert!(s["timing"]["real_time_factor"].as_f64().unwrap() > 1.0, "the pause made the run longer than real time");
     // The figures of merit are the simulator's, exactly: the timing contract delays the
     // ticks, it does not change them.
-    let (_t2, sim_dir) = tmp();
-    let o = std::process::Command::new(exe())
-        .args(["sim", "paper-trapezoid", "--duration", "4", "--quiet", "--out", sim_dir.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let sim = json(&sim_dir.join("summary.json"));
-    for k in FIGURES {
-        assert_eq!(s[k], sim[k], "{k}: real time {} vs simulator {}", s[k], sim[k]);
-    }
+    assert_figures_equal(&s, &simulated("4"));
+    covers_every_tick(&dir, &s, 4000);
+}
+
+#[test]
+fn a_plant_paused_past_every_timeout_is_waited_for() {
+    // 3.5 s: beyond the controllers' --plant-timeout (0.5 s) and the recorder's (3 s). Both
+    // see the plant's process alive and wait; the run goes on as if nothing happened.
+    let (_t, dir) = tmp();
+    let (code, s) = faulty_run("w", &dir, "4", &["--fault", "stall-plant:at=2,for=3.5"]);
+    assert_eq!(code, Some(0));
+    assert_eq!(s["late_commands"], 0);
+    assert_eq!(
+        incidents(&s, "plant-stall", None).len(),
+        s["incidents"].as_array().unwrap().len(),
+        "{}",
+        s["incidents"]
+    );
+    assert!(s["timing"]["plant_stalls"]["longest_ms"].as_f64().unwrap() >= 3000.0, "{}", s["timing"]["plant_stalls"]);
+    assert_eq!(s["recorder"]["restarts"], 0);
+    assert_figures_equal(&s, &simulated("4"));
     covers_every_tick(&dir, &s, 4000);
 }
 
 #[test]
 fn a_stall_plant_fault_is_checked_before_anything_starts() {
-    for (spec, needle) in [
-        ("stall-plant:robot=1,at=1,for=0.05", "stall-plant takes no robot"),
-        ("stall-plant:at=1", "stall-plant needs duration_s"),
-        ("stall-plant:at=1,for=-0.1", "duration_s must be positive"),
-        ("stall-plant:at=1,for=0.05,every=3", "stall-plant does not take every"),
-        ("stall-plant:at=99,for=0.05", "must lie within the run"),
-        ("stall-plant:at=1,for=0.5", "not shorter than --plant-timeout"),
+    for (spec, extra, needle) in [
+        ("stall-plant:robot=1,at=1,for=0.05", None, "stall-plant takes no robot"),
+        ("stall-plant:at=1", None, "stall-plant needs duration_s"),
+        ("stall-plant:at=1,for=-0.1", None, "duration_s must be positive"),
+        ("stall-plant:at=1,for=0.05,every=3", None, "stall-plant does not take every"),
+        ("stall-plant:at=99,for=0.05", None, "must lie within the run"),
+        // A controller over Zenoh goes by the timeout (one on this host sees the plant alive).
+        ("stall-plant:at=1,for=0.5", Some("--zenoh-robots=3"), "not shorter than --plant-timeout"),
     ] {
         let d = domain("v");
         let (_t, dir) = tmp();
-        let out = run(&d, &dir.join("run"), &["--duration", "2", "--fault", spec]);
+        let mut args = vec!["--duration", "2", "--fault", spec];
+        args.extend(extra);
+        let out = run(&d, &dir.join("run"), &args);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{spec}: {err}");
         assert!(err.contains(needle), "{spec}: {err}");

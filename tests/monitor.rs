@@ -24,6 +24,27 @@ fn robot_cells(screen: &str, r: usize) -> Vec<String> {
         .unwrap_or_else(|| panic!("no line for robot {r} in\n{screen}"))
 }
 
+/// The incidents panel: how many it says there are, and the lines it lists.
+fn incident_panel(screen: &str) -> (usize, Vec<String>) {
+    let mut lines = screen.lines().skip_while(|l| !l.starts_with("┌ incidents"));
+    let title = lines.next().unwrap_or_else(|| panic!("no incidents panel in\n{screen}"));
+    let count = title
+        .strip_prefix("┌ incidents: ")
+        .and_then(|t| t.split([' ', ',']).next())
+        .map_or(0, |n| n.parse().unwrap_or_else(|_| panic!("{title}")));
+    let listed = lines
+        .take_while(|l| l.starts_with('│'))
+        .map(|l| l.trim_matches('│').trim().to_string())
+        .filter(|l| !l.is_empty() && l != "none so far")
+        .collect();
+    (count, listed)
+}
+
+/// The summary's incidents as the dashboard writes them.
+fn described(dir: &Path) -> Vec<String> {
+    cotransport::Summary::read_run_dir(dir).unwrap().incidents.iter().map(|i| i.describe()).collect()
+}
+
 fn pose_line(s: &serde_json::Value) -> String {
     let p: Vec<f64> = s["final_load_pose"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
     format!("{:+.4} rad  {:+.4} m  {:+.4} m", p[0], p[1], p[2])
@@ -85,6 +106,14 @@ fn monitor_replays_a_faulted_real_time_recording() {
     assert!(p99 > 0.0);
     assert!(screen.contains("round trip [µs] p50 "), "{screen}");
     assert!(screen.contains(&pose_line(&s)), "{screen}");
+    // The incidents are the summary's, the latest first.
+    let all = described(&dir);
+    let (count, listed) = incident_panel(&screen);
+    assert_eq!(count, all.len(), "{screen}");
+    let latest: Vec<String> = all.iter().rev().take(3).cloned().collect();
+    assert_eq!(listed, latest, "{screen}");
+    assert!(all.iter().any(|i| i.starts_with("safe-mode robot 2 ")), "{all:?}");
+    assert!(all.iter().any(|i| i.starts_with("controller-stall robot 2 ")), "{all:?}");
 }
 
 /// Waits until the launcher of `d` has written its descriptor.
@@ -146,6 +175,15 @@ fn monitor_attached_live_sees_what_the_recorder_records_and_releases_the_domain(
         assert_eq!(c[10], if r == 3 { "SAFE" } else { "ok" }, "robot {r}: {c:?}");
         assert_ne!(c[11], "—", "robot {r}'s round trips were timed: {c:?}");
     }
+    // What it saw of the robots' incidents is what the summary derives from the series:
+    // robot 3 silent and in safe mode from its death to the end.
+    let (count, listed) = incident_panel(&screen);
+    assert!(count >= 2, "{screen}");
+    let all = described(&dir);
+    for l in listed.iter().filter(|l| l.contains(" robot ")) {
+        assert!(all.contains(l), "{l} is not in the summary's {all:?}");
+    }
+    assert!(all.iter().any(|i| i.starts_with("safe-mode robot 3 ")), "{all:?}");
     // The monitor observed the whole run from its first ticks, missed none, and the
     // recorder (another observer beside it) recorded every tick.
     assert!(screen.contains("missed 0"), "{screen}");

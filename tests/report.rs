@@ -140,6 +140,59 @@ fn report_of_a_real_time_run_has_its_timing_and_budget() {
     assert!(trips > 1400 && trips <= 3 * 1500, "{trips} round trips");
     assert!(md.contains("Loop-timing budget (deadline → last command, per tick): p99.9"), "{md}");
     assert!(md.contains("within budget") || md.contains("over budget"), "{md}");
+    // The plant's own stalls and the incidents, as the summary has them (whatever this
+    // machine did during the run).
+    let stalls = &s["timing"]["plant_stalls"];
+    let line = md.lines().find(|l| l.starts_with("Plant stalls (ticks the machine delayed")).expect(&md);
+    let count = stalls["count"].as_u64().unwrap();
+    if count == 0 {
+        assert!(line.contains(": none;"), "{line}");
+    } else {
+        assert!(
+            line.contains(&format!(
+                ": {count} ({:.1} ms in all, longest {:.1} ms)",
+                stalls["total_ms"].as_f64().unwrap(),
+                stalls["longest_ms"].as_f64().unwrap()
+            )),
+            "{line}"
+        );
+    }
+    assert!(
+        line.contains(&format!("real-time factor {:.4}", s["timing"]["real_time_factor"].as_f64().unwrap())),
+        "{line}"
+    );
+    assert!(md.contains("\n## Incidents\n"), "{md}");
+    let incidents = s["incidents"].as_array().unwrap();
+    let rows: Vec<&str> = md
+        .lines()
+        .filter(|l| {
+            ["| plant-stall |", "| safe-mode |", "| controller-stall |", "| restart |", "| recorder-restart |"]
+                .iter()
+                .any(|k| l.starts_with(k))
+        })
+        .collect();
+    assert_eq!(rows.len(), incidents.len(), "{md}");
+    for (r, i) in rows.iter().zip(incidents) {
+        assert!(r.starts_with(&format!("| {} | ", i["kind"].as_str().unwrap())), "{r} for {i}");
+        assert!(r.contains(&format!("| {} | {} |", i["first_tick"], i["last_tick"])), "{r} for {i}");
+    }
+    if incidents.is_empty() {
+        assert!(md.contains("None: no robot in safe mode"), "{md}");
+    }
+}
+
+#[test]
+fn report_of_a_run_summarized_before_incidents() {
+    let (_t, dir) = tmp();
+    sim("paper-trapezoid", &dir);
+    let path = dir.join("summary.json");
+    let mut s = json(&path);
+    assert_eq!(s["incidents"], serde_json::json!([]), "a simulated run has none");
+    s.as_object_mut().unwrap().remove("incidents");
+    std::fs::write(&path, serde_json::to_string_pretty(&s).unwrap()).unwrap();
+    report(&[&dir]);
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(!md.contains("## Incidents"), "a simulated run reports no incidents: {md}");
 }
 
 #[test]

@@ -3,8 +3,9 @@
 //! It validates everything first (so bad input starts nothing), spawns the plant, the recorder
 //! and one controller per robot in their own process group (the terminal's Ctrl-C reaches only
 //! the launcher), and then, every few milliseconds:
-//! - injects the faults that are its to inject (`kill`, `stall`, `kill-recorder`, `kill-plant`)
-//!   at their time on the run's clock (the plant writes its epoch before the warm-up);
+//! - injects the faults that are its to inject (`kill`, `stall`, `kill-recorder`, `kill-plant`,
+//!   `stall-plant`) when the plant reaches their tick (its status page; the plant writes its
+//!   epoch before the warm-up, the clock until its first tick);
 //! - restarts a controller that died (policy `on-failure`, with a maximum count and a back-off;
 //!   the new one rejoins the running domain and starts bumpless) and a recorder that died (it
 //!   appends to the series; the services' history of 512 samples bridges the gap);
@@ -13,7 +14,12 @@
 //! At the end it stops everything in order, kills by pid whatever does not stop, removes the
 //! domain's files, moves the staged files, repairs the MCAP files of recorders that were killed,
 //! and writes the run's summary from the series (so it covers every recorder's part), with the
-//! merged timing and the faults: when each was injected, detected and recovered from.
+//! merged timing, the plant's own stalls, the faults (when each was injected, detected and
+//! recovered from) and the incidents, injected or not ([`crate::incidents`]).
+//!
+//! Exit codes: 0 the run completed (incidents and survived faults included: the summary says
+//! what happened), 1 it failed (a process, the summary, leftover files), 2 bad input (nothing
+//! started), 3 the plant died, 130 interrupted.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};

@@ -364,8 +364,10 @@ impl WakeStalls {
         Self { period_ns: (period_s * 1e9).round() as i64, open: None, closed: Vec::new() }
     }
 
-    /// The plant woke `latency_ns` late for `tick`.
-    pub fn observe(&mut self, tick: u64, latency_ns: i64) {
+    /// The plant woke `latency_ns` late for `tick`, which was moved `delay_ns` past its
+    /// deadline (to wait for a stalled core, or after a late publish).
+    pub fn observe(&mut self, tick: u64, latency_ns: i64, delay_ns: u64) {
+        let latency_ns = latency_ns.max(delay_ns as i64);
         let stalled = latency_ns > self.period_ns;
         match &mut self.open {
             Some(i) if stalled && tick == i.last_tick + 1 => {
@@ -509,7 +511,7 @@ mod tests {
     fn wake_stalls_seen_live() {
         let mut w = WakeStalls::new(1e-3);
         for (k, l) in [(10, 50_000), (11, 80_000_000), (12, 79_000_000), (13, 20_000), (40, 3_000_000)] {
-            w.observe(k, l);
+            w.observe(k, l, 0);
         }
         let v: Vec<_> = w.incidents().map(|i| (i.first_tick, i.last_tick, i.duration_ms)).collect();
         assert_eq!(v, [(11, 12, 80.0), (40, 40, 3.0)]);

@@ -298,7 +298,7 @@ impl MonitorState {
             }
         }
         self.plant_wake.record_ns(m.wake_latency_ns);
-        self.wake_stalls.observe(m.tick, m.wake_latency_ns);
+        self.wake_stalls.observe(m.tick, m.wake_latency_ns, m.stall_delay_ns);
         self.overruns = m.overruns;
         self.plant_allocations = m.plant_allocations;
         self.load_at(m.tick, m.t_s, &m.pose, &m.desired, m.tracking_error_m, m.squeeze_error_n);
@@ -499,6 +499,8 @@ pub fn fill_relay_tick(
     m.tracking_error_m = row.tracking_error_m;
     m.squeeze_error_n = row.squeeze_error_n;
     m.wake_latency_ns = t.wake_latency_ns;
+    m.stall_delay_ns = t.stall_delay_ns;
+    m.slip_ns = t.slip_ns;
     m.overruns = t.overruns;
     m.plant_allocations = t.allocations;
     m.recorder_missed = recorder_missed;

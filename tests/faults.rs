@@ -13,6 +13,7 @@ use serde_json::Value;
 /// The paper's trapezoid for `seconds` with `faults`, in a fresh domain; returns the exit code
 /// and the summary.
 fn faulty_run(tag: &str, dir: &Path, seconds: &str, extra: &[&str]) -> (Option<i32>, Value) {
+    let _one = one_run_at_a_time();
     let d = domain(tag);
     let mut args = vec!["--duration", seconds];
     args.extend_from_slice(extra);
@@ -393,6 +394,7 @@ fn a_stall_plant_fault_is_checked_before_anything_starts() {
 
 #[test]
 fn the_domain_is_private_to_its_user() {
+    let _one = one_run_at_a_time();
     let (_t, dir) = tmp();
     let d = domain("u");
     let started = Started::spawn(&d, &["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "3"]);

@@ -13,13 +13,6 @@ use std::path::Path;
 use common::*;
 use serde_json::Value;
 
-/// One run at a time: runs side by side on one core contend (the project's own load, which
-/// is real lateness), and these figures are about the outage alone.
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    static ONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    ONE.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 /// `cotransport sim paper-trapezoid` into `dir`: the fault-free end.
 fn simulated(dir: &Path) -> Value {
     let out = std::process::Command::new(exe())
@@ -33,7 +26,7 @@ fn simulated(dir: &Path) -> Value {
 /// The paper's trapezoid through real processes with `extra` flags; asserts exit 0 and that
 /// nothing is left; returns the summary.
 fn faulted(tag: &str, dir: &Path, extra: &[&str]) -> Value {
-    let _one = serial();
+    let _one = one_run_at_a_time();
     let d = domain(tag);
     let out = run(&d, dir, extra);
     assert_nothing_left(&d);

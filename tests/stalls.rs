@@ -12,12 +12,6 @@ use std::time::{Duration, Instant};
 
 use common::*;
 
-/// One disturbed run at a time: a taken core would stall a neighbour's run too.
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    static ONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    ONE.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 /// `cotransport sim paper-trapezoid` into `dir`.
 fn simulate(dir: &Path, extra: &[&str]) {
     let mut a = vec!["sim", "paper-trapezoid", "--out", dir.to_str().unwrap(), "--quiet"];
@@ -58,7 +52,7 @@ fn delays_of_at_least(dir: &Path, ms: f64) -> Vec<(u64, f64)> {
 
 /// Runs the trapezoid for 6 s with `extra`, and at 2.1 s of the run calls `disturb(plant pid)`.
 fn disturbed(tag: &str, dir: &Path, extra: &[&str], disturb: impl FnOnce(u32)) -> serde_json::Value {
-    let _one = serial();
+    let _one = one_run_at_a_time();
     let d = domain(tag);
     let mut a = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "6", "--quiet"];
     a.extend_from_slice(extra);

@@ -8,6 +8,15 @@ use std::time::{Duration, Instant};
 
 use cotransport_runtime::Domain;
 
+/// One real-time run at a time in this test binary: runs side by side on one core contend —
+/// the project's own load, which the timing contract rightly counts as lateness — so a test
+/// about one fault or one stall takes this lock for its run, and its figures are that fault's
+/// alone. (Test binaries themselves run one after another.)
+pub fn one_run_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static ONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    ONE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// The test binary's `cotransport`.
 pub fn exe() -> &'static str {
     env!("CARGO_BIN_EXE_cotransport")

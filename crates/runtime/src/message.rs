@@ -238,6 +238,11 @@ pub struct MonitorTick {
     pub squeeze_error_n: f64,
     /// The plant's wake-up latency at this tick [ns].
     pub wake_latency_ns: i64,
+    /// How far this tick was moved past its deadline to keep the controllers' period [ns]
+    /// ([`PlantTelemetry::stall_delay_ns`]).
+    pub stall_delay_ns: u64,
+    /// How far the tick grid has slipped so far [ns].
+    pub slip_ns: u64,
     /// The plant's overruns so far.
     pub overruns: u64,
     /// The plant's heap allocations since its warm-up.
@@ -275,6 +280,8 @@ impl Default for MonitorTick {
             tracking_error_m: 0.0,
             squeeze_error_n: 0.0,
             wake_latency_ns: 0,
+            stall_delay_ns: 0,
+            slip_ns: 0,
             overruns: 0,
             plant_allocations: 0,
             recorder_missed: 0,

@@ -18,7 +18,7 @@ cleanup() {
 trap cleanup EXIT
 "$exe" run --domain "$domain" --out "$out/run" --quiet "$@" >/dev/null &
 run_pid=$!
-for _ in $(seq 200); do [ -e "/tmp/cotransport/$domain/run.json" ] && break; sleep 0.05; done
+for _ in $(seq 200); do [ -e "$out/run/run.json" ] && break; sleep 0.05; done
 tmux -L "$socket" new-session -d -s mon -x 120 -y 36 "exec $exe monitor $domain --interval-ms 200"
 sleep 3
 mkdir -p docs

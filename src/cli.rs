@@ -58,9 +58,12 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Remove the files of stale domains (runs whose processes are all gone, e.g. after a
-    /// crashed launcher).
+    /// Recover and remove your stale domains (runs whose processes are all gone, e.g. after a
+    /// crashed launcher): what a recorder staged is moved into its run directory (the MCAP
+    /// repaired) before the domain's files are removed.
     Clean {
+        /// Only these domains (default: every stale one of yours).
+        domains: Vec<String>,
         /// Only list them.
         #[arg(long)]
         dry_run: bool,
@@ -428,8 +431,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
             &RuntimeArgs::default(),
         ),
         Some(Command::Run(a)) => crate::supervisor::run(&a.scenario, &a.output, &a.runtime),
-        Some(Command::Clean { dry_run }) => crate::supervisor::clean(dry_run),
-        Some(Command::Domains { json }) => crate::supervisor::domains(json),
+        Some(Command::Clean { domains, dry_run }) => crate::domains::clean(&domains, dry_run),
+        Some(Command::Domains { json }) => crate::domains::domains(json),
         Some(Command::Report { runs, json }) => crate::report::main(&runs, json),
         Some(Command::Monitor(a)) => crate::monitor::main(&a),
         Some(Command::Completions { shell }) => crate::shell::completions(shell),

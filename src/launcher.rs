@@ -637,11 +637,15 @@ pub fn record_main(
     }
 }
 
+/// The domain of `--domain`, in the user's domains' root (created private, checked to be
+/// theirs, before iceoryx2 uses it).
 fn domain_arg(ra: &RuntimeArgs) -> Result<Domain> {
-    match &ra.domain {
-        Some(d) => Ok(Domain::named(d).map_err(|e| UsageError(e.to_string()))?),
+    let d = match &ra.domain {
+        Some(d) => Domain::named(d).map_err(|e| UsageError(e.to_string()))?,
         None => bail!(UsageError("--domain D is required".into())),
-    }
+    };
+    cotransport_runtime::domain::DomainsRoot::current().ensure()?;
+    Ok(d)
 }
 
 pub(crate) fn check_runtime_scenario(s: &Scenario) -> Result<()> {
@@ -662,8 +666,9 @@ pub(crate) fn check_runtime_scenario(s: &Scenario) -> Result<()> {
 /// Largest estimated size of the staged files (bytes) for which the recorder stages in RAM.
 pub const STAGE_LIMIT_BYTES: f64 = 1024.0 * 1024.0 * 1024.0;
 
-/// Where the recorder stages its large files: `/dev/shm/cotransport-run-<domain>` when the run
-/// is small enough to keep in RAM (about 0.7 kB per robot and tick), else nowhere.
+/// Where the recorder stages its large files: the user's `/dev/shm/cotransport-stage-<uid>/<domain>`
+/// ([`Domain::stage_dir`]) when the run is small enough to keep in RAM (about 0.7 kB per robot
+/// and tick), else nowhere.
 pub(crate) fn staging_dir(s: &Scenario, domain: &Domain, disabled: bool) -> Option<PathBuf> {
     let estimate = s.ticks() as f64 * (300.0 + 700.0 * s.robots.len() as f64);
     if disabled || estimate > STAGE_LIMIT_BYTES || !Path::new(cotransport_runtime::domain::SHM_DIR).is_dir() {
@@ -675,7 +680,7 @@ pub(crate) fn staging_dir(s: &Scenario, domain: &Domain, disabled: bool) -> Opti
         }
         return None;
     }
-    Some(Path::new(cotransport_runtime::domain::SHM_DIR).join(format!("cotransport-run-{}", domain.id())))
+    Some(domain.stage_dir())
 }
 
 /// The processes' end-of-run reports in a run directory.

@@ -7,6 +7,7 @@
 pub mod bench;
 pub mod builtin;
 pub mod cli;
+pub mod domains;
 pub mod faults;
 pub mod identify;
 pub mod incidents;

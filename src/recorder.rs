@@ -517,11 +517,19 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     let n = s.robots.len();
     let ports = ObserverPorts::open(o.domain, "recorder", n, o.connect_wait)?;
     let work = o.stage.unwrap_or(o.dir);
-    std::fs::create_dir_all(work).with_context(|| format!("creating {}", work.display()))?;
-    if o.stage.is_some() {
-        // The staging directory is in the world-readable /dev/shm: the run's data stay private.
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(work, std::fs::Permissions::from_mode(0o700))?;
+    std::fs::create_dir_all(o.dir).with_context(|| format!("creating {}", o.dir.display()))?;
+    if let Some(stage) = o.stage {
+        // In /dev/shm, which every user may write to: the user's own private directory, and in
+        // it the run's, which names the run directory its files belong to (a rescue after a
+        // crash moves them there).
+        if let Some(parent) = stage.parent() {
+            cotransport_runtime::domain::private_dir(parent)?;
+        }
+        cotransport_runtime::domain::private_dir(stage)?;
+        let dir = std::fs::canonicalize(o.dir).with_context(|| format!("resolving {}", o.dir.display()))?;
+        let marker = stage.join(crate::domains::DESTINATION);
+        std::fs::write(&marker, format!("{}\n", dir.display()))
+            .with_context(|| format!("writing {}", marker.display()))?;
     }
     let rejoin = o.instance > 1;
     let mut rec =
@@ -713,20 +721,29 @@ pub fn read_tick_timing(dir: &Path) -> Result<Vec<cotransport_runtime::budget::T
 }
 
 /// Moves the staged files into the run directory (a copy across file systems) and removes the
-/// staging directory. Also used by the launcher after a recorder that did not finish.
-pub fn unstage(stage: &Path, dir: &Path) -> Result<()> {
-    for e in std::fs::read_dir(stage).into_iter().flatten().flatten() {
-        let from = e.path();
-        if !from.is_file() {
+/// staging directory once every file is out of it; returns where they went. Also used after a
+/// recorder that did not finish ([`crate::domains::rescue`]).
+pub fn unstage(stage: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
+    let entries = match std::fs::read_dir(stage) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", stage.display())),
+    };
+    let mut moved = Vec::new();
+    for e in entries {
+        let from = e.with_context(|| format!("reading {}", stage.display()))?.path();
+        if !from.is_file() || from.file_name().is_some_and(|n| n == crate::domains::DESTINATION) {
             continue;
         }
-        let to = dir.join(e.file_name());
+        let to = dir.join(from.file_name().expect("a file name"));
         if std::fs::rename(&from, &to).is_err() {
             std::fs::copy(&from, &to).with_context(|| format!("moving {} to {}", from.display(), to.display()))?;
-            std::fs::remove_file(&from)?;
+            std::fs::remove_file(&from).with_context(|| format!("removing {}", from.display()))?;
         }
+        moved.push(to);
     }
     std::fs::remove_dir_all(stage)
-        .or_else(|e| if e.kind() == std::io::ErrorKind::NotFound { Ok(()) } else { Err(e) })?;
-    Ok(())
+        .or_else(|e| if e.kind() == std::io::ErrorKind::NotFound { Ok(()) } else { Err(e) })
+        .with_context(|| format!("removing {}", stage.display()))?;
+    Ok(moved)
 }

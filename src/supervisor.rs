@@ -11,9 +11,10 @@
 //!   appends to the series; the services' history of 512 samples bridges the gap);
 //! - ends the run when the plant ends (normally, on a stop, or by dying).
 //!
-//! At the end it stops everything in order, kills by pid whatever does not stop, removes the
-//! domain's files, moves the staged files, repairs the MCAP files of recorders that were killed,
-//! and writes the run's summary from the series (so it covers every recorder's part), with the
+//! At the end — and on every other way out: an error, a panic — it stops everything in order,
+//! kills by pid whatever does not stop, moves the staged files into the run directory and
+//! repairs what killed recorders left ([`crate::domains::rescue`]), only then removes the
+//! domain's files, and writes the run's summary from the series (so it covers every recorder's part), with the
 //! merged timing, the plant's own stalls, the faults (when each was injected, detected and
 //! recovered from) and the incidents, injected or not ([`crate::incidents`]).
 //!
@@ -26,18 +27,22 @@ use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
+use cotransport_runtime::domain::DomainError;
 use cotransport_runtime::stats::{read_interval_log, write_interval_log, LatencyHistogram};
 use cotransport_runtime::status::PlantStatus;
 use cotransport_runtime::{monotonic_ns, Domain};
 use serde::{Deserialize, Serialize};
 
 use crate::cli::{prepare, print_summary, run_dir, write_summary, OutputArgs, RuntimeArgs, ScenarioArgs, UsageError};
+use crate::domains::{refusal, Rescued};
+// The domains' listing, where the launcher's users have found it.
+pub use crate::domains::{list_domains, stale_domains, RunDescriptor};
 use crate::faults::{Fault, FaultKind};
 use crate::incidents::{self, Incident, IncidentKind, PlantTiming, StallEpisode};
 use crate::launcher::{check_runtime_scenario, read_reports, staging_dir, Placement};
 use crate::progress;
 use crate::record::{replay, Summary, Table};
-use crate::recorder::{mcap_name, Allocations, Timing};
+use crate::recorder::{Allocations, Timing};
 use crate::scenario::{RestartPolicy, Scenario, TimeMode};
 
 /// A started process of the run.
@@ -90,21 +95,60 @@ impl Proc {
     }
 }
 
-/// Everything the launcher started, ended on drop whatever happens (panic or early return),
-/// and the domain's files removed.
+/// How long the recorder may take to finish its files once asked (SIGTERM).
+const RECORDER_GRACE: Duration = Duration::from_secs(10);
+
+/// Everything the launcher started, and the run's data. It is ended on every way out (the
+/// run's end, an early return, a panic): the recorder is asked to finish its files, the rest
+/// is killed, what the recorder staged is moved into the run directory and repaired, and only
+/// then are the domain's files removed.
 struct Run {
     domain: Domain,
+    /// The plant, the recorder, then the controllers.
     procs: Vec<Proc>,
+    /// The run directory.
+    dir: PathBuf,
+    /// The recorder's staging directory, if it stages.
+    stage: Option<PathBuf>,
+    robots: usize,
+    ended: bool,
+}
+
+impl Run {
+    /// Ends what still runs, keeps the recording (see [`crate::domains::rescue`]) and removes
+    /// the domain's files (also when the recording could not be moved: it stays staged, and
+    /// `cotransport clean` tries again).
+    fn end(&mut self) -> Result<Rescued> {
+        self.ended = true;
+        // The plant and the controllers first: nothing new reaches the recorder.
+        for (_, p) in self.procs.iter_mut().enumerate().filter(|(i, _)| *i != 1) {
+            p.signal(libc::SIGCONT);
+            p.signal(libc::SIGKILL);
+            p.end(Duration::ZERO);
+        }
+        if let Some(recorder) = self.procs.get_mut(1) {
+            recorder.signal(libc::SIGCONT);
+            recorder.signal(libc::SIGTERM);
+            recorder.end(RECORDER_GRACE);
+        }
+        let rescued = match &self.stage {
+            Some(stage) if stage.exists() => crate::domains::rescue(stage, &self.dir, Some(self.robots)),
+            _ => crate::domains::repair_run_dir(&self.dir, Some(self.robots)),
+        };
+        let removed = self.domain.remove_files();
+        let rescued = rescued.context("keeping the recording")?;
+        removed?;
+        Ok(rescued)
+    }
 }
 
 impl Drop for Run {
     fn drop(&mut self) {
-        for p in self.procs.iter_mut() {
-            p.signal(libc::SIGCONT);
-            p.signal(libc::SIGKILL);
-            let _ = p.child.wait();
+        if !self.ended {
+            if let Err(e) = self.end() {
+                eprintln!("error: {e:#}");
+            }
         }
-        let _ = self.domain.remove_files();
     }
 }
 
@@ -164,138 +208,6 @@ fn log_tail(dir: &Path, name: &str) -> String {
     let text = std::fs::read_to_string(dir.join("logs").join(format!("{name}.log"))).unwrap_or_default();
     let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
     lines[lines.len().saturating_sub(3)..].join(" | ")
-}
-
-/// A running domain's descriptor (`<domain root>/run.json`), written by the launcher.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct RunDescriptor {
-    /// Domain id.
-    pub domain: String,
-    /// The scenario and its overrides, as every process of the run got them.
-    pub scenario: ScenarioArgs,
-    /// The scenario's name.
-    pub name: String,
-    /// Number of robots.
-    pub robots: usize,
-    /// `lockstep` or `free`.
-    pub mode: String,
-    /// The run directory.
-    pub run_dir: PathBuf,
-    /// The launcher's pid.
-    pub launcher_pid: u32,
-    /// The plant's core, if pinned (an observer keeps off it).
-    #[serde(default)]
-    pub plant_core: Option<usize>,
-    /// The run's period [s].
-    #[serde(default)]
-    pub period_s: f64,
-    /// When the run started (Unix time) [s].
-    pub started_unix_s: f64,
-}
-
-impl RunDescriptor {
-    /// The descriptor of `domain`, if it has one.
-    pub fn read(domain: &Domain) -> Option<Self> {
-        serde_json::from_str(&std::fs::read_to_string(domain.root().join("run.json")).ok()?).ok()
-    }
-}
-
-/// A domain on this machine, as `cotransport domains` lists it.
-#[derive(Clone, Debug, Serialize)]
-pub struct DomainInfo {
-    /// Domain id.
-    pub domain: String,
-    /// `running` or `stale`.
-    pub state: String,
-    /// Live processes of the domain (pids).
-    pub processes: Vec<u32>,
-    /// Seconds since the run started, if known.
-    pub age_s: Option<f64>,
-    /// Robots, if known.
-    pub robots: Option<usize>,
-    /// Scenario name, if known.
-    pub scenario: Option<String>,
-    /// Run directory, if known.
-    pub run_dir: Option<PathBuf>,
-    /// Files of the domain on the machine.
-    pub files: usize,
-}
-
-/// Every domain with files on this machine, newest first.
-pub fn list_domains() -> Vec<DomainInfo> {
-    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
-    let mut out: Vec<DomainInfo> = std::fs::read_dir(cotransport_runtime::domain::DOMAINS_ROOT)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| Domain::named(&e.file_name().to_string_lossy()).ok())
-        .map(|d| {
-            let desc = RunDescriptor::read(&d);
-            let procs = domain_processes(&d);
-            DomainInfo {
-                domain: d.id().into(),
-                state: if procs.is_empty() { "stale".into() } else { "running".into() },
-                processes: procs,
-                age_s: desc.as_ref().map(|r| now - r.started_unix_s),
-                robots: desc.as_ref().map(|r| r.robots),
-                scenario: desc.as_ref().map(|r| r.name.clone()),
-                run_dir: desc.map(|r| r.run_dir),
-                files: d.leftovers().len(),
-            }
-        })
-        .collect();
-    out.sort_by(|a, b| a.age_s.unwrap_or(f64::MAX).total_cmp(&b.age_s.unwrap_or(f64::MAX)));
-    out
-}
-
-/// `cotransport domains`.
-pub fn domains(json: bool) -> Result<ExitCode> {
-    let list = list_domains();
-    if json {
-        println!("{}", serde_json::to_string_pretty(&list)?);
-        return Ok(ExitCode::SUCCESS);
-    }
-    if list.is_empty() {
-        println!("no domain");
-        return Ok(ExitCode::SUCCESS);
-    }
-    println!(
-        "{:14} {:8} {:>6} {:>9} {:>7}  {:28} run directory",
-        "domain", "state", "procs", "age", "robots", "scenario"
-    );
-    for d in &list {
-        println!(
-            "{:14} {:8} {:>6} {:>9} {:>7}  {:28} {}",
-            d.domain,
-            d.state,
-            d.processes.len(),
-            d.age_s.map_or("?".into(), |a| format!("{a:.0} s")),
-            d.robots.map_or("?".into(), |r| r.to_string()),
-            d.scenario.clone().unwrap_or_else(|| "?".into()),
-            d.run_dir.as_ref().map_or("?".into(), |p| p.display().to_string())
-        );
-    }
-    Ok(ExitCode::SUCCESS)
-}
-
-/// Pids of the live processes of a domain (its id is on their command line).
-pub fn domain_processes(d: &Domain) -> Vec<u32> {
-    let needle = format!("--domain {}", d.id());
-    std::fs::read_dir("/proc")
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| {
-            let pid: u32 = e.file_name().to_string_lossy().parse().ok()?;
-            if pid == std::process::id() {
-                return None;
-            }
-            let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
-            let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
-            let zombie = stat.split(") ").nth(1).is_some_and(|s| s.starts_with('Z'));
-            (!zombie && String::from_utf8_lossy(&cmd).replace('\0', " ").contains(&needle)).then_some(pid)
-        })
-        .collect()
 }
 
 /// What happened to one injected fault (`faults` in the summary).
@@ -431,30 +343,54 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
         Some(d) => Domain::named(d).map_err(|e| UsageError(e.to_string()))?,
         None => Domain::unique(),
     };
-    if !domain.leftovers().is_empty() {
-        bail!(UsageError(format!(
-            "domain {} already has files ({}): another run uses it, or a crashed one left them (`cotransport clean`); pick another --domain",
-            domain.id(),
-            domain.leftovers().iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
-        )));
+    if let Some(why) = refusal(&domain) {
+        bail!(UsageError(why));
     }
-    let dir = run_dir(oa.out.as_deref(), &s.name, placement.mode.name())?;
-    std::fs::write(dir.join("scenario.toml"), &s.text)?;
+    // The claim: of two launchers that start in one domain at once, one creates its root.
+    match domain.create_root() {
+        Ok(_) => {}
+        Err(DomainError::Taken { .. }) => bail!(UsageError(refusal(&domain).unwrap_or_else(|| format!(
+            "domain {} is being started by another run; pick another --domain",
+            domain.id()
+        )))),
+        Err(e) => return Err(e.into()),
+    }
+    let n = s.robots.len();
+    let dir = match run_dir(oa.out.as_deref(), &s.name, placement.mode.name()) {
+        Ok(dir) => dir,
+        Err(e) => {
+            let _ = domain.remove_files();
+            return Err(e);
+        }
+    };
+    let stage = staging_dir(&s, &domain, ra.no_stage);
+    let mut run = Run {
+        domain: domain.clone(),
+        procs: Vec::new(),
+        dir: dir.clone(),
+        stage: stage.clone(),
+        robots: n,
+        ended: false,
+    };
+    let scenario_file = dir.join("scenario.toml");
+    std::fs::write(&scenario_file, &s.text).with_context(|| format!("writing {}", scenario_file.display()))?;
     for sub in ["logs", "processes"] {
-        std::fs::create_dir_all(dir.join(sub))?;
+        let p = dir.join(sub);
+        std::fs::create_dir_all(&p).with_context(|| format!("creating {}", p.display()))?;
     }
     crate::launcher::catch_stop_signals();
-    let n = s.robots.len();
     let period_ns = (s.period_s * 1e9).round() as u64;
     // The domain's descriptor, for `cotransport domains` and `cotransport monitor`.
-    std::fs::create_dir_all(domain.root())?;
     let descriptor = RunDescriptor {
         domain: domain.id().into(),
         scenario: {
             // Absolute paths: an observer started elsewhere reads the same files.
             let mut a = sa.clone();
             if Path::new(&a.scenario).exists() {
-                a.scenario = std::fs::canonicalize(&a.scenario)?.display().to_string();
+                a.scenario = std::fs::canonicalize(&a.scenario)
+                    .with_context(|| format!("resolving {}", a.scenario))?
+                    .display()
+                    .to_string();
             }
             a.squeeze_from = a.squeeze_from.map(|p| std::fs::canonicalize(&p).unwrap_or(p));
             a
@@ -471,8 +407,9 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
             .map_or(0.0, |d| d.as_secs_f64()),
     };
     let descriptor = serde_json::to_string_pretty(&descriptor)?;
-    std::fs::write(domain.root().join("run.json"), &descriptor)?;
-    std::fs::write(dir.join("run.json"), &descriptor)?;
+    for p in [domain.root().join("run.json"), dir.join("run.json")] {
+        std::fs::write(&p, &descriptor).with_context(|| format!("writing {}", p.display()))?;
+    }
     let common: Vec<String> = {
         let mut v = scenario_args(sa);
         v.extend(placement.args());
@@ -489,7 +426,6 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     let report_arg = |name: &str| {
         vec!["--report".to_string(), dir.join("processes").join(format!("{name}.json")).display().to_string()]
     };
-    let stage = staging_dir(&s, &domain, ra.no_stage);
     let recorder_args = |instance: u32| {
         let mut a = vec![
             "record".to_string(),
@@ -521,7 +457,6 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
             .map(|w| w.split_whitespace().map(|p| p.replace("{robot}", &robot.to_string())).collect())
             .unwrap_or_default()
     };
-    let mut run = Run { domain: domain.clone(), procs: Vec::new() };
     let mut plant_args =
         vec!["plant".to_string(), "--expect-recorder".into(), "--epoch-file".into(), epoch_file.display().to_string()];
     plant_args.extend(common.clone());
@@ -684,16 +619,12 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     }
     // The recorder flushes last.
     let rec_status = run.procs[1].end(Duration::from_secs(60));
-    drop(run); // removes the domain's files
+    // What the recorder left staged goes into the run directory, a killed recorder's MCAP is
+    // repaired, then the domain's files are removed.
+    if let Err(e) = run.end() {
+        failure = Some(format!("{e:#}"));
+    }
     let leftovers = domain.leftovers();
-    if let Some(st) = &stage {
-        if st.exists() {
-            crate::recorder::unstage(st, &dir)?;
-        }
-    }
-    for i in 1..=recorder_instance {
-        crate::mcap_log::repair(&dir.join(mcap_name(i))).ok();
-    }
 
     if plant_died && !plant_killed && failure.is_none() {
         failure = Some(format!("the plant failed ({plant_status}): {}", log_tail(&dir, "plant")));
@@ -988,73 +919,4 @@ fn outcomes(
             o
         })
         .collect()
-}
-
-/// Stale domains: directories under the domains' root (and shared-memory objects) of which no
-/// process is alive.
-pub fn stale_domains() -> Vec<(Domain, Vec<PathBuf>)> {
-    let mut ids: Vec<String> = std::fs::read_dir(cotransport_runtime::domain::DOMAINS_ROOT)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .collect();
-    for e in std::fs::read_dir(cotransport_runtime::domain::SHM_DIR).into_iter().flatten().flatten() {
-        let name = e.file_name().to_string_lossy().into_owned();
-        if let Some(rest) = name.strip_prefix("cotransport-run-") {
-            ids.push(rest.to_string());
-        }
-        if let Some(rest) = name.strip_prefix("iox2ct_") {
-            // iox2ct_<id with _ for ->_<rest>: recover the id from a known directory, or guess
-            // it as everything before the last two underscore-separated fields.
-            let parts: Vec<&str> = rest.split('_').collect();
-            if parts.len() >= 3 {
-                ids.push(parts[..parts.len() - 2].join("-"));
-            }
-        }
-    }
-    ids.sort();
-    ids.dedup();
-    ids.into_iter()
-        .filter_map(|id| Domain::named(&id).ok())
-        .filter(|d| !domain_alive(d))
-        .map(|d| {
-            let mut files = d.leftovers();
-            let stage = Path::new(cotransport_runtime::domain::SHM_DIR).join(format!("cotransport-run-{}", d.id()));
-            if stage.exists() {
-                files.push(stage);
-            }
-            (d, files)
-        })
-        .filter(|(_, f)| !f.is_empty())
-        .collect()
-}
-
-/// Whether any process of the domain is alive (its id is on a command line).
-pub fn domain_alive(d: &Domain) -> bool {
-    let needle = format!("--domain {}", d.id());
-    std::fs::read_dir("/proc").into_iter().flatten().flatten().any(|e| {
-        e.file_name().to_string_lossy().parse::<u32>().is_ok_and(|pid| pid != std::process::id())
-            && std::fs::read(e.path().join("cmdline"))
-                .is_ok_and(|c| String::from_utf8_lossy(&c).replace('\0', " ").contains(&needle))
-    })
-}
-
-/// `cotransport clean`: removes stale domains' files.
-pub fn clean(dry_run: bool) -> Result<ExitCode> {
-    let stale = stale_domains();
-    if stale.is_empty() {
-        println!("no stale domain");
-    }
-    for (d, files) in stale {
-        println!("{} domain {} ({} files)", if dry_run { "stale" } else { "removing" }, d.id(), files.len());
-        if !dry_run {
-            d.remove_files()?;
-            let stage = Path::new(cotransport_runtime::domain::SHM_DIR).join(format!("cotransport-run-{}", d.id()));
-            if stage.exists() {
-                std::fs::remove_dir_all(&stage).with_context(|| format!("removing {}", stage.display()))?;
-            }
-        }
-    }
-    Ok(ExitCode::SUCCESS)
 }

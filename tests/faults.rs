@@ -409,9 +409,11 @@ fn the_domain_is_private_to_its_user() {
         let mode = std::fs::metadata(&f).unwrap().permissions().mode();
         assert_eq!(mode & 0o022, 0, "{} is writable by others ({mode:o})", f.display());
     }
-    let stage = Path::new("/dev/shm").join(format!("cotransport-run-{}", d.id()));
-    if stage.exists() {
-        assert_eq!(std::fs::metadata(&stage).unwrap().permissions().mode() & 0o077, 0);
+    for private in [d.stage_dir(), cotransport_runtime::domain::stage_root(), d.root().parent().unwrap().to_path_buf()]
+    {
+        if private.exists() {
+            assert_eq!(std::fs::metadata(&private).unwrap().permissions().mode() & 0o077, 0, "{}", private.display());
+        }
     }
     assert!(started.wait().status.success());
     assert_nothing_left(&d);

@@ -4,7 +4,6 @@
 
 mod common;
 
-use std::path::Path;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -305,18 +304,19 @@ fn clean_removes_what_a_crashed_launcher_left() {
     assert_eq!(listed["state"], "stale", "{listed}");
     assert_eq!(listed["processes"], serde_json::json!([]), "{listed}");
     assert_eq!(listed["robots"], 3, "its descriptor survives: {listed}");
-    let list = std::process::Command::new(exe()).args(["clean", "--dry-run"]).output().unwrap();
+    let list = std::process::Command::new(exe()).args(["clean", "--dry-run", d.id()]).output().unwrap();
     assert!(
         String::from_utf8_lossy(&list.stdout).contains(&format!("stale domain {}", d.id())),
         "{}",
         String::from_utf8_lossy(&list.stdout)
     );
     assert!(!d.leftovers().is_empty(), "--dry-run removes nothing");
-    let out = std::process::Command::new(exe()).arg("clean").output().unwrap();
+    let out = std::process::Command::new(exe()).args(["clean", d.id()]).output().unwrap();
     assert!(out.status.success());
     assert!(String::from_utf8_lossy(&out.stdout).contains(&format!("removing domain {}", d.id())));
     assert!(d.leftovers().is_empty(), "{:?}", d.leftovers());
-    assert!(!Path::new(&format!("/dev/shm/cotransport-run-{}", d.id())).exists());
+    assert!(!d.stage_dir().exists());
+    assert!(dir.join("load.csv").exists(), "the recording is kept in the run directory");
     drop(started);
     assert_nothing_left(&d);
 }

@@ -61,7 +61,8 @@ pub fn wait_no_processes(domain: &Domain, limit: Duration) -> Vec<u32> {
 }
 
 /// A process started by a test in a domain: on drop it is killed by its pid, every other
-/// process of the domain is killed by pid, and the domain's files are removed.
+/// process of the domain is killed by pid, and the domain's files (and staged files) are
+/// removed.
 pub struct Started {
     pub child: Option<Child>,
     pub domain: Domain,
@@ -103,6 +104,7 @@ impl Drop for Started {
         }
         wait_no_processes(&self.domain, Duration::from_secs(5));
         let _ = self.domain.remove_files();
+        let _ = std::fs::remove_dir_all(self.domain.stage_dir());
     }
 }
 
@@ -113,12 +115,47 @@ pub fn run(domain: &Domain, dir: &Path, args: &[&str]) -> Output {
     Started::spawn(domain, &a).wait()
 }
 
-/// Asserts nothing of the domain is left: no process, no file.
+/// Asserts nothing of the domain is left: no process, no file, nothing staged.
 pub fn assert_nothing_left(domain: &Domain) {
     let procs = wait_no_processes(domain, Duration::from_secs(5));
     assert!(procs.is_empty(), "processes of domain {} still alive: {procs:?}", domain.id());
     let files = domain.leftovers();
     assert!(files.is_empty(), "files of domain {} left: {files:?}", domain.id());
+    let stage = domain.stage_dir();
+    assert!(!stage.exists(), "staged files of domain {} left in {}", domain.id(), stage.display());
+}
+
+/// The tick the plant of `domain` is at (its status page), once it runs.
+pub fn plant_tick(domain: &Domain) -> Option<u64> {
+    cotransport_runtime::status::PlantStatus::open(domain)?.tick()
+}
+
+/// Waits until the plant of `domain` has reached `tick`, up to `limit` (the run's own clock:
+/// a slow machine only takes longer).
+pub fn wait_for_tick(domain: &Domain, tick: u64, limit: Duration) -> bool {
+    let t = Instant::now();
+    while plant_tick(domain).is_none_or(|k| k < tick) {
+        if t.elapsed() > limit {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    true
+}
+
+/// Sends `sig` to `pid` (a process the test started).
+pub fn signal(pid: u32, sig: i32) {
+    // SAFETY: signals a process of this test's own, by pid.
+    unsafe { libc::kill(pid as i32, sig) };
+}
+
+/// The series in a run directory: `load.csv`'s ticks, and per tick `robots.csv`'s rows.
+pub fn series_ticks(dir: &Path) -> (Vec<u64>, Vec<u64>) {
+    let read = |name: &str| -> Vec<u64> {
+        let text = std::fs::read_to_string(dir.join(name)).unwrap_or_else(|e| panic!("{}/{name}: {e}", dir.display()));
+        text.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect()
+    };
+    (read("load.csv"), read("robots.csv"))
 }
 
 /// A temporary directory's path.

@@ -27,7 +27,7 @@ use cotransport_runtime::{Domain, MAX_RT_ROBOTS};
 use serde::{Deserialize, Serialize};
 
 use crate::cli::{prepare, RuntimeArgs, ScenarioArgs, UsageError};
-use crate::recorder::{record, RecorderOptions};
+use crate::recorder::{record, RecorderOptions, Stop};
 use crate::scenario::{LawKind, RunMode, Scenario, TimeMode};
 
 /// The recorder's default SCHED_FIFO priority: below the controllers (79) and their network
@@ -600,9 +600,32 @@ pub fn record_main(
     stage: Option<&Path>,
     instance: u32,
 ) -> Result<ExitCode> {
+    // The launcher's death (SIGTERM from the kernel, or a new parent) and a SIGTERM of its own
+    // stop the recorder cleanly once it records: it records what it holds and finishes its
+    // files. (While it connects, SIGTERM ends it at once: there is nothing to finish.)
+    // SAFETY: getppid has no preconditions.
+    let parent = unsafe { libc::getppid() };
     die_with_parent(libc::SIGTERM);
     // SAFETY: setting a signal disposition; the recorder ends with the run, not the terminal.
     unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
+    let connected = || {
+        catch_stop_signals();
+        // SAFETY: as above (catching SIGINT too would let the terminal's Ctrl-C stop it), and
+        // SIGHUP stops it cleanly too: the kernel sends it (then SIGCONT) to a stopped
+        // recorder whose launcher died, its process group orphaned.
+        unsafe {
+            libc::signal(libc::SIGINT, libc::SIG_IGN);
+            libc::signal(libc::SIGHUP, on_signal as *const () as libc::sighandler_t);
+        }
+    };
+    let stop = move || {
+        // SAFETY: getppid has no preconditions.
+        if unsafe { libc::getppid() } != parent {
+            Some(Stop::Orphaned)
+        } else {
+            stop_requested().then_some(Stop::Asked)
+        }
+    };
     let s = prepare(sa)?;
     let placement = Placement::resolve(&s, ra)?;
     let domain = domain_arg(ra)?;
@@ -624,6 +647,8 @@ pub fn record_main(
         mode: placement.mode.name(),
         connect_wait: Duration::from_secs_f64(ra.connect_timeout),
         plant_timeout: Duration::from_secs_f64(ra.plant_timeout.max(3.0)),
+        connected: &connected,
+        stop: &stop,
     });
     match recorded {
         Ok(_) => Ok(ExitCode::SUCCESS),

@@ -139,6 +139,24 @@ pub struct RecorderOptions<'a> {
     /// No telemetry for this long after the start means the plant is gone, unless its
     /// process is still there (a paused plant is waited for).
     pub plant_timeout: Duration,
+    /// Called once the recorder is connected, before it creates its files (the launcher's
+    /// recorder catches SIGTERM from then on: before, it has nothing to finish).
+    pub connected: &'a dyn Fn(),
+    /// Asked every few milliseconds: whether to stop before the run's last tick, and why.
+    pub stop: &'a dyn Fn() -> Option<Stop>,
+}
+
+/// Why a recorder stops before the run's last tick.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stop {
+    /// Its launcher is gone (the kernel's SIGTERM on the parent's death, or a new parent):
+    /// it records what it holds, finishes its files (series flushed, MCAP summary) and moves
+    /// them into the run directory, as at the run's end.
+    Orphaned,
+    /// SIGTERM while the launcher lives: it records what it holds and finishes its files
+    /// where they are (staged), then exits with an error; the launcher starts the next
+    /// recorder, which appends.
+    Asked,
 }
 
 /// Assembles ticks from the three streams (telemetry, states, commands), which arrive in
@@ -176,6 +194,8 @@ struct Assembler<'a> {
     round_trips: Vec<i64>,
     /// The relay of analysed ticks to monitors.
     relay: Option<Relay>,
+    /// No message will come any more: every complete tick is recorded without waiting.
+    closing: bool,
 }
 
 /// The recorder's relay to monitors, and the tick it fills.
@@ -214,6 +234,7 @@ impl<'a> Assembler<'a> {
             t_local: vec![0.0; n],
             round_trips: vec![-1; n],
             relay: None,
+            closing: false,
         }
     }
 
@@ -277,7 +298,10 @@ impl<'a> Assembler<'a> {
             let Some(p) = self.pending.get(&self.next) else {
                 // Every message of this tick was lost (the recorder fell behind by more than its
                 // buffers): once the run is well past it, count it and move on.
-                if !self.past(self.next) {
+                if self.closing && self.pending.is_empty() {
+                    return;
+                }
+                if !self.past(self.next) && !self.closing {
                     return;
                 }
                 let resume = self.pending.keys().next().copied().unwrap_or(self.next + 1).max(self.next + 1);
@@ -293,9 +317,10 @@ impl<'a> Assembler<'a> {
             let next_known = self.highest_telemetry.is_some_and(|t| t > self.next) || self.final_seen.is_some();
             let answered_or_given_up = next_known && p.commands.iter().all(Option::is_some)
                 || self.highest_telemetry.is_some_and(|t| t >= self.next + 2)
-                || self.final_seen.is_some_and(|(stopped, at)| stopped || at.elapsed() > Duration::from_millis(200));
+                || self.final_seen.is_some_and(|(stopped, at)| stopped || at.elapsed() > Duration::from_millis(200))
+                || self.closing;
             let complete = p.complete();
-            let ready = if complete { answered_or_given_up } else { self.past(self.next) };
+            let ready = if complete { answered_or_given_up } else { self.past(self.next) || self.closing };
             if !ready {
                 return;
             }
@@ -423,6 +448,15 @@ impl<'a> Assembler<'a> {
         self.last_telemetry = p.telemetry.clone();
     }
 
+    /// No message will come any more (the recorder stops, or the plant is gone): records every
+    /// complete tick it holds at once (the commands of the last ones never come), counts the
+    /// incomplete ones as missed, and tells the monitors.
+    fn close(&mut self, rec: &mut RunRecorder, events: &mut Vec<(u64, &'static str, Option<u32>, String)>) {
+        self.closing = true;
+        self.finalize(rec, events);
+        self.abandon();
+    }
+
     /// The plant is gone: what is incomplete is counted as missed, and the monitors are told.
     fn abandon(&mut self) {
         if let Some(r) = self.relay.as_mut() {
@@ -516,6 +550,7 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     let s = o.scenario;
     let n = s.robots.len();
     let ports = ObserverPorts::open(o.domain, "recorder", n, o.connect_wait)?;
+    (o.connected)();
     let work = o.stage.unwrap_or(o.dir);
     std::fs::create_dir_all(o.dir).with_context(|| format!("creating {}", o.dir.display()))?;
     if let Some(stage) = o.stage {
@@ -594,8 +629,11 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     let mut last_snapshot = Instant::now();
     let mut events: Vec<(u64, &'static str, Option<u32>, String)> = Vec::new();
     let mut status: Option<PlantStatus> = None;
+    let mut stopped = None;
     while !a.finished {
         std::thread::sleep(Duration::from_millis(2));
+        // Asked before the drain: what reached the buffers until now is recorded.
+        let stop = (o.stop)();
         let mut got = false;
         ports
             .drain_telemetry(|t| {
@@ -629,6 +667,9 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
         if got {
             last_activity = Instant::now();
         }
+        if stop.is_some() {
+            a.close(&mut rec, &mut events);
+        }
         a.finalize(&mut rec, &mut events);
         while planned.first().is_some_and(|(k, _)| *k <= a.next) {
             let (k, text) = planned.remove(0);
@@ -636,6 +677,15 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
         }
         for (k, kind, robot, text) in events.drain(..) {
             keep(mcap.event(k, k as f64 * s.period_s, kind, robot, &text));
+        }
+        if let Some(why) = stop {
+            let text = match why {
+                Stop::Orphaned => "the launcher is gone: the recorder finished its files",
+                Stop::Asked => "the recorder was stopped (SIGTERM): its files end here",
+            };
+            keep(mcap.event(a.next, a.next as f64 * s.period_s, "recorder-stop", None, text));
+            stopped = Some(why);
+            break;
         }
         if last_flush.elapsed() > Duration::from_millis(50) {
             rec.flush().context("writing the series")?;
@@ -656,7 +706,10 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
                 last_activity = Instant::now();
                 continue;
             }
-            a.abandon();
+            a.close(&mut rec, &mut events);
+            for (k, kind, robot, text) in events.drain(..) {
+                keep(mcap.event(k, k as f64 * s.period_s, kind, robot, &text));
+            }
             keep(mcap.event(a.next, a.next as f64 * s.period_s, "plant-lost", None, "no telemetry: the plant is gone"));
             break;
         }
@@ -668,6 +721,15 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     let timing = snapshot(work, o.instance, s.duration_s, &a)?;
     rec.summary_mut().add_late(timing.late_per_robot.iter().map(|&l| l as u64).sum());
     let mut summary = rec.finish().context("writing the series")?;
+    if stopped == Some(Stop::Asked) {
+        // The launcher lives and starts the next recorder, which appends to these files.
+        anyhow::bail!(
+            "stopped by SIGTERM: the series and {} end at tick {} and stay in {} for the next recorder",
+            mcap_name(o.instance),
+            a.next.saturating_sub(1),
+            work.display()
+        );
+    }
     if let Some(stage) = o.stage {
         unstage(stage, o.dir)?;
     }

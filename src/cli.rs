@@ -678,8 +678,10 @@ pub fn plant_stalls_line(t: &crate::recorder::Timing) -> Option<String> {
 fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
     let s = prepare(sa)?;
     let dir = run_dir(a.out.as_deref(), &s.name, "sim")?;
-    std::fs::write(dir.join("scenario.toml"), &s.text)?;
-    let mut rec = RunRecorder::new(&s, "sim", Some(&dir)).context("creating the series files")?;
+    let scenario_file = dir.join("scenario.toml");
+    std::fs::write(&scenario_file, &s.text).with_context(|| format!("writing {}", scenario_file.display()))?;
+    let mut rec = RunRecorder::new(&s, "sim", Some(&dir))
+        .with_context(|| format!("creating the series files in {}", dir.display()))?;
     let started = std::time::Instant::now();
     Simulator::new(&s).run(&mut rec);
     let elapsed = started.elapsed();

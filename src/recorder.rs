@@ -521,10 +521,10 @@ impl Histograms {
 
 /// Writes `text` to `path` through a temporary file and a rename, so a reader (or a kill)
 /// never sees half a file.
-fn write_atomic(path: &Path, text: &[u8]) -> std::io::Result<()> {
+fn write_atomic(path: &Path, text: &[u8]) -> Result<()> {
     let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text)?;
-    std::fs::rename(&tmp, path)
+    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
 }
 
 /// Writes this instance's timing snapshot: `timing.<instance>.json` and `.hlog` in `dir`.
@@ -569,7 +569,7 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     let rejoin = o.instance > 1;
     let mut rec =
         if rejoin { RunRecorder::appending(s, o.mode, work) } else { RunRecorder::new(s, o.mode, Some(work)) }
-            .context("opening the series files")?;
+            .with_context(|| format!("opening the series files in {}", work.display()))?;
     let resume_after = if rejoin { last_tick_written(work) } else { None };
     let mcap_path = work.join(mcap_name(o.instance));
     let period = s.period_s.to_string();
@@ -604,7 +604,7 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     let mut timing_csv = std::io::BufWriter::new(timing_csv);
     if !rejoin || timing_path.metadata().map(|m| m.len() == 0).unwrap_or(true) {
         use std::io::Write;
-        writeln!(timing_csv, "{TIMING_HEADER}")?;
+        writeln!(timing_csv, "{TIMING_HEADER}").with_context(|| format!("writing {}", timing_path.display()))?;
     }
     let mut a = Assembler::new(s, Some(timing_csv));
     a.start_after = resume_after;
@@ -688,8 +688,8 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
             break;
         }
         if last_flush.elapsed() > Duration::from_millis(50) {
-            rec.flush().context("writing the series")?;
-            a.flush_timing()?;
+            rec.flush().with_context(|| format!("writing the series in {}", work.display()))?;
+            a.flush_timing().with_context(|| format!("writing {}", timing_path.display()))?;
             last_flush = Instant::now();
         }
         if last_snapshot.elapsed() > Duration::from_secs(1) {
@@ -714,13 +714,13 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
             break;
         }
     }
-    a.flush_timing()?;
+    a.flush_timing().with_context(|| format!("writing {}", timing_path.display()))?;
     a.stats.mcap_messages = mcap.messages();
     let finished = mcap.finish();
     keep(finished);
     let timing = snapshot(work, o.instance, s.duration_s, &a)?;
     rec.summary_mut().add_late(timing.late_per_robot.iter().map(|&l| l as u64).sum());
-    let mut summary = rec.finish().context("writing the series")?;
+    let mut summary = rec.finish().with_context(|| format!("writing the series in {}", work.display()))?;
     if stopped == Some(Stop::Asked) {
         // The launcher lives and starts the next recorder, which appends to these files.
         anyhow::bail!(
@@ -737,9 +737,12 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     summary.recorder = Some(serde_json::to_value(&a.stats)?);
     crate::cli::write_summary(o.dir, None, &summary)?;
     if o.instance <= 1 {
-        std::fs::write(o.dir.join("timing.json"), serde_json::to_string_pretty(&timing)? + "\n")?;
-        let mut log = std::fs::File::create(o.dir.join("timing.hlog"))?;
-        cotransport_runtime::stats::write_interval_log(&mut log, s.duration_s, &a.h.tagged())?;
+        let (json, hlog) = (o.dir.join("timing.json"), o.dir.join("timing.hlog"));
+        std::fs::write(&json, serde_json::to_string_pretty(&timing)? + "\n")
+            .with_context(|| format!("writing {}", json.display()))?;
+        let mut log = std::fs::File::create(&hlog).with_context(|| format!("creating {}", hlog.display()))?;
+        cotransport_runtime::stats::write_interval_log(&mut log, s.duration_s, &a.h.tagged())
+            .with_context(|| format!("writing {}", hlog.display()))?;
     }
     if let Some(e) = mcap_error {
         let path = o.dir.join(mcap_name(o.instance));

@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use cotransport_runtime::budget::{self, BudgetRule};
 use cotransport_runtime::stats::read_interval_log;
 
@@ -144,7 +144,7 @@ pub fn report(dir: &Path) -> Result<Report> {
         let _ = writeln!(md, "![{}]({})\n", rel(dir, f), rel(dir, f));
     }
     let markdown = dir.join("report.md");
-    std::fs::write(&markdown, md)?;
+    std::fs::write(&markdown, md).with_context(|| format!("writing {}", markdown.display()))?;
     Ok(Report { figures, markdown })
 }
 
@@ -221,7 +221,7 @@ pub fn compare(a: &Path, b: &Path) -> Result<Report> {
         let _ = writeln!(md, "\n![{}]({})", rel(a, f), rel(a, f));
     }
     let markdown = a.join(format!("compare-{name_b}.md"));
-    std::fs::write(&markdown, md)?;
+    std::fs::write(&markdown, md).with_context(|| format!("writing {}", markdown.display()))?;
     Ok(Report { figures, markdown })
 }
 

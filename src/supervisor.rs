@@ -182,8 +182,12 @@ fn spawn(dir: &Path, name: &str, args: &[String]) -> Result<Proc> {
 /// `ip netns exec NS`) when not empty.
 fn spawn_through(dir: &Path, name: &str, wrapper: &[String], args: &[String]) -> Result<Proc> {
     let exe = std::env::current_exe().context("locating the cotransport binary")?;
-    let log =
-        std::fs::OpenOptions::new().create(true).append(true).open(dir.join("logs").join(format!("{name}.log")))?;
+    let path = dir.join("logs").join(format!("{name}.log"));
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))?;
     use std::os::unix::process::CommandExt;
     let mut cmd = match wrapper.split_first() {
         Some((first, rest)) => {
@@ -196,7 +200,7 @@ fn spawn_through(dir: &Path, name: &str, wrapper: &[String], args: &[String]) ->
     let child = cmd
         .args(args)
         .stdin(Stdio::null())
-        .stdout(log.try_clone()?)
+        .stdout(log.try_clone().with_context(|| format!("duplicating the descriptor of {}", path.display()))?)
         .stderr(log)
         .process_group(0)
         .spawn()
@@ -706,11 +710,13 @@ fn merged_timing(dir: &Path, late_per_robot: Vec<u32>) -> Result<(Timing, Vec<(S
             continue;
         }
         found = true;
-        let t: Timing = serde_json::from_str(&std::fs::read_to_string(&j)?)?;
+        let text = std::fs::read_to_string(&j).with_context(|| format!("reading {}", j.display()))?;
+        let t: Timing = serde_json::from_str(&text).with_context(|| format!("parsing {}", j.display()))?;
         alloc.plant = alloc.plant.max(t.allocations_per_tick.plant);
         alloc.controller_max = alloc.controller_max.max(t.allocations_per_tick.controller_max);
         overruns = overruns.max(t.overruns);
-        for (tag, hist) in read_interval_log(&std::fs::read(&h)?)? {
+        let log = std::fs::read(&h).with_context(|| format!("reading {}", h.display()))?;
+        for (tag, hist) in read_interval_log(&log).with_context(|| format!("parsing {}", h.display()))? {
             match hs.iter_mut().find(|(t, _)| *t == tag) {
                 Some((_, m)) => m.merge(&hist),
                 None => hs.push((tag, hist)),
@@ -748,9 +754,13 @@ fn final_summary(
     restarted: &[Restarted],
     recorder_restarts: u32,
 ) -> Result<Summary> {
-    let mut sm = replay(s, placement.mode.name(), dir).context("reading the series back")?;
-    let robots = Table::read(&dir.join("robots.csv"))?;
-    let load = Table::read(&dir.join("load.csv"))?;
+    let mut sm = replay(s, placement.mode.name(), dir)
+        .with_context(|| format!("reading the series back from {}", dir.display()))?;
+    let table = |name: &str| {
+        let p = dir.join(name);
+        Table::read(&p).with_context(|| format!("reading {}", p.display()))
+    };
+    let (robots, load) = (table("robots.csv")?, table("load.csv")?);
     let late_col = robots.col("late");
     let last = load.rows().saturating_sub(1) * n;
     let late: Vec<u32> = (0..n).map(|i| late_col.get(last + i).copied().unwrap_or(0.0) as u32).collect();
@@ -774,10 +784,12 @@ fn final_summary(
     }
     let plant = plant.unwrap_or_default();
     // The merged timing as the single-recorder files a run normally has.
-    std::fs::write(dir.join("timing.json"), serde_json::to_string_pretty(&timing)? + "\n")?;
-    let mut log = std::fs::File::create(dir.join("timing.hlog"))?;
+    let (json, hlog) = (dir.join("timing.json"), dir.join("timing.hlog"));
+    std::fs::write(&json, serde_json::to_string_pretty(&timing)? + "\n")
+        .with_context(|| format!("writing {}", json.display()))?;
+    let mut log = std::fs::File::create(&hlog).with_context(|| format!("creating {}", hlog.display()))?;
     let refs: Vec<(&str, &LatencyHistogram)> = hs.iter().map(|(t, h)| (t.as_str(), h)).collect();
-    write_interval_log(&mut log, s.duration_s, &refs)?;
+    write_interval_log(&mut log, s.duration_s, &refs).with_context(|| format!("writing {}", hlog.display()))?;
     // Ticks: the plant's report, or (a killed plant) the last tick recorded.
     let ticks_run = reports.iter().find(|r| r.name == "plant").and_then(|r| r.plant.as_ref()).map(|p| p.ticks);
     let ticks_col = load.col("tick");
@@ -787,7 +799,7 @@ fn final_summary(
     let gaps: u64 = ticks_col.windows(2).map(|w| (w[1] - w[0]) as u64 - 1).sum::<u64>()
         + ticks_col.first().map_or(0, |t| *t as u64);
     let mut mcap_messages = 0;
-    for e in std::fs::read_dir(dir)?.flatten() {
+    for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))?.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
         if name.starts_with("recording") && name.ends_with(".mcap") {
             if let Ok(bytes) = std::fs::read(e.path()) {

@@ -992,7 +992,7 @@ impl Bench {
             let name = format!("soak-{i:04}");
             add(&mut totals, "runs", 1);
             add(&mut totals, "faults", faults.len() as u64);
-            match self.rt_run_allowing(&name, &args, &[0, 3]) {
+            match self.rt_run_allowing(&name, &args, &[0, 3, crate::supervisor::EXIT_INCOMPLETE as i32]) {
                 Ok((run, code)) => {
                     add(&mut totals, "ticks", run.summary.ticks);
                     add(&mut totals, "late_commands", run.summary.late_commands);

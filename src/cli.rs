@@ -164,6 +164,11 @@ pub struct RuntimeArgs {
     /// SCHED_FIFO priority of the controllers [default: 79].
     #[arg(long)]
     pub controller_priority: Option<u8>,
+    /// How long the recorder may fall behind (paused, restarted, starved) and lose nothing:
+    /// the depth of its buffers and of every service's history, in seconds of the run. Costs
+    /// shared memory (checked before the start) [default: 2].
+    #[arg(long, value_name = "SECONDS")]
+    pub record_buffer: Option<f64>,
     /// SCHED_FIFO priority of the recorder, below every controller (and the network path one
     /// below them), so that no normal-priority load can starve it; 0 keeps it at normal
     /// scheduling [default: 50].
@@ -250,6 +255,7 @@ impl Default for RuntimeArgs {
             plant_priority: None,
             controller_priority: None,
             recorder_priority: None,
+            record_buffer: None,
             no_rt: false,
             require_rt: false,
             connect_timeout: 10.0,
@@ -627,6 +633,18 @@ pub fn print_summary(s: &Summary) {
             "recorder            {} ticks recorded, {} missed, {} MCAP messages",
             r["ticks_recorded"], r["missed"], r["mcap_messages"]
         );
+        if !s.complete {
+            let ranges: Vec<String> =
+                r["gaps"].as_array().into_iter().flatten().take(8).map(|g| format!("{}–{}", g[0], g[1])).collect();
+            let more = r["gaps"].as_array().map_or(0, |g| g.len().saturating_sub(8));
+            println!(
+                "INCOMPLETE          {} of {} ticks were not recorded (ticks {}{}): every figure above covers only the recorded ticks",
+                r["missed"],
+                s.ticks,
+                ranges.join(", "),
+                if more > 0 { format!(" and {more} more ranges") } else { String::new() }
+            );
+        }
     }
     if !s.incidents.is_empty() || s.timing.is_some() {
         println!(

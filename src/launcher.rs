@@ -42,7 +42,7 @@ pub const WARMUP_TICKS: u64 = 100;
 pub const WARMUP_ROUNDS: u32 = 200;
 
 /// Where and how the real-time processes run.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Placement {
     /// Plant core.
     pub plant_core: Option<usize>,
@@ -75,6 +75,13 @@ pub struct Placement {
     /// machine's").
     #[serde(default)]
     pub overrun: OverrunPolicy,
+    /// How long the recorder may fall behind and lose nothing [s] (`--record-buffer`).
+    #[serde(default = "default_record_buffer")]
+    pub record_buffer_s: f64,
+}
+
+fn default_record_buffer() -> f64 {
+    cotransport_runtime::ipc::RECORD_BUFFER_S
 }
 
 /// The plant's default core: the last one (the launcher and the recorder, unpinned, get the
@@ -122,7 +129,14 @@ impl Placement {
             listen: a.listen.clone().or_else(|| r.listen.clone()).unwrap_or_default(),
             connect: a.connect.clone().or_else(|| r.connect.clone()),
             overrun: a.overrun.unwrap_or_default(),
+            record_buffer_s: a.record_buffer.unwrap_or(cotransport_runtime::ipc::RECORD_BUFFER_S),
         };
+        if !(p.record_buffer_s.is_finite() && p.record_buffer_s > 0.0 && p.record_buffer_s <= 60.0) {
+            bail!(UsageError(format!(
+                "--record-buffer {}: give the seconds the recorder may fall behind, more than 0 and at most 60",
+                p.record_buffer_s
+            )));
+        }
         for e in &p.listen {
             net::check_endpoint(e).map_err(|m| UsageError(format!("--listen: {m}")))?;
         }
@@ -276,7 +290,13 @@ impl Placement {
             v.extend(["--connect".into(), c.clone()]);
         }
         v.extend(["--overrun".into(), self.overrun.name().into()]);
+        v.extend(["--record-buffer".into(), self.record_buffer_s.to_string()]);
         v
+    }
+
+    /// The depth of the recorder's buffers and of every service's history, in samples.
+    pub fn record_depth(&self, period_s: f64) -> usize {
+        cotransport_runtime::ipc::record_depth(self.record_buffer_s, period_s)
     }
 }
 
@@ -353,7 +373,7 @@ pub fn plant_main(
     check_runtime_scenario(&s)?;
     let placement = Placement::resolve(&s, ra)?;
     let domain = domain_arg(ra)?;
-    let ports = PlantPorts::create(&domain, s.robots.len())?;
+    let ports = PlantPorts::create(&domain, s.robots.len(), placement.record_depth(s.period_s))?;
     // Remote robots: their bridge threads start now, before real time is applied, on the
     // plant's core below its priority (Zenoh's own threads too), off the loop's thread.
     let bridge = if placement.zenoh_robots.is_empty() {
@@ -676,6 +696,48 @@ pub(crate) fn staging_dir(s: &Scenario, domain: &Domain, disabled: bool) -> Opti
         return None;
     }
     Some(Path::new(cotransport_runtime::domain::SHM_DIR).join(format!("cotransport-run-{}", domain.id())))
+}
+
+/// What a run of `s` needs in `/dev/shm` [bytes]: the domain's services at `placement`'s
+/// record buffer, and the staged recording when `staged` (its estimate, as [`staging_dir`]).
+pub fn shm_need(s: &Scenario, placement: &Placement, staged: bool) -> (u64, u64) {
+    let services = cotransport_runtime::ipc::shm_bytes(s.robots.len(), placement.record_depth(s.period_s));
+    let stage = if staged { (s.ticks() as f64 * (300.0 + 700.0 * s.robots.len() as f64)) as u64 } else { 0 };
+    (services, stage)
+}
+
+/// Free bytes in the file system of `path` (`statvfs`), `None` if it cannot be asked.
+pub fn free_bytes(path: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(path.as_os_str().as_bytes()).ok()?;
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: a valid C string and a statvfs to fill.
+    (unsafe { libc::statvfs(c.as_ptr(), &mut st) } == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+/// Before anything starts: refuses (a usage error, exit 2) a run whose shared memory and staged
+/// recording would not fit in `/dev/shm` — a process would die of SIGBUS mid-run.
+pub fn shm_preflight(s: &Scenario, placement: &Placement, staged: bool) -> Result<()> {
+    let shm = Path::new(cotransport_runtime::domain::SHM_DIR);
+    let Some(free) = free_bytes(shm) else { return Ok(()) };
+    let (services, stage) = shm_need(s, placement, staged);
+    // A margin for iceoryx2's management segments and the page rounding of each segment.
+    let need = (services + stage) + (services + stage) / 10 + 4 * 1024 * 1024;
+    if need > free {
+        let mb = |b: u64| b as f64 / (1024.0 * 1024.0);
+        bail!(UsageError(format!(
+            "{} has {:.1} MiB free, and this run needs about {:.1} MiB there ({:.1} MiB for the domain's services with \
+             --record-buffer {} s, {:.1} MiB for the staged recording): free space in {0}, or shorten --record-buffer \
+             or --duration, or write the recording straight to disk with --no-stage",
+            shm.display(),
+            mb(free),
+            mb(need),
+            mb(services),
+            placement.record_buffer_s,
+            mb(stage)
+        )));
+    }
+    Ok(())
 }
 
 /// The processes' end-of-run reports in a run directory.

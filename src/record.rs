@@ -208,6 +208,35 @@ pub struct Summary {
     /// written before incidents were derived reads as none.
     #[serde(default)]
     pub incidents: Vec<Incident>,
+    /// Every tick that ran is in the series (`false`: the recorder missed some, listed in
+    /// `recorder.gaps`; every figure above then covers only the recorded ticks).
+    #[serde(default = "complete_by_default")]
+    pub complete: bool,
+}
+
+fn complete_by_default() -> bool {
+    true
+}
+
+/// The ranges `[first, last]` of the ticks `0 .. ticks_run` that are not in `recorded` (the
+/// series' tick column, ascending), in order.
+pub fn missing_ranges(recorded: &[f64], ticks_run: u64) -> Vec<[u64; 2]> {
+    let mut out = Vec::new();
+    let mut next = 0u64;
+    for &t in recorded {
+        let t = t as u64;
+        if t >= ticks_run {
+            break;
+        }
+        if t > next {
+            out.push([next, t - 1]);
+        }
+        next = next.max(t + 1);
+    }
+    if next < ticks_run {
+        out.push([next, ticks_run - 1]);
+    }
+    out
 }
 
 impl Summary {
@@ -263,6 +292,7 @@ impl SummaryBuilder {
                 faults: None,
                 transport: None,
                 incidents: Vec::new(),
+                complete: true,
             },
             sum_sq: 0.0,
             counted: 0,
@@ -580,4 +610,19 @@ pub fn replay(scenario: &Scenario, mode: &str, dir: &Path) -> io::Result<Summary
         b.add_late((0..n).map(|i| late[last + i] as u64).sum());
     }
     Ok(b.finish())
+}
+
+#[cfg(test)]
+mod missing_tests {
+    use super::missing_ranges;
+
+    #[test]
+    fn missing_ticks_are_listed_as_ranges() {
+        let t = |v: &[u64]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
+        assert_eq!(missing_ranges(&t(&[0, 1, 2, 3]), 4), Vec::<[u64; 2]>::new());
+        assert_eq!(missing_ranges(&t(&[2, 3, 7, 9]), 12), vec![[0, 1], [4, 6], [8, 8], [10, 11]]);
+        assert_eq!(missing_ranges(&t(&[]), 3), vec![[0, 2]]);
+        // Ticks past the run (a recorder never reports such, but a stray one does not count).
+        assert_eq!(missing_ranges(&t(&[0, 1, 5]), 2), Vec::<[u64; 2]>::new());
+    }
 }

@@ -438,6 +438,9 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
             domain.leftovers().iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
         )));
     }
+    // Shared memory before anything exists: a run that would not fit is refused now.
+    let stage = staging_dir(&s, &domain, ra.no_stage);
+    crate::launcher::shm_preflight(&s, &placement, stage.is_some())?;
     let dir = run_dir(oa.out.as_deref(), &s.name, placement.mode.name())?;
     std::fs::write(dir.join("scenario.toml"), &s.text)?;
     for sub in ["logs", "processes"] {
@@ -489,7 +492,6 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     let report_arg = |name: &str| {
         vec!["--report".to_string(), dir.join("processes").join(format!("{name}.json")).display().to_string()]
     };
-    let stage = staging_dir(&s, &domain, ra.no_stage);
     let recorder_args = |instance: u32| {
         let mut a = vec![
             "record".to_string(),
@@ -556,6 +558,9 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     let mut restarts = vec![0u32; n + 1];
     let mut restarted: Vec<Restarted> = Vec::new();
     let mut recorder_restarts = 0u32;
+    // A recorder waiting for its back-off (since when, the tick it died), or given up on (why).
+    let mut pending_recorder: Option<(Instant, Option<u64>)> = None;
+    let mut recorder_gone: Option<String> = None;
     let mut pending_restart: Vec<Option<(Instant, Option<u64>)>> = vec![None; n + 1];
     let mut clock = RunClock::new(&domain, &epoch_file, period_ns);
     let mut interrupted = false;
@@ -618,24 +623,51 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
         if run.procs[0].poll().is_some() {
             break;
         }
-        // A dead recorder is restarted at once: it appends to the series.
-        if let Some(st) = run.procs[1].poll() {
-            let killed_by_us = injections.iter().any(|i| i.fault.kind == FaultKind::KillRecorder && i.done);
-            if !st.success() {
-                let died = clock.tick();
-                if let Some(inj) =
-                    injections.iter_mut().find(|i| i.fault.kind == FaultKind::KillRecorder && i.detected_tick.is_none())
-                {
-                    inj.detected_tick = died;
+        // A dead recorder is restarted after the policy's back-off, at most --max-restarts
+        // times (no restart loop): it appends to the series, the services' history bridges it.
+        if recorder_gone.is_none() {
+            if let Some(st) = run.procs[1].poll() {
+                if !st.success() {
+                    match pending_recorder {
+                        None => {
+                            let died = clock.tick();
+                            let killed_by_us =
+                                injections.iter().any(|i| i.fault.kind == FaultKind::KillRecorder && i.done);
+                            if let Some(inj) = injections
+                                .iter_mut()
+                                .find(|i| i.fault.kind == FaultKind::KillRecorder && i.detected_tick.is_none())
+                            {
+                                inj.detected_tick = died;
+                            }
+                            let why = died_of(&st);
+                            if recorder_restarts >= policy.max_restarts {
+                                let tail = log_tail(&dir, "recorder");
+                                pb.suspend(|| {
+                                    eprintln!(
+                                        "warning: the recorder died ({why}): {tail}; it was restarted {recorder_restarts} times (--max-restarts): the rest of the run is not recorded"
+                                    )
+                                });
+                                recorder_gone = Some(why);
+                            } else {
+                                if !killed_by_us && failure.is_none() {
+                                    let tail = log_tail(&dir, "recorder");
+                                    pb.suspend(|| {
+                                        eprintln!("warning: the recorder died ({why}): {tail}; restarting it")
+                                    });
+                                }
+                                pending_recorder = Some((Instant::now() + policy.backoff, died));
+                            }
+                        }
+                        Some((at, died)) if Instant::now() >= at => {
+                            pending_recorder = None;
+                            recorder_instance += 1;
+                            recorder_restarts += 1;
+                            run.procs[1] = spawn(&dir, "recorder", &recorder_args(recorder_instance))?;
+                            restarted.push(Restarted { robot: None, died_tick: died, started_tick: clock.tick() });
+                        }
+                        Some(_) => {}
+                    }
                 }
-                if !killed_by_us && failure.is_none() {
-                    let tail = log_tail(&dir, "recorder");
-                    pb.suspend(|| eprintln!("warning: the recorder died ({st}): {tail}; restarting it"));
-                }
-                recorder_instance += 1;
-                recorder_restarts += 1;
-                run.procs[1] = spawn(&dir, "recorder", &recorder_args(recorder_instance))?;
-                restarted.push(Restarted { robot: None, died_tick: died, started_tick: clock.tick() });
             }
         }
         // Dead controllers: restarted after the back-off (policy on-failure), or left dead.
@@ -696,7 +728,7 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     }
 
     if plant_died && !plant_killed && failure.is_none() {
-        failure = Some(format!("the plant failed ({plant_status}): {}", log_tail(&dir, "plant")));
+        failure = Some(format!("the plant failed ({}): {}", died_of(&plant_status), log_tail(&dir, "plant")));
     }
     // The summary, from the series (every recorder's part), timing and faults.
     let summary = match final_summary(&s, &placement, &dir, n, &injections, &restarts, &restarted, recorder_restarts) {
@@ -744,7 +776,8 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
     }
     if plant_died {
         eprintln!(
-            "error: the plant died ({plant_status}) at tick {}: the run ended; every process stopped, the recording covers every tick that happened",
+            "error: the plant died ({}) at tick {}: the run ended; every process stopped, the recording covers every tick that happened",
+            died_of(&plant_status),
             died_at.map_or("?".into(), |t| t.to_string())
         );
         return Ok(ExitCode::from(3));
@@ -753,12 +786,36 @@ pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitC
         eprintln!("error: {f}");
         return Ok(ExitCode::from(1));
     }
+    // A run that lost data never exits 0.
+    if let Some(sm) = summary.as_ref().filter(|sm| !sm.complete) {
+        let missed = sm.recorder.as_ref().map_or(0, |r| r["missed"].as_u64().unwrap_or(0));
+        eprintln!(
+            "error: the recording is incomplete: {missed} of {} ticks were not recorded (summary.json: recorder.gaps); the recorder fell behind by more than --record-buffer ({} s)",
+            sm.ticks, placement.record_buffer_s
+        );
+        return Ok(ExitCode::from(EXIT_INCOMPLETE));
+    }
     if interrupted {
         eprintln!("interrupted: every process stopped, the recording is complete up to the last tick");
         return Ok(ExitCode::from(130));
     }
     Ok(ExitCode::SUCCESS)
 }
+
+/// How a process ended, in words; a SIGBUS names its likely cause (a full `/dev/shm`).
+fn died_of(st: &std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    if st.signal() == Some(libc::SIGBUS) {
+        let free = crate::launcher::free_bytes(Path::new(cotransport_runtime::domain::SHM_DIR))
+            .map_or("?".into(), |b| format!("{:.1} MiB", b as f64 / (1024.0 * 1024.0)));
+        format!("SIGBUS: shared memory ran out — {} has {free} free", cotransport_runtime::domain::SHM_DIR)
+    } else {
+        st.to_string()
+    }
+}
+
+/// Exit code of a run that completed but whose recording misses ticks (`complete: false`).
+pub const EXIT_INCOMPLETE: u8 = 4;
 
 /// Merges the recorder instances' timing snapshots (`timing.<i>.json`, `timing.<i>.hlog`).
 fn merged_timing(dir: &Path, late_per_robot: Vec<u32>) -> Result<(Timing, Vec<(String, LatencyHistogram)>)> {
@@ -853,8 +910,7 @@ fn final_summary(
     let recorded = load.rows() as u64;
     let last_tick = ticks_col.last().map_or(0, |t| *t as u64);
     let ticks_run = ticks_run.unwrap_or(last_tick + 1);
-    let gaps: u64 = ticks_col.windows(2).map(|w| (w[1] - w[0]) as u64 - 1).sum::<u64>()
-        + ticks_col.first().map_or(0, |t| *t as u64);
+    let gaps = crate::record::missing_ranges(ticks_col, ticks_run);
     let mut mcap_messages = 0;
     for e in std::fs::read_dir(dir)?.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
@@ -865,12 +921,14 @@ fn final_summary(
             }
         }
     }
-    sm.ticks = recorded;
+    // `ticks` is the ticks run; what the recorder missed is said, never hidden (exit 4).
+    sm.ticks = ticks_run;
+    sm.complete = gaps.is_empty();
     sm.timing = Some(serde_json::to_value(&timing)?);
     sm.recorder = Some(serde_json::json!({
         "ticks_recorded": recorded,
         "ticks_run": ticks_run,
-        "missed": ticks_run.saturating_sub(recorded),
+        "missed": gaps.iter().map(|[a, b]| b - a + 1).sum::<u64>(),
         "gaps": gaps,
         "restarts": recorder_restarts,
         "mcap_messages": mcap_messages,

@@ -5,8 +5,8 @@
 //! ("sample k is out"); and `plant/telemetry` (plant → observers only). Every service has
 //! exactly one publisher (a second one is refused), a buffer sized for the newest sample for
 //! the loop's subscribers and deeper ones for observers, a history as deep as the observers'
-//! buffers (a restarted recorder receives the last 512 samples of every service, so a
-//! restart within half a second loses nothing), and safe overflow (a slow observer loses its oldest samples; the
+//! buffers, sized in seconds of the run ([`record_depth`], `--record-buffer`, 2 s by default:
+//! a recorder paused or restarted within it loses nothing), and safe overflow (a slow observer loses its oldest samples; the
 //! publisher never blocks).
 //!
 //! Setup and the hot path are different types: [`PlantPorts::create`],
@@ -45,8 +45,27 @@ pub const MAX_SUBSCRIBERS: usize = 4;
 pub const MAX_MONITORS: usize = 4;
 /// A monitor's buffer of relayed ticks (it drains every few tens of milliseconds).
 pub const RELAY_BUFFER: usize = 256;
-/// Deepest subscriber buffer (observers, which drain every few milliseconds).
+/// A controller's (and a Zenoh bridge's) queue of its robot's samples: what it catches up on
+/// one by one after a short pause (longer gaps are bridged by the sensor's integral).
 pub const OBSERVER_BUFFER: usize = 512;
+/// Default depth of the recorder's buffers and of every service's history, in seconds of the
+/// run: a recorder paused or restarted within it loses nothing ([`record_depth`]).
+pub const RECORD_BUFFER_S: f64 = 2.0;
+
+/// The recorder's buffer and every service's history in samples, for `buffer_s` seconds at
+/// period `period_s` (never less than [`OBSERVER_BUFFER`]).
+pub fn record_depth(buffer_s: f64, period_s: f64) -> usize {
+    ((buffer_s / period_s).ceil() as usize).max(OBSERVER_BUFFER)
+}
+
+/// What the domain's services take in shared memory for `robots` robots at `depth`
+/// ([`record_depth`]) [bytes]: each publisher's data segment holds, per iceoryx2's rule,
+/// `max_subscribers · (buffer + 2 borrowed) + history + loaned` samples.
+pub fn shm_bytes(robots: usize, depth: usize) -> u64 {
+    let samples = (MAX_SUBSCRIBERS * (depth + 2) + depth + 2) as u64;
+    let per_robot = samples * (std::mem::size_of::<RobotSample>() + std::mem::size_of::<RobotCommand>()) as u64;
+    robots as u64 * per_robot + samples * std::mem::size_of::<PlantTelemetry>() as u64
+}
 
 /// A service or port could not be set up.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -186,13 +205,14 @@ type EventFactory = event_factory::PortFactory<Ipc>;
 fn create_ps<T: std::fmt::Debug + ZeroCopySend + 'static>(
     node: &Node<Ipc>,
     name: &ServiceName,
+    depth: usize,
 ) -> Result<PsFactory<T>, TransportError> {
     node.service_builder(name)
         .publish_subscribe::<T>()
         .max_publishers(1)
         .max_subscribers(MAX_SUBSCRIBERS)
-        .subscriber_max_buffer_size(OBSERVER_BUFFER)
-        .history_size(OBSERVER_BUFFER)
+        .subscriber_max_buffer_size(depth)
+        .history_size(depth)
         .enable_safe_overflow(true)
         .create()
         .map_err(|e| TransportError::Service {
@@ -332,14 +352,15 @@ pub struct PlantPorts {
 }
 
 impl PlantPorts {
-    /// Creates the domain's services for `robots` robots and the plant's ports on them.
-    pub fn create(domain: &Domain, robots: usize) -> Result<Self, TransportError> {
+    /// Creates the domain's services for `robots` robots and the plant's ports on them, with
+    /// observer buffers and histories of `depth` samples ([`record_depth`]).
+    pub fn create(domain: &Domain, robots: usize, depth: usize) -> Result<Self, TransportError> {
         let node = node(domain, "plant")?;
         let mut list = Vec::with_capacity(robots);
         for r in 1..=robots {
             let (sn, cn, wn) = robot_services(domain, r);
-            let state_service = create_ps::<RobotSample>(&node, &sn)?;
-            let command_service = create_ps::<RobotCommand>(&node, &cn)?;
+            let state_service = create_ps::<RobotSample>(&node, &sn, depth)?;
+            let command_service = create_ps::<RobotCommand>(&node, &cn, depth)?;
             let wake_service = create_event(&node, &wn)?;
             let state =
                 state_service.publisher_builder().create().map_err(|e| port_err("publisher", &sn)(format!("{e:?}")))?;
@@ -353,7 +374,7 @@ impl PlantPorts {
             list.push(PlantRobot { state, command, wake, state_service, command_service, wake_service });
         }
         let tn = telemetry_service(domain);
-        let telemetry_service = create_ps::<PlantTelemetry>(&node, &tn)?;
+        let telemetry_service = create_ps::<PlantTelemetry>(&node, &tn, depth)?;
         let telemetry =
             telemetry_service.publisher_builder().create().map_err(|e| port_err("publisher", &tn)(format!("{e:?}")))?;
         Ok(Self { robots: list, telemetry, telemetry_service, node })
@@ -642,9 +663,11 @@ impl ObserverPorts {
         let started = Instant::now();
         let tn = telemetry_service(domain);
         let telemetry_service = open_ps::<PlantTelemetry>(&node, domain, &tn, started, wait)?;
+        // As deep as the plant made the services (`--record-buffer`).
+        let depth = telemetry_service.static_config().subscriber_max_buffer_size();
         let telemetry = telemetry_service
             .subscriber_builder()
-            .buffer_size(OBSERVER_BUFFER)
+            .buffer_size(depth)
             .create()
             .map_err(|e| port_err("subscriber", &tn)(format!("{e:?}")))?;
         let mut services = Vec::with_capacity(robots);
@@ -656,13 +679,13 @@ impl ObserverPorts {
             let cs = open_ps::<RobotCommand>(&node, domain, &cn, started, wait)?;
             states.push(
                 ss.subscriber_builder()
-                    .buffer_size(OBSERVER_BUFFER)
+                    .buffer_size(depth)
                     .create()
                     .map_err(|e| port_err("subscriber", &sn)(format!("{e:?}")))?,
             );
             commands.push(
                 cs.subscriber_builder()
-                    .buffer_size(OBSERVER_BUFFER)
+                    .buffer_size(depth)
                     .create()
                     .map_err(|e| port_err("subscriber", &cn)(format!("{e:?}")))?,
             );

@@ -87,7 +87,7 @@ impl IoxPing {
     }
 
     fn open_ports(domain: &Domain, deadline: Instant, wait: Duration) -> Result<Self, BenchError> {
-        let plant = PlantPorts::create(domain, 1)?;
+        let plant = PlantPorts::create(domain, 1, cotransport_runtime::ipc::OBSERVER_BUFFER)?;
         let reply = reply_event(plant.node(), domain, deadline)?;
         let listener = reply.listener_builder().create().map_err(|e| port_error("reply listener", e))?;
         // SAFETY: the descriptor stays owned by the listener, which lives as long as `self`.

@@ -1,0 +1,125 @@
+//! The recorder cannot be starved and is never silent (issue 12, "Lose nothing"), through real
+//! processes: 64 robots with both cores loaded by other programs record every tick; a
+//! recorder paused 3 s records everything when its buffer covers the pause and otherwise ends
+//! the run with exit 4 and the missing ranges; a `/dev/shm` too small for the run is refused
+//! before anything starts. No test here asserts a wall-clock time.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+
+/// `stress-ng --cpu 2` for the life of the value (killed by pid on drop), if installed.
+struct Load(Option<Child>);
+
+impl Load {
+    fn start() -> Self {
+        let c = Command::new("stress-ng")
+            .args(["--cpu", "2", "--timeout", "120s", "--quiet"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn();
+        Self(c.ok())
+    }
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        if let Some(c) = self.0.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+#[test]
+fn sixty_four_robots_on_loaded_cores_record_every_tick() {
+    let _one = one_run_at_a_time();
+    let load = Load::start();
+    assert!(load.0.is_some(), "stress-ng is needed (./scripts/test installs it)");
+    let d = domain("l");
+    let (_t, dir) = tmp();
+    let out = run(&d, &dir, &["--robots", "64", "--duration", "4", "--quiet"]);
+    drop(load);
+    assert_nothing_left(&d);
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(s["complete"], true, "{}", s["recorder"]);
+    assert_eq!(s["recorder"]["missed"], 0, "{}", s["recorder"]);
+    assert_eq!(s["recorder"]["ticks_recorded"], 4000);
+}
+
+/// A 6 s run whose recorder is paused 3 s from 1.5 s into it.
+fn recorder_paused(tag: &str, dir: &Path, extra: &[&str]) -> (Option<i32>, serde_json::Value, String) {
+    let _one = one_run_at_a_time();
+    let d = domain(tag);
+    let mut a = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "6", "--quiet"];
+    a.extend_from_slice(extra);
+    let launcher = Started::spawn(&d, &a);
+    let t0 = Instant::now();
+    while !dir.join("processes/epoch").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(30), "the run never started");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(1700));
+    let rec = processes_with(&format!("record --out {}", dir.display()));
+    assert_eq!(rec.len(), 1, "one recorder: {rec:?}");
+    // SAFETY: signals this test's own recorder by pid.
+    unsafe { libc::kill(rec[0] as i32, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_secs(3));
+    // SAFETY: as above.
+    unsafe { libc::kill(rec[0] as i32, libc::SIGCONT) };
+    let out = launcher.wait();
+    assert_nothing_left(&d);
+    (out.status.code(), json(&dir.join("summary.json")), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+#[test]
+fn a_recorder_paused_3_s_loses_nothing_when_its_buffer_covers_it() {
+    let (_t, dir) = tmp();
+    let (code, s, err) = recorder_paused("b", &dir, &["--record-buffer", "4"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(s["complete"], true, "{}", s["recorder"]);
+    assert_eq!(s["recorder"]["ticks_recorded"], 6000, "{}", s["recorder"]);
+}
+
+#[test]
+fn a_recorder_paused_longer_than_its_buffer_ends_the_run_with_exit_4_and_says_what_is_missing() {
+    let (_t, dir) = tmp();
+    let (code, s, err) = recorder_paused("m", &dir, &["--record-buffer", "1"]);
+    assert_eq!(code, Some(4), "a run that lost data never exits 0: {err}");
+    assert!(err.contains("the recording is incomplete"), "{err}");
+    assert_eq!(s["complete"], false);
+    assert_eq!(s["ticks"], 6000, "ticks is the ticks run");
+    let r = &s["recorder"];
+    let gaps = r["gaps"].as_array().unwrap();
+    let missed: u64 = gaps.iter().map(|g| g[1].as_u64().unwrap() - g[0].as_u64().unwrap() + 1).sum();
+    assert_eq!(r["missed"].as_u64().unwrap(), missed, "{r}");
+    assert_eq!(r["ticks_recorded"].as_u64().unwrap() + missed, 6000, "{r}");
+    // A 3 s pause with a 1 s buffer: about 2 s lost, in one range.
+    assert_eq!(gaps.len(), 1, "{r}");
+    assert!((1500..2500).contains(&missed), "{r}");
+}
+
+#[test]
+fn a_dev_shm_too_small_for_the_run_is_refused_before_anything_starts() {
+    // A private mount namespace with a 1 MB tmpfs on /dev/shm.
+    let probe = Command::new("unshare").args(["-m", "true"]).status();
+    assert!(probe.is_ok_and(|s| s.success()), "unshare -m is needed (root): this test cannot run here");
+    let (_t, dir) = tmp();
+    let out_dir = dir.join("run");
+    let script = format!(
+        "mount -t tmpfs -o size=1M tmpfs /dev/shm && exec {} run --duration 2 --out {}",
+        exe(),
+        out_dir.display()
+    );
+    let out = Command::new("unshare").args(["-m", "sh", "-c", &script]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("/dev/shm has 1.0 MiB free"), "{err}");
+    assert!(err.contains("--record-buffer"), "it says how to fix it: {err}");
+    assert!(!out_dir.exists(), "nothing started");
+}

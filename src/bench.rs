@@ -968,7 +968,7 @@ impl Bench {
         let started = Instant::now();
         let (rss0, avail0) = memory();
         let pb = progress::bar_in(budget.as_secs(), "soak", " s", progress::wanted(self.common.quiet, false));
-        let mut totals = json!({"runs": 0, "ticks": 0, "faults": 0, "detected": 0, "recovered": 0, "restarts": 0,
+        let mut totals = json!({"runs": 0, "ticks": 0, "ticks_recorded": 0, "incomplete_runs": 0, "faults": 0, "detected": 0, "recovered": 0, "restarts": 0,
             "late_commands": 0, "missed_ticks": 0, "runs_with_leftovers": 0, "failed_runs": 0, "plant_killed": 0});
         let mut runs = Vec::new();
         let add = |t: &mut Value, k: &str, v: u64| t[k] = json!(t[k].as_u64().unwrap_or(0) + v);
@@ -978,14 +978,32 @@ impl Bench {
             let scenario = cases[rng.gen_range(0..cases.len())];
             let s = load_scenario(scenario)?;
             let seconds = s.duration_s.min(self.seconds(4.0, 10.0));
+            // One run in six carries 64 robots (a generated ring) instead of the scenario's.
+            let robots = if rng.gen_range(0..6) == 0 { 64 } else { s.robots.len() };
             let faults: Vec<String> =
-                (0..rng.gen_range(0..=2)).map(|_| random_fault(&mut rng, seconds, s.robots.len())).collect();
+                (0..rng.gen_range(0..=2)).map(|_| random_fault(&mut rng, seconds, robots)).collect();
+            // The recorder's buffer covers its longest pause, so that nothing recorded is lost.
+            let longest_pause = faults
+                .iter()
+                .filter(|f| f.starts_with("stall-recorder:"))
+                .filter_map(|f| f.split("for=").nth(1).and_then(|v| v.parse::<f64>().ok()))
+                .fold(0.0, f64::max);
+            let record_buffer = (longest_pause + 1.0).max(cotransport_runtime::ipc::RECORD_BUFFER_S);
             pb.set_message(format!(
                 "run {i}: {scenario}, {}",
                 if faults.is_empty() { "no fault".into() } else { faults.join(" ") }
             ));
             pb.set_position(started.elapsed().as_secs().min(budget.as_secs()));
-            let mut args = vec![scenario.to_string(), "--duration".into(), seconds.to_string()];
+            let mut args = vec![
+                scenario.to_string(),
+                "--duration".into(),
+                seconds.to_string(),
+                "--record-buffer".into(),
+                format!("{record_buffer:.1}"),
+            ];
+            if robots != s.robots.len() {
+                args.extend(["--robots".into(), robots.to_string()]);
+            }
             for f in &faults {
                 args.extend(["--fault".into(), f.clone()]);
             }
@@ -995,6 +1013,9 @@ impl Bench {
             match self.rt_run_allowing(&name, &args, &[0, 3, crate::supervisor::EXIT_INCOMPLETE as i32]) {
                 Ok((run, code)) => {
                     add(&mut totals, "ticks", run.summary.ticks);
+                    let recorded = run.summary.recorder.as_ref().and_then(|r| r["ticks_recorded"].as_u64());
+                    add(&mut totals, "ticks_recorded", recorded.unwrap_or(0));
+                    add(&mut totals, "incomplete_runs", u64::from(!run.summary.complete));
                     add(&mut totals, "late_commands", run.summary.late_commands);
                     add(&mut totals, "plant_killed", u64::from(code == 3));
                     let rec = run.summary.recorder.clone().unwrap_or_default();
@@ -1004,8 +1025,9 @@ impl Bench {
                         add(&mut totals, "recovered", u64::from(!f["recovered_tick"].is_null()));
                         add(&mut totals, "restarts", f["restarts"].as_u64().unwrap_or(0));
                     }
-                    runs.push(json!({"run": name, "scenario": scenario, "faults": faults, "exit": code,
-                        "ticks": run.summary.ticks, "late": run.summary.late_commands, "outcomes": run.summary.faults}));
+                    runs.push(json!({"run": name, "scenario": scenario, "robots": robots, "faults": faults, "exit": code,
+                        "ticks": run.summary.ticks, "ticks_recorded": recorded, "complete": run.summary.complete,
+                        "late": run.summary.late_commands, "outcomes": run.summary.faults}));
                     // Keep the disk bounded: a soak's runs are summarized, their series dropped.
                     for f in ["robots.csv", "load.csv"] {
                         let _ = std::fs::remove_file(run.dir.join(f));
@@ -1035,6 +1057,8 @@ impl Bench {
         for k in [
             "runs",
             "ticks",
+            "ticks_recorded",
+            "incomplete_runs",
             "faults",
             "detected",
             "recovered",
@@ -1125,7 +1149,8 @@ fn random_fault(rng: &mut impl rand::Rng, seconds: f64, robots: usize) -> String
         }
         78..=87 => format!("clock-jump:robot={robot},at={at:.3},by={:.3}", rng.gen_range(-0.5..0.5)),
         88..=92 => format!("kill-recorder:at={at:.3}"),
-        93..=96 => format!("stall-plant:at={at:.3},for={:.3}", rng.gen_range(0.01..0.2)),
+        93..=95 => format!("stall-plant:at={at:.3},for={:.3}", rng.gen_range(0.01..0.2)),
+        96..=98 => format!("stall-recorder:at={at:.3},for={:.3}", rng.gen_range(0.1..3.0)),
         _ => format!("kill-plant:at={at:.3}"),
     }
 }

@@ -41,6 +41,8 @@ pub enum FaultKind {
     KillPlant,
     /// SIGSTOP the plant for a while (a host stall, as the plant sees it).
     StallPlant,
+    /// SIGSTOP the recorder for a while (it falls behind: its buffers must bridge it).
+    StallRecorder,
 }
 
 impl FaultKind {
@@ -56,28 +58,34 @@ impl FaultKind {
             FaultKind::KillRecorder => "kill-recorder",
             FaultKind::KillPlant => "kill-plant",
             FaultKind::StallPlant => "stall-plant",
+            FaultKind::StallRecorder => "stall-recorder",
         }
     }
 
     /// Whether it targets one robot's controller.
     pub fn needs_robot(self) -> bool {
-        !matches!(self, FaultKind::KillRecorder | FaultKind::KillPlant | FaultKind::StallPlant)
+        !matches!(self, FaultKind::KillRecorder | FaultKind::KillPlant | FaultKind::StallPlant | FaultKind::StallRecorder)
     }
 
     /// Whether the launcher (not the controller) injects it.
     pub fn by_launcher(self) -> bool {
         matches!(
             self,
-            FaultKind::Kill | FaultKind::Stall | FaultKind::KillRecorder | FaultKind::KillPlant | FaultKind::StallPlant
+            FaultKind::Kill
+                | FaultKind::Stall
+                | FaultKind::KillRecorder
+                | FaultKind::KillPlant
+                | FaultKind::StallPlant
+                | FaultKind::StallRecorder
         )
     }
 
     /// Whether it stops a process for a while (SIGSTOP, then SIGCONT after `duration_s`).
     pub fn pauses(self) -> bool {
-        matches!(self, FaultKind::Stall | FaultKind::StallPlant)
+        matches!(self, FaultKind::Stall | FaultKind::StallPlant | FaultKind::StallRecorder)
     }
 
-    const ALL: [FaultKind; 9] = [
+    const ALL: [FaultKind; 10] = [
         FaultKind::Kill,
         FaultKind::Stall,
         FaultKind::Delay,
@@ -87,6 +95,7 @@ impl FaultKind {
         FaultKind::KillRecorder,
         FaultKind::KillPlant,
         FaultKind::StallPlant,
+        FaultKind::StallRecorder,
     ];
 }
 
@@ -162,7 +171,7 @@ impl RawFault {
         }
         let allowed: &[&str] = match k {
             FaultKind::Kill | FaultKind::KillRecorder | FaultKind::KillPlant => &[],
-            FaultKind::Stall | FaultKind::StallPlant => &["duration_s"],
+            FaultKind::Stall | FaultKind::StallPlant | FaultKind::StallRecorder => &["duration_s"],
             FaultKind::Delay => &["duration_s", "by_s"],
             FaultKind::Drop => &["duration_s", "every"],
             FaultKind::Garbage => &["duration_s", "value"],
@@ -194,6 +203,9 @@ impl RawFault {
         }
         if k == FaultKind::StallPlant && self.duration_s.is_none() {
             return Err(("kind", "stall-plant needs duration_s (how long the plant is stopped)".into()));
+        }
+        if k == FaultKind::StallRecorder && self.duration_s.is_none() {
+            return Err(("kind", "stall-recorder needs duration_s (how long the recorder is stopped)".into()));
         }
         match k {
             FaultKind::Delay => match self.by_s {

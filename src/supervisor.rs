@@ -341,7 +341,7 @@ impl Injection {
     fn target(&self) -> Option<usize> {
         match self.fault.kind {
             FaultKind::KillPlant | FaultKind::StallPlant => Some(0),
-            FaultKind::KillRecorder => Some(1),
+            FaultKind::KillRecorder | FaultKind::StallRecorder => Some(1),
             _ => self.fault.robot.map(|r| 1 + r),
         }
     }
@@ -1028,6 +1028,13 @@ fn outcomes(
                 let end = o.recovered_tick.map_or(load.rows(), |t| row_of(t + per_second).unwrap_or(load.rows()));
                 o.safe_tick =
                     (start..end).find(|&row| (0..n).any(|i| safe[row * n + i] > 0.0)).map(|row| ticks[row] as u64);
+            } else if f.kind == FaultKind::StallRecorder {
+                // Nothing in the loops sees it; what it cost is what the recording misses.
+                let pause_end = injected.unwrap_or(0) + (f.duration_s.unwrap_or(0.0) / s.period_s) as u64;
+                o.ticks_lost = (start.max(1)..load.rows())
+                    .filter(|&row| ticks[row - 1] as u64 <= pause_end + per_second as u64)
+                    .map(|row| (ticks[row] - ticks[row - 1]) as u64 - 1)
+                    .sum();
             } else if f.kind == FaultKind::KillRecorder {
                 // Recovered when the restarted recorder's rows resume; lost what is missing.
                 let gap_start = (start.max(1)..load.rows()).find(|&row| ticks[row] - ticks[row - 1] > 1.0);

@@ -1025,9 +1025,11 @@ impl Bench {
                         add(&mut totals, "recovered", u64::from(!f["recovered_tick"].is_null()));
                         add(&mut totals, "restarts", f["restarts"].as_u64().unwrap_or(0));
                     }
-                    runs.push(json!({"run": name, "scenario": scenario, "robots": robots, "faults": faults, "exit": code,
+                    runs.push(
+                        json!({"run": name, "scenario": scenario, "robots": robots, "faults": faults, "exit": code,
                         "ticks": run.summary.ticks, "ticks_recorded": recorded, "complete": run.summary.complete,
-                        "late": run.summary.late_commands, "outcomes": run.summary.faults}));
+                        "late": run.summary.late_commands, "outcomes": run.summary.faults}),
+                    );
                     // Keep the disk bounded: a soak's runs are summarized, their series dropped.
                     for f in ["robots.csv", "load.csv"] {
                         let _ = std::fs::remove_file(run.dir.join(f));
@@ -1133,24 +1135,24 @@ fn random_fault(rng: &mut impl rand::Rng, seconds: f64, robots: usize) -> String
     let robot = rng.gen_range(1..=robots);
     let at = rng.gen_range(0.2..0.7) * seconds;
     match rng.gen_range(0..100) {
-        0..=19 => format!("kill:robot={robot},at={at:.3}"),
-        20..=34 => format!("stall:robot={robot},at={at:.3},for={:.3}", rng.gen_range(0.05..0.5)),
-        35..=49 => format!(
+        0..=17 => format!("kill:robot={robot},at={at:.3}"),
+        18..=31 => format!("stall:robot={robot},at={at:.3},for={:.3}", rng.gen_range(0.05..0.5)),
+        32..=45 => format!(
             "delay:robot={robot},at={at:.3},for={:.3},by={:.4}",
             rng.gen_range(0.1..1.0),
             rng.gen_range(0.0012..0.003)
         ),
-        50..=62 => {
+        46..=57 => {
             format!("drop:robot={robot},at={at:.3},for={:.3},every={}", rng.gen_range(0.2..2.0), rng.gen_range(2..10))
         }
-        63..=77 => {
+        58..=70 => {
             let v = ["nan", "inf", "-inf", "huge"][rng.gen_range(0..4)];
             format!("garbage:robot={robot},at={at:.3},for={:.3},value={v}", rng.gen_range(0.001..0.05))
         }
-        78..=87 => format!("clock-jump:robot={robot},at={at:.3},by={:.3}", rng.gen_range(-0.5..0.5)),
-        88..=92 => format!("kill-recorder:at={at:.3}"),
-        93..=95 => format!("stall-plant:at={at:.3},for={:.3}", rng.gen_range(0.01..0.2)),
-        96..=98 => format!("stall-recorder:at={at:.3},for={:.3}", rng.gen_range(0.1..3.0)),
+        71..=79 => format!("clock-jump:robot={robot},at={at:.3},by={:.3}", rng.gen_range(-0.5..0.5)),
+        80..=84 => format!("kill-recorder:at={at:.3}"),
+        85..=88 => format!("stall-plant:at={at:.3},for={:.3}", rng.gen_range(0.01..0.2)),
+        89..=97 => format!("stall-recorder:at={at:.3},for={:.3}", rng.gen_range(0.1..3.0)),
         _ => format!("kill-plant:at={at:.3}"),
     }
 }

@@ -64,7 +64,10 @@ impl FaultKind {
 
     /// Whether it targets one robot's controller.
     pub fn needs_robot(self) -> bool {
-        !matches!(self, FaultKind::KillRecorder | FaultKind::KillPlant | FaultKind::StallPlant | FaultKind::StallRecorder)
+        !matches!(
+            self,
+            FaultKind::KillRecorder | FaultKind::KillPlant | FaultKind::StallPlant | FaultKind::StallRecorder
+        )
     }
 
     /// Whether the launcher (not the controller) injects it.

@@ -1032,7 +1032,7 @@ fn outcomes(
                 // Nothing in the loops sees it; what it cost is what the recording misses.
                 let pause_end = injected.unwrap_or(0) + (f.duration_s.unwrap_or(0.0) / s.period_s) as u64;
                 o.ticks_lost = (start.max(1)..load.rows())
-                    .filter(|&row| ticks[row - 1] as u64 <= pause_end + per_second as u64)
+                    .filter(|&row| ticks[row - 1] as u64 <= pause_end + per_second)
                     .map(|row| (ticks[row] - ticks[row - 1]) as u64 - 1)
                     .sum();
             } else if f.kind == FaultKind::KillRecorder {

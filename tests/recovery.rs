@@ -50,6 +50,17 @@ fn safe_ticks(dir: &Path, robot: usize) -> Option<(u64, u64, usize)> {
     Some((*ticks.first()?, *ticks.last()?, ticks.len()))
 }
 
+/// The summary's incidents of `kind` for robot `robot`.
+fn incidents(s: &Value, kind: &str, robot: u64) -> Vec<Value> {
+    s["incidents"]
+        .as_array()
+        .expect("incidents in the summary")
+        .iter()
+        .filter(|i| i["kind"] == kind && i["robot"] == robot)
+        .cloned()
+        .collect()
+}
+
 fn report(what: &str, s: &Value, fault_free: &Value, dir: &Path) {
     eprintln!(
         "{what}: end {:.4} mm from the fault-free end, max contact angle {:.2}°, late {}, robot 2 in safe mode {:?}",
@@ -74,6 +85,9 @@ fn a_controller_paused_at_rest_keeps_the_grasp_and_the_load_ends_where_it_would(
     let angle = s["max_contact_angle_deg"].as_f64().unwrap();
     assert!(angle < 10.0, "max contact angle {angle}°");
     assert_eq!(s["recorder"]["missed"], 0);
+    // The summary names what happened.
+    assert_eq!(incidents(&s, "controller-stall", 2).len(), 1, "{}", s["incidents"]);
+    assert_eq!(incidents(&s, "safe-mode", 2).len(), 1, "{}", s["incidents"]);
 }
 
 #[test]
@@ -84,6 +98,7 @@ fn a_controller_paused_mid_move_rejoins_and_the_load_ends_near_where_it_would() 
     let s = faulted("rm", &dir, &["--fault", "stall:robot=2,at=1.5,for=1.5"]);
     report("paused 1.5 s mid-move", &s, &fault_free, &dir);
     assert!(safe_ticks(&dir, 2).is_some(), "robot 2 went to safe mode while paused");
+    assert!(!incidents(&s, "controller-stall", 2).is_empty(), "{}", s["incidents"]);
     // What is left is the paper's law, not the recovery: the held robot turns the load (up to
     // ~19° here), and the integral force law's invariant Σ A_i(θ)ᵀ z_i holds only while θ
     // stays put, so the final pose moves by about 1 mm (a run whose load turns less ends
@@ -107,4 +122,6 @@ fn a_controller_killed_and_restarted_after_2_s_resumes_exactly() {
     assert!(end_apart(&s, &fault_free) < 1e-4, "ends within 0.1 mm of the fault-free end");
     let angle = s["max_contact_angle_deg"].as_f64().unwrap();
     assert!(angle < 10.0, "max contact angle {angle}°");
+    assert_eq!(incidents(&s, "restart", 2).len(), 1, "{}", s["incidents"]);
+    assert_eq!(incidents(&s, "safe-mode", 2).len(), 1, "{}", s["incidents"]);
 }

@@ -132,3 +132,28 @@ fn a_stall_of_the_controllers_core_is_waited_for() {
     assert!(!delayed.is_empty(), "the plant waited for the core to come back");
     eprintln!("ticks delayed by the core's stall: {delayed:?}");
 }
+
+/// The main job under `stress-ng --cpu 2 --vm 1` for its whole run: stress-ng runs at normal
+/// priority, below every process of the run, so what it leaves is the host's stalls, which the
+/// grid absorbs — the series are the simulator's.
+#[test]
+fn the_main_job_under_load_is_the_simulator() {
+    let (_s, sim) = tmp();
+    simulate(&sim, &[]);
+    let _one = one_run_at_a_time();
+    let mut load = std::process::Command::new("stress-ng")
+        .args(["--cpu", "2", "--vm", "1", "--timeout", "60s", "--quiet"])
+        .spawn()
+        .expect("stress-ng (./scripts/test installs it)");
+    let d = domain("sl");
+    let (_t, dir) = tmp();
+    let out = run(&d, &dir, &["--quiet"]);
+    let _ = load.kill();
+    let _ = load.wait();
+    assert_nothing_left(&d);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(s["late_commands"], 0, "{}", s["timing"]);
+    assert!(same_file(&dir.join("load.csv"), &sim.join("load.csv")), "load.csv is the simulator's");
+    assert!(same_file(&dir.join("robots.csv"), &sim.join("robots.csv")), "robots.csv is the simulator's");
+}

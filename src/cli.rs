@@ -173,8 +173,8 @@ pub struct RuntimeArgs {
     #[arg(long, value_name = "SECONDS")]
     pub record_buffer: Option<f64>,
     /// SCHED_FIFO priority of the recorder, below every controller (and the network path one
-    /// below them), so that no normal-priority load can starve it; 0 keeps it at normal
-    /// scheduling [default: 50].
+    /// below them); by default it runs at normal scheduling, nice −20 (a real-time recorder
+    /// starves the kernel's softirq threads, which carry the network path's packets).
     #[arg(long)]
     pub recorder_priority: Option<u8>,
     /// Normal scheduling (no SCHED_FIFO).

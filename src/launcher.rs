@@ -30,11 +30,13 @@ use crate::cli::{prepare, RuntimeArgs, ScenarioArgs, UsageError};
 use crate::recorder::{record, RecorderOptions, Stop};
 use crate::scenario::{LawKind, RunMode, Scenario, TimeMode};
 
-/// The recorder's default SCHED_FIFO priority: below the controllers (79) and their network
-/// path (78), above every normal-priority program, so that a loaded machine cannot starve it
-/// (measured: at 64 robots under `stress-ng --cpu 2` it recorded 1 458 of 8 000 ticks at normal
-/// priority, every tick at SCHED_FIFO 50).
-pub const RECORDER_PRIORITY: u8 = 50;
+/// The recorder's niceness by default: normal scheduling with the largest share, so that a
+/// loaded machine's programs (nice 0) cannot starve it (measured: at 64 robots under
+/// `stress-ng --cpu 2` it recorded 1 458 of 8 000 ticks at nice 0). Not SCHED_FIFO by default
+/// (`--recorder-priority` still asks for it): a real-time recorder busy on a core starves the
+/// kernel's softirq threads, and with controllers over Zenoh in network namespaces (veth
+/// packets are processed there) every robot's answers stalled for 3–35 ms in bursts.
+pub const RECORDER_NICE: i32 = -20;
 
 /// Ticks (and answered samples) before the allocation counters' baselines are taken.
 pub const WARMUP_TICKS: u64 = 100;
@@ -121,7 +123,7 @@ impl Placement {
                 .unwrap_or_else(|| default_controller_cores(s.robots.len())),
             plant_priority: fifo.then(|| a.plant_priority.or(r.plant_priority).unwrap_or(80)),
             controller_priority: fifo.then(|| a.controller_priority.or(r.controller_priority).unwrap_or(79)),
-            recorder_priority: fifo.then(|| a.recorder_priority.unwrap_or(RECORDER_PRIORITY)).filter(|&p| p > 0),
+            recorder_priority: fifo.then_some(a.recorder_priority).flatten().filter(|&p| p > 0),
             require: a.require_rt,
             mode: a.mode.or(r.mode).unwrap_or_default(),
             time: a.time.or(r.time).unwrap_or_default(),
@@ -650,7 +652,17 @@ pub fn record_main(
     let placement = Placement::resolve(&s, ra)?;
     let domain = domain_arg(ra)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    // Real time below every loop, unpinned (docs/RUNTIME.md, "Real time and placement").
+    // Normal scheduling at the highest share (nice −20): a loaded machine's normal-priority
+    // programs cannot starve it, and it stays below the kernel's own softirq and I/O threads,
+    // which a SCHED_FIFO recorder starved (docs/RUNTIME.md, "Real time and placement").
+    // SAFETY: plain system call on this process.
+    if placement.recorder_priority.is_none() && unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, RECORDER_NICE) } != 0
+    {
+        eprintln!(
+            "warning: recorder: nice {RECORDER_NICE} refused ({}); normal priority",
+            std::io::Error::last_os_error()
+        );
+    }
     if placement.recorder_priority.is_some() {
         let req =
             RtRequest { core: None, fifo_priority: placement.recorder_priority, lock_memory: false, require: false };

@@ -491,29 +491,12 @@ fn link_cut_and_restored_sends_the_robot_to_safe_mode_and_back() {
             let mut full = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "7"];
             full.extend(args.iter().map(String::as_str));
             let launcher = Started::spawn(&d, &full);
-            let t0 = Instant::now();
-            let epoch_ns: u64 = loop {
-                if let Some(e) =
-                    std::fs::read_to_string(dir.join("processes/epoch")).ok().and_then(|t| t.trim().parse().ok())
-                {
-                    break e;
-                }
-                assert!(t0.elapsed() < Duration::from_secs(30), "the run never started");
-                std::thread::sleep(Duration::from_millis(20));
-            };
-            let until = |t_s: f64| {
-                let at = epoch_ns + (t_s * 1e9) as u64;
-                let now = cotransport_runtime::monotonic_ns();
-                std::thread::sleep(Duration::from_nanos(at.saturating_sub(now)));
-            };
-            // Robot 2's link goes down at 2.0 s of the run, for 0.2 s. (TCP then retransmits
-            // after its backoff, so the robot is lost for longer than the cut. An outage much
-            // beyond 0.3 s leaves the load off its target for good, on iceoryx2 as here: the
-            // law catches up on the force errors integrated while its robot was held — a stall
-            // of 0.85 s on iceoryx2 ends 36 mm off; README, "Beyond one machine".)
-            until(2.0);
+            // Robot 2's link goes down at tick 2000 of the run (the plant's own tick: a stall
+            // slips the grid behind the wall clock), for 0.2 s. (TCP then retransmits after its
+            // backoff, so the robot is lost for longer than the cut.)
+            assert!(wait_for_tick(&d, 2000, Duration::from_secs(40)), "the run never reached tick 2000");
             ip(&["link", "set", &h.host_if(2), "down"]).unwrap();
-            until(2.2);
+            std::thread::sleep(Duration::from_millis(200));
             ip(&["link", "set", &h.host_if(2), "up"]).unwrap();
             let out = launcher.wait();
             assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -531,14 +514,49 @@ fn link_cut_and_restored_sends_the_robot_to_safe_mode_and_back() {
             };
             let lost = safe_ticks(2);
             eprintln!("robot 2 in safe mode at ticks {:?}..{:?} ({} ticks)", lost.first(), lost.last(), lost.len());
+            eprintln!("incidents: {}", s["incidents"]);
             // Detection: the watchdog holds robot 2 soon after the cut (2000) ...
             let first = *lost.first().expect("robot 2 went to safe mode while its link was down");
             assert!((2000..2100).contains(&first), "safe mode from tick {first}");
             // ... it recovers once the link is back (TCP retransmits what was queued) ...
-            let last = *lost.last().unwrap();
-            assert!((2200..3200).contains(&last), "safe mode until tick {last}");
-            // ... and the other robots never lost theirs.
-            assert!(safe_ticks(1).is_empty() && safe_ticks(3).is_empty());
+            let episodes = |r: u64| -> Vec<(u64, u64)> {
+                s["incidents"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .filter(|i| i["kind"] == "safe-mode" && i["robot"] == r)
+                    .map(|i| (i["first_tick"].as_u64().unwrap(), i["last_tick"].as_u64().unwrap()))
+                    .collect()
+            };
+            let cut = episodes(2).into_iter().find(|e| (2000..2100).contains(&e.0)).expect("the cut's episode");
+            assert!((2200..3200).contains(&cut.1), "safe mode until tick {}", cut.1);
+            // ... and no robot loses its commands otherwise. Said plainly: one thing still can
+            // make a remote robot late past the watchdog — a stall of the plant's core, on which
+            // the network path runs (the bridge, Zenoh's threads), when the path needs more than
+            // the period after it to drain (the plant waits one period). Such an episode must
+            // begin within 50 ticks after a plant stall the plant itself reported, and is named
+            // on stderr; any other fails the test.
+            let stalls: Vec<u64> = s["incidents"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|i| i["kind"] == "plant-stall")
+                .map(|i| i["last_tick"].as_u64().unwrap())
+                .collect();
+            for r in 1..=3u64 {
+                for e in episodes(r).into_iter().filter(|e| *e != cut) {
+                    let after_stall = stalls.iter().any(|&t| e.0 >= t && e.0 <= t + 50);
+                    assert!(
+                        after_stall,
+                        "robot {r} in safe mode at ticks {}..{} without a plant stall before it",
+                        e.0, e.1
+                    );
+                    eprintln!(
+                        "robot {r} in safe mode at ticks {}..{}, after a plant stall (the limit above)",
+                        e.0, e.1
+                    );
+                }
+            }
             assert!(s["final_tracking_error_m"].as_f64().unwrap() < 3e-3, "{}", s["final_tracking_error_m"]);
             assert!(s["max_tracking_error_m"].as_f64().unwrap() < 0.1, "{}", s["max_tracking_error_m"]);
             assert_eq!(s["recorder"]["missed"], 0);

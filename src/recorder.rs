@@ -557,10 +557,11 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
         // In /dev/shm, which every user may write to: the user's own private directory, and in
         // it the run's, which names the run directory its files belong to (a rescue after a
         // crash moves them there).
-        if let Some(parent) = stage.parent() {
-            cotransport_runtime::domain::private_dir(parent)?;
+        if o.domain.stage_dir() == stage {
+            o.domain.create_stage_dir()?;
+        } else {
+            cotransport_runtime::domain::private_dir(stage)?;
         }
-        cotransport_runtime::domain::private_dir(stage)?;
         let dir = std::fs::canonicalize(o.dir).with_context(|| format!("resolving {}", o.dir.display()))?;
         let marker = stage.join(crate::domains::DESTINATION);
         std::fs::write(&marker, format!("{}\n", dir.display()))
@@ -810,5 +811,9 @@ pub fn unstage(stage: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
     std::fs::remove_dir_all(stage)
         .or_else(|e| if e.kind() == std::io::ErrorKind::NotFound { Ok(()) } else { Err(e) })
         .with_context(|| format!("removing {}", stage.display()))?;
+    // The last run out leaves nothing of the user's in /dev/shm.
+    if stage.parent() == Some(cotransport_runtime::domain::stage_root().as_path()) {
+        cotransport_runtime::domain::remove_stage_root_if_empty();
+    }
     Ok(moved)
 }

@@ -414,12 +414,14 @@ fn two_users_run_side_by_side_and_keep_to_their_own_domains() {
     assert!(uout.status.success(), "{USER}'s run: {}", text(&uout.stderr));
     assert!(user_dir.join("summary.json").exists() && user_dir.join("recording.mcap").exists());
     assert_nothing_left(&rd);
-    // The user's root and staging directory: theirs, closed to others.
+    // The user's root: theirs, closed to others; their staging root went with their last run
+    // (nothing of theirs is left in /dev/shm).
     use std::os::unix::fs::MetadataExt;
-    for p in [DomainsRoot::resolve(uid, None).path, PathBuf::from(format!("/dev/shm/cotransport-stage-{uid}"))] {
-        let m = std::fs::metadata(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-        assert_eq!((m.uid(), m.mode() & 0o777), (uid, 0o700), "{}", p.display());
-    }
+    let p = DomainsRoot::resolve(uid, None).path;
+    let m = std::fs::metadata(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    assert_eq!((m.uid(), m.mode() & 0o777), (uid, 0o700), "{}", p.display());
+    let stage_root = PathBuf::from(format!("/dev/shm/cotransport-stage-{uid}"));
+    assert!(!stage_root.exists(), "{} is left after the user's last run", stage_root.display());
 
     // A user's stale domain: root's clean leaves it; the user's recovers it.
     let mut sd = UserRun { domain: domain("v"), uid, child: None };

@@ -179,6 +179,13 @@ pub fn stage_root() -> PathBuf {
     Path::new(SHM_DIR).join(format!("cotransport-stage-{}", uid()))
 }
 
+/// Removes the user's [`stage_root`] if no run stages in it any more (nothing is left of this
+/// user in `/dev/shm` after the last run); a root still in use is left alone.
+pub fn remove_stage_root_if_empty() {
+    // `remove_dir` only removes an empty directory: another run's staging keeps it.
+    let _ = std::fs::remove_dir(stage_root());
+}
+
 /// A file in `/dev/shm` whose name starts with `prefix`, and its owner.
 fn shm_objects(prefix: &str) -> Vec<(PathBuf, u32)> {
     std::fs::read_dir(SHM_DIR)
@@ -273,6 +280,22 @@ impl Domain {
     /// Where a recorder of this domain stages its large files (under [`stage_root`]).
     pub fn stage_dir(&self) -> PathBuf {
         stage_root().join(&self.id)
+    }
+
+    /// Creates the domain's staging directory and the user's [`stage_root`] above it, both
+    /// private. The root is removed again by the last run that leaves it empty
+    /// ([`remove_stage_root_if_empty`]); should that happen between the two steps, the root is
+    /// made again.
+    pub fn create_stage_dir(&self) -> Result<PathBuf, DomainError> {
+        let dir = self.stage_dir();
+        for _ in 0..3 {
+            private_dir(&stage_root())?;
+            match private_dir(&dir) {
+                Err(_) if !stage_root().exists() => continue,
+                r => return r.map(|()| dir),
+            }
+        }
+        private_dir(&dir).map(|()| dir)
     }
 
     /// The iceoryx2 configuration of the domain: its own prefix and root, nothing read from

@@ -285,6 +285,69 @@ impl Bench {
         Ok((RtRun { dir, summary }, code))
     }
 
+    /// A real-time run whose launcher is SIGKILLed once its plant reaches `kill_at_tick`,
+    /// followed by `cotransport clean` of its domain, as a user recovers one: the run
+    /// directory's summary is the one `clean` rebuilt from the rescued series.
+    fn rt_run_killed(&self, name: &str, args: &[String], kill_at_tick: u64) -> Result<RtRun> {
+        let dir = self.dir.join("runs").join(name);
+        // Short: iceoryx2's socket paths bound a domain id (`domain::MAX_ID_LEN`).
+        let id = format!("k{:x}-{}", std::process::id() & 0xffff, name.trim_start_matches("soak-"));
+        let domain = cotransport_runtime::Domain::named(&id)?;
+        let mut child = Command::new(std::env::current_exe()?)
+            .arg("run")
+            .args(args)
+            .args(["--out", &dir.display().to_string(), "--domain", &id, "--quiet"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .with_context(|| format!("starting the {name} run"))?;
+        let t = Instant::now();
+        let mut status = None;
+        loop {
+            if let Some(st) = child.try_wait()? {
+                let mut err = String::new();
+                if let Some(mut e) = child.stderr.take() {
+                    let _ = std::io::Read::read_to_string(&mut e, &mut err);
+                }
+                bail!("the {name} run ended ({st}) before its launcher was to be killed: {}", err.trim());
+            }
+            if status.is_none() {
+                status = cotransport_runtime::status::PlantStatus::open(&domain);
+            }
+            if status.as_ref().and_then(|s| s.tick()).is_some_and(|k| k >= kill_at_tick) {
+                break;
+            }
+            if t.elapsed() > Duration::from_secs(120) {
+                let _ = child.kill();
+                let _ = child.wait();
+                bail!("the {name} run never reached tick {kill_at_tick}");
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        drop(status);
+        child.kill().with_context(|| format!("killing the {name} run's launcher"))?;
+        child.wait()?;
+        let out = Command::new(std::env::current_exe()?)
+            .args(["clean", &id])
+            .stdin(Stdio::null())
+            .output()
+            .with_context(|| format!("cleaning domain {id}"))?;
+        if !out.status.success() {
+            bail!(
+                "`cotransport clean {id}` failed after the {name} run's launcher was killed ({}): {}{}",
+                out.status,
+                String::from_utf8_lossy(&out.stdout).trim(),
+                String::from_utf8_lossy(&out.stderr).trim()
+            );
+        }
+        let summary = Summary::read_run_dir(&dir)?;
+        if summary.interrupted.is_none() {
+            bail!("the {name} run's summary after `clean` does not say that it was interrupted");
+        }
+        Ok(RtRun { dir, summary })
+    }
+
     fn seconds(&self, quick: f64, full: f64) -> f64 {
         if self.common.quick {
             quick
@@ -969,7 +1032,8 @@ impl Bench {
         let (rss0, avail0) = memory();
         let pb = progress::bar_in(budget.as_secs(), "soak", " s", progress::wanted(self.common.quiet, false));
         let mut totals = json!({"runs": 0, "ticks": 0, "ticks_recorded": 0, "incomplete_runs": 0, "faults": 0, "detected": 0, "recovered": 0, "restarts": 0,
-            "late_commands": 0, "missed_ticks": 0, "runs_with_leftovers": 0, "failed_runs": 0, "plant_killed": 0});
+            "late_commands": 0, "missed_ticks": 0, "runs_with_leftovers": 0, "failed_runs": 0, "plant_killed": 0,
+            "launcher_kills": 0, "ticks_after_kill": 0});
         let mut runs = Vec::new();
         let add = |t: &mut Value, k: &str, v: u64| t[k] = json!(t[k].as_u64().unwrap_or(0) + v);
         let mut i = 0;
@@ -1010,8 +1074,22 @@ impl Bench {
             let name = format!("soak-{i:04}");
             add(&mut totals, "runs", 1);
             add(&mut totals, "faults", faults.len() as u64);
-            match self.rt_run_allowing(&name, &args, &[0, 3, crate::supervisor::EXIT_INCOMPLETE as i32]) {
+            // One run in eight has its launcher SIGKILLed, then its domain cleaned: every tick
+            // run up to the kill must be in the rescued run directory.
+            let planned = (seconds / s.period_s).round() as u64;
+            let kill_at = (rng.gen_range(0..8) == 0).then(|| (rng.gen_range(0.2..0.8) * planned as f64) as u64);
+            let result = match kill_at {
+                Some(k) => {
+                    add(&mut totals, "launcher_kills", 1);
+                    self.rt_run_killed(&name, &args, k).map(|run| (run, 137))
+                }
+                None => self.rt_run_allowing(&name, &args, &[0, 3, crate::supervisor::EXIT_INCOMPLETE as i32]),
+            };
+            match result {
                 Ok((run, code)) => {
+                    if kill_at.is_some() {
+                        add(&mut totals, "ticks_after_kill", planned.saturating_sub(run.summary.ticks));
+                    }
                     add(&mut totals, "ticks", run.summary.ticks);
                     let recorded = run.summary.recorder.as_ref().and_then(|r| r["ticks_recorded"].as_u64());
                     add(&mut totals, "ticks_recorded", recorded.unwrap_or(0));
@@ -1027,6 +1105,7 @@ impl Bench {
                     }
                     runs.push(
                         json!({"run": name, "scenario": scenario, "robots": robots, "faults": faults, "exit": code,
+                        "launcher_killed_at": kill_at,
                         "ticks": run.summary.ticks, "ticks_recorded": recorded, "complete": run.summary.complete,
                         "late": run.summary.late_commands, "outcomes": run.summary.faults}),
                     );
@@ -1068,6 +1147,8 @@ impl Bench {
             "late_commands",
             "missed_ticks",
             "plant_killed",
+            "launcher_kills",
+            "ticks_after_kill",
             "failed_runs",
             "runs_with_leftovers",
         ] {

@@ -649,6 +649,9 @@ pub fn print_summary(s: &Summary) {
             );
         }
     }
+    if let Some(why) = &s.interrupted {
+        println!("INTERRUPTED         {why}");
+    }
     if !s.incidents.is_empty() || s.timing.is_some() {
         println!(
             "incidents           {}",

@@ -384,6 +384,58 @@ pub fn rescue(stage: &Path, dir: &Path, robots: Option<usize>) -> Result<Rescued
     Ok(r)
 }
 
+/// The summary of a run whose launcher died, rebuilt from its rescued series as the launcher
+/// would have written it: `ticks` = the ticks run up to the death (the plant's status page, or
+/// the last tick recorded), `recorder.gaps` the ticks among them missing from the series,
+/// `complete` whether there are none, and `interrupted` saying where the run stopped. The
+/// recorder's timing figures are kept. Returns a line for the user.
+pub fn summarize_interrupted(dir: &Path, desc: &RunDescriptor, plant_tick: Option<u64>) -> Result<String> {
+    use crate::record::{missing_ranges, Summary, Table};
+    let scenario = crate::cli::prepare(&desc.scenario).context("the run's scenario (run.json)")?;
+    let mut sm = crate::record::replay(&scenario, &desc.mode, dir)
+        .with_context(|| format!("reading the series back from {}", dir.display()))?;
+    let old: Option<Summary> =
+        std::fs::read_to_string(dir.join("summary.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
+    if old.as_ref().is_some_and(|o| o.recorder.as_ref().is_some_and(|r| r.get("ticks_run").is_some())) {
+        return Ok("the launcher's summary.json is whole: kept".into());
+    }
+    let table = |name: &str| {
+        let p = dir.join(name);
+        Table::read(&p).with_context(|| format!("reading {}", p.display()))
+    };
+    let (robots, load) = (table("robots.csv")?, table("load.csv")?);
+    let ticks_col = load.col("tick");
+    let recorded = load.rows() as u64;
+    let next_after_last = ticks_col.last().map_or(0, |t| *t as u64 + 1);
+    let ticks_run = plant_tick.unwrap_or(0).max(next_after_last);
+    let gaps = missing_ranges(ticks_col, ticks_run);
+    let missed: u64 = gaps.iter().map(|[a, b]| b - a + 1).sum();
+    let planned = (scenario.duration_s / scenario.period_s).round() as u64;
+    sm.ticks = ticks_run;
+    sm.complete = gaps.is_empty();
+    sm.timing = old.as_ref().and_then(|o| o.timing.clone());
+    let mcap_messages = old.as_ref().and_then(|o| o.recorder.as_ref()).and_then(|r| r["mcap_messages"].as_u64());
+    sm.recorder = Some(serde_json::json!({
+        "ticks_recorded": recorded,
+        "ticks_run": ticks_run,
+        "missed": missed,
+        "gaps": gaps,
+        "mcap_messages": mcap_messages,
+    }));
+    sm.incidents = crate::incidents::from_series(&robots, &load, scenario.robots.len(), scenario.period_s);
+    let why = format!(
+        "the launcher (pid {}) died at tick {ticks_run} of {planned}: the run stopped there; `cotransport clean` rescued the recording and rebuilt this summary",
+        desc.launcher_pid
+    );
+    sm.interrupted = Some(why);
+    crate::cli::write_summary(dir, None, &sm)?;
+    Ok(if missed == 0 {
+        format!("summary.json rebuilt: {recorded} ticks recorded of {ticks_run} run (the launcher died at tick {ticks_run} of {planned}), none missing")
+    } else {
+        format!("summary.json rebuilt: {recorded} ticks recorded of {ticks_run} run, {missed} missing (recorder.gaps)")
+    })
+}
+
 /// Where a staging directory's files belong: the run directory its recorder named, else the
 /// one the domain's descriptor names.
 fn destination(stage: &Path, desc: Option<&RunDescriptor>) -> Option<PathBuf> {
@@ -696,6 +748,16 @@ pub fn clean(only: &[String], dry_run: bool) -> Result<ExitCode> {
             Some(Ok((r, to))) => {
                 for line in r.lines(&to) {
                     println!("  {line}");
+                }
+                if let Some(desc) = desc.as_ref().filter(|_| to.join("load.csv").is_file()) {
+                    let plant_tick = cotransport_runtime::status::PlantStatus::open(&d).and_then(|s| s.tick());
+                    match summarize_interrupted(&to, desc, plant_tick) {
+                        Ok(line) => println!("  {line}"),
+                        Err(e) => {
+                            failed = true;
+                            eprintln!("error: domain {}: rebuilding {}/summary.json: {e:#}", d.id(), to.display());
+                        }
+                    }
                 }
             }
             Some(Err(e)) => {

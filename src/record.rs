@@ -212,6 +212,11 @@ pub struct Summary {
     /// `recorder.gaps`; every figure above then covers only the recorded ticks).
     #[serde(default = "complete_by_default")]
     pub complete: bool,
+    /// Why the run ended before its last planned tick, when it did: its launcher died and
+    /// `cotransport clean` rebuilt this summary from the rescued series (`ticks` is then the
+    /// ticks run up to the death; the ticks after it were never run, never recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interrupted: Option<String>,
 }
 
 fn complete_by_default() -> bool {
@@ -293,6 +298,7 @@ impl SummaryBuilder {
                 transport: None,
                 incidents: Vec::new(),
                 complete: true,
+                interrupted: None,
             },
             sum_sq: 0.0,
             counted: 0,

@@ -120,6 +120,20 @@ fn a_killed_launcher_loses_no_recorded_tick_and_clean_keeps_them() {
     assert!(last + 1 >= died_at, "series end at tick {last}, the plant died at tick {died_at}");
     // The MCAP file was finished, not cut: all of them there too.
     assert_eq!(readable_mcap(&dir.join("recording.mcap")), last);
+    // The summary says where the run stopped and that nothing run before it was lost.
+    assert!(text(&out.stdout).contains("summary.json rebuilt"), "{}", text(&out.stdout));
+    let sm: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let ticks = sm["ticks"].as_u64().unwrap();
+    assert!(
+        ticks >= died_at && ticks <= last + 2,
+        "ticks run {ticks}: the plant died at {died_at}, series end at {last}"
+    );
+    assert_eq!(sm["recorder"]["ticks_recorded"].as_u64(), Some(last + 1), "{sm}");
+    assert_eq!(sm["recorder"]["ticks_run"].as_u64(), Some(ticks), "{sm}");
+    assert_eq!(sm["complete"], serde_json::Value::Bool(ticks == last + 1), "{sm}");
+    let why = sm["interrupted"].as_str().unwrap_or_default();
+    assert!(why.contains(&format!("pid {}", run.pid())) && why.contains("of 10000"), "{why}");
     drop(run);
 }
 

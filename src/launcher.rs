@@ -375,7 +375,9 @@ pub fn plant_main(
     check_runtime_scenario(&s)?;
     let placement = Placement::resolve(&s, ra)?;
     let domain = domain_arg(ra)?;
-    let ports = PlantPorts::create(&domain, s.robots.len(), placement.record_depth(s.period_s))?;
+    let mut ports = PlantPorts::create(&domain, s.robots.len(), placement.record_depth(s.period_s))?;
+    // The controllers on the plant's core are woken after the other cores' (module wake).
+    ports.set_plant_core(placement.plant_core);
     // Remote robots: their bridge threads start now, before real time is applied, on the
     // plant's core below its priority (Zenoh's own threads too), off the loop's thread.
     let bridge = if placement.zenoh_robots.is_empty() {

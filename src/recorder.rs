@@ -205,6 +205,9 @@ struct Relay {
     mask: Planar,
 }
 
+/// Messages taken from one stream before the recorder turns to the next.
+const DRAIN_BATCH: usize = 50;
+
 /// How far the run must be past a tick before its missing parts are given up on.
 const GIVE_UP_TICKS: u64 = 200;
 
@@ -636,34 +639,42 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
         // Asked before the drain: what reached the buffers until now is recorded.
         let stop = (o.stop)();
         let mut got = false;
-        ports
-            .drain_telemetry(|t| {
-                got = true;
-                if t.flags & RobotSample::FLAG_WARMUP == 0 {
-                    keep(mcap.telemetry(t));
-                    a.telemetry(t);
-                }
-            })
-            .ok();
-        for i in 0..n {
-            ports
-                .drain_states(i, |x| {
-                    got = true;
-                    if x.flags & RobotSample::FLAG_WARMUP == 0 {
-                        keep(mcap.state(x, s.period_s));
-                        a.state(i, x);
+        // A batch of every stream at a time, in turn, until all are drained: behind (paused,
+        // starved of CPU), the recorder works through the streams evenly — the oldest ticks of
+        // each go first — so that none is overwritten while it takes another (which would
+        // leave every tick of the backlog incomplete, and the recorder never catching up).
+        loop {
+            let mut taken = ports
+                .drain_telemetry(DRAIN_BATCH, |t| {
+                    if t.flags & RobotSample::FLAG_WARMUP == 0 {
+                        keep(mcap.telemetry(t));
+                        a.telemetry(t);
                     }
                 })
-                .ok();
-            ports
-                .drain_commands(i, |c| {
-                    got = true;
-                    if c.answers_tick != RobotCommand::WARMUP {
-                        keep(mcap.command(c, s.period_s));
-                        a.command(i, c);
-                    }
-                })
-                .ok();
+                .unwrap_or(0);
+            for i in 0..n {
+                taken += ports
+                    .drain_states(i, DRAIN_BATCH, |x| {
+                        if x.flags & RobotSample::FLAG_WARMUP == 0 {
+                            keep(mcap.state(x, s.period_s));
+                            a.state(i, x);
+                        }
+                    })
+                    .unwrap_or(0);
+                taken += ports
+                    .drain_commands(i, DRAIN_BATCH, |c| {
+                        if c.answers_tick != RobotCommand::WARMUP {
+                            keep(mcap.command(c, s.period_s));
+                            a.command(i, c);
+                        }
+                    })
+                    .unwrap_or(0);
+            }
+            if taken == 0 {
+                break;
+            }
+            got = true;
+            a.finalize(&mut rec, &mut events);
         }
         if got {
             last_activity = Instant::now();

@@ -1,9 +1,11 @@
 //! The plant process's hard loop (DESIGN §3, §4): on one absolute grid of deadlines, each tick
 //! takes the commands that answer the previous sample, samples, integrates one period, then
-//! publishes the samples, wakes every controller and publishes the telemetry. Setup ([`PlantLoop::new`],
+//! publishes the samples and wakes the controllers — core by core, the other cores' first, one
+//! `FUTEX_WAKE` per core where a controller waits ([`cotransport_runtime::wake`]) — and
+//! publishes the telemetry last (observers only). Setup ([`PlantLoop::new`],
 //! [`PlantLoop::publish_initial`]) allocates; [`PlantLoop::run`] does not, takes no lock, logs
-//! nothing, and makes no system call but the deadline sleep, the notifications and the clock
-//! reads.
+//! nothing, and makes no system call but the deadline sleep and the wake-ups (the clock reads
+//! are the vDSO's).
 //!
 //! The tick's start is the timing contract of docs/DESIGN.md ("Stalls are the machine's"):
 //! with [`OverrunPolicy::Delay`] (the default) a tick waits — the grid slips by whole periods —
@@ -147,8 +149,14 @@ pub struct PlantReport {
     pub counted_ticks: u64,
     /// Stopped early (signal).
     pub stopped: bool,
-    /// Failed publishes, notifications or receives.
+    /// Failed publishes or receives.
     pub port_errors: u64,
+    /// `FUTEX_WAKE` calls made (at most one per core a tick: only where a controller waits).
+    #[serde(default)]
+    pub wake_calls: u64,
+    /// Time spent in the wake-ups, the other cores' and the plant's own core's [ns, summed].
+    #[serde(default)]
+    pub wake_ns: [u64; 2],
     /// Ticks that started late or were delayed (at most [`MAX_STALL_ENTRIES`]).
     #[serde(default)]
     pub stalls: Vec<PlantStall>,
@@ -271,13 +279,17 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             let now = monotonic_ns();
             for i in 0..self.samples.len() {
                 let _ = self.transport.take(i);
-                let mut s = self.samples[i];
+            }
+            let kept: Vec<u32> = self.samples.iter().map(|s| s.flags).collect();
+            for s in self.samples.iter_mut() {
                 s.flags = RobotSample::FLAG_WARMUP;
-                s.published_ns = now;
-                let _ = self.transport.publish(i, &s);
-                let _ = self.transport.notify(i);
+            }
+            self.publish_samples(&mut 0, &mut [0; 2]);
+            for (s, f) in self.samples.iter_mut().zip(kept) {
+                s.flags = f;
             }
             let mut t = *self.telemetry;
+            t.published_ns = now;
             t.flags = RobotSample::FLAG_WARMUP;
             let _ = self.transport.telemetry(&t);
             // The integrator's code path too, on a copy.
@@ -288,6 +300,35 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             let _ = self.transport.take(i);
         }
         start + rounds as u64 * period
+    }
+
+    /// Publishes every robot's sample and wakes its controller, the robots whose controllers
+    /// wait on another core than the plant's first (they run while the plant publishes for its
+    /// own core), each sample stamped as it goes out. Returns the first stamp and the wake-up
+    /// system calls made; counts failed publishes in `errors`.
+    #[inline]
+    fn publish_samples(&mut self, errors: &mut u64, wake_ns: &mut [u64; 2]) -> (u64, u32) {
+        let mut first = 0;
+        let mut calls = 0;
+        for plant_core in [false, true] {
+            for i in 0..self.samples.len() {
+                if self.transport.on_plant_core(i) != plant_core {
+                    continue;
+                }
+                let s = &mut self.samples[i];
+                s.published_ns = monotonic_ns();
+                if first == 0 {
+                    first = s.published_ns;
+                }
+                if self.transport.publish(i, s).is_err() {
+                    *errors += 1;
+                }
+            }
+            let before = monotonic_ns();
+            calls += self.transport.wake(plant_core);
+            wake_ns[usize::from(plant_core)] += monotonic_ns() - before;
+        }
+        (first, calls)
     }
 
     /// Runs the ticks on the grid `epoch_ns + k · period + slip`, the slip growing by whole
@@ -362,21 +403,18 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             if !stopping {
                 self.plant.step(&self.applied);
             }
-            // The telemetry goes first (observers only), stamped with the samples' publish time.
-            let published = monotonic_ns();
+            // 2. publish y_k and wake the controllers, each sample stamped as it goes out.
+            for s in self.samples.iter_mut() {
+                s.flags |= flags;
+                s.epoch_ns = epoch_ns;
+            }
+            let (published, calls) = self.publish_samples(&mut report.port_errors, &mut report.wake_ns);
+            report.wake_calls += u64::from(calls);
+            // The telemetry last (observers only), stamped with the first sample's publish.
+            let t = &mut self.telemetry;
             t.published_ns = published;
             if self.transport.telemetry(t).is_err() {
                 report.port_errors += 1;
-            }
-            // 2. publish y_k and wake every controller: the tick's last work.
-            for i in 0..n {
-                let s = &mut self.samples[i];
-                s.flags |= flags;
-                s.published_ns = published;
-                s.epoch_ns = epoch_ns;
-                if self.transport.publish(i, s).is_err() || self.transport.notify(i).is_err() {
-                    report.port_errors += 1;
-                }
             }
             report.ticks = k + 1;
             if let Some(st) = &self.status {

@@ -1,13 +1,15 @@
 //! The domain's iceoryx2 services and the ports each process holds (DESIGN §2).
 //!
-//! Per robot `i` (1-based): `robot/<i>/state` (plant → controller i, and observers),
-//! `robot/<i>/command` (controller i → plant, and observers) and the event `robot/<i>/wake`
-//! ("sample k is out"); and `plant/telemetry` (plant → observers only). Every service has
-//! exactly one publisher (a second one is refused), a buffer sized for the newest sample for
-//! the loop's subscribers and deeper ones for observers, a history as deep as the observers'
-//! buffers, sized in seconds of the run ([`record_depth`], `--record-buffer`, 2 s by default:
-//! a recorder paused or restarted within it loses nothing), and safe overflow (a slow observer loses its oldest samples; the
-//! publisher never blocks).
+//! Per robot `i` (1-based): `robot/<i>/state` (plant → controller i, and observers) and
+//! `robot/<i>/command` (controller i → plant, and observers); and `plant/telemetry` (plant →
+//! observers only). "Sample k is out" is not an iceoryx2 event (one Unix datagram per
+//! listener) but a futex word per core ([`crate::wake`]): one `FUTEX_WAKE` per core a tick.
+//! Every service has exactly one publisher (a second one is refused), a buffer sized for the
+//! newest sample for the loop's subscribers and deeper ones for observers, a history as deep
+//! as the observers' buffers, sized in seconds of the run ([`record_depth`],
+//! `--record-buffer`, 2 s by default: a recorder paused or restarted within it loses
+//! nothing), and safe overflow (a slow observer loses its oldest samples; the publisher never
+//! blocks).
 //!
 //! Setup and the hot path are different types: [`PlantPorts::create`],
 //! [`ControllerPorts::open`] and [`ObserverPorts::open`] allocate and fail with a
@@ -15,25 +17,22 @@
 //! and [`ControllerTransport`] methods, which fail with the small `Copy` [`PortError`].
 //!
 //! Version: iceoryx2 0.9.3, pinned. 0.10.0 allocates a reference-counted block on every loan
-//! (`loan_uninit`/`send_copy`); 0.9.3 does not, and with the listener's file descriptor waited
-//! on by `poll` (not the WaitSet, which allocates two vectors per wake-up in both versions, and
-//! not 0.9.3's `timed_wait_*`, which formats an error string per call) every hot-path call is
-//! allocation-free. The tests count it.
+//! (`loan_uninit`/`send_copy`); 0.9.3 does not, and every hot-path call here (loan, send,
+//! receive) is allocation-free. The tests count it.
 
 use std::time::{Duration, Instant};
 
 use iceoryx2::node::{Node, NodeBuilder, NodeState, NodeView};
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe as ps_factory};
+use iceoryx2::service::port_factory::publish_subscribe as ps_factory;
 use thiserror::Error;
 
 use crate::domain::Domain;
 use crate::message::{MonitorTick, PlantTelemetry, RobotCommand, RobotSample};
+use crate::wake::{WakeBoard, WakeListener};
 
 /// The iceoryx2 service type (inter-process).
 pub type Ipc = iceoryx2::service::ipc::Service;
@@ -150,8 +149,13 @@ pub enum PortError {
 pub trait PlantTransport {
     /// Publishes robot `robot`'s (0-based) sample.
     fn publish(&mut self, robot: usize, sample: &RobotSample) -> Result<(), PortError>;
-    /// Wakes robot `robot`'s controller ("sample k is out").
-    fn notify(&mut self, robot: usize) -> Result<(), PortError>;
+    /// Whether robot `robot`'s controller waits on the plant's own core: its sample goes out
+    /// after the other cores' have been woken (they run while the plant publishes the rest).
+    fn on_plant_core(&self, robot: usize) -> bool;
+    /// Wakes the controllers of the other cores (`plant_core` false: their samples are out)
+    /// or of the plant's own core ("sample k is out"). Returns the system calls it made (one
+    /// per core with a waiter; none for free-running controllers, which do not wait).
+    fn wake(&mut self, plant_core: bool) -> u32;
     /// Robot `robot`'s newest command, if one arrived since the last take.
     fn take(&mut self, robot: usize) -> Result<Option<RobotCommand>, PortError>;
     /// Publishes the telemetry.
@@ -200,7 +204,6 @@ pub fn node(domain: &Domain, name: &str) -> Result<Node<Ipc>, TransportError> {
 }
 
 type PsFactory<T> = ps_factory::PortFactory<Ipc, T, ()>;
-type EventFactory = event_factory::PortFactory<Ipc>;
 
 fn create_ps<T: std::fmt::Debug + ZeroCopySend + 'static>(
     node: &Node<Ipc>,
@@ -219,15 +222,6 @@ fn create_ps<T: std::fmt::Debug + ZeroCopySend + 'static>(
             service: name.to_string(),
             cause: format!("cannot create it ({e:?}); is another plant running in this domain?"),
         })
-}
-
-fn create_event(node: &Node<Ipc>, name: &ServiceName) -> Result<EventFactory, TransportError> {
-    node.service_builder(name)
-        .event()
-        .max_notifiers(1)
-        .max_listeners(2)
-        .create()
-        .map_err(|e| TransportError::Service { service: name.to_string(), cause: format!("cannot create it ({e:?})") })
 }
 
 /// Opens a publish-subscribe service, retrying until `deadline` (the plant may still be
@@ -265,51 +259,13 @@ fn open_ps<T: std::fmt::Debug + ZeroCopySend + 'static>(
     }
 }
 
-/// Opens an event service, retrying until `wait` has passed since `started`.
-fn open_event(
-    node: &Node<Ipc>,
-    domain: &Domain,
-    name: &ServiceName,
-    started: Instant,
-    wait: Duration,
-) -> Result<EventFactory, TransportError> {
-    use iceoryx2::service::builder::event::EventOpenError;
-    loop {
-        match node.service_builder(name).event().open() {
-            Ok(f) => return Ok(f),
-            Err(EventOpenError::DoesNotExist) | Err(EventOpenError::InsufficientPermissions)
-                if started.elapsed() < wait =>
-            {
-                std::thread::sleep(Duration::from_millis(5))
-            }
-            Err(EventOpenError::DoesNotExist) => {
-                return Err(TransportError::NoPlant {
-                    domain: domain.id().into(),
-                    service: name.to_string(),
-                    waited_s: started.elapsed().as_secs_f64(),
-                })
-            }
-            Err(e) => {
-                return Err(TransportError::Service {
-                    service: name.to_string(),
-                    cause: format!("cannot open it ({e:?})"),
-                })
-            }
-        }
-    }
-}
-
 fn port_err<'a>(port: &'static str, service: &'a ServiceName) -> impl Fn(String) -> TransportError + 'a {
     move |cause| TransportError::Port { port, service: service.to_string(), cause }
 }
 
-/// Service names of robot `robot` (1-based).
-pub fn robot_services(domain: &Domain, robot: usize) -> (ServiceName, ServiceName, ServiceName) {
-    (
-        domain.service(&format!("robot/{robot}/state")),
-        domain.service(&format!("robot/{robot}/command")),
-        domain.service(&format!("robot/{robot}/wake")),
-    )
+/// Service names of robot `robot` (1-based): its state and its command.
+pub fn robot_services(domain: &Domain, robot: usize) -> (ServiceName, ServiceName) {
+    (domain.service(&format!("robot/{robot}/state")), domain.service(&format!("robot/{robot}/command")))
 }
 
 /// Name of the telemetry service.
@@ -320,10 +276,8 @@ pub fn telemetry_service(domain: &Domain) -> ServiceName {
 struct PlantRobot {
     state: Publisher<Ipc, RobotSample, ()>,
     command: Subscriber<Ipc, RobotCommand, ()>,
-    wake: Notifier<Ipc>,
     state_service: PsFactory<RobotSample>,
     command_service: PsFactory<RobotCommand>,
-    wake_service: EventFactory,
 }
 
 /// Who has not connected yet, for the start barrier's message.
@@ -346,6 +300,9 @@ impl Missing {
 /// ports, then the services, then the node, which can then remove its own files.)
 pub struct PlantPorts {
     robots: Vec<PlantRobot>,
+    wake: WakeBoard,
+    /// The wake group of the plant's own core (its controllers are woken last).
+    plant_group: Option<usize>,
     telemetry: Publisher<Ipc, PlantTelemetry, ()>,
     telemetry_service: PsFactory<PlantTelemetry>,
     node: Node<Ipc>,
@@ -356,12 +313,16 @@ impl PlantPorts {
     /// observer buffers and histories of `depth` samples ([`record_depth`]).
     pub fn create(domain: &Domain, robots: usize, depth: usize) -> Result<Self, TransportError> {
         let node = node(domain, "plant")?;
+        // The wake page before the services: a controller that found its services finds it.
+        let wake = WakeBoard::create(domain).map_err(|e| TransportError::Service {
+            service: WakeBoard::path(domain).display().to_string(),
+            cause: format!("cannot create the wake page: {e}"),
+        })?;
         let mut list = Vec::with_capacity(robots);
         for r in 1..=robots {
-            let (sn, cn, wn) = robot_services(domain, r);
+            let (sn, cn) = robot_services(domain, r);
             let state_service = create_ps::<RobotSample>(&node, &sn, depth)?;
             let command_service = create_ps::<RobotCommand>(&node, &cn, depth)?;
-            let wake_service = create_event(&node, &wn)?;
             let state =
                 state_service.publisher_builder().create().map_err(|e| port_err("publisher", &sn)(format!("{e:?}")))?;
             let command = command_service
@@ -369,19 +330,23 @@ impl PlantPorts {
                 .buffer_size(1)
                 .create()
                 .map_err(|e| port_err("subscriber", &cn)(format!("{e:?}")))?;
-            let wake =
-                wake_service.notifier_builder().create().map_err(|e| port_err("notifier", &wn)(format!("{e:?}")))?;
-            list.push(PlantRobot { state, command, wake, state_service, command_service, wake_service });
+            list.push(PlantRobot { state, command, state_service, command_service });
         }
         let tn = telemetry_service(domain);
         let telemetry_service = create_ps::<PlantTelemetry>(&node, &tn, depth)?;
         let telemetry =
             telemetry_service.publisher_builder().create().map_err(|e| port_err("publisher", &tn)(format!("{e:?}")))?;
-        Ok(Self { robots: list, telemetry, telemetry_service, node })
+        Ok(Self { robots: list, wake, plant_group: None, telemetry, telemetry_service, node })
+    }
+
+    /// The plant's core, once it is pinned (setup): the controllers waiting on it are woken
+    /// after every other core's. `None`: no core is the plant's.
+    pub fn set_plant_core(&mut self, core: Option<usize>) {
+        self.plant_group = core.map(|c| c % crate::wake::CORE_GROUPS);
     }
 
     /// Who is not connected yet: a controller is connected when its robot's command service
-    /// has a publisher, its state a subscriber and its wake event a listener; the recorder
+    /// has a publisher and its state a subscriber; the recorder
     /// (when `recorder`) when telemetry has a subscriber and every state and command service
     /// one more.
     pub fn missing(&self, recorder: bool) -> Missing {
@@ -389,9 +354,8 @@ impl PlantPorts {
         let observers = usize::from(recorder);
         for (i, r) in self.robots.iter().enumerate() {
             let cmd = r.command_service.dynamic_config();
-            let controller = cmd.number_of_publishers() >= 1
-                && r.state_service.dynamic_config().number_of_subscribers() >= 1
-                && r.wake_service.dynamic_config().number_of_listeners() >= 1;
+            let controller =
+                cmd.number_of_publishers() >= 1 && r.state_service.dynamic_config().number_of_subscribers() >= 1;
             if !controller {
                 m.controllers.push(i + 1);
             }
@@ -431,8 +395,22 @@ impl PlantTransport for PlantPorts {
     }
 
     #[inline]
-    fn notify(&mut self, robot: usize) -> Result<(), PortError> {
-        self.robots[robot].wake.notify().map(|_| ()).map_err(|_| PortError::Notify)
+    fn on_plant_core(&self, robot: usize) -> bool {
+        self.plant_group.is_some() && self.wake.robot_group(robot) == self.plant_group
+    }
+
+    #[inline]
+    fn wake(&mut self, plant_core: bool) -> u32 {
+        let mut used = self.wake.used_groups();
+        let mut calls = 0;
+        while used != 0 {
+            let g = used.trailing_zeros() as usize;
+            used &= used - 1;
+            if (Some(g) == self.plant_group) == plant_core {
+                calls += u32::from(self.wake.wake(g));
+            }
+        }
+        calls
     }
 
     #[inline]
@@ -452,21 +430,43 @@ impl PlantTransport for PlantPorts {
     }
 }
 
-/// A robot's state subscriber (deep buffer) and wake-up listener, as a controller (or a
-/// bridge standing in for one) holds them.
+/// A robot's state subscriber (deep buffer) and its wake-up, as a controller (or a bridge
+/// standing in for one) holds them. The wake group is its thread's core, found at its first
+/// wait (the process pins itself after opening its ports).
 struct StateSide {
     state: Subscriber<Ipc, RobotSample, ()>,
-    wake: Listener<Ipc>,
-    fd: i32,
+    wake: Wake,
     state_service: PsFactory<RobotSample>,
-    wake_service: EventFactory,
+}
+
+/// A wake-up before and after the first wait.
+enum Wake {
+    /// The page, and the robot (0-based) it waits for.
+    Board(Option<WakeBoard>, usize),
+    /// Waiting in its core's group.
+    Listening(WakeListener),
+}
+
+impl Wake {
+    #[inline]
+    fn wait(&mut self, timeout: Duration) -> bool {
+        if let Wake::Board(board, robot) = self {
+            let Some(b) = board.take() else { return false };
+            *self = Wake::Listening(b.listen(*robot, crate::wake::own_group()));
+        }
+        match self {
+            Wake::Listening(l) => l.wait(timeout),
+            Wake::Board(..) => false,
+        }
+    }
 }
 
 impl StateSide {
     fn open(
         node: &Node<Ipc>,
         domain: &Domain,
-        (sn, wn): (&ServiceName, &ServiceName),
+        robot: usize,
+        sn: &ServiceName,
         started: Instant,
         wait: Duration,
     ) -> Result<Self, TransportError> {
@@ -476,11 +476,11 @@ impl StateSide {
             .buffer_size(OBSERVER_BUFFER)
             .create()
             .map_err(|e| port_err("subscriber", sn)(format!("{e:?}")))?;
-        let wake_service = open_event(node, domain, wn, started, wait)?;
-        let wake = wake_service.listener_builder().create().map_err(|e| port_err("listener", wn)(format!("{e:?}")))?;
-        // SAFETY: the descriptor stays owned by the listener, which its owner keeps as long as it.
-        let fd = unsafe { wake.file_descriptor().native_handle() };
-        Ok(Self { state, wake, fd, state_service, wake_service })
+        let board = WakeBoard::open(domain).ok_or_else(|| TransportError::Service {
+            service: WakeBoard::path(domain).display().to_string(),
+            cause: "the plant's wake page is missing or short".into(),
+        })?;
+        Ok(Self { state, wake: Wake::Board(Some(board), robot - 1), state_service })
     }
 }
 
@@ -488,9 +488,8 @@ impl StateSide {
 pub struct ControllerPorts {
     state: Subscriber<Ipc, RobotSample, ()>,
     command: Publisher<Ipc, RobotCommand, ()>,
-    wake: Listener<Ipc>,
-    fd: i32,
-    _services: (PsFactory<RobotSample>, PsFactory<RobotCommand>, EventFactory),
+    wake: Wake,
+    _services: (PsFactory<RobotSample>, PsFactory<RobotCommand>),
     _node: Node<Ipc>,
 }
 
@@ -508,7 +507,7 @@ impl ControllerPorts {
 
     fn try_open(domain: &Domain, robot: usize, wait: Duration, rejoin: bool) -> Result<Self, TransportError> {
         let node = node(domain, &format!("controller-{robot}"))?;
-        let (sn, cn, wn) = robot_services(domain, robot);
+        let (sn, cn) = robot_services(domain, robot);
         let started = Instant::now();
         let command_service = open_ps::<RobotCommand>(&node, domain, &cn, started, wait)?;
         let command = loop {
@@ -524,9 +523,8 @@ impl ControllerPorts {
                 Err(e) => return Err(port_err("publisher", &cn)(format!("{e:?}"))),
             }
         };
-        let StateSide { state, wake, fd, state_service, wake_service } =
-            StateSide::open(&node, domain, (&sn, &wn), started, wait)?;
-        Ok(Self { state, command, wake, fd, _services: (state_service, command_service, wake_service), _node: node })
+        let StateSide { state, wake, state_service } = StateSide::open(&node, domain, robot, &sn, started, wait)?;
+        Ok(Self { state, command, wake, _services: (state_service, command_service), _node: node })
     }
 
     /// Connects the command publisher to the plant now.
@@ -535,29 +533,10 @@ impl ControllerPorts {
     }
 }
 
-/// Waits up to `timeout` on a listener's descriptor, then drains its events (`poll` and
-/// `try_wait_all`: both allocation-free, unlike the WaitSet); `true` if an event came.
-#[inline]
-fn wait_listener(fd: i32, listener: &Listener<Ipc>, timeout: Duration) -> Result<bool, PortError> {
-    let mut pfd = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
-    let ms = timeout.as_millis().min(i32::MAX as u128) as i32;
-    // SAFETY: one valid pollfd.
-    let r = unsafe { libc::poll(&mut pfd, 1, ms) };
-    if r < 0 {
-        let e = std::io::Error::last_os_error();
-        return if e.kind() == std::io::ErrorKind::Interrupted { Ok(false) } else { Err(PortError::Wait) };
-    }
-    if r == 0 {
-        return Ok(false);
-    }
-    listener.try_wait_all(|_| {}).map_err(|_| PortError::Wait)?;
-    Ok(true)
-}
-
 impl ControllerTransport for ControllerPorts {
     #[inline]
     fn wait_wake(&mut self, timeout: Duration) -> Result<bool, PortError> {
-        wait_listener(self.fd, &self.wake, timeout)
+        Ok(self.wake.wait(timeout))
     }
 
     #[inline]
@@ -579,9 +558,8 @@ impl ControllerTransport for ControllerPorts {
 /// controller ([`crate::net`]).
 pub struct StateTap {
     state: Subscriber<Ipc, RobotSample, ()>,
-    wake: Listener<Ipc>,
-    fd: i32,
-    _services: (PsFactory<RobotSample>, EventFactory),
+    wake: Wake,
+    _service: PsFactory<RobotSample>,
     _node: Node<Ipc>,
 }
 
@@ -589,16 +567,15 @@ impl StateTap {
     /// Opens robot `robot`'s (1-based) state and wake-up services, waiting up to `wait`.
     pub fn open(domain: &Domain, robot: usize, wait: Duration) -> Result<Self, TransportError> {
         let node = node(domain, &format!("bridge-{robot}-state"))?;
-        let (sn, _, wn) = robot_services(domain, robot);
-        let started = Instant::now();
-        let StateSide { state, wake, fd, state_service, wake_service } =
-            StateSide::open(&node, domain, (&sn, &wn), started, wait)?;
-        Ok(Self { state, wake, fd, _services: (state_service, wake_service), _node: node })
+        let (sn, _) = robot_services(domain, robot);
+        let StateSide { state, wake, state_service } =
+            StateSide::open(&node, domain, robot, &sn, Instant::now(), wait)?;
+        Ok(Self { state, wake, _service: state_service, _node: node })
     }
 
-    /// Waits up to `timeout` for the plant's wake-up event; `true` if it came.
-    pub fn wait_wake(&self, timeout: Duration) -> Result<bool, PortError> {
-        wait_listener(self.fd, &self.wake, timeout)
+    /// Waits up to `timeout` for the plant's wake-up; `true` if it came.
+    pub fn wait_wake(&mut self, timeout: Duration) -> Result<bool, PortError> {
+        Ok(self.wake.wait(timeout))
     }
 
     /// The oldest sample not yet taken.
@@ -620,7 +597,7 @@ impl CommandPort {
     /// Opens robot `robot`'s (1-based) command service and its publisher, waiting up to `wait`.
     pub fn open(domain: &Domain, robot: usize, wait: Duration) -> Result<Self, TransportError> {
         let node = node(domain, &format!("bridge-{robot}-command"))?;
-        let (_, cn, _) = robot_services(domain, robot);
+        let (_, cn) = robot_services(domain, robot);
         let service = open_ps::<RobotCommand>(&node, domain, &cn, Instant::now(), wait)?;
         let command = service.publisher_builder().create().map_err(|e| match e {
             PublisherCreateError::ExceedsMaxSupportedPublishers => {
@@ -674,7 +651,7 @@ impl ObserverPorts {
         let mut states = Vec::with_capacity(robots);
         let mut commands = Vec::with_capacity(robots);
         for r in 1..=robots {
-            let (sn, cn, _) = robot_services(domain, r);
+            let (sn, cn) = robot_services(domain, r);
             let ss = open_ps::<RobotSample>(&node, domain, &sn, started, wait)?;
             let cs = open_ps::<RobotCommand>(&node, domain, &cn, started, wait)?;
             states.push(
@@ -706,29 +683,38 @@ impl ObserverPorts {
         self.states.len()
     }
 
-    /// Hands every waiting sample of robot `robot` (0-based) to `f`, oldest first.
-    pub fn drain_states(&self, robot: usize, mut f: impl FnMut(&RobotSample)) -> Result<(), PortError> {
-        while let Some(s) = self.states[robot].receive().map_err(|_| PortError::Receive)? {
-            f(s.payload());
-        }
-        Ok(())
+    /// Hands up to `max` waiting samples of robot `robot` (0-based) to `f`, oldest first;
+    /// returns how many. An observer that is behind takes every stream a batch at a time, so
+    /// that no stream's oldest samples are overwritten while it works through another's.
+    pub fn drain_states(&self, robot: usize, max: usize, f: impl FnMut(&RobotSample)) -> Result<usize, PortError> {
+        drain(&self.states[robot], max, f)
     }
 
-    /// Hands every waiting command of robot `robot` (0-based) to `f`, oldest first.
-    pub fn drain_commands(&self, robot: usize, mut f: impl FnMut(&RobotCommand)) -> Result<(), PortError> {
-        while let Some(s) = self.commands[robot].receive().map_err(|_| PortError::Receive)? {
-            f(s.payload());
-        }
-        Ok(())
+    /// Hands up to `max` waiting commands of robot `robot` (0-based) to `f`, oldest first;
+    /// returns how many.
+    pub fn drain_commands(&self, robot: usize, max: usize, f: impl FnMut(&RobotCommand)) -> Result<usize, PortError> {
+        drain(&self.commands[robot], max, f)
     }
 
-    /// Hands every waiting telemetry sample to `f`, oldest first.
-    pub fn drain_telemetry(&self, mut f: impl FnMut(&PlantTelemetry)) -> Result<(), PortError> {
-        while let Some(s) = self.telemetry.receive().map_err(|_| PortError::Receive)? {
-            f(s.payload());
-        }
-        Ok(())
+    /// Hands up to `max` waiting telemetry samples to `f`, oldest first; returns how many.
+    pub fn drain_telemetry(&self, max: usize, f: impl FnMut(&PlantTelemetry)) -> Result<usize, PortError> {
+        drain(&self.telemetry, max, f)
     }
+}
+
+/// Hands up to `max` of a subscriber's waiting samples to `f`, oldest first.
+fn drain<T: std::fmt::Debug + ZeroCopySend>(
+    sub: &Subscriber<Ipc, T, ()>,
+    max: usize,
+    mut f: impl FnMut(&T),
+) -> Result<usize, PortError> {
+    let mut taken = 0;
+    while taken < max {
+        let Some(s) = sub.receive().map_err(|_| PortError::Receive)? else { break };
+        f(s.payload());
+        taken += 1;
+    }
+    Ok(taken)
 }
 
 /// Name of the recorder's relay service (analysed ticks for monitors).
@@ -857,7 +843,7 @@ pub fn subscribers_by_service(domain: &Domain, robots: usize) -> Vec<(String, Ve
         out.push((name.to_string(), list));
     };
     for r in 1..=robots {
-        let (sn, cn, _) = robot_services(domain, r);
+        let (sn, cn) = robot_services(domain, r);
         if let Ok(s) = node.service_builder(&sn).publish_subscribe::<RobotSample>().open() {
             look(sn, &mut |list| {
                 s.dynamic_config().list_subscribers(|d| {

@@ -14,6 +14,7 @@ pub mod rt;
 pub mod stall;
 pub mod stats;
 pub mod status;
+pub mod wake;
 
 pub use clock::{monotonic_ns, LocalClock, Ticker};
 pub use domain::Domain;

@@ -636,7 +636,7 @@ fn down(
     if !controller_arrived(s, d, robot, wait, done)? {
         return Ok(());
     }
-    let tap = StateTap::open(d, robot, wait)?;
+    let mut tap = StateTap::open(d, robot, wait)?;
     // Every sample reaches the controller (its law integrates each one): while the link is
     // full (cut, slow), the sender blocks and this thread keeps draining the tap into the
     // queue between them (10 s of samples), so the tap's buffer (512 samples) never

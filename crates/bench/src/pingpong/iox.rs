@@ -106,7 +106,8 @@ impl PingLink for IoxPing {
     #[inline]
     fn send(&mut self, s: &RobotSample) -> Result<(), LinkError> {
         self.ports.plant.publish(0, s)?;
-        self.ports.plant.notify(0)?;
+        // No core is the plant's here: every waiting core's group is woken.
+        self.ports.plant.wake(false);
         Ok(())
     }
 

@@ -1,0 +1,284 @@
+//! The plant's wake-up of its controllers: one futex word per core in a shared page, one
+//! `FUTEX_WAKE` per core that has a waiter (docs/DESIGN.md, "The tick").
+//!
+//! The samples go through iceoryx2 (zero-copy, one service per robot: a controller subscribes
+//! to its own robot's only); what this page carries is only *that* the tick's samples are out.
+//! iceoryx2 0.9.3's event sends one Unix datagram per listener — 64 `sendto`s a tick for 64
+//! robots, and a `poll` plus a `recvfrom` on every controller's wake. Here a controller waits
+//! with `FUTEX_WAIT` on its core's word; the plant bumps each core's word after that core's
+//! robots' samples are published (the other cores first: they run in parallel with the plant
+//! while it publishes for its own core) and calls `FUTEX_WAKE` only where someone waits. A
+//! free-running controller never waits: no system call is made for it.
+//!
+//! The page is `/dev/shm/<domain prefix>wake`: it carries the prefix, so the domain's cleanup
+//! removes it with the rest. Each group is a cache line: `seq` (bumped once a tick) and
+//! `waiters` (controllers inside `FUTEX_WAIT`). The waiter counts make the protocol lossless:
+//! a waiter increments `waiters` then re-reads `seq` before sleeping; the plant bumps `seq`
+//! then reads `waiters` — with sequentially consistent atomics one of them sees the other.
+
+use std::fs::{File, OpenOptions};
+use std::io;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::time::Duration;
+
+use crate::domain::{Domain, SHM_DIR};
+
+/// Wake groups: one per core (cores beyond it share groups modulo), and one for the
+/// controllers that are not pinned to a single core; one bit each in a 64-bit set.
+pub const CORE_GROUPS: usize = 63;
+/// The group of a controller that is not pinned to a single core.
+pub const UNPINNED_GROUP: usize = CORE_GROUPS;
+const GROUPS: usize = CORE_GROUPS + 1;
+/// Robots the page has a slot for (the domain's limit).
+pub const MAX_ROBOTS: usize = crate::message::MAX_RT_ROBOTS;
+/// A robot slot's value before its controller's first wait.
+const NO_GROUP: u32 = u32::MAX;
+
+/// One core's word and its waiters, on a cache line of its own.
+#[repr(C, align(64))]
+struct Group {
+    seq: AtomicU32,
+    waiters: AtomicU32,
+}
+
+#[repr(C)]
+struct Page {
+    groups: [Group; GROUPS],
+    /// The groups that have (had) a controller: bit g for group g.
+    used: AtomicU64,
+    /// Per robot (0-based), the group its controller waits in ([`NO_GROUP`] before it does).
+    robot_group: [AtomicU32; MAX_ROBOTS],
+}
+
+const SIZE: usize = std::mem::size_of::<Page>().next_multiple_of(4096);
+
+fn group_bit(g: usize) -> u64 {
+    1u64 << g
+}
+
+/// A mapping of the wake page.
+pub struct WakeBoard {
+    ptr: *mut Page,
+    _file: File,
+}
+
+// SAFETY: the mapping is only accessed through atomics.
+unsafe impl Send for WakeBoard {}
+// SAFETY: as above.
+unsafe impl Sync for WakeBoard {}
+
+impl WakeBoard {
+    /// The wake page's path in `domain`.
+    pub fn path(domain: &Domain) -> PathBuf {
+        PathBuf::from(SHM_DIR).join(format!("{}wake", domain.prefix()))
+    }
+
+    /// Creates (or takes over, zeroed) the page: the plant, at setup.
+    pub fn create(domain: &Domain) -> io::Result<Self> {
+        use std::os::unix::fs::OpenOptionsExt;
+        let path = Self::path(domain);
+        let file = OpenOptions::new().read(true).write(true).create(true).truncate(true).mode(0o600).open(&path)?;
+        file.set_len(SIZE as u64).map_err(|e| io::Error::new(e.kind(), format!("sizing {}: {e}", path.display())))?;
+        let b = Self::map(file)?;
+        for r in &b.page().robot_group {
+            r.store(NO_GROUP, Ordering::Relaxed);
+        }
+        b.page().used.store(0, Ordering::Release);
+        Ok(b)
+    }
+
+    /// Maps the page the plant made (`None` while it has not).
+    pub fn open(domain: &Domain) -> Option<Self> {
+        let file = OpenOptions::new().read(true).write(true).open(Self::path(domain)).ok()?;
+        if file.metadata().ok()?.len() < SIZE as u64 {
+            return None;
+        }
+        Self::map(file).ok()
+    }
+
+    fn map(file: File) -> io::Result<Self> {
+        use std::os::fd::AsRawFd;
+        // SAFETY: maps SIZE bytes of a file of at least that size, shared; checked below.
+        let p = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                SIZE,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                file.as_raw_fd(),
+                0,
+            )
+        };
+        if p == libc::MAP_FAILED {
+            return Err(io::Error::last_os_error());
+        }
+        Ok(Self { ptr: p.cast(), _file: file })
+    }
+
+    fn page(&self) -> &Page {
+        // SAFETY: the mapping lives as long as self, is page-aligned and larger than Page.
+        unsafe { &*self.ptr }
+    }
+
+    /// The plant: the tick's samples for `group`'s controllers are out. Bumps the group's
+    /// word and wakes its waiters (one `FUTEX_WAKE`, only if anyone waits). Returns whether a
+    /// system call was made.
+    #[inline]
+    pub fn wake(&self, group: usize) -> bool {
+        let g = &self.page().groups[group];
+        g.seq.fetch_add(1, Ordering::SeqCst);
+        if g.waiters.load(Ordering::SeqCst) == 0 {
+            return false;
+        }
+        futex_wake(&g.seq);
+        true
+    }
+
+    /// The groups with a controller, as a bit set (bit g for group g; see [`Self::wake`]).
+    #[inline]
+    pub fn used_groups(&self) -> u64 {
+        self.page().used.load(Ordering::SeqCst)
+    }
+
+    /// The group robot `robot`'s (0-based) controller waits in, if it has waited yet.
+    #[inline]
+    pub fn robot_group(&self, robot: usize) -> Option<usize> {
+        let g = self.page().robot_group[robot].load(Ordering::Relaxed);
+        (g != NO_GROUP).then_some(g as usize)
+    }
+
+    /// A controller's (or bridge's) membership of `group` for robot `robot` (0-based):
+    /// it waits on that group's word from now on (setup; the page stays mapped in it).
+    pub fn listen(self, robot: usize, group: usize) -> WakeListener {
+        let p = self.page();
+        p.used.fetch_or(group_bit(group), Ordering::SeqCst);
+        p.robot_group[robot].store(group as u32, Ordering::Relaxed);
+        let seen = p.groups[group].seq.load(Ordering::SeqCst);
+        WakeListener { board: self, group, seen }
+    }
+}
+
+impl Drop for WakeBoard {
+    fn drop(&mut self) {
+        // SAFETY: unmaps what `map` mapped.
+        unsafe { libc::munmap(self.ptr.cast(), SIZE) };
+    }
+}
+
+/// The wake group of the calling thread: the core it is pinned to (modulo
+/// [`CORE_GROUPS`]), or [`UNPINNED_GROUP`]. One system call: for setup, not for a loop.
+pub fn own_group() -> usize {
+    // SAFETY: a zeroed cpu_set_t is valid; sched_getaffinity fills it.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: the calling thread's mask, into a set of the right size.
+    if unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) } != 0 {
+        return UNPINNED_GROUP;
+    }
+    let max = 8 * std::mem::size_of::<libc::cpu_set_t>();
+    // SAFETY: CPU_ISSET reads the set within its size.
+    let cpus: Vec<usize> = (0..max).filter(|&c| unsafe { libc::CPU_ISSET(c, &set) }).collect();
+    match cpus.as_slice() {
+        [one] => one % CORE_GROUPS,
+        _ => UNPINNED_GROUP,
+    }
+}
+
+/// A waiter in one group: remembers the last tick word it saw.
+pub struct WakeListener {
+    board: WakeBoard,
+    group: usize,
+    seen: u32,
+}
+
+impl WakeListener {
+    /// Waits up to `timeout` until the plant has bumped the group's word since the last call
+    /// (at once if it already has). `true` if it did. No allocation; one `FUTEX_WAIT` when
+    /// nothing is out yet.
+    #[inline]
+    pub fn wait(&mut self, timeout: Duration) -> bool {
+        if self.advanced() {
+            return true;
+        }
+        let g = &self.board.page().groups[self.group];
+        g.waiters.fetch_add(1, Ordering::SeqCst);
+        if g.seq.load(Ordering::SeqCst) == self.seen {
+            futex_wait(&g.seq, self.seen, timeout);
+        }
+        g.waiters.fetch_sub(1, Ordering::SeqCst);
+        self.advanced()
+    }
+
+    /// The group it waits in.
+    pub fn group(&self) -> usize {
+        self.group
+    }
+
+    #[inline]
+    fn advanced(&mut self) -> bool {
+        let now = self.board.page().groups[self.group].seq.load(Ordering::Acquire);
+        if now == self.seen {
+            return false;
+        }
+        self.seen = now;
+        true
+    }
+}
+
+/// `FUTEX_WAIT` on a word of a shared mapping (not `FUTEX_PRIVATE_FLAG`: the waker is another
+/// process) while it holds `expected`, for at most `timeout`. Returns on a wake, a changed
+/// word, a signal or the timeout alike: the caller looks at the word.
+#[inline]
+fn futex_wait(word: &AtomicU32, expected: u32, timeout: Duration) {
+    let ts = libc::timespec { tv_sec: timeout.as_secs() as libc::time_t, tv_nsec: timeout.subsec_nanos() as _ };
+    // SAFETY: a valid, aligned word of a live mapping and a valid timespec.
+    unsafe {
+        libc::syscall(libc::SYS_futex, word.as_ptr(), libc::FUTEX_WAIT, expected, &ts as *const libc::timespec);
+    }
+}
+
+/// `FUTEX_WAKE` of every waiter on a word of a shared mapping.
+#[inline]
+fn futex_wake(word: &AtomicU32) {
+    // SAFETY: a valid, aligned word of a live mapping.
+    unsafe {
+        libc::syscall(libc::SYS_futex, word.as_ptr(), libc::FUTEX_WAKE, i32::MAX);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Instant;
+
+    #[test]
+    fn a_waiter_sees_every_bump_and_times_out_without_one() {
+        let d = Domain::named(&format!("wk{}", std::process::id() % 100_000)).unwrap();
+        let board = WakeBoard::create(&d).unwrap();
+        let other = WakeBoard::open(&d).unwrap();
+        let mut w = other.listen(3, 1);
+        assert_eq!(board.robot_group(3), Some(1));
+        assert_eq!(board.robot_group(2), None);
+        assert_eq!(board.used_groups(), 1 << 1);
+        let t = Instant::now();
+        assert!(!w.wait(Duration::from_millis(20)), "nothing out yet");
+        assert!(t.elapsed() >= Duration::from_millis(15));
+        assert!(!board.wake(1), "nobody waits: no system call");
+        assert!(w.wait(Duration::from_secs(5)), "a bump before the wait is seen at once");
+        let waker = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(30));
+            let mut called = false;
+            for _ in 0..200 {
+                called |= board.wake(1);
+                if called {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            called
+        });
+        assert!(w.wait(Duration::from_secs(5)), "woken by the plant");
+        assert!(waker.join().unwrap(), "a waiter in FUTEX_WAIT is woken with one system call");
+        let _ = std::fs::remove_file(WakeBoard::path(&d));
+    }
+}

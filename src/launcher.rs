@@ -23,6 +23,7 @@ use cotransport_runtime::net::{self, Bridge, BridgeReport, TransportKind, ZenohC
 use cotransport_runtime::rt::{self, RtGranted, RtRequest};
 use cotransport_runtime::stall::{StallWatch, StallWatchConfig};
 use cotransport_runtime::status::PlantStatus;
+use cotransport_runtime::wake::CoreWaker;
 use cotransport_runtime::{Domain, MAX_RT_ROBOTS};
 use serde::{Deserialize, Serialize};
 
@@ -457,6 +458,31 @@ pub fn plant_main(
         }
         _ => None,
     };
+    // The wake-ups of the other cores' controllers are made on those cores (module
+    // cotransport_runtime::wake), by a thread one priority above the controllers: started,
+    // like the watch, before the plant pins itself.
+    let wakers: Vec<CoreWaker> = match (placement.controller_priority, placement.plant_core) {
+        (Some(p), Some(plant_core)) => {
+            let mut cores: Vec<usize> = (1..=s.robots.len())
+                .filter(|&r| !placement.over_zenoh(r))
+                .map(|r| placement.controller_core(r))
+                .filter(|&c| c != plant_core)
+                .collect();
+            cores.sort_unstable();
+            cores.dedup();
+            cores
+                .into_iter()
+                .filter_map(|c| {
+                    CoreWaker::start(&domain, c, p.saturating_add(1).min(99))
+                        .inspect_err(|e| {
+                            eprintln!("warning: plant: {e}; the plant wakes core {c}'s controllers itself")
+                        })
+                        .ok()
+                })
+                .collect()
+        }
+        _ => Vec::new(),
+    };
     let req = placement.plant_request();
     let granted = rt::apply(&req)?;
     for w in &granted.warnings {
@@ -474,6 +500,7 @@ pub fn plant_main(
     let epoch = lp.warm_up_from(start, WARMUP_ROUNDS);
     let r = lp.run(epoch);
     drop(watch);
+    drop(wakers);
     // The loop is over: give the bridges time to forward the last sample and its answer.
     let bridges = bridge.map(|b| {
         std::thread::sleep(Duration::from_millis(50));

@@ -320,3 +320,59 @@ fn clean_removes_what_a_crashed_launcher_left() {
     drop(started);
     assert_nothing_left(&d);
 }
+
+/// 64 robots, woken by one futex word per core (crates/runtime/src/wake.rs): each controller
+/// still subscribes to its own robot's state only, receives nothing else, answers, and no
+/// loop allocates; the plant makes at most one wake-up system call per core and tick.
+#[test]
+fn at_64_robots_each_controller_sees_only_its_own_robot_and_no_loop_allocates() {
+    let _one = one_run_at_a_time();
+    let n = 64;
+    let d = domain("w64");
+    let (_t, dir) = tmp();
+    let args = ["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "3", "--robots", "64"];
+    let started = Started::spawn(&d, &args);
+    let t0 = Instant::now();
+    while !dir.join("logs/plant.log").exists() || !d.root().join("nodes").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(30), "the plant never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let wiring = loop {
+        let w = cotransport_runtime::ipc::subscribers_by_service(&d, n);
+        let ready = w.len() == 2 * n + 1 && w.iter().all(|(_, subs)| !subs.is_empty() && !subs.contains(&"?".into()));
+        if ready && w.iter().filter(|(s, _)| s.ends_with("/state")).all(|(_, s)| s.len() == 2) {
+            break w;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "the run never connected: {w:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    for (service, mut subs) in wiring {
+        subs.sort();
+        let robot = service.split("/robot/").nth(1).and_then(|r| r.split('/').next()).map(str::to_string);
+        match (robot, service.rsplit('/').next().unwrap()) {
+            (Some(r), "state") => assert_eq!(subs, vec![format!("controller-{r}"), "recorder".into()], "{service}"),
+            (Some(_), "command") => assert_eq!(subs, vec!["plant".to_string(), "recorder".into()], "{service}"),
+            (None, "telemetry") => assert_eq!(subs, vec!["recorder".to_string()], "no controller reads telemetry"),
+            other => panic!("unexpected service {service} {other:?}"),
+        }
+    }
+    let out = started.wait();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_nothing_left(&d);
+    let plant = json(&dir.join("processes/plant.json"));
+    let ticks = plant["plant"]["ticks"].as_u64().unwrap();
+    assert_eq!(ticks, 3000);
+    assert_eq!(plant["plant"]["allocations_after_warmup"], 0, "the plant loop allocates");
+    let cores = cotransport_runtime::rt::cores() as u64;
+    let calls = plant["plant"]["wake_calls"].as_u64().unwrap();
+    assert!(calls <= cores * (ticks + 10), "{calls} wake-up calls for {ticks} ticks on {cores} cores");
+    for r in 1..=n {
+        let rep = json(&dir.join("processes").join(format!("controller-{r}.json")));
+        let c = &rep["controller"];
+        assert_eq!(c["foreign"], 0, "controller {r} saw another robot's sample");
+        assert_eq!(c["allocations_after_warmup"], 0, "controller {r}'s loop allocates");
+        assert_eq!(c["ending"], "Last", "controller {r}: {c}");
+        let answered = c["answered"].as_u64().unwrap();
+        assert!(answered >= ticks * 9 / 10, "controller {r} answered {answered} of {ticks} samples: {c}");
+    }
+}

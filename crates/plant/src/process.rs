@@ -130,6 +130,25 @@ pub struct PlantStall {
 /// Most [`PlantStall`] entries a report keeps (preallocated; more are counted).
 pub const MAX_STALL_ENTRIES: usize = 4096;
 
+/// The plant's time per phase of its ticks, summed over the run [ns] (divide by `ticks` for a
+/// tick's mean): what a tick costs, and how much of it is the physics.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct TickPhases {
+    /// From the wake-up to the model: taking the commands (one receive per robot), and any
+    /// wait for a stalled core (the timing contract).
+    pub take_ns: u64,
+    /// Sampling, the watchdog, the telemetry's fields and the integration step.
+    pub model_ns: u64,
+    /// Publishing the samples (one iceoryx2 publish per robot), wake-ups excluded.
+    pub publish_ns: u64,
+    /// Waking the other cores' controllers (their core's waker, or each of them).
+    pub wake_other_ns: u64,
+    /// Waking the controllers on the plant's own core.
+    pub wake_own_ns: u64,
+    /// Publishing the telemetry.
+    pub telemetry_ns: u64,
+}
+
 /// What the loop did.
 #[derive(Clone, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub struct PlantReport {
@@ -154,9 +173,9 @@ pub struct PlantReport {
     /// `FUTEX_WAKE` calls made (at most one per core a tick: only where a controller waits).
     #[serde(default)]
     pub wake_calls: u64,
-    /// Time spent in the wake-ups, the other cores' and the plant's own core's [ns, summed].
+    /// Where the ticks' time went, summed over the run [ns].
     #[serde(default)]
-    pub wake_ns: [u64; 2],
+    pub phases: TickPhases,
     /// Ticks that started late or were delayed (at most [`MAX_STALL_ENTRIES`]).
     #[serde(default)]
     pub stalls: Vec<PlantStall>,
@@ -284,7 +303,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             for s in self.samples.iter_mut() {
                 s.flags = RobotSample::FLAG_WARMUP;
             }
-            self.publish_samples(&mut 0, &mut [0; 2]);
+            self.publish_samples(&mut 0, &mut TickPhases::default());
             for (s, f) in self.samples.iter_mut().zip(kept) {
                 s.flags = f;
             }
@@ -307,9 +326,10 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
     /// own core), each sample stamped as it goes out. Returns the first stamp and the wake-up
     /// system calls made; counts failed publishes in `errors`.
     #[inline]
-    fn publish_samples(&mut self, errors: &mut u64, wake_ns: &mut [u64; 2]) -> (u64, u32) {
+    fn publish_samples(&mut self, errors: &mut u64, phases: &mut TickPhases) -> (u64, u32) {
         let mut first = 0;
         let mut calls = 0;
+        let mut published_from = monotonic_ns();
         for plant_core in [false, true] {
             for i in 0..self.samples.len() {
                 if self.transport.on_plant_core(i) != plant_core {
@@ -326,7 +346,14 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             }
             let before = monotonic_ns();
             calls += self.transport.wake(plant_core);
-            wake_ns[usize::from(plant_core)] += monotonic_ns() - before;
+            let after = monotonic_ns();
+            if plant_core {
+                phases.wake_own_ns += after - before;
+            } else {
+                phases.wake_other_ns += after - before;
+            }
+            phases.publish_ns += before - published_from;
+            published_from = after;
         }
         (first, calls)
     }
@@ -349,6 +376,8 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
         for k in 0..self.config.ticks {
             let stopping = self.stop.load(Ordering::Relaxed);
             let start = self.start_tick(k, &mut grid, &previous, &mut report);
+            let model_from = monotonic_ns();
+            report.phases.take_ns += model_from.saturating_sub(start.woke_ns);
             if start.woke_ns > grid.deadline(k + 1) {
                 report.overruns += 1;
             }
@@ -408,7 +437,10 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
                 s.flags |= flags;
                 s.epoch_ns = epoch_ns;
             }
-            let (published, calls) = self.publish_samples(&mut report.port_errors, &mut report.wake_ns);
+            let before_publish = monotonic_ns();
+            let (published, calls) = self.publish_samples(&mut report.port_errors, &mut report.phases);
+            let before_telemetry = monotonic_ns();
+            report.phases.model_ns += before_publish - model_from;
             report.wake_calls += u64::from(calls);
             // The telemetry last (observers only), stamped with the first sample's publish.
             let t = &mut self.telemetry;
@@ -416,6 +448,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             if self.transport.telemetry(t).is_err() {
                 report.port_errors += 1;
             }
+            report.phases.telemetry_ns += monotonic_ns() - before_telemetry;
             report.ticks = k + 1;
             if let Some(st) = &self.status {
                 st.publish(k + 1, grid.slip_ns);

@@ -415,11 +415,8 @@ impl PlantTransport for PlantPorts {
 
     #[inline]
     fn take(&mut self, robot: usize) -> Result<Option<RobotCommand>, PortError> {
-        let mut newest = None;
-        while let Some(s) = self.robots[robot].command.receive().map_err(|_| PortError::Receive)? {
-            newest = Some(*s.payload());
-        }
-        Ok(newest)
+        // The plant's command buffer holds one sample (the newest, safe overflow): one receive.
+        Ok(self.robots[robot].command.receive().map_err(|_| PortError::Receive)?.map(|s| *s.payload()))
     }
 
     #[inline]

@@ -10,6 +10,12 @@
 //! while it publishes for its own core) and calls `FUTEX_WAKE` only where someone waits. A
 //! free-running controller never waits: no system call is made for it.
 //!
+//! On a core other than the plant's, the wake-ups are made on that core: a [`CoreWaker`]
+//! thread of the plant's process, pinned there one priority above the controllers, is woken
+//! once (one cross-core wake-up instead of one per controller: on this 2-vCPU VM 1.2 µs each,
+//! 38 µs a tick for 32 controllers) and wakes its core's waiters with local wake-ups (0.4 µs
+//! each), while the plant goes on publishing.
+//!
 //! The page is `/dev/shm/<domain prefix>wake`: it carries the prefix, so the domain's cleanup
 //! removes it with the rest. Each group is a cache line: `seq` (bumped once a tick) and
 //! `waiters` (controllers inside `FUTEX_WAIT`). The waiter counts make the protocol lossless:
@@ -40,6 +46,10 @@ const NO_GROUP: u32 = u32::MAX;
 struct Group {
     seq: AtomicU32,
     waiters: AtomicU32,
+    /// Bumped by the plant for the group's [`CoreWaker`], which waits on it.
+    relay: AtomicU32,
+    /// A waker serves the group (1) or not (0: the plant wakes the waiters itself).
+    relayed: AtomicU32,
 }
 
 #[repr(C)]
@@ -131,7 +141,12 @@ impl WakeBoard {
         if g.waiters.load(Ordering::SeqCst) == 0 {
             return false;
         }
-        futex_wake(&g.seq);
+        if g.relayed.load(Ordering::Relaxed) == 1 {
+            g.relay.fetch_add(1, Ordering::SeqCst);
+            futex_wake(&g.relay, 1);
+        } else {
+            futex_wake(&g.seq, i32::MAX);
+        }
         true
     }
 
@@ -237,13 +252,99 @@ fn futex_wait(word: &AtomicU32, expected: u32, timeout: Duration) {
     }
 }
 
-/// `FUTEX_WAKE` of every waiter on a word of a shared mapping.
+/// `FUTEX_WAKE` of up to `count` waiters on a word of a shared mapping.
 #[inline]
-fn futex_wake(word: &AtomicU32) {
+fn futex_wake(word: &AtomicU32, count: i32) {
     // SAFETY: a valid, aligned word of a live mapping.
     unsafe {
-        libc::syscall(libc::SYS_futex, word.as_ptr(), libc::FUTEX_WAKE, i32::MAX);
+        libc::syscall(libc::SYS_futex, word.as_ptr(), libc::FUTEX_WAKE, count);
     }
+}
+
+/// The wake-up of one core's controllers made on that core (module docs): a thread of the
+/// plant's process pinned to the core at a SCHED_FIFO priority above the controllers'. It
+/// waits on its group's relay word and wakes the group's waiters when the plant bumps it.
+/// Dropping it stops the thread; the plant then wakes the group itself again.
+pub struct CoreWaker {
+    board: std::sync::Arc<WakeBoard>,
+    group: usize,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl CoreWaker {
+    /// Starts the waker of `core` at SCHED_FIFO `priority` on the page of `domain`. Setup: it
+    /// spawns, and returns once the thread is in place (or why it could not be: then nothing
+    /// is relayed and the plant wakes the group itself).
+    pub fn start(domain: &Domain, core: usize, priority: u8) -> io::Result<Self> {
+        let board =
+            std::sync::Arc::new(WakeBoard::open(domain).ok_or_else(|| io::Error::other("the wake page is not there"))?);
+        let group = core % CORE_GROUPS;
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (tx, rx) = std::sync::mpsc::channel::<Result<(), String>>();
+        let (b, st) = (board.clone(), stop.clone());
+        let thread = std::thread::Builder::new().name(format!("waker-{core}")).spawn(move || {
+            let req = crate::rt::RtRequest {
+                core: Some(core),
+                fifo_priority: Some(priority),
+                lock_memory: false,
+                require: false,
+            };
+            match crate::rt::apply(&req) {
+                Ok(g) if g.complete(&req) => {
+                    let _ = tx.send(Ok(()));
+                }
+                Ok(g) => {
+                    let _ = tx.send(Err(g.warnings.join("; ")));
+                    return;
+                }
+                Err(e) => {
+                    let _ = tx.send(Err(e.to_string()));
+                    return;
+                }
+            }
+            relay(&b.page().groups[group], &st);
+        })?;
+        match rx.recv() {
+            Ok(Ok(())) => {}
+            Ok(Err(why)) => {
+                let _ = thread.join();
+                return Err(io::Error::other(format!("waker on core {core}: {why}")));
+            }
+            Err(_) => return Err(io::Error::other(format!("waker on core {core} ended at its start"))),
+        }
+        board.page().groups[group].relayed.store(1, Ordering::SeqCst);
+        Ok(Self { board, group, stop, thread: Some(thread) })
+    }
+}
+
+impl Drop for CoreWaker {
+    fn drop(&mut self) {
+        let g = &self.board.page().groups[self.group];
+        g.relayed.store(0, Ordering::SeqCst);
+        self.stop.store(true, Ordering::Relaxed);
+        g.relay.fetch_add(1, Ordering::SeqCst);
+        futex_wake(&g.relay, 1);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The waker's loop: wait for the plant's bump of the relay word, wake the group's waiters.
+/// A bump it was too late to sleep for is seen at once (the word changed).
+fn relay(g: &Group, stop: &std::sync::atomic::AtomicBool) {
+    let mut seen = g.relay.load(Ordering::SeqCst);
+    while !stop.load(Ordering::Relaxed) {
+        futex_wait(&g.relay, seen, Duration::from_millis(100));
+        let now = g.relay.load(Ordering::SeqCst);
+        if now != seen {
+            seen = now;
+            futex_wake(&g.seq, i32::MAX);
+        }
+    }
+    // Whoever still waits is woken by the plant itself from now on (`relayed` is 0).
+    futex_wake(&g.seq, i32::MAX);
 }
 
 #[cfg(test)]

@@ -94,14 +94,15 @@ pub fn default_core() -> usize {
 }
 
 /// Up to this many robots, the controllers share the plant's core by default.
-pub const SAME_CORE_ROBOTS: usize = 4;
+pub const SAME_CORE_ROBOTS: usize = 8;
 
-/// The controllers' default cores, chosen by measurement on this 2-vCPU VM (README,
-/// "Placement"): with few robots all real-time processes on the plant's core (a wake-up on the
-/// other, idle vCPU costs more than queueing behind the plant: round trip p50 31 µs against
-/// 43 µs for 3 robots); with more, spread over every core (the serial chain of controllers on
-/// one core costs ~8 µs each: p50 96 µs against 137 µs for 16 robots, 307 µs against 495 µs for
-/// 64).
+/// The controllers' default cores, chosen by measurement on this 2-vCPU VM after the futex
+/// wake-up (docs/BENCHMARKS.md, "Placement"; `scripts/study/placement.sh`): up to 8 robots
+/// all real-time processes on the plant's core (a wake-up on the other, idle vCPU costs more
+/// than queueing behind the plant: round trip p99 32 µs against 69 µs for 3 robots, 88 µs
+/// against 130 µs for 8); with more, spread over every core (p50 76 µs against 99 µs for 16
+/// robots, 93 µs against 133 µs for 32, 174 µs against 351 µs and 136 late commands against
+/// 1 461 for 64).
 pub fn default_controller_cores(robots: usize) -> Vec<usize> {
     if robots <= SAME_CORE_ROBOTS {
         vec![default_core()]

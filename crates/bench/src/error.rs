@@ -21,6 +21,12 @@ pub enum BenchError {
     /// A transport name other than `iceoryx2`, `uds` or `udp`.
     #[error("unknown transport '{0}': use iceoryx2, uds or udp")]
     UnknownTransport(String),
+    /// A broadcast name other than `futex`, `eventfd` or `iceoryx2`.
+    #[error("unknown broadcast '{0}': use futex, eventfd or iceoryx2")]
+    UnknownBroadcast(String),
+    /// The floor's controllers could not be set up or failed.
+    #[error("floor: {0}")]
+    Floor(String),
     /// The runtime's iceoryx2 services or ports could not be set up.
     #[error("iceoryx2: {0}")]
     Transport(#[from] TransportError),

@@ -8,6 +8,9 @@
 //!   [`RobotSample`](cotransport_runtime::RobotSample) and a
 //!   [`RobotCommand`](cotransport_runtime::RobotCommand) at 1 kHz over iceoryx2, a Unix
 //!   `SOCK_SEQPACKET` socket or loopback UDP;
+//! - [`floor`]: the machine's floor under the runtime at N robots: a bare plant process waking
+//!   N bare controller processes once a tick with one futex broadcast (or, to compare, one
+//!   eventfd or iceoryx2 event each), each answering through its own shared-memory slot;
 //! - [`machine`]: what the numbers were measured on;
 //! - [`hist`]: lossless text encoding of the histograms, so that results cross process
 //!   boundaries as JSON.
@@ -17,12 +20,14 @@
 
 pub mod cyclictest;
 mod error;
+pub mod floor;
 pub mod hist;
 pub mod machine;
 pub mod pingpong;
 pub mod timer;
 
 pub use error::BenchError;
+pub use floor::{Broadcast, FloorConfig, FloorResult};
 pub use pingpong::{
     ping, ping_with, pong, pong_with, PingConfig, PingResult, PongConfig, PongEnding, PongReport, Timeouts, Transport,
 };

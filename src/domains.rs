@@ -753,9 +753,10 @@ pub fn clean(only: &[String], dry_run: bool) -> Result<ExitCode> {
                     let plant_tick = cotransport_runtime::status::PlantStatus::open(&d).and_then(|s| s.tick());
                     match summarize_interrupted(&to, desc, plant_tick) {
                         Ok(line) => println!("  {line}"),
+                        // The recording is safe either way: a summary that cannot be rebuilt
+                        // (a series without the columns of one) is said, not a failure.
                         Err(e) => {
-                            failed = true;
-                            eprintln!("error: domain {}: rebuilding {}/summary.json: {e:#}", d.id(), to.display());
+                            eprintln!("warning: domain {}: {}/summary.json not rebuilt: {e:#}", d.id(), to.display())
                         }
                     }
                 }

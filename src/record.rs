@@ -553,6 +553,11 @@ impl Table {
         Ok(Self { names, columns })
     }
 
+    /// Whether the table has a column called `name`.
+    pub fn has(&self, name: &str) -> bool {
+        self.names.iter().any(|n| n == name)
+    }
+
     /// The column called `name`.
     pub fn col(&self, name: &str) -> &[f64] {
         let i = self.names.iter().position(|n| n == name).unwrap_or_else(|| panic!("no column {name}"));
@@ -564,6 +569,26 @@ impl Table {
         self.columns.first().map_or(0, Vec::len)
     }
 }
+
+/// The `load.csv` columns [`replay`] reads.
+const LOAD_COLUMNS: [&str; 14] = [
+    "tick",
+    "t_s",
+    "theta",
+    "x",
+    "y",
+    "theta_dot",
+    "x_dot",
+    "y_dot",
+    "theta_des",
+    "x_des",
+    "y_des",
+    "tracking_error_m",
+    "path_deviation_m",
+    "squeeze_error_n",
+];
+/// The `robots.csv` columns [`replay`] reads.
+const ROBOT_COLUMNS: [&str; 8] = ["f_tau", "f_x", "f_y", "fsd_tau", "fsd_x", "fsd_y", "contact_angle_deg", "late"];
 
 /// Recomputes a run's summary from its series files: the same numbers the streaming summary
 /// gives, also for a run whose recorder was restarted (its rows then have a gap). Late
@@ -577,6 +602,14 @@ pub fn replay(scenario: &Scenario, mode: &str, dir: &Path) -> io::Result<Summary
             io::ErrorKind::InvalidData,
             format!("{}: {} robot rows for {} ticks of {n} robots", dir.display(), robots.rows(), load.rows()),
         ));
+    }
+    for (t, file, needed) in [(&load, "load.csv", &LOAD_COLUMNS[..]), (&robots, "robots.csv", &ROBOT_COLUMNS[..])] {
+        if let Some(c) = needed.iter().find(|c| !t.has(c)) {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!("{}: no column {c}", dir.join(file).display()),
+            ));
+        }
     }
     let mut b = SummaryBuilder::new(scenario, mode);
     let l = |c: &str| load.col(c);

@@ -454,7 +454,10 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
                 st.publish(k + 1, grid.slip_ns);
             }
             let done = monotonic_ns();
-            previous = Previous { woke_ns: start.woke_ns, published_ns: published, late: start.machine };
+            // The controllers' period counts from when they were woken (the wake-ups are the
+            // publish's end): a stall between the samples' stamps and the wake-ups is a late
+            // publish too.
+            previous = Previous { woke_ns: start.woke_ns, published_ns: before_telemetry, late: start.machine };
             if stopping {
                 report.stopped = true;
                 report.wall_ns = done.saturating_sub(epoch_ns);
@@ -656,6 +659,7 @@ impl Grid {
 #[derive(Clone, Copy, Debug)]
 struct Previous {
     woke_ns: u64,
+    /// When the samples were out and their controllers woken.
     published_ns: u64,
     /// The machine delayed it.
     late: bool,

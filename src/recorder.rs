@@ -205,8 +205,21 @@ struct Relay {
     mask: Planar,
 }
 
-/// Messages taken from one stream before the recorder turns to the next.
-const DRAIN_BATCH: usize = 50;
+/// What one pass of the recorder took from the streams, before it works through it.
+#[derive(Default)]
+struct Inbox {
+    telemetry: Vec<PlantTelemetry>,
+    states: Vec<(usize, RobotSample)>,
+    commands: Vec<(usize, RobotCommand)>,
+}
+
+impl Inbox {
+    fn clear(&mut self) {
+        self.telemetry.clear();
+        self.states.clear();
+        self.commands.clear();
+    }
+}
 
 /// How far the run must be past a tick before its missing parts are given up on.
 const GIVE_UP_TICKS: u64 = 200;
@@ -634,47 +647,34 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     let mut events: Vec<(u64, &'static str, Option<u32>, String)> = Vec::new();
     let mut status: Option<PlantStatus> = None;
     let mut stopped = None;
+    let mut inbox = Inbox::default();
     while !a.finished {
         std::thread::sleep(Duration::from_millis(2));
         // Asked before the drain: what reached the buffers until now is recorded.
         let stop = (o.stop)();
-        let mut got = false;
-        // A batch of every stream at a time, in turn, until all are drained: behind (paused,
-        // starved of CPU), the recorder works through the streams evenly — the oldest ticks of
-        // each go first — so that none is overwritten while it takes another (which would
-        // leave every tick of the backlog incomplete, and the recorder never catching up).
-        loop {
-            let mut taken = ports
-                .drain_telemetry(DRAIN_BATCH, |t| {
-                    if t.flags & RobotSample::FLAG_WARMUP == 0 {
-                        keep(mcap.telemetry(t));
-                        a.telemetry(t);
-                    }
-                })
-                .unwrap_or(0);
-            for i in 0..n {
-                taken += ports
-                    .drain_states(i, DRAIN_BATCH, |x| {
-                        if x.flags & RobotSample::FLAG_WARMUP == 0 {
-                            keep(mcap.state(x, s.period_s));
-                            a.state(i, x);
-                        }
-                    })
-                    .unwrap_or(0);
-                taken += ports
-                    .drain_commands(i, DRAIN_BATCH, |c| {
-                        if c.answers_tick != RobotCommand::WARMUP {
-                            keep(mcap.command(c, s.period_s));
-                            a.command(i, c);
-                        }
-                    })
-                    .unwrap_or(0);
-            }
-            if taken == 0 {
-                break;
-            }
-            got = true;
-            a.finalize(&mut rec, &mut events);
+        // Take everything waiting first — a copy of each message, every stream within
+        // microseconds of the others — then work through it. Behind (paused, starved of CPU),
+        // the recorder then loses whole ticks (the oldest, beyond its buffers) and records the
+        // others whole; working through one stream while the others were being overwritten left
+        // every tick of its backlog incomplete, and it never caught up.
+        inbox.clear();
+        let _ = ports.drain_telemetry(usize::MAX, |t| inbox.telemetry.push(*t));
+        for i in 0..n {
+            let _ = ports.drain_states(i, usize::MAX, |x| inbox.states.push((i, *x)));
+            let _ = ports.drain_commands(i, usize::MAX, |c| inbox.commands.push((i, *c)));
+        }
+        let got = !(inbox.telemetry.is_empty() && inbox.states.is_empty() && inbox.commands.is_empty());
+        for t in inbox.telemetry.iter().filter(|t| t.flags & RobotSample::FLAG_WARMUP == 0) {
+            keep(mcap.telemetry(t));
+            a.telemetry(t);
+        }
+        for (i, x) in inbox.states.iter().filter(|(_, x)| x.flags & RobotSample::FLAG_WARMUP == 0) {
+            keep(mcap.state(x, s.period_s));
+            a.state(*i, x);
+        }
+        for (i, c) in inbox.commands.iter().filter(|(_, c)| c.answers_tick != RobotCommand::WARMUP) {
+            keep(mcap.command(c, s.period_s));
+            a.command(*i, c);
         }
         if got {
             last_activity = Instant::now();

@@ -128,8 +128,15 @@ fn a_stall_of_the_controllers_core_is_waited_for() {
     let s = disturbed("sk", &dir, &["--plant-core", "1", "--controller-cores", "0"], |_| take_core(0, 50));
     assert_eq!(s["late_commands"], 0, "no command is charged to a controller");
     assert!(same_file(&dir.join("load.csv"), &sim.join("load.csv")), "load.csv is the simulator's");
-    let delayed = delays_of_at_least(&dir, 50.0);
-    assert!(!delayed.is_empty(), "the plant waited for the core to come back");
+    // The tick waits until the core is back (+ one period), the grid slipping by whole
+    // periods: by the stall's length less what of it fell before that tick's deadline — when
+    // the stall began after the controllers had answered, one period less (49 or 50 ms). The
+    // stall is at 2.1 s of the run; a host stall elsewhere does not count.
+    let delayed = delays_of_at_least(&dir, 49.0);
+    assert!(
+        delayed.iter().any(|&(k, _)| (2_050..2_400).contains(&k)),
+        "the plant waited for the core to come back: {delayed:?}"
+    );
     eprintln!("ticks delayed by the core's stall: {delayed:?}");
 }
 

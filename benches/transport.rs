@@ -13,7 +13,7 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Through
 
 /// A domain of its own for this benchmark process.
 fn domain(tag: &str) -> Domain {
-    Domain::named(&format!("tb{tag}{}", std::process::id() % 100_000)).expect("a valid domain id")
+    Domain::named(&format!("tb{tag}{}", std::process::id() % 10_000)).expect("a valid domain id")
 }
 
 /// The plant's ports for `n` robots with `depth`-deep histories, and one controller per robot
@@ -35,8 +35,9 @@ fn wired(tag: &str, n: usize, depth: usize) -> (Domain, PlantPorts, Vec<Controll
 
 fn publish(c: &mut Criterion) {
     let mut g = c.benchmark_group("plant publishes N samples");
-    for (n, depth, what) in [(3, 2000, "2 s history"), (64, 2000, "2 s history"), (64, 512, "512-sample history")] {
-        let (d, mut plant, mut controllers) = wired(&format!("p{n}{depth}"), n, depth);
+    let cases = [(3, 2000, "2 s history"), (64, 2000, "2 s history"), (64, 512, "512-sample history")];
+    for (k, (n, depth, what)) in cases.into_iter().enumerate() {
+        let (d, mut plant, mut controllers) = wired(&format!("p{k}"), n, depth);
         let mut sample = RobotSample::default();
         g.throughput(Throughput::Elements(n as u64));
         g.bench_with_input(BenchmarkId::new(what, n), &n, |b, &n| {

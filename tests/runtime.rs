@@ -106,6 +106,31 @@ fn trapezoid_through_real_processes_matches_the_simulator() {
     assert!(states >= 30_000, "{states} states");
 }
 
+/// Waits (from `t0`, up to 30 s) until the run in `d` has connected, then asserts the wiring
+/// iceoryx2 reports: robot i's state is read by controller i and the recorder only, every
+/// command by the plant and the recorder, the telemetry by the recorder alone.
+fn assert_wired_to_own_robots_only(d: &cotransport_runtime::Domain, n: usize, t0: Instant) {
+    let wiring = loop {
+        let w = cotransport_runtime::ipc::subscribers_by_service(d, n);
+        let ready = w.len() == 2 * n + 1 && w.iter().all(|(_, subs)| !subs.is_empty() && !subs.contains(&"?".into()));
+        if ready && w.iter().filter(|(s, _)| s.ends_with("/state")).all(|(_, s)| s.len() == 2) {
+            break w;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "the run never connected: {w:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    for (service, mut subs) in wiring {
+        subs.sort();
+        let robot = service.split("/robot/").nth(1).and_then(|r| r.split('/').next()).map(str::to_string);
+        match (robot, service.rsplit('/').next().unwrap()) {
+            (Some(r), "state") => assert_eq!(subs, vec![format!("controller-{r}"), "recorder".into()], "{service}"),
+            (Some(_), "command") => assert_eq!(subs, vec!["plant".to_string(), "recorder".into()], "{service}"),
+            (None, "telemetry") => assert_eq!(subs, vec!["recorder".to_string()], "no controller reads telemetry"),
+            other => panic!("unexpected service {service} {other:?}"),
+        }
+    }
+}
+
 #[test]
 fn each_controller_is_wired_to_its_own_robot_only_and_a_second_one_is_refused() {
     let d = domain("w");
@@ -119,26 +144,7 @@ fn each_controller_is_wired_to_its_own_robot_only_and_a_second_one_is_refused() 
         assert!(t0.elapsed() < Duration::from_secs(20), "the plant never started");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let wiring = loop {
-        let w = cotransport_runtime::ipc::subscribers_by_service(&d, 3);
-        let ready = w.len() == 7 && w.iter().all(|(_, subs)| !subs.is_empty() && !subs.contains(&"?".to_string()));
-        let controllers_in = w.iter().filter(|(n, _)| n.ends_with("/state")).all(|(_, s)| s.len() == 2);
-        if ready && controllers_in {
-            break w;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(20), "the run never connected: {w:?}");
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    for (service, mut subs) in wiring {
-        subs.sort();
-        let robot = service.split("/robot/").nth(1).and_then(|r| r.split('/').next()).map(str::to_string);
-        match (robot, service.rsplit('/').next().unwrap()) {
-            (Some(r), "state") => assert_eq!(subs, vec![format!("controller-{r}"), "recorder".into()], "{service}"),
-            (Some(_), "command") => assert_eq!(subs, vec!["plant".to_string(), "recorder".into()], "{service}"),
-            (None, "telemetry") => assert_eq!(subs, vec!["recorder".to_string()], "no controller reads telemetry"),
-            other => panic!("unexpected service {service} {other:?}"),
-        }
-    }
+    assert_wired_to_own_robots_only(&d, 3, t0);
     // A second controller for robot 2 is refused with a clear error and exit code 2.
     let second = std::process::Command::new(exe())
         .args(["controller", "--domain", d.id(), "--robot", "2", "paper-trapezoid", "--duration", "4", "--no-rt"])
@@ -337,25 +343,7 @@ fn at_64_robots_each_controller_sees_only_its_own_robot_and_no_loop_allocates() 
         assert!(t0.elapsed() < Duration::from_secs(30), "the plant never started");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let wiring = loop {
-        let w = cotransport_runtime::ipc::subscribers_by_service(&d, n);
-        let ready = w.len() == 2 * n + 1 && w.iter().all(|(_, subs)| !subs.is_empty() && !subs.contains(&"?".into()));
-        if ready && w.iter().filter(|(s, _)| s.ends_with("/state")).all(|(_, s)| s.len() == 2) {
-            break w;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(30), "the run never connected: {w:?}");
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    for (service, mut subs) in wiring {
-        subs.sort();
-        let robot = service.split("/robot/").nth(1).and_then(|r| r.split('/').next()).map(str::to_string);
-        match (robot, service.rsplit('/').next().unwrap()) {
-            (Some(r), "state") => assert_eq!(subs, vec![format!("controller-{r}"), "recorder".into()], "{service}"),
-            (Some(_), "command") => assert_eq!(subs, vec!["plant".to_string(), "recorder".into()], "{service}"),
-            (None, "telemetry") => assert_eq!(subs, vec!["recorder".to_string()], "no controller reads telemetry"),
-            other => panic!("unexpected service {service} {other:?}"),
-        }
-    }
+    assert_wired_to_own_robots_only(&d, n, t0);
     let out = started.wait();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_nothing_left(&d);

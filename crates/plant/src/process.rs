@@ -27,7 +27,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use cotransport_kinematics::Planar;
 use cotransport_runtime::alloc::thread_allocations as allocations;
-use cotransport_runtime::clock::sleep_until_ns;
+use cotransport_runtime::clock::{sleep_until_ns, Grid};
 use cotransport_runtime::ipc::PlantTransport;
 use cotransport_runtime::stall::StallView;
 use cotransport_runtime::status::PlantStatus;
@@ -365,7 +365,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
         let n = self.samples.len();
         let mut report = PlantReport { late: vec![0; n], ..Default::default() };
         report.stalls.reserve_exact(MAX_STALL_ENTRIES);
-        let mut grid = Grid { epoch_ns, period_ns: period, slip_ns: 0 };
+        let mut grid = Grid::new(epoch_ns, period);
         let mut previous_compute = 0u64;
         let mut previous = Previous { woke_ns: epoch_ns, published_ns: epoch_ns.saturating_sub(period), late: false };
         let mut alloc_base = allocations();
@@ -626,31 +626,6 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             if self.safety.is_safe(i) {
                 self.samples[i].flags |= RobotSample::FLAG_SAFE_MODE;
             }
-        }
-    }
-}
-
-/// The tick grid: `epoch + k · period + slip`, the slip a whole number of periods (so a
-/// free-running controller keeps its phase to the plant's grid).
-#[derive(Clone, Copy, Debug)]
-struct Grid {
-    epoch_ns: u64,
-    period_ns: u64,
-    slip_ns: u64,
-}
-
-impl Grid {
-    #[inline]
-    fn deadline(&self, k: u64) -> u64 {
-        self.epoch_ns + k * self.period_ns + self.slip_ns
-    }
-
-    /// Slips by whole periods until tick `k`'s deadline is at or after `t_ns`.
-    #[inline]
-    fn slip_to(&mut self, k: u64, t_ns: u64) {
-        let d = self.deadline(k);
-        if d < t_ns {
-            self.slip_ns += (t_ns - d).div_ceil(self.period_ns) * self.period_ns;
         }
     }
 }

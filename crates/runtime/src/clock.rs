@@ -85,6 +85,45 @@ impl Ticker {
     }
 }
 
+/// The plant's tick grid (docs/DESIGN.md, "Stalls are the machine's"): tick `k`'s deadline is
+/// `epoch + k · period + slip`, the slip growing by whole periods only (so a free-running
+/// controller keeps its phase to the plant's grid). One copy of the rule, for the plant and
+/// the bench's floor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Grid {
+    /// Deadline of tick 0 [ns, CLOCK_MONOTONIC].
+    pub epoch_ns: u64,
+    /// The period [ns].
+    pub period_ns: u64,
+    /// How far the grid has slipped so far [ns]: a whole number of periods.
+    pub slip_ns: u64,
+}
+
+impl Grid {
+    /// A grid from `epoch_ns`, not slipped.
+    pub fn new(epoch_ns: u64, period_ns: u64) -> Self {
+        Self { epoch_ns, period_ns, slip_ns: 0 }
+    }
+
+    /// Tick `k`'s deadline [ns].
+    #[inline]
+    pub fn deadline(&self, k: u64) -> u64 {
+        self.epoch_ns + k * self.period_ns + self.slip_ns
+    }
+
+    /// Slips by whole periods until tick `k`'s deadline is at or after `t_ns`; `true` if it
+    /// slipped.
+    #[inline]
+    pub fn slip_to(&mut self, k: u64, t_ns: u64) -> bool {
+        let d = self.deadline(k);
+        if d >= t_ns {
+            return false;
+        }
+        self.slip_ns += (t_ns - d).div_ceil(self.period_ns) * self.period_ns;
+        true
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

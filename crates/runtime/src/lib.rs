@@ -11,6 +11,7 @@ pub mod ipc;
 pub mod message;
 pub mod net;
 pub mod rt;
+mod shm_page;
 pub mod stall;
 pub mod stats;
 pub mod status;

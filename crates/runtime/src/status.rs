@@ -4,12 +4,12 @@
 //! writes with plain stores in its loop (no system call), read by anyone of the domain. It
 //! carries the prefix, so the domain's cleanup removes it with the rest.
 
-use std::fs::{File, OpenOptions};
 use std::io;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::domain::{Domain, SHM_DIR};
+use crate::shm_page::SharedPage;
 
 /// The shared words.
 #[repr(C)]
@@ -28,14 +28,8 @@ const SIZE: usize = 4096;
 
 /// A mapping of the status page.
 pub struct PlantStatus {
-    ptr: *mut Words,
-    _file: File,
+    page: SharedPage,
 }
-
-// SAFETY: the mapping is only accessed through atomics.
-unsafe impl Send for PlantStatus {}
-// SAFETY: as above.
-unsafe impl Sync for PlantStatus {}
 
 impl PlantStatus {
     /// The status page's path in `domain`.
@@ -45,11 +39,7 @@ impl PlantStatus {
 
     /// Creates (or takes over) the page: the plant, at setup.
     pub fn create(domain: &Domain) -> io::Result<Self> {
-        use std::os::unix::fs::OpenOptionsExt;
-        let path = Self::path(domain);
-        let file = OpenOptions::new().read(true).write(true).create(true).truncate(false).mode(0o600).open(&path)?;
-        file.set_len(SIZE as u64).map_err(|e| io::Error::new(e.kind(), format!("sizing {}: {e}", path.display())))?;
-        let s = Self::map(file)?;
+        let s = Self { page: SharedPage::create(&Self::path(domain), SIZE, false)? };
         s.words().tick.store(u64::MAX, Ordering::Relaxed);
         s.words().slip_ns.store(0, Ordering::Relaxed);
         s.words().epoch_ns.store(0, Ordering::Relaxed);
@@ -59,35 +49,11 @@ impl PlantStatus {
 
     /// Maps an existing page (`None` while the plant has not made it).
     pub fn open(domain: &Domain) -> Option<Self> {
-        let file = OpenOptions::new().read(true).write(true).open(Self::path(domain)).ok()?;
-        if file.metadata().ok()?.len() < SIZE as u64 {
-            return None;
-        }
-        Self::map(file).ok()
-    }
-
-    fn map(file: File) -> io::Result<Self> {
-        use std::os::fd::AsRawFd;
-        // SAFETY: maps SIZE bytes of a file of at least that size, shared; checked below.
-        let p = unsafe {
-            libc::mmap(
-                std::ptr::null_mut(),
-                SIZE,
-                libc::PROT_READ | libc::PROT_WRITE,
-                libc::MAP_SHARED,
-                file.as_raw_fd(),
-                0,
-            )
-        };
-        if p == libc::MAP_FAILED {
-            return Err(io::Error::last_os_error());
-        }
-        Ok(Self { ptr: p.cast(), _file: file })
+        Some(Self { page: SharedPage::open(&Self::path(domain), SIZE)? })
     }
 
     fn words(&self) -> &Words {
-        // SAFETY: the mapping lives as long as self and is page-aligned, larger than Words.
-        unsafe { &*self.ptr }
+        self.page.get()
     }
 
     /// The plant: tick `k` is under way, the grid has slipped by `slip_ns`. Two stores.
@@ -128,13 +94,6 @@ impl PlantStatus {
     pub fn epoch_ns(&self) -> Option<u64> {
         let e = self.words().epoch_ns.load(Ordering::Acquire);
         (e != 0).then_some(e)
-    }
-}
-
-impl Drop for PlantStatus {
-    fn drop(&mut self) {
-        // SAFETY: unmaps what `map` mapped.
-        unsafe { libc::munmap(self.ptr.cast(), SIZE) };
     }
 }
 

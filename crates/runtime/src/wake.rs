@@ -22,13 +22,13 @@
 //! a waiter increments `waiters` then re-reads `seq` before sleeping; the plant bumps `seq`
 //! then reads `waiters` — with sequentially consistent atomics one of them sees the other.
 
-use std::fs::{File, OpenOptions};
 use std::io;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::Duration;
 
 use crate::domain::{Domain, SHM_DIR};
+use crate::shm_page::SharedPage;
 
 /// Wake groups: one per core (cores beyond it share groups modulo), and one for the
 /// controllers that are not pinned to a single core; one bit each in a 64-bit set.
@@ -69,14 +69,8 @@ fn group_bit(g: usize) -> u64 {
 
 /// A mapping of the wake page.
 pub struct WakeBoard {
-    ptr: *mut Page,
-    _file: File,
+    page: SharedPage,
 }
-
-// SAFETY: the mapping is only accessed through atomics.
-unsafe impl Send for WakeBoard {}
-// SAFETY: as above.
-unsafe impl Sync for WakeBoard {}
 
 impl WakeBoard {
     /// The wake page's path in `domain`.
@@ -86,11 +80,7 @@ impl WakeBoard {
 
     /// Creates (or takes over, zeroed) the page: the plant, at setup.
     pub fn create(domain: &Domain) -> io::Result<Self> {
-        use std::os::unix::fs::OpenOptionsExt;
-        let path = Self::path(domain);
-        let file = OpenOptions::new().read(true).write(true).create(true).truncate(true).mode(0o600).open(&path)?;
-        file.set_len(SIZE as u64).map_err(|e| io::Error::new(e.kind(), format!("sizing {}: {e}", path.display())))?;
-        let b = Self::map(file)?;
+        let b = Self { page: SharedPage::create(&Self::path(domain), SIZE, true)? };
         for r in &b.page().robot_group {
             r.store(NO_GROUP, Ordering::Relaxed);
         }
@@ -100,35 +90,11 @@ impl WakeBoard {
 
     /// Maps the page the plant made (`None` while it has not).
     pub fn open(domain: &Domain) -> Option<Self> {
-        let file = OpenOptions::new().read(true).write(true).open(Self::path(domain)).ok()?;
-        if file.metadata().ok()?.len() < SIZE as u64 {
-            return None;
-        }
-        Self::map(file).ok()
-    }
-
-    fn map(file: File) -> io::Result<Self> {
-        use std::os::fd::AsRawFd;
-        // SAFETY: maps SIZE bytes of a file of at least that size, shared; checked below.
-        let p = unsafe {
-            libc::mmap(
-                std::ptr::null_mut(),
-                SIZE,
-                libc::PROT_READ | libc::PROT_WRITE,
-                libc::MAP_SHARED,
-                file.as_raw_fd(),
-                0,
-            )
-        };
-        if p == libc::MAP_FAILED {
-            return Err(io::Error::last_os_error());
-        }
-        Ok(Self { ptr: p.cast(), _file: file })
+        Some(Self { page: SharedPage::open(&Self::path(domain), SIZE)? })
     }
 
     fn page(&self) -> &Page {
-        // SAFETY: the mapping lives as long as self, is page-aligned and larger than Page.
-        unsafe { &*self.ptr }
+        self.page.get()
     }
 
     /// The plant: the tick's samples for `group`'s controllers are out. Bumps the group's
@@ -171,13 +137,6 @@ impl WakeBoard {
         p.robot_group[robot].store(group as u32, Ordering::Relaxed);
         let seen = p.groups[group].seq.load(Ordering::SeqCst);
         WakeListener { board: self, group, seen }
-    }
-}
-
-impl Drop for WakeBoard {
-    fn drop(&mut self) {
-        // SAFETY: unmaps what `map` mapped.
-        unsafe { libc::munmap(self.ptr.cast(), SIZE) };
     }
 }
 

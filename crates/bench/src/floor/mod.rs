@@ -36,7 +36,7 @@ mod wake;
 use std::time::{Duration, Instant};
 
 use cotransport_runtime::alloc;
-use cotransport_runtime::clock::sleep_until_ns;
+use cotransport_runtime::clock::{sleep_until_ns, Grid};
 use cotransport_runtime::rt::{self, RtGranted, RtRequest};
 use cotransport_runtime::stall::{StallView, StallWatch, StallWatchConfig};
 use cotransport_runtime::stats::LatencyHistogram;
@@ -559,39 +559,12 @@ fn publish(region: &Region, robots: usize, tick: u64, sample: &mut RobotSample) 
     }
 }
 
-/// The plant's grid: `epoch + k · period + slip`, the slip growing by whole periods when a
-/// broadcast came too late for the controllers to have half a period before the next tick.
-struct Grid {
-    epoch_ns: u64,
-    period_ns: u64,
-    slip_ns: u64,
-}
-
-impl Grid {
-    #[inline]
-    fn deadline(&self, k: u64) -> u64 {
-        self.epoch_ns + k * self.period_ns + self.slip_ns
-    }
-
-    /// Slips (by whole periods) until tick `k` is at least half a period after `broadcast_ns`;
-    /// `true` if it slipped.
-    #[inline]
-    fn keep_half_period_after(&mut self, k: u64, broadcast_ns: u64) -> bool {
-        let earliest = broadcast_ns + self.period_ns / 2;
-        let slipped = self.deadline(k) < earliest;
-        while self.deadline(k) < earliest {
-            self.slip_ns += self.period_ns;
-        }
-        slipped
-    }
-}
-
 /// The plant's ticks. Nothing in the loop allocates.
 fn plant_loop(cfg: &FloorConfig, region: &Region, wake: &mut PlantWake, watched: Watched) -> Measured {
     use std::sync::atomic::Ordering;
     let counting = alloc::counting();
     let mut m = Measured::new();
-    let mut grid = Grid { epoch_ns: monotonic_ns() + cfg.period_ns, period_ns: cfg.period_ns, slip_ns: 0 };
+    let mut grid = Grid::new(monotonic_ns() + cfg.period_ns, cfg.period_ns);
     let mut sample = RobotSample { epoch_ns: grid.epoch_ns, ..Default::default() };
     let total = cfg.warmup + cfg.ticks;
     let mut alloc_base = alloc::allocations();
@@ -603,7 +576,8 @@ fn plant_loop(cfg: &FloorConfig, region: &Region, wake: &mut PlantWake, watched:
             alloc::arm();
             alloc_base = alloc::allocations();
         }
-        let slipped = k > 0 && grid.keep_half_period_after(k, stamp);
+        // The runtime's rule: the controllers get half a period after a late broadcast.
+        let slipped = k > 0 && grid.slip_to(k, stamp + cfg.period_ns / 2);
         let deadline = grid.deadline(k);
         let woke = sleep_until_ns(deadline);
         if k > 0 {
@@ -623,7 +597,7 @@ fn plant_loop(cfg: &FloorConfig, region: &Region, wake: &mut PlantWake, watched:
             m.wake_errors += u64::from(failed);
         }
     }
-    grid.keep_half_period_after(total, stamp);
+    grid.slip_to(total, stamp + cfg.period_ns / 2);
     sleep_until_ns(grid.deadline(total));
     collect(region, cfg.robots, total - 1, stamp, true, watched, &mut m);
     m.allocations = counting.then(|| alloc::allocations() - alloc_base);

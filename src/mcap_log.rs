@@ -57,60 +57,6 @@ pub const MAX_ROBOTS: usize = 32_000;
 const CHUNK_SIZE: u64 = 1 << 20;
 /// Output buffer between the MCAP writer and the file.
 const FILE_BUFFER: usize = 1 << 20;
-/// Messages handed to the writing thread at once.
-const BATCH_MESSAGES: usize = 256;
-/// Batches in flight to the writing thread: beyond it the log waits (the thread is behind).
-const BATCHES_IN_FLIGHT: usize = 8;
-
-/// Encoded messages on their way to the writing thread: the JSON bytes back to back, and per
-/// message its header, where its bytes end and its channel (for an error's context).
-#[derive(Default)]
-struct Batch {
-    bytes: Vec<u8>,
-    messages: Vec<(MessageHeader, usize, Slot)>,
-}
-
-/// The thread that owns the `mcap` writer: it writes (and LZ4-compresses, chunk by chunk) what
-/// the log encodes, on whichever core has time. At 64 robots the compression and its checksum
-/// are a third of the recorder's work (perf, docs/RECORDING.md). It keeps the first error and
-/// goes on draining, so the log never blocks on a failed file; the error comes back at the end.
-fn writer_thread(
-    mut writer: mcap::Writer<BufWriter<File>>,
-    path: PathBuf,
-    batches: std::sync::mpsc::Receiver<Batch>,
-    spare: std::sync::mpsc::Sender<Batch>,
-) -> Result<(), McapLogError> {
-    let mut failed: Option<McapLogError> = None;
-    for mut b in batches {
-        if failed.is_none() {
-            let mut from = 0;
-            for (header, to, slot) in &b.messages {
-                if let Err(source) = writer.write_to_known_channel(header, &b.bytes[from..*to]) {
-                    let context = format!("writing {}", slot.topic());
-                    failed = Some(McapLogError::Mcap { path: path.clone(), context, source });
-                    break;
-                }
-                from = *to;
-            }
-        }
-        b.bytes.clear();
-        b.messages.clear();
-        let _ = spare.send(b);
-    }
-    if let Some(e) = failed {
-        return Err(e);
-    }
-    writer.finish().map_err(|source| McapLogError::Mcap {
-        path: path.clone(),
-        context: "writing the summary".into(),
-        source,
-    })?;
-    let file = writer
-        .into_inner()
-        .into_inner()
-        .map_err(|e| McapLogError::Flush { path: path.clone(), source: e.into_error() })?;
-    file.sync_all().map_err(|source| McapLogError::Flush { path, source })
-}
 
 /// Topic of robot `robot`'s samples (1-based).
 pub fn state_topic(robot: usize) -> String {
@@ -201,30 +147,14 @@ enum Slot {
     Events,
 }
 
-impl Slot {
-    fn topic(self) -> String {
-        match self {
-            Slot::State(i) => state_topic(i + 1),
-            Slot::Command(i) => command_topic(i + 1),
-            Slot::Telemetry => TELEMETRY_TOPIC.into(),
-            Slot::Events => EVENTS_TOPIC.into(),
-        }
-    }
-}
-
 /// An MCAP file being written: see the [module documentation](self) for its layout.
 ///
-/// The messages are encoded here and written by a thread of the log's own, in batches (see
-/// `writer_thread`); the batches are recycled, so the log allocates nothing per message once its
-/// buffers have grown (the `mcap` writer's per-chunk message indexes still grow now and then).
-/// Call [`McapLog::finish`] at the end: it writes the summary and reports the errors (a write
-/// that failed is reported there, not by the call that handed the message over); dropping the
-/// log instead still completes the file, but silently.
+/// The log itself allocates nothing per message once its JSON buffer has grown to the largest
+/// message (the `mcap` writer's per-chunk message indexes still grow now and then).
+/// Call [`McapLog::finish`] at the end: it writes the summary and reports the errors; dropping
+/// the log instead still completes the file, but silently.
 pub struct McapLog {
-    to_writer: Option<std::sync::mpsc::SyncSender<Batch>>,
-    spare: std::sync::mpsc::Receiver<Batch>,
-    batch: Batch,
-    thread: Option<std::thread::JoinHandle<Result<(), McapLogError>>>,
+    writer: mcap::Writer<BufWriter<File>>,
     path: PathBuf,
     states: Vec<Channel>,
     commands: Vec<Channel>,
@@ -288,18 +218,8 @@ impl McapLog {
         };
         writer.write_metadata(&metadata).map_err(mcap_err("writing the metadata"))?;
 
-        let (to_writer, batches) = std::sync::mpsc::sync_channel(BATCHES_IN_FLIGHT);
-        let (recycle, spare) = std::sync::mpsc::channel();
-        let owned = path.to_path_buf();
-        let thread = std::thread::Builder::new()
-            .name("mcap-writer".into())
-            .spawn(move || writer_thread(writer, owned, batches, recycle))
-            .map_err(|source| McapLogError::Create { path: path.into(), source })?;
         Ok(Self {
-            to_writer: Some(to_writer),
-            spare,
-            batch: Batch::default(),
-            thread: Some(thread),
+            writer,
             path: path.into(),
             states,
             commands,
@@ -488,25 +408,18 @@ impl McapLog {
     /// Finishes the file: writes the last chunk, the summary section (statistics, indexes) and
     /// the footer, then flushes and syncs it to disk.
     pub fn finish(mut self) -> Result<(), McapLogError> {
-        self.end()
-    }
-
-    /// Hands over the last batch and waits for the writing thread to finish the file.
-    fn end(&mut self) -> Result<(), McapLogError> {
-        let Some(to_writer) = self.to_writer.take() else { return Ok(()) };
-        let last = std::mem::take(&mut self.batch);
-        if !last.messages.is_empty() {
-            let _ = to_writer.send(last);
-        }
-        drop(to_writer);
-        match self.thread.take().map(|t| t.join()) {
-            Some(Ok(r)) => r,
-            Some(Err(_)) => Err(McapLogError::Flush {
-                path: self.path.clone(),
-                source: io::Error::other("the MCAP writing thread panicked"),
-            }),
-            None => Ok(()),
-        }
+        let path = std::mem::take(&mut self.path);
+        self.writer.finish().map_err(|source| McapLogError::Mcap {
+            path: path.clone(),
+            context: "writing the summary".into(),
+            source,
+        })?;
+        let file = self
+            .writer
+            .into_inner()
+            .into_inner()
+            .map_err(|e| McapLogError::Flush { path: path.clone(), source: e.into_error() })?;
+        file.sync_all().map_err(|source| McapLogError::Flush { path, source })
     }
 
     fn check_period(&self, period_s: f64) -> Result<(), McapLogError> {
@@ -525,7 +438,7 @@ impl McapLog {
         }
     }
 
-    /// Hands the JSON buffer, for `slot`'s channel, to the writing thread (a batch at a time).
+    /// Writes the JSON buffer to `slot`'s channel.
     fn write(&mut self, slot: Slot, log_time: u64, publish_time: u64) -> Result<(), McapLogError> {
         let channel = match slot {
             Slot::State(i) => &mut self.states[i],
@@ -535,29 +448,21 @@ impl McapLog {
         };
         let header = MessageHeader { channel_id: channel.id, sequence: channel.sequence, log_time, publish_time };
         channel.sequence = channel.sequence.wrapping_add(1);
-        self.batch.bytes.extend_from_slice(self.json.as_bytes());
-        self.batch.messages.push((header, self.batch.bytes.len(), slot));
-        self.messages += 1;
-        if self.batch.messages.len() >= BATCH_MESSAGES {
-            let next = self.spare.try_recv().unwrap_or_default();
-            let full = std::mem::replace(&mut self.batch, next);
-            let gone = self.to_writer.as_ref().is_none_or(|t| t.send(full).is_err());
-            if gone {
-                // The thread ended (it only does so at the end, or by a panic): say so now.
-                return self.end().and(Err(McapLogError::Flush {
-                    path: self.path.clone(),
-                    source: io::Error::other("the MCAP writing thread ended before the log"),
-                }));
+        match self.writer.write_to_known_channel(&header, self.json.as_bytes()) {
+            Ok(()) => {
+                self.messages += 1;
+                Ok(())
+            }
+            Err(source) => {
+                let topic = match slot {
+                    Slot::State(i) => state_topic(i + 1),
+                    Slot::Command(i) => command_topic(i + 1),
+                    Slot::Telemetry => TELEMETRY_TOPIC.into(),
+                    Slot::Events => EVENTS_TOPIC.into(),
+                };
+                Err(McapLogError::Mcap { path: self.path.clone(), context: format!("writing {topic}"), source })
             }
         }
-        Ok(())
-    }
-}
-
-impl Drop for McapLog {
-    /// Completes the file (silently: call [`McapLog::finish`] to see errors).
-    fn drop(&mut self) {
-        let _ = self.end();
     }
 }
 

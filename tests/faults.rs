@@ -120,7 +120,21 @@ fn killed_controller_is_restarted_and_the_load_still_reaches_its_target() {
     assert!(tick(&stall[0]["first_tick"]) - injected <= 5, "{}", s["incidents"]);
     assert!(tick(&stall[0]["last_tick"]) >= tick(&restart[0]["last_tick"]), "silent until the new one answers");
     assert_eq!(incidents(&s, "safe-mode", Some(2)).len(), 1, "{}", s["incidents"]);
-    assert!(other_robots_incidents(&s, 2).is_empty(), "{}", s["incidents"]);
+    // A controller's death costs the controllers sharing its core a few ticks at most: the
+    // kernel frees the dead process's locked memory (~26 MB) at its real-time priority on their
+    // core (README, "When a controller goes quiet": 1–3 late commands each, measured before and
+    // after the futex wake-up alike). Nothing else of the other robots may be an incident.
+    for i in other_robots_incidents(&s, 2) {
+        let first = tick(&i["first_tick"]);
+        assert!(
+            i["kind"] == "controller-stall"
+                && first >= injected
+                && first <= injected + 3
+                && tick(&i["last_tick"]) - first < 5,
+            "{}",
+            s["incidents"]
+        );
+    }
     covers_every_tick(&dir, &s, 7000);
     let rep = json(&dir.join("processes/controller-2.json"));
     assert!(rep["controller"]["first_tick"].as_u64().unwrap() > 2000, "the report is the restarted one's");

@@ -264,7 +264,7 @@ fn tail_lines(path: &Path, max: u64) -> std::io::Result<Tail> {
 /// recorder killed between its writes leaves half a row, or one file a few ticks ahead of the
 /// other), and `timing.csv` back to its last complete row. Returns whether anything was cut,
 /// and the series' last tick.
-fn repair_series(dir: &Path, robots: Option<usize>) -> Result<(bool, Option<u64>)> {
+pub(crate) fn repair_series(dir: &Path, robots: Option<usize>) -> Result<(bool, Option<u64>)> {
     let (load_path, robots_path) = (dir.join("load.csv"), dir.join("robots.csv"));
     if !load_path.is_file() || !robots_path.is_file() {
         return Ok((false, None));

@@ -584,10 +584,19 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
             .with_context(|| format!("writing {}", marker.display()))?;
     }
     let rejoin = o.instance > 1;
+    // A killed predecessor's files end where their buffers did, each at another tick (robots.csv
+    // ahead of load.csv, or a row cut): cut both back to their last tick in common first, and
+    // resume after it.
+    let resume_after = if rejoin {
+        crate::domains::repair_series(work, Some(s.robots.len()))
+            .with_context(|| format!("repairing the series in {} before appending", work.display()))?
+            .1
+    } else {
+        None
+    };
     let mut rec =
         if rejoin { RunRecorder::appending(s, o.mode, work) } else { RunRecorder::new(s, o.mode, Some(work)) }
             .with_context(|| format!("opening the series files in {}", work.display()))?;
-    let resume_after = if rejoin { last_tick_written(work) } else { None };
     let mcap_path = work.join(mcap_name(o.instance));
     let period = s.period_s.to_string();
     let instance = o.instance.to_string();
@@ -761,12 +770,6 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
         return Err(anyhow::Error::new(e).context(format!("the recording {} is incomplete", path.display())));
     }
     Ok(o.dir.join("summary.json"))
-}
-
-/// The last tick in a series directory's `load.csv`, if any row is there.
-fn last_tick_written(dir: &Path) -> Option<u64> {
-    let text = std::fs::read_to_string(dir.join("load.csv")).ok()?;
-    text.lines().rev().find_map(|l| l.split(',').next()?.parse::<u64>().ok())
 }
 
 /// Header of `timing.csv` (one row per tick, nanoseconds; see [`cotransport_runtime::budget::TickTiming`]).

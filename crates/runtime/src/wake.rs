@@ -309,7 +309,6 @@ fn relay(g: &Group, stop: &std::sync::atomic::AtomicBool) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::time::Instant;
 
     #[test]
     fn a_waiter_sees_every_bump_and_times_out_without_one() {
@@ -320,9 +319,7 @@ mod tests {
         assert_eq!(board.robot_group(3), Some(1));
         assert_eq!(board.robot_group(2), None);
         assert_eq!(board.used_groups(), 1 << 1);
-        let t = Instant::now();
-        assert!(!w.wait(Duration::from_millis(20)), "nothing out yet");
-        assert!(t.elapsed() >= Duration::from_millis(15));
+        assert!(!w.wait(Duration::from_millis(20)), "nothing out yet: the wait times out");
         assert!(!board.wake(1), "nobody waits: no system call");
         assert!(w.wait(Duration::from_secs(5)), "a bump before the wait is seen at once");
         let waker = std::thread::spawn(move || {

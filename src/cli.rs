@@ -40,6 +40,9 @@ pub enum Command {
     Identify(IdentifyArgs),
     /// Reproduce every paper case through the simulator: figures and a results table.
     Paper(PaperArgs),
+    /// One scenario over the cartesian product of swept parameters (`--set gains.kf=1:10:1`),
+    /// in the simulator on every core (or `--rt`): sweep.csv, sweep.json, sweep.md and plots.
+    Sweep(crate::sweep::SweepArgs),
     /// List the scenarios shipped with cotransport.
     Scenarios,
     /// A report from run directories: paper-style and timing plots, report.md; with two, a
@@ -445,6 +448,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Some(Command::Man { out }) => crate::shell::man_pages(&out),
         Some(Command::Sim(a)) => sim(&a.scenario, &a.output),
         Some(Command::Identify(a)) => identify_cmd(a),
+        Some(Command::Sweep(a)) => crate::sweep::main(&a),
         Some(Command::Paper(a)) => {
             paper::reproduce(&a.out, a.quiet)?;
             Ok(ExitCode::SUCCESS)

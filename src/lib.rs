@@ -24,6 +24,7 @@ pub mod scenario;
 pub mod shell;
 pub mod sim;
 pub mod supervisor;
+pub mod sweep;
 
 pub use record::{RunRecorder, Summary};
 pub use scenario::{Scenario, ScenarioError};

@@ -193,6 +193,11 @@ pub fn reproduce(out: &Path, quiet: bool) -> Result<()> {
         &["‖f_1‖ [N]", "robot 1 angle from normal [deg]"],
     )?;
 
+    // The asynchronous start as a curve: robot 1's offset from 0 to 1 s, the paper's two
+    // cases (0.4 s and 1.0 s, run above) marked on it.
+    pb.set_message("paper: asynchronous start, 0 to 1 s");
+    async_start_curve(out, &cases)?;
+
     // Identification (Figs. 2, 3, 15).
     let mut ids = Vec::new();
     for &(name, prefix) in IDENTIFICATIONS {
@@ -247,6 +252,52 @@ pub fn reproduce(out: &Path, quiet: bool) -> Result<()> {
         println!("figures and run directories in {}", out.display());
     }
     Ok(())
+}
+
+/// Robot 1's clock offsets of the asynchronous-start curve [s].
+pub const ASYNC_OFFSETS: &str = "0:1:0.05";
+
+/// `async_start.png`: max force error and max contact angle against robot 1's clock offset,
+/// trapezoid and circle (a sweep of `skew.1.offset_s`), with the paper's asynchronous cases
+/// (Figs. 10–12) drawn as large dots on the curves.
+fn async_start_curve(out: &Path, cases: &[Summary]) -> Result<PathBuf> {
+    let axis = crate::sweep::parse_set(&format!("skew.1.offset_s={ASYNC_OFFSETS}"))?;
+    let xs: Vec<f64> = axis.values.iter().filter_map(|v| v.as_f64()).collect();
+    let mut force = Vec::new();
+    let mut angle = Vec::new();
+    for (k, (base, label)) in [("paper-trapezoid", "trapezoid"), ("paper-circle", "circle")].into_iter().enumerate() {
+        let rows = crate::sweep::rows(&load_scenario(base)?, std::slice::from_ref(&axis), None)?;
+        let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let outcomes = crate::sweep::simulate_all(&rows, jobs, &|| {});
+        let figure = |key: &str| -> Result<Vec<(f64, f64)>> {
+            xs.iter()
+                .zip(&outcomes)
+                .map(|(&x, o)| {
+                    let y = o.summary.as_ref().and_then(|s| s.get(key)).and_then(|v| v.as_f64());
+                    y.map(|y| (x, y)).with_context(|| format!("{base} at offset {x} s: {:?}", o.error))
+                })
+                .collect()
+        };
+        let color = COLORS[k];
+        force.push(Line::solid(label, color, figure("max_force_error_n")?).with_dots());
+        angle.push(Line::solid(label, color, figure("max_contact_angle_deg")?).with_dots());
+        let paper: Vec<&Summary> = cases.iter().filter(|c| c.scenario.starts_with(&format!("{base}-async-"))).collect();
+        let at = |c: &Summary| if c.scenario.ends_with("-1.0") { 1.0 } else { 0.4 };
+        let name = format!("{label}: the paper's cases");
+        force.push(Line::dots_only(&name, color, paper.iter().map(|c| (at(c), c.max_force_error_n)).collect()));
+        angle.push(Line::dots_only(&name, color, paper.iter().map(|c| (at(c), c.max_contact_angle_deg)).collect()));
+    }
+    let path = out.join("async_start.png");
+    plots::panels(
+        &path,
+        "Asynchronous start: robot 1's clock ahead by 0 to 1 s",
+        "robot 1's clock offset [s]",
+        &[
+            Panel::new("max force error [N]", force).legend_left(),
+            Panel::new("max contact angle [deg]", angle).legend_left(),
+        ],
+    )?;
+    Ok(path)
 }
 
 /// The results as markdown tables (pasted into the README).

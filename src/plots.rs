@@ -71,17 +71,32 @@ pub struct Line {
     pub dashed: bool,
     /// Points `(x, y)`; non-finite ones are skipped.
     pub points: Vec<(f64, f64)>,
+    /// Also a dot at every point (a sweep's runs, where the line only joins measurements).
+    pub dots: bool,
+    /// Dots only, no line between them.
+    pub no_line: bool,
 }
 
 impl Line {
     /// A solid line.
     pub fn solid(label: impl Into<String>, color: RGBColor, points: Vec<(f64, f64)>) -> Self {
-        Self { label: label.into(), color, dashed: false, points }
+        Self { label: label.into(), color, dashed: false, points, dots: false, no_line: false }
     }
 
     /// A dashed line.
     pub fn dashed(label: impl Into<String>, color: RGBColor, points: Vec<(f64, f64)>) -> Self {
-        Self { label: label.into(), color, dashed: true, points }
+        Self { label: label.into(), color, dashed: true, points, dots: false, no_line: false }
+    }
+
+    /// The same line with a dot at every point.
+    pub fn with_dots(mut self) -> Self {
+        self.dots = true;
+        self
+    }
+
+    /// Dots at the points and no line (single measurements among a curve's).
+    pub fn dots_only(label: impl Into<String>, color: RGBColor, points: Vec<(f64, f64)>) -> Self {
+        Self { no_line: true, ..Self::solid(label, color, points).with_dots() }
     }
 }
 
@@ -94,12 +109,20 @@ pub struct Panel {
     pub lines: Vec<Line>,
     /// Logarithmic y axis.
     pub log_y: bool,
+    /// The legend in the upper left corner (curves that rise to the right).
+    pub legend_left: bool,
 }
 
 impl Panel {
     /// A linear panel.
     pub fn new(y_label: impl Into<String>, lines: Vec<Line>) -> Self {
-        Self { y_label: y_label.into(), lines, log_y: false }
+        Self { y_label: y_label.into(), lines, log_y: false, legend_left: false }
+    }
+
+    /// The same panel with its legend in the upper left corner.
+    pub fn legend_left(mut self) -> Self {
+        self.legend_left = true;
+        self
     }
 }
 
@@ -201,6 +224,18 @@ where
 {
     let style = l.color.stroke_width(2);
     let color = l.color;
+    let radius = if l.no_line { 7 } else { 4 };
+    if l.dots {
+        let dots = chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, radius, color.filled())))
+            .map_err(|e| draw_err(path, e))?;
+        if l.no_line {
+            if !l.label.is_empty() {
+                dots.label(l.label.as_str()).legend(move |(x, y)| Circle::new((x + 11, y), radius, color.filled()));
+            }
+            return Ok(());
+        }
+    }
     let anno = if l.dashed {
         chart.draw_series(DashedLineSeries::new(pts, 8, 5, style)).map_err(|e| draw_err(path, e))?
     } else {
@@ -228,7 +263,7 @@ where
     if panel.lines.iter().any(|l| !l.label.is_empty()) {
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
+            .position(if panel.legend_left { SeriesLabelPosition::UpperLeft } else { SeriesLabelPosition::UpperRight })
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK.mix(0.3))
             .label_font(("sans-serif", 15))
@@ -549,7 +584,7 @@ pub fn identify_figures(dir: &Path, report: &IdentifyReport, radius_m: f64) -> R
             report.scenario, report.squeeze_dim, report.expected_dim
         ),
         "experiments k",
-        &[Panel { y_label: "singular value [N]".into(), lines, log_y: true }],
+        &[Panel { y_label: "singular value [N]".into(), lines, log_y: true, legend_left: false }],
     )?;
     out.push(p);
     Ok(out)
@@ -579,7 +614,7 @@ pub fn percentile_plot(
         path,
         title,
         "percentile (1 = 90 %, 2 = 99 %, 3 = 99.9 %, 4 = 99.99 %)",
-        &[Panel { y_label: "latency [µs]".into(), lines, log_y: true }],
+        &[Panel { y_label: "latency [µs]".into(), lines, log_y: true, legend_left: false }],
     )
 }
 

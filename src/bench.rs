@@ -1086,7 +1086,7 @@ impl Bench {
     }
 
     fn soak(&mut self, minutes: f64, seed: u64) -> Result<()> {
-        use rand::{Rng, SeedableRng};
+        use rand::{RngExt, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let cases =
             ["paper-trapezoid", "paper-circle", "paper-trapezoid-async-0.4", "paper-circle-async-1.0", "dual-arm"];
@@ -1102,13 +1102,13 @@ impl Bench {
         let mut i = 0;
         while started.elapsed() < budget {
             i += 1;
-            let scenario = cases[rng.gen_range(0..cases.len())];
+            let scenario = cases[rng.random_range(0..cases.len())];
             let s = load_scenario(scenario)?;
             let seconds = s.duration_s.min(self.seconds(4.0, 10.0));
             // One run in six carries 64 robots (a generated ring) instead of the scenario's.
-            let robots = if rng.gen_range(0..6) == 0 { 64 } else { s.robots.len() };
+            let robots = if rng.random_range(0..6) == 0 { 64 } else { s.robots.len() };
             let faults: Vec<String> =
-                (0..rng.gen_range(0..=2)).map(|_| random_fault(&mut rng, seconds, robots)).collect();
+                (0..rng.random_range(0..=2)).map(|_| random_fault(&mut rng, seconds, robots)).collect();
             // The recorder's buffer covers its longest pause, so that nothing recorded is lost.
             let longest_pause = faults
                 .iter()
@@ -1140,7 +1140,7 @@ impl Bench {
             // One run in eight has its launcher SIGKILLed, then its domain cleaned: every tick
             // run up to the kill must be in the rescued run directory.
             let planned = (seconds / s.period_s).round() as u64;
-            let kill_at = (rng.gen_range(0..8) == 0).then(|| (rng.gen_range(0.2..0.8) * planned as f64) as u64);
+            let kill_at = (rng.random_range(0..8) == 0).then(|| (rng.random_range(0.2..0.8) * planned as f64) as u64);
             let result = match kill_at {
                 Some(k) => {
                     add(&mut totals, "launcher_kills", 1);
@@ -1500,28 +1500,32 @@ fn memory() -> (u64, u64) {
 }
 
 /// One random fault for a run of `seconds` with `robots` robots.
-fn random_fault(rng: &mut impl rand::Rng, seconds: f64, robots: usize) -> String {
-    let robot = rng.gen_range(1..=robots);
-    let at = rng.gen_range(0.2..0.7) * seconds;
-    match rng.gen_range(0..100) {
+fn random_fault(rng: &mut impl rand::RngExt, seconds: f64, robots: usize) -> String {
+    let robot = rng.random_range(1..=robots);
+    let at = rng.random_range(0.2..0.7) * seconds;
+    match rng.random_range(0..100) {
         0..=17 => format!("kill:robot={robot},at={at:.3}"),
-        18..=31 => format!("stall:robot={robot},at={at:.3},for={:.3}", rng.gen_range(0.05..0.5)),
+        18..=31 => format!("stall:robot={robot},at={at:.3},for={:.3}", rng.random_range(0.05..0.5)),
         32..=45 => format!(
             "delay:robot={robot},at={at:.3},for={:.3},by={:.4}",
-            rng.gen_range(0.1..1.0),
-            rng.gen_range(0.0012..0.003)
+            rng.random_range(0.1..1.0),
+            rng.random_range(0.0012..0.003)
         ),
         46..=57 => {
-            format!("drop:robot={robot},at={at:.3},for={:.3},every={}", rng.gen_range(0.2..2.0), rng.gen_range(2..10))
+            format!(
+                "drop:robot={robot},at={at:.3},for={:.3},every={}",
+                rng.random_range(0.2..2.0),
+                rng.random_range(2..10)
+            )
         }
         58..=70 => {
-            let v = ["nan", "inf", "-inf", "huge"][rng.gen_range(0..4)];
-            format!("garbage:robot={robot},at={at:.3},for={:.3},value={v}", rng.gen_range(0.001..0.05))
+            let v = ["nan", "inf", "-inf", "huge"][rng.random_range(0..4)];
+            format!("garbage:robot={robot},at={at:.3},for={:.3},value={v}", rng.random_range(0.001..0.05))
         }
-        71..=79 => format!("clock-jump:robot={robot},at={at:.3},by={:.3}", rng.gen_range(-0.5..0.5)),
+        71..=79 => format!("clock-jump:robot={robot},at={at:.3},by={:.3}", rng.random_range(-0.5..0.5)),
         80..=84 => format!("kill-recorder:at={at:.3}"),
-        85..=88 => format!("stall-plant:at={at:.3},for={:.3}", rng.gen_range(0.01..0.2)),
-        89..=97 => format!("stall-recorder:at={at:.3},for={:.3}", rng.gen_range(0.1..3.0)),
+        85..=88 => format!("stall-plant:at={at:.3},for={:.3}", rng.random_range(0.01..0.2)),
+        89..=97 => format!("stall-recorder:at={at:.3},for={:.3}", rng.random_range(0.1..3.0)),
         _ => format!("kill-plant:at={at:.3}"),
     }
 }

@@ -371,7 +371,7 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
         }
         if let Some(every) = within(cfg.faults.drop, sample.tick) {
             dropped_window += 1;
-            if dropped_window % every == 0 {
+            if dropped_window.is_multiple_of(every) {
                 r.faulted += 1;
                 continue;
             }

@@ -1,12 +1,19 @@
-//! The in-process simulator: DESIGN §3 step by step, with no processes and no clock. A
-//! real-time run in lockstep mode with `sample` time and no late command produces the same
-//! numbers, because both run the same plant and the same laws in the same order.
+//! The in-process simulator: the real-time plant's tick and the real controller tasks, driven
+//! one after the other over the in-process transport with a mock clock (docs/DESIGN.md, "The
+//! tick"). A real-time run in lockstep mode with `sample` time and no late command produces the
+//! same numbers, because both run the very same per-tick code in the same order; only the
+//! timing (deadline sleeps, wake-ups, stalls) is the real-time loops' own.
 
-use cotransport_controllers::{CentralizedSqueezeLaw, ControlLaw, RobotLaw};
+use std::time::Duration;
+
+use cotransport_controllers::process::{ControllerConfig, FaultPlan, Mode, TimeSource};
+use cotransport_controllers::{CentralizedSqueezeLaw, CentralizedTask, ControlLaw, ControllerTask, RobotLaw};
 use cotransport_kinematics::Planar;
-use cotransport_plant::{LoadState, Plant, SafetyGate};
-use cotransport_runtime::{LocalClock, RobotCommand, RobotSample};
-use nalgebra::Vector3;
+use cotransport_plant::{LoadState, Plant, PlantTick, TickInput, TickPhases};
+use cotransport_runtime::clock::MockClock;
+use cotransport_runtime::inproc::InProcess;
+use cotransport_runtime::transport::ControllerTransport;
+use cotransport_runtime::{RobotCommand, RobotSample};
 
 use crate::scenario::Scenario;
 
@@ -86,20 +93,29 @@ impl Observer for () {
     fn observe(&mut self, _: &TickView<'_>) {}
 }
 
-/// The simulator. Everything is allocated in [`Simulator::new`]; [`Simulator::tick`] does not
-/// allocate (the observer may).
+/// The controller tasks a simulator drives: the real ones ([`ControllerTask`],
+/// [`CentralizedTask`]), one step per tick.
+#[derive(Clone, Debug)]
+enum Tasks {
+    PerRobot(Vec<ControllerTask<RobotLaw>>),
+    Centralized(Box<CentralizedTask>),
+}
+
+/// The simulator: the real plant tick ([`PlantTick`]) and the real controller tasks, driven
+/// tick after tick over the in-process transport with a mock clock (docs/DESIGN.md, "The
+/// tick"): no second copy of the timing contract. Everything is allocated in
+/// [`Simulator::new`]; [`Simulator::tick`] does not allocate (the observer may).
 #[derive(Clone, Debug)]
 pub struct Simulator {
-    plant: Plant,
-    controllers: Controllers,
-    clocks: Vec<LocalClock>,
-    samples: Vec<RobotSample>,
+    plant: PlantTick,
+    bus: InProcess,
+    tasks: Tasks,
+    clock: MockClock,
+    period_ns: u64,
     t_local_s: Vec<f64>,
-    /// Commands computed from the last sample; they act during the next step.
-    commands: Vec<RobotCommand>,
-    applied: Vec<Planar>,
-    gate: SafetyGate,
     status: Vec<RobotStatus>,
+    phases: TickPhases,
+    errors: u64,
     ticks: u64,
 }
 
@@ -113,28 +129,42 @@ impl Simulator {
     /// (squeeze identification runs motion control only).
     pub fn with_controllers(scenario: &Scenario, controllers: Controllers) -> Self {
         let n = scenario.robots.len();
+        let period_ns = (scenario.period_s * 1e9).round() as u64;
+        let tasks = match controllers {
+            Controllers::PerRobot(laws) => Tasks::PerRobot(
+                laws.into_iter()
+                    .enumerate()
+                    .map(|(i, law)| ControllerTask::new(law, sim_config(scenario, i, period_ns), false))
+                    .collect(),
+            ),
+            Controllers::Centralized(law) => Tasks::Centralized(Box::new(CentralizedTask::new(
+                *law,
+                scenario.robots.iter().map(|r| r.clock).collect(),
+            ))),
+        };
         Self {
-            plant: scenario.plant(),
-            controllers,
-            clocks: scenario.robots.iter().map(|r| r.clock).collect(),
-            samples: vec![RobotSample::default(); n],
+            plant: PlantTick::new(scenario.plant(), scenario.safety_gate()),
+            // Lockstep: each controller takes its sample in the tick it is published.
+            bus: InProcess::new(n, 1),
+            tasks,
+            clock: MockClock::new(0),
+            period_ns,
             t_local_s: vec![0.0; n],
-            commands: vec![RobotCommand::default(); n],
-            applied: vec![Vector3::zeros(); n],
-            gate: scenario.safety_gate(),
             status: vec![RobotStatus::default(); n],
+            phases: TickPhases::default(),
+            errors: 0,
             ticks: scenario.ticks(),
         }
     }
 
     /// The plant.
     pub fn plant(&self) -> &Plant {
-        &self.plant
+        self.plant.plant()
     }
 
     /// The last samples taken.
     pub fn samples(&self) -> &[RobotSample] {
-        &self.samples
+        self.plant.samples()
     }
 
     /// Ticks the scenario runs.
@@ -142,42 +172,51 @@ impl Simulator {
         self.ticks
     }
 
-    /// One tick of DESIGN §3: sample, publish (the controllers answer), take the commands that
-    /// answer the previous sample, integrate `[t_k, t_{k+1})`.
+    /// One tick of docs/DESIGN.md, "The tick", at `t_k` on the mock clock: the plant takes the
+    /// commands answering sample `k − 1` through its watchdog, samples, integrates and
+    /// publishes `y_k` (the real-time plant loop's [`PlantTick::work`]); every controller
+    /// answers `y_k` at its own local time (the real-time controller's task step); its
+    /// command acts from `t_{k+1}`.
     #[inline]
     pub fn tick(&mut self, observer: &mut impl Observer) {
-        // 1. sample y_k.
-        self.plant.sample_into(&mut self.samples);
         let k = self.plant.tick();
-        let t = k as f64 * self.plant.period_s();
-        // 3. take: the commands answering sample k − 1 (none before the first: zero), through
-        //    the plant's watchdog (it only acts on an invalid command here: none is ever late).
+        let now = k * self.period_ns;
+        self.clock.set(now);
+        self.plant.clear_taken();
         if k > 0 {
-            for i in 0..self.applied.len() {
-                self.gate.gate(i, Some(&self.commands[i]), &self.samples[i], &mut self.applied[i]);
-                self.status[i] = RobotStatus { safe: self.gate.is_safe(i), late: 0, rejected: self.gate.rejected(i) };
-                if self.status[i].safe {
-                    self.samples[i].flags |= RobotSample::FLAG_SAFE_MODE;
+            self.plant.take(&mut self.bus, k, &mut self.errors);
+        }
+        let flags = if k + 1 == self.ticks { RobotSample::FLAG_LAST } else { 0 };
+        let input = TickInput { flags, ..TickInput::default() };
+        self.plant.work(&mut self.bus, &self.clock, k, &input, &mut self.phases, &mut self.errors);
+        match &mut self.tasks {
+            Tasks::PerRobot(tasks) => {
+                for (i, task) in tasks.iter_mut().enumerate() {
+                    let lane = self.bus.lane(i);
+                    if let Ok(true) = lane.wait_wake(Duration::ZERO) {
+                        task.step(lane, &self.clock, now, None);
+                    }
+                    self.t_local_s[i] = task.t_local_s();
                 }
             }
+            Tasks::Centralized(task) => {
+                task.step(self.bus.lanes(), &self.clock, now);
+                self.t_local_s.copy_from_slice(task.t_local_s());
+            }
         }
-        // 2. publish: every controller answers y_k at its own local time; its command acts
-        //    from t_{k+1}.
-        for (tl, clock) in self.t_local_s.iter_mut().zip(&self.clocks) {
-            *tl = clock.read(t);
+        let gate = self.plant.safety();
+        for (i, st) in self.status.iter_mut().enumerate() {
+            *st = RobotStatus { safe: gate.is_safe(i), late: self.plant.late(i), rejected: gate.rejected(i) };
         }
         observer.observe(&TickView {
             tick: k,
-            t_s: t,
-            load: self.plant.state(),
-            samples: &self.samples,
-            applied: &self.applied,
+            t_s: k as f64 * self.plant.plant().period_s(),
+            load: self.plant.sampled_state(),
+            samples: self.plant.samples(),
+            applied: self.plant.applied(),
             t_local_s: &self.t_local_s,
             status: &self.status,
         });
-        self.controllers.update_all(&self.samples, &self.t_local_s, &mut self.commands);
-        // 4. integrate with the taken commands held.
-        self.plant.step(&self.applied);
     }
 
     /// Runs every tick of the scenario.
@@ -185,5 +224,21 @@ impl Simulator {
         while self.plant.tick() < self.ticks {
             self.tick(observer);
         }
+    }
+}
+
+/// Robot `i`'s (0-based) controller in the simulator: lockstep, on the sample's time, its own
+/// local clock, no fault, no allocation accounting.
+fn sim_config(scenario: &Scenario, i: usize, period_ns: u64) -> ControllerConfig {
+    ControllerConfig {
+        robot: i as u32 + 1,
+        mode: Mode::Lockstep,
+        time: TimeSource::Sample,
+        clock: scenario.robots[i].clock,
+        period_ns,
+        plant_timeout: Duration::MAX,
+        start_timeout: Duration::MAX,
+        warmup: u64::MAX,
+        faults: FaultPlan::default(),
     }
 }

@@ -1,26 +1,39 @@
 //! The hot path allocates nothing: the simulator tick (plant sample and step, every law, the
-//! centralized baseline) counted by a counting global allocator after warm-up.
+//! centralized baseline) counted by a counting global allocator after warm-up. The count is
+//! the test thread's own: the test harness's main thread allocates now and then while a test
+//! runs (when it is scheduled late on a loaded machine), and those are not the tick's.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::cell::Cell;
 
 use cotransport::cli::load_scenario;
 use cotransport::scenario::LawKind;
 use cotransport::Simulator;
 
 struct Counting;
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    /// This thread's allocations (const-initialised, no destructor: safe inside the allocator).
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn count() {
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+fn allocations() -> u64 {
+    ALLOCATIONS.with(Cell::get)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -46,15 +59,15 @@ fn simulator_ticks_allocate_nothing() {
         for _ in 0..10 {
             sim.tick(&mut ());
         }
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let before = allocations();
         for _ in 0..2000 {
             sim.tick(&mut ());
         }
-        let after = ALLOCATIONS.load(Ordering::Relaxed);
+        let after = allocations();
         assert_eq!(after - before, 0, "{name} with {law:?}: {} allocations in 2000 ticks", after - before);
         // The counter does count: building a simulator allocates.
-        let b = ALLOCATIONS.load(Ordering::Relaxed);
+        let b = allocations();
         let _ = Simulator::new(&s);
-        assert!(ALLOCATIONS.load(Ordering::Relaxed) > b);
+        assert!(allocations() > b);
     }
 }

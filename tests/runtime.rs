@@ -106,6 +106,40 @@ fn trapezoid_through_real_processes_matches_the_simulator() {
     assert!(states >= 30_000, "{states} states");
 }
 
+/// Sensor noise, bias and a delay of whole ticks on: the plant draws the noise for the run's
+/// samples only (never for the samples it publishes before tick 0), so a lockstep run on the
+/// sample's time with no late command is the simulator's run byte for byte — the same per-tick
+/// code over another transport (docs/DESIGN.md, "The tick"). A late command (machine noise) is
+/// handled as in the noise-free test: identical up to it, and reported.
+#[test]
+fn a_noisy_delayed_biased_sensor_through_real_processes_matches_the_simulator() {
+    let d = domain("n");
+    let (_t, dir) = tmp();
+    let scenario = dir.join("noisy.toml");
+    let text = cotransport::builtin::get("paper-trapezoid").unwrap().to_string()
+        + "\n[sensor]\nnoise_std_n = 0.05\nbias_n = [0.0, 0.2, -0.1]\ndelay_ticks = 3\nseed = 11\n";
+    std::fs::write(&scenario, text).unwrap();
+    let scen = scenario.to_str().unwrap();
+    let (rt, sim, clean) = (dir.join("rt"), dir.join("sim"), dir.join("clean"));
+    let args = [scen, "--mode", "lockstep", "--time", "sample", "--duration", "4"];
+    let out = run(&d, &rt, &args);
+    assert!(out.status.success(), "run failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert_nothing_left(&d);
+    let sim_run = |scenario: &str, out: &std::path::Path| {
+        let s = std::process::Command::new(exe())
+            .args(["sim", scenario, "--duration", "4", "--out", out.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
+    };
+    sim_run(scen, &sim);
+    // The sensor's noise, bias and delay do reach the series (else the test could not fail).
+    sim_run("paper-trapezoid", &clean);
+    assert!(lines(&sim.join("robots.csv")) != lines(&clean.join("robots.csv")), "the sensor settings changed nothing");
+    compare_with_simulator(&rt, &sim, 3);
+    assert_eq!(json(&rt.join("summary.json"))["mode"], "lockstep");
+}
+
 /// Waits (from `t0`, up to 30 s) until the run in `d` has connected, then asserts the wiring
 /// iceoryx2 reports: robot i's state is read by controller i and the recorder only, every
 /// command by the plant and the recorder, the telemetry by the recorder alone.

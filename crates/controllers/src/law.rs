@@ -271,7 +271,7 @@ impl ControlLaw for DecentralizedLaw {
     }
 
     fn force_state(&self) -> Option<ForceState> {
-        self.force.map(|f| f.state())
+        self.force.as_ref().map(IntegralForceLaw::state)
     }
 
     fn set_force_state(&mut self, state: ForceState) {

@@ -11,6 +11,7 @@ pub mod baseline;
 pub mod identify;
 pub mod law;
 pub mod process;
+pub mod task;
 pub mod trajectory;
 
 pub use baseline::{CentralizedSqueezeLaw, LeaderFollowerLaw, RobotLaw, Role};
@@ -18,4 +19,5 @@ pub use identify::{principal_angles, project_on_basis, SqueezeIdentifier};
 pub use law::{
     ControlLaw, DecentralizedLaw, ForceGains, ForceState, GainAdaptation, IntegralForceLaw, MotionGains, SetpointFrame,
 };
+pub use task::{CentralizedTask, ControllerTask, Step};
 pub use trajectory::{RobotTrajectory, Trajectory, TrajectoryError};

@@ -10,6 +10,9 @@ pub mod safety;
 pub mod sensor;
 
 pub use dynamics::{LoadParams, LoadState, Plant, PlantError, PlantModel, RobotBody};
-pub use process::{OverrunPolicy, PlantLoop, PlantLoopConfig, PlantReport, PlantStall, StallCause, MAX_STALL_ENTRIES};
+pub use process::{
+    OverrunPolicy, PlantLoop, PlantLoopConfig, PlantReport, PlantStall, PlantTick, Published, StallCause, TickInput,
+    TickPhases, MAX_STALL_ENTRIES,
+};
 pub use safety::{Gate, SafeMode, SafetyConfig, SafetyGate};
 pub use sensor::{ForceSensor, ForceSensorConfig};

@@ -27,14 +27,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use cotransport_kinematics::Planar;
 use cotransport_runtime::alloc::thread_allocations as allocations;
-use cotransport_runtime::clock::{sleep_until_ns, Grid};
+use cotransport_runtime::clock::{sleep_until_ns, Clock, Grid, Monotonic};
 use cotransport_runtime::ipc::PlantTransport;
 use cotransport_runtime::stall::StallView;
 use cotransport_runtime::status::PlantStatus;
 use cotransport_runtime::{monotonic_ns, PlantTelemetry, RobotCommand, RobotSample, LAW_STATE_LEN, MAX_RT_ROBOTS};
 use nalgebra::Vector3;
 
-use crate::dynamics::Plant;
+use crate::dynamics::{LoadState, Plant};
 use crate::safety::{Gate, SafetyGate};
 
 /// What the plant does when a tick cannot start on time (docs/DESIGN.md, "Stalls are the
@@ -194,10 +194,51 @@ pub struct PlantReport {
     pub wall_ns: u64,
 }
 
-/// The plant loop over a transport.
-pub struct PlantLoop<'a, T: PlantTransport> {
+/// What the timing part of a tick hands its work: the flags of the samples and the timing
+/// figures the telemetry reports (all zero in the simulator, which has no timing).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TickInput {
+    /// The run's epoch (tick 0's deadline) [ns], stamped on every sample.
+    pub epoch_ns: u64,
+    /// [`RobotSample::FLAG_STOP`], [`RobotSample::FLAG_LAST`] or 0.
+    pub flags: u32,
+    /// The tick's (possibly slipped) deadline [ns].
+    pub deadline_ns: u64,
+    /// How late the plant woke for it [ns].
+    pub wake_latency_ns: i64,
+    /// When the commands answering the previous sample were taken [ns].
+    pub commands_taken_ns: u64,
+    /// The previous tick's compute time [ns].
+    pub previous_compute_ns: u64,
+    /// Overruns so far.
+    pub overruns: u64,
+    /// How far the grid has slipped [ns].
+    pub slip_ns: u64,
+    /// How far this tick was delayed for a stalled core [ns].
+    pub stall_delay_ns: u64,
+    /// Heap allocations since the warm-up.
+    pub allocations: u64,
+}
+
+/// When a tick's samples went out.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Published {
+    /// The first sample's stamp [ns].
+    pub first_ns: u64,
+    /// When the last wake-up was made (the controllers' period counts from it) [ns].
+    pub woken_ns: u64,
+    /// Wake-up system calls made.
+    pub wake_calls: u32,
+}
+
+/// The plant's per-tick work, without its timing (docs/DESIGN.md, "The tick"): take the
+/// commands that answer the previous sample through the watchdog, sample, integrate, publish
+/// and wake. [`PlantLoop::run`] calls it on its grid of deadlines; the simulator calls it tick
+/// after tick over the in-process transport with a mock clock. Allocated in
+/// [`PlantTick::new`]; no method allocates.
+#[derive(Clone, Debug)]
+pub struct PlantTick {
     plant: Plant,
-    transport: T,
     samples: Vec<RobotSample>,
     applied: Vec<Planar>,
     applied_answers: Vec<u64>,
@@ -210,6 +251,269 @@ pub struct PlantLoop<'a, T: PlantTransport> {
     was_on_time: Vec<bool>,
     safety: SafetyGate,
     telemetry: Box<PlantTelemetry>,
+    /// The load at `t_k` of the last tick worked (before its step).
+    sampled: LoadState,
+}
+
+impl PlantTick {
+    /// The work of `plant`'s ticks through `safety`, at rest before tick 0.
+    pub fn new(plant: Plant, safety: SafetyGate) -> Self {
+        let n = plant.model().robots().len();
+        let mut telemetry = Box::<PlantTelemetry>::default();
+        telemetry.robots = n as u32;
+        Self {
+            sampled: *plant.state(),
+            plant,
+            samples: vec![RobotSample::default(); n],
+            applied: vec![Vector3::zeros(); n],
+            applied_answers: vec![u64::MAX; n],
+            late: vec![0; n],
+            law_state: vec![[0.0; LAW_STATE_LEN]; n],
+            fresh: vec![None; n],
+            was_on_time: vec![true; n],
+            safety,
+            telemetry,
+        }
+    }
+
+    /// The plant (its state is `x_{k+1}` once tick `k` is worked).
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// The next tick to work.
+    pub fn tick(&self) -> u64 {
+        self.plant.tick()
+    }
+
+    /// The samples `y_k` of the last tick worked, as published.
+    pub fn samples(&self) -> &[RobotSample] {
+        &self.samples
+    }
+
+    /// The load at `t_k` of the last tick worked.
+    pub fn sampled_state(&self) -> &LoadState {
+        &self.sampled
+    }
+
+    /// The commands acting during `[t_k, t_{k+1})` of the last tick worked.
+    pub fn applied(&self) -> &[Planar] {
+        &self.applied
+    }
+
+    /// Robot `i`'s late commands so far.
+    pub fn late(&self, i: usize) -> u32 {
+        self.late[i]
+    }
+
+    /// The watchdog.
+    pub fn safety(&self) -> &SafetyGate {
+        &self.safety
+    }
+
+    /// Forgets the commands taken for the previous tick (the start of a tick's taking).
+    #[inline]
+    pub fn clear_taken(&mut self) {
+        for f in self.fresh.iter_mut() {
+            *f = None;
+        }
+    }
+
+    /// Takes every robot's newest command; keeps those answering sample `k − 1` (`k` ≥ 1).
+    /// Returns how many robots still have none; counts failed receives in `errors`.
+    #[inline]
+    pub fn take<T: PlantTransport>(&mut self, transport: &mut T, k: u64, errors: &mut u64) -> usize {
+        let mut missing = 0;
+        for i in 0..self.fresh.len() {
+            if self.fresh[i].is_some() {
+                continue;
+            }
+            let fresh = &mut self.fresh[i];
+            let taken = transport.take_with(i, |c| {
+                if c.answers_tick == k - 1 {
+                    *fresh = Some(*c);
+                }
+            });
+            if taken.is_err() {
+                *errors += 1;
+            }
+            if self.fresh[i].is_none() {
+                missing += 1;
+            }
+        }
+        missing
+    }
+
+    /// Whether robot `i`'s answer is missing although its previous one was on time (only
+    /// then can a stall be its cause: the timing contract waits for it).
+    #[inline]
+    fn excusable(&self, i: usize) -> bool {
+        self.fresh[i].is_none() && self.was_on_time[i]
+    }
+
+    /// Tick `k`'s work once its commands are taken: sample `y_k`, the taken commands through
+    /// the watchdog (a missing one counts late), the telemetry's fields (if anyone reads it),
+    /// integrate `[t_k, t_{k+1})` (unless stopping), publish `y_k` and wake the controllers,
+    /// then the telemetry. Failed publishes are counted in `errors`.
+    #[inline]
+    pub fn work<T: PlantTransport, C: Clock>(
+        &mut self,
+        transport: &mut T,
+        clock: &C,
+        k: u64,
+        input: &TickInput,
+        phases: &mut TickPhases,
+        errors: &mut u64,
+    ) -> Published {
+        let model_from = clock.now_ns();
+        let n = self.samples.len();
+        // 1. sample y_k (the robots' own poses, velocities and forces at t_k).
+        self.sampled = *self.plant.state();
+        self.plant.sample_into(&mut self.samples);
+        // 3. the commands answering sample k − 1 (taken before, none is due before tick 1);
+        //    through the watchdog: a missing one is held, an invalid one rejected, a robot
+        //    lost for too long put in safe mode.
+        if k > 0 {
+            self.gate_commands(k);
+        }
+        for i in 0..n {
+            self.samples[i].applied_answers = self.applied_answers[i];
+            self.samples[i].law_state = self.law_state[i];
+        }
+        let telemetry = transport.wants_telemetry();
+        if telemetry {
+            self.fill_telemetry(k, input);
+        }
+        // 4. integrate [t_k, t_{k+1}) with the taken commands held — before publishing, so
+        //    that once the samples are out the plant only sends the telemetry and sleeps:
+        //    the controllers (on its core, at lower priority) then run at once. The samples
+        //    are y_k either way; integrating first changes no number.
+        if input.flags & RobotSample::FLAG_STOP == 0 {
+            self.plant.step(&self.applied);
+        }
+        // 2. publish y_k and wake the controllers, each sample stamped as it goes out.
+        for s in self.samples.iter_mut() {
+            s.flags |= input.flags;
+            s.epoch_ns = input.epoch_ns;
+        }
+        let before_publish = clock.now_ns();
+        let (first, calls) = self.publish_samples(transport, clock, errors, phases);
+        let woken = clock.now_ns();
+        phases.model_ns += before_publish - model_from;
+        // The telemetry last (observers only), stamped with the first sample's publish.
+        if telemetry {
+            self.telemetry.published_ns = first;
+            if transport.telemetry(&self.telemetry).is_err() {
+                *errors += 1;
+            }
+            phases.telemetry_ns += clock.now_ns() - woken;
+        }
+        Published { first_ns: first, woken_ns: woken, wake_calls: calls }
+    }
+
+    /// The telemetry of tick `k`: the state at `t_k`, `f(t_k⁻)`, and what acts during
+    /// `[t_k, t_{k+1})`.
+    #[inline]
+    fn fill_telemetry(&mut self, k: u64, input: &TickInput) {
+        let t = &mut self.telemetry;
+        let state = &self.sampled;
+        t.tick = k;
+        t.t_s = k as f64 * self.plant.period_s();
+        t.flags = input.flags;
+        t.pose = state.pose.into();
+        t.velocity = state.velocity.into();
+        t.deadline_ns = input.deadline_ns;
+        t.wake_latency_ns = input.wake_latency_ns;
+        t.commands_taken_ns = input.commands_taken_ns;
+        t.previous_compute_ns = input.previous_compute_ns;
+        t.overruns = input.overruns;
+        t.slip_ns = input.slip_ns;
+        t.stall_delay_ns = input.stall_delay_ns;
+        t.allocations = input.allocations;
+        for i in 0..self.samples.len() {
+            t.applied_n[i] = self.applied[i].into();
+            t.true_force_n[i] = self.plant.true_forces()[i].into();
+            t.late[i] = self.late[i];
+            t.applied_answers[i] = self.applied_answers[i];
+            t.rejected[i] = self.safety.rejected(i);
+            t.safe[i] = u8::from(self.safety.is_safe(i));
+        }
+    }
+
+    /// Publishes every robot's sample and wakes its controller, the robots whose controllers
+    /// wait on another core than the plant's first (they run while the plant publishes for its
+    /// own core), each sample stamped as it goes out. Returns the first stamp and the wake-up
+    /// system calls made; counts failed publishes in `errors`.
+    #[inline]
+    fn publish_samples<T: PlantTransport, C: Clock>(
+        &mut self,
+        transport: &mut T,
+        clock: &C,
+        errors: &mut u64,
+        phases: &mut TickPhases,
+    ) -> (u64, u32) {
+        let mut first = 0;
+        let mut calls = 0;
+        let mut published_from = clock.now_ns();
+        for plant_core in [false, true] {
+            for i in 0..self.samples.len() {
+                if transport.on_plant_core(i) != plant_core {
+                    continue;
+                }
+                let s = &mut self.samples[i];
+                s.published_ns = clock.now_ns();
+                if first == 0 {
+                    first = s.published_ns;
+                }
+                if transport.publish(i, s).is_err() {
+                    *errors += 1;
+                }
+            }
+            let before = clock.now_ns();
+            calls += transport.wake(plant_core);
+            let after = clock.now_ns();
+            if plant_core {
+                phases.wake_own_ns += after - before;
+            } else {
+                phases.wake_other_ns += after - before;
+            }
+            phases.publish_ns += before - published_from;
+            published_from = after;
+        }
+        (first, calls)
+    }
+
+    /// Step 3 of docs/DESIGN.md, "The tick", for tick `k`: every robot's taken command
+    /// through the watchdog; a missing one counts late (its controller had its period).
+    #[inline]
+    fn gate_commands(&mut self, k: u64) {
+        for i in 0..self.samples.len() {
+            let fresh = self.fresh[i];
+            self.was_on_time[i] = fresh.is_some();
+            let sample = &self.samples[i];
+            match self.safety.gate(i, fresh.as_ref(), sample, &mut self.applied[i]) {
+                Gate::Applied => {
+                    self.applied_answers[i] = k - 1;
+                    self.law_state[i] = fresh.map_or([0.0; LAW_STATE_LEN], |c| c.law_state);
+                }
+                Gate::Rejected => {}
+                Gate::Held | Gate::Safe => {
+                    if fresh.is_none() {
+                        self.late[i] += 1;
+                    }
+                }
+            }
+            if self.safety.is_safe(i) {
+                self.samples[i].flags |= RobotSample::FLAG_SAFE_MODE;
+            }
+        }
+    }
+}
+
+/// The plant loop over a transport: [`PlantTick`]'s work on the timing contract's grid.
+pub struct PlantLoop<'a, T: PlantTransport> {
+    work: PlantTick,
+    transport: T,
     config: PlantLoopConfig,
     stalls: Option<StallView>,
     status: Option<PlantStatus>,
@@ -221,25 +525,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
     pub fn new(plant: Plant, transport: T, safety: SafetyGate, config: PlantLoopConfig, stop: &'a AtomicBool) -> Self {
         let n = plant.model().robots().len();
         assert!(n <= MAX_RT_ROBOTS, "at most {MAX_RT_ROBOTS} robots in a real-time domain");
-        let mut telemetry = Box::<PlantTelemetry>::default();
-        telemetry.robots = n as u32;
-        Self {
-            plant,
-            transport,
-            samples: vec![RobotSample::default(); n],
-            applied: vec![Vector3::zeros(); n],
-            applied_answers: vec![u64::MAX; n],
-            late: vec![0; n],
-            law_state: vec![[0.0; LAW_STATE_LEN]; n],
-            fresh: vec![None; n],
-            was_on_time: vec![true; n],
-            safety,
-            telemetry,
-            config,
-            stalls: None,
-            status: None,
-            stop,
-        }
+        Self { work: PlantTick::new(plant, safety), transport, config, stalls: None, status: None, stop }
     }
 
     /// Reads the stall watch's stamps when a command is missing (without it, only the
@@ -265,9 +551,10 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
     /// sample 0 comes at tick 0. Sampled from a copy of the plant, so that the sensor's noise
     /// stream is drawn for the run's samples only (as in the simulator).
     pub fn publish_initial(&mut self) {
-        self.plant.clone().sample_into(&mut self.samples);
-        for i in 0..self.samples.len() {
-            let mut s = self.samples[i];
+        let w = &mut self.work;
+        w.plant.clone().sample_into(&mut w.samples);
+        for i in 0..w.samples.len() {
+            let mut s = w.samples[i];
             s.flags = RobotSample::FLAG_WARMUP;
             let _ = self.transport.publish(i, &s);
         }
@@ -293,76 +580,41 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
     /// [`PlantLoop::warm_up`] from a given start; returns the epoch.
     pub fn warm_up_from(&mut self, start: u64, rounds: u32) -> u64 {
         let period = self.config.period_ns;
+        let w = &mut self.work;
         for r in 0..rounds {
             cotransport_runtime::clock::sleep_until_ns(start + r as u64 * period);
             let now = monotonic_ns();
-            for i in 0..self.samples.len() {
+            for i in 0..w.samples.len() {
                 let _ = self.transport.take(i);
             }
-            let kept: Vec<u32> = self.samples.iter().map(|s| s.flags).collect();
-            for s in self.samples.iter_mut() {
+            let kept: Vec<u32> = w.samples.iter().map(|s| s.flags).collect();
+            for s in w.samples.iter_mut() {
                 s.flags = RobotSample::FLAG_WARMUP;
             }
-            self.publish_samples(&mut 0, &mut TickPhases::default());
-            for (s, f) in self.samples.iter_mut().zip(kept) {
+            w.publish_samples(&mut self.transport, &Monotonic, &mut 0, &mut TickPhases::default());
+            for (s, f) in w.samples.iter_mut().zip(kept) {
                 s.flags = f;
             }
-            let mut t = *self.telemetry;
+            let mut t = *w.telemetry;
             t.published_ns = now;
             t.flags = RobotSample::FLAG_WARMUP;
             let _ = self.transport.telemetry(&t);
             // The integrator's code path too, on a copy.
-            let mut scratch = self.plant.clone();
-            scratch.step(&self.applied);
+            let mut scratch = w.plant.clone();
+            scratch.step(&w.applied);
         }
-        for i in 0..self.samples.len() {
+        for i in 0..w.samples.len() {
             let _ = self.transport.take(i);
         }
         start + rounds as u64 * period
     }
 
-    /// Publishes every robot's sample and wakes its controller, the robots whose controllers
-    /// wait on another core than the plant's first (they run while the plant publishes for its
-    /// own core), each sample stamped as it goes out. Returns the first stamp and the wake-up
-    /// system calls made; counts failed publishes in `errors`.
-    #[inline]
-    fn publish_samples(&mut self, errors: &mut u64, phases: &mut TickPhases) -> (u64, u32) {
-        let mut first = 0;
-        let mut calls = 0;
-        let mut published_from = monotonic_ns();
-        for plant_core in [false, true] {
-            for i in 0..self.samples.len() {
-                if self.transport.on_plant_core(i) != plant_core {
-                    continue;
-                }
-                let s = &mut self.samples[i];
-                s.published_ns = monotonic_ns();
-                if first == 0 {
-                    first = s.published_ns;
-                }
-                if self.transport.publish(i, s).is_err() {
-                    *errors += 1;
-                }
-            }
-            let before = monotonic_ns();
-            calls += self.transport.wake(plant_core);
-            let after = monotonic_ns();
-            if plant_core {
-                phases.wake_own_ns += after - before;
-            } else {
-                phases.wake_other_ns += after - before;
-            }
-            phases.publish_ns += before - published_from;
-            published_from = after;
-        }
-        (first, calls)
-    }
-
     /// Runs the ticks on the grid `epoch_ns + k · period + slip`, the slip growing by whole
-    /// periods as the timing contract needs (module docs).
+    /// periods as the timing contract needs (module docs); each tick's work is
+    /// [`PlantTick::work`].
     pub fn run(mut self, epoch_ns: u64) -> PlantReport {
         let period = self.config.period_ns;
-        let n = self.samples.len();
+        let n = self.work.samples.len();
         let mut report = PlantReport { late: vec![0; n], ..Default::default() };
         report.stalls.reserve_exact(MAX_STALL_ENTRIES);
         let mut grid = Grid::new(epoch_ns, period);
@@ -376,23 +628,9 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
         for k in 0..self.config.ticks {
             let stopping = self.stop.load(Ordering::Relaxed);
             let start = self.start_tick(k, &mut grid, &previous, &mut report);
-            let model_from = monotonic_ns();
-            report.phases.take_ns += model_from.saturating_sub(start.woke_ns);
+            report.phases.take_ns += monotonic_ns().saturating_sub(start.woke_ns);
             if start.woke_ns > grid.deadline(k + 1) {
                 report.overruns += 1;
-            }
-            // 1. sample y_k (the robots' own poses, velocities and forces at t_k).
-            self.plant.sample_into(&mut self.samples);
-            // 3. the commands answering sample k − 1 were taken by `start_tick` (none is due
-            //    before tick 1); through the watchdog: a missing one is held, an invalid one
-            //    rejected, a robot lost for too long put in safe mode.
-            let taken = start.taken_ns;
-            if k > 0 {
-                self.gate_commands(k);
-            }
-            for i in 0..n {
-                self.samples[i].applied_answers = self.applied_answers[i];
-                self.samples[i].law_state = self.law_state[i];
             }
             let flags = if stopping {
                 RobotSample::FLAG_STOP
@@ -401,54 +639,21 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             } else {
                 0
             };
-            // Telemetry: the state at t_k, f(t_k⁻), and what acts during [t_k, t_{k+1}).
-            let t = &mut self.telemetry;
-            let state = *self.plant.state();
-            t.tick = k;
-            t.t_s = k as f64 * self.plant.period_s();
-            t.flags = flags;
-            t.pose = state.pose.into();
-            t.velocity = state.velocity.into();
-            t.deadline_ns = start.deadline_ns;
-            t.wake_latency_ns = start.latency_ns;
-            t.commands_taken_ns = taken;
-            t.previous_compute_ns = previous_compute;
-            t.overruns = report.overruns;
-            t.slip_ns = grid.slip_ns;
-            t.stall_delay_ns = start.delay_ns;
-            t.allocations = if k > self.config.warmup_ticks { allocations() - alloc_base } else { 0 };
-            for i in 0..n {
-                t.applied_n[i] = self.applied[i].into();
-                t.true_force_n[i] = self.plant.true_forces()[i].into();
-                t.late[i] = self.late[i];
-                t.applied_answers[i] = self.applied_answers[i];
-                t.rejected[i] = self.safety.rejected(i);
-                t.safe[i] = u8::from(self.safety.is_safe(i));
-            }
-            // 4. integrate [t_k, t_{k+1}) with the taken commands held — before publishing, so
-            //    that once the samples are out the plant only sends the telemetry and sleeps:
-            //    the controllers (on its core, at lower priority) then run at once. The samples
-            //    are y_k either way; integrating first changes no number.
-            if !stopping {
-                self.plant.step(&self.applied);
-            }
-            // 2. publish y_k and wake the controllers, each sample stamped as it goes out.
-            for s in self.samples.iter_mut() {
-                s.flags |= flags;
-                s.epoch_ns = epoch_ns;
-            }
-            let before_publish = monotonic_ns();
-            let (published, calls) = self.publish_samples(&mut report.port_errors, &mut report.phases);
-            let before_telemetry = monotonic_ns();
-            report.phases.model_ns += before_publish - model_from;
-            report.wake_calls += u64::from(calls);
-            // The telemetry last (observers only), stamped with the first sample's publish.
-            let t = &mut self.telemetry;
-            t.published_ns = published;
-            if self.transport.telemetry(t).is_err() {
-                report.port_errors += 1;
-            }
-            report.phases.telemetry_ns += monotonic_ns() - before_telemetry;
+            let input = TickInput {
+                epoch_ns,
+                flags,
+                deadline_ns: start.deadline_ns,
+                wake_latency_ns: start.latency_ns,
+                commands_taken_ns: start.taken_ns,
+                previous_compute_ns: previous_compute,
+                overruns: report.overruns,
+                slip_ns: grid.slip_ns,
+                stall_delay_ns: start.delay_ns,
+                allocations: if k > self.config.warmup_ticks { allocations() - alloc_base } else { 0 },
+            };
+            let out =
+                self.work.work(&mut self.transport, &Monotonic, k, &input, &mut report.phases, &mut report.port_errors);
+            report.wake_calls += u64::from(out.wake_calls);
             report.ticks = k + 1;
             if let Some(st) = &self.status {
                 st.publish(k + 1, grid.slip_ns);
@@ -457,7 +662,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             // The controllers' period counts from when they were woken (the wake-ups are the
             // publish's end): a stall between the samples' stamps and the wake-ups is a late
             // publish too.
-            previous = Previous { woke_ns: start.woke_ns, published_ns: before_telemetry, late: start.machine };
+            previous = Previous { woke_ns: start.woke_ns, published_ns: out.woken_ns, late: start.machine };
             if stopping {
                 report.stopped = true;
                 report.wall_ns = done.saturating_sub(epoch_ns);
@@ -473,9 +678,10 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
         report.slip_ns = grid.slip_ns;
         report.allocations_after_warmup = allocations() - alloc_base;
         report.counted_ticks = report.ticks.saturating_sub(self.config.warmup_ticks + 1);
-        report.late = self.late.clone();
-        report.rejected = (0..n).map(|i| self.safety.rejected(i)).collect();
-        report.safe_entries = (0..n).map(|i| self.safety.entries(i)).collect();
+        let w = &self.work;
+        report.late = w.late.clone();
+        report.rejected = (0..n).map(|i| w.safety.rejected(i)).collect();
+        report.safe_entries = (0..n).map(|i| w.safety.entries(i)).collect();
         report
     }
 
@@ -511,28 +717,23 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
         if woke_late {
             cause = StallCause::Machine;
         }
-        for f in self.fresh.iter_mut() {
-            *f = None;
-        }
-        let mut missing = if k > 0 { self.take_fresh(k, report) } else { 0 };
+        self.work.clear_taken();
+        let mut missing = if k > 0 { self.work.take(&mut self.transport, k, &mut report.port_errors) } else { 0 };
         let mut taken = monotonic_ns();
         if delay && missing > 0 {
             let give_up = woke + max_wait;
+            let n = self.work.fresh.len();
             loop {
                 let now = taken;
                 // Until when a missing robot's controller could not run: after the plant's own
                 // late wake-up (its core was stalled or the process stopped), and after any
                 // stall of the robot's core seen since the sample went out.
-                let excusable = (0..self.fresh.len()).any(|i| self.fresh[i].is_none() && self.was_on_time[i]);
-                if !excusable {
+                if !(0..n).any(|i| self.work.excusable(i)) {
                     break;
                 }
                 let mut until = if woke_late { woke + period } else { 0 };
                 if let Some(v) = &self.stalls {
-                    for i in 0..self.fresh.len() {
-                        if self.fresh[i].is_some() || !self.was_on_time[i] {
-                            continue;
-                        }
+                    for i in (0..n).filter(|&i| self.work.excusable(i)) {
                         let slot = self.config.controller_slots.get(i).copied().flatten().or(self.config.plant_slot);
                         if let Some(slot) = slot {
                             if let Some(t) = v.unavailable_after(slot, previous.published_ns, now) {
@@ -547,7 +748,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
                 cause = StallCause::Machine;
                 grid.slip_to(k, until);
                 sleep_until_ns(grid.deadline(k));
-                missing = self.take_fresh(k, report);
+                missing = self.work.take(&mut self.transport, k, &mut report.port_errors);
                 taken = monotonic_ns();
                 if missing == 0 {
                     break;
@@ -580,53 +781,6 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
     fn plant_core_stalled_after(&self, since_ns: u64, now_ns: u64) -> Option<u64> {
         let (v, slot) = (self.stalls.as_ref()?, self.config.plant_slot?);
         v.unavailable_after(slot, since_ns, now_ns)
-    }
-
-    /// Takes every robot's newest command; keeps those answering sample `k − 1` in `fresh`.
-    /// Returns how many robots still have none.
-    #[inline]
-    fn take_fresh(&mut self, k: u64, report: &mut PlantReport) -> usize {
-        let mut missing = 0;
-        for i in 0..self.fresh.len() {
-            if self.fresh[i].is_some() {
-                continue;
-            }
-            match self.transport.take(i) {
-                Ok(Some(c)) if c.answers_tick == k - 1 => self.fresh[i] = Some(c),
-                Ok(_) => {}
-                Err(_) => report.port_errors += 1,
-            }
-            if self.fresh[i].is_none() {
-                missing += 1;
-            }
-        }
-        missing
-    }
-
-    /// Step 3 of docs/DESIGN.md §3 for tick `k`: every robot's taken command through the
-    /// watchdog; a missing one counts late (its controller had its period).
-    #[inline]
-    fn gate_commands(&mut self, k: u64) {
-        for i in 0..self.samples.len() {
-            let fresh = self.fresh[i];
-            self.was_on_time[i] = fresh.is_some();
-            let sample = &self.samples[i];
-            match self.safety.gate(i, fresh.as_ref(), sample, &mut self.applied[i]) {
-                Gate::Applied => {
-                    self.applied_answers[i] = k - 1;
-                    self.law_state[i] = fresh.map_or([0.0; LAW_STATE_LEN], |c| c.law_state);
-                }
-                Gate::Rejected => {}
-                Gate::Held | Gate::Safe => {
-                    if fresh.is_none() {
-                        self.late[i] += 1;
-                    }
-                }
-            }
-            if self.safety.is_safe(i) {
-                self.samples[i].flags |= RobotSample::FLAG_SAFE_MODE;
-            }
-        }
     }
 }
 

@@ -40,6 +40,52 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// Where the loops read the time: `CLOCK_MONOTONIC` in a real-time run ([`Monotonic`]), a
+/// time the driver sets in the simulator ([`MockClock`]). The per-tick work of the plant and
+/// the controllers stamps its messages through it, so the simulator runs that very code
+/// without a clock (docs/DESIGN.md, "The tick").
+pub trait Clock {
+    /// Now [ns].
+    fn now_ns(&self) -> u64;
+}
+
+/// `CLOCK_MONOTONIC` ([`monotonic_ns`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Monotonic;
+
+impl Clock for Monotonic {
+    #[inline]
+    fn now_ns(&self) -> u64 {
+        monotonic_ns()
+    }
+}
+
+/// A clock that reads what its driver set: the simulator's, at `t_k` of the tick it runs.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct MockClock {
+    now_ns: std::cell::Cell<u64>,
+}
+
+impl MockClock {
+    /// A mock clock reading `now_ns`.
+    pub fn new(now_ns: u64) -> Self {
+        Self { now_ns: std::cell::Cell::new(now_ns) }
+    }
+
+    /// Sets the time it reads.
+    #[inline]
+    pub fn set(&self, now_ns: u64) {
+        self.now_ns.set(now_ns);
+    }
+}
+
+impl Clock for MockClock {
+    #[inline]
+    fn now_ns(&self) -> u64 {
+        self.now_ns.get()
+    }
+}
+
 /// Sleeps until `CLOCK_MONOTONIC` reaches `deadline_ns` (`clock_nanosleep` with
 /// `TIMER_ABSTIME`; retried on `EINTR`), then returns the time of waking. Never a relative
 /// sleep, never a spin.

@@ -28,11 +28,12 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe as ps_factory;
-use thiserror::Error;
 
 use crate::domain::Domain;
 use crate::message::{MonitorTick, PlantTelemetry, RobotCommand, RobotSample};
 use crate::wake::{WakeBoard, WakeListener};
+
+pub use crate::transport::{ControllerTransport, PlantTransport, PortError, TransportError};
 
 /// The iceoryx2 service type (inter-process).
 pub type Ipc = iceoryx2::service::ipc::Service;
@@ -64,122 +65,6 @@ pub fn shm_bytes(robots: usize, depth: usize) -> u64 {
     let samples = (MAX_SUBSCRIBERS * (depth + 2) + depth + 2) as u64;
     let per_robot = samples * (std::mem::size_of::<RobotSample>() + std::mem::size_of::<RobotCommand>()) as u64;
     robots as u64 * per_robot + samples * std::mem::size_of::<PlantTelemetry>() as u64
-}
-
-/// A service or port could not be set up.
-#[derive(Debug, Error, Clone, PartialEq)]
-pub enum TransportError {
-    /// The iceoryx2 node could not be created.
-    #[error("cannot create the iceoryx2 node '{node}' in domain {domain}: {cause}")]
-    Node {
-        /// Node name.
-        node: String,
-        /// Domain id.
-        domain: String,
-        /// iceoryx2's error.
-        cause: String,
-    },
-    /// A service could not be created (the plant) or opened (everyone else).
-    #[error("service {service}: {cause}")]
-    Service {
-        /// Full service name.
-        service: String,
-        /// What went wrong.
-        cause: String,
-    },
-    /// Another controller already publishes this robot's commands.
-    #[error("robot {robot} already has a controller in domain {domain} (one publisher per command service): refusing to start a second one")]
-    SecondPublisher {
-        /// 1-based robot.
-        robot: usize,
-        /// Domain id.
-        domain: String,
-    },
-    /// A port could not be created.
-    #[error("{port} on {service}: {cause}")]
-    Port {
-        /// Which port.
-        port: &'static str,
-        /// Full service name.
-        service: String,
-        /// iceoryx2's error.
-        cause: String,
-    },
-    /// A Zenoh session, declaration or setting failed.
-    #[error("zenoh: {what}: {cause}")]
-    Zenoh {
-        /// What was being done.
-        what: String,
-        /// Zenoh's error.
-        cause: String,
-    },
-    /// The plant's services did not appear in time.
-    #[error("no plant in domain {domain} after {waited_s:.1} s (service {service} does not exist); is `cotransport plant --domain {domain}` running?")]
-    NoPlant {
-        /// Domain id.
-        domain: String,
-        /// The service looked for.
-        service: String,
-        /// How long it was looked for.
-        waited_s: f64,
-    },
-}
-
-/// A hot-path operation failed (no allocation, no text).
-#[derive(Debug, Error, Clone, Copy, PartialEq, Eq)]
-pub enum PortError {
-    /// No shared-memory chunk could be loaned.
-    #[error("loan failed")]
-    Loan,
-    /// A sample could not be delivered.
-    #[error("send failed")]
-    Send,
-    /// A sample could not be received.
-    #[error("receive failed")]
-    Receive,
-    /// The wake-up event could not be sent.
-    #[error("notify failed")]
-    Notify,
-    /// Waiting for the wake-up event failed.
-    #[error("wait failed")]
-    Wait,
-}
-
-/// What the plant loop needs from a transport each tick.
-pub trait PlantTransport {
-    /// Publishes robot `robot`'s (0-based) sample.
-    fn publish(&mut self, robot: usize, sample: &RobotSample) -> Result<(), PortError>;
-    /// Whether robot `robot`'s controller waits on the plant's own core: its sample goes out
-    /// after the other cores' have been woken (they run while the plant publishes the rest).
-    fn on_plant_core(&self, robot: usize) -> bool;
-    /// Wakes the controllers of the other cores (`plant_core` false: their samples are out)
-    /// or of the plant's own core ("sample k is out"). Returns the system calls it made (one
-    /// per core with a waiter; none for free-running controllers, which do not wait).
-    fn wake(&mut self, plant_core: bool) -> u32;
-    /// Robot `robot`'s newest command, if one arrived since the last take.
-    fn take(&mut self, robot: usize) -> Result<Option<RobotCommand>, PortError>;
-    /// Publishes the telemetry.
-    fn telemetry(&mut self, t: &PlantTelemetry) -> Result<(), PortError>;
-}
-
-/// What a controller loop needs from a transport each tick.
-pub trait ControllerTransport {
-    /// Waits up to `timeout` for the plant's wake-up event; `true` if it came.
-    fn wait_wake(&mut self, timeout: Duration) -> Result<bool, PortError>;
-    /// The oldest sample not yet taken (the buffer holds up to 512: after a stall the
-    /// controller catches up on every sample it missed, in order).
-    fn next_sample(&mut self) -> Result<Option<RobotSample>, PortError>;
-
-    /// The newest sample, draining the older ones.
-    fn newest(&mut self) -> Result<Option<RobotSample>, PortError> {
-        let mut newest = None;
-        while let Some(s) = self.next_sample()? {
-            newest = Some(s);
-        }
-        Ok(newest)
-    }
-    /// Sends a command.
-    fn send(&mut self, command: &RobotCommand) -> Result<(), PortError>;
 }
 
 /// Makes iceoryx2 log errors only. Its warnings (e.g. a notification that a stalled
@@ -420,6 +305,12 @@ impl PlantTransport for PlantPorts {
     }
 
     #[inline]
+    fn take_with(&mut self, robot: usize, f: impl FnOnce(&RobotCommand)) -> Result<bool, PortError> {
+        // Zero-copy: the command is read where it lies in shared memory.
+        Ok(self.robots[robot].command.receive().map_err(|_| PortError::Receive)?.map(|s| f(s.payload())).is_some())
+    }
+
+    #[inline]
     fn telemetry(&mut self, t: &PlantTelemetry) -> Result<(), PortError> {
         let s = self.telemetry.loan_uninit().map_err(|_| PortError::Loan)?;
         s.write_payload(*t).send().map_err(|_| PortError::Send)?;
@@ -539,6 +430,12 @@ impl ControllerTransport for ControllerPorts {
     #[inline]
     fn next_sample(&mut self) -> Result<Option<RobotSample>, PortError> {
         Ok(self.state.receive().map_err(|_| PortError::Receive)?.map(|s| *s.payload()))
+    }
+
+    #[inline]
+    fn take_sample(&mut self, f: impl FnOnce(&RobotSample)) -> Result<bool, PortError> {
+        // Zero-copy: the sample is read where it lies in shared memory.
+        Ok(self.state.receive().map_err(|_| PortError::Receive)?.map(|s| f(s.payload())).is_some())
     }
 
     #[inline]

@@ -7,6 +7,7 @@ pub mod alloc;
 pub mod budget;
 pub mod clock;
 pub mod domain;
+pub mod inproc;
 pub mod ipc;
 pub mod message;
 pub mod net;
@@ -15,6 +16,7 @@ mod shm_page;
 pub mod stall;
 pub mod stats;
 pub mod status;
+pub mod transport;
 pub mod wake;
 
 pub use clock::{monotonic_ns, LocalClock, Ticker};

@@ -1,8 +1,8 @@
 //! The two schemes the paper argues against, so that its claim ("tighter regulation of force
 //! and higher motion speed than leader/follower", §V) can be measured rather than quoted.
 
+use cotransport_core::{RobotCommand, RobotSample};
 use cotransport_kinematics::{to_contact, to_world, Grasp, Planar};
-use cotransport_runtime::{RobotCommand, RobotSample};
 use nalgebra::{DVector, Vector3};
 
 use crate::law::{ControlLaw, ForceState, IntegralForceLaw, MotionGains};

@@ -11,8 +11,8 @@
 //! `θ_k`; a world-frame set point (drop the rotations) is kept as an option to show why it fails
 //! once the load rotates.
 
+use cotransport_core::{RobotCommand, RobotSample, LAW_STATE_LEN};
 use cotransport_kinematics::{to_contact, to_world, Planar};
-use cotransport_runtime::{RobotCommand, RobotSample, LAW_STATE_LEN};
 use nalgebra::Vector3;
 
 use crate::trajectory::RobotTrajectory;

@@ -6,9 +6,9 @@
 
 use std::time::Duration;
 
-use cotransport_runtime::clock::Monotonic;
-use cotransport_runtime::transport::ControllerTransport;
-use cotransport_runtime::{monotonic_ns, LocalClock, Ticker};
+use cotransport_core::clock::Monotonic;
+use cotransport_core::transport::ControllerTransport;
+use cotransport_core::{monotonic_ns, LocalClock, Ticker};
 
 use crate::law::ControlLaw;
 use crate::task::{ControllerTask, Step};

@@ -7,10 +7,10 @@
 //! transport ([`CentralizedTask`]). Set up in `new`; no method allocates (but the history a
 //! restarted controller reads once).
 
-use cotransport_runtime::alloc::thread_allocations as allocations;
-use cotransport_runtime::clock::Clock;
-use cotransport_runtime::transport::ControllerTransport;
-use cotransport_runtime::{LocalClock, RobotCommand, RobotSample, LAW_STATE_LEN};
+use cotransport_core::alloc::thread_allocations as allocations;
+use cotransport_core::clock::Clock;
+use cotransport_core::transport::ControllerTransport;
+use cotransport_core::{LocalClock, RobotCommand, RobotSample, LAW_STATE_LEN};
 use nalgebra::Vector3;
 
 use crate::baseline::CentralizedSqueezeLaw;
@@ -172,7 +172,7 @@ impl<L: ControlLaw + Copy> ControllerTask<L> {
         };
         self.report.answered += 1;
         if self.report.answered == self.cfg.warmup {
-            cotransport_runtime::alloc::arm();
+            cotransport_core::alloc::arm();
             self.alloc_base = allocations();
         }
         let alloc = if self.report.answered > self.cfg.warmup { allocations() - self.alloc_base } else { 0 };
@@ -300,7 +300,7 @@ impl<L: ControlLaw + Copy> ControllerTask<L> {
             }
         }
         if let Some(ns) = within(faults.delay, tick) {
-            cotransport_runtime::clock::sleep_until_ns(woke + ns);
+            cotransport_core::clock::sleep_until_ns(woke + ns);
             self.report.faulted += 1;
         }
         true

@@ -3,8 +3,8 @@
 //! `f_i = F_i − M_i (A_i ẍ_c + Ȧ_i ẋ_c)` (the force robot `i` exerts on the load, eq. (7)
 //! with `m_i ẍ_i = F_i − f_i`), integrated by classical RK4 with the commands held constant.
 
+use cotransport_core::RobotSample;
 use cotransport_kinematics::{attachment_pose, jacobian, ContactModel, Grasp, Planar};
-use cotransport_runtime::RobotSample;
 use nalgebra::{Vector2, Vector3};
 use thiserror::Error;
 

@@ -1,7 +1,7 @@
 //! The plant process's hard loop (DESIGN §3, §4): on one absolute grid of deadlines, each tick
 //! takes the commands that answer the previous sample, samples, integrates one period, then
 //! publishes the samples and wakes the controllers — core by core, the other cores' first, one
-//! `FUTEX_WAKE` per core where a controller waits ([`cotransport_runtime::wake`]) — and
+//! `FUTEX_WAKE` per core where a controller waits (the transport's wake-up: `cotransport-iceoryx2`'s wake board) — and
 //! publishes the telemetry last (observers only). Setup ([`PlantLoop::new`],
 //! [`PlantLoop::publish_initial`]) allocates; [`PlantLoop::run`] does not, takes no lock, logs
 //! nothing, and makes no system call but the deadline sleep and the wake-ups (the clock reads
@@ -12,7 +12,7 @@
 //! until every controller has had its period of CPU after the previous sample's publish: after
 //! a late publish (the plant's own overrun or a stall during its tick), after the plant's own
 //! late wake-up (its core stalled, or the process was stopped), and, for a robot whose answer
-//! is missing, after any stall the [`StallWatch`](cotransport_runtime::stall::StallWatch) saw
+//! is missing, after any stall the [`StallWatch`](cotransport_core::stall::StallWatch) saw
 //! on that robot's core. A command still missing then is late: its controller had its period.
 //!
 //! Order within a tick: the commands are taken *before* sample `k` is published. A command
@@ -25,13 +25,12 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use cotransport_core::alloc::thread_allocations as allocations;
+use cotransport_core::clock::{sleep_until_ns, Clock, Grid, Monotonic};
+use cotransport_core::stall::StallView;
+use cotransport_core::transport::{PlantStatusBoard, PlantTransport};
+use cotransport_core::{monotonic_ns, PlantTelemetry, RobotCommand, RobotSample, LAW_STATE_LEN, MAX_RT_ROBOTS};
 use cotransport_kinematics::Planar;
-use cotransport_runtime::alloc::thread_allocations as allocations;
-use cotransport_runtime::clock::{sleep_until_ns, Clock, Grid, Monotonic};
-use cotransport_runtime::ipc::PlantTransport;
-use cotransport_runtime::stall::StallView;
-use cotransport_runtime::status::PlantStatus;
-use cotransport_runtime::{monotonic_ns, PlantTelemetry, RobotCommand, RobotSample, LAW_STATE_LEN, MAX_RT_ROBOTS};
 use nalgebra::Vector3;
 
 use crate::dynamics::{LoadState, Plant};
@@ -516,7 +515,7 @@ pub struct PlantLoop<'a, T: PlantTransport> {
     transport: T,
     config: PlantLoopConfig,
     stalls: Option<StallView>,
-    status: Option<PlantStatus>,
+    status: Option<Box<dyn PlantStatusBoard>>,
     stop: &'a AtomicBool,
 }
 
@@ -535,9 +534,9 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
         self
     }
 
-    /// Writes its tick and slip into the domain's status page.
-    pub fn with_status(mut self, status: PlantStatus) -> Self {
-        self.status = Some(status);
+    /// Writes its tick and slip into the domain's status page (or any other board).
+    pub fn with_status(mut self, status: impl PlantStatusBoard + 'static) -> Self {
+        self.status = Some(Box::new(status));
         self
     }
 
@@ -582,7 +581,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
         let period = self.config.period_ns;
         let w = &mut self.work;
         for r in 0..rounds {
-            cotransport_runtime::clock::sleep_until_ns(start + r as u64 * period);
+            cotransport_core::clock::sleep_until_ns(start + r as u64 * period);
             let now = monotonic_ns();
             for i in 0..w.samples.len() {
                 let _ = self.transport.take(i);
@@ -671,7 +670,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             previous_compute = done.saturating_sub(start.woke_ns);
             report.wall_ns = done.saturating_sub(epoch_ns);
             if k == self.config.warmup_ticks {
-                cotransport_runtime::alloc::arm();
+                cotransport_core::alloc::arm();
                 alloc_base = allocations();
             }
         }

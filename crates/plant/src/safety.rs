@@ -14,8 +14,8 @@
 //! pull); `damping` (`−D ẋ_i`) and `zero` (no force) let go, so the others' integrators wind
 //! up and the load drifts for as long as the robot is lost. The README's table measures each.
 
+use cotransport_core::{RobotCommand, RobotSample};
 use cotransport_kinematics::{to_contact, to_world, Planar};
-use cotransport_runtime::{RobotCommand, RobotSample};
 use nalgebra::Vector3;
 
 /// What a robot's drive does without valid commands.

@@ -2,8 +2,8 @@
 //! optional Gaussian noise, a constant bias and a delay of whole ticks. Seeded, so a run is
 //! reproducible; preallocated, so reading it never allocates.
 
+use cotransport_core::RobotSample;
 use cotransport_kinematics::Planar;
-use cotransport_runtime::RobotSample;
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

@@ -1,24 +1,13 @@
-//! The parts every cotransport process shares and that know no physics: the fixed-size
-//! messages exchanged each tick (DESIGN §2), the domain and its iceoryx2 services, clocks
-//! (absolute-deadline ticker, local clocks with skew), real-time setup, timing statistics and
-//! the allocation counter; and the Zenoh bridge for controllers on other hosts.
+//! The runtime as cotransport's processes use it, under one name: the core
+//! (`cotransport-core`: messages, clocks, real-time setup, statistics, the transport seam)
+//! and both transports (`cotransport-iceoryx2`, `cotransport-zenoh`). The plant and the laws
+//! depend on the core only; this crate is for the binary and the harness, which wire the
+//! transports (docs/DESIGN.md, "The layout").
 
-pub mod alloc;
-pub mod budget;
-pub mod clock;
-pub mod domain;
-pub mod inproc;
-pub mod ipc;
-pub mod message;
-pub mod net;
-pub mod rt;
-mod shm_page;
-pub mod stall;
-pub mod stats;
-pub mod status;
-pub mod transport;
-pub mod wake;
-
-pub use clock::{monotonic_ns, LocalClock, Ticker};
-pub use domain::Domain;
-pub use message::{MonitorTick, PlantTelemetry, RobotCommand, RobotSample, LAW_STATE_LEN, MAX_RT_ROBOTS};
+pub use cotransport_core::{alloc, budget, clock, inproc, message, rt, stall, stats, transport};
+pub use cotransport_core::{
+    monotonic_ns, Clock, LocalClock, MockClock, MonitorTick, Monotonic, PlantTelemetry, RobotCommand, RobotSample,
+    Ticker, LAW_STATE_LEN, MAX_RT_ROBOTS,
+};
+pub use cotransport_iceoryx2::{domain, ipc, status, wake, Domain};
+pub use cotransport_zenoh as net;

@@ -41,9 +41,11 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh::{Session, Wait};
 
-use crate::ipc::{CommandPort, ControllerTransport, PortError, StateTap, TransportError, OBSERVER_BUFFER};
-use crate::message::Wire;
-use crate::{Domain, RobotCommand, RobotSample};
+use cotransport_core::message::Wire;
+use cotransport_core::rt;
+use cotransport_core::{ControllerTransport, PortError, RobotCommand, RobotSample, TransportError};
+use cotransport_iceoryx2::ipc::{CommandPort, StateTap, OBSERVER_BUFFER};
+use cotransport_iceoryx2::Domain;
 
 /// How long a bridge thread or a wait on a token sleeps between looks.
 const POLL: Duration = Duration::from_millis(20);
@@ -120,8 +122,8 @@ pub fn open_session(listen: &[String], connect: &[String]) -> Result<Session, Tr
 /// the loops preempt it and normal-priority work never delays it (Zenoh's threads sleep on
 /// their sockets and channels between messages: no spinning). Memory locking is the process's,
 /// not asked again.
-pub fn network_request(loop_req: &crate::rt::RtRequest) -> crate::rt::RtRequest {
-    crate::rt::RtRequest {
+pub fn network_request(loop_req: &rt::RtRequest) -> rt::RtRequest {
+    rt::RtRequest {
         core: loop_req.core,
         fifo_priority: loop_req.fifo_priority.map(|p| p.saturating_sub(1).max(1)),
         ..Default::default()
@@ -299,7 +301,7 @@ impl ZenohControllerPorts {
     /// up to `wait` for the dead one's to go), then opens its ports and declares its token.
     ///
     /// `net`: where Zenoh's threads in this process run (they inherit it,
-    /// [`crate::rt::spawning_at`]): the controller's core, one priority below its loop ([`network_request`]), so that
+    /// [`rt::spawning_at`]): the controller's core, one priority below its loop ([`network_request`]), so that
     /// the network path to the controller's loop is never queued behind normal-priority work
     /// nor waits for another core to wake up; the default leaves them as the caller is.
     pub fn open(
@@ -308,9 +310,9 @@ impl ZenohControllerPorts {
         connect: &[String],
         wait: Duration,
         rejoin: bool,
-        net: &crate::rt::RtRequest,
+        net: &rt::RtRequest,
     ) -> Result<Self, TransportError> {
-        crate::rt::spawning_at(net, || Self::open_here(domain, robot, connect, wait, rejoin)).0
+        rt::spawning_at(net, || Self::open_here(domain, robot, connect, wait, rejoin)).0
     }
 
     fn open_here(
@@ -518,8 +520,8 @@ impl Bridge {
         tap_priority: Option<u8>,
         core: Option<usize>,
     ) -> Result<Self, TransportError> {
-        let net = network_request(&crate::rt::RtRequest { core, fifo_priority: tap_priority, ..Default::default() });
-        crate::rt::spawning_at(&net, || Self::start_here(domain, robots, listen, wait, tap_priority)).0
+        let net = network_request(&rt::RtRequest { core, fifo_priority: tap_priority, ..Default::default() });
+        rt::spawning_at(&net, || Self::start_here(domain, robots, listen, wait, tap_priority)).0
     }
 
     fn start_here(
@@ -674,8 +676,8 @@ fn down(
         // The sender (spawned above, at the network priority like Zenoh's threads) may fall
         // behind; this reader must keep up with the plant, the queue behind it holds 10 s.
         if tap_priority.is_some() {
-            let req = crate::rt::RtRequest { fifo_priority: tap_priority, ..Default::default() };
-            let _ = crate::rt::apply(&req);
+            let req = rt::RtRequest { fifo_priority: tap_priority, ..Default::default() };
+            let _ = rt::apply(&req);
         }
         let mut last: Option<u64> = None;
         while !done.load(Ordering::Relaxed) {

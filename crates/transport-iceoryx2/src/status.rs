@@ -97,6 +97,16 @@ impl PlantStatus {
     }
 }
 
+impl cotransport_core::PlantStatusBoard for PlantStatus {
+    fn set_epoch(&self, epoch_ns: u64) {
+        PlantStatus::set_epoch(self, epoch_ns);
+    }
+
+    fn publish(&self, tick: u64, slip_ns: u64) {
+        PlantStatus::publish(self, tick, slip_ns);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

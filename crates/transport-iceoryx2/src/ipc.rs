@@ -32,6 +32,7 @@ use iceoryx2::service::port_factory::publish_subscribe as ps_factory;
 use crate::domain::Domain;
 use crate::message::{MonitorTick, PlantTelemetry, RobotCommand, RobotSample};
 use crate::wake::{WakeBoard, WakeListener};
+use crate::Shm;
 
 pub use crate::transport::{ControllerTransport, PlantTransport, PortError, TransportError};
 
@@ -88,15 +89,52 @@ pub fn node(domain: &Domain, name: &str) -> Result<Node<Ipc>, TransportError> {
         .map_err(|e| err(format!("{e:?}")))
 }
 
-type PsFactory<T> = ps_factory::PortFactory<Ipc, T, ()>;
+type PsFactory<T> = ps_factory::PortFactory<Ipc, Shm<T>, ()>;
+type Pub<T> = Publisher<Ipc, Shm<T>, ()>;
+type Sub<T> = Subscriber<Ipc, Shm<T>, ()>;
 
-fn create_ps<T: std::fmt::Debug + ZeroCopySend + 'static>(
-    node: &Node<Ipc>,
-    name: &ServiceName,
-    depth: usize,
-) -> Result<PsFactory<T>, TransportError> {
+/// A message the domain's services carry (the core's messages, [`Shm`]-wrapped: a `where
+/// Shm<T>: ZeroCopySend` goes with it).
+trait Payload: Copy + std::fmt::Debug + 'static {}
+impl<T: Copy + std::fmt::Debug + 'static> Payload for T {}
+
+/// The one publish of every port: loans a chunk of shared memory, writes `value` into it and
+/// sends it (no allocation with iceoryx2 0.9.3).
+#[inline]
+fn send<T: Payload>(publisher: &Pub<T>, value: &T) -> Result<(), PortError>
+where
+    Shm<T>: ZeroCopySend,
+{
+    let s = publisher.loan_uninit().map_err(|_| PortError::Loan)?;
+    s.write_payload(Shm(*value)).send().map_err(|_| PortError::Send)?;
+    Ok(())
+}
+
+/// The one receive of every port: hands the oldest waiting message to `f` where it lies in
+/// shared memory (zero-copy); `None` when nothing waits.
+#[inline]
+fn receive_with<T: Payload, R>(sub: &Sub<T>, f: impl FnOnce(&T) -> R) -> Result<Option<R>, PortError>
+where
+    Shm<T>: ZeroCopySend,
+{
+    Ok(sub.receive().map_err(|_| PortError::Receive)?.map(|s| f(&s.payload().0)))
+}
+
+/// The oldest waiting message, copied out.
+#[inline]
+fn receive<T: Payload>(sub: &Sub<T>) -> Result<Option<T>, PortError>
+where
+    Shm<T>: ZeroCopySend,
+{
+    receive_with(sub, |v| *v)
+}
+
+fn create_ps<T: Payload>(node: &Node<Ipc>, name: &ServiceName, depth: usize) -> Result<PsFactory<T>, TransportError>
+where
+    Shm<T>: ZeroCopySend,
+{
     node.service_builder(name)
-        .publish_subscribe::<T>()
+        .publish_subscribe::<Shm<T>>()
         .max_publishers(1)
         .max_subscribers(MAX_SUBSCRIBERS)
         .subscriber_max_buffer_size(depth)
@@ -111,15 +149,18 @@ fn create_ps<T: std::fmt::Debug + ZeroCopySend + 'static>(
 
 /// Opens a publish-subscribe service, retrying until `deadline` (the plant may still be
 /// starting).
-fn open_ps<T: std::fmt::Debug + ZeroCopySend + 'static>(
+fn open_ps<T: Payload>(
     node: &Node<Ipc>,
     domain: &Domain,
     name: &ServiceName,
     started: Instant,
     wait: Duration,
-) -> Result<PsFactory<T>, TransportError> {
+) -> Result<PsFactory<T>, TransportError>
+where
+    Shm<T>: ZeroCopySend,
+{
     loop {
-        match node.service_builder(name).publish_subscribe::<T>().open() {
+        match node.service_builder(name).publish_subscribe::<Shm<T>>().open() {
             Ok(f) => return Ok(f),
             Err(iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::DoesNotExist)
             | Err(iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::InsufficientPermissions)
@@ -159,8 +200,8 @@ pub fn telemetry_service(domain: &Domain) -> ServiceName {
 }
 
 struct PlantRobot {
-    state: Publisher<Ipc, RobotSample, ()>,
-    command: Subscriber<Ipc, RobotCommand, ()>,
+    state: Pub<RobotSample>,
+    command: Sub<RobotCommand>,
     state_service: PsFactory<RobotSample>,
     command_service: PsFactory<RobotCommand>,
 }
@@ -188,7 +229,7 @@ pub struct PlantPorts {
     wake: WakeBoard,
     /// The wake group of the plant's own core (its controllers are woken last).
     plant_group: Option<usize>,
-    telemetry: Publisher<Ipc, PlantTelemetry, ()>,
+    telemetry: Pub<PlantTelemetry>,
     telemetry_service: PsFactory<PlantTelemetry>,
     node: Node<Ipc>,
 }
@@ -274,9 +315,7 @@ impl PlantPorts {
 impl PlantTransport for PlantPorts {
     #[inline]
     fn publish(&mut self, robot: usize, sample: &RobotSample) -> Result<(), PortError> {
-        let s = self.robots[robot].state.loan_uninit().map_err(|_| PortError::Loan)?;
-        s.write_payload(*sample).send().map_err(|_| PortError::Send)?;
-        Ok(())
+        send(&self.robots[robot].state, sample)
     }
 
     #[inline]
@@ -301,20 +340,18 @@ impl PlantTransport for PlantPorts {
     #[inline]
     fn take(&mut self, robot: usize) -> Result<Option<RobotCommand>, PortError> {
         // The plant's command buffer holds one sample (the newest, safe overflow): one receive.
-        Ok(self.robots[robot].command.receive().map_err(|_| PortError::Receive)?.map(|s| *s.payload()))
+        receive(&self.robots[robot].command)
     }
 
     #[inline]
     fn take_with(&mut self, robot: usize, f: impl FnOnce(&RobotCommand)) -> Result<bool, PortError> {
         // Zero-copy: the command is read where it lies in shared memory.
-        Ok(self.robots[robot].command.receive().map_err(|_| PortError::Receive)?.map(|s| f(s.payload())).is_some())
+        Ok(receive_with(&self.robots[robot].command, f)?.is_some())
     }
 
     #[inline]
     fn telemetry(&mut self, t: &PlantTelemetry) -> Result<(), PortError> {
-        let s = self.telemetry.loan_uninit().map_err(|_| PortError::Loan)?;
-        s.write_payload(*t).send().map_err(|_| PortError::Send)?;
-        Ok(())
+        send(&self.telemetry, t)
     }
 }
 
@@ -322,7 +359,7 @@ impl PlantTransport for PlantPorts {
 /// standing in for one) holds them. The wake group is its thread's core, found at its first
 /// wait (the process pins itself after opening its ports).
 struct StateSide {
-    state: Subscriber<Ipc, RobotSample, ()>,
+    state: Sub<RobotSample>,
     wake: Wake,
     state_service: PsFactory<RobotSample>,
 }
@@ -374,8 +411,8 @@ impl StateSide {
 
 /// One controller's ports: its own robot's state, command and wake-up, nothing else.
 pub struct ControllerPorts {
-    state: Subscriber<Ipc, RobotSample, ()>,
-    command: Publisher<Ipc, RobotCommand, ()>,
+    state: Sub<RobotSample>,
+    command: Pub<RobotCommand>,
     wake: Wake,
     _services: (PsFactory<RobotSample>, PsFactory<RobotCommand>),
     _node: Node<Ipc>,
@@ -429,20 +466,18 @@ impl ControllerTransport for ControllerPorts {
 
     #[inline]
     fn next_sample(&mut self) -> Result<Option<RobotSample>, PortError> {
-        Ok(self.state.receive().map_err(|_| PortError::Receive)?.map(|s| *s.payload()))
+        receive(&self.state)
     }
 
     #[inline]
     fn take_sample(&mut self, f: impl FnOnce(&RobotSample)) -> Result<bool, PortError> {
         // Zero-copy: the sample is read where it lies in shared memory.
-        Ok(self.state.receive().map_err(|_| PortError::Receive)?.map(|s| f(s.payload())).is_some())
+        Ok(receive_with(&self.state, f)?.is_some())
     }
 
     #[inline]
     fn send(&mut self, command: &RobotCommand) -> Result<(), PortError> {
-        let s = self.command.loan_uninit().map_err(|_| PortError::Loan)?;
-        s.write_payload(*command).send().map_err(|_| PortError::Send)?;
-        Ok(())
+        send(&self.command, command)
     }
 }
 
@@ -451,7 +486,7 @@ impl ControllerTransport for ControllerPorts {
 /// hold them. A bridge thread in the plant's process forwards what arrives to a remote
 /// controller ([`crate::net`]).
 pub struct StateTap {
-    state: Subscriber<Ipc, RobotSample, ()>,
+    state: Sub<RobotSample>,
     wake: Wake,
     _service: PsFactory<RobotSample>,
     _node: Node<Ipc>,
@@ -474,7 +509,7 @@ impl StateTap {
 
     /// The oldest sample not yet taken.
     pub fn next_sample(&self) -> Result<Option<RobotSample>, PortError> {
-        Ok(self.state.receive().map_err(|_| PortError::Receive)?.map(|s| *s.payload()))
+        receive(&self.state)
     }
 }
 
@@ -482,7 +517,7 @@ impl StateTap {
 /// `robot`'s command publisher (the one publisher of the service, so a local controller for a
 /// bridged robot is refused).
 pub struct CommandPort {
-    command: Publisher<Ipc, RobotCommand, ()>,
+    command: Pub<RobotCommand>,
     _service: PsFactory<RobotCommand>,
     _node: Node<Ipc>,
 }
@@ -505,18 +540,16 @@ impl CommandPort {
 
     /// Publishes a command.
     pub fn send(&self, command: &RobotCommand) -> Result<(), PortError> {
-        let s = self.command.loan_uninit().map_err(|_| PortError::Loan)?;
-        s.write_payload(*command).send().map_err(|_| PortError::Send)?;
-        Ok(())
+        send(&self.command, command)
     }
 }
 
 /// An observer's ports (recorder, monitor): read-only subscriptions to everything, with deep
 /// buffers.
 pub struct ObserverPorts {
-    states: Vec<Subscriber<Ipc, RobotSample, ()>>,
-    commands: Vec<Subscriber<Ipc, RobotCommand, ()>>,
-    telemetry: Subscriber<Ipc, PlantTelemetry, ()>,
+    states: Vec<Sub<RobotSample>>,
+    commands: Vec<Sub<RobotCommand>>,
+    telemetry: Sub<PlantTelemetry>,
     _services: Vec<(PsFactory<RobotSample>, PsFactory<RobotCommand>)>,
     _telemetry_service: PsFactory<PlantTelemetry>,
     _node: Node<Ipc>,
@@ -596,16 +629,14 @@ impl ObserverPorts {
     }
 }
 
-/// Hands up to `max` of a subscriber's waiting samples to `f`, oldest first.
-fn drain<T: std::fmt::Debug + ZeroCopySend>(
-    sub: &Subscriber<Ipc, T, ()>,
-    max: usize,
-    mut f: impl FnMut(&T),
-) -> Result<usize, PortError> {
+/// The one drain of every observer: hands up to `max` of a subscriber's waiting messages to
+/// `f`, oldest first, where they lie; returns how many.
+fn drain<T: Payload>(sub: &Sub<T>, max: usize, mut f: impl FnMut(&T)) -> Result<usize, PortError>
+where
+    Shm<T>: ZeroCopySend,
+{
     let mut taken = 0;
-    while taken < max {
-        let Some(s) = sub.receive().map_err(|_| PortError::Receive)? else { break };
-        f(s.payload());
+    while taken < max && receive_with(sub, &mut f)?.is_some() {
         taken += 1;
     }
     Ok(taken)
@@ -618,7 +649,7 @@ pub fn relay_service(domain: &Domain) -> ServiceName {
 
 fn relay_factory(node: &Node<Ipc>, name: &ServiceName) -> Result<PsFactory<MonitorTick>, TransportError> {
     node.service_builder(name)
-        .publish_subscribe::<MonitorTick>()
+        .publish_subscribe::<Shm<MonitorTick>>()
         // A restarted recorder takes over while its dead predecessor's publisher is cleaned up.
         .max_publishers(2)
         .max_subscribers(MAX_MONITORS)
@@ -633,7 +664,7 @@ fn relay_factory(node: &Node<Ipc>, name: &ServiceName) -> Result<PsFactory<Monit
 /// real-time processes' services, so attaching one costs the plant and the controllers
 /// nothing; a slow monitor loses its oldest ticks (safe overflow), it never slows the recorder.
 pub struct RelayPublisher {
-    publisher: Publisher<Ipc, MonitorTick, ()>,
+    publisher: Pub<MonitorTick>,
     _service: PsFactory<MonitorTick>,
 }
 
@@ -650,15 +681,13 @@ impl RelayPublisher {
 
     /// Sends one tick to every monitor.
     pub fn publish(&self, tick: &MonitorTick) -> Result<(), PortError> {
-        let s = self.publisher.loan_uninit().map_err(|_| PortError::Loan)?;
-        s.write_payload(*tick).send().map_err(|_| PortError::Send)?;
-        Ok(())
+        send(&self.publisher, tick)
     }
 }
 
 /// A monitor's subscription to the recorder's relay.
 pub struct RelaySubscriber {
-    subscriber: Subscriber<Ipc, MonitorTick, ()>,
+    subscriber: Sub<MonitorTick>,
     _service: PsFactory<MonitorTick>,
     _node: Node<Ipc>,
 }
@@ -681,10 +710,7 @@ impl RelaySubscriber {
 
     /// Hands every waiting tick to `f`, oldest first.
     pub fn drain(&self, mut f: impl FnMut(&MonitorTick)) -> Result<(), PortError> {
-        while let Some(s) = self.subscriber.receive().map_err(|_| PortError::Receive)? {
-            f(s.payload());
-        }
-        Ok(())
+        drain(&self.subscriber, usize::MAX, &mut f).map(|_| ())
     }
 }
 
@@ -738,7 +764,7 @@ pub fn subscribers_by_service(domain: &Domain, robots: usize) -> Vec<(String, Ve
     };
     for r in 1..=robots {
         let (sn, cn) = robot_services(domain, r);
-        if let Ok(s) = node.service_builder(&sn).publish_subscribe::<RobotSample>().open() {
+        if let Ok(s) = node.service_builder(&sn).publish_subscribe::<Shm<RobotSample>>().open() {
             look(sn, &mut |list| {
                 s.dynamic_config().list_subscribers(|d| {
                     list.push(names.get(&format!("{:?}", d.node_id)).cloned().unwrap_or_else(|| "?".into()));
@@ -746,7 +772,7 @@ pub fn subscribers_by_service(domain: &Domain, robots: usize) -> Vec<(String, Ve
                 })
             });
         }
-        if let Ok(s) = node.service_builder(&cn).publish_subscribe::<RobotCommand>().open() {
+        if let Ok(s) = node.service_builder(&cn).publish_subscribe::<Shm<RobotCommand>>().open() {
             look(cn, &mut |list| {
                 s.dynamic_config().list_subscribers(|d| {
                     list.push(names.get(&format!("{:?}", d.node_id)).cloned().unwrap_or_else(|| "?".into()));
@@ -756,7 +782,7 @@ pub fn subscribers_by_service(domain: &Domain, robots: usize) -> Vec<(String, Ve
         }
     }
     let tn = telemetry_service(domain);
-    if let Ok(s) = node.service_builder(&tn).publish_subscribe::<PlantTelemetry>().open() {
+    if let Ok(s) = node.service_builder(&tn).publish_subscribe::<Shm<PlantTelemetry>>().open() {
         look(tn, &mut |list| {
             s.dynamic_config().list_subscribers(|d| {
                 list.push(names.get(&format!("{:?}", d.node_id)).cloned().unwrap_or_else(|| "?".into()));

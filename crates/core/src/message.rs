@@ -1,10 +1,9 @@
-//! Fixed-size `#[repr(C)]` plain-data messages (DESIGN §2). The simulator passes them by value;
-//! the real-time runtime writes them straight into iceoryx2 shared memory
-//! (`loan_uninit` → `write_payload` → `send`). Their type names are stable
-//! (`#[type_name]`), so processes built separately still match. Vectors are planar, orientation
+//! Fixed-size `#[repr(C)]` plain-data messages (docs/DESIGN.md, "The messages"). The
+//! in-process transport passes them by value; the shared-memory one (`cotransport-iceoryx2`)
+//! writes them straight into iceoryx2 shared memory under stable type names, so processes
+//! built separately still match. Vectors are planar, orientation
 //! first: `(θ, x, y)` and `(τ, fx, fy)`. Times are `CLOCK_MONOTONIC` nanoseconds.
 
-use iceoryx2::prelude::ZeroCopySend;
 use nalgebra::Vector3;
 
 /// Most robots one real-time domain carries (the size of the telemetry arrays).
@@ -18,8 +17,7 @@ pub const LAW_STATE_LEN: usize = 8;
 /// Robot `i`'s sample `y_k,i` at tick `k` (DESIGN §3): its own pose, velocity and the force it
 /// exerts on the load, `f_i(t_k⁻)` (zero before the first step). Nothing of any other robot.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, Default, ZeroCopySend)]
-#[type_name("cotransport::RobotSample")]
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct RobotSample {
     /// Tick `k` this sample belongs to.
     pub tick: u64,
@@ -89,8 +87,7 @@ impl RobotSample {
 /// Robot `i`'s command: the applied force `F_i` it asks for, computed from one sample, with
 /// the controller's own timing.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, Default, ZeroCopySend)]
-#[type_name("cotransport::RobotCommand")]
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct RobotCommand {
     /// The tick of the sample this command answers; on time at tick `k` means `k − 1`.
     pub answers_tick: u64,
@@ -136,8 +133,7 @@ impl RobotCommand {
 /// The plant's ground truth and timing at tick `k`, for observers only (the recorder, the
 /// monitor); no controller subscribes to it.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("cotransport::PlantTelemetry")]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlantTelemetry {
     /// Tick `k`.
     pub tick: u64,
@@ -217,8 +213,7 @@ impl Default for PlantTelemetry {
 /// subscribe to the recorder, never to the real-time processes, so attaching or detaching one
 /// makes the plant and the controllers do nothing (no connection set-up, no allocation).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("cotransport::MonitorTick")]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MonitorTick {
     /// Tick `k`.
     pub tick: u64,

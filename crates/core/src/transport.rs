@@ -150,3 +150,12 @@ pub trait ControllerTransport {
     /// Sends a command.
     fn send(&mut self, command: &RobotCommand) -> Result<(), PortError>;
 }
+
+/// Where the plant loop writes its progress for other processes (the shared-memory status
+/// page of `cotransport-iceoryx2`): the run's epoch once, then its tick and slip each tick.
+pub trait PlantStatusBoard {
+    /// The run's epoch (tick 0's deadline) [ns].
+    fn set_epoch(&self, epoch_ns: u64);
+    /// Ticks done and the grid's slip so far [ns].
+    fn publish(&self, tick: u64, slip_ns: u64);
+}

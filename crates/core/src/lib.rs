@@ -1,5 +1,5 @@
 //! The runtime's core, which knows neither physics nor wires: the fixed-size messages
-//! exchanged each tick (docs/DESIGN.md, "The messages"), clocks (absolute-deadline ticker,
+//! exchanged each tick (docs/RUNTIME.md, "Processes"), clocks (absolute-deadline ticker,
 //! local clocks with skew, the mock clock of the simulator), real-time setup, the stall watch,
 //! timing statistics and the allocation counter; and the seam between the loops and the wires
 //! (docs/DESIGN.md, "The tick"): the transport traits, their errors, and the in-process

@@ -1,4 +1,4 @@
-//! Fixed-size `#[repr(C)]` plain-data messages (docs/DESIGN.md, "The messages"). The
+//! Fixed-size `#[repr(C)]` plain-data messages (docs/RUNTIME.md, "Processes"). The
 //! in-process transport passes them by value; the shared-memory one (`cotransport-iceoryx2`)
 //! writes them straight into iceoryx2 shared memory under stable type names, so processes
 //! built separately still match. Vectors are planar, orientation

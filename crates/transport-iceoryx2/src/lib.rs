@@ -1,4 +1,4 @@
-//! The shared-memory transport (docs/DESIGN.md, "The processes"): a run's domain and its
+//! The shared-memory transport (docs/RUNTIME.md, "Processes"; docs/DESIGN.md, "The layout"): a run's domain and its
 //! iceoryx2 services, the plant's, a controller's and an observer's ports, which implement the
 //! core's [`PlantTransport`](cotransport_core::PlantTransport) and
 //! [`ControllerTransport`](cotransport_core::ControllerTransport) zero-copy, the futex wake

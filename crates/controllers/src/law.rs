@@ -11,8 +11,8 @@
 //! `θ_k`; a world-frame set point (drop the rotations) is kept as an option to show why it fails
 //! once the load rotates.
 
+use cotransport_core::{RobotCommand, RobotSample, LAW_STATE_LEN};
 use cotransport_kinematics::{to_contact, to_world, Planar};
-use cotransport_runtime::{RobotCommand, RobotSample, LAW_STATE_LEN};
 use nalgebra::Vector3;
 
 use crate::trajectory::RobotTrajectory;
@@ -271,7 +271,7 @@ impl ControlLaw for DecentralizedLaw {
     }
 
     fn force_state(&self) -> Option<ForceState> {
-        self.force.map(|f| f.state())
+        self.force.as_ref().map(IntegralForceLaw::state)
     }
 
     fn set_force_state(&mut self, state: ForceState) {

@@ -28,11 +28,13 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe as ps_factory;
-use thiserror::Error;
 
 use crate::domain::Domain;
 use crate::message::{MonitorTick, PlantTelemetry, RobotCommand, RobotSample};
 use crate::wake::{WakeBoard, WakeListener};
+use crate::Shm;
+
+pub use crate::transport::{ControllerTransport, PlantTransport, PortError, TransportError};
 
 /// The iceoryx2 service type (inter-process).
 pub type Ipc = iceoryx2::service::ipc::Service;
@@ -66,122 +68,6 @@ pub fn shm_bytes(robots: usize, depth: usize) -> u64 {
     robots as u64 * per_robot + samples * std::mem::size_of::<PlantTelemetry>() as u64
 }
 
-/// A service or port could not be set up.
-#[derive(Debug, Error, Clone, PartialEq)]
-pub enum TransportError {
-    /// The iceoryx2 node could not be created.
-    #[error("cannot create the iceoryx2 node '{node}' in domain {domain}: {cause}")]
-    Node {
-        /// Node name.
-        node: String,
-        /// Domain id.
-        domain: String,
-        /// iceoryx2's error.
-        cause: String,
-    },
-    /// A service could not be created (the plant) or opened (everyone else).
-    #[error("service {service}: {cause}")]
-    Service {
-        /// Full service name.
-        service: String,
-        /// What went wrong.
-        cause: String,
-    },
-    /// Another controller already publishes this robot's commands.
-    #[error("robot {robot} already has a controller in domain {domain} (one publisher per command service): refusing to start a second one")]
-    SecondPublisher {
-        /// 1-based robot.
-        robot: usize,
-        /// Domain id.
-        domain: String,
-    },
-    /// A port could not be created.
-    #[error("{port} on {service}: {cause}")]
-    Port {
-        /// Which port.
-        port: &'static str,
-        /// Full service name.
-        service: String,
-        /// iceoryx2's error.
-        cause: String,
-    },
-    /// A Zenoh session, declaration or setting failed.
-    #[error("zenoh: {what}: {cause}")]
-    Zenoh {
-        /// What was being done.
-        what: String,
-        /// Zenoh's error.
-        cause: String,
-    },
-    /// The plant's services did not appear in time.
-    #[error("no plant in domain {domain} after {waited_s:.1} s (service {service} does not exist); is `cotransport plant --domain {domain}` running?")]
-    NoPlant {
-        /// Domain id.
-        domain: String,
-        /// The service looked for.
-        service: String,
-        /// How long it was looked for.
-        waited_s: f64,
-    },
-}
-
-/// A hot-path operation failed (no allocation, no text).
-#[derive(Debug, Error, Clone, Copy, PartialEq, Eq)]
-pub enum PortError {
-    /// No shared-memory chunk could be loaned.
-    #[error("loan failed")]
-    Loan,
-    /// A sample could not be delivered.
-    #[error("send failed")]
-    Send,
-    /// A sample could not be received.
-    #[error("receive failed")]
-    Receive,
-    /// The wake-up event could not be sent.
-    #[error("notify failed")]
-    Notify,
-    /// Waiting for the wake-up event failed.
-    #[error("wait failed")]
-    Wait,
-}
-
-/// What the plant loop needs from a transport each tick.
-pub trait PlantTransport {
-    /// Publishes robot `robot`'s (0-based) sample.
-    fn publish(&mut self, robot: usize, sample: &RobotSample) -> Result<(), PortError>;
-    /// Whether robot `robot`'s controller waits on the plant's own core: its sample goes out
-    /// after the other cores' have been woken (they run while the plant publishes the rest).
-    fn on_plant_core(&self, robot: usize) -> bool;
-    /// Wakes the controllers of the other cores (`plant_core` false: their samples are out)
-    /// or of the plant's own core ("sample k is out"). Returns the system calls it made (one
-    /// per core with a waiter; none for free-running controllers, which do not wait).
-    fn wake(&mut self, plant_core: bool) -> u32;
-    /// Robot `robot`'s newest command, if one arrived since the last take.
-    fn take(&mut self, robot: usize) -> Result<Option<RobotCommand>, PortError>;
-    /// Publishes the telemetry.
-    fn telemetry(&mut self, t: &PlantTelemetry) -> Result<(), PortError>;
-}
-
-/// What a controller loop needs from a transport each tick.
-pub trait ControllerTransport {
-    /// Waits up to `timeout` for the plant's wake-up event; `true` if it came.
-    fn wait_wake(&mut self, timeout: Duration) -> Result<bool, PortError>;
-    /// The oldest sample not yet taken (the buffer holds up to 512: after a stall the
-    /// controller catches up on every sample it missed, in order).
-    fn next_sample(&mut self) -> Result<Option<RobotSample>, PortError>;
-
-    /// The newest sample, draining the older ones.
-    fn newest(&mut self) -> Result<Option<RobotSample>, PortError> {
-        let mut newest = None;
-        while let Some(s) = self.next_sample()? {
-            newest = Some(s);
-        }
-        Ok(newest)
-    }
-    /// Sends a command.
-    fn send(&mut self, command: &RobotCommand) -> Result<(), PortError>;
-}
-
 /// Makes iceoryx2 log errors only. Its warnings (e.g. a notification that a stalled
 /// controller's full socket cannot take) format large structures on the heap and write to
 /// stderr — inside the loop that must do neither. What they report is counted by the loops
@@ -203,15 +89,52 @@ pub fn node(domain: &Domain, name: &str) -> Result<Node<Ipc>, TransportError> {
         .map_err(|e| err(format!("{e:?}")))
 }
 
-type PsFactory<T> = ps_factory::PortFactory<Ipc, T, ()>;
+type PsFactory<T> = ps_factory::PortFactory<Ipc, Shm<T>, ()>;
+type Pub<T> = Publisher<Ipc, Shm<T>, ()>;
+type Sub<T> = Subscriber<Ipc, Shm<T>, ()>;
 
-fn create_ps<T: std::fmt::Debug + ZeroCopySend + 'static>(
-    node: &Node<Ipc>,
-    name: &ServiceName,
-    depth: usize,
-) -> Result<PsFactory<T>, TransportError> {
+/// A message the domain's services carry (the core's messages, [`Shm`]-wrapped: a `where
+/// Shm<T>: ZeroCopySend` goes with it).
+trait Payload: Copy + std::fmt::Debug + 'static {}
+impl<T: Copy + std::fmt::Debug + 'static> Payload for T {}
+
+/// The one publish of every port: loans a chunk of shared memory, writes `value` into it and
+/// sends it (no allocation with iceoryx2 0.9.3).
+#[inline]
+fn send<T: Payload>(publisher: &Pub<T>, value: &T) -> Result<(), PortError>
+where
+    Shm<T>: ZeroCopySend,
+{
+    let s = publisher.loan_uninit().map_err(|_| PortError::Loan)?;
+    s.write_payload(Shm(*value)).send().map_err(|_| PortError::Send)?;
+    Ok(())
+}
+
+/// The one receive of every port: hands the oldest waiting message to `f` where it lies in
+/// shared memory (zero-copy); `None` when nothing waits.
+#[inline]
+fn receive_with<T: Payload, R>(sub: &Sub<T>, f: impl FnOnce(&T) -> R) -> Result<Option<R>, PortError>
+where
+    Shm<T>: ZeroCopySend,
+{
+    Ok(sub.receive().map_err(|_| PortError::Receive)?.map(|s| f(&s.payload().0)))
+}
+
+/// The oldest waiting message, copied out.
+#[inline]
+fn receive<T: Payload>(sub: &Sub<T>) -> Result<Option<T>, PortError>
+where
+    Shm<T>: ZeroCopySend,
+{
+    receive_with(sub, |v| *v)
+}
+
+fn create_ps<T: Payload>(node: &Node<Ipc>, name: &ServiceName, depth: usize) -> Result<PsFactory<T>, TransportError>
+where
+    Shm<T>: ZeroCopySend,
+{
     node.service_builder(name)
-        .publish_subscribe::<T>()
+        .publish_subscribe::<Shm<T>>()
         .max_publishers(1)
         .max_subscribers(MAX_SUBSCRIBERS)
         .subscriber_max_buffer_size(depth)
@@ -226,15 +149,18 @@ fn create_ps<T: std::fmt::Debug + ZeroCopySend + 'static>(
 
 /// Opens a publish-subscribe service, retrying until `deadline` (the plant may still be
 /// starting).
-fn open_ps<T: std::fmt::Debug + ZeroCopySend + 'static>(
+fn open_ps<T: Payload>(
     node: &Node<Ipc>,
     domain: &Domain,
     name: &ServiceName,
     started: Instant,
     wait: Duration,
-) -> Result<PsFactory<T>, TransportError> {
+) -> Result<PsFactory<T>, TransportError>
+where
+    Shm<T>: ZeroCopySend,
+{
     loop {
-        match node.service_builder(name).publish_subscribe::<T>().open() {
+        match node.service_builder(name).publish_subscribe::<Shm<T>>().open() {
             Ok(f) => return Ok(f),
             Err(iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::DoesNotExist)
             | Err(iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::InsufficientPermissions)
@@ -274,8 +200,8 @@ pub fn telemetry_service(domain: &Domain) -> ServiceName {
 }
 
 struct PlantRobot {
-    state: Publisher<Ipc, RobotSample, ()>,
-    command: Subscriber<Ipc, RobotCommand, ()>,
+    state: Pub<RobotSample>,
+    command: Sub<RobotCommand>,
     state_service: PsFactory<RobotSample>,
     command_service: PsFactory<RobotCommand>,
 }
@@ -303,7 +229,7 @@ pub struct PlantPorts {
     wake: WakeBoard,
     /// The wake group of the plant's own core (its controllers are woken last).
     plant_group: Option<usize>,
-    telemetry: Publisher<Ipc, PlantTelemetry, ()>,
+    telemetry: Pub<PlantTelemetry>,
     telemetry_service: PsFactory<PlantTelemetry>,
     node: Node<Ipc>,
 }
@@ -389,9 +315,7 @@ impl PlantPorts {
 impl PlantTransport for PlantPorts {
     #[inline]
     fn publish(&mut self, robot: usize, sample: &RobotSample) -> Result<(), PortError> {
-        let s = self.robots[robot].state.loan_uninit().map_err(|_| PortError::Loan)?;
-        s.write_payload(*sample).send().map_err(|_| PortError::Send)?;
-        Ok(())
+        send(&self.robots[robot].state, sample)
     }
 
     #[inline]
@@ -416,14 +340,18 @@ impl PlantTransport for PlantPorts {
     #[inline]
     fn take(&mut self, robot: usize) -> Result<Option<RobotCommand>, PortError> {
         // The plant's command buffer holds one sample (the newest, safe overflow): one receive.
-        Ok(self.robots[robot].command.receive().map_err(|_| PortError::Receive)?.map(|s| *s.payload()))
+        receive(&self.robots[robot].command)
+    }
+
+    #[inline]
+    fn take_with(&mut self, robot: usize, f: impl FnOnce(&RobotCommand)) -> Result<bool, PortError> {
+        // Zero-copy: the command is read where it lies in shared memory.
+        Ok(receive_with(&self.robots[robot].command, f)?.is_some())
     }
 
     #[inline]
     fn telemetry(&mut self, t: &PlantTelemetry) -> Result<(), PortError> {
-        let s = self.telemetry.loan_uninit().map_err(|_| PortError::Loan)?;
-        s.write_payload(*t).send().map_err(|_| PortError::Send)?;
-        Ok(())
+        send(&self.telemetry, t)
     }
 }
 
@@ -431,7 +359,7 @@ impl PlantTransport for PlantPorts {
 /// standing in for one) holds them. The wake group is its thread's core, found at its first
 /// wait (the process pins itself after opening its ports).
 struct StateSide {
-    state: Subscriber<Ipc, RobotSample, ()>,
+    state: Sub<RobotSample>,
     wake: Wake,
     state_service: PsFactory<RobotSample>,
 }
@@ -483,8 +411,8 @@ impl StateSide {
 
 /// One controller's ports: its own robot's state, command and wake-up, nothing else.
 pub struct ControllerPorts {
-    state: Subscriber<Ipc, RobotSample, ()>,
-    command: Publisher<Ipc, RobotCommand, ()>,
+    state: Sub<RobotSample>,
+    command: Pub<RobotCommand>,
     wake: Wake,
     _services: (PsFactory<RobotSample>, PsFactory<RobotCommand>),
     _node: Node<Ipc>,
@@ -538,14 +466,18 @@ impl ControllerTransport for ControllerPorts {
 
     #[inline]
     fn next_sample(&mut self) -> Result<Option<RobotSample>, PortError> {
-        Ok(self.state.receive().map_err(|_| PortError::Receive)?.map(|s| *s.payload()))
+        receive(&self.state)
+    }
+
+    #[inline]
+    fn take_sample(&mut self, f: impl FnOnce(&RobotSample)) -> Result<bool, PortError> {
+        // Zero-copy: the sample is read where it lies in shared memory.
+        Ok(receive_with(&self.state, f)?.is_some())
     }
 
     #[inline]
     fn send(&mut self, command: &RobotCommand) -> Result<(), PortError> {
-        let s = self.command.loan_uninit().map_err(|_| PortError::Loan)?;
-        s.write_payload(*command).send().map_err(|_| PortError::Send)?;
-        Ok(())
+        send(&self.command, command)
     }
 }
 
@@ -554,7 +486,7 @@ impl ControllerTransport for ControllerPorts {
 /// hold them. A bridge thread in the plant's process forwards what arrives to a remote
 /// controller ([`crate::net`]).
 pub struct StateTap {
-    state: Subscriber<Ipc, RobotSample, ()>,
+    state: Sub<RobotSample>,
     wake: Wake,
     _service: PsFactory<RobotSample>,
     _node: Node<Ipc>,
@@ -577,7 +509,7 @@ impl StateTap {
 
     /// The oldest sample not yet taken.
     pub fn next_sample(&self) -> Result<Option<RobotSample>, PortError> {
-        Ok(self.state.receive().map_err(|_| PortError::Receive)?.map(|s| *s.payload()))
+        receive(&self.state)
     }
 }
 
@@ -585,7 +517,7 @@ impl StateTap {
 /// `robot`'s command publisher (the one publisher of the service, so a local controller for a
 /// bridged robot is refused).
 pub struct CommandPort {
-    command: Publisher<Ipc, RobotCommand, ()>,
+    command: Pub<RobotCommand>,
     _service: PsFactory<RobotCommand>,
     _node: Node<Ipc>,
 }
@@ -608,18 +540,16 @@ impl CommandPort {
 
     /// Publishes a command.
     pub fn send(&self, command: &RobotCommand) -> Result<(), PortError> {
-        let s = self.command.loan_uninit().map_err(|_| PortError::Loan)?;
-        s.write_payload(*command).send().map_err(|_| PortError::Send)?;
-        Ok(())
+        send(&self.command, command)
     }
 }
 
 /// An observer's ports (recorder, monitor): read-only subscriptions to everything, with deep
 /// buffers.
 pub struct ObserverPorts {
-    states: Vec<Subscriber<Ipc, RobotSample, ()>>,
-    commands: Vec<Subscriber<Ipc, RobotCommand, ()>>,
-    telemetry: Subscriber<Ipc, PlantTelemetry, ()>,
+    states: Vec<Sub<RobotSample>>,
+    commands: Vec<Sub<RobotCommand>>,
+    telemetry: Sub<PlantTelemetry>,
     _services: Vec<(PsFactory<RobotSample>, PsFactory<RobotCommand>)>,
     _telemetry_service: PsFactory<PlantTelemetry>,
     _node: Node<Ipc>,
@@ -699,16 +629,14 @@ impl ObserverPorts {
     }
 }
 
-/// Hands up to `max` of a subscriber's waiting samples to `f`, oldest first.
-fn drain<T: std::fmt::Debug + ZeroCopySend>(
-    sub: &Subscriber<Ipc, T, ()>,
-    max: usize,
-    mut f: impl FnMut(&T),
-) -> Result<usize, PortError> {
+/// The one drain of every observer: hands up to `max` of a subscriber's waiting messages to
+/// `f`, oldest first, where they lie; returns how many.
+fn drain<T: Payload>(sub: &Sub<T>, max: usize, mut f: impl FnMut(&T)) -> Result<usize, PortError>
+where
+    Shm<T>: ZeroCopySend,
+{
     let mut taken = 0;
-    while taken < max {
-        let Some(s) = sub.receive().map_err(|_| PortError::Receive)? else { break };
-        f(s.payload());
+    while taken < max && receive_with(sub, &mut f)?.is_some() {
         taken += 1;
     }
     Ok(taken)
@@ -721,7 +649,7 @@ pub fn relay_service(domain: &Domain) -> ServiceName {
 
 fn relay_factory(node: &Node<Ipc>, name: &ServiceName) -> Result<PsFactory<MonitorTick>, TransportError> {
     node.service_builder(name)
-        .publish_subscribe::<MonitorTick>()
+        .publish_subscribe::<Shm<MonitorTick>>()
         // A restarted recorder takes over while its dead predecessor's publisher is cleaned up.
         .max_publishers(2)
         .max_subscribers(MAX_MONITORS)
@@ -736,7 +664,7 @@ fn relay_factory(node: &Node<Ipc>, name: &ServiceName) -> Result<PsFactory<Monit
 /// real-time processes' services, so attaching one costs the plant and the controllers
 /// nothing; a slow monitor loses its oldest ticks (safe overflow), it never slows the recorder.
 pub struct RelayPublisher {
-    publisher: Publisher<Ipc, MonitorTick, ()>,
+    publisher: Pub<MonitorTick>,
     _service: PsFactory<MonitorTick>,
 }
 
@@ -753,15 +681,13 @@ impl RelayPublisher {
 
     /// Sends one tick to every monitor.
     pub fn publish(&self, tick: &MonitorTick) -> Result<(), PortError> {
-        let s = self.publisher.loan_uninit().map_err(|_| PortError::Loan)?;
-        s.write_payload(*tick).send().map_err(|_| PortError::Send)?;
-        Ok(())
+        send(&self.publisher, tick)
     }
 }
 
 /// A monitor's subscription to the recorder's relay.
 pub struct RelaySubscriber {
-    subscriber: Subscriber<Ipc, MonitorTick, ()>,
+    subscriber: Sub<MonitorTick>,
     _service: PsFactory<MonitorTick>,
     _node: Node<Ipc>,
 }
@@ -784,10 +710,7 @@ impl RelaySubscriber {
 
     /// Hands every waiting tick to `f`, oldest first.
     pub fn drain(&self, mut f: impl FnMut(&MonitorTick)) -> Result<(), PortError> {
-        while let Some(s) = self.subscriber.receive().map_err(|_| PortError::Receive)? {
-            f(s.payload());
-        }
-        Ok(())
+        drain(&self.subscriber, usize::MAX, &mut f).map(|_| ())
     }
 }
 
@@ -841,7 +764,7 @@ pub fn subscribers_by_service(domain: &Domain, robots: usize) -> Vec<(String, Ve
     };
     for r in 1..=robots {
         let (sn, cn) = robot_services(domain, r);
-        if let Ok(s) = node.service_builder(&sn).publish_subscribe::<RobotSample>().open() {
+        if let Ok(s) = node.service_builder(&sn).publish_subscribe::<Shm<RobotSample>>().open() {
             look(sn, &mut |list| {
                 s.dynamic_config().list_subscribers(|d| {
                     list.push(names.get(&format!("{:?}", d.node_id)).cloned().unwrap_or_else(|| "?".into()));
@@ -849,7 +772,7 @@ pub fn subscribers_by_service(domain: &Domain, robots: usize) -> Vec<(String, Ve
                 })
             });
         }
-        if let Ok(s) = node.service_builder(&cn).publish_subscribe::<RobotCommand>().open() {
+        if let Ok(s) = node.service_builder(&cn).publish_subscribe::<Shm<RobotCommand>>().open() {
             look(cn, &mut |list| {
                 s.dynamic_config().list_subscribers(|d| {
                     list.push(names.get(&format!("{:?}", d.node_id)).cloned().unwrap_or_else(|| "?".into()));
@@ -859,7 +782,7 @@ pub fn subscribers_by_service(domain: &Domain, robots: usize) -> Vec<(String, Ve
         }
     }
     let tn = telemetry_service(domain);
-    if let Ok(s) = node.service_builder(&tn).publish_subscribe::<PlantTelemetry>().open() {
+    if let Ok(s) = node.service_builder(&tn).publish_subscribe::<Shm<PlantTelemetry>>().open() {
         look(tn, &mut |list| {
             s.dynamic_config().list_subscribers(|d| {
                 list.push(names.get(&format!("{:?}", d.node_id)).cloned().unwrap_or_else(|| "?".into()));

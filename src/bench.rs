@@ -23,7 +23,7 @@ use serde::Serialize;
 use serde_json::{json, Value};
 
 use crate::cli::load_scenario;
-use crate::launcher::{default_controller_cores, default_core};
+use crate::config::{default_controller_cores, default_core};
 use crate::plots;
 use crate::progress;
 use crate::record::{RunRecorder, Summary};
@@ -601,8 +601,8 @@ impl Bench {
                 )?;
                 let mut s = load_scenario(scenario)?;
                 s.set_duration(secs)?;
-                let (robot, clock) = crate::cli::parse_skew(&skew)?;
-                s.set_skew(robot, clock)?;
+                let (robot, clock) = crate::config::parse_skew(&skew)?;
+                s.set_skew(robot.number(), clock)?;
                 let mut rec = RunRecorder::new(&s, "sim", None)?;
                 Simulator::new(&s).run(&mut rec);
                 let sim = rec.finish()?;

@@ -5,17 +5,16 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::{bail, Context, Result};
-use clap::{Args, Parser, Subcommand};
-use cotransport_runtime::LocalClock;
-
-use crate::identify::{apply_identified_setpoint, identify, IdentifyReport};
+use crate::config::{ConfigError, Placement, RobotId, RunConfig, ScenarioSource, Supervision, CONFIG_VERSION};
+use crate::identify::identify;
 use crate::paper;
 use crate::plots;
 use crate::progress;
 use crate::record::{RunRecorder, Summary};
 use crate::scenario::{RunMode, Scenario, ScenarioError, TimeMode};
 use crate::sim::Simulator;
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
 
 /// cotransport: decentralized collaborative load transport (the paper's motion and force
 /// control) as a zero-copy shared-memory real-time system.
@@ -95,8 +94,9 @@ pub enum Command {
     BenchPeer(crate::bench::PeerArgs),
 }
 
-/// The scenario and its overrides: what every process of a run must agree on.
-#[derive(Args, Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+/// The scenario and its overrides (converted into a [`ScenarioSource`], then resolved into the
+/// run's configuration: [`run_config`]).
+#[derive(Args, Debug, Clone, Default)]
 pub struct ScenarioArgs {
     /// Scenario file, or the name of a shipped one (`cotransport scenarios`).
     #[arg(default_value = "paper-trapezoid")]
@@ -352,9 +352,9 @@ pub struct RecordArgs {
     #[command(flatten)]
     /// Real-time settings (the domain and mode).
     pub runtime: RuntimeArgs,
-    /// Run directory.
+    /// Run directory (a recorder the launcher started has its run's).
     #[arg(long)]
-    pub out: PathBuf,
+    pub out: Option<PathBuf>,
     /// Write the large files here during the run and move them to the run directory at the end.
     #[arg(long)]
     pub stage: Option<PathBuf>,
@@ -413,30 +413,39 @@ pub fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
-            if e.chain()
-                .any(|c| c.downcast_ref::<ScenarioError>().is_some() || c.downcast_ref::<UsageError>().is_some())
-            {
-                ExitCode::from(2)
-            } else {
-                ExitCode::from(1)
-            }
+            ExitCode::from(exit_code(&e))
         }
     }
 }
 
-/// A flag that cannot be used (exit code 2).
+/// The exit code of an error: 2 for bad input ([`ConfigError`], [`ScenarioError`],
+/// [`UsageError`]: nothing was started), else 1.
+pub fn exit_code(e: &anyhow::Error) -> u8 {
+    for c in e.chain() {
+        if let Some(c) = c.downcast_ref::<ConfigError>() {
+            return c.exit_code();
+        }
+        if c.downcast_ref::<ScenarioError>().is_some() || c.downcast_ref::<UsageError>().is_some() {
+            return crate::config::EXIT_BAD_INPUT;
+        }
+    }
+    1
+}
+
+/// A flag of a command other than the run's (`identify`, `monitor`, `bench`) that cannot be
+/// used (exit code 2). The run's own are [`ConfigError`]s.
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 pub struct UsageError(pub String);
 
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
-        None => crate::supervisor::run(
-            &ScenarioArgs { scenario: "paper-trapezoid".into(), ..Default::default() },
-            &OutputArgs { plots: true, ..Default::default() },
-            &RuntimeArgs::default(),
-        ),
-        Some(Command::Run(a)) => crate::supervisor::run(&a.scenario, &a.output, &a.runtime),
+        None => {
+            let sa = ScenarioArgs { scenario: "paper-trapezoid".into(), ..Default::default() };
+            let out = OutputArgs { plots: true, ..Default::default() };
+            crate::supervisor::run(run_config(&sa, &RuntimeArgs::default())?, &out.output())
+        }
+        Some(Command::Run(a)) => crate::supervisor::run(run_config(&a.scenario, &a.runtime)?, &a.output.output()),
         Some(Command::Clean { domains, dry_run }) => crate::domains::clean(&domains, dry_run),
         Some(Command::Domains { json }) => crate::domains::domains(json),
         Some(Command::Report { runs, json }) => crate::report::main(&runs, json),
@@ -457,108 +466,173 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Some(Command::Plant(a)) => {
-            let r = crate::launcher::plant_main(
-                &a.scenario,
-                &a.runtime,
-                a.expect_recorder,
-                a.report.as_deref(),
-                a.epoch_file.as_deref(),
-            );
-            crate::launcher::leave_domain(&a.runtime, a.report.is_some());
+            let cfg = child_config(&a.scenario, &a.runtime)?;
+            let opts = crate::launcher::PlantOptions {
+                expect_recorder: a.expect_recorder,
+                report: a.report.as_deref(),
+                epoch_file: a.epoch_file.as_deref(),
+            };
+            let r = crate::launcher::plant_main(&cfg, &opts);
+            crate::launcher::leave_domain(&cfg, a.report.is_some());
             r
         }
         Some(Command::Controller(a)) => {
-            let r = crate::launcher::controller_main(&a.scenario, &a.runtime, a.robot, a.report.as_deref(), a.rejoin);
-            crate::launcher::leave_domain(&a.runtime, a.report.is_some());
+            let cfg = child_config(&a.scenario, &a.runtime)?;
+            let n = cfg.scenario.robots.len();
+            let robot = RobotId::new(a.robot).filter(|r| r.number() <= n).ok_or_else(|| {
+                ConfigError::value(
+                    format!("--robot {}", a.robot),
+                    format!("out of range, this scenario has robots 1 to {n}"),
+                )
+            })?;
+            let r = crate::launcher::controller_main(&cfg, robot, a.report.as_deref(), a.rejoin);
+            crate::launcher::leave_domain(&cfg, a.report.is_some());
             r
         }
         Some(Command::Bench(a)) => crate::bench::main(&a),
         Some(Command::BenchPeer(a)) => crate::bench::peer(&a),
         Some(Command::Record(a)) => {
-            crate::launcher::record_main(&a.scenario, &a.runtime, &a.out, a.stage.as_deref(), a.instance)
+            let cfg = child_config(&a.scenario, &a.runtime)?;
+            let out = a.out.clone().or_else(|| cfg.run_dir.clone()).ok_or_else(|| {
+                ConfigError::value("--out", "the run directory is required (no launcher's configuration names one)")
+            })?;
+            let stage = a.stage.clone().or_else(|| cfg.stage.clone());
+            crate::launcher::record_main(&cfg, &out, stage.as_deref(), a.instance)
         }
     }
 }
 
-/// Loads a scenario by path or shipped name.
+/// The configuration of a plant, controller or recorder process: its launcher's
+/// ([`RunConfig::launched`]: nothing parsed or validated again), or, started by hand, one built
+/// from its own flags.
+fn child_config(sa: &ScenarioArgs, ra: &RuntimeArgs) -> Result<RunConfig> {
+    let domain = crate::launcher::domain_arg(ra.domain.as_deref())?;
+    if let Some(cfg) = RunConfig::launched(&domain) {
+        return Ok(cfg);
+    }
+    let mut cfg = run_config(sa, ra)?;
+    cfg.domain = Some(domain.id().into());
+    Ok(cfg)
+}
+
+impl OutputArgs {
+    /// The run's outputs.
+    pub fn output(&self) -> crate::supervisor::Output {
+        crate::supervisor::Output {
+            out: self.out.clone(),
+            summary_json: self.summary_json.clone(),
+            plots: self.plots,
+            json: self.json,
+            quiet: self.quiet,
+        }
+    }
+}
+
+impl ScenarioArgs {
+    /// The scenario and its overrides as asked (absolute paths).
+    pub fn source(&self) -> ScenarioSource {
+        ScenarioSource {
+            scenario: self.scenario.clone(),
+            duration: self.duration,
+            robots: self.robots,
+            skew: self.skew.clone(),
+            fault: self.fault.clone(),
+            squeeze_from: self.squeeze_from.clone(),
+        }
+        .absolute()
+    }
+}
+
+/// The real-time run's configuration from the command line and the scenario: the scenario with
+/// its overrides, the placement and supervision (flags over the scenario's `[runtime]` and
+/// `[supervision]` tables), the timeouts; validated for a real-time run. The one place where
+/// the command line's types become the run's.
+pub fn run_config(sa: &ScenarioArgs, ra: &RuntimeArgs) -> Result<RunConfig, ConfigError> {
+    let source = sa.source();
+    let scenario = source.resolve()?;
+    crate::config::check_real_time_scenario(&scenario)?;
+    let placement = placement(&scenario, ra)?;
+    let sup = &scenario.supervision;
+    let supervision = Supervision {
+        restart: ra.restart.or(sup.restart).unwrap_or_default(),
+        max_restarts: ra.max_restarts.or(sup.max_restarts).unwrap_or(Supervision::default().max_restarts),
+        backoff_s: ra.restart_backoff.or(sup.backoff_s).unwrap_or(Supervision::default().backoff_s),
+    };
+    let cfg = RunConfig {
+        version: CONFIG_VERSION,
+        source,
+        scenario,
+        placement,
+        supervision,
+        connect_timeout_s: ra.connect_timeout,
+        plant_timeout_s: ra.plant_timeout,
+        controller_wrapper: ra.controller_wrapper.clone(),
+        no_stage: ra.no_stage,
+        domain: ra.domain.clone(),
+        run_dir: None,
+        stage: None,
+    };
+    cfg.check_real_time()?;
+    Ok(cfg)
+}
+
+/// The scenario's `[runtime]` table with the flags on top.
+fn placement(s: &crate::scenario::Scenario, a: &RuntimeArgs) -> Result<Placement, ConfigError> {
+    let r = &s.runtime;
+    let fifo = !a.no_rt;
+    Ok(Placement {
+        plant_core: a.plant_core.or(r.plant_core).or(Some(crate::config::default_core())),
+        controller_cores: a
+            .controller_cores
+            .clone()
+            .or_else(|| r.controller_cores.clone())
+            .unwrap_or_else(|| crate::config::default_controller_cores(s.robots.len())),
+        plant_priority: fifo.then(|| a.plant_priority.or(r.plant_priority).unwrap_or(80)),
+        controller_priority: fifo.then(|| a.controller_priority.or(r.controller_priority).unwrap_or(79)),
+        recorder_priority: fifo.then_some(a.recorder_priority).flatten().filter(|&p| p > 0),
+        require: a.require_rt,
+        mode: a.mode.or(r.mode).unwrap_or_default(),
+        time: a.time.or(r.time).unwrap_or_default(),
+        zenoh_robots: zenoh_robots(s, a)?,
+        listen: a.listen.clone().or_else(|| r.listen.clone()).unwrap_or_default(),
+        connect: a.connect.clone().or_else(|| r.connect.clone()),
+        overrun: a.overrun.unwrap_or_default(),
+        record_buffer_s: a.record_buffer.unwrap_or(cotransport_runtime::ipc::RECORD_BUFFER_S),
+    })
+}
+
+/// Robots over Zenoh: `--zenoh-robots` (or the scenario's), else every robot with
+/// `--transport zenoh`, else none.
+fn zenoh_robots(s: &crate::scenario::Scenario, a: &RuntimeArgs) -> Result<Vec<RobotId>, ConfigError> {
+    use cotransport_runtime::net::TransportKind;
+    let r = &s.runtime;
+    let n = s.robots.len();
+    let transport = a.transport.or(r.transport).unwrap_or_default();
+    let list = match a.zenoh_robots.clone().or_else(|| r.zenoh_robots.clone()) {
+        Some(l) => l,
+        None if transport == TransportKind::Zenoh => (1..=n).collect(),
+        None => Vec::new(),
+    };
+    if transport == TransportKind::Iceoryx2 && a.transport.is_some() && !list.is_empty() {
+        return Err(ConfigError::Conflict(
+            "--transport iceoryx2 and --zenoh-robots contradict each other: drop one".into(),
+        ));
+    }
+    list.into_iter()
+        .map(|robot| {
+            RobotId::new(robot).ok_or_else(|| {
+                ConfigError::value(
+                    format!("--zenoh-robots {robot}"),
+                    format!("out of range, this scenario has robots 1 to {n}"),
+                )
+            })
+        })
+        .collect()
+}
+
+/// Loads a scenario by path or shipped name ([`Scenario::load`]).
 pub fn load_scenario(arg: &str) -> Result<Scenario, ScenarioError> {
-    let path = Path::new(arg);
-    if path.exists() || arg.ends_with(".toml") || arg.contains('/') {
-        return Scenario::from_file(path);
-    }
-    match crate::builtin::get(arg) {
-        Some(text) => Scenario::parse(text, &format!("scenarios/{arg}.toml"), arg),
-        None => Err(ScenarioError::Override(format!(
-            "no scenario file '{arg}' and no shipped scenario of that name; `cotransport scenarios` lists them: {}",
-            crate::builtin::SCENARIOS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
-        ))),
-    }
-}
-
-/// Parses `robot=1,offset=0.4,drift_ppm=100`.
-pub fn parse_skew(spec: &str) -> Result<(usize, LocalClock), UsageError> {
-    let (mut robot, mut offset, mut drift) = (None, 0.0, 0.0);
-    for part in spec.split(',') {
-        let (k, v) = part.split_once('=').ok_or_else(|| {
-            UsageError(format!("--skew {spec}: expected key=value pairs like robot=1,offset=0.4,drift_ppm=100"))
-        })?;
-        let num = |v: &str| -> Result<f64, UsageError> {
-            v.trim()
-                .parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite())
-                .ok_or_else(|| UsageError(format!("--skew {spec}: {k} = '{v}' is not a finite number")))
-        };
-        match k.trim() {
-            "robot" => {
-                robot = Some(v.trim().parse::<usize>().map_err(|_| {
-                    UsageError(format!("--skew {spec}: robot = '{v}' is not a robot number (1, 2, ...)"))
-                })?)
-            }
-            "offset" | "offset_s" => offset = num(v)?,
-            "drift_ppm" | "drift" => drift = num(v)?,
-            other => {
-                return Err(UsageError(format!(
-                    "--skew {spec}: unknown key '{other}' (allowed: robot, offset, drift_ppm)"
-                )))
-            }
-        }
-    }
-    let robot = robot.ok_or_else(|| UsageError(format!("--skew {spec}: robot=N is required")))?;
-    Ok((robot, LocalClock::new(offset, drift)))
-}
-
-/// The scenario with every override of `a` applied.
-pub fn prepare(a: &ScenarioArgs) -> Result<Scenario> {
-    let mut s = load_scenario(&a.scenario)?;
-    if let Some(n) = a.robots {
-        s.with_ring(n)?;
-    }
-    if let Some(d) = a.duration {
-        s.set_duration(d)?;
-    }
-    for spec in &a.skew {
-        let (robot, clock) = parse_skew(spec)?;
-        s.set_skew(robot, clock)?;
-    }
-    for spec in &a.fault {
-        let raw = crate::faults::parse_flag(spec).map_err(UsageError)?;
-        let f = raw
-            .validate(s.robots.len(), s.duration_s)
-            .map_err(|(_, msg)| UsageError(format!("--fault {spec}: {msg}")))?;
-        s.faults.push(f);
-    }
-    if let Some(file) = &a.squeeze_from {
-        let text = std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
-        let report: IdentifyReport = serde_json::from_str(&text)
-            .map_err(|e| UsageError(format!("{}: not an identification report ({e})", file.display())))?;
-        let removed = apply_identified_setpoint(&mut s, &report)?;
-        eprintln!(
-            "squeeze set point projected on the identified {}-dimensional subspace ({removed:.3} N removed)",
-            report.squeeze_dim
-        );
-    }
-    Ok(s)
+    Scenario::load(arg)
 }
 
 /// A fresh run directory: `out` if given, else `runs/<name>-<mode>-<time>`.
@@ -697,7 +771,7 @@ pub fn plant_stalls_line(t: &crate::recorder::Timing) -> Option<String> {
 }
 
 fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
-    let s = prepare(sa)?;
+    let s = sa.source().resolve()?;
     let dir = run_dir(a.out.as_deref(), &s.name, "sim")?;
     let scenario_file = dir.join("scenario.toml");
     std::fs::write(&scenario_file, &s.text).with_context(|| format!("writing {}", scenario_file.display()))?;

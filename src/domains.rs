@@ -20,16 +20,24 @@ use cotransport_runtime::domain::{self, DomainsRoot};
 use cotransport_runtime::Domain;
 use serde::{Deserialize, Serialize};
 
-use crate::cli::ScenarioArgs;
+use crate::config::{ConfigError, Placement, RunConfig, ScenarioSource, Supervision, CONFIG_VERSION};
+use crate::scenario::{RunMode, Scenario};
 
 /// A running domain's descriptor (`<domain root>/run.json`, and a copy in the run directory),
-/// written by the launcher.
+/// written by the launcher: who runs the domain, for `cotransport domains`, `monitor` and
+/// `clean`, and the run's whole configuration, which every process the launcher starts reads
+/// (docs/RUNTIME.md, "The run's configuration").
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunDescriptor {
     /// Domain id.
     pub domain: String,
-    /// The scenario and its overrides, as every process of the run got them.
-    pub scenario: ScenarioArgs,
+    /// The run's configuration, resolved and validated by the launcher.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub config: Option<RunConfig>,
+    /// The scenario and its overrides, as a launcher before [`RunConfig`] wrote them (read
+    /// only, for older run directories and domains).
+    #[serde(default, skip_serializing)]
+    pub scenario: Option<ScenarioSource>,
     /// The scenario's name.
     pub name: String,
     /// Number of robots.
@@ -56,10 +64,81 @@ impl RunDescriptor {
         serde_json::from_str(&std::fs::read_to_string(domain.root().join("run.json")).ok()?).ok()
     }
 
+    /// The descriptor of a run with `config` (its domain, run directory and placement set),
+    /// launched by this process now.
+    pub fn new(config: &RunConfig) -> Self {
+        Self {
+            domain: config.domain.clone().unwrap_or_default(),
+            name: config.scenario.name.clone(),
+            robots: config.scenario.robots.len(),
+            mode: config.placement.mode.name().into(),
+            run_dir: config.run_dir.clone().unwrap_or_default(),
+            launcher_pid: std::process::id(),
+            plant_core: config.placement.plant_core,
+            period_s: config.scenario.period_s,
+            started_unix_s: unix_now(),
+            config: Some(config.clone()),
+            scenario: None,
+        }
+    }
+
     /// Whether the launcher it names is alive: the same process, started before the
     /// descriptor was written (not a later one that got its pid).
     pub fn launcher_alive(&self) -> bool {
         process_started_unix_s(self.launcher_pid).is_some_and(|t| t <= self.started_unix_s + 2.0)
+    }
+
+    /// The run's scenario: the configuration's, or (an older descriptor) its sources resolved.
+    pub fn scenario(&self) -> Result<Scenario, ConfigError> {
+        match (&self.config, &self.scenario) {
+            (Some(c), _) => Ok(c.scenario.clone()),
+            (None, Some(src)) => src.resolve(),
+            (None, None) => Err(ConfigError::File {
+                path: "run.json".into(),
+                problem: "names no configuration and no scenario".into(),
+            }),
+        }
+    }
+
+    /// The run's configuration; for an older descriptor (no configuration, only the scenario's
+    /// sources) the scenario resolved again, its domain, run directory, mode and plant core as
+    /// written, the rest the defaults. `None` when it names neither.
+    pub fn run_config(&self) -> Option<Result<RunConfig, ConfigError>> {
+        if let Some(c) = &self.config {
+            return Some(Ok(c.clone()));
+        }
+        let src = self.scenario.as_ref()?;
+        Some(src.resolve().map(|scenario| {
+            let mode = if self.mode == RunMode::Free.name() { RunMode::Free } else { RunMode::Lockstep };
+            RunConfig {
+                version: CONFIG_VERSION,
+                source: src.clone(),
+                placement: Placement {
+                    plant_core: self.plant_core,
+                    controller_cores: crate::config::default_controller_cores(scenario.robots.len()),
+                    plant_priority: None,
+                    controller_priority: None,
+                    recorder_priority: None,
+                    require: false,
+                    mode,
+                    time: Default::default(),
+                    zenoh_robots: Vec::new(),
+                    listen: Vec::new(),
+                    connect: None,
+                    overrun: Default::default(),
+                    record_buffer_s: cotransport_runtime::ipc::RECORD_BUFFER_S,
+                },
+                scenario,
+                supervision: Supervision::default(),
+                connect_timeout_s: 10.0,
+                plant_timeout_s: 0.5,
+                controller_wrapper: None,
+                no_stage: false,
+                domain: Some(self.domain.clone()),
+                run_dir: Some(self.run_dir.clone()),
+                stage: None,
+            }
+        }))
     }
 }
 
@@ -391,7 +470,7 @@ pub fn rescue(stage: &Path, dir: &Path, robots: Option<usize>) -> Result<Rescued
 /// recorder's timing figures are kept. Returns a line for the user.
 pub fn summarize_interrupted(dir: &Path, desc: &RunDescriptor, plant_tick: Option<u64>) -> Result<String> {
     use crate::record::{missing_ranges, Summary, Table};
-    let scenario = crate::cli::prepare(&desc.scenario).context("the run's scenario (run.json)")?;
+    let scenario = desc.scenario().context("the run's scenario (run.json)")?;
     let mut sm = crate::record::replay(&scenario, &desc.mode, dir)
         .with_context(|| format!("reading the series back from {}", dir.display()))?;
     let old: Option<Summary> =
@@ -675,7 +754,7 @@ fn wait_for_ending(d: &Domain) -> bool {
 /// `cotransport domains`).
 pub fn clean(only: &[String], dry_run: bool) -> Result<ExitCode> {
     for id in only {
-        Domain::named(id).map_err(|e| crate::cli::UsageError(e.to_string()))?;
+        Domain::named(id).map_err(|e| ConfigError::Domain(e.to_string()))?;
     }
     let mut any = false;
     let mut failed = false;

@@ -19,6 +19,8 @@
 use cotransport_controllers::process::{FaultPlan, Garbage};
 use serde::{Deserialize, Serialize};
 
+use crate::config::{ConfigError, RobotId};
+
 /// The kinds of fault.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -102,18 +104,21 @@ impl FaultKind {
     ];
 }
 
-/// The value a `garbage` fault sends.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum GarbageValue {
-    /// NaN in every component.
+/// The value a `garbage` fault sends: the controllers crate's [`Garbage`], named as in scenario
+/// files (`nan`, `inf`, `neg-inf`, `huge`).
+#[derive(Serialize, Deserialize)]
+#[serde(remote = "Garbage", rename_all = "kebab-case")]
+enum GarbageDef {
     Nan,
-    /// +∞.
     Inf,
-    /// −∞.
     NegInf,
-    /// 1e6 N, far beyond any actuator.
     Huge,
+}
+
+fn garbage_opt<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Garbage>, D::Error> {
+    #[derive(Deserialize)]
+    struct W(#[serde(with = "GarbageDef")] Garbage);
+    Ok(Option::<W>::deserialize(d)?.map(|w| w.0))
 }
 
 /// A `[[fault]]` table as written.
@@ -126,27 +131,190 @@ pub struct RawFault {
     duration_s: Option<f64>,
     by_s: Option<f64>,
     every: Option<u64>,
-    value: Option<GarbageValue>,
+    #[serde(default, deserialize_with = "garbage_opt")]
+    value: Option<Garbage>,
 }
 
-/// A validated fault.
+/// A validated fault: one variant per kind, each with only its own settings. Times are in
+/// seconds of the run; a window without `duration_s` lasts one instant (garbage) or the rest
+/// of the run (delay, drop).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Fault {
-    /// What.
-    pub kind: FaultKind,
-    /// The robot (1-based), for controller faults.
-    pub robot: Option<usize>,
-    /// When [s of the run].
-    pub at_s: f64,
-    /// For how long [s] (stall, delay, drop, garbage; `None`: one instant, or the rest of the run
-    /// for delay and drop).
-    pub duration_s: Option<f64>,
-    /// How much [s] (delay, clock-jump).
-    pub by_s: Option<f64>,
-    /// Every k-th command (drop).
-    pub every: Option<u64>,
-    /// What (garbage).
-    pub value: Option<GarbageValue>,
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Fault {
+    /// SIGKILL `robot`'s controller at `at_s`.
+    Kill {
+        /// The robot.
+        robot: RobotId,
+        /// When [s].
+        at_s: f64,
+    },
+    /// SIGSTOP `robot`'s controller at `at_s`, SIGCONT after `duration_s`.
+    Stall {
+        /// The robot.
+        robot: RobotId,
+        /// When [s].
+        at_s: f64,
+        /// How long [s].
+        duration_s: f64,
+    },
+    /// `robot`'s controller delays each answer by `by_s` during the window.
+    Delay {
+        /// The robot.
+        robot: RobotId,
+        /// When [s].
+        at_s: f64,
+        /// How long [s] (`None`: the rest of the run).
+        duration_s: Option<f64>,
+        /// The delay [s].
+        by_s: f64,
+    },
+    /// `robot`'s controller drops every `every`-th command during the window.
+    Drop {
+        /// The robot.
+        robot: RobotId,
+        /// When [s].
+        at_s: f64,
+        /// How long [s] (`None`: the rest of the run).
+        duration_s: Option<f64>,
+        /// Every k-th command.
+        every: u64,
+    },
+    /// `robot`'s controller sends `value` during the window.
+    Garbage {
+        /// The robot.
+        robot: RobotId,
+        /// When [s].
+        at_s: f64,
+        /// How long [s] (`None`: one command).
+        duration_s: Option<f64>,
+        /// What it sends.
+        #[serde(with = "GarbageDef")]
+        value: Garbage,
+    },
+    /// `robot`'s local clock jumps by `by_s` at `at_s`.
+    ClockJump {
+        /// The robot.
+        robot: RobotId,
+        /// When [s].
+        at_s: f64,
+        /// The jump [s] (may be negative).
+        by_s: f64,
+    },
+    /// SIGKILL the recorder at `at_s`.
+    KillRecorder {
+        /// When [s].
+        at_s: f64,
+    },
+    /// SIGKILL the plant at `at_s`.
+    KillPlant {
+        /// When [s].
+        at_s: f64,
+    },
+    /// SIGSTOP the plant at `at_s`, SIGCONT after `duration_s`.
+    StallPlant {
+        /// When [s].
+        at_s: f64,
+        /// How long [s].
+        duration_s: f64,
+    },
+    /// SIGSTOP the recorder at `at_s`, SIGCONT after `duration_s`.
+    StallRecorder {
+        /// When [s].
+        at_s: f64,
+        /// How long [s].
+        duration_s: f64,
+    },
+}
+
+/// The process a launcher-side fault hits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Target {
+    /// The plant.
+    Plant,
+    /// The recorder.
+    Recorder,
+    /// A robot's controller.
+    Controller(RobotId),
+}
+
+impl Fault {
+    /// Its kind.
+    pub fn kind(&self) -> FaultKind {
+        match self {
+            Fault::Kill { .. } => FaultKind::Kill,
+            Fault::Stall { .. } => FaultKind::Stall,
+            Fault::Delay { .. } => FaultKind::Delay,
+            Fault::Drop { .. } => FaultKind::Drop,
+            Fault::Garbage { .. } => FaultKind::Garbage,
+            Fault::ClockJump { .. } => FaultKind::ClockJump,
+            Fault::KillRecorder { .. } => FaultKind::KillRecorder,
+            Fault::KillPlant { .. } => FaultKind::KillPlant,
+            Fault::StallPlant { .. } => FaultKind::StallPlant,
+            Fault::StallRecorder { .. } => FaultKind::StallRecorder,
+        }
+    }
+
+    /// The robot it hits, for a controller's fault.
+    pub fn robot(&self) -> Option<RobotId> {
+        match *self {
+            Fault::Kill { robot, .. }
+            | Fault::Stall { robot, .. }
+            | Fault::Delay { robot, .. }
+            | Fault::Drop { robot, .. }
+            | Fault::Garbage { robot, .. }
+            | Fault::ClockJump { robot, .. } => Some(robot),
+            _ => None,
+        }
+    }
+
+    /// When it starts [s of the run].
+    pub fn at_s(&self) -> f64 {
+        match *self {
+            Fault::Kill { at_s, .. }
+            | Fault::Stall { at_s, .. }
+            | Fault::Delay { at_s, .. }
+            | Fault::Drop { at_s, .. }
+            | Fault::Garbage { at_s, .. }
+            | Fault::ClockJump { at_s, .. }
+            | Fault::KillRecorder { at_s }
+            | Fault::KillPlant { at_s }
+            | Fault::StallPlant { at_s, .. }
+            | Fault::StallRecorder { at_s, .. } => at_s,
+        }
+    }
+
+    /// The tick it starts at, with period `period_s`.
+    pub fn at_tick(&self, period_s: f64) -> u64 {
+        (self.at_s() / period_s).round() as u64
+    }
+
+    /// How long a process is stopped, for the faults that stop one (SIGSTOP, then SIGCONT).
+    pub fn pause_s(&self) -> Option<f64> {
+        match *self {
+            Fault::Stall { duration_s, .. }
+            | Fault::StallPlant { duration_s, .. }
+            | Fault::StallRecorder { duration_s, .. } => Some(duration_s),
+            _ => None,
+        }
+    }
+
+    /// How long the plant is stopped, for `stall-plant`.
+    pub fn plant_pause_s(&self) -> Option<f64> {
+        match *self {
+            Fault::StallPlant { duration_s, .. } => Some(duration_s),
+            _ => None,
+        }
+    }
+
+    /// The process the launcher signals for it (`None`: the controller injects it itself).
+    pub fn target(&self) -> Option<Target> {
+        match *self {
+            Fault::Kill { robot, .. } | Fault::Stall { robot, .. } => Some(Target::Controller(robot)),
+            Fault::KillRecorder { .. } | Fault::StallRecorder { .. } => Some(Target::Recorder),
+            Fault::KillPlant { .. } | Fault::StallPlant { .. } => Some(Target::Plant),
+            _ => None,
+        }
+    }
 }
 
 impl RawFault {
@@ -230,14 +398,25 @@ impl RawFault {
             },
             _ => {}
         }
-        Ok(Fault {
-            kind: k,
-            robot: self.robot,
-            at_s: self.at_s,
-            duration_s: self.duration_s,
-            by_s: self.by_s,
-            every: self.every,
-            value: if k == FaultKind::Garbage { Some(self.value.unwrap_or(GarbageValue::Nan)) } else { None },
+        let robot = self.robot.and_then(RobotId::new);
+        let at_s = self.at_s;
+        // Every kind's own keys were checked above: what is read here is there.
+        let (d, by) = (self.duration_s, self.by_s.unwrap_or(0.0));
+        let pause = d.unwrap_or(0.0);
+        let r = || robot.expect("checked: a controller fault names its robot");
+        Ok(match k {
+            FaultKind::Kill => Fault::Kill { robot: r(), at_s },
+            FaultKind::Stall => Fault::Stall { robot: r(), at_s, duration_s: pause },
+            FaultKind::Delay => Fault::Delay { robot: r(), at_s, duration_s: d, by_s: by },
+            FaultKind::Drop => Fault::Drop { robot: r(), at_s, duration_s: d, every: self.every.unwrap_or(1) },
+            FaultKind::Garbage => {
+                Fault::Garbage { robot: r(), at_s, duration_s: d, value: self.value.unwrap_or(Garbage::Nan) }
+            }
+            FaultKind::ClockJump => Fault::ClockJump { robot: r(), at_s, by_s: by },
+            FaultKind::KillRecorder => Fault::KillRecorder { at_s },
+            FaultKind::KillPlant => Fault::KillPlant { at_s },
+            FaultKind::StallPlant => Fault::StallPlant { at_s, duration_s: pause },
+            FaultKind::StallRecorder => Fault::StallRecorder { at_s, duration_s: pause },
         })
     }
 }
@@ -245,79 +424,64 @@ impl RawFault {
 /// Parses `--fault KIND:key=value,...`, e.g. `kill:robot=2,at=3.0` or
 /// `garbage:robot=1,at=2,for=0.1,value=inf` (`at`, `for`, `by` are aliases of `at_s`,
 /// `duration_s`, `by_s`).
-pub fn parse_flag(spec: &str) -> Result<RawFault, String> {
+pub fn parse_flag(spec: &str) -> Result<RawFault, ConfigError> {
+    let bad = |problem: String| ConfigError::value(format!("--fault {spec}"), problem);
     let (kind, rest) = spec.split_once(':').unwrap_or((spec, ""));
     let kind = FaultKind::ALL.iter().copied().find(|k| k.name() == kind).ok_or_else(|| {
-        format!(
-            "--fault {spec}: unknown kind '{kind}' (kinds: {})",
+        bad(format!(
+            "unknown kind '{kind}' (kinds: {})",
             FaultKind::ALL.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")
-        )
+        ))
     })?;
     let mut f = RawFault { kind, robot: None, at_s: f64::NAN, duration_s: None, by_s: None, every: None, value: None };
     for part in rest.split(',').filter(|p| !p.is_empty()) {
-        let (k, v) = part.split_once('=').ok_or_else(|| format!("--fault {spec}: expected key=value, got '{part}'"))?;
-        let num = || v.parse::<f64>().map_err(|_| format!("--fault {spec}: {k} = '{v}' is not a number"));
+        let (k, v) = part.split_once('=').ok_or_else(|| bad(format!("expected key=value, got '{part}'")))?;
+        let num = || v.parse::<f64>().map_err(|_| bad(format!("{k} = '{v}' is not a number")));
         match k {
-            "robot" => {
-                f.robot = Some(v.parse().map_err(|_| format!("--fault {spec}: robot = '{v}' is not a robot number"))?)
-            }
+            "robot" => f.robot = Some(v.parse().map_err(|_| bad(format!("robot = '{v}' is not a robot number")))?),
             "at" | "at_s" => f.at_s = num()?,
             "for" | "duration" | "duration_s" => f.duration_s = Some(num()?),
             "by" | "by_s" => f.by_s = Some(num()?),
-            "every" => f.every = Some(v.parse().map_err(|_| format!("--fault {spec}: every = '{v}' is not a count"))?),
+            "every" => f.every = Some(v.parse().map_err(|_| bad(format!("every = '{v}' is not a count")))?),
             "value" => {
                 f.value = Some(match v {
-                    "nan" => GarbageValue::Nan,
-                    "inf" => GarbageValue::Inf,
-                    "-inf" => GarbageValue::NegInf,
-                    "huge" => GarbageValue::Huge,
-                    _ => return Err(format!("--fault {spec}: value = '{v}' (allowed: nan, inf, -inf, huge)")),
+                    "nan" => Garbage::Nan,
+                    "inf" => Garbage::Inf,
+                    "-inf" => Garbage::NegInf,
+                    "huge" => Garbage::Huge,
+                    _ => return Err(bad(format!("value = '{v}' (allowed: nan, inf, -inf, huge)"))),
                 })
             }
-            other => {
-                return Err(format!(
-                    "--fault {spec}: unknown key '{other}' (allowed: robot, at, for, by, every, value)"
-                ))
-            }
+            other => return Err(bad(format!("unknown key '{other}' (allowed: robot, at, for, by, every, value)"))),
         }
     }
     if f.at_s.is_nan() {
-        return Err(format!("--fault {spec}: at=SECONDS is required"));
+        return Err(bad("at=SECONDS is required".into()));
     }
     Ok(f)
 }
 
-/// The controller-side faults of robot `robot` (1-based), in ticks of period `period_s`.
-pub fn controller_plan(faults: &[Fault], robot: usize, period_s: f64) -> FaultPlan {
+/// `robot`'s controller-side faults, in ticks of period `period_s`.
+pub fn controller_plan(faults: &[Fault], robot: RobotId, period_s: f64) -> FaultPlan {
     let tick = |s: f64| (s / period_s).round() as u64;
-    let window = |f: &Fault| {
-        let from = tick(f.at_s);
-        let to = f.duration_s.map_or(u64::MAX, |d| tick(f.at_s + d));
-        (from, to)
-    };
+    let window = |at_s: f64, d: Option<f64>| (tick(at_s), d.map_or(u64::MAX, |d| tick(at_s + d)));
     let mut plan = FaultPlan::default();
-    for f in faults.iter().filter(|f| f.robot == Some(robot)) {
-        match f.kind {
-            FaultKind::Delay => {
-                let (a, b) = window(f);
-                plan.delay = Some((a, b, (f.by_s.unwrap_or(0.0) * 1e9) as u64));
+    for f in faults.iter().filter(|f| f.robot() == Some(robot)) {
+        match *f {
+            Fault::Delay { at_s, duration_s, by_s, .. } => {
+                let (a, b) = window(at_s, duration_s);
+                plan.delay = Some((a, b, (by_s * 1e9) as u64));
             }
-            FaultKind::Drop => {
-                let (a, b) = window(f);
-                plan.drop = Some((a, b, f.every.unwrap_or(1)));
+            Fault::Drop { at_s, duration_s, every, .. } => {
+                let (a, b) = window(at_s, duration_s);
+                plan.drop = Some((a, b, every));
             }
-            FaultKind::Garbage => {
-                let a = tick(f.at_s);
-                let b = f.duration_s.map_or(a + 1, |d| tick(f.at_s + d));
-                let g = match f.value.unwrap_or(GarbageValue::Nan) {
-                    GarbageValue::Nan => Garbage::Nan,
-                    GarbageValue::Inf => Garbage::Inf,
-                    GarbageValue::NegInf => Garbage::NegInf,
-                    GarbageValue::Huge => Garbage::Huge,
-                };
-                plan.garbage = Some((a, b, g));
+            Fault::Garbage { at_s, duration_s, value, .. } => {
+                let a = tick(at_s);
+                let b = duration_s.map_or(a + 1, |d| tick(at_s + d));
+                plan.garbage = Some((a, b, value));
             }
-            FaultKind::ClockJump => plan.clock_jump = Some((tick(f.at_s), f.by_s.unwrap_or(0.0))),
+            Fault::ClockJump { at_s, by_s, .. } => plan.clock_jump = Some((tick(at_s), by_s)),
             _ => {}
         }
     }
@@ -330,20 +494,23 @@ mod tests {
 
     #[test]
     fn flags_parse_and_validate() {
+        let r2 = RobotId::new(2).unwrap();
         let f = parse_flag("kill:robot=2,at=3.0").unwrap().validate(3, 10.0).unwrap();
-        assert_eq!((f.kind, f.robot, f.at_s), (FaultKind::Kill, Some(2), 3.0));
+        assert_eq!(f, Fault::Kill { robot: r2, at_s: 3.0 });
+        assert_eq!(f.target(), Some(Target::Controller(r2)));
         let g = parse_flag("garbage:robot=1,at=2,for=0.1,value=inf").unwrap().validate(3, 10.0).unwrap();
-        assert_eq!(g.value, Some(GarbageValue::Inf));
+        assert!(matches!(g, Fault::Garbage { value: Garbage::Inf, duration_s: Some(d), .. } if d == 0.1));
         let p = parse_flag("stall-plant:at=4,for=0.08").unwrap().validate(3, 10.0).unwrap();
-        assert_eq!((p.kind, p.robot, p.at_s, p.duration_s), (FaultKind::StallPlant, None, 4.0, Some(0.08)));
-        assert!(p.kind.by_launcher() && p.kind.pauses() && !p.kind.needs_robot());
+        assert_eq!(p, Fault::StallPlant { at_s: 4.0, duration_s: 0.08 });
+        assert_eq!((p.robot(), p.pause_s(), p.target()), (None, Some(0.08), Some(Target::Plant)));
+        assert!(p.kind().by_launcher() && p.kind().pauses() && !p.kind().needs_robot());
         for (spec, needle) in [
             ("explode:robot=1,at=1", "unknown kind 'explode'"),
             ("kill:robot=1", "at=SECONDS is required"),
             ("kill:robot=1,at=x", "is not a number"),
             ("garbage:robot=1,at=1,value=zero", "allowed: nan, inf, -inf, huge"),
         ] {
-            assert!(parse_flag(spec).unwrap_err().contains(needle), "{spec}");
+            assert!(parse_flag(spec).unwrap_err().to_string().contains(needle), "{spec}");
         }
         for (spec, key) in [
             ("kill:robot=4,at=1", "robot"),
@@ -371,11 +538,12 @@ mod tests {
                 .iter()
                 .map(|s| parse_flag(s).unwrap().validate(3, 10.0).unwrap())
                 .collect();
-        let p = controller_plan(&faults, 2, 1e-3);
+        let robot = |n| RobotId::new(n).unwrap();
+        let p = controller_plan(&faults, robot(2), 1e-3);
         assert_eq!(p.delay, Some((1000, 1500, 2_000_000)));
         assert_eq!(p.drop, Some((2000, u64::MAX, 3)));
         assert_eq!(p.clock_jump, None);
-        assert_eq!(controller_plan(&faults, 1, 1e-3).clock_jump, Some((3000, 0.5)));
-        assert_eq!(controller_plan(&faults, 3, 1e-3), FaultPlan::default());
+        assert_eq!(controller_plan(&faults, robot(1), 1e-3).clock_jump, Some((3000, 0.5)));
+        assert_eq!(controller_plan(&faults, robot(3), 1e-3), FaultPlan::default());
     }
 }

@@ -24,12 +24,12 @@ use cotransport_runtime::rt::{self, RtGranted, RtRequest};
 use cotransport_runtime::stall::{StallWatch, StallWatchConfig};
 use cotransport_runtime::status::PlantStatus;
 use cotransport_runtime::wake::CoreWaker;
-use cotransport_runtime::{Domain, MAX_RT_ROBOTS};
+use cotransport_runtime::Domain;
 use serde::{Deserialize, Serialize};
 
-use crate::cli::{prepare, RuntimeArgs, ScenarioArgs, UsageError};
+use crate::config::{ConfigError, RobotId, RunConfig};
 use crate::recorder::{record, RecorderOptions, Stop};
-use crate::scenario::{LawKind, RunMode, Scenario, TimeMode};
+use crate::scenario::{RunMode, Scenario, TimeMode};
 
 /// The recorder's niceness by default: normal scheduling with the largest share, so that a
 /// loaded machine's programs (nice 0) cannot starve it (measured: at 64 robots under
@@ -44,265 +44,8 @@ pub const WARMUP_TICKS: u64 = 100;
 /// Warm-up exchanges (one per period) between the start barrier and tick 0.
 pub const WARMUP_ROUNDS: u32 = 200;
 
-/// Where and how the real-time processes run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Placement {
-    /// Plant core.
-    pub plant_core: Option<usize>,
-    /// Controller cores, assigned round-robin.
-    pub controller_cores: Vec<usize>,
-    /// Plant SCHED_FIFO priority (`None`: normal scheduling).
-    pub plant_priority: Option<u8>,
-    /// Controller SCHED_FIFO priority.
-    pub controller_priority: Option<u8>,
-    /// Recorder SCHED_FIFO priority (unpinned: measured, pinning it to the other core made
-    /// more late commands at 64 robots).
-    #[serde(default)]
-    pub recorder_priority: Option<u8>,
-    /// Fail instead of warning when real time is refused.
-    pub require: bool,
-    /// Wake-up mode.
-    pub mode: RunMode,
-    /// Time source.
-    pub time: TimeMode,
-    /// Robots (1-based) whose controllers talk Zenoh, bridged in the plant's process.
-    #[serde(default)]
-    pub zenoh_robots: Vec<usize>,
-    /// The plant's Zenoh endpoints (empty: [`net::default_endpoint`]).
-    #[serde(default)]
-    pub listen: Vec<String>,
-    /// The endpoint Zenoh controllers connect to, `{robot}` replaced (none: the plant's first).
-    #[serde(default)]
-    pub connect: Option<String>,
-    /// What the plant does when a tick cannot start on time (docs/DESIGN.md, "Stalls are the
-    /// machine's").
-    #[serde(default)]
-    pub overrun: OverrunPolicy,
-    /// How long the recorder may fall behind and lose nothing [s] (`--record-buffer`).
-    #[serde(default = "default_record_buffer")]
-    pub record_buffer_s: f64,
-}
-
-fn default_record_buffer() -> f64 {
-    cotransport_runtime::ipc::RECORD_BUFFER_S
-}
-
-/// The plant's default core: the last one (the launcher and the recorder, unpinned, get the
-/// others).
-pub fn default_core() -> usize {
-    rt::cores().saturating_sub(1)
-}
-
-/// Up to this many robots, the controllers share the plant's core by default.
-pub const SAME_CORE_ROBOTS: usize = 8;
-
-/// The controllers' default cores, chosen by measurement on this 2-vCPU VM after the futex
-/// wake-up (docs/BENCHMARKS.md, "Placement"; `scripts/study/placement.sh`): up to 8 robots
-/// all real-time processes on the plant's core (a wake-up on the other, idle vCPU costs more
-/// than queueing behind the plant: round trip p99 32 µs against 69 µs for 3 robots, 88 µs
-/// against 130 µs for 8); with more, spread over every core (p50 76 µs against 99 µs for 16
-/// robots, 93 µs against 133 µs for 32, 174 µs against 351 µs and 136 late commands against
-/// 1 461 for 64).
-pub fn default_controller_cores(robots: usize) -> Vec<usize> {
-    if robots <= SAME_CORE_ROBOTS {
-        vec![default_core()]
-    } else {
-        (0..rt::cores()).collect()
-    }
-}
-
-impl Placement {
-    /// The scenario's `[runtime]` table with the flags on top; checked against the machine.
-    pub fn resolve(s: &Scenario, a: &RuntimeArgs) -> Result<Self> {
-        let r = &s.runtime;
-        let fifo = !a.no_rt;
-        let p = Placement {
-            plant_core: a.plant_core.or(r.plant_core).or(Some(default_core())),
-            controller_cores: a
-                .controller_cores
-                .clone()
-                .or_else(|| r.controller_cores.clone())
-                .unwrap_or_else(|| default_controller_cores(s.robots.len())),
-            plant_priority: fifo.then(|| a.plant_priority.or(r.plant_priority).unwrap_or(80)),
-            controller_priority: fifo.then(|| a.controller_priority.or(r.controller_priority).unwrap_or(79)),
-            recorder_priority: fifo.then_some(a.recorder_priority).flatten().filter(|&p| p > 0),
-            require: a.require_rt,
-            mode: a.mode.or(r.mode).unwrap_or_default(),
-            time: a.time.or(r.time).unwrap_or_default(),
-            zenoh_robots: Self::zenoh_robots(s, a)?,
-            listen: a.listen.clone().or_else(|| r.listen.clone()).unwrap_or_default(),
-            connect: a.connect.clone().or_else(|| r.connect.clone()),
-            overrun: a.overrun.unwrap_or_default(),
-            record_buffer_s: a.record_buffer.unwrap_or(cotransport_runtime::ipc::RECORD_BUFFER_S),
-        };
-        if !(p.record_buffer_s.is_finite() && p.record_buffer_s > 0.0 && p.record_buffer_s <= 60.0) {
-            bail!(UsageError(format!(
-                "--record-buffer {}: give the seconds the recorder may fall behind, more than 0 and at most 60",
-                p.record_buffer_s
-            )));
-        }
-        for e in &p.listen {
-            net::check_endpoint(e).map_err(|m| UsageError(format!("--listen: {m}")))?;
-        }
-        if let Some(c) = &p.connect {
-            net::check_endpoint(&c.replace("{robot}", "1")).map_err(|m| UsageError(format!("--connect: {m}")))?;
-        }
-        for (what, core) in std::iter::once(("--plant-core", p.plant_core))
-            .chain(p.controller_cores.iter().map(|c| ("--controller-cores", Some(*c))))
-        {
-            rt::check(&RtRequest { core, ..Default::default() }).map_err(|e| UsageError(format!("{what}: {e}")))?;
-        }
-        for (what, prio) in [
-            ("--plant-priority", p.plant_priority),
-            ("--controller-priority", p.controller_priority),
-            ("--recorder-priority", p.recorder_priority),
-        ] {
-            rt::check(&RtRequest { fifo_priority: prio, ..Default::default() })
-                .map_err(|e| UsageError(format!("{what}: {e}")))?;
-        }
-        if let (Some(rec), Some(c)) = (p.recorder_priority, p.controller_priority) {
-            if rec + 1 >= c {
-                bail!(UsageError(format!(
-                    "--recorder-priority {rec} must be below the controllers' {c} and their network path's {}: it must never delay a loop",
-                    c.saturating_sub(1)
-                )));
-            }
-        }
-        Ok(p)
-    }
-
-    /// Robots over Zenoh: `--zenoh-robots` (or the scenario's), else every robot with
-    /// `--transport zenoh`, else none.
-    fn zenoh_robots(s: &Scenario, a: &RuntimeArgs) -> Result<Vec<usize>> {
-        let r = &s.runtime;
-        let n = s.robots.len();
-        let transport = a.transport.or(r.transport).unwrap_or_default();
-        let list = match a.zenoh_robots.clone().or_else(|| r.zenoh_robots.clone()) {
-            Some(l) => l,
-            None if transport == TransportKind::Zenoh => (1..=n).collect(),
-            None => Vec::new(),
-        };
-        if transport == TransportKind::Iceoryx2 && a.transport.is_some() && !list.is_empty() {
-            bail!(UsageError("--transport iceoryx2 and --zenoh-robots contradict each other: drop one".into()));
-        }
-        for (i, &robot) in list.iter().enumerate() {
-            if !(1..=n).contains(&robot) {
-                bail!(UsageError(format!("--zenoh-robots {robot}: out of range, this scenario has robots 1 to {n}")));
-            }
-            if list[..i].contains(&robot) {
-                bail!(UsageError(format!("--zenoh-robots: robot {robot} is listed twice")));
-            }
-        }
-        Ok(list)
-    }
-
-    /// Whether robot `robot`'s controller talks Zenoh.
-    pub fn over_zenoh(&self, robot: usize) -> bool {
-        self.zenoh_robots.contains(&robot)
-    }
-
-    /// The plant's Zenoh endpoints in `domain`.
-    pub fn listen_endpoints(&self, domain: &Domain) -> Vec<String> {
-        if self.listen.is_empty() {
-            vec![net::default_endpoint(domain)]
-        } else {
-            self.listen.clone()
-        }
-    }
-
-    /// The endpoint robot `robot`'s Zenoh controller connects to.
-    pub fn connect_endpoint(&self, domain: &Domain, robot: usize) -> String {
-        match &self.connect {
-            Some(c) => c.replace("{robot}", &robot.to_string()),
-            None => self.listen_endpoints(domain).swap_remove(0),
-        }
-    }
-
-    fn plant_request(&self) -> RtRequest {
-        RtRequest {
-            core: self.plant_core,
-            fifo_priority: self.plant_priority,
-            lock_memory: true,
-            require: self.require,
-        }
-    }
-
-    /// Robot `robot`'s (1-based) controller core.
-    pub fn controller_core(&self, robot: usize) -> usize {
-        self.controller_cores[(robot - 1) % self.controller_cores.len()]
-    }
-
-    /// The cores the stall watch covers: the plant's and every local controller's.
-    pub fn watched_cores(&self, robots: usize) -> Vec<usize> {
-        let mut v: Vec<usize> = self.plant_core.into_iter().collect();
-        for r in (1..=robots).filter(|r| !self.over_zenoh(*r)) {
-            let c = self.controller_core(r);
-            if !v.contains(&c) {
-                v.push(c);
-            }
-        }
-        v
-    }
-
-    fn controller_request(&self, robot: usize) -> RtRequest {
-        RtRequest {
-            core: Some(self.controller_core(robot)),
-            fifo_priority: self.controller_priority,
-            lock_memory: true,
-            require: self.require,
-        }
-    }
-
-    /// The flags that reproduce this placement in a child process.
-    pub(crate) fn args(&self) -> Vec<String> {
-        let mut v = vec![
-            "--mode".into(),
-            self.mode.name().into(),
-            "--time".into(),
-            match self.time {
-                TimeMode::Sample => "sample".into(),
-                TimeMode::Wall => "wall".into(),
-            },
-            "--controller-cores".into(),
-            self.controller_cores.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(","),
-        ];
-        if let Some(c) = self.plant_core {
-            v.extend(["--plant-core".into(), c.to_string()]);
-        }
-        match (self.plant_priority, self.controller_priority) {
-            (Some(p), Some(c)) => {
-                v.extend(["--plant-priority".into(), p.to_string(), "--controller-priority".into(), c.to_string()])
-            }
-            _ => v.push("--no-rt".into()),
-        }
-        if let Some(r) = self.recorder_priority {
-            v.extend(["--recorder-priority".into(), r.to_string()]);
-        }
-        if self.require {
-            v.push("--require-rt".into());
-        }
-        if !self.zenoh_robots.is_empty() {
-            v.extend([
-                "--zenoh-robots".into(),
-                self.zenoh_robots.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(","),
-            ]);
-        }
-        if !self.listen.is_empty() {
-            v.extend(["--listen".into(), self.listen.join(",")]);
-        }
-        if let Some(c) = &self.connect {
-            v.extend(["--connect".into(), c.clone()]);
-        }
-        v.extend(["--overrun".into(), self.overrun.name().into()]);
-        v.extend(["--record-buffer".into(), self.record_buffer_s.to_string()]);
-        v
-    }
-
-    /// The depth of the recorder's buffers and of every service's history, in samples.
-    pub fn record_depth(&self, period_s: f64) -> usize {
-        cotransport_runtime::ipc::record_depth(self.record_buffer_s, period_s)
-    }
-}
+// The placement is part of the run's configuration; its defaults are where its users found them.
+pub use crate::config::{default_controller_cores, default_core, Placement, SAME_CORE_ROBOTS};
 
 /// What a plant or controller process reports at its end (`processes/<name>.json`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -362,21 +105,30 @@ pub(crate) fn catch_stop_signals() {
     }
 }
 
+/// What the plant process does beside its run's configuration (its command line's own flags).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PlantOptions<'a> {
+    /// Also wait for the recorder before starting.
+    pub expect_recorder: bool,
+    /// Write the end-of-run report here.
+    pub report: Option<&'a Path>,
+    /// Write the run's epoch (CLOCK_MONOTONIC ns of tick 0) here before the warm-up.
+    pub epoch_file: Option<&'a Path>,
+}
+
+/// The domain a configuration names, in the user's domains' root.
+fn config_domain(cfg: &RunConfig) -> Result<Domain> {
+    domain_arg(cfg.domain.as_deref())
+}
+
 /// `cotransport plant`: creates the domain's services, publishes sample 0, waits for every
 /// controller (and the recorder), then runs the hard loop.
-pub fn plant_main(
-    sa: &ScenarioArgs,
-    ra: &RuntimeArgs,
-    expect_recorder: bool,
-    report: Option<&Path>,
-    epoch_file: Option<&Path>,
-) -> Result<ExitCode> {
+pub fn plant_main(cfg: &RunConfig, opts: &PlantOptions<'_>) -> Result<ExitCode> {
+    let PlantOptions { expect_recorder, report, epoch_file } = *opts;
     die_with_parent(libc::SIGKILL);
     catch_stop_signals();
-    let s = prepare(sa)?;
-    check_runtime_scenario(&s)?;
-    let placement = Placement::resolve(&s, ra)?;
-    let domain = domain_arg(ra)?;
+    let (s, placement) = (&cfg.scenario, &cfg.placement);
+    let domain = config_domain(cfg)?;
     let mut ports = PlantPorts::create(&domain, s.robots.len(), placement.record_depth(s.period_s))?;
     // The controllers on the plant's core are woken after the other cores' (module wake).
     ports.set_plant_core(placement.plant_core);
@@ -386,25 +138,27 @@ pub fn plant_main(
         None
     } else {
         let listen = placement.listen_endpoints(&domain);
-        let wait = Duration::from_secs_f64(ra.connect_timeout);
+        let wait = Duration::from_secs_f64(cfg.connect_timeout_s);
         let (prio, core) = (placement.controller_priority, placement.plant_core);
-        let b = Bridge::start(&domain, &placement.zenoh_robots, &listen, wait, prio, core).map_err(|e| match e {
-            TransportError::Zenoh { .. } => anyhow::Error::new(UsageError(format!(
-                "{e} (listening on {}; is the address this host's, and the port free? --listen)",
-                listen.join(", ")
-            ))),
+        let remote: Vec<usize> = placement.zenoh_robots.iter().map(|r| r.number()).collect();
+        let b = Bridge::start(&domain, &remote, &listen, wait, prio, core).map_err(|e| match e {
+            TransportError::Zenoh { .. } => anyhow::Error::new(ConfigError::value(
+                "--listen",
+                format!("{e} (listening on {}; is the address this host's, and the port free?)", listen.join(", ")),
+            )),
             e => anyhow::Error::new(e),
         })?;
         Some(b)
     };
-    let period_ns = (s.period_s * 1e9).round() as u64;
+    let period_ns = cfg.period_ns();
     let mut config = PlantLoopConfig::new(s.ticks(), period_ns, WARMUP_TICKS);
     config.overrun = placement.overrun;
     // Waiting for a stalled core never outlasts the controllers' patience with the plant.
-    config.max_stall_wait_ns = config.max_stall_wait_ns.min((ra.plant_timeout * 0.5e9) as u64);
+    config.max_stall_wait_ns = config.max_stall_wait_ns.min((cfg.plant_timeout_s * 0.5e9) as u64);
     let watched = placement.watched_cores(s.robots.len());
     config.plant_slot = placement.plant_core.and_then(|c| watched.iter().position(|&w| w == c));
-    config.controller_slots = (1..=s.robots.len())
+    config.controller_slots = cfg
+        .robots()
         .map(|r| {
             let core = (!placement.over_zenoh(r)).then(|| placement.controller_core(r));
             core.and_then(|c| watched.iter().position(|&w| w == c))
@@ -415,7 +169,7 @@ pub fn plant_main(
     let mut lp = PlantLoop::new(s.plant(), ports, s.safety_gate(), config.clone(), &STOP).with_status(status);
     lp.publish_initial();
     let started = Instant::now();
-    let timeout = Duration::from_secs_f64(ra.connect_timeout);
+    let timeout = Duration::from_secs_f64(cfg.connect_timeout_s);
     loop {
         let missing = lp.transport().missing(expect_recorder);
         if missing.none() {
@@ -464,7 +218,8 @@ pub fn plant_main(
     // like the watch, before the plant pins itself.
     let wakers: Vec<CoreWaker> = match (placement.controller_priority, placement.plant_core) {
         (Some(p), Some(plant_core)) => {
-            let mut cores: Vec<usize> = (1..=s.robots.len())
+            let mut cores: Vec<usize> = cfg
+                .robots()
                 .filter(|&r| !placement.over_zenoh(r))
                 .map(|r| placement.controller_core(r))
                 .filter(|&c| c != plant_core)
@@ -529,44 +284,32 @@ enum Transport {
     Zenoh(Box<ZenohControllerPorts>),
 }
 
-/// `cotransport controller`: one robot's controller process.
-pub fn controller_main(
-    sa: &ScenarioArgs,
-    ra: &RuntimeArgs,
-    robot: usize,
-    report: Option<&Path>,
-    rejoin: bool,
-) -> Result<ExitCode> {
+/// `cotransport controller`: `robot`'s controller process.
+pub fn controller_main(cfg: &RunConfig, robot: RobotId, report: Option<&Path>, rejoin: bool) -> Result<ExitCode> {
     die_with_parent(libc::SIGKILL);
     // The launcher stops controllers through the plant's stop flag; ignore the terminal's.
     // SAFETY: setting a signal disposition.
     unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
-    let s = prepare(sa)?;
-    check_runtime_scenario(&s)?;
-    let n = s.robots.len();
-    if !(1..=n).contains(&robot) {
-        bail!(UsageError(format!("--robot {robot}: out of range, this scenario has robots 1 to {n}")));
-    }
-    let placement = Placement::resolve(&s, ra)?;
-    let domain = domain_arg(ra)?;
-    let mut law = s.robot_law(robot - 1).expect("checked: per-robot law");
+    let (s, placement) = (&cfg.scenario, &cfg.placement);
+    let domain = config_domain(cfg)?;
+    let mut law = s.robot_law(robot.index()).expect("checked: per-robot law");
     let usage = |e: TransportError| match e {
         e @ (TransportError::SecondPublisher { .. } | TransportError::NoPlant { .. }) => {
-            anyhow::Error::new(UsageError(e.to_string()))
+            anyhow::Error::new(ConfigError::Wiring(e))
         }
         e => anyhow::Error::new(e),
     };
-    let wait = Duration::from_secs_f64(ra.connect_timeout);
+    let wait = Duration::from_secs_f64(cfg.connect_timeout_s);
     let mut ports = if placement.over_zenoh(robot) {
         // Before real time: Zenoh's threads start on the controller's core, one priority below
         // its loop.
         let connect = placement.connect_endpoint(&domain, robot);
         let net = net::network_request(&placement.controller_request(robot));
         Transport::Zenoh(Box::new(
-            ZenohControllerPorts::open(&domain, robot, &[connect], wait, rejoin, &net).map_err(usage)?,
+            ZenohControllerPorts::open(&domain, robot.number(), &[connect], wait, rejoin, &net).map_err(usage)?,
         ))
     } else {
-        let p = ControllerPorts::open(&domain, robot, wait, rejoin).map_err(usage)?;
+        let p = ControllerPorts::open(&domain, robot.number(), wait, rejoin).map_err(usage)?;
         p.update_connections();
         Transport::Iceoryx2(Box::new(p))
     };
@@ -575,9 +318,9 @@ pub fn controller_main(
     for w in &granted.warnings {
         eprintln!("warning: controller {robot}: {w}");
     }
-    let period_ns = (s.period_s * 1e9).round() as u64;
-    let cfg = ControllerConfig {
-        robot: robot as u32,
+    let period_ns = cfg.period_ns();
+    let ctl = ControllerConfig {
+        robot: robot.number() as u32,
         mode: match placement.mode {
             RunMode::Lockstep => Mode::Lockstep,
             RunMode::Free => Mode::Free { phase_ns: period_ns / 2 },
@@ -586,9 +329,9 @@ pub fn controller_main(
             TimeMode::Sample => TimeSource::Sample,
             TimeMode::Wall => TimeSource::Wall,
         },
-        clock: s.robots[robot - 1].clock,
+        clock: s.robots[robot.index()].clock,
         period_ns,
-        plant_timeout: Duration::from_secs_f64(ra.plant_timeout),
+        plant_timeout: Duration::from_secs_f64(cfg.plant_timeout_s),
         start_timeout: wait,
         warmup: WARMUP_TICKS,
         faults: crate::faults::controller_plan(&s.faults, robot, s.period_s),
@@ -603,8 +346,8 @@ pub fn controller_main(
         status.as_ref().is_some_and(PlantStatus::plant_alive)
     };
     let r = match &mut ports {
-        Transport::Iceoryx2(p) => controller_process::run(&mut law, p.as_mut(), &cfg, rejoin, plant_alive),
-        Transport::Zenoh(p) => controller_process::run(&mut law, p.as_mut(), &cfg, rejoin, plant_alive),
+        Transport::Iceoryx2(p) => controller_process::run(&mut law, p.as_mut(), &ctl, rejoin, plant_alive),
+        Transport::Zenoh(p) => controller_process::run(&mut law, p.as_mut(), &ctl, rejoin, plant_alive),
     };
     let transport = match &ports {
         Transport::Iceoryx2(_) => TransportKind::Iceoryx2,
@@ -630,7 +373,7 @@ pub fn controller_main(
     Ok(match r.ending {
         Ending::Last | Ending::Stopped => ExitCode::SUCCESS,
         Ending::PlantLost => {
-            eprintln!("controller {robot}: no sample for {} s: the plant is gone", ra.plant_timeout);
+            eprintln!("controller {robot}: no sample for {} s: the plant is gone", cfg.plant_timeout_s);
             ExitCode::from(3)
         }
     })
@@ -638,20 +381,15 @@ pub fn controller_main(
 
 /// A process started by hand (not by a launcher, which passes `--report` and cleans up after
 /// the run) that leaves its domain last removes the domain's files.
-pub fn leave_domain(ra: &RuntimeArgs, launched: bool) {
-    if let (false, Some(d)) = (launched, ra.domain.as_deref().and_then(|id| Domain::named(id).ok())) {
+pub fn leave_domain(cfg: &RunConfig, launched: bool) {
+    if let (false, Some(d)) = (launched, cfg.domain.as_deref().and_then(|id| Domain::named(id).ok())) {
         cotransport_runtime::ipc::remove_if_unused(&d);
     }
 }
 
-/// `cotransport record`.
-pub fn record_main(
-    sa: &ScenarioArgs,
-    ra: &RuntimeArgs,
-    out: &Path,
-    stage: Option<&Path>,
-    instance: u32,
-) -> Result<ExitCode> {
+/// `cotransport record`: records the run of `cfg` into `out`, staging its large files in
+/// `stage` if given.
+pub fn record_main(cfg: &RunConfig, out: &Path, stage: Option<&Path>, instance: u32) -> Result<ExitCode> {
     // The launcher's death (SIGTERM from the kernel, or a new parent) and a SIGTERM of its own
     // stop the recorder cleanly once it records: it records what it holds and finishes its
     // files. (While it connects, SIGTERM ends it at once: there is nothing to finish.)
@@ -678,9 +416,8 @@ pub fn record_main(
             stop_requested().then_some(Stop::Asked)
         }
     };
-    let s = prepare(sa)?;
-    let placement = Placement::resolve(&s, ra)?;
-    let domain = domain_arg(ra)?;
+    let (s, placement) = (&cfg.scenario, &cfg.placement);
+    let domain = config_domain(cfg)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     // Normal scheduling at the highest share (nice −20): a loaded machine's normal-priority
     // programs cannot starve it, and it stays below the kernel's own softirq and I/O threads,
@@ -705,49 +442,32 @@ pub fn record_main(
         dir: out,
         stage,
         instance,
-        scenario: &s,
+        scenario: s,
         mode: placement.mode.name(),
-        connect_wait: Duration::from_secs_f64(ra.connect_timeout),
-        plant_timeout: Duration::from_secs_f64(ra.plant_timeout.max(3.0)),
+        connect_wait: Duration::from_secs_f64(cfg.connect_timeout_s),
+        plant_timeout: Duration::from_secs_f64(cfg.plant_timeout_s.max(3.0)),
         connected: &connected,
         stop: &stop,
     });
     match recorded {
         Ok(_) => Ok(ExitCode::SUCCESS),
-        Err(e)
-            if e.downcast_ref::<cotransport_runtime::ipc::TransportError>()
-                .is_some_and(|t| matches!(t, cotransport_runtime::ipc::TransportError::NoPlant { .. })) =>
-        {
-            Err(anyhow::Error::new(UsageError(e.to_string())))
-        }
-        Err(e) => Err(e),
+        Err(e) => match e.downcast::<TransportError>() {
+            Ok(t @ TransportError::NoPlant { .. }) => Err(anyhow::Error::new(ConfigError::Wiring(t))),
+            Ok(t) => Err(anyhow::Error::new(t)),
+            Err(e) => Err(e),
+        },
     }
 }
 
 /// The domain of `--domain`, in the user's domains' root (created private, checked to be
 /// theirs, before iceoryx2 uses it).
-fn domain_arg(ra: &RuntimeArgs) -> Result<Domain> {
-    let d = match &ra.domain {
-        Some(d) => Domain::named(d).map_err(|e| UsageError(e.to_string()))?,
-        None => bail!(UsageError("--domain D is required".into())),
+pub fn domain_arg(id: Option<&str>) -> Result<Domain> {
+    let d = match id {
+        Some(d) => Domain::named(d).map_err(|e| ConfigError::Domain(e.to_string()))?,
+        None => bail!(ConfigError::Domain("--domain D is required".into())),
     };
     cotransport_runtime::domain::DomainsRoot::current().ensure()?;
     Ok(d)
-}
-
-pub(crate) fn check_runtime_scenario(s: &Scenario) -> Result<()> {
-    if s.robots.len() > MAX_RT_ROBOTS {
-        bail!(UsageError(format!(
-            "{} robots: a real-time domain carries at most {MAX_RT_ROBOTS} (one process each); use `cotransport sim` for more",
-            s.robots.len()
-        )));
-    }
-    if s.law == LawKind::Centralized {
-        bail!(UsageError(
-            "law = \"centralized\" is one controller that sees every robot; the real-time runtime runs one isolated process per robot. Run the centralized baseline with `cotransport sim`".into()
-        ));
-    }
-    Ok(())
 }
 
 /// Largest estimated size of the staged files (bytes) for which the recorder stages in RAM.
@@ -797,7 +517,7 @@ pub fn shm_preflight(s: &Scenario, placement: &Placement, staged: bool) -> Resul
     let need = (services + stage) + (services + stage) / 10 + 4 * 1024 * 1024;
     if need > free {
         let mb = |b: u64| b as f64 / (1024.0 * 1024.0);
-        bail!(UsageError(format!(
+        bail!(ConfigError::Resources(format!(
             "{} has {:.1} MiB free, and this run needs about {:.1} MiB there ({:.1} MiB for the domain's services with \
              --record-buffer {} s, {:.1} MiB for the staged recording): free space in {0}, or shorten --record-buffer \
              or --duration, or write the recording straight to disk with --no-stage",

@@ -7,6 +7,7 @@
 pub mod bench;
 pub mod builtin;
 pub mod cli;
+pub mod config;
 pub mod domains;
 pub mod faults;
 pub mod identify;
@@ -21,6 +22,7 @@ pub mod record;
 pub mod recorder;
 pub mod report;
 pub mod scenario;
+pub mod scenario_serde;
 pub mod shell;
 pub mod sim;
 pub mod supervisor;

@@ -395,7 +395,7 @@ impl MonitorState {
 fn run_scenario(dir: &Path) -> Result<Scenario> {
     if let Ok(text) = std::fs::read_to_string(dir.join("run.json")) {
         let d: RunDescriptor = serde_json::from_str(&text).with_context(|| format!("{}/run.json", dir.display()))?;
-        return crate::cli::prepare(&d.scenario);
+        return Ok(d.scenario()?);
     }
     let text = std::fs::read_to_string(dir.join("scenario.toml"))
         .with_context(|| format!("{} has no scenario.toml", dir.display()))?;
@@ -841,8 +841,8 @@ pub fn main(a: &MonitorArgs) -> Result<ExitCode> {
     }
     ipc::quiet_logs();
     let (domain, desc) = pick_domain(a.domain.as_deref(), Duration::from_secs_f64(a.wait))?;
-    let scenario = crate::cli::prepare(&desc.scenario)
-        .with_context(|| format!("the scenario of domain {} ({})", domain.id(), desc.name))?;
+    let scenario =
+        desc.scenario().with_context(|| format!("the scenario of domain {} ({})", domain.id(), desc.name))?;
     keep_off(desc.plant_core);
     let feed = LiveFeed::attach(&domain, Duration::from_secs_f64(a.wait))?;
     let st = MonitorState::new(&scenario, domain.id(), &desc.mode);

@@ -645,8 +645,8 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
         .faults
         .iter()
         .map(|f| {
-            let robot = f.robot.map_or(String::new(), |r| format!(" of robot {r}"));
-            ((f.at_s / s.period_s).round() as u64, format!("{}{robot} injected", f.kind.name()))
+            let robot = f.robot().map_or(String::new(), |r| format!(" of robot {r}"));
+            (f.at_tick(s.period_s), format!("{}{robot} injected", f.kind().name()))
         })
         .collect();
     planned.sort();

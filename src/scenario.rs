@@ -18,7 +18,9 @@ use cotransport_plant::{
 };
 use cotransport_runtime::LocalClock;
 use nalgebra::{DVector, Vector2, Vector3};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
+
+use crate::scenario_serde as wire;
 use thiserror::Error;
 
 /// A scenario that cannot be used, with where and why.
@@ -50,7 +52,7 @@ pub enum ScenarioError {
 }
 
 /// Which control scheme the robots run.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum LawKind {
     /// The paper's decentralized motion (14) and force (20) control.
@@ -128,7 +130,7 @@ struct RawSafety {
 }
 
 /// `[supervision]`: what the launcher does when a controller or the recorder dies.
-#[derive(Deserialize, Default, Clone, Debug, PartialEq)]
+#[derive(Deserialize, Serialize, Default, Clone, Debug, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RawSupervision {
     /// `"never"` or `"on-failure"`.
@@ -190,7 +192,7 @@ struct RawRobots {
     attach_m: Option<Vec<[f64; 2]>>,
 }
 
-#[derive(Deserialize, Clone, Copy, Debug)]
+#[derive(Deserialize, Serialize, Clone, Copy, Debug)]
 #[serde(deny_unknown_fields)]
 struct RawRing {
     count: usize,
@@ -289,7 +291,7 @@ struct RawSensor {
 }
 
 /// `[runtime]`: how `cotransport run` places and drives the processes.
-#[derive(Deserialize, Default, Clone, Debug, PartialEq)]
+#[derive(Deserialize, Serialize, Default, Clone, Debug, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RawRuntime {
     /// `"lockstep"` or `"free"`.
@@ -359,20 +361,24 @@ struct RawIdentify {
 // The validated scenario.
 
 /// One robot as the scenario sets it up.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RobotSpec {
     /// Its body and attachment.
+    #[serde(with = "wire::RobotBodyDef")]
     pub body: RobotBody,
     /// Its PD gains (per axis; zero rotational gains for a point contact).
+    #[serde(with = "wire::MotionGainsDef")]
     pub motion: MotionGains,
     /// Its squeeze set point `f_sd,i` in the set point's frame.
+    #[serde(with = "wire::planar")]
     pub setpoint_n: Planar,
     /// Its local clock (skew injection).
+    #[serde(with = "wire::LocalClockDef")]
     pub clock: LocalClock,
 }
 
 /// Settings of squeeze identification (`cotransport identify`).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct IdentifySettings {
     /// Number of random infeasible set points `K`.
     pub setpoints: usize,
@@ -384,8 +390,9 @@ pub struct IdentifySettings {
     pub threshold: f64,
 }
 
-/// A validated scenario: everything a run needs.
-#[derive(Clone, Debug)]
+/// A validated scenario: everything a run needs. It serializes whole (a run's configuration
+/// carries it to every process: [`crate::config::RunConfig`]).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Scenario {
     /// Short name (the file stem unless set).
     pub name: String,
@@ -404,30 +411,37 @@ pub struct Scenario {
     /// Contact model.
     pub contact: ContactModel,
     /// Load parameters.
+    #[serde(with = "wire::LoadParamsDef")]
     pub load: LoadParams,
     /// Initial load pose (at rest).
+    #[serde(with = "wire::planar")]
     pub initial_pose: Planar,
     /// The robots.
     pub robots: Vec<RobotSpec>,
     /// Nominal integral force gain `k_f` [1/s].
     pub kf_per_s: f64,
     /// Gain adaptation (§III-B.1), if on.
+    #[serde(with = "wire::adaptation")]
     pub adaptation: Option<GainAdaptation>,
     /// The squeeze set point's frame.
+    #[serde(with = "wire::SetpointFrameDef")]
     pub frame: SetpointFrame,
     /// The control scheme.
     pub law: LawKind,
     /// The leader (0-based) for leader/follower.
     pub leader: usize,
     /// The desired load trajectory.
+    #[serde(with = "wire::TrajectoryDef")]
     pub trajectory: Trajectory,
     /// The force-sensor model.
+    #[serde(with = "wire::ForceSensorConfigDef")]
     pub sensor: ForceSensorConfig,
     /// Identification settings.
     pub identify: IdentifySettings,
     /// Real-time placement and modes (`[runtime]`); flags override.
     pub runtime: RawRuntime,
     /// The plant's watchdog and actuator limits (`[safety]`).
+    #[serde(with = "wire::SafetyConfigDef")]
     pub safety: SafetyConfig,
     /// Faults to inject (`[[fault]]`).
     pub faults: Vec<crate::faults::Fault>,
@@ -514,6 +528,21 @@ fn finite(path: &[Seg], v: f64, what: &str) -> Result<(), Bad> {
 pub const MAX_ROBOTS: usize = 1024;
 
 impl Scenario {
+    /// Loads a scenario by path or shipped name (`cotransport scenarios` lists those).
+    pub fn load(arg: &str) -> Result<Self, ScenarioError> {
+        let path = Path::new(arg);
+        if path.exists() || arg.ends_with(".toml") || arg.contains('/') {
+            return Self::from_file(path);
+        }
+        match crate::builtin::get(arg) {
+            Some(text) => Self::parse(text, &format!("scenarios/{arg}.toml"), arg),
+            None => Err(ScenarioError::Override(format!(
+                "no scenario file '{arg}' and no shipped scenario of that name; `cotransport scenarios` lists them: {}",
+                crate::builtin::SCENARIOS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+            ))),
+        }
+    }
+
     /// Reads and validates a scenario file.
     pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
         let text = std::fs::read_to_string(path)

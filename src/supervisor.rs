@@ -1,26 +1,29 @@
 //! `cotransport run`: the launcher's supervision of a real-time run.
 //!
-//! It validates everything first (so bad input starts nothing), spawns the plant, the recorder
-//! and one controller per robot in their own process group (the terminal's Ctrl-C reaches only
-//! the launcher), and then, every few milliseconds:
-//! - injects the faults that are its to inject (`kill`, `stall`, `kill-recorder`, `kill-plant`,
-//!   `stall-plant`) when the plant reaches their tick (its status page; the plant writes its
-//!   epoch before the warm-up, the clock until its first tick);
-//! - restarts a controller that died (policy `on-failure`, with a maximum count and a back-off;
-//!   the new one rejoins the running domain and starts bumpless) and a recorder that died (it
-//!   appends to the series; the services' history of 512 samples bridges the gap);
-//! - ends the run when the plant ends (normally, on a stop, or by dying).
+//! [`run`] is a short sequence of named steps: claim the domain, prepare the run directory
+//! (with the run's configuration in `run.json`, which every process reads), start the
+//! processes, supervise them, shut them down, summarize, report. The supervision is a
+//! [`Supervisor`] with its processes by name ([`Processes`]: the plant, the recorder, one
+//! controller per [`RobotId`]), a [`FaultInjector`] and a [`Restarts`] policy:
+//! - the injector injects the faults that are the launcher's (`kill`, `stall`,
+//!   `kill-recorder`, `kill-plant`, `stall-plant`, `stall-recorder`) when the plant reaches
+//!   their tick (its status page; the plant writes its epoch before the warm-up, the clock
+//!   until its first tick);
+//! - the restart policy restarts a controller that died (`on-failure`, with a maximum count
+//!   and a back-off; the new one rejoins the running domain and starts bumpless) and a
+//!   recorder that died (it appends to the series; the services' history bridges the gap);
+//! - the run ends when the plant ends (normally, on a stop, or by dying).
 //!
-//! At the end — and on every other way out: an error, a panic — it stops everything in order,
-//! kills by pid whatever does not stop, moves the staged files into the run directory and
-//! repairs what killed recorders left ([`crate::domains::rescue`]), only then removes the
-//! domain's files, and writes the run's summary from the series (so it covers every recorder's part), with the
-//! merged timing, the plant's own stalls, the faults (when each was injected, detected and
-//! recovered from) and the incidents, injected or not ([`crate::incidents`]).
+//! At the end — and on every other way out: an error, a panic — the processes are stopped in
+//! order, whatever does not stop is killed by pid, the staged files are moved into the run
+//! directory and what killed recorders left is repaired ([`crate::domains::rescue`]), only then
+//! are the domain's files removed; the run's summary is written from the series (so it covers
+//! every recorder's part), with the merged timing, the plant's own stalls, the faults (when each
+//! was injected, detected and recovered from) and the incidents ([`crate::incidents`]).
 //!
 //! Exit codes: 0 the run completed (incidents and survived faults included: the summary says
 //! what happened), 1 it failed (a process, the summary, leftover files), 2 bad input (nothing
-//! started), 3 the plant died, 130 interrupted.
+//! started), 3 the plant died, 4 the recording misses ticks, 130 interrupted.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
@@ -33,19 +36,42 @@ use cotransport_runtime::status::PlantStatus;
 use cotransport_runtime::{monotonic_ns, Domain};
 use serde::{Deserialize, Serialize};
 
-use crate::cli::{prepare, print_summary, run_dir, write_summary, OutputArgs, RuntimeArgs, ScenarioArgs, UsageError};
+use crate::cli::{print_summary, run_dir, write_summary};
+use crate::config::{ConfigError, RobotId, RunConfig, Supervision};
 use crate::domains::{refusal, Rescued};
 // The domains' listing, where the launcher's users have found it.
 pub use crate::domains::{list_domains, stale_domains, RunDescriptor};
-use crate::faults::{Fault, FaultKind};
+use crate::faults::{Fault, FaultKind, Target};
 use crate::incidents::{self, Incident, IncidentKind, PlantTiming, StallEpisode};
-use crate::launcher::{check_runtime_scenario, read_reports, staging_dir, Placement};
+use crate::launcher::{read_reports, staging_dir, Placement};
 use crate::progress;
 use crate::record::{replay, Summary, Table};
 use crate::recorder::{Allocations, Timing};
 use crate::scenario::{RestartPolicy, Scenario, TimeMode};
 
-/// A started process of the run.
+/// Where a run's results go and what is printed (`cotransport run`'s output flags).
+#[derive(Clone, Debug, Default)]
+pub struct Output {
+    /// The run directory [default: `runs/<scenario>-<mode>-<time>`].
+    pub out: Option<PathBuf>,
+    /// Also write the summary JSON here.
+    pub summary_json: Option<PathBuf>,
+    /// Write PNG plots into the run directory.
+    pub plots: bool,
+    /// Print only the summary JSON.
+    pub json: bool,
+    /// Print nothing but errors.
+    pub quiet: bool,
+}
+
+impl Output {
+    /// Whether the human lines are printed.
+    fn human(&self) -> bool {
+        !self.json && !self.quiet
+    }
+}
+
+/// A started process of the run. One dropped while it runs is killed (and reaped).
 struct Proc {
     child: Child,
     status: Option<ExitStatus>,
@@ -93,20 +119,173 @@ impl Proc {
         self.status = Some(s);
         s
     }
+
+    /// Kills it now (SIGCONT, SIGKILL) and reaps it.
+    fn kill(&mut self) -> ExitStatus {
+        self.signal(libc::SIGCONT);
+        self.signal(libc::SIGKILL);
+        self.end(Duration::ZERO)
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if self.status.is_none() {
+            self.kill();
+        }
+    }
 }
 
 /// How long the recorder may take to finish its files once asked (SIGTERM).
 const RECORDER_GRACE: Duration = Duration::from_secs(10);
 
-/// Everything the launcher started, and the run's data. It is ended on every way out (the
-/// run's end, an early return, a panic): the recorder is asked to finish its files, the rest
-/// is killed, what the recorder staged is moved into the run directory and repaired, and only
-/// then are the domain's files removed.
-struct Run {
+/// How the launcher starts the run's processes. Their command lines are the documented
+/// `cotransport plant|controller|record --domain D …` with only the process's own flags: each
+/// reads the run's configuration from the domain (docs/RUNTIME.md, "The run's configuration").
+struct Spawner {
+    exe: PathBuf,
+    dir: PathBuf,
+    domain: String,
+    wrapper: Option<String>,
+}
+
+impl Spawner {
+    fn new(cfg: &RunConfig, dir: &Path) -> Result<Self> {
+        Ok(Self {
+            exe: std::env::current_exe().context("locating the cotransport binary")?,
+            dir: dir.to_path_buf(),
+            domain: cfg.domain.clone().unwrap_or_default(),
+            wrapper: cfg.controller_wrapper.clone(),
+        })
+    }
+
+    /// The epoch file the plant writes (CLOCK_MONOTONIC ns of tick 0).
+    fn epoch_file(&self) -> PathBuf {
+        self.dir.join("processes").join("epoch")
+    }
+
+    fn report(&self, name: &str) -> String {
+        self.dir.join("processes").join(format!("{name}.json")).display().to_string()
+    }
+
+    fn plant(&self) -> Result<Proc> {
+        let epoch = self.epoch_file().display().to_string();
+        let report = self.report("plant");
+        self.spawn(
+            "plant",
+            &[],
+            &["plant", "--domain", &self.domain, "--expect-recorder", "--epoch-file", &epoch, "--report", &report],
+        )
+    }
+
+    fn recorder(&self, instance: u32) -> Result<Proc> {
+        self.spawn("recorder", &[], &["record", "--domain", &self.domain, "--instance", &instance.to_string()])
+    }
+
+    fn controller(&self, robot: RobotId, rejoin: bool) -> Result<Proc> {
+        let name = format!("controller-{robot}");
+        let report = self.report(&name);
+        let number = robot.to_string();
+        let mut args = vec!["controller", "--domain", &self.domain, "--robot", &number];
+        if rejoin {
+            args.push("--rejoin");
+        }
+        args.extend(["--report", &report]);
+        // `--controller-wrapper`, per robot.
+        let wrapper: Vec<String> = self
+            .wrapper
+            .as_deref()
+            .map(|w| w.split_whitespace().map(|p| p.replace("{robot}", &number)).collect())
+            .unwrap_or_default();
+        self.spawn(&name, &wrapper, &args)
+    }
+
+    /// Spawns the binary with `args` in its own process group, its output appended to
+    /// `logs/<name>.log`, through `wrapper` (a command that execs it, e.g. `ip netns exec NS`)
+    /// when not empty.
+    fn spawn(&self, name: &str, wrapper: &[String], args: &[&str]) -> Result<Proc> {
+        let path = self.dir.join("logs").join(format!("{name}.log"));
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        use std::os::unix::process::CommandExt;
+        let mut cmd = match wrapper.split_first() {
+            Some((first, rest)) => {
+                let mut c = Command::new(first);
+                c.args(rest).arg(&self.exe);
+                c
+            }
+            None => Command::new(&self.exe),
+        };
+        let child = cmd
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(log.try_clone().with_context(|| format!("duplicating the descriptor of {}", path.display()))?)
+            .stderr(log)
+            .process_group(0)
+            .spawn()
+            .with_context(|| format!("starting the {name} process"))?;
+        Ok(Proc { child, status: None })
+    }
+}
+
+/// The run's processes, by name. Dropped (an early error, a panic), they are stopped in order
+/// ([`Processes::stop`]).
+struct Processes {
+    plant: Proc,
+    recorder: Proc,
+    /// One per robot, at its [`RobotId::index`].
+    controllers: Vec<Proc>,
+}
+
+impl Processes {
+    /// Starts the plant, the recorder (instance 1) and every robot's controller (whatever was
+    /// started is killed if one cannot be).
+    fn start(spawner: &Spawner, robots: impl Iterator<Item = RobotId>) -> Result<Self> {
+        let plant = spawner.plant()?;
+        let recorder = spawner.recorder(1)?;
+        let controllers = robots.map(|r| spawner.controller(r, false)).collect::<Result<Vec<_>>>()?;
+        Ok(Self { plant, recorder, controllers })
+    }
+
+    fn controller(&mut self, robot: RobotId) -> &mut Proc {
+        &mut self.controllers[robot.index()]
+    }
+
+    /// The process a launcher-side fault hits.
+    fn target(&self, t: Target) -> Option<&Proc> {
+        match t {
+            Target::Plant => Some(&self.plant),
+            Target::Recorder => Some(&self.recorder),
+            Target::Controller(r) => self.controllers.get(r.index()),
+        }
+    }
+
+    /// Ends what still runs: the plant and the controllers first (killed: nothing new reaches
+    /// the recorder), then the recorder, asked (SIGTERM) to finish its files.
+    fn stop(&mut self) {
+        for p in std::iter::once(&mut self.plant).chain(self.controllers.iter_mut()) {
+            p.kill();
+        }
+        self.recorder.signal(libc::SIGCONT);
+        self.recorder.signal(libc::SIGTERM);
+        self.recorder.end(RECORDER_GRACE);
+    }
+}
+
+impl Drop for Processes {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// The claimed domain and its run directory. Ended on every way out (the run's end, an early
+/// return, a panic): what the recorder staged is moved into the run directory and repaired,
+/// and only then are the domain's files removed.
+struct DomainGuard {
     domain: Domain,
-    /// The plant, the recorder, then the controllers.
-    procs: Vec<Proc>,
-    /// The run directory.
     dir: PathBuf,
     /// The recorder's staging directory, if it stages.
     stage: Option<PathBuf>,
@@ -114,23 +293,12 @@ struct Run {
     ended: bool,
 }
 
-impl Run {
-    /// Ends what still runs, keeps the recording (see [`crate::domains::rescue`]) and removes
-    /// the domain's files (also when the recording could not be moved: it stays staged, and
-    /// `cotransport clean` tries again).
+impl DomainGuard {
+    /// Keeps the recording (see [`crate::domains::rescue`]) and removes the domain's files
+    /// (also when the recording could not be moved: it stays staged, and `cotransport clean`
+    /// tries again). The processes must have ended.
     fn end(&mut self) -> Result<Rescued> {
         self.ended = true;
-        // The plant and the controllers first: nothing new reaches the recorder.
-        for (_, p) in self.procs.iter_mut().enumerate().filter(|(i, _)| *i != 1) {
-            p.signal(libc::SIGCONT);
-            p.signal(libc::SIGKILL);
-            p.end(Duration::ZERO);
-        }
-        if let Some(recorder) = self.procs.get_mut(1) {
-            recorder.signal(libc::SIGCONT);
-            recorder.signal(libc::SIGTERM);
-            recorder.end(RECORDER_GRACE);
-        }
         let rescued = match &self.stage {
             Some(stage) if stage.exists() => crate::domains::rescue(stage, &self.dir, Some(self.robots)),
             _ => crate::domains::repair_run_dir(&self.dir, Some(self.robots)),
@@ -142,7 +310,7 @@ impl Run {
     }
 }
 
-impl Drop for Run {
+impl Drop for DomainGuard {
     fn drop(&mut self) {
         if !self.ended {
             if let Err(e) = self.end() {
@@ -150,62 +318,6 @@ impl Drop for Run {
             }
         }
     }
-}
-
-/// The child-process arguments that reproduce the scenario and its overrides.
-fn scenario_args(sa: &ScenarioArgs) -> Vec<String> {
-    let abs = |p: &str| std::fs::canonicalize(p).map(|p| p.display().to_string()).unwrap_or_else(|_| p.to_string());
-    let mut v = vec![if Path::new(&sa.scenario).exists() { abs(&sa.scenario) } else { sa.scenario.clone() }];
-    if let Some(d) = sa.duration {
-        v.extend(["--duration".into(), d.to_string()]);
-    }
-    if let Some(n) = sa.robots {
-        v.extend(["--robots".into(), n.to_string()]);
-    }
-    for s in &sa.skew {
-        v.extend(["--skew".into(), s.clone()]);
-    }
-    for f in &sa.fault {
-        v.extend(["--fault".into(), f.clone()]);
-    }
-    if let Some(f) = &sa.squeeze_from {
-        v.extend(["--squeeze-from".into(), abs(&f.display().to_string())]);
-    }
-    v
-}
-
-fn spawn(dir: &Path, name: &str, args: &[String]) -> Result<Proc> {
-    spawn_through(dir, name, &[], args)
-}
-
-/// Spawns the binary with `args`, through `wrapper` (a command that execs it, e.g.
-/// `ip netns exec NS`) when not empty.
-fn spawn_through(dir: &Path, name: &str, wrapper: &[String], args: &[String]) -> Result<Proc> {
-    let exe = std::env::current_exe().context("locating the cotransport binary")?;
-    let path = dir.join("logs").join(format!("{name}.log"));
-    let log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&path)
-        .with_context(|| format!("opening {}", path.display()))?;
-    use std::os::unix::process::CommandExt;
-    let mut cmd = match wrapper.split_first() {
-        Some((first, rest)) => {
-            let mut c = Command::new(first);
-            c.args(rest).arg(exe);
-            c
-        }
-        None => Command::new(exe),
-    };
-    let child = cmd
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(log.try_clone().with_context(|| format!("duplicating the descriptor of {}", path.display()))?)
-        .stderr(log)
-        .process_group(0)
-        .spawn()
-        .with_context(|| format!("starting the {name} process"))?;
-    Ok(Proc { child, status: None })
 }
 
 fn log_tail(dir: &Path, name: &str) -> String {
@@ -219,8 +331,8 @@ fn log_tail(dir: &Path, name: &str) -> String {
 pub struct FaultOutcome {
     /// The fault's kind.
     pub kind: String,
-    /// Its robot (1-based), for controller faults.
-    pub robot: Option<usize>,
+    /// Its robot, for controller faults.
+    pub robot: Option<RobotId>,
     /// The tick it was injected at.
     pub injected_tick: Option<u64>,
     /// The first tick the system saw it: a missing or rejected command at the plant, the
@@ -243,33 +355,225 @@ pub struct FaultOutcome {
     pub ticks_lost: u64,
 }
 
-/// A fault the launcher injected, or one the controllers inject on their own.
+/// A fault of the run: one the launcher injects, or one the controllers inject on their own.
 struct Injection {
     fault: Fault,
     done: bool,
     injected_tick: Option<u64>,
     detected_tick: Option<u64>,
+    /// When a stopped process is let go (CLOCK_MONOTONIC ns).
     cont_at: Option<u64>,
 }
 
-impl Injection {
-    /// The index in the run's processes of what the launcher signals for it.
-    fn target(&self) -> Option<usize> {
-        match self.fault.kind {
-            FaultKind::KillPlant | FaultKind::StallPlant => Some(0),
-            FaultKind::KillRecorder | FaultKind::StallRecorder => Some(1),
-            _ => self.fault.robot.map(|r| 1 + r),
+/// The launcher's fault injection: it signals the process a fault targets when the plant
+/// reaches the fault's tick, and lets a stopped one go after its duration.
+struct FaultInjector {
+    injections: Vec<Injection>,
+    period_s: f64,
+}
+
+impl FaultInjector {
+    fn new(faults: &[Fault], period_s: f64) -> Self {
+        let injections = faults
+            .iter()
+            .map(|f| Injection { fault: *f, done: false, injected_tick: None, detected_tick: None, cont_at: None })
+            .collect();
+        Self { injections, period_s }
+    }
+
+    /// Injects the launcher's faults whose tick has come (the plant is at `tick`), and lets
+    /// the stopped processes go whose pause is over — whatever the plant's tick (a stopped
+    /// plant's does not move).
+    fn step(&mut self, tick: Option<u64>, procs: &Processes) {
+        let now = monotonic_ns();
+        if let Some(tick) = tick {
+            for inj in self.injections.iter_mut().filter(|i| !i.done && i.fault.kind().by_launcher()) {
+                if tick < inj.fault.at_tick(self.period_s) {
+                    continue;
+                }
+                inj.done = true;
+                inj.injected_tick = Some(tick);
+                let Some(p) = inj.fault.target().and_then(|t| procs.target(t)) else { continue };
+                match inj.fault.pause_s() {
+                    Some(pause) => {
+                        p.signal(libc::SIGSTOP);
+                        // For its whole duration of wall time from when it began (this loop
+                        // may notice `at` a few ms late; the injected tick says when).
+                        inj.cont_at = Some(now + (pause * 1e9) as u64);
+                    }
+                    None => p.signal(libc::SIGKILL),
+                }
+            }
+        }
+        for inj in self.injections.iter_mut().filter(|i| i.cont_at.is_some_and(|c| now >= c)) {
+            if let Some(p) = inj.fault.target().and_then(|t| procs.target(t)) {
+                p.signal(libc::SIGCONT);
+            }
+            inj.cont_at = None;
+        }
+    }
+
+    fn injected(&self, kind: FaultKind) -> bool {
+        self.injections.iter().any(|i| i.fault.kind() == kind && i.done)
+    }
+
+    /// The recorder died at `tick`: a `kill-recorder` not yet seen is seen now. Whether the
+    /// launcher killed it.
+    fn recorder_died(&mut self, tick: Option<u64>) -> bool {
+        if let Some(inj) =
+            self.injections.iter_mut().find(|i| i.fault.kind() == FaultKind::KillRecorder && i.detected_tick.is_none())
+        {
+            inj.detected_tick = tick;
+        }
+        self.injected(FaultKind::KillRecorder)
+    }
+
+    /// The plant ended at `tick`: a `kill-plant` is seen then.
+    fn plant_ended(&mut self, tick: Option<u64>) {
+        if let Some(inj) = self.injections.iter_mut().find(|i| i.fault.kind() == FaultKind::KillPlant && i.done) {
+            inj.detected_tick = tick;
         }
     }
 }
 
 /// A process the launcher restarted: a robot's controller, or (`robot: None`) the recorder.
 struct Restarted {
-    robot: Option<usize>,
+    robot: Option<RobotId>,
     /// The plant's tick when the launcher saw it dead.
     died_tick: Option<u64>,
     /// … and when it started the new one.
     started_tick: Option<u64>,
+}
+
+/// A dead process waiting for its restart: when it may be restarted, and the tick it died.
+type Pending = Option<(Instant, Option<u64>)>;
+
+/// The restart policy at work: a dead controller is restarted after the back-off (policy
+/// `on-failure`, at most `max_restarts` times) or left dead; a dead recorder likewise (it
+/// appends to the series; the services' history bridges the gap).
+struct Restarts {
+    policy: Supervision,
+    /// Per robot: restarts so far, a pending restart, given up on.
+    controller_count: Vec<u32>,
+    controller_pending: Vec<Pending>,
+    lost_for_good: Vec<RobotId>,
+    recorder_count: u32,
+    recorder_instance: u32,
+    recorder_pending: Pending,
+    /// Why the recorder is given up on.
+    recorder_gone: Option<String>,
+    restarted: Vec<Restarted>,
+}
+
+impl Restarts {
+    fn new(policy: Supervision, robots: usize) -> Self {
+        Self {
+            policy,
+            controller_count: vec![0; robots],
+            controller_pending: vec![None; robots],
+            lost_for_good: Vec::new(),
+            recorder_count: 0,
+            recorder_instance: 1,
+            recorder_pending: None,
+            recorder_gone: None,
+            restarted: Vec::new(),
+        }
+    }
+
+    fn backoff(&self) -> Duration {
+        Duration::from_secs_f64(self.policy.backoff_s)
+    }
+
+    /// Restarts of `robot`'s controller.
+    fn of(&self, robot: RobotId) -> u32 {
+        self.controller_count[robot.index()]
+    }
+
+    /// A dead recorder: restarted after the back-off, at most `max_restarts` times (no restart
+    /// loop). `quiet` (a failure is already reported) keeps its warning back.
+    fn recorder(&mut self, s: &mut Step<'_>, quiet: bool) -> Result<()> {
+        if self.recorder_gone.is_some() {
+            return Ok(());
+        }
+        let Some(st) = s.procs.recorder.poll() else { return Ok(()) };
+        if st.success() {
+            return Ok(());
+        }
+        match self.recorder_pending {
+            None => {
+                let died = s.clock.tick();
+                let killed_by_us = s.injector.recorder_died(died);
+                let why = died_of(&st);
+                let tail = log_tail(&s.spawner.dir, "recorder");
+                if self.recorder_count >= self.policy.max_restarts {
+                    let n = self.recorder_count;
+                    s.pb.suspend(|| {
+                        eprintln!(
+                            "warning: the recorder died ({why}): {tail}; it was restarted {n} times (--max-restarts): the rest of the run is not recorded"
+                        )
+                    });
+                    self.recorder_gone = Some(why);
+                } else {
+                    if !killed_by_us && !quiet {
+                        s.pb.suspend(|| eprintln!("warning: the recorder died ({why}): {tail}; restarting it"));
+                    }
+                    self.recorder_pending = Some((Instant::now() + self.backoff(), died));
+                }
+            }
+            Some((at, died)) if Instant::now() >= at => {
+                self.recorder_pending = None;
+                self.recorder_instance += 1;
+                self.recorder_count += 1;
+                s.procs.recorder = s.spawner.recorder(self.recorder_instance)?;
+                self.restarted.push(Restarted { robot: None, died_tick: died, started_tick: s.clock.tick() });
+            }
+            Some(_) => {}
+        }
+        Ok(())
+    }
+
+    /// Dead controllers: restarted after the back-off (policy `on-failure`), or left dead.
+    fn controllers(&mut self, s: &mut Step<'_>) -> Result<()> {
+        for r in RobotId::all(self.controller_count.len()) {
+            let Some(st) = s.procs.controller(r).poll() else { continue };
+            if st.success() || self.lost_for_good.contains(&r) {
+                continue;
+            }
+            let i = r.index();
+            match self.controller_pending[i] {
+                None if self.policy.restart == RestartPolicy::OnFailure
+                    && self.controller_count[i] < self.policy.max_restarts =>
+                {
+                    self.controller_pending[i] = Some((Instant::now() + self.backoff(), s.clock.tick()));
+                }
+                None => {
+                    s.pb.suspend(|| {
+                        eprintln!(
+                            "warning: controller {r} died ({st}) and is not restarted: robot {r} stays in safe mode"
+                        )
+                    });
+                    self.lost_for_good.push(r);
+                }
+                Some((at, died)) if Instant::now() >= at => {
+                    self.controller_pending[i] = None;
+                    self.controller_count[i] += 1;
+                    *s.procs.controller(r) = s.spawner.controller(r, true)?;
+                    self.restarted.push(Restarted { robot: Some(r), died_tick: died, started_tick: s.clock.tick() });
+                }
+                Some(_) => {}
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What one step of the restart policy works on.
+struct Step<'a> {
+    procs: &'a mut Processes,
+    spawner: &'a Spawner,
+    clock: &'a RunClock,
+    injector: &'a mut FaultInjector,
+    pb: &'a indicatif::ProgressBar,
 }
 
 /// The run's clock in ticks, as the launcher reads it: the plant's status page (the tick the
@@ -310,431 +614,310 @@ impl RunClock {
     }
 }
 
-/// Supervision settings.
-struct Policy {
-    restart: RestartPolicy,
-    max_restarts: u32,
-    backoff: Duration,
+/// `cotransport run`: the whole real-time run of `cfg` (built and validated by
+/// [`crate::cli::run_config`]).
+pub fn run(mut cfg: RunConfig, out: &Output) -> Result<ExitCode> {
+    let domain = claim_domain(&mut cfg)?;
+    let guard = prepare_run_dir(&mut cfg, domain, out)?;
+    let mut sup = Supervisor::start(cfg, guard, out)?;
+    sup.supervise()?;
+    let ending = sup.shut_down();
+    let summary = sup.summarize(&ending);
+    sup.report(summary, ending, out)
 }
 
-/// `cotransport run`: the whole real-time run.
-pub fn run(sa: &ScenarioArgs, oa: &OutputArgs, ra: &RuntimeArgs) -> Result<ExitCode> {
-    let s = prepare(sa)?;
-    check_runtime_scenario(&s)?;
-    let placement = Placement::resolve(&s, ra)?;
-    let policy = Policy {
-        restart: ra.restart.or(s.supervision.restart).unwrap_or_default(),
-        max_restarts: ra.max_restarts.or(s.supervision.max_restarts).unwrap_or(3),
-        backoff: Duration::from_secs_f64(ra.restart_backoff.or(s.supervision.backoff_s).unwrap_or(0.1)),
-    };
-    if ra.restart_backoff.is_some_and(|b| !(b.is_finite() && b >= 0.0)) {
-        bail!(UsageError("--restart-backoff must be zero or a positive number of seconds".into()));
-    }
-    // A controller on this host waits for a paused plant (it sees the plant's process); one
-    // over Zenoh goes by --plant-timeout and would take a longer pause for the plant's death.
-    if let Some(f) = s.faults.iter().find(|f| {
-        f.kind == FaultKind::StallPlant
-            && f.duration_s.unwrap_or(0.0) >= ra.plant_timeout
-            && !placement.zenoh_robots.is_empty()
-    }) {
-        bail!(UsageError(format!(
-            "stall-plant: duration_s = {} s is not shorter than --plant-timeout ({} s): the controllers over Zenoh would take the paused plant for dead; raise --plant-timeout",
-            f.duration_s.unwrap_or(0.0),
-            ra.plant_timeout
-        )));
-    }
-    let domain = match &ra.domain {
-        Some(d) => Domain::named(d).map_err(|e| UsageError(e.to_string()))?,
+/// Claims the run's domain (its `--domain`, or a fresh one) after checking that nothing holds
+/// it and that the run fits in shared memory; records it, and the recorder's staging
+/// directory, in `cfg`.
+fn claim_domain(cfg: &mut RunConfig) -> Result<Domain> {
+    let domain = match &cfg.domain {
+        Some(d) => Domain::named(d).map_err(|e| ConfigError::Domain(e.to_string()))?,
         None => Domain::unique(),
     };
     if let Some(why) = refusal(&domain) {
-        bail!(UsageError(why));
+        bail!(ConfigError::Domain(why));
     }
     // Shared memory before anything exists: a run that would not fit is refused now.
-    let stage = staging_dir(&s, &domain, ra.no_stage);
-    crate::launcher::shm_preflight(&s, &placement, stage.is_some())?;
+    let stage = staging_dir(&cfg.scenario, &domain, cfg.no_stage);
+    crate::launcher::shm_preflight(&cfg.scenario, &cfg.placement, stage.is_some())?;
     // The claim: of two launchers that start in one domain at once, one creates its root.
     match domain.create_root() {
         Ok(_) => {}
-        Err(DomainError::Taken { .. }) => bail!(UsageError(refusal(&domain).unwrap_or_else(|| format!(
+        Err(DomainError::Taken { .. }) => bail!(ConfigError::Domain(refusal(&domain).unwrap_or_else(|| format!(
             "domain {} is being started by another run; pick another --domain",
             domain.id()
         )))),
         Err(e) => return Err(e.into()),
     }
-    let n = s.robots.len();
-    let dir = match run_dir(oa.out.as_deref(), &s.name, placement.mode.name()) {
+    cfg.domain = Some(domain.id().into());
+    cfg.stage = stage;
+    Ok(domain)
+}
+
+/// Creates the run directory (its `scenario.toml`, `logs/`, `processes/`) and writes the run's
+/// descriptor, with its configuration, to the domain's root and the run directory: what every
+/// process reads. From here on the domain is ended on every way out.
+fn prepare_run_dir(cfg: &mut RunConfig, domain: Domain, out: &Output) -> Result<DomainGuard> {
+    let dir = match run_dir(out.out.as_deref(), &cfg.scenario.name, cfg.placement.mode.name()) {
         Ok(dir) => dir,
         Err(e) => {
             let _ = domain.remove_files();
             return Err(e);
         }
     };
-    let mut run = Run {
+    let guard = DomainGuard {
         domain: domain.clone(),
-        procs: Vec::new(),
         dir: dir.clone(),
-        stage: stage.clone(),
-        robots: n,
+        stage: cfg.stage.clone(),
+        robots: cfg.scenario.robots.len(),
         ended: false,
     };
     let scenario_file = dir.join("scenario.toml");
-    std::fs::write(&scenario_file, &s.text).with_context(|| format!("writing {}", scenario_file.display()))?;
+    std::fs::write(&scenario_file, &cfg.scenario.text)
+        .with_context(|| format!("writing {}", scenario_file.display()))?;
     for sub in ["logs", "processes"] {
         let p = dir.join(sub);
         std::fs::create_dir_all(&p).with_context(|| format!("creating {}", p.display()))?;
     }
-    crate::launcher::catch_stop_signals();
-    let period_ns = (s.period_s * 1e9).round() as u64;
-    // The domain's descriptor, for `cotransport domains` and `cotransport monitor`.
-    let descriptor = RunDescriptor {
-        domain: domain.id().into(),
-        scenario: {
-            // Absolute paths: an observer started elsewhere reads the same files.
-            let mut a = sa.clone();
-            if Path::new(&a.scenario).exists() {
-                a.scenario = std::fs::canonicalize(&a.scenario)
-                    .with_context(|| format!("resolving {}", a.scenario))?
-                    .display()
-                    .to_string();
-            }
-            a.squeeze_from = a.squeeze_from.map(|p| std::fs::canonicalize(&p).unwrap_or(p));
-            a
-        },
-        name: s.name.clone(),
-        robots: n,
-        mode: placement.mode.name().into(),
-        run_dir: std::fs::canonicalize(&dir).unwrap_or_else(|_| dir.clone()),
-        launcher_pid: std::process::id(),
-        plant_core: placement.plant_core,
-        period_s: s.period_s,
-        started_unix_s: std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0.0, |d| d.as_secs_f64()),
-    };
-    let descriptor = serde_json::to_string_pretty(&descriptor)?;
+    // Absolute: an observer started elsewhere reads the same files.
+    cfg.run_dir = Some(std::fs::canonicalize(&dir).unwrap_or_else(|_| dir.clone()));
+    let descriptor = serde_json::to_string_pretty(&RunDescriptor::new(cfg))? + "\n";
     for p in [domain.root().join("run.json"), dir.join("run.json")] {
         std::fs::write(&p, &descriptor).with_context(|| format!("writing {}", p.display()))?;
     }
-    let common: Vec<String> = {
-        let mut v = scenario_args(sa);
-        v.extend(placement.args());
-        v.extend(["--domain".into(), domain.id().into()]);
-        v.extend([
-            "--connect-timeout".into(),
-            ra.connect_timeout.to_string(),
-            "--plant-timeout".into(),
-            ra.plant_timeout.to_string(),
-        ]);
-        v
-    };
-    let epoch_file = dir.join("processes").join("epoch");
-    let report_arg = |name: &str| {
-        vec!["--report".to_string(), dir.join("processes").join(format!("{name}.json")).display().to_string()]
-    };
-    let recorder_args = |instance: u32| {
-        let mut a = vec![
-            "record".to_string(),
-            "--out".into(),
-            dir.display().to_string(),
-            "--instance".into(),
-            instance.to_string(),
-        ];
-        if let Some(st) = &stage {
-            a.extend(["--stage".into(), st.display().to_string()]);
-        }
-        a.extend(common.clone());
-        a
-    };
-    let controller_args = |robot: usize, rejoin: bool| {
-        let mut a = vec!["controller".to_string(), "--robot".into(), robot.to_string()];
-        if rejoin {
-            a.push("--rejoin".into());
-        }
-        a.extend(common.clone());
-        a.extend(report_arg(&format!("controller-{robot}")));
-        a
-    };
+    Ok(guard)
+}
 
-    // `--controller-wrapper`, per robot.
-    let wrapper = |robot: usize| -> Vec<String> {
-        ra.controller_wrapper
-            .as_deref()
-            .map(|w| w.split_whitespace().map(|p| p.replace("{robot}", &robot.to_string())).collect())
-            .unwrap_or_default()
-    };
-    let mut plant_args =
-        vec!["plant".to_string(), "--expect-recorder".into(), "--epoch-file".into(), epoch_file.display().to_string()];
-    plant_args.extend(common.clone());
-    plant_args.extend(report_arg("plant"));
-    run.procs.push(spawn(&dir, "plant", &plant_args)?);
-    let mut recorder_instance = 1u32;
-    run.procs.push(spawn(&dir, "recorder", &recorder_args(1))?);
-    for r in 1..=n {
-        run.procs.push(spawn_through(&dir, &format!("controller-{r}"), &wrapper(r), &controller_args(r, false))?);
-    }
-    if !oa.json && !oa.quiet {
-        eprintln!(
-            "running {} with {n} robots in domain {} ({} mode, {} time, plant on core {:?}, controllers on {:?}){}",
-            s.name,
-            domain.id(),
-            placement.mode.name(),
-            match placement.time {
-                TimeMode::Sample => "sample",
-                TimeMode::Wall => "wall",
-            },
-            placement.plant_core,
-            placement.controller_cores,
-            if s.faults.is_empty() { String::new() } else { format!(", {} faults", s.faults.len()) }
+/// How the supervision ended.
+struct Ending {
+    interrupted: bool,
+    plant_status: ExitStatus,
+    plant_died: bool,
+    died_at: Option<u64>,
+    rec_status: ExitStatus,
+    failure: Option<String>,
+    leftovers: Vec<PathBuf>,
+}
+
+/// The launcher at work: the run's processes by name, its fault injector and restart policy.
+/// (Field order is drop order: on an early way out the processes stop before the domain's
+/// guard keeps the recording and removes the domain's files.)
+struct Supervisor {
+    procs: Processes,
+    guard: DomainGuard,
+    cfg: RunConfig,
+    spawner: Spawner,
+    clock: RunClock,
+    injector: FaultInjector,
+    restarts: Restarts,
+    pb: indicatif::ProgressBar,
+    interrupted: bool,
+    failure: Option<String>,
+}
+
+impl Supervisor {
+    /// Starts every process of the run (the launcher catches Ctrl-C and SIGTERM from now on).
+    fn start(cfg: RunConfig, guard: DomainGuard, out: &Output) -> Result<Self> {
+        crate::launcher::catch_stop_signals();
+        let spawner = Spawner::new(&cfg, &guard.dir)?;
+        let procs = Processes::start(&spawner, cfg.robots())?;
+        let (s, p) = (&cfg.scenario, &cfg.placement);
+        if out.human() {
+            eprintln!(
+                "running {} with {} robots in domain {} ({} mode, {} time, plant on core {:?}, controllers on {:?}){}",
+                s.name,
+                s.robots.len(),
+                guard.domain.id(),
+                p.mode.name(),
+                match p.time {
+                    TimeMode::Sample => "sample",
+                    TimeMode::Wall => "wall",
+                },
+                p.plant_core,
+                p.controller_cores,
+                if s.faults.is_empty() { String::new() } else { format!(", {} faults", s.faults.len()) }
+            );
+        }
+        // Progress in the plant's ticks (hidden with --quiet, --json or no terminal); what the
+        // loop prints meanwhile goes through `pb.suspend`.
+        let pb = progress::bar_in(
+            s.ticks(),
+            &format!("run {}: starting", s.name),
+            " ticks",
+            progress::wanted(out.quiet, out.json),
         );
+        Ok(Self {
+            clock: RunClock::new(&guard.domain, &spawner.epoch_file(), cfg.period_ns()),
+            injector: FaultInjector::new(&s.faults, s.period_s),
+            restarts: Restarts::new(cfg.supervision, s.robots.len()),
+            procs,
+            guard,
+            spawner,
+            pb,
+            interrupted: false,
+            failure: None,
+            cfg,
+        })
     }
 
-    let mut injections: Vec<Injection> = s
-        .faults
-        .iter()
-        .map(|f| Injection { fault: *f, done: false, injected_tick: None, detected_tick: None, cont_at: None })
-        .collect();
-    let mut restarts = vec![0u32; n + 1];
-    let mut restarted: Vec<Restarted> = Vec::new();
-    let mut recorder_restarts = 0u32;
-    // A recorder waiting for its back-off (since when, the tick it died), or given up on (why).
-    let mut pending_recorder: Option<(Instant, Option<u64>)> = None;
-    let mut recorder_gone: Option<String> = None;
-    let mut pending_restart: Vec<Option<(Instant, Option<u64>)>> = vec![None; n + 1];
-    let mut clock = RunClock::new(&domain, &epoch_file, period_ns);
-    let mut interrupted = false;
-    let mut failure: Option<String> = None;
-    let mut plant_killed = false;
-    let mut lost_for_good: Vec<usize> = Vec::new();
-    // Progress in the plant's ticks (hidden with --quiet, --json or no terminal); what the
-    // loop prints meanwhile goes through `pb.suspend`.
-    let total_ticks = s.ticks();
-    let pb = progress::bar_in(
-        total_ticks,
-        &format!("run {}: starting", s.name),
-        " ticks",
-        progress::wanted(oa.quiet, oa.json),
-    );
-    // The supervision loop: the run ends when the plant ends.
-    loop {
-        if crate::launcher::stop_requested() && !interrupted {
-            interrupted = true;
-            run.procs[0].signal(libc::SIGTERM);
-        }
-        if clock.poll() {
-            pb.set_message(format!("run {}", s.name));
-        }
-        if let Some(tick) = clock.tick() {
-            let now = monotonic_ns();
-            pb.set_position(tick.min(total_ticks));
-            for inj in injections.iter_mut().filter(|i| i.fault.kind.by_launcher()) {
-                let at = (inj.fault.at_s / s.period_s).round() as u64;
-                if !inj.done && tick >= at {
-                    inj.done = true;
-                    inj.injected_tick = Some(tick);
-                    if let Some(p) = inj.target().and_then(|t| run.procs.get(t)) {
-                        if inj.fault.kind.pauses() {
-                            p.signal(libc::SIGSTOP);
-                            // For its whole duration of wall time from when it began (this loop
-                            // may notice `at` a few ms late; the injected tick says when).
-                            inj.cont_at = Some(now + (inj.fault.duration_s.unwrap_or(0.0) * 1e9) as u64);
-                        } else {
-                            p.signal(libc::SIGKILL);
-                        }
-                        if inj.fault.kind == FaultKind::KillPlant {
-                            plant_killed = true;
-                        }
-                    }
-                }
+    /// The supervision loop, every 2 ms until the plant ends: a stop request, the run's clock
+    /// and progress, the faults, the restarts.
+    fn supervise(&mut self) -> Result<()> {
+        let name = self.cfg.scenario.name.clone();
+        let total = self.cfg.scenario.ticks();
+        loop {
+            if crate::launcher::stop_requested() && !self.interrupted {
+                self.interrupted = true;
+                self.procs.plant.signal(libc::SIGTERM);
             }
-        }
-        // A stopped process is let go after its duration, whatever the plant's tick (a
-        // stopped plant's does not move).
-        let now = monotonic_ns();
-        for inj in injections.iter_mut() {
-            if inj.cont_at.is_some_and(|c| now >= c) {
-                if let Some(p) = inj.target().and_then(|t| run.procs.get(t)) {
-                    p.signal(libc::SIGCONT);
-                }
-                inj.cont_at = None;
+            if self.clock.poll() {
+                self.pb.set_message(format!("run {name}"));
             }
-        }
-        if run.procs[0].poll().is_some() {
-            break;
-        }
-        // A dead recorder is restarted after the policy's back-off, at most --max-restarts
-        // times (no restart loop): it appends to the series, the services' history bridges it.
-        if recorder_gone.is_none() {
-            if let Some(st) = run.procs[1].poll() {
-                if !st.success() {
-                    match pending_recorder {
-                        None => {
-                            let died = clock.tick();
-                            let killed_by_us =
-                                injections.iter().any(|i| i.fault.kind == FaultKind::KillRecorder && i.done);
-                            if let Some(inj) = injections
-                                .iter_mut()
-                                .find(|i| i.fault.kind == FaultKind::KillRecorder && i.detected_tick.is_none())
-                            {
-                                inj.detected_tick = died;
-                            }
-                            let why = died_of(&st);
-                            if recorder_restarts >= policy.max_restarts {
-                                let tail = log_tail(&dir, "recorder");
-                                pb.suspend(|| {
-                                    eprintln!(
-                                        "warning: the recorder died ({why}): {tail}; it was restarted {recorder_restarts} times (--max-restarts): the rest of the run is not recorded"
-                                    )
-                                });
-                                recorder_gone = Some(why);
-                            } else {
-                                if !killed_by_us && failure.is_none() {
-                                    let tail = log_tail(&dir, "recorder");
-                                    pb.suspend(|| {
-                                        eprintln!("warning: the recorder died ({why}): {tail}; restarting it")
-                                    });
-                                }
-                                pending_recorder = Some((Instant::now() + policy.backoff, died));
-                            }
-                        }
-                        Some((at, died)) if Instant::now() >= at => {
-                            pending_recorder = None;
-                            recorder_instance += 1;
-                            recorder_restarts += 1;
-                            run.procs[1] = spawn(&dir, "recorder", &recorder_args(recorder_instance))?;
-                            restarted.push(Restarted { robot: None, died_tick: died, started_tick: clock.tick() });
-                        }
-                        Some(_) => {}
-                    }
-                }
+            let tick = self.clock.tick();
+            if let Some(t) = tick {
+                self.pb.set_position(t.min(total));
             }
-        }
-        // Dead controllers: restarted after the back-off (policy on-failure), or left dead.
-        for r in 1..=n {
-            let idx = 1 + r;
-            if let Some(st) = run.procs[idx].poll() {
-                if st.success() || lost_for_good.contains(&r) {
-                    continue;
-                }
-                match pending_restart[r] {
-                    None if policy.restart == RestartPolicy::OnFailure && restarts[r] < policy.max_restarts => {
-                        pending_restart[r] = Some((Instant::now() + policy.backoff, clock.tick()));
-                    }
-                    None => {
-                        pb.suspend(|| {
-                            eprintln!(
-                                "warning: controller {r} died ({st}) and is not restarted: robot {r} stays in safe mode"
-                            )
-                        });
-                        lost_for_good.push(r);
-                    }
-                    Some((at, died)) if Instant::now() >= at => {
-                        pending_restart[r] = None;
-                        restarts[r] += 1;
-                        run.procs[idx] =
-                            spawn_through(&dir, &format!("controller-{r}"), &wrapper(r), &controller_args(r, true))?;
-                        restarted.push(Restarted { robot: Some(r), died_tick: died, started_tick: clock.tick() });
-                    }
-                    Some(_) => {}
-                }
+            self.injector.step(tick, &self.procs);
+            if self.procs.plant.poll().is_some() {
+                return Ok(());
             }
+            let quiet = self.failure.is_some();
+            let mut step = Step {
+                procs: &mut self.procs,
+                spawner: &self.spawner,
+                clock: &self.clock,
+                injector: &mut self.injector,
+                pb: &self.pb,
+            };
+            self.restarts.recorder(&mut step, quiet)?;
+            self.restarts.controllers(&mut step)?;
+            std::thread::sleep(Duration::from_millis(2));
         }
-        std::thread::sleep(Duration::from_millis(2));
     }
-    pb.set_message(format!("run {}: stopping, writing the summary", s.name));
-    let plant_status = run.procs[0].end(Duration::ZERO);
-    let plant_died = !plant_status.success() && !interrupted;
-    let died_at = clock.tick();
-    if let Some(inj) = injections.iter_mut().find(|i| i.fault.kind == FaultKind::KillPlant && i.done) {
-        inj.detected_tick = died_at;
-    }
-    // Controllers stop on the plant's last (or stop) sample, or notice it is gone.
-    let grace = Duration::from_secs_f64(ra.plant_timeout + 1.0);
-    for p in run.procs.iter_mut().skip(2) {
-        p.end(grace);
-    }
-    // The recorder flushes last.
-    let rec_status = run.procs[1].end(Duration::from_secs(60));
-    // What the recorder left staged goes into the run directory, a killed recorder's MCAP is
-    // repaired, then the domain's files are removed.
-    if let Err(e) = run.end() {
-        failure = Some(format!("{e:#}"));
-    }
-    let leftovers = domain.leftovers();
 
-    if plant_died && !plant_killed && failure.is_none() {
-        failure = Some(format!("the plant failed ({}): {}", died_of(&plant_status), log_tail(&dir, "plant")));
-    }
-    // The summary, from the series (every recorder's part), timing and faults.
-    let summary = match final_summary(&s, &placement, &dir, n, &injections, &restarts, &restarted, recorder_restarts) {
-        Ok(mut sm) => {
-            if !placement.zenoh_robots.is_empty() {
-                let reports = crate::launcher::read_reports(&dir);
-                let bridges = reports.iter().find(|r| r.name == "plant").map(|r| r.bridges.clone()).unwrap_or_default();
-                sm.transport = Some(serde_json::json!({
-                    "zenoh_robots": placement.zenoh_robots,
-                    "listen": placement.listen_endpoints(&domain),
-                    "connect": (1..=n).filter(|r| placement.over_zenoh(*r)).map(|r| placement.connect_endpoint(&domain, r)).collect::<Vec<_>>(),
-                    "bridges": bridges,
-                }));
-            }
-            write_summary(&dir, oa.summary_json.as_deref(), &sm)?;
-            Some(sm)
+    /// Stops everything in order once the plant has ended: the controllers stop on its last (or
+    /// stop) sample or notice it is gone; the recorder flushes last; then the recording is kept
+    /// and the domain's files are removed.
+    fn shut_down(&mut self) -> Ending {
+        self.pb.set_message(format!("run {}: stopping, writing the summary", self.cfg.scenario.name));
+        let plant_status = self.procs.plant.end(Duration::ZERO);
+        let plant_died = !plant_status.success() && !self.interrupted;
+        let died_at = self.clock.tick();
+        self.injector.plant_ended(died_at);
+        let grace = Duration::from_secs_f64(self.cfg.plant_timeout_s + 1.0);
+        for p in self.procs.controllers.iter_mut() {
+            p.end(grace);
         }
-        Err(e) => {
-            if failure.is_none() {
-                failure = Some(format!("no summary ({rec_status}): {e:#}; recorder: {}", log_tail(&dir, "recorder")));
-            }
-            None
+        let rec_status = self.procs.recorder.end(Duration::from_secs(60));
+        self.procs.stop();
+        let mut failure = self.failure.take();
+        if let Err(e) = self.guard.end() {
+            failure = Some(format!("{e:#}"));
         }
-    };
-    let figures = match (&summary, oa.plots) {
-        (Some(_), true) => crate::plots::run_figures(&dir, &s.name)?,
-        _ => Vec::new(),
-    };
-    pb.finish_and_clear();
-    if let Some(sm) = &summary {
-        if oa.json {
-            println!("{}", serde_json::to_string_pretty(sm)?);
-        } else if !oa.quiet {
-            print_summary(sm);
-            println!("run directory       {}", dir.display());
-            println!("recording           {}", dir.join("recording.mcap").display());
-            for f in figures {
-                println!("plot                {}", f.display());
+        let leftovers = self.guard.domain.leftovers();
+        if plant_died && !self.injector.injected(FaultKind::KillPlant) && failure.is_none() {
+            failure =
+                Some(format!("the plant failed ({}): {}", died_of(&plant_status), log_tail(&self.guard.dir, "plant")));
+        }
+        Ending { interrupted: self.interrupted, plant_status, plant_died, died_at, rec_status, failure, leftovers }
+    }
+
+    /// The run's summary from the series (every recorder's part), timing, faults and the
+    /// transport, written to the run directory; `None` (the failure says why) if there is none.
+    fn summarize(&self, ending: &Ending) -> Result<Summary, String> {
+        let (cfg, dir) = (&self.cfg, &self.guard.dir);
+        let r = &self.restarts;
+        let mut sm = match final_summary(cfg, dir, &self.injector.injections, r) {
+            Ok(sm) => sm,
+            Err(e) => {
+                return Err(format!(
+                    "no summary ({}): {e:#}; recorder: {}",
+                    ending.rec_status,
+                    log_tail(dir, "recorder")
+                ))
+            }
+        };
+        let p = &cfg.placement;
+        if !p.zenoh_robots.is_empty() {
+            let domain = &self.guard.domain;
+            let reports = read_reports(dir);
+            let bridges = reports.iter().find(|r| r.name == "plant").map(|r| r.bridges.clone()).unwrap_or_default();
+            sm.transport = Some(serde_json::json!({
+                "zenoh_robots": p.zenoh_robots,
+                "listen": p.listen_endpoints(domain),
+                "connect": cfg.robots().filter(|r| p.over_zenoh(*r)).map(|r| p.connect_endpoint(domain, r)).collect::<Vec<_>>(),
+                "bridges": bridges,
+            }));
+        }
+        Ok(sm)
+    }
+
+    /// Writes and prints the summary, the plots and the outcome; the exit code.
+    fn report(self, summary: Result<Summary, String>, mut ending: Ending, out: &Output) -> Result<ExitCode> {
+        let dir = &self.guard.dir;
+        let summary = match summary {
+            Ok(sm) => Some(sm),
+            Err(why) => {
+                ending.failure.get_or_insert(why);
+                None
+            }
+        };
+        if let Some(sm) = &summary {
+            write_summary(dir, out.summary_json.as_deref(), sm)?;
+        }
+        let figures = match (&summary, out.plots) {
+            (Some(_), true) => crate::plots::run_figures(dir, &self.cfg.scenario.name)?,
+            _ => Vec::new(),
+        };
+        self.pb.finish_and_clear();
+        if let Some(sm) = &summary {
+            if out.json {
+                println!("{}", serde_json::to_string_pretty(sm)?);
+            } else if !out.quiet {
+                print_summary(sm);
+                println!("run directory       {}", dir.display());
+                println!("recording           {}", dir.join("recording.mcap").display());
+                for f in figures {
+                    println!("plot                {}", f.display());
+                }
             }
         }
+        Ok(ExitCode::from(exit_code(&ending, summary.as_ref(), &self.cfg.placement, &self.guard.domain)))
     }
-    if !leftovers.is_empty() {
-        eprintln!("error: files of domain {} are left: {leftovers:?}", domain.id());
-        return Ok(ExitCode::from(1));
+}
+
+/// The run's exit code from how it ended, said on stderr.
+fn exit_code(ending: &Ending, summary: Option<&Summary>, placement: &Placement, domain: &Domain) -> u8 {
+    if !ending.leftovers.is_empty() {
+        eprintln!("error: files of domain {} are left: {:?}", domain.id(), ending.leftovers);
+        return 1;
     }
-    if plant_died {
+    if ending.plant_died {
         eprintln!(
             "error: the plant died ({}) at tick {}: the run ended; every process stopped, the recording covers every tick that happened",
-            died_of(&plant_status),
-            died_at.map_or("?".into(), |t| t.to_string())
+            died_of(&ending.plant_status),
+            ending.died_at.map_or("?".into(), |t| t.to_string())
         );
-        return Ok(ExitCode::from(3));
+        return 3;
     }
-    if let Some(f) = failure {
+    if let Some(f) = &ending.failure {
         eprintln!("error: {f}");
-        return Ok(ExitCode::from(1));
+        return 1;
     }
     // A run that lost data never exits 0.
-    if let Some(sm) = summary.as_ref().filter(|sm| !sm.complete) {
+    if let Some(sm) = summary.filter(|sm| !sm.complete) {
         let missed = sm.recorder.as_ref().map_or(0, |r| r["missed"].as_u64().unwrap_or(0));
         eprintln!(
             "error: the recording is incomplete: {missed} of {} ticks were not recorded (summary.json: recorder.gaps); the recorder fell behind by more than --record-buffer ({} s)",
             sm.ticks, placement.record_buffer_s
         );
-        return Ok(ExitCode::from(EXIT_INCOMPLETE));
+        return EXIT_INCOMPLETE;
     }
-    if interrupted {
+    if ending.interrupted {
         eprintln!("interrupted: every process stopped, the recording is complete up to the last tick");
-        return Ok(ExitCode::from(130));
+        return 130;
     }
-    Ok(ExitCode::SUCCESS)
+    0
 }
 
 /// How a process ended, in words; a SIGBUS names its likely cause (a full `/dev/shm`).
@@ -800,18 +983,9 @@ fn merged_timing(dir: &Path, late_per_robot: Vec<u32>) -> Result<(Timing, Vec<(S
     Ok((timing, hs))
 }
 
-#[allow(clippy::too_many_arguments)]
-fn final_summary(
-    s: &Scenario,
-    placement: &Placement,
-    dir: &Path,
-    n: usize,
-    injections: &[Injection],
-    restarts: &[u32],
-    restarted: &[Restarted],
-    recorder_restarts: u32,
-) -> Result<Summary> {
-    let mut sm = replay(s, placement.mode.name(), dir)
+fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts: &Restarts) -> Result<Summary> {
+    let (s, n) = (&cfg.scenario, cfg.scenario.robots.len());
+    let mut sm = replay(s, cfg.placement.mode.name(), dir)
         .with_context(|| format!("reading the series back from {}", dir.display()))?;
     let table = |name: &str| {
         let p = dir.join(name);
@@ -826,7 +1000,7 @@ fn final_summary(
     timing.rt_granted = reports.iter().filter(|r| r.name == "plant" || r.name.starts_with("controller-")).count() > n
         && reports.iter().all(|r| r.rt_requested && r.rt.pinned && r.rt.fifo && r.rt.locked);
     // The plant's own lateness, apart from the robots' (none from a killed plant).
-    let period_ns = (s.period_s * 1e9).round() as u64;
+    let period_ns = cfg.period_ns();
     let plant = reports
         .iter()
         .find(|r| r.name == "plant")
@@ -873,22 +1047,22 @@ fn final_summary(
         "ticks_run": ticks_run,
         "missed": gaps.iter().map(|[a, b]| b - a + 1).sum::<u64>(),
         "gaps": gaps,
-        "restarts": recorder_restarts,
+        "restarts": restarts.recorder_count,
         "mcap_messages": mcap_messages,
     }));
     if !injections.is_empty() {
-        let outcomes = outcomes(s, &robots, &load, n, injections, restarts, recorder_restarts, &plant.episodes);
+        let outcomes = outcomes(s, &robots, &load, injections, restarts, &plant.episodes);
         sm.faults = Some(serde_json::to_value(outcomes)?);
     }
     // Incidents, whoever caused them.
     let mut incidents = incidents::from_series(&robots, &load, n, s.period_s);
     incidents.extend(plant.incidents(period_ns));
-    incidents.extend(restarted.iter().filter_map(|r| {
+    incidents.extend(restarts.restarted.iter().filter_map(|r| {
         let first = r.died_tick.or(r.started_tick)?;
         let last = r.started_tick.unwrap_or(first).max(first);
         Some(Incident {
             kind: if r.robot.is_some() { IncidentKind::Restart } else { IncidentKind::RecorderRestart },
-            robot: r.robot,
+            robot: r.robot.map(RobotId::number),
             first_tick: first,
             last_tick: last,
             duration_ms: (last - first + 1) as f64 * s.period_s * 1e3,
@@ -901,17 +1075,15 @@ fn final_summary(
 
 /// When each fault was detected and recovered from, and what it cost, from the series (and,
 /// for a stalled plant, from its stall episodes).
-#[allow(clippy::too_many_arguments)]
 fn outcomes(
     s: &Scenario,
     robots: &Table,
     load: &Table,
-    n: usize,
     injections: &[Injection],
-    restarts: &[u32],
-    recorder_restarts: u32,
+    restarts: &Restarts,
     plant_stalls: &[StallEpisode],
 ) -> Vec<FaultOutcome> {
+    let n = s.robots.len();
     let ticks = load.col("tick");
     let track = load.col("tracking_error_m");
     let (safe, late, rejected) = (robots.col("safe"), robots.col("late"), robots.col("rejected"));
@@ -925,26 +1097,26 @@ fn outcomes(
         .iter()
         .map(|inj| {
             let f = &inj.fault;
-            let planned = (f.at_s / s.period_s).round() as u64;
-            let injected = inj.injected_tick.or(if f.kind.by_launcher() { None } else { Some(planned) });
+            let kind = f.kind();
+            let injected = inj.injected_tick.or(if kind.by_launcher() { None } else { Some(f.at_tick(s.period_s)) });
             let mut o = FaultOutcome {
-                kind: f.kind.name().into(),
-                robot: f.robot,
+                kind: kind.name().into(),
+                robot: f.robot(),
                 injected_tick: injected,
                 detected_tick: inj.detected_tick,
                 safe_tick: None,
                 recovered_tick: None,
-                restarts: f.robot.map_or(0, |r| restarts[r]),
+                restarts: f.robot().map_or(0, |r| restarts.of(r)),
                 peak_tracking_error_m: 0.0,
                 peak_force_error_n: 0.0,
                 ticks_lost: 0,
             };
             let Some(start) = injected.and_then(row_of) else { return o };
-            if f.kind == FaultKind::ClockJump {
+            if kind == FaultKind::ClockJump {
                 // The commands stay valid and on time: nothing in the plant can see it (a late
                 // command now would be the machine's, not the fault's). Only its cost is measured.
-            } else if let Some(r) = f.robot {
-                let i = r - 1;
+            } else if let Some(r) = f.robot() {
+                let i = r.index();
                 let at = |row: usize| row * n + i;
                 let changed = |row: usize| {
                     row > 0 && (late[at(row)] > late[at(row - 1)] || rejected[at(row)] > rejected[at(row - 1)])
@@ -959,7 +1131,7 @@ fn outcomes(
                         .find(|&row| (row..row + CALM).all(|q| safe[at(q)] == 0.0 && !changed(q)))
                         .map(|row| ticks[row] as u64);
                 }
-            } else if f.kind == FaultKind::StallPlant {
+            } else if kind == FaultKind::StallPlant {
                 // Seen by the plant itself: the stall episode that the pause is (it woke late);
                 // over when the ticks run on time again. A robot in safe mode meanwhile would be
                 // the machine's stall charged to a controller.
@@ -971,19 +1143,19 @@ fn outcomes(
                 let end = o.recovered_tick.map_or(load.rows(), |t| row_of(t + per_second).unwrap_or(load.rows()));
                 o.safe_tick =
                     (start..end).find(|&row| (0..n).any(|i| safe[row * n + i] > 0.0)).map(|row| ticks[row] as u64);
-            } else if f.kind == FaultKind::StallRecorder {
+            } else if kind == FaultKind::StallRecorder {
                 // Nothing in the loops sees it; what it cost is what the recording misses.
-                let pause_end = injected.unwrap_or(0) + (f.duration_s.unwrap_or(0.0) / s.period_s) as u64;
+                let pause_end = injected.unwrap_or(0) + (f.pause_s().unwrap_or(0.0) / s.period_s) as u64;
                 o.ticks_lost = (start.max(1)..load.rows())
                     .filter(|&row| ticks[row - 1] as u64 <= pause_end + per_second)
                     .map(|row| (ticks[row] - ticks[row - 1]) as u64 - 1)
                     .sum();
-            } else if f.kind == FaultKind::KillRecorder {
+            } else if kind == FaultKind::KillRecorder {
                 // Recovered when the restarted recorder's rows resume; lost what is missing.
                 let gap_start = (start.max(1)..load.rows()).find(|&row| ticks[row] - ticks[row - 1] > 1.0);
                 o.ticks_lost = gap_start.map_or(0, |row| (ticks[row] - ticks[row - 1]) as u64 - 1);
                 o.recovered_tick = o.detected_tick.map(|d| d.max(gap_start.map_or(d, |row| ticks[row] as u64)));
-                o.restarts = recorder_restarts;
+                o.restarts = restarts.recorder_count;
             }
             let end_tick = o.recovered_tick.map_or(u64::MAX, |t| t + per_second);
             let end = row_of(end_tick).unwrap_or(load.rows());

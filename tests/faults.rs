@@ -396,11 +396,7 @@ fn a_stall_plant_fault_is_checked_before_anything_starts() {
     let text = cotransport::builtin::get("paper-trapezoid").unwrap().to_string()
         + "\n[[fault]]\nkind = \"stall-plant\"\nat_s = 2.0\nduration_s = 0.08\n";
     let s = cotransport::Scenario::parse(&text, "stalls.toml", "stalls").unwrap();
-    let f = s.faults[0];
-    assert_eq!(
-        (f.kind, f.robot, f.at_s, f.duration_s),
-        (cotransport::faults::FaultKind::StallPlant, None, 2.0, Some(0.08))
-    );
+    assert_eq!(s.faults[0], cotransport::faults::Fault::StallPlant { at_s: 2.0, duration_s: 0.08 });
     let bad = text.replace("duration_s = 0.08\n", "robot = 2\n");
     let e = cotransport::Scenario::parse(&bad, "stalls.toml", "stalls").unwrap_err().to_string();
     assert!(e.contains("stalls.toml") && e.contains("stall-plant takes no robot"), "{e}");

@@ -1,0 +1,674 @@
+//! A run's configuration, resolved and validated once: [`RunConfig`].
+//!
+//! The launcher (`cotransport run`) builds it from the command line and the scenario (the
+//! scenario file with `--robots`, `--duration`, `--skew`, `--fault` and `--squeeze-from`
+//! applied, the placement checked against this machine, the supervision policy, the
+//! timeouts) and writes it into the domain's descriptor (`<domain root>/run.json`) and the run
+//! directory (`run.json`). Every process it starts reads it back from the domain: nothing of the
+//! configuration travels as arguments, and no child parses or validates it again
+//! (docs/RUNTIME.md, "The run's configuration"). A process started by hand, with no launcher
+//! of its own, builds its configuration from its own flags the same way. [`read_run_config`]
+//! reads a finished run's configuration back, to repeat or replay it exactly.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use cotransport_runtime::ipc::TransportError;
+use cotransport_runtime::net::{self, TransportKind};
+use cotransport_runtime::rt::{self, RtRequest};
+use cotransport_runtime::{Domain, LocalClock, MAX_RT_ROBOTS};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::identify::{apply_identified_setpoint, IdentifyReport};
+use crate::scenario::{LawKind, RestartPolicy, RunMode, Scenario, ScenarioError, TimeMode};
+
+/// Exit code of bad input: a scenario, a flag, a fault, a domain that cannot be used (nothing
+/// was started).
+pub const EXIT_BAD_INPUT: u8 = 2;
+
+/// A robot, numbered from 1 as people and the command line count them; [`RobotId::index`] is
+/// its 0-based place in the scenario's robots and every per-robot vector.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(try_from = "usize", into = "usize")]
+pub struct RobotId(u32);
+
+impl RobotId {
+    /// Robot `number` (1-based); `None` for 0 or a number beyond `u32`.
+    pub fn new(number: usize) -> Option<Self> {
+        u32::try_from(number).ok().filter(|&n| n >= 1).map(Self)
+    }
+
+    /// The robot at 0-based `index`.
+    pub fn from_index(index: usize) -> Self {
+        Self(index as u32 + 1)
+    }
+
+    /// Its 0-based index.
+    pub fn index(self) -> usize {
+        self.0 as usize - 1
+    }
+
+    /// Its 1-based number.
+    pub fn number(self) -> usize {
+        self.0 as usize
+    }
+
+    /// Robots 1 to `n`.
+    pub fn all(n: usize) -> impl Iterator<Item = RobotId> + Clone {
+        (0..n).map(Self::from_index)
+    }
+}
+
+impl fmt::Display for RobotId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+impl TryFrom<usize> for RobotId {
+    type Error = String;
+    fn try_from(n: usize) -> Result<Self, String> {
+        Self::new(n).ok_or_else(|| format!("robot {n}: robots are numbered from 1"))
+    }
+}
+
+impl From<RobotId> for usize {
+    fn from(r: RobotId) -> usize {
+        r.number()
+    }
+}
+
+/// Why a run's configuration cannot be used: what is wrong, where (the flag, the scenario
+/// key, the domain) and how to fix it. Every kind is bad input (exit code 2,
+/// [`ConfigError::exit_code`]): nothing was started.
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    /// The scenario file, or an override of it (`--robots`, `--duration`, `--skew`), is not
+    /// usable (the message names the file, line and column).
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// A setting's value cannot be used: `what` is the flag (or the scenario key) and its
+    /// value, `problem` what is wrong and what is allowed.
+    #[error("{what}: {problem}")]
+    Value {
+        /// The flag and its value, e.g. `--record-buffer 0`.
+        what: String,
+        /// What is wrong, what is allowed.
+        problem: String,
+    },
+    /// Settings that contradict each other, or one that does not fit this scenario.
+    #[error("{0}")]
+    Conflict(String),
+    /// A scenario the real-time runtime cannot run (the simulator can).
+    #[error("{0}")]
+    SimulatorOnly(String),
+    /// The domain cannot be used: a bad id, a domain held by another run, a stale one.
+    #[error("{0}")]
+    Domain(String),
+    /// This machine cannot hold the run (its shared memory).
+    #[error("{0}")]
+    Resources(String),
+    /// A process cannot take its place in the domain: no plant there, or its robot already
+    /// has a controller.
+    #[error(transparent)]
+    Wiring(TransportError),
+    /// A file the configuration names cannot be read, or is not what it should be.
+    #[error("{path}: {problem}")]
+    File {
+        /// The file.
+        path: String,
+        /// Why.
+        problem: String,
+    },
+}
+
+impl ConfigError {
+    /// The process's exit code for it (docs/RUNTIME.md and the README's table: 2, bad input).
+    pub fn exit_code(&self) -> u8 {
+        EXIT_BAD_INPUT
+    }
+
+    /// A flag's value that cannot be used.
+    pub fn value(what: impl Into<String>, problem: impl Into<String>) -> Self {
+        Self::Value { what: what.into(), problem: problem.into() }
+    }
+}
+
+/// The scenario and its overrides as asked (on the command line, or in an older `run.json`):
+/// what [`ScenarioSource::resolve`] turns into a validated [`Scenario`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ScenarioSource {
+    /// The scenario file (absolute once written down) or the name of a shipped one.
+    pub scenario: String,
+    /// The run length [s] (`--duration`).
+    #[serde(default)]
+    pub duration: Option<f64>,
+    /// A generated ring of this many robots instead of the scenario's (`--robots`).
+    #[serde(default)]
+    pub robots: Option<usize>,
+    /// Clock skews, `robot=1,offset=0.4,drift_ppm=100` (`--skew`).
+    #[serde(default)]
+    pub skew: Vec<String>,
+    /// Faults, `KIND:key=value,...` (`--fault`).
+    #[serde(default)]
+    pub fault: Vec<String>,
+    /// An identification report to build the squeeze set point from (`--squeeze-from`).
+    #[serde(default)]
+    pub squeeze_from: Option<PathBuf>,
+}
+
+impl ScenarioSource {
+    /// The same with absolute paths, so that a process started elsewhere reads the same files.
+    pub fn absolute(mut self) -> Self {
+        if Path::new(&self.scenario).exists() {
+            if let Ok(p) = std::fs::canonicalize(&self.scenario) {
+                self.scenario = p.display().to_string();
+            }
+        }
+        self.squeeze_from = self.squeeze_from.map(|p| std::fs::canonicalize(&p).unwrap_or(p));
+        self
+    }
+
+    /// The scenario with every override applied, validated.
+    pub fn resolve(&self) -> Result<Scenario, ConfigError> {
+        let mut s = Scenario::load(&self.scenario)?;
+        if let Some(n) = self.robots {
+            s.with_ring(n)?;
+        }
+        if let Some(d) = self.duration {
+            s.set_duration(d)?;
+        }
+        for spec in &self.skew {
+            let (robot, clock) = parse_skew(spec)?;
+            s.set_skew(robot.number(), clock)?;
+        }
+        for spec in &self.fault {
+            let f = crate::faults::parse_flag(spec)?
+                .validate(s.robots.len(), s.duration_s)
+                .map_err(|(_, msg)| ConfigError::value(format!("--fault {spec}"), msg))?;
+            s.faults.push(f);
+        }
+        if let Some(file) = &self.squeeze_from {
+            let path = file.display().to_string();
+            let text = std::fs::read_to_string(file)
+                .map_err(|e| ConfigError::File { path: path.clone(), problem: format!("cannot read it: {e}") })?;
+            let report: IdentifyReport = serde_json::from_str(&text)
+                .map_err(|e| ConfigError::File { path, problem: format!("not an identification report ({e})") })?;
+            let removed = apply_identified_setpoint(&mut s, &report)?;
+            eprintln!(
+                "squeeze set point projected on the identified {}-dimensional subspace ({removed:.3} N removed)",
+                report.squeeze_dim
+            );
+        }
+        Ok(s)
+    }
+}
+
+/// Parses `robot=1,offset=0.4,drift_ppm=100` (`--skew`).
+pub fn parse_skew(spec: &str) -> Result<(RobotId, LocalClock), ConfigError> {
+    let what = || format!("--skew {spec}");
+    let (mut robot, mut offset, mut drift) = (None, 0.0, 0.0);
+    for part in spec.split(',') {
+        let (k, v) = part.split_once('=').ok_or_else(|| {
+            ConfigError::value(what(), "expected key=value pairs like robot=1,offset=0.4,drift_ppm=100")
+        })?;
+        let num = |v: &str| -> Result<f64, ConfigError> {
+            v.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| ConfigError::value(what(), format!("{k} = '{v}' is not a finite number")))
+        };
+        match k.trim() {
+            "robot" => {
+                robot = Some(v.trim().parse::<usize>().ok().and_then(RobotId::new).ok_or_else(|| {
+                    ConfigError::value(what(), format!("robot = '{v}' is not a robot number (1, 2, ...)"))
+                })?)
+            }
+            "offset" | "offset_s" => offset = num(v)?,
+            "drift_ppm" | "drift" => drift = num(v)?,
+            other => {
+                return Err(ConfigError::value(
+                    what(),
+                    format!("unknown key '{other}' (allowed: robot, offset, drift_ppm)"),
+                ))
+            }
+        }
+    }
+    let robot = robot.ok_or_else(|| ConfigError::value(what(), "robot=N is required"))?;
+    Ok((robot, LocalClock::new(offset, drift)))
+}
+
+/// The plant's default core: the last one (the launcher and the recorder, unpinned, get the
+/// others).
+pub fn default_core() -> usize {
+    rt::cores().saturating_sub(1)
+}
+
+/// Up to this many robots, the controllers share the plant's core by default.
+pub const SAME_CORE_ROBOTS: usize = 8;
+
+/// The controllers' default cores, chosen by measurement on this 2-vCPU VM after the futex
+/// wake-up (docs/BENCHMARKS.md, "Placement"; `scripts/study/placement.sh`): up to 8 robots
+/// all real-time processes on the plant's core (a wake-up on the other, idle vCPU costs more
+/// than queueing behind the plant); with more, spread over every core.
+pub fn default_controller_cores(robots: usize) -> Vec<usize> {
+    if robots <= SAME_CORE_ROBOTS {
+        vec![default_core()]
+    } else {
+        (0..rt::cores()).collect()
+    }
+}
+
+fn default_record_buffer() -> f64 {
+    cotransport_runtime::ipc::RECORD_BUFFER_S
+}
+
+/// Where and how the real-time processes run: the scenario's `[runtime]` table with the flags
+/// on top, checked against this machine ([`Placement::check`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Placement {
+    /// Plant core.
+    pub plant_core: Option<usize>,
+    /// Controller cores, assigned round-robin.
+    pub controller_cores: Vec<usize>,
+    /// Plant SCHED_FIFO priority (`None`: normal scheduling).
+    pub plant_priority: Option<u8>,
+    /// Controller SCHED_FIFO priority.
+    pub controller_priority: Option<u8>,
+    /// Recorder SCHED_FIFO priority (unpinned: measured, pinning it to the other core made
+    /// more late commands at 64 robots).
+    #[serde(default)]
+    pub recorder_priority: Option<u8>,
+    /// Fail instead of warning when real time is refused.
+    pub require: bool,
+    /// Wake-up mode.
+    pub mode: RunMode,
+    /// Time source.
+    pub time: TimeMode,
+    /// Robots whose controllers talk Zenoh, bridged in the plant's process.
+    #[serde(default)]
+    pub zenoh_robots: Vec<RobotId>,
+    /// The plant's Zenoh endpoints (empty: [`net::default_endpoint`]).
+    #[serde(default)]
+    pub listen: Vec<String>,
+    /// The endpoint Zenoh controllers connect to, `{robot}` replaced (none: the plant's first).
+    #[serde(default)]
+    pub connect: Option<String>,
+    /// What the plant does when a tick cannot start on time (docs/DESIGN.md, "Stalls are the
+    /// machine's").
+    #[serde(default)]
+    pub overrun: cotransport_plant::OverrunPolicy,
+    /// How long the recorder may fall behind and lose nothing [s] (`--record-buffer`).
+    #[serde(default = "default_record_buffer")]
+    pub record_buffer_s: f64,
+}
+
+impl Placement {
+    /// Checks it against this machine (cores, priorities, endpoints) for `robots` robots.
+    pub fn check(&self, robots: usize) -> Result<(), ConfigError> {
+        if !(self.record_buffer_s.is_finite() && self.record_buffer_s > 0.0 && self.record_buffer_s <= 60.0) {
+            return Err(ConfigError::value(
+                format!("--record-buffer {}", self.record_buffer_s),
+                "give the seconds the recorder may fall behind, more than 0 and at most 60",
+            ));
+        }
+        for e in &self.listen {
+            net::check_endpoint(e).map_err(|m| ConfigError::value("--listen", m))?;
+        }
+        if let Some(c) = &self.connect {
+            net::check_endpoint(&c.replace("{robot}", "1")).map_err(|m| ConfigError::value("--connect", m))?;
+        }
+        for (what, core) in std::iter::once(("--plant-core", self.plant_core))
+            .chain(self.controller_cores.iter().map(|c| ("--controller-cores", Some(*c))))
+        {
+            rt::check(&RtRequest { core, ..Default::default() })
+                .map_err(|e| ConfigError::value(what, e.to_string()))?;
+        }
+        for (what, prio) in [
+            ("--plant-priority", self.plant_priority),
+            ("--controller-priority", self.controller_priority),
+            ("--recorder-priority", self.recorder_priority),
+        ] {
+            rt::check(&RtRequest { fifo_priority: prio, ..Default::default() })
+                .map_err(|e| ConfigError::value(what, e.to_string()))?;
+        }
+        if let (Some(rec), Some(c)) = (self.recorder_priority, self.controller_priority) {
+            if rec + 1 >= c {
+                return Err(ConfigError::value(
+                    format!("--recorder-priority {rec}"),
+                    format!(
+                        "must be below the controllers' {c} and their network path's {}: it must never delay a loop",
+                        c.saturating_sub(1)
+                    ),
+                ));
+            }
+        }
+        for (i, robot) in self.zenoh_robots.iter().enumerate() {
+            if robot.number() > robots {
+                return Err(ConfigError::value(
+                    format!("--zenoh-robots {robot}"),
+                    format!("out of range, this scenario has robots 1 to {robots}"),
+                ));
+            }
+            if self.zenoh_robots[..i].contains(robot) {
+                return Err(ConfigError::value("--zenoh-robots", format!("robot {robot} is listed twice")));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether `robot`'s controller talks Zenoh.
+    pub fn over_zenoh(&self, robot: RobotId) -> bool {
+        self.zenoh_robots.contains(&robot)
+    }
+
+    /// The transport of `robot`'s controller.
+    pub fn transport(&self, robot: RobotId) -> TransportKind {
+        if self.over_zenoh(robot) {
+            TransportKind::Zenoh
+        } else {
+            TransportKind::Iceoryx2
+        }
+    }
+
+    /// The plant's Zenoh endpoints in `domain`.
+    pub fn listen_endpoints(&self, domain: &Domain) -> Vec<String> {
+        if self.listen.is_empty() {
+            vec![net::default_endpoint(domain)]
+        } else {
+            self.listen.clone()
+        }
+    }
+
+    /// The endpoint `robot`'s Zenoh controller connects to.
+    pub fn connect_endpoint(&self, domain: &Domain, robot: RobotId) -> String {
+        match &self.connect {
+            Some(c) => c.replace("{robot}", &robot.to_string()),
+            None => self.listen_endpoints(domain).swap_remove(0),
+        }
+    }
+
+    /// The plant's real-time request.
+    pub fn plant_request(&self) -> RtRequest {
+        RtRequest {
+            core: self.plant_core,
+            fifo_priority: self.plant_priority,
+            lock_memory: true,
+            require: self.require,
+        }
+    }
+
+    /// `robot`'s controller core.
+    pub fn controller_core(&self, robot: RobotId) -> usize {
+        self.controller_cores[robot.index() % self.controller_cores.len()]
+    }
+
+    /// The cores the stall watch covers: the plant's and every local controller's.
+    pub fn watched_cores(&self, robots: usize) -> Vec<usize> {
+        let mut v: Vec<usize> = self.plant_core.into_iter().collect();
+        for r in RobotId::all(robots).filter(|r| !self.over_zenoh(*r)) {
+            let c = self.controller_core(r);
+            if !v.contains(&c) {
+                v.push(c);
+            }
+        }
+        v
+    }
+
+    /// `robot`'s controller's real-time request.
+    pub fn controller_request(&self, robot: RobotId) -> RtRequest {
+        RtRequest {
+            core: Some(self.controller_core(robot)),
+            fifo_priority: self.controller_priority,
+            lock_memory: true,
+            require: self.require,
+        }
+    }
+
+    /// The depth of the recorder's buffers and of every service's history, in samples.
+    pub fn record_depth(&self, period_s: f64) -> usize {
+        cotransport_runtime::ipc::record_depth(self.record_buffer_s, period_s)
+    }
+}
+
+/// What the launcher does when a controller or the recorder dies (`[supervision]`, flags on
+/// top).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Supervision {
+    /// Restart a dead controller or not.
+    pub restart: RestartPolicy,
+    /// Restarts allowed per controller (and for the recorder).
+    pub max_restarts: u32,
+    /// Wait before a restart [s].
+    pub backoff_s: f64,
+}
+
+impl Default for Supervision {
+    fn default() -> Self {
+        Self { restart: RestartPolicy::default(), max_restarts: 3, backoff_s: 0.1 }
+    }
+}
+
+/// The version of [`RunConfig`]'s layout in `run.json`.
+pub const CONFIG_VERSION: u32 = 1;
+
+/// A run's configuration: everything every process of the run must agree on, resolved and
+/// validated (see the module's documentation).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RunConfig {
+    /// [`CONFIG_VERSION`].
+    pub version: u32,
+    /// What was asked: the scenario and its overrides (absolute paths), for the record.
+    pub source: ScenarioSource,
+    /// The scenario with every override applied.
+    pub scenario: Scenario,
+    /// Where and how the processes run.
+    pub placement: Placement,
+    /// Restarts.
+    pub supervision: Supervision,
+    /// How long the plant waits for every controller and the recorder [s].
+    pub connect_timeout_s: f64,
+    /// A controller or recorder that sees no sample this long decides the plant is gone [s].
+    pub plant_timeout_s: f64,
+    /// The command each controller is started through, `{robot}` replaced (`run` only).
+    #[serde(default)]
+    pub controller_wrapper: Option<String>,
+    /// Whether the recorder writes straight to the run directory (`--no-stage`).
+    #[serde(default)]
+    pub no_stage: bool,
+    /// The domain (set by the launcher; a process started by hand has its `--domain`).
+    #[serde(default)]
+    pub domain: Option<String>,
+    /// The run directory (absolute; set by the launcher).
+    #[serde(default)]
+    pub run_dir: Option<PathBuf>,
+    /// Where the recorder stages its large files, if it does (set by the launcher).
+    #[serde(default)]
+    pub stage: Option<PathBuf>,
+}
+
+impl RunConfig {
+    /// The period [ns].
+    pub fn period_ns(&self) -> u64 {
+        (self.scenario.period_s * 1e9).round() as u64
+    }
+
+    /// The run's robots.
+    pub fn robots(&self) -> impl Iterator<Item = RobotId> + Clone {
+        RobotId::all(self.scenario.robots.len())
+    }
+
+    /// The checks a real-time run needs beyond the scenario's and the placement's own: the
+    /// scenario fits the runtime, the supervision's numbers are usable, and no plant stall
+    /// outlasts the remote controllers' patience.
+    pub fn check_real_time(&self) -> Result<(), ConfigError> {
+        check_real_time_scenario(&self.scenario)?;
+        self.placement.check(self.scenario.robots.len())?;
+        if !(self.supervision.backoff_s.is_finite() && self.supervision.backoff_s >= 0.0) {
+            return Err(ConfigError::value(
+                "--restart-backoff",
+                "must be zero or a positive number of seconds".to_string(),
+            ));
+        }
+        // A controller on this host waits for a paused plant (it sees the plant's process); one
+        // over Zenoh goes by --plant-timeout and would take a longer pause for the plant's death.
+        if !self.placement.zenoh_robots.is_empty() {
+            if let Some(d) =
+                self.scenario.faults.iter().filter_map(|f| f.plant_pause_s()).find(|&d| d >= self.plant_timeout_s)
+            {
+                return Err(ConfigError::Conflict(format!(
+                    "stall-plant: duration_s = {d} s is not shorter than --plant-timeout ({} s): the controllers over Zenoh would take the paused plant for dead; raise --plant-timeout",
+                    self.plant_timeout_s
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// The configuration of the run in the domain whose launcher is this process's parent
+    /// (`<domain root>/run.json`), if there is one: what a process the launcher started runs
+    /// with. A process started by hand has another parent and builds its own.
+    pub fn launched(domain: &Domain) -> Option<RunConfig> {
+        // SAFETY: getppid has no preconditions.
+        let parent = unsafe { libc::getppid() } as u32;
+        crate::domains::RunDescriptor::read(domain).filter(|d| d.launcher_pid == parent).and_then(|d| d.config)
+    }
+}
+
+/// Refuses what the real-time runtime cannot run: more robots than a domain carries, the
+/// centralized baseline (one controller that sees every robot).
+pub fn check_real_time_scenario(s: &Scenario) -> Result<(), ConfigError> {
+    if s.robots.len() > MAX_RT_ROBOTS {
+        return Err(ConfigError::SimulatorOnly(format!(
+            "{} robots: a real-time domain carries at most {MAX_RT_ROBOTS} (one process each); use `cotransport sim` for more",
+            s.robots.len()
+        )));
+    }
+    if s.law == LawKind::Centralized {
+        return Err(ConfigError::SimulatorOnly(
+            "law = \"centralized\" is one controller that sees every robot; the real-time runtime runs one isolated process per robot. Run the centralized baseline with `cotransport sim`".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// The configuration a run directory was run with (its `run.json`), to repeat or replay the
+/// run exactly. A `run.json` of a version before [`RunConfig`] carries only the scenario and
+/// its overrides: its scenario is resolved again, and the rest is the defaults.
+pub fn read_run_config(dir: &Path) -> Result<RunConfig, ConfigError> {
+    let path = dir.join("run.json");
+    let file = |problem: String| ConfigError::File { path: path.display().to_string(), problem };
+    let text = std::fs::read_to_string(&path).map_err(|e| file(format!("cannot read it: {e}")))?;
+    let d: crate::domains::RunDescriptor =
+        serde_json::from_str(&text).map_err(|e| file(format!("not a run descriptor ({e})")))?;
+    d.run_config().ok_or_else(|| file("names no configuration and no scenario".into()))?
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::{run_config, RuntimeArgs, ScenarioArgs};
+    use crate::record::RunRecorder;
+    use crate::sim::Simulator;
+
+    fn config(sa: ScenarioArgs) -> RunConfig {
+        let ra = RuntimeArgs { no_rt: true, zenoh_robots: Some(vec![2]), ..Default::default() };
+        run_config(&sa, &ra).expect("a usable configuration")
+    }
+
+    fn simulated(s: &Scenario) -> crate::Summary {
+        let mut rec = RunRecorder::new(s, "sim", None).unwrap();
+        Simulator::new(s).run(&mut rec);
+        rec.finish().unwrap()
+    }
+
+    /// What a child reads back is the launcher's configuration exactly: the same JSON, and a
+    /// run of its scenario identical to the launcher's to the last bit (a generated ring, skew
+    /// and noise included: every f64 survives the round trip).
+    #[test]
+    fn a_configuration_reads_back_exactly() {
+        let text = crate::builtin::get("paper-trapezoid").unwrap().to_string()
+            + "\n[sensor]\nnoise_std_n = 0.3\nbias_n = [0.01, 0.2, -0.1]\ndelay_ticks = 2\nseed = 7\n";
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("noisy.toml");
+        std::fs::write(&file, text).unwrap();
+        let cfg = config(ScenarioArgs {
+            scenario: file.display().to_string(),
+            duration: Some(0.5),
+            robots: Some(5),
+            skew: vec!["robot=3,offset=0.013,drift_ppm=77".into()],
+            fault: vec!["garbage:robot=4,at=0.2,for=0.01,value=inf".into(), "kill:robot=1,at=0.3".into()],
+            squeeze_from: None,
+        });
+        let json = serde_json::to_string(&cfg).unwrap();
+        let back: RunConfig = serde_json::from_str(&json).unwrap();
+        assert_eq!(serde_json::to_string(&back).unwrap(), json);
+        assert_eq!(back.scenario.robots, cfg.scenario.robots);
+        assert_eq!(back.scenario.faults, cfg.scenario.faults);
+        assert_eq!(back.placement, cfg.placement);
+        assert_eq!(back.placement.zenoh_robots, vec![RobotId::new(2).unwrap()]);
+        assert_eq!(back.scenario.robots[2].clock, LocalClock::new(0.013, 77.0));
+        let (a, b) = (simulated(&cfg.scenario), simulated(&back.scenario));
+        assert_eq!(serde_json::to_value(&a).unwrap(), serde_json::to_value(&b).unwrap());
+        assert_eq!(a.robots, 5);
+    }
+
+    /// A run directory's `run.json` gives its configuration back; one written before the
+    /// configuration existed (only the scenario's sources) is resolved again.
+    #[test]
+    fn a_run_directory_gives_its_configuration_back() {
+        let mut cfg =
+            config(ScenarioArgs { scenario: "paper-trapezoid".into(), duration: Some(2.0), ..Default::default() });
+        let dir = tempfile::tempdir().unwrap();
+        cfg.domain = Some("t1".into());
+        cfg.run_dir = Some(dir.path().to_path_buf());
+        let desc = crate::domains::RunDescriptor::new(&cfg);
+        std::fs::write(dir.path().join("run.json"), serde_json::to_string_pretty(&desc).unwrap()).unwrap();
+        let back = read_run_config(dir.path()).unwrap();
+        assert_eq!((back.scenario.duration_s, back.domain.as_deref()), (2.0, Some("t1")));
+        assert_eq!(back.source, cfg.source);
+        let old = serde_json::json!({
+            "domain": "t2", "scenario": {"scenario": "paper-trapezoid", "robots": 4, "skew": [], "fault": []},
+            "name": "paper-trapezoid", "robots": 4, "mode": "free", "run_dir": dir.path(),
+            "launcher_pid": 1, "started_unix_s": 0.0,
+        });
+        std::fs::write(dir.path().join("run.json"), old.to_string()).unwrap();
+        let back = read_run_config(dir.path()).unwrap();
+        assert_eq!((back.scenario.robots.len(), back.placement.mode), (4, RunMode::Free));
+        std::fs::write(dir.path().join("run.json"), "{}").unwrap();
+        let e = read_run_config(dir.path()).unwrap_err();
+        assert!(matches!(e, ConfigError::File { .. }) && e.to_string().contains("not a run descriptor"), "{e}");
+    }
+
+    #[test]
+    fn robot_ids_count_from_one_and_index_from_zero() {
+        assert_eq!(RobotId::new(0), None);
+        let r = RobotId::new(3).unwrap();
+        assert_eq!((r.number(), r.index(), r.to_string()), (3, 2, "3".to_string()));
+        assert_eq!(RobotId::from_index(2), r);
+        assert_eq!(RobotId::all(3).map(RobotId::number).collect::<Vec<_>>(), vec![1, 2, 3]);
+        assert_eq!(serde_json::to_string(&r).unwrap(), "3");
+        assert_eq!(serde_json::from_str::<RobotId>("3").unwrap(), r);
+        assert!(serde_json::from_str::<RobotId>("0").is_err());
+    }
+
+    /// Bad input is a [`ConfigError`] naming the flag, with exit code 2.
+    #[test]
+    fn bad_settings_are_config_errors_with_exit_code_2() {
+        let sa = ScenarioArgs { scenario: "paper-trapezoid".into(), ..Default::default() };
+        for (ra, needle) in [
+            (RuntimeArgs { record_buffer: Some(0.0), ..Default::default() }, "--record-buffer 0: give the seconds"),
+            (RuntimeArgs { zenoh_robots: Some(vec![4]), ..Default::default() }, "--zenoh-robots 4: out of range"),
+            (RuntimeArgs { zenoh_robots: Some(vec![0]), ..Default::default() }, "--zenoh-robots 0: out of range"),
+            (RuntimeArgs { restart_backoff: Some(-1.0), ..Default::default() }, "--restart-backoff: must be zero"),
+        ] {
+            let e = run_config(&sa, &ra).unwrap_err();
+            assert!(e.to_string().contains(needle), "{e}");
+            assert_eq!(e.exit_code(), 2);
+        }
+        let e = parse_skew("robot=0,offset=1").unwrap_err();
+        assert!(e.to_string().starts_with("--skew robot=0,offset=1: robot = '0' is not a robot number"), "{e}");
+    }
+}

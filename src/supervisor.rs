@@ -168,29 +168,31 @@ impl Spawner {
         self.dir.join("processes").join(format!("{name}.json")).display().to_string()
     }
 
+    /// The plant and the recorder lead with the flags by which their run is found (`plant
+    /// --expect-recorder --epoch-file <run>/processes/epoch`, `record --out <run>`), as an
+    /// operator's `pgrep -f` and the tests look for them.
     fn plant(&self) -> Result<Proc> {
         let epoch = self.epoch_file().display().to_string();
         let report = self.report("plant");
-        self.spawn(
-            "plant",
-            &[],
-            &["plant", "--domain", &self.domain, "--expect-recorder", "--epoch-file", &epoch, "--report", &report],
-        )
+        let args =
+            ["plant", "--expect-recorder", "--epoch-file", &epoch, "--domain", &self.domain, "--report", &report];
+        self.spawn("plant", &[], &args)
     }
 
     fn recorder(&self, instance: u32) -> Result<Proc> {
-        self.spawn("recorder", &[], &["record", "--domain", &self.domain, "--instance", &instance.to_string()])
+        let (out, instance) = (self.dir.display().to_string(), instance.to_string());
+        self.spawn("recorder", &[], &["record", "--out", &out, "--instance", &instance, "--domain", &self.domain])
     }
 
     fn controller(&self, robot: RobotId, rejoin: bool) -> Result<Proc> {
         let name = format!("controller-{robot}");
         let report = self.report(&name);
         let number = robot.to_string();
-        let mut args = vec!["controller", "--domain", &self.domain, "--robot", &number];
+        let mut args = vec!["controller", "--robot", &number];
         if rejoin {
             args.push("--rejoin");
         }
-        args.extend(["--report", &report]);
+        args.extend(["--domain", &self.domain, "--report", &report]);
         // `--controller-wrapper`, per robot.
         let wrapper: Vec<String> = self
             .wrapper

@@ -507,7 +507,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
 /// from its own flags.
 fn child_config(sa: &ScenarioArgs, ra: &RuntimeArgs) -> Result<RunConfig> {
     let domain = crate::launcher::domain_arg(ra.domain.as_deref())?;
-    if let Some(cfg) = RunConfig::launched(&domain) {
+    if let Some(cfg) = RunConfig::launched(&domain)? {
         return Ok(cfg);
     }
     let mut cfg = run_config(sa, ra)?;

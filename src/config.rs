@@ -529,11 +529,22 @@ impl RunConfig {
 
     /// The configuration of the run in the domain whose launcher is this process's parent
     /// (`<domain root>/run.json`), if there is one: what a process the launcher started runs
-    /// with. A process started by hand has another parent and builds its own.
-    pub fn launched(domain: &Domain) -> Option<RunConfig> {
+    /// with. A process started by hand has another parent and builds its own (`None`). A
+    /// launcher's descriptor that cannot be read is an error, never a silent fallback to the
+    /// defaults.
+    pub fn launched(domain: &Domain) -> Result<Option<RunConfig>, ConfigError> {
+        let path = domain.root().join("run.json");
+        let Ok(text) = std::fs::read_to_string(&path) else { return Ok(None) };
         // SAFETY: getppid has no preconditions.
-        let parent = unsafe { libc::getppid() } as u32;
-        crate::domains::RunDescriptor::read(domain).filter(|d| d.launcher_pid == parent).and_then(|d| d.config)
+        let parent = unsafe { libc::getppid() } as u64;
+        let file = |problem: String| ConfigError::File { path: path.display().to_string(), problem };
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| file(format!("not JSON ({e})")))?;
+        if v["launcher_pid"].as_u64() != Some(parent) {
+            return Ok(None);
+        }
+        let d: crate::domains::RunDescriptor =
+            serde_json::from_value(v).map_err(|e| file(format!("not a run descriptor of this version ({e})")))?;
+        d.config.map(Some).ok_or_else(|| file("my launcher wrote no configuration".into()))
     }
 }
 

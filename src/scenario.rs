@@ -566,7 +566,8 @@ impl Scenario {
         })
     }
 
-    fn validate(raw: RawScenario, text: &str, default_name: &str) -> Result<Self, Bad> {
+    /// `period_ms`, `duration_s`, `substeps`; the period [s].
+    fn check_timing(raw: &RawScenario) -> Result<f64, Bad> {
         finite_positive(&[K("period_ms")], raw.period_ms, "period_ms (the loop period in milliseconds)")?;
         if raw.period_ms > 1000.0 {
             return Err(bad(&[K("period_ms")], format!("period_ms must be at most 1000; got {}", raw.period_ms)));
@@ -579,7 +580,11 @@ impl Scenario {
         if !(1..=1000).contains(&raw.substeps) {
             return Err(bad(&[K("substeps")], format!("substeps must be between 1 and 1000; got {}", raw.substeps)));
         }
-        let l = &raw.load;
+        Ok(period_s)
+    }
+
+    /// `[load]`: its parameters and initial pose.
+    fn check_load(l: &RawLoad) -> Result<(LoadParams, Planar), Bad> {
         finite_positive(&[K("load"), K("mass_kg")], l.mass_kg, "the load's mass_kg")?;
         finite_positive(&[K("load"), K("inertia_kg_m2")], l.inertia_kg_m2, "the load's inertia_kg_m2")?;
         finite_non_negative(&[K("load"), K("damping_rot_nms")], l.damping_rot_nms, "damping_rot_nms")?;
@@ -594,9 +599,11 @@ impl Scenario {
             damping_lin_nspm: l.damping_lin_nspm,
         };
         let initial_pose = Vector3::from(l.initial_pose);
-        let contact = raw.contact.model;
+        Ok((load, initial_pose))
+    }
 
-        let r = &raw.robots;
+    /// `[robots]`: the attachment points (the grasp checked) and the robots' inertia.
+    fn check_robots(r: &RawRobots, contact: ContactModel) -> Result<(Vec<Vector2<f64>>, f64), Bad> {
         finite_positive(&[K("robots"), K("mass_kg")], r.mass_kg, "the robots' mass_kg")?;
         let inertia = r.inertia_kg_m2.unwrap_or(0.005);
         finite_positive(&[K("robots"), K("inertia_kg_m2")], inertia, "the robots' inertia_kg_m2")?;
@@ -642,7 +649,6 @@ impl Scenario {
                 list.iter().map(|a| Vector2::new(a[0], a[1])).collect()
             }
         };
-        let n = attach.len();
         let grasp = Grasp { contact, attach_m: attach.clone() };
         match grasp.check() {
             Ok(()) => {}
@@ -658,7 +664,11 @@ impl Scenario {
             return Err(bad(&[K("robots")], "a robot is attached at the load centre: its contact normal is undefined"));
         }
 
-        let g = &raw.gains;
+        Ok((attach, inertia))
+    }
+
+    /// `[gains]`: checked for the period; the gain adaptation, if on.
+    fn check_gains(g: &RawGains, contact: ContactModel, period_s: f64) -> Result<Option<GainAdaptation>, Bad> {
         finite_positive(&[K("gains"), K("kp")], g.kp, "gains.kp (N/m)")?;
         finite_positive(&[K("gains"), K("kd")], g.kd, "gains.kd (N s/m)")?;
         finite_non_negative(&[K("gains"), K("kf")], g.kf, "gains.kf (1/s)")?;
@@ -690,7 +700,16 @@ impl Scenario {
             }
         };
 
-        let sq = &raw.squeeze;
+        Ok(adaptation)
+    }
+
+    /// `[squeeze]`: the set point's frame and every robot's set point.
+    fn check_squeeze(
+        sq: &RawSqueeze,
+        attach: &[Vector2<f64>],
+        contact: ContactModel,
+    ) -> Result<(SetpointFrame, Vec<Planar>), Bad> {
+        let n = attach.len();
         let frame = match sq.frame {
             RawFrame::Contact => SetpointFrame::Contact,
             RawFrame::World => SetpointFrame::World,
@@ -754,7 +773,11 @@ impl Scenario {
             }
         };
 
-        let t = &raw.trajectory;
+        Ok((frame, setpoints))
+    }
+
+    /// `[trajectory]`: the desired load trajectory from `initial_pose`.
+    fn check_trajectory(t: &RawTrajectory, initial_pose: Planar) -> Result<Trajectory, Bad> {
         let tp = |key: &'static str| vec![K("trajectory"), K(key)];
         let need = |v: Option<f64>, key: &'static str| {
             v.ok_or_else(|| {
@@ -830,9 +853,14 @@ impl Scenario {
         };
         trajectory.validate().map_err(|e| bad(&[K("trajectory")], e.to_string()))?;
 
+        Ok(trajectory)
+    }
+
+    /// `[[skew]]`: the local clock of each of the `n` robots.
+    fn check_skew(skew: &[RawSkew], n: usize) -> Result<Vec<LocalClock>, Bad> {
         let mut clocks = vec![LocalClock::default(); n];
         let mut seen = vec![None; n];
-        for (j, s) in raw.skew.iter().enumerate() {
+        for (j, s) in skew.iter().enumerate() {
             let p = |key| vec![K("skew"), I(j), K(key)];
             if !(1..=n).contains(&s.robot) {
                 return Err(bad(
@@ -862,7 +890,11 @@ impl Scenario {
             clocks[s.robot - 1] = LocalClock::new(s.offset_s, s.drift_ppm);
         }
 
-        let sn = &raw.sensor;
+        Ok(clocks)
+    }
+
+    /// `[sensor]`: the force-sensor model.
+    fn check_sensor(sn: &RawSensor) -> Result<ForceSensorConfig, Bad> {
         finite_non_negative(&[K("sensor"), K("noise_std_n")], sn.noise_std_n, "sensor.noise_std_n")?;
         for (k, v) in sn.bias_n.iter().enumerate() {
             finite(&[K("sensor"), K("bias_n"), I(k)], *v, "sensor.bias_n")?;
@@ -877,14 +909,11 @@ impl Scenario {
             seed: sn.seed,
         };
 
-        if raw.law == LawKind::LeaderFollower && !(1..=n).contains(&raw.leader) {
-            return Err(bad(
-                &[K("leader")],
-                format!("leader = {} is out of range: robots are numbered 1 to {n}", raw.leader),
-            ));
-        }
+        Ok(sensor)
+    }
 
-        let id = &raw.identify;
+    /// `[identify]`: the identification settings.
+    fn check_identify(id: &RawIdentify) -> Result<IdentifySettings, Bad> {
         let identify = IdentifySettings {
             setpoints: id.setpoints.unwrap_or(45),
             sigma_m: id.sigma_m.unwrap_or(0.005),
@@ -899,8 +928,13 @@ impl Scenario {
             return Err(bad(&[K("identify"), K("threshold")], "identify.threshold must be strictly between 0 and 1"));
         }
 
+        Ok(identify)
+    }
+
+    /// `[runtime]`: what can be checked without the machine (the launcher checks the rest).
+    fn check_runtime(runtime: &RawRuntime) -> Result<(), Bad> {
         for (key, p) in
-            [("plant_priority", raw.runtime.plant_priority), ("controller_priority", raw.runtime.controller_priority)]
+            [("plant_priority", runtime.plant_priority), ("controller_priority", runtime.controller_priority)]
         {
             if let Some(p) = p {
                 if !(1..=99).contains(&p) {
@@ -911,14 +945,18 @@ impl Scenario {
                 }
             }
         }
-        if raw.runtime.controller_cores.as_ref().is_some_and(|c| c.is_empty()) {
+        if runtime.controller_cores.as_ref().is_some_and(|c| c.is_empty()) {
             return Err(bad(
                 &[K("runtime"), K("controller_cores")],
                 "runtime.controller_cores must list at least one core",
             ));
         }
 
-        let sf = &raw.safety;
+        Ok(())
+    }
+
+    /// `[safety]`: the plant's watchdog and actuator limits.
+    fn check_safety(sf: &RawSafety) -> Result<SafetyConfig, Bad> {
         let d = SafetyConfig::default();
         let safety = SafetyConfig {
             watchdog_ticks: sf.watchdog_ticks.unwrap_or(d.watchdog_ticks),
@@ -941,17 +979,61 @@ impl Scenario {
         ] {
             finite_positive(&[K("safety"), K(key)], v, &format!("safety.{key}"))?;
         }
-        let mut faults = Vec::with_capacity(raw.fault.len());
-        for (j, f) in raw.fault.iter().enumerate() {
-            faults.push(f.validate(n, raw.duration_s).map_err(|(key, msg)| bad(&[K("fault"), I(j), K(key)], msg))?);
+        Ok(safety)
+    }
+
+    /// `[[fault]]`: every fault, for `n` robots and a run of `duration_s`.
+    fn check_faults(
+        fault: &[crate::faults::RawFault],
+        n: usize,
+        duration_s: f64,
+    ) -> Result<Vec<crate::faults::Fault>, Bad> {
+        let mut faults = Vec::with_capacity(fault.len());
+        for (j, f) in fault.iter().enumerate() {
+            faults.push(f.validate(n, duration_s).map_err(|(key, msg)| bad(&[K("fault"), I(j), K(key)], msg))?);
         }
-        let sup = &raw.supervision;
+        Ok(faults)
+    }
+
+    /// `[supervision]`.
+    fn check_supervision(sup: &RawSupervision) -> Result<(), Bad> {
         if let Some(b) = sup.backoff_s {
             finite_non_negative(&[K("supervision"), K("backoff_s")], b, "supervision.backoff_s")?;
         }
         if sup.max_restarts.is_some_and(|m| m > 1000) {
             return Err(bad(&[K("supervision"), K("max_restarts")], "supervision.max_restarts must be at most 1000"));
         }
+
+        Ok(())
+    }
+
+    /// The validated scenario from its raw tables: each section is checked by its own
+    /// function, every error located at its key.
+    fn validate(raw: RawScenario, text: &str, default_name: &str) -> Result<Self, Bad> {
+        let period_s = Self::check_timing(&raw)?;
+        let (load, initial_pose) = Self::check_load(&raw.load)?;
+        let contact = raw.contact.model;
+        let r = &raw.robots;
+        let (attach, inertia) = Self::check_robots(r, contact)?;
+        let n = attach.len();
+        let g = &raw.gains;
+        let adaptation = Self::check_gains(g, contact, period_s)?;
+        let (frame, setpoints) = Self::check_squeeze(&raw.squeeze, &attach, contact)?;
+        let trajectory = Self::check_trajectory(&raw.trajectory, initial_pose)?;
+        let clocks = Self::check_skew(&raw.skew, n)?;
+        let sensor = Self::check_sensor(&raw.sensor)?;
+        if raw.law == LawKind::LeaderFollower && !(1..=n).contains(&raw.leader) {
+            return Err(bad(
+                &[K("leader")],
+                format!("leader = {} is out of range: robots are numbered 1 to {n}", raw.leader),
+            ));
+        }
+
+        let identify = Self::check_identify(&raw.identify)?;
+        Self::check_runtime(&raw.runtime)?;
+        let safety = Self::check_safety(&raw.safety)?;
+        let faults = Self::check_faults(&raw.fault, n, raw.duration_s)?;
+        Self::check_supervision(&raw.supervision)?;
 
         let motion = |a: &Vector2<f64>| {
             let r2 = a.norm_squared();

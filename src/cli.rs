@@ -161,7 +161,7 @@ pub struct RuntimeArgs {
     /// Core of the plant [default: the last core].
     #[arg(long)]
     pub plant_core: Option<usize>,
-    /// Cores of the controllers, round-robin, e.g. `1` or `0,1` [default: the plant's core for up to 4 robots, else all cores].
+    /// Cores of the controllers, round-robin, e.g. `1` or `0,1` [default: the plant's core for up to 8 robots (SAME_CORE_ROBOTS, measured: docs/BENCHMARKS.md), else all cores].
     #[arg(long, value_delimiter = ',')]
     pub controller_cores: Option<Vec<usize>>,
     /// SCHED_FIFO priority of the plant [default: 80].

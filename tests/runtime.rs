@@ -227,11 +227,14 @@ fn ctrl_c_stops_every_process_in_order_and_keeps_the_recording() {
     let d = domain("s");
     let (_t, dir) = tmp();
     let started = Started::spawn(&d, &["run", "--domain", d.id(), "--out", dir.to_str().unwrap()]);
-    // Let it tick for a while, then interrupt the launcher only, as a terminal's Ctrl-C would.
-    let t0 = Instant::now();
-    while !dir.join("logs/recorder.log").exists() || t0.elapsed() < Duration::from_millis(2500) {
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    // Let it tick for a while — a thousand ticks by the plant's own count, however long the
+    // machine takes to start the processes (a guess in wall time failed on a loaded machine) —
+    // then interrupt the launcher only, as a terminal's Ctrl-C would.
+    assert!(
+        common::wait_for_tick(&d, 1000, Duration::from_secs(60)),
+        "the run never reached tick 1000 in 60 s: {}",
+        String::from_utf8_lossy(&started.wait().stderr)
+    );
     // SAFETY: signals the launcher this test started, by pid.
     unsafe { libc::kill(started.pid() as i32, libc::SIGINT) };
     let out = started.wait();

@@ -16,7 +16,7 @@
 //! launcher's fire when the plant reaches tick `at_s / period` (its status page; the grid may
 //! have slipped behind the wall clock), and a stall lasts `duration_s` of wall time.
 
-use cotransport_controllers::process::{FaultPlan, Garbage};
+use cotransport_controllers::process::{ControllerFault, FaultPlan, Garbage};
 use serde::{Deserialize, Serialize};
 
 /// The kinds of fault.
@@ -300,11 +300,11 @@ pub fn controller_plan(faults: &[Fault], robot: usize, period_s: f64) -> FaultPl
         match f.kind {
             FaultKind::Delay => {
                 let (a, b) = window(f);
-                plan.delay = Some((a, b, (f.by_s.unwrap_or(0.0) * 1e9) as u64));
+                plan.set(ControllerFault::Delay { from: a, to: b, by_ns: (f.by_s.unwrap_or(0.0) * 1e9) as u64 });
             }
             FaultKind::Drop => {
                 let (a, b) = window(f);
-                plan.drop = Some((a, b, f.every.unwrap_or(1)));
+                plan.set(ControllerFault::Drop { from: a, to: b, every: f.every.unwrap_or(1) });
             }
             FaultKind::Garbage => {
                 let a = tick(f.at_s);
@@ -315,9 +315,11 @@ pub fn controller_plan(faults: &[Fault], robot: usize, period_s: f64) -> FaultPl
                     GarbageValue::NegInf => Garbage::NegInf,
                     GarbageValue::Huge => Garbage::Huge,
                 };
-                plan.garbage = Some((a, b, g));
+                plan.set(ControllerFault::Garbage { from: a, to: b, value: g });
             }
-            FaultKind::ClockJump => plan.clock_jump = Some((tick(f.at_s), f.by_s.unwrap_or(0.0))),
+            FaultKind::ClockJump => {
+                plan.set(ControllerFault::ClockJump { at: tick(f.at_s), by_s: f.by_s.unwrap_or(0.0) })
+            }
             _ => {}
         }
     }
@@ -372,10 +374,16 @@ mod tests {
                 .map(|s| parse_flag(s).unwrap().validate(3, 10.0).unwrap())
                 .collect();
         let p = controller_plan(&faults, 2, 1e-3);
-        assert_eq!(p.delay, Some((1000, 1500, 2_000_000)));
-        assert_eq!(p.drop, Some((2000, u64::MAX, 3)));
-        assert_eq!(p.clock_jump, None);
-        assert_eq!(controller_plan(&faults, 1, 1e-3).clock_jump, Some((3000, 0.5)));
+        let all: Vec<_> = p.iter().copied().collect();
+        assert_eq!(
+            all,
+            [
+                ControllerFault::Drop { from: 2000, to: u64::MAX, every: 3 },
+                ControllerFault::Delay { from: 1000, to: 1500, by_ns: 2_000_000 }
+            ]
+        );
+        let all: Vec<_> = controller_plan(&faults, 1, 1e-3).iter().copied().collect();
+        assert_eq!(all, [ControllerFault::ClockJump { at: 3000, by_s: 0.5 }]);
         assert_eq!(controller_plan(&faults, 3, 1e-3), FaultPlan::default());
     }
 }

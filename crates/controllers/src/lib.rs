@@ -8,6 +8,7 @@
 //! struct. The simulator and the controller process call the very same code.
 
 pub mod baseline;
+pub mod fault;
 pub mod identify;
 pub mod law;
 pub mod process;

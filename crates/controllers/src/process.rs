@@ -10,6 +10,8 @@ use cotransport_core::clock::Monotonic;
 use cotransport_core::transport::ControllerTransport;
 use cotransport_core::{monotonic_ns, LocalClock, Ticker};
 
+use crate::fault::FaultyTransport;
+pub use crate::fault::{ControllerFault, FaultPlan, Garbage};
 use crate::law::ControlLaw;
 use crate::task::{ControllerTask, Step};
 
@@ -37,45 +39,6 @@ pub enum TimeSource {
     Wall,
 }
 
-/// What a `garbage` fault sends.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Garbage {
-    /// NaN.
-    Nan,
-    /// +∞.
-    Inf,
-    /// −∞.
-    NegInf,
-    /// 1e6 N.
-    Huge,
-}
-
-impl Garbage {
-    /// The value sent in every component.
-    pub fn value(self) -> f64 {
-        match self {
-            Garbage::Nan => f64::NAN,
-            Garbage::Inf => f64::INFINITY,
-            Garbage::NegInf => f64::NEG_INFINITY,
-            Garbage::Huge => 1e6,
-        }
-    }
-}
-
-/// Faults this controller injects into its own answers (fault injection), by sample tick:
-/// each window is `[from, to)`.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct FaultPlan {
-    /// Delay every answer by `ns` (late commands).
-    pub delay: Option<(u64, u64, u64)>,
-    /// Drop every `k`-th command.
-    pub drop: Option<(u64, u64, u64)>,
-    /// Send garbage instead of the command.
-    pub garbage: Option<(u64, u64, Garbage)>,
-    /// From this tick on, the local clock reads `by` seconds more.
-    pub clock_jump: Option<(u64, f64)>,
-}
-
 /// A controller loop's settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ControllerConfig {
@@ -96,7 +59,8 @@ pub struct ControllerConfig {
     pub start_timeout: Duration,
     /// Samples answered before the allocation counter's baseline is taken.
     pub warmup: u64,
-    /// Injected faults (none normally).
+    /// Injected faults (none normally): [`run`] sends through a [`FaultyTransport`] and the
+    /// task reads a [`crate::fault::JumpingClock`] that follow it.
     pub faults: FaultPlan,
 }
 
@@ -160,6 +124,9 @@ pub const RESUME_BLEND_S: f64 = 0.3;
 /// `plant_alive` is asked only when no sample came for the plant timeout: a plant that is
 /// alive but paused (its process stopped, its host stalled — docs/DESIGN.md, "Stalls are the
 /// machine's") is waited for; only a plant that is gone ends the loop.
+///
+/// The controller's injected faults (`cfg.faults`) are the transport's: every command goes
+/// through a [`FaultyTransport`] (its faults counted in the report's `faulted`).
 pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
     law: &mut L,
     transport: &mut T,
@@ -167,6 +134,7 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
     rejoin: bool,
     mut plant_alive: impl FnMut() -> bool,
 ) -> ControllerReport {
+    let mut transport = FaultyTransport::new(transport, cfg.faults);
     let mut task = ControllerTask::new(*law, *cfg, rejoin);
     let mut ending = Ending::PlantLost;
     let mut last_seen = monotonic_ns();
@@ -203,7 +171,7 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
                 (w, Some(d))
             }
         };
-        match task.step(transport, &Monotonic, woke, scheduled) {
+        match task.step(&mut transport, &Monotonic, woke, scheduled) {
             Step::Stopped => {
                 ending = Ending::Stopped;
                 break;
@@ -237,6 +205,7 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
     }
     let mut r = task.report().clone();
     r.ending = ending;
+    r.faulted = transport.faulted();
     r.allocations_after_warmup = task.allocations_after_warmup();
     r.counted = r.answered.saturating_sub(cfg.warmup);
     *law = task.into_law();

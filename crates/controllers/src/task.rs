@@ -9,11 +9,12 @@
 
 use cotransport_core::alloc::thread_allocations as allocations;
 use cotransport_core::clock::Clock;
-use cotransport_core::transport::ControllerTransport;
+use cotransport_core::transport::{ControllerTransport, Sent};
 use cotransport_core::{LocalClock, RobotCommand, RobotSample, LAW_STATE_LEN};
 use nalgebra::Vector3;
 
 use crate::baseline::CentralizedSqueezeLaw;
+use crate::fault::JumpingClock;
 use crate::law::{ControlLaw, ForceState};
 use crate::process::{ControllerConfig, ControllerReport, Ending, TimeSource, RESUME_BLEND_S};
 
@@ -21,7 +22,8 @@ use crate::process::{ControllerConfig, ControllerReport, Ending, TimeSource, RES
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Step {
     /// Sample `tick` of the run that started at `epoch_ns` was answered (or its answer
-    /// dropped by a fault); `last`: it was the run's last.
+    /// withheld by the transport, an injected drop: then `last` is false); `last`: it was the
+    /// run's last.
     Answered {
         /// The sample's tick.
         tick: u64,
@@ -54,7 +56,8 @@ pub struct ControllerTask<L> {
     /// The blend's fraction per tick.
     alpha: f64,
     was_safe: bool,
-    dropped_window: u64,
+    /// The local clock (with the plan's clock jump, if any).
+    clock: JumpingClock,
     alloc_base: u64,
     t_local_s: f64,
 }
@@ -86,7 +89,7 @@ impl<L: ControlLaw + Copy> ControllerTask<L> {
             newest: RobotSample::default(),
             blend: None,
             was_safe: false,
-            dropped_window: 0,
+            clock: JumpingClock::new(cfg.clock, &cfg.faults),
             alloc_base: allocations(),
             t_local_s: 0.0,
         }
@@ -157,30 +160,29 @@ impl<L: ControlLaw + Copy> ControllerTask<L> {
         blend_after_safe_mode(&mut self.law, &mut self.blend, &mut self.was_safe, self.alpha, sample);
         let (tick, epoch_ns, published_ns) = (sample.tick, sample.epoch_ns, sample.published_ns);
         let last = sample.flags & RobotSample::FLAG_LAST != 0;
-        let jump = self.cfg.faults.clock_jump.filter(|&(at, _)| sample.tick >= at).map_or(0.0, |(_, by)| by);
-        let t_local = jump + local_time(&self.cfg, sample, woke);
+        let t_local = local_time(&self.clock, self.cfg.time, sample, woke);
         self.t_local_s = t_local;
         let mut c = self.law.update(sample, t_local);
         c.law_state = self.law.force_state().map_or([0.0; LAW_STATE_LEN], ForceState::to_array);
         self.last_tick = Some(tick);
-        if !self.inject_faults(&mut c, tick, woke) {
-            return Step::Answered { tick, epoch_ns, last: false };
-        }
         let latency = match scheduled {
             Some(d) => woke as i64 - d as i64,
             None => woke as i64 - published_ns as i64,
         };
-        self.report.answered += 1;
-        if self.report.answered == self.cfg.warmup {
+        let answered = self.report.answered + 1;
+        if answered == self.cfg.warmup {
             cotransport_core::alloc::arm();
             self.alloc_base = allocations();
         }
-        let alloc = if self.report.answered > self.cfg.warmup { allocations() - self.alloc_base } else { 0 };
+        let alloc = if answered > self.cfg.warmup { allocations() - self.alloc_base } else { 0 };
         stamp(&mut c, self.cfg.robot, t_local, woke, latency, alloc);
         c.sent_ns = clock.now_ns();
-        if transport.send(&c).is_err() {
-            self.report.port_errors += 1;
+        match transport.send_answer(&c) {
+            Ok(Sent::Delivered) => {}
+            Ok(Sent::Withheld) => return Step::Answered { tick, epoch_ns, last: false },
+            Err(_) => self.report.port_errors += 1,
         }
+        self.report.answered = answered;
         Step::Answered { tick, epoch_ns, last }
     }
 
@@ -282,28 +284,6 @@ impl<L: ControlLaw + Copy> ControllerTask<L> {
         if transport.send(&c).is_err() {
             self.report.port_errors += 1;
         }
-    }
-
-    /// The injected faults of sample `tick` on its command; `false`: the command is dropped.
-    #[inline]
-    fn inject_faults(&mut self, c: &mut RobotCommand, tick: u64, woke: u64) -> bool {
-        let faults = &self.cfg.faults;
-        if let Some(g) = within(faults.garbage, tick) {
-            c.force_n = [g.value(); 3];
-            self.report.faulted += 1;
-        }
-        if let Some(every) = within(faults.drop, tick) {
-            self.dropped_window += 1;
-            if self.dropped_window.is_multiple_of(every) {
-                self.report.faulted += 1;
-                return false;
-            }
-        }
-        if let Some(ns) = within(faults.delay, tick) {
-            cotransport_core::clock::sleep_until_ns(woke + ns);
-            self.report.faulted += 1;
-        }
-        true
     }
 }
 
@@ -466,10 +446,10 @@ enum Taken {
 /// The local time a controller reads for `sample` woken at `woke` (docs/DESIGN.md, "The
 /// tick"): its clock over the sample's `t_k`, or over the wall time since the epoch.
 #[inline]
-fn local_time(cfg: &ControllerConfig, sample: &RobotSample, woke: u64) -> f64 {
-    match cfg.time {
-        TimeSource::Sample => cfg.clock.read(sample.t_s),
-        TimeSource::Wall => cfg.clock.read(woke.saturating_sub(sample.epoch_ns) as f64 * 1e-9),
+fn local_time(clock: &JumpingClock, time: TimeSource, sample: &RobotSample, woke: u64) -> f64 {
+    match time {
+        TimeSource::Sample => clock.read(sample.tick, sample.t_s),
+        TimeSource::Wall => clock.read(sample.tick, woke.saturating_sub(sample.epoch_ns) as f64 * 1e-9),
     }
 }
 
@@ -492,8 +472,4 @@ fn bridge_gap<L: ControlLaw>(law: &mut L, last_tick: Option<u64>, s: &RobotSampl
             law.skip_to(s.tick - t - 1, s);
         }
     }
-}
-
-fn within<V: Copy>(w: Option<(u64, u64, V)>, tick: u64) -> Option<V> {
-    w.filter(|&(a, b, _)| tick >= a && tick < b).map(|(_, _, v)| v)
 }

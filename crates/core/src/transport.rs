@@ -149,6 +149,49 @@ pub trait ControllerTransport {
     }
     /// Sends a command.
     fn send(&mut self, command: &RobotCommand) -> Result<(), PortError>;
+    /// Sends the answer to a sample and says what became of it: a wrapper may withhold it on
+    /// purpose (the controllers' drop fault), which the caller must not count as answered.
+    #[inline]
+    fn send_answer(&mut self, command: &RobotCommand) -> Result<Sent, PortError> {
+        self.send(command).map(|()| Sent::Delivered)
+    }
+}
+
+/// What became of a command handed to [`ControllerTransport::send_answer`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sent {
+    /// On its way to the plant.
+    Delivered,
+    /// Withheld on purpose (an injected drop): the plant never sees it.
+    Withheld,
+}
+
+/// A borrowed transport is a transport (a wrapper may own either).
+impl<T: ControllerTransport> ControllerTransport for &mut T {
+    #[inline]
+    fn wait_wake(&mut self, timeout: Duration) -> Result<bool, PortError> {
+        (**self).wait_wake(timeout)
+    }
+    #[inline]
+    fn next_sample(&mut self) -> Result<Option<RobotSample>, PortError> {
+        (**self).next_sample()
+    }
+    #[inline]
+    fn take_sample(&mut self, f: impl FnOnce(&RobotSample)) -> Result<bool, PortError> {
+        (**self).take_sample(f)
+    }
+    #[inline]
+    fn newest(&mut self) -> Result<Option<RobotSample>, PortError> {
+        (**self).newest()
+    }
+    #[inline]
+    fn send(&mut self, command: &RobotCommand) -> Result<(), PortError> {
+        (**self).send(command)
+    }
+    #[inline]
+    fn send_answer(&mut self, command: &RobotCommand) -> Result<Sent, PortError> {
+        (**self).send_answer(command)
+    }
 }
 
 /// Where the plant loop writes its progress for other processes (the shared-memory status

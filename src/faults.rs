@@ -16,7 +16,7 @@
 //! launcher's fire when the plant reaches tick `at_s / period` (its status page; the grid may
 //! have slipped behind the wall clock), and a stall lasts `duration_s` of wall time.
 
-use cotransport_controllers::process::{FaultPlan, Garbage};
+use cotransport_controllers::process::{ControllerFault, FaultPlan, Garbage};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, RobotId};
@@ -470,18 +470,18 @@ pub fn controller_plan(faults: &[Fault], robot: RobotId, period_s: f64) -> Fault
         match *f {
             Fault::Delay { at_s, duration_s, by_s, .. } => {
                 let (a, b) = window(at_s, duration_s);
-                plan.delay = Some((a, b, (by_s * 1e9) as u64));
+                plan.set(ControllerFault::Delay { from: a, to: b, by_ns: (by_s * 1e9) as u64 });
             }
             Fault::Drop { at_s, duration_s, every, .. } => {
                 let (a, b) = window(at_s, duration_s);
-                plan.drop = Some((a, b, every));
+                plan.set(ControllerFault::Drop { from: a, to: b, every });
             }
             Fault::Garbage { at_s, duration_s, value, .. } => {
                 let a = tick(at_s);
                 let b = duration_s.map_or(a + 1, |d| tick(at_s + d));
-                plan.garbage = Some((a, b, value));
+                plan.set(ControllerFault::Garbage { from: a, to: b, value });
             }
-            Fault::ClockJump { at_s, by_s, .. } => plan.clock_jump = Some((tick(at_s), by_s)),
+            Fault::ClockJump { at_s, by_s, .. } => plan.set(ControllerFault::ClockJump { at: tick(at_s), by_s }),
             _ => {}
         }
     }
@@ -540,10 +540,16 @@ mod tests {
                 .collect();
         let robot = |n| RobotId::new(n).unwrap();
         let p = controller_plan(&faults, robot(2), 1e-3);
-        assert_eq!(p.delay, Some((1000, 1500, 2_000_000)));
-        assert_eq!(p.drop, Some((2000, u64::MAX, 3)));
-        assert_eq!(p.clock_jump, None);
-        assert_eq!(controller_plan(&faults, robot(1), 1e-3).clock_jump, Some((3000, 0.5)));
+        let all: Vec<_> = p.iter().copied().collect();
+        assert_eq!(
+            all,
+            [
+                ControllerFault::Drop { from: 2000, to: u64::MAX, every: 3 },
+                ControllerFault::Delay { from: 1000, to: 1500, by_ns: 2_000_000 }
+            ]
+        );
+        let all: Vec<_> = controller_plan(&faults, robot(1), 1e-3).iter().copied().collect();
+        assert_eq!(all, [ControllerFault::ClockJump { at: 3000, by_s: 0.5 }]);
         assert_eq!(controller_plan(&faults, robot(3), 1e-3), FaultPlan::default());
     }
 }

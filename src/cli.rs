@@ -33,7 +33,7 @@ pub enum Command {
     /// Run a scenario through real processes at 1 kHz: plant, one controller per robot,
     /// recorder, over iceoryx2 shared memory (with no scenario: the paper's trapezoid).
     Run(RunArgs),
-    /// Run a scenario through the deterministic in-process simulator (DESIGN §3).
+    /// Run a scenario through the deterministic in-process simulator (docs/DESIGN.md, "The tick").
     Sim(SimArgs),
     /// Identify the squeeze subspace from infeasible set points (Proposition 2).
     Identify(IdentifyArgs),

@@ -316,7 +316,7 @@ pub struct RawRuntime {
     pub connect: Option<String>,
 }
 
-/// How controllers are woken (DESIGN §3).
+/// How controllers are woken (docs/DESIGN.md, "The tick").
 #[derive(Deserialize, serde::Serialize, Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum RunMode {
@@ -337,7 +337,7 @@ impl RunMode {
     }
 }
 
-/// Which time a controller's clock transforms (DESIGN §3).
+/// Which time a controller's clock transforms (docs/DESIGN.md, "The tick").
 #[derive(Deserialize, serde::Serialize, Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum TimeMode {

@@ -175,7 +175,7 @@ fn identified_basis_builds_a_consistent_setpoint() {
     assert!(b.final_squeeze_error_n < 0.5, "{}", b.final_squeeze_error_n);
 }
 
-/// DESIGN §7.5: with the load's damping, the integral force law keeps a memory of the damping
+/// docs/DESIGN.md, "Corrections to the paper", 5: with the load's damping, the integral force law keeps a memory of the damping
 /// impulse, `Σ z_i`, and the load stops short of the target by `k_f b d / (N K_p)`; without
 /// damping it reaches `x*` exactly (Theorem 1).
 #[test]
@@ -195,7 +195,7 @@ fn damping_leaves_the_predicted_steady_offset() {
     assert!(free.final_tracking_error_m < 1e-6, "undamped offset {}", free.final_tracking_error_m);
 }
 
-/// DESIGN §1: a world-frame set point fails once the load is rotated (here it starts at
+/// docs/DESIGN.md, "The model": a world-frame set point fails once the load is rotated (here it starts at
 /// 0.5 rad and is to hold there): the load spins away and the robots end up pulling. The
 /// contact-frame set point turns with the wrist and converges.
 #[test]

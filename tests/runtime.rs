@@ -1,5 +1,5 @@
 //! The real-time runtime through real processes and real iceoryx2 shared memory: the
-//! DESIGN §3 invariant against the simulator, the wiring (decentralization), one publisher per
+//! docs/DESIGN.md, "The tick" invariant against the simulator, the wiring (decentralization), one publisher per
 //! service, parallel domains, start and stop, and nothing left behind.
 
 mod common;

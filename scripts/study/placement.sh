@@ -1,5 +1,5 @@
 #!/bin/bash
-# Round trip per placement of the controllers (DESIGN §4), one run each: plant on core 1.
+# Round trip per placement of the controllers (docs/DESIGN.md, "Real time"), one run each: plant on core 1.
 # Usage: scripts/study/placement.sh (from the repository, after cargo build --release).
 exe=${EXE:-target/release/cotransport}
 for n in 3 8 16 32 64; do

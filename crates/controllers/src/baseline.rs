@@ -10,7 +10,7 @@ use crate::trajectory::RobotTrajectory;
 
 /// Centralized squeeze control (18) of [4]: one controller that sees every robot's force and
 /// knows the grasp `A`. Motion control is still (14) per robot; the force loop acts only on
-/// the squeeze component `f_s` (the projection of `f` on `N(A(θ)ᵀ)`, DESIGN §7.4), so
+/// the squeeze component `f_s` (the projection of `f` on `N(A(θ)ᵀ)`, docs/DESIGN.md, "Corrections to the paper", 4), so
 /// `F_s ∈ N(Aᵀ)` and force control does not disturb the motion:
 /// `F_s = R(θ)(k_f z + f_sd)`, `z_{k+1} = z_k − T (R(θ)ᵀ f_s − f_sd)`.
 #[derive(Clone, Debug)]

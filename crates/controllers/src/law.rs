@@ -1,5 +1,5 @@
 //! The decentralized motion and force control law (paper §III): `F_i = F_m,i + F_s,i` with the
-//! PD motion law (14) and the integral force law (20), `C(s) = k_f/s`, discretized as DESIGN §3
+//! PD motion law (14) and the integral force law (20), `C(s) = k_f/s`, discretized as docs/DESIGN.md, "The tick"
 //! fixes: the output uses the integrator state from before the sample, then the state is
 //! updated with the sample.
 //!
@@ -88,7 +88,7 @@ impl MotionGains {
 /// The frame the squeeze set point `f_sd,i` is held in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum SetpointFrame {
-    /// The robot's wrist frame, turned by its own angle (DESIGN §1; default).
+    /// The robot's wrist frame, turned by its own angle (docs/DESIGN.md, "The model"; default).
     #[default]
     Contact,
     /// A constant world-frame vector (unstable once the load rotates; for comparison).

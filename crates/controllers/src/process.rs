@@ -1,5 +1,5 @@
 //! A controller process's loop: wake, read its own robot's newest sample, run the law, send
-//! the command. The law is the very function the simulator calls. Two modes (DESIGN §3):
+//! the command. The law is the very function the simulator calls. Two modes (docs/DESIGN.md, "The tick"):
 //! `lockstep` wakes on the plant's event; `free` runs its own periodic timer (an independent
 //! DSP clock, optionally drifting) and answers the newest sample. Setup allocates;
 //! [`run`]'s ticks do not.
@@ -29,7 +29,7 @@ pub enum Mode {
     },
 }
 
-/// Which time the controller's clock transforms (DESIGN §3).
+/// Which time the controller's clock transforms (docs/DESIGN.md, "The tick").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum TimeSource {
     /// The sample's simulated time `t_k` (reproducible; the simulator's).

@@ -1,5 +1,5 @@
-//! Clocks: `CLOCK_MONOTONIC` reads and absolute-deadline sleeps (DESIGN §4), and the local
-//! clocks with offset and drift of the skew injection (DESIGN §3). A robot whose clock runs
+//! Clocks: `CLOCK_MONOTONIC` reads and absolute-deadline sleeps (docs/DESIGN.md, "Real time"), and the local
+//! clocks with offset and drift of the skew injection (docs/DESIGN.md, "The tick"). A robot whose clock runs
 //! ahead evaluates its desired trajectory early (the paper's asynchronous start, Figs. 10–12);
 //! skew is a clock, not a special case in the controllers.
 
@@ -105,7 +105,7 @@ pub fn sleep_until_ns(deadline_ns: u64) -> u64 {
     monotonic_ns()
 }
 
-/// A periodic ticker on one absolute grid of deadlines, `epoch + k · period` (DESIGN §4): a
+/// A periodic ticker on one absolute grid of deadlines, `epoch + k · period` (docs/DESIGN.md, "Real time"): a
 /// late tick does not shift the grid.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Ticker {

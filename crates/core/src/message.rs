@@ -14,7 +14,7 @@ pub const MAX_RT_ROBOTS: usize = 128;
 /// where the dead one stopped. Opaque to the plant; each law documents its own layout.
 pub const LAW_STATE_LEN: usize = 8;
 
-/// Robot `i`'s sample `y_k,i` at tick `k` (DESIGN §3): its own pose, velocity and the force it
+/// Robot `i`'s sample `y_k,i` at tick `k` (docs/DESIGN.md, "The tick"): its own pose, velocity and the force it
 /// exerts on the load, `f_i(t_k⁻)` (zero before the first step). Nothing of any other robot.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Default)]

@@ -1,4 +1,4 @@
-//! Real-time setup of a process (DESIGN §4): memory locked and the stack pre-faulted, the
+//! Real-time setup of a process (docs/DESIGN.md, "Real time"): memory locked and the stack pre-faulted, the
 //! process pinned to a core, SCHED_FIFO at a priority. Where the machine does not allow it,
 //! one warning and normal scheduling — or an error when real time is required.
 

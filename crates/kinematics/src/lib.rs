@@ -1,11 +1,11 @@
 //! Rigid-grasp kinematics of the paper (§II, eqs. (2)–(8)), with the corrections of
-//! DESIGN §7: `Ȧ_i` carries the factor `θ̇` (eq. (6)), eq. (5)'s left side is `ẍ_i`, and the
+//! docs/DESIGN.md, "Corrections to the paper": `Ȧ_i` carries the factor `θ̇` (eq. (6)), eq. (5)'s left side is `ẍ_i`, and the
 //! attachment `r_i` is given in the **load** frame.
 //!
 //! Everything here is geometry: no mass, no force law. The plant (dynamics), the controllers
 //! (a robot's own desired position, the centralized baseline) and the reports (squeeze
 //! component, contact angle) share it, so this is its own crate: `plant` and `controllers` must
-//! never depend on each other (DESIGN §5).
+//! never depend on each other (docs/DESIGN.md, "The layout").
 //!
 //! Conventions: a planar pose or velocity is `(θ, x, y)`, orientation first (the paper's
 //! convention); a planar wrench is `(torque, fx, fy)`. Robot `i` is attached at `r_i`, a vector
@@ -102,7 +102,7 @@ pub fn jacobian(theta: f64, attach_m: &Vector2<f64>) -> Matrix3<f64> {
     Matrix3::new(1.0, 0.0, 0.0, s * rx + c * ry, 1.0, 0.0, -c * rx + s * ry, 0.0, 1.0)
 }
 
-/// Eq. (6) corrected (DESIGN §7.1): `Ȧ_i = θ̇ · [[0,0,0], [c r_x − s r_y,0,0], [s r_x + c r_y,0,0]]`.
+/// Eq. (6) corrected (docs/DESIGN.md, "Corrections to the paper", 1): `Ȧ_i = θ̇ · [[0,0,0], [c r_x − s r_y,0,0], [s r_x + c r_y,0,0]]`.
 /// The printed eq. (6) is `∂A_i/∂θ` and lacks the factor `θ̇`; without it energy is not
 /// conserved.
 #[inline]
@@ -211,7 +211,7 @@ impl Grasp {
     }
 
     /// The squeeze component of the stacked force `f`: its orthogonal projection on
-    /// `N(A(θ)ᵀ)`, `f_s = f − A (AᵀA)⁻¹ Aᵀ f` (DESIGN §7.4's projector written for the range).
+    /// `N(A(θ)ᵀ)`, `f_s = f − A (AᵀA)⁻¹ Aᵀ f` (docs/DESIGN.md, "Corrections to the paper", 4's projector written for the range).
     /// O(N) and allocation-free: suitable for the centralized baseline's loop.
     pub fn squeeze_component_into(&self, theta: f64, f: &[Planar], out: &mut [Planar]) {
         let mask = self.contact.mask();

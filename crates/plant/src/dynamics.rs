@@ -1,4 +1,4 @@
-//! Reduced load dynamics (DESIGN §1):
+//! Reduced load dynamics (docs/DESIGN.md, "The model"):
 //! `(M_c + Σ A_iᵀ M_i A_i) ẍ_c = Σ A_iᵀ (F_i − M_i Ȧ_i ẋ_c) − B ẋ_c`,
 //! `f_i = F_i − M_i (A_i ẍ_c + Ȧ_i ẋ_c)` (the force robot `i` exerts on the load, eq. (7)
 //! with `m_i ẍ_i = F_i − f_i`), integrated by classical RK4 with the commands held constant.
@@ -19,7 +19,7 @@ pub struct LoadParams {
     pub inertia_kg_m2: f64,
     /// `b_c`, rotational damping [N m s/rad].
     pub damping_rot_nms: f64,
-    /// `b`, translational damping [N s/m] (Table I prints N m s: DESIGN §7.7).
+    /// `b`, translational damping [N s/m] (Table I prints N m s: docs/DESIGN.md, "Corrections to the paper", 7).
     pub damping_lin_nspm: f64,
 }
 
@@ -259,7 +259,7 @@ impl PlantModel {
     }
 }
 
-/// The plant as the loop runs it (DESIGN §3): state, the forces at the end of the last step,
+/// The plant as the loop runs it (docs/DESIGN.md, "The tick"): state, the forces at the end of the last step,
 /// the force sensor. Everything is allocated in [`Plant::new`]; [`Plant::sample_into`] and
 /// [`Plant::step`] never allocate.
 #[derive(Clone, Debug)]
@@ -332,7 +332,7 @@ impl Plant {
         self.period_s
     }
 
-    /// Step 1 of DESIGN §3: every robot's sample `y_k,i = (x_i(t_k), ẋ_i(t_k), f_i(t_k⁻))`,
+    /// Step 1 of docs/DESIGN.md, "The tick": every robot's sample `y_k,i = (x_i(t_k), ẋ_i(t_k), f_i(t_k⁻))`,
     /// the force through the sensor model, with the sensor's integrating channel over the
     /// readings of every earlier sample ([`RobotSample::force_integral_ns`]).
     pub fn sample_into(&mut self, out: &mut [RobotSample]) {
@@ -360,7 +360,7 @@ impl Plant {
         }
     }
 
-    /// Step 4 of DESIGN §3: integrate `[t_k, t_{k+1})` with `applied` held, then store
+    /// Step 4 of docs/DESIGN.md, "The tick": integrate `[t_k, t_{k+1})` with `applied` held, then store
     /// `f_i(t_{k+1}⁻)`.
     pub fn step(&mut self, applied: &[Planar]) {
         let h = self.period_s / self.substeps as f64;

@@ -1,5 +1,5 @@
-//! The plant: the paper's load held by N robots (§II, DESIGN §1), integrated one period at a
-//! time under the timing contract of DESIGN §3, and the contact-force sensor model.
+//! The plant: the paper's load held by N robots (§II, docs/DESIGN.md, "The model"), integrated one period at a
+//! time under the timing contract of docs/DESIGN.md, "The tick", and the contact-force sensor model.
 //!
 //! The constraint `x_i = φ_i(x_c)` is eliminated, so only the load's pose and velocity are
 //! state; a step costs O(N) whatever N is (the system matrix is 3×3).

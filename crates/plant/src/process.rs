@@ -1,4 +1,4 @@
-//! The plant process's hard loop (DESIGN §3, §4): on one absolute grid of deadlines, each tick
+//! The plant process's hard loop (docs/DESIGN.md, "The tick" and "Real time"): on one absolute grid of deadlines, each tick
 //! takes the commands that answer the previous sample, samples, integrates one period, then
 //! publishes the samples and wakes the controllers — core by core, the other cores' first, one
 //! `FUTEX_WAKE` per core where a controller waits (the transport's wake-up: `cotransport-iceoryx2`'s wake board) — and
@@ -17,7 +17,7 @@
 //!
 //! Order within a tick: the commands are taken *before* sample `k` is published. A command
 //! answering `k − 1` must have arrived before tick `k`'s deadline either way, so this is the
-//! order of DESIGN §3 for every on-time command; it also keeps a fast controller's answer to
+//! order of docs/DESIGN.md, "The tick" for every on-time command; it also keeps a fast controller's answer to
 //! sample `k` from displacing the answer to `k − 1` in the one-sample buffer. The step is
 //! integrated before the samples go out (they are `y_k`, taken before it): publishing is the
 //! tick's last real work, so a controller sharing the plant's core answers without waiting

@@ -41,7 +41,7 @@ pub enum SafeMode {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SafetyConfig {
     /// Ticks without a valid, on-time command before the safe mode (the held command bridges
-    /// them, DESIGN §3).
+    /// them, docs/DESIGN.md, "The tick").
     pub watchdog_ticks: u32,
     /// What the drive does then.
     pub mode: SafeMode,

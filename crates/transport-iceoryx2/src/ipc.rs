@@ -1,4 +1,4 @@
-//! The domain's iceoryx2 services and the ports each process holds (DESIGN §2).
+//! The domain's iceoryx2 services and the ports each process holds (docs/DESIGN.md, "The processes").
 //!
 //! Per robot `i` (1-based): `robot/<i>/state` (plant → controller i, and observers) and
 //! `robot/<i>/command` (controller i → plant, and observers); and `plant/telemetry` (plant →

@@ -364,7 +364,7 @@ fn clean_removes_what_a_crashed_launcher_left() {
     assert_nothing_left(&d);
 }
 
-/// 64 robots, woken by one futex word per core (crates/runtime/src/wake.rs): each controller
+/// 64 robots, woken by one futex word per core (transport-iceoryx2/src/wake.rs): each controller
 /// still subscribes to its own robot's state only, receives nothing else, answers, and no
 /// loop allocates; the plant makes at most one wake-up system call per core and tick.
 #[test]

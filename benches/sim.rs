@@ -1,15 +1,15 @@
 //! Simulator cost: one tick at N = 3, 30, 300 robots (it should grow linearly with N) and the
 //! whole 10 s three-robot trapezoid (10 000 ticks), without file output.
 
-use cotransport::cli::load_scenario;
-use cotransport::record::RunRecorder;
-use cotransport::Simulator;
+use cotransport_record::summary::RunRecorder;
+use cotransport_scenario::Scenario;
+use cotransport_sim::Simulator;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 
 fn tick(c: &mut Criterion) {
     let mut g = c.benchmark_group("tick");
     for n in [3usize, 30, 300] {
-        let mut s = load_scenario("paper-trapezoid").unwrap();
+        let mut s = Scenario::load("paper-trapezoid").unwrap();
         if n != 3 {
             s.with_ring(n).unwrap();
         }
@@ -22,7 +22,7 @@ fn tick(c: &mut Criterion) {
 }
 
 fn scenario(c: &mut Criterion) {
-    let s = load_scenario("paper-trapezoid").unwrap();
+    let s = Scenario::load("paper-trapezoid").unwrap();
     c.bench_function("paper-trapezoid 10 s", |b| b.iter(|| Simulator::new(&s).run(&mut ())));
     c.bench_function("paper-trapezoid 10 s + summary", |b| {
         b.iter(|| {

@@ -2,19 +2,22 @@
 //! a function of its parsed arguments. Exit codes: 0 success, 1 a run that failed or broke a
 //! budget, 2 bad input (scenario, flags).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-use crate::config::{ConfigError, Placement, RobotId, RunConfig, ScenarioSource, Supervision, CONFIG_VERSION};
-use crate::identify::identify;
-use crate::paper;
-use crate::plots;
-use crate::progress;
-use crate::record::{RunRecorder, Summary};
-use crate::scenario::{RunMode, Scenario, ScenarioError, TimeMode};
-use crate::sim::Simulator;
 use anyhow::{bail, Context, Result};
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, CommandFactory, Parser, Subcommand};
+use cotransport_record::output::{print_summary, run_dir, write_summary};
+use cotransport_record::plots;
+use cotransport_record::summary::RunRecorder;
+use cotransport_run::config::{Placement, RunConfig, ScenarioSource, Supervision, CONFIG_VERSION};
+use cotransport_run::domains::RunDescriptor;
+use cotransport_run::progress;
+use cotransport_scenario::scenario::{RunMode, Scenario, ScenarioError, TimeMode};
+use cotransport_scenario::{ConfigError, RobotId, UsageError};
+use cotransport_sim::identify::identify;
+use cotransport_sim::Simulator;
+use cotransport_tools::paper;
 
 /// cotransport: decentralized collaborative load transport (the paper's motion and force
 /// control) as a zero-copy shared-memory real-time system.
@@ -41,7 +44,7 @@ pub enum Command {
     Paper(PaperArgs),
     /// One scenario over the cartesian product of swept parameters (`--set gains.kf=1:10:1`),
     /// in the simulator on every core (or `--rt`): sweep.csv, sweep.json, sweep.md and plots.
-    Sweep(crate::sweep::SweepArgs),
+    Sweep(cotransport_tools::sweep::SweepArgs),
     /// List the scenarios shipped with cotransport.
     Scenarios,
     /// A report from run directories: paper-style and timing plots, report.md; with two, a
@@ -71,7 +74,7 @@ pub enum Command {
         dry_run: bool,
     },
     /// A live terminal dashboard of a running domain (the newest by default), read-only.
-    Monitor(crate::monitor::MonitorArgs),
+    Monitor(cotransport_tools::monitor::MonitorArgs),
     /// Shell completions for bash, zsh, fish, elvish or PowerShell, on stdout.
     Completions {
         /// The shell.
@@ -91,10 +94,10 @@ pub enum Command {
     /// The recorder process (normally started by `cotransport run`).
     Record(RecordArgs),
     /// The latency harness: jitter, round trip, clock skew, scale, loop-timing budget.
-    Bench(crate::bench::BenchArgs),
+    Bench(cotransport_bench::harness::BenchArgs),
     /// A baseline process of the latency harness (started by `cotransport bench`).
     #[command(hide = true)]
-    BenchPeer(crate::bench::PeerArgs),
+    BenchPeer(cotransport_bench::harness::PeerArgs),
 }
 
 /// The scenario and its overrides (converted into a [`ScenarioSource`], then resolved into the
@@ -198,7 +201,7 @@ pub struct RuntimeArgs {
     pub no_stage: bool,
     /// Restart a controller that dies (`on-failure`, default) or not (`never`).
     #[arg(long, value_enum)]
-    pub restart: Option<crate::scenario::RestartPolicy>,
+    pub restart: Option<cotransport_scenario::scenario::RestartPolicy>,
     /// Restarts allowed per controller [default: 3].
     #[arg(long)]
     pub max_restarts: Option<u32>,
@@ -429,41 +432,37 @@ pub fn exit_code(e: &anyhow::Error) -> u8 {
             return c.exit_code();
         }
         if c.downcast_ref::<ScenarioError>().is_some() || c.downcast_ref::<UsageError>().is_some() {
-            return crate::config::EXIT_BAD_INPUT;
+            return cotransport_scenario::EXIT_BAD_INPUT;
         }
     }
     1
 }
-
-/// A flag of a command other than the run's (`identify`, `monitor`, `bench`) that cannot be
-/// used (exit code 2). The run's own are [`ConfigError`]s.
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct UsageError(pub String);
 
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         None => {
             let sa = ScenarioArgs { scenario: "paper-trapezoid".into(), ..Default::default() };
             let out = OutputArgs { plots: true, ..Default::default() };
-            crate::supervisor::run(run_config(&sa, &RuntimeArgs::default())?, &out.output())
+            cotransport_run::supervisor::run(run_config(&sa, &RuntimeArgs::default())?, &out.output())
         }
-        Some(Command::Run(a)) => crate::supervisor::run(run_config(&a.scenario, &a.runtime)?, &a.output.output()),
-        Some(Command::Clean { domains, dry_run }) => crate::domains::clean(&domains, dry_run),
-        Some(Command::Domains { json }) => crate::domains::domains(json),
-        Some(Command::Report { runs, json }) => crate::report::main(&runs, json),
-        Some(Command::Monitor(a)) => crate::monitor::main(&a),
-        Some(Command::Completions { shell }) => crate::shell::completions(shell),
-        Some(Command::Man { out }) => crate::shell::man_pages(&out),
+        Some(Command::Run(a)) => {
+            cotransport_run::supervisor::run(run_config(&a.scenario, &a.runtime)?, &a.output.output())
+        }
+        Some(Command::Clean { domains, dry_run }) => cotransport_run::domains::clean(&domains, dry_run),
+        Some(Command::Domains { json }) => cotransport_run::domains::domains(json),
+        Some(Command::Report { runs, json }) => cotransport_tools::report::main(&runs, json),
+        Some(Command::Monitor(a)) => cotransport_tools::monitor::main(&a),
+        Some(Command::Completions { shell }) => crate::shell::completions(Cli::command(), shell),
+        Some(Command::Man { out }) => crate::shell::man_pages(Cli::command(), &out),
         Some(Command::Sim(a)) => sim(&a.scenario, &a.output),
         Some(Command::Identify(a)) => identify_cmd(a),
-        Some(Command::Sweep(a)) => crate::sweep::main(&a),
+        Some(Command::Sweep(a)) => cotransport_tools::sweep::main(&a),
         Some(Command::Paper(a)) => {
             paper::reproduce(&a.out, a.quiet)?;
             Ok(ExitCode::SUCCESS)
         }
         Some(Command::Scenarios) => {
-            for (name, text) in crate::builtin::SCENARIOS {
+            for (name, text) in cotransport_scenario::builtin::SCENARIOS {
                 let s = Scenario::parse(text, name, name)?;
                 println!("{name:28} {}", s.description);
             }
@@ -471,13 +470,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Some(Command::Plant(a)) => {
             let cfg = child_config(&a.scenario, &a.runtime)?;
-            let opts = crate::launcher::PlantOptions {
+            let opts = cotransport_run::processes::PlantOptions {
                 expect_recorder: a.expect_recorder,
                 report: a.report.as_deref(),
                 epoch_file: a.epoch_file.as_deref(),
             };
-            let r = crate::launcher::plant_main(&cfg, &opts);
-            crate::launcher::leave_domain(&cfg, a.report.is_some());
+            let r = cotransport_run::processes::plant_main(&cfg, &opts);
+            cotransport_run::processes::leave_domain(&cfg, a.report.is_some());
             r
         }
         Some(Command::Controller(a)) => {
@@ -489,29 +488,29 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     format!("out of range, this scenario has robots 1 to {n}"),
                 )
             })?;
-            let r = crate::launcher::controller_main(&cfg, robot, a.report.as_deref(), a.rejoin);
-            crate::launcher::leave_domain(&cfg, a.report.is_some());
+            let r = cotransport_run::processes::controller_main(&cfg, robot, a.report.as_deref(), a.rejoin);
+            cotransport_run::processes::leave_domain(&cfg, a.report.is_some());
             r
         }
-        Some(Command::Bench(a)) => crate::bench::main(&a),
-        Some(Command::BenchPeer(a)) => crate::bench::peer(&a),
+        Some(Command::Bench(a)) => cotransport_bench::harness::main(&a),
+        Some(Command::BenchPeer(a)) => cotransport_bench::harness::peer(&a),
         Some(Command::Record(a)) => {
             let cfg = child_config(&a.scenario, &a.runtime)?;
             let out = a.out.clone().or_else(|| cfg.run_dir.clone()).ok_or_else(|| {
                 ConfigError::value("--out", "the run directory is required (no launcher's configuration names one)")
             })?;
             let stage = a.stage.clone().or_else(|| cfg.stage.clone());
-            crate::launcher::record_main(&cfg, &out, stage.as_deref(), a.instance)
+            cotransport_run::processes::record_main(&cfg, &out, stage.as_deref(), a.instance)
         }
     }
 }
 
 /// The configuration of a plant, controller or recorder process: its launcher's
-/// ([`RunConfig::launched`]: nothing parsed or validated again), or, started by hand, one built
+/// ([`RunDescriptor::launched_config`]: nothing parsed or validated again), or, started by hand, one built
 /// from its own flags.
 fn child_config(sa: &ScenarioArgs, ra: &RuntimeArgs) -> Result<RunConfig> {
-    let domain = crate::launcher::domain_arg(ra.domain.as_deref())?;
-    if let Some(cfg) = RunConfig::launched(&domain)? {
+    let domain = cotransport_run::processes::domain_arg(ra.domain.as_deref())?;
+    if let Some(cfg) = RunDescriptor::launched_config(&domain)? {
         return Ok(cfg);
     }
     let mut cfg = run_config(sa, ra)?;
@@ -521,8 +520,8 @@ fn child_config(sa: &ScenarioArgs, ra: &RuntimeArgs) -> Result<RunConfig> {
 
 impl OutputArgs {
     /// The run's outputs.
-    pub fn output(&self) -> crate::supervisor::Output {
-        crate::supervisor::Output {
+    pub fn output(&self) -> cotransport_run::supervisor::Output {
+        cotransport_run::supervisor::Output {
             out: self.out.clone(),
             summary_json: self.summary_json.clone(),
             plots: self.plots,
@@ -554,7 +553,7 @@ impl ScenarioArgs {
 pub fn run_config(sa: &ScenarioArgs, ra: &RuntimeArgs) -> Result<RunConfig, ConfigError> {
     let source = sa.source();
     let scenario = source.resolve()?;
-    crate::config::check_real_time_scenario(&scenario)?;
+    cotransport_run::config::check_real_time_scenario(&scenario)?;
     let placement = placement(&scenario, ra)?;
     let sup = &scenario.supervision;
     let supervision = Supervision {
@@ -581,16 +580,16 @@ pub fn run_config(sa: &ScenarioArgs, ra: &RuntimeArgs) -> Result<RunConfig, Conf
 }
 
 /// The scenario's `[runtime]` table with the flags on top.
-fn placement(s: &crate::scenario::Scenario, a: &RuntimeArgs) -> Result<Placement, ConfigError> {
+fn placement(s: &cotransport_scenario::scenario::Scenario, a: &RuntimeArgs) -> Result<Placement, ConfigError> {
     let r = &s.runtime;
     let fifo = !a.no_rt;
     Ok(Placement {
-        plant_core: a.plant_core.or(r.plant_core).or(Some(crate::config::default_core())),
+        plant_core: a.plant_core.or(r.plant_core).or(Some(cotransport_run::config::default_core())),
         controller_cores: a
             .controller_cores
             .clone()
             .or_else(|| r.controller_cores.clone())
-            .unwrap_or_else(|| crate::config::default_controller_cores(s.robots.len())),
+            .unwrap_or_else(|| cotransport_run::config::default_controller_cores(s.robots.len())),
         plant_priority: fifo.then(|| a.plant_priority.or(r.plant_priority).unwrap_or(80)),
         controller_priority: fifo.then(|| a.controller_priority.or(r.controller_priority).unwrap_or(79)),
         recorder_priority: fifo.then_some(a.recorder_priority).flatten().filter(|&p| p > 0),
@@ -607,7 +606,7 @@ fn placement(s: &crate::scenario::Scenario, a: &RuntimeArgs) -> Result<Placement
 
 /// Robots over Zenoh: `--zenoh-robots` (or the scenario's), else every robot with
 /// `--transport zenoh`, else none.
-fn zenoh_robots(s: &crate::scenario::Scenario, a: &RuntimeArgs) -> Result<Vec<RobotId>, ConfigError> {
+fn zenoh_robots(s: &cotransport_scenario::scenario::Scenario, a: &RuntimeArgs) -> Result<Vec<RobotId>, ConfigError> {
     use cotransport_runtime::net::TransportKind;
     let r = &s.runtime;
     let n = s.robots.len();
@@ -632,146 +631,6 @@ fn zenoh_robots(s: &crate::scenario::Scenario, a: &RuntimeArgs) -> Result<Vec<Ro
             })
         })
         .collect()
-}
-
-/// Loads a scenario by path or shipped name ([`Scenario::load`]).
-pub fn load_scenario(arg: &str) -> Result<Scenario, ScenarioError> {
-    Scenario::load(arg)
-}
-
-/// A fresh run directory: `out` if given, else `runs/<name>-<mode>-<time>`.
-pub fn run_dir(out: Option<&Path>, name: &str, mode: &str) -> Result<PathBuf> {
-    let dir = match out {
-        Some(d) => d.to_path_buf(),
-        None => PathBuf::from("runs").join(format!("{name}-{mode}-{}", chrono::Local::now().format("%Y%m%d-%H%M%S"))),
-    };
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating run directory {}", dir.display()))?;
-    Ok(dir)
-}
-
-/// Writes the summary to the run directory (and `--summary-json`).
-pub fn write_summary(dir: &Path, extra: Option<&Path>, summary: &Summary) -> Result<()> {
-    let text = serde_json::to_string_pretty(summary)? + "\n";
-    std::fs::write(dir.join("summary.json"), &text)
-        .with_context(|| format!("writing {}/summary.json", dir.display()))?;
-    if let Some(p) = extra {
-        std::fs::write(p, &text).with_context(|| format!("writing {}", p.display()))?;
-    }
-    Ok(())
-}
-
-/// Prints the human summary.
-pub fn print_summary(s: &Summary) {
-    println!(
-        "scenario            {} ({}, {} robots, {} contact, {})",
-        s.scenario, s.mode, s.robots, s.contact_model, s.law
-    );
-    println!("ticks               {} at {} ms, late commands {}", s.ticks, s.period_s * 1e3, s.late_commands);
-    println!(
-        "final load pose     θ = {:.5} rad, x = {:.5} m, y = {:.5} m (desired {:.3}, {:.3}, {:.3})",
-        s.final_load_pose[0],
-        s.final_load_pose[1],
-        s.final_load_pose[2],
-        s.final_desired_pose[0],
-        s.final_desired_pose[1],
-        s.final_desired_pose[2]
-    );
-    println!(
-        "tracking error      max {:.3} mm, rms {:.3} mm, final {:.3} mm",
-        s.max_tracking_error_m * 1e3,
-        s.rms_tracking_error_m * 1e3,
-        s.final_tracking_error_m * 1e3
-    );
-    println!("path deviation      max {:.3} mm off the desired path", s.max_path_deviation_m * 1e3);
-    println!("contact angle       max {:.3} deg from the inward normal", s.max_contact_angle_deg);
-    println!("force error         max {:.3} N, final {:.2e} N", s.max_force_error_n, s.final_force_error_n);
-    println!("squeeze error       max {:.3} N, final {:.2e} N", s.max_squeeze_error_n, s.final_squeeze_error_n);
-    if let Some(t) = s.timing.as_ref().and_then(|t| serde_json::from_value::<crate::recorder::Timing>(t.clone()).ok()) {
-        println!("timing [µs]               p50      p99    p99.9      max    count");
-        for (name, p) in [
-            ("plant wake-up", &t.plant_wake_latency_us),
-            ("plant compute", &t.plant_compute_us),
-            ("round trip", &t.round_trip_us),
-            ("  → plant read", &t.command_read_us),
-            ("controller wake-up", &t.controller_wake_latency_us),
-            ("controller compute", &t.controller_compute_us),
-        ] {
-            println!("  {name:20} {:8.1} {:8.1} {:8.1} {:8.1} {:8}", p.p50, p.p99, p.p999, p.max, p.count);
-        }
-        println!(
-            "allocations/tick    plant {}, controllers {} (max); overruns {}; real time {}",
-            t.allocations_per_tick.plant,
-            t.allocations_per_tick.controller_max,
-            t.overruns,
-            if t.rt_granted { "granted (SCHED_FIFO, pinned, memory locked)" } else { "NOT fully granted (see logs/)" }
-        );
-        if let Some(line) = plant_stalls_line(&t) {
-            println!("plant stalls        {line}");
-        }
-    }
-    if let Some(r) = &s.recorder {
-        println!(
-            "recorder            {} ticks recorded, {} missed, {} MCAP messages",
-            r["ticks_recorded"], r["missed"], r["mcap_messages"]
-        );
-        if !s.complete {
-            let ranges: Vec<String> =
-                r["gaps"].as_array().into_iter().flatten().take(8).map(|g| format!("{}–{}", g[0], g[1])).collect();
-            let more = r["gaps"].as_array().map_or(0, |g| g.len().saturating_sub(8));
-            println!(
-                "INCOMPLETE          {} of {} ticks were not recorded (ticks {}{}): every figure above covers only the recorded ticks",
-                r["missed"],
-                s.ticks,
-                ranges.join(", "),
-                if more > 0 { format!(" and {more} more ranges") } else { String::new() }
-            );
-        }
-    }
-    if let Some(why) = &s.interrupted {
-        println!("INTERRUPTED         {why}");
-    }
-    if !s.incidents.is_empty() || s.timing.is_some() {
-        println!(
-            "incidents           {}",
-            if s.incidents.is_empty() { "none".to_string() } else { s.incidents.len().to_string() }
-        );
-    }
-    for line in incident_lines(&s.incidents, SHOWN_INCIDENTS) {
-        println!("  {line}");
-    }
-}
-
-/// Incidents listed one by one in the printed summary; the rest are counted.
-pub const SHOWN_INCIDENTS: usize = 10;
-
-/// The first `shown` incidents, one line each, then `and N more`.
-pub fn incident_lines(incidents: &[crate::incidents::Incident], shown: usize) -> Vec<String> {
-    let mut v: Vec<String> = incidents.iter().take(shown).map(|i| i.describe()).collect();
-    if incidents.len() > shown {
-        v.push(format!("and {} more (summary.json lists them all)", incidents.len() - shown));
-    }
-    v
-}
-
-/// `3 (92.1 ms in all, longest 80.0 ms); grid slip 86.0 ms, real-time factor 1.021`, from a
-/// real-time run's timing (`None` without the plant's report).
-pub fn plant_stalls_line(t: &crate::recorder::Timing) -> Option<String> {
-    let p = t.plant_stalls.as_ref()?;
-    let mut line = if p.count == 0 {
-        "none".to_string()
-    } else {
-        format!("{} ({:.1} ms in all, longest {:.1} ms)", p.count, p.total_ms, p.longest_ms)
-    };
-    if let Some(slip) = t.slip_ms {
-        line.push_str(&format!("; grid slip {slip:.1} ms"));
-    }
-    if let Some(o) = t.own_overruns.as_ref().filter(|o| o.count > 0) {
-        line.push_str(&format!("; own overruns {} ({:.1} ms)", o.count, o.total_ms));
-    }
-    if let Some(f) = t.real_time_factor {
-        line.push_str(&format!("; real-time factor {f:.4}"));
-    }
-    Some(line)
 }
 
 fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
@@ -801,7 +660,7 @@ fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
 }
 
 fn identify_cmd(a: IdentifyArgs) -> Result<ExitCode> {
-    let mut s = load_scenario(&a.scenario)?;
+    let mut s = Scenario::load(&a.scenario)?;
     if let Some(k) = a.setpoints {
         if k == 0 || k > 10_000 {
             bail!(UsageError(format!("--setpoints {k}: between 1 and 10000")));
@@ -861,4 +720,115 @@ fn identify_cmd(a: IdentifyArgs) -> Result<ExitCode> {
         print!("{text}");
     }
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod config_tests {
+    use super::{run_config, RuntimeArgs, ScenarioArgs};
+    use cotransport_record::summary::RunRecorder;
+    use cotransport_run::config::{parse_skew, RunConfig};
+    use cotransport_run::domains::{read_run_config, RunDescriptor};
+    use cotransport_runtime::LocalClock;
+    use cotransport_scenario::scenario::{RunMode, Scenario};
+    use cotransport_scenario::{ConfigError, RobotId};
+    use cotransport_sim::Simulator;
+
+    fn config(sa: ScenarioArgs) -> RunConfig {
+        let ra = RuntimeArgs { no_rt: true, zenoh_robots: Some(vec![2]), ..Default::default() };
+        run_config(&sa, &ra).expect("a usable configuration")
+    }
+
+    fn simulated(s: &Scenario) -> cotransport_record::summary::Summary {
+        let mut rec = RunRecorder::new(s, "sim", None).unwrap();
+        Simulator::new(s).run(&mut rec);
+        rec.finish().unwrap()
+    }
+
+    /// What a child reads back is the launcher's configuration exactly: the same JSON, and a
+    /// run of its scenario identical to the launcher's to the last bit (a generated ring, skew
+    /// and noise included: every f64 survives the round trip).
+    #[test]
+    fn a_configuration_reads_back_exactly() {
+        let text = cotransport_scenario::builtin::get("paper-trapezoid").unwrap().to_string()
+            + "\n[sensor]\nnoise_std_n = 0.3\nbias_n = [0.01, 0.2, -0.1]\ndelay_ticks = 2\nseed = 7\n";
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("noisy.toml");
+        std::fs::write(&file, text).unwrap();
+        let cfg = config(ScenarioArgs {
+            scenario: file.display().to_string(),
+            duration: Some(0.5),
+            robots: Some(5),
+            skew: vec!["robot=3,offset=0.013,drift_ppm=77".into()],
+            fault: vec!["garbage:robot=4,at=0.2,for=0.01,value=inf".into(), "kill:robot=1,at=0.3".into()],
+            squeeze_from: None,
+        });
+        let json = serde_json::to_string(&cfg).unwrap();
+        let back: RunConfig = serde_json::from_str(&json).unwrap();
+        assert_eq!(serde_json::to_string(&back).unwrap(), json);
+        assert_eq!(back.scenario.robots, cfg.scenario.robots);
+        assert_eq!(back.scenario.faults, cfg.scenario.faults);
+        assert_eq!(back.placement, cfg.placement);
+        assert_eq!(back.placement.zenoh_robots, vec![RobotId::new(2).unwrap()]);
+        assert_eq!(back.scenario.robots[2].clock, LocalClock::new(0.013, 77.0));
+        let (a, b) = (simulated(&cfg.scenario), simulated(&back.scenario));
+        assert_eq!(serde_json::to_value(&a).unwrap(), serde_json::to_value(&b).unwrap());
+        assert_eq!(a.robots, 5);
+    }
+
+    /// A run directory's `run.json` gives its configuration back; one written before the
+    /// configuration existed (only the scenario's sources) is resolved again.
+    #[test]
+    fn a_run_directory_gives_its_configuration_back() {
+        let mut cfg =
+            config(ScenarioArgs { scenario: "paper-trapezoid".into(), duration: Some(2.0), ..Default::default() });
+        let dir = tempfile::tempdir().unwrap();
+        cfg.domain = Some("t1".into());
+        cfg.run_dir = Some(dir.path().to_path_buf());
+        let desc = RunDescriptor::new(&cfg);
+        std::fs::write(dir.path().join("run.json"), serde_json::to_string_pretty(&desc).unwrap()).unwrap();
+        let back = read_run_config(dir.path()).unwrap();
+        assert_eq!((back.scenario.duration_s, back.domain.as_deref()), (2.0, Some("t1")));
+        assert_eq!(back.source, cfg.source);
+        let old = serde_json::json!({
+            "domain": "t2", "scenario": {"scenario": "paper-trapezoid", "robots": 4, "skew": [], "fault": []},
+            "name": "paper-trapezoid", "robots": 4, "mode": "free", "run_dir": dir.path(),
+            "launcher_pid": 1, "started_unix_s": 0.0,
+        });
+        std::fs::write(dir.path().join("run.json"), old.to_string()).unwrap();
+        let back = read_run_config(dir.path()).unwrap();
+        assert_eq!((back.scenario.robots.len(), back.placement.mode), (4, RunMode::Free));
+        std::fs::write(dir.path().join("run.json"), "{}").unwrap();
+        let e = read_run_config(dir.path()).unwrap_err();
+        assert!(matches!(e, ConfigError::File { .. }) && e.to_string().contains("not a run descriptor"), "{e}");
+    }
+
+    #[test]
+    fn robot_ids_count_from_one_and_index_from_zero() {
+        assert_eq!(RobotId::new(0), None);
+        let r = RobotId::new(3).unwrap();
+        assert_eq!((r.number(), r.index(), r.to_string()), (3, 2, "3".to_string()));
+        assert_eq!(RobotId::from_index(2), r);
+        assert_eq!(RobotId::all(3).map(RobotId::number).collect::<Vec<_>>(), vec![1, 2, 3]);
+        assert_eq!(serde_json::to_string(&r).unwrap(), "3");
+        assert_eq!(serde_json::from_str::<RobotId>("3").unwrap(), r);
+        assert!(serde_json::from_str::<RobotId>("0").is_err());
+    }
+
+    /// Bad input is a [`ConfigError`] naming the flag, with exit code 2.
+    #[test]
+    fn bad_settings_are_config_errors_with_exit_code_2() {
+        let sa = ScenarioArgs { scenario: "paper-trapezoid".into(), ..Default::default() };
+        for (ra, needle) in [
+            (RuntimeArgs { record_buffer: Some(0.0), ..Default::default() }, "--record-buffer 0: give the seconds"),
+            (RuntimeArgs { zenoh_robots: Some(vec![4]), ..Default::default() }, "--zenoh-robots 4: out of range"),
+            (RuntimeArgs { zenoh_robots: Some(vec![0]), ..Default::default() }, "--zenoh-robots 0: out of range"),
+            (RuntimeArgs { restart_backoff: Some(-1.0), ..Default::default() }, "--restart-backoff: must be zero"),
+        ] {
+            let e = run_config(&sa, &ra).unwrap_err();
+            assert!(e.to_string().contains(needle), "{e}");
+            assert_eq!(e.exit_code(), 2);
+        }
+        let e = parse_skew("robot=0,offset=1").unwrap_err();
+        assert!(e.to_string().starts_with("--skew robot=0,offset=1: robot = '0' is not a robot number"), "{e}");
+    }
 }

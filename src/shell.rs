@@ -1,21 +1,19 @@
-//! Shell completions and man pages, generated from the clap definitions.
+//! Shell completions and man pages, generated from the command line's clap definitions
+//! (`cotransport completions`, `cotransport man`).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use clap::CommandFactory;
-
-use crate::cli::Cli;
 
 /// The binary's name, as the completions and man pages call it.
 const BIN: &str = "cotransport";
 
 /// `cotransport completions SHELL`: the completion script on stdout.
-pub fn completions(shell: clap_complete::Shell) -> Result<ExitCode> {
+pub fn completions(mut cli: clap::Command, shell: clap_complete::Shell) -> Result<ExitCode> {
     let mut script = Vec::new();
-    clap_complete::generate(shell, &mut Cli::command(), BIN, &mut script);
+    clap_complete::generate(shell, &mut cli, BIN, &mut script);
     let mut out = std::io::stdout().lock();
     match out.write_all(&script).and_then(|()| out.flush()) {
         // `cotransport completions bash | head`: the reader has all it wanted.
@@ -26,9 +24,9 @@ pub fn completions(shell: clap_complete::Shell) -> Result<ExitCode> {
 
 /// `cotransport man --out DIR`: `cotransport.1` and one page per visible subcommand
 /// (`cotransport-run.1`, `cotransport-bench-jitter.1`, …) in `DIR`; prints each file written.
-pub fn man_pages(out: &Path) -> Result<ExitCode> {
+pub fn man_pages(cli: clap::Command, out: &Path) -> Result<ExitCode> {
     std::fs::create_dir_all(out).with_context(|| format!("creating the man page directory {}", out.display()))?;
-    let mut cmd = Cli::command().disable_help_subcommand(true);
+    let mut cmd = cli.disable_help_subcommand(true);
     cmd.build();
     for path in write_pages(cmd, out)? {
         println!("{}", path.display());

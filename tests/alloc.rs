@@ -6,9 +6,9 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use cotransport::cli::load_scenario;
-use cotransport::scenario::LawKind;
-use cotransport::Simulator;
+use cotransport_scenario::scenario::LawKind;
+use cotransport_scenario::Scenario;
+use cotransport_sim::Simulator;
 
 struct Counting;
 thread_local! {
@@ -51,7 +51,7 @@ fn simulator_ticks_allocate_nothing() {
         ("paper-trapezoid", LawKind::LeaderFollower),
         ("identify-rigid", LawKind::Decentralized),
     ] {
-        let mut s = load_scenario(name).unwrap();
+        let mut s = Scenario::load(name).unwrap();
         s.law = law;
         s.sensor.noise_std_n = 0.01;
         s.sensor.delay_ticks = 3;

@@ -16,7 +16,7 @@ fn synthetic_run(dir: &Path, n: u64, slow_every: u64, late_at: Option<u64>) {
         .output()
         .unwrap();
     assert!(s.status.success());
-    let mut csv = String::from(cotransport::recorder::TIMING_HEADER);
+    let mut csv = String::from(cotransport_record::timing::TIMING_HEADER);
     csv.push('\n');
     for k in 0..n {
         let rt = if slow_every > 0 && k % slow_every == 0 { 1_460_000 } else { 60_000 };
@@ -94,7 +94,7 @@ fn controllers_apply_the_skew_transform_of_their_clock() {
     let out = common::run(&d, &dir, &["--duration", "1", "--skew", "robot=1,offset=0.4,drift_ppm=1000"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     common::assert_nothing_left(&d);
-    let t = cotransport::record::Table::read(&dir.join("robots.csv")).unwrap();
+    let t = cotransport_record::summary::Table::read(&dir.join("robots.csv")).unwrap();
     let (ts, robot, local) = (t.col("t_s"), t.col("robot"), t.col("t_local_s"));
     let mut checked = 0;
     for r in 0..t.rows() {

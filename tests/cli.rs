@@ -23,8 +23,9 @@ fn stderr(o: &Output) -> String {
 fn typo_in_a_scenario_file_names_file_line_column_and_allowed_keys() {
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("typo.toml");
-    let text =
-        cotransport::builtin::get("paper-trapezoid").unwrap().replace("damping_lin_nspm = 0.5", "damping_lin = 0.5");
+    let text = cotransport_scenario::builtin::get("paper-trapezoid")
+        .unwrap()
+        .replace("damping_lin_nspm = 0.5", "damping_lin = 0.5");
     std::fs::write(&bad, text).unwrap();
     let o = cotransport(&["sim", bad.to_str().unwrap(), "--out", dir.path().join("run").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
@@ -40,8 +41,11 @@ fn typo_in_a_scenario_file_names_file_line_column_and_allowed_keys() {
 fn impossible_values_and_flags_exit_2() {
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("neg.toml");
-    std::fs::write(&bad, cotransport::builtin::get("paper-trapezoid").unwrap().replace("kp = 200.0", "kp = -200.0"))
-        .unwrap();
+    std::fs::write(
+        &bad,
+        cotransport_scenario::builtin::get("paper-trapezoid").unwrap().replace("kp = 200.0", "kp = -200.0"),
+    )
+    .unwrap();
     let o = cotransport(&["sim", bad.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("neg.toml:26:6") && stderr(&o).contains("gains.kp"), "{}", stderr(&o));
@@ -76,7 +80,7 @@ fn every_shipped_scenario_parses() {
     ] {
         assert!(list.contains(name), "{name} missing from\n{list}");
         let file = format!("{}/scenarios/{name}.toml", env!("CARGO_MANIFEST_DIR"));
-        cotransport::Scenario::from_file(std::path::Path::new(&file)).unwrap();
+        cotransport_scenario::Scenario::from_file(std::path::Path::new(&file)).unwrap();
     }
 }
 

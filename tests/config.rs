@@ -65,7 +65,7 @@ fn the_children_run_the_launchers_configuration_not_their_arguments() {
         assert_eq!(r["rt_requested"], false, "{name}: {r}");
     }
     // … and the run directory gives it back.
-    let cfg = cotransport::config::read_run_config(&out_dir).unwrap();
+    let cfg = cotransport_run::read_run_config(&out_dir).unwrap();
     assert_eq!(cfg.scenario.robots.len(), 4);
     assert_eq!(cfg.scenario.robots[1].clock.offset_s, 0.02);
     assert_eq!(cfg.scenario.duration_s, 3.0);

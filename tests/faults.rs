@@ -46,7 +46,7 @@ fn covers_every_tick_but(dir: &Path, s: &Value, ticks: u64, cut: u64) {
     assert_eq!(r["ticks_run"], ticks, "{r}");
     assert_eq!(r["ticks_recorded"], ticks, "{r}");
     assert_eq!(r["missed"], 0, "{r}");
-    let t = cotransport::record::Table::read(&dir.join("load.csv")).unwrap();
+    let t = cotransport_record::summary::Table::read(&dir.join("load.csv")).unwrap();
     let ticks_col = t.col("tick");
     assert!(ticks_col.iter().enumerate().all(|(i, &k)| k as usize == i), "consecutive ticks from 0");
     assert!(t.col("x").iter().chain(t.col("theta").iter()).all(|v| v.is_finite()), "the load's state stays finite");
@@ -152,7 +152,7 @@ fn a_controller_lost_for_good_leaves_its_robot_holding_and_the_load_bounded() {
     // (measured 0.18 m; with `zero` or `damping` it drifts without bound).
     assert!(s["max_tracking_error_m"].as_f64().unwrap() < 0.25, "{}", s["max_tracking_error_m"]);
     covers_every_tick(&dir, &s, 6000);
-    let robots = cotransport::record::Table::read(&dir.join("robots.csv")).unwrap();
+    let robots = cotransport_record::summary::Table::read(&dir.join("robots.csv")).unwrap();
     let last = robots.rows() - 3;
     assert_eq!(robots.col("safe")[last + 1], 1.0, "robot 2 is in safe mode at the end");
 }
@@ -219,7 +219,7 @@ fn garbage_commands_are_rejected_and_never_integrated() {
         let f = the_fault(&s);
         assert_eq!(tick(&f["detected_tick"]), tick(&f["injected_tick"]) + 1, "{value}: rejected at once: {f}");
         assert!(f["safe_tick"].is_null(), "{value}: 5 rejected commands stay within the watchdog");
-        let robots = cotransport::record::Table::read(&dir.join("robots.csv")).unwrap();
+        let robots = cotransport_record::summary::Table::read(&dir.join("robots.csv")).unwrap();
         let rejected = robots.col("rejected")[robots.rows() - 1];
         assert_eq!(rejected, 5.0, "{value}: five rejected");
         // Never integrated: no applied command and no state is anything but finite and bounded.
@@ -254,7 +254,7 @@ fn a_killed_recorder_is_restarted_and_nothing_is_lost() {
     assert_eq!(incidents(&s, "recorder-restart", None).len(), 1, "{}", s["incidents"]);
     assert!(dir.join("recording.2.mcap").exists());
     // The loop did not notice: no robot ever went to safe mode.
-    let robots = cotransport::record::Table::read(&dir.join("robots.csv")).unwrap();
+    let robots = cotransport_record::summary::Table::read(&dir.join("robots.csv")).unwrap();
     assert!(robots.col("safe").iter().all(|&v| v == 0.0));
     covers_every_tick(&dir, &s, 5000);
 }
@@ -393,12 +393,12 @@ fn a_stall_plant_fault_is_checked_before_anything_starts() {
         assert_nothing_left(&d);
     }
     // The same in a scenario file, located.
-    let text = cotransport::builtin::get("paper-trapezoid").unwrap().to_string()
+    let text = cotransport_scenario::builtin::get("paper-trapezoid").unwrap().to_string()
         + "\n[[fault]]\nkind = \"stall-plant\"\nat_s = 2.0\nduration_s = 0.08\n";
-    let s = cotransport::Scenario::parse(&text, "stalls.toml", "stalls").unwrap();
-    assert_eq!(s.faults[0], cotransport::faults::Fault::StallPlant { at_s: 2.0, duration_s: 0.08 });
+    let s = cotransport_scenario::Scenario::parse(&text, "stalls.toml", "stalls").unwrap();
+    assert_eq!(s.faults[0], cotransport_scenario::faults::Fault::StallPlant { at_s: 2.0, duration_s: 0.08 });
     let bad = text.replace("duration_s = 0.08\n", "robot = 2\n");
-    let e = cotransport::Scenario::parse(&bad, "stalls.toml", "stalls").unwrap_err().to_string();
+    let e = cotransport_scenario::Scenario::parse(&bad, "stalls.toml", "stalls").unwrap_err().to_string();
     assert!(e.contains("stalls.toml") && e.contains("stall-plant takes no robot"), "{e}");
 }
 

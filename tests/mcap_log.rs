@@ -5,7 +5,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use std::process::Command;
 
-use cotransport::mcap_log::{McapLog, McapLogError};
+use cotransport_record::mcap::{McapLog, McapLogError};
 use cotransport_runtime::{PlantTelemetry, RobotCommand, RobotSample};
 use serde_json::Value;
 

@@ -1,20 +1,19 @@
 //! The paper's claims and the model's properties, checked from first principles through the
 //! simulator (no stored outputs).
 
-use cotransport::cli::load_scenario;
-use cotransport::identify::{apply_identified_setpoint, identify};
-use cotransport::record::{RunRecorder, Table};
-use cotransport::scenario::{LawKind, Scenario};
-use cotransport::sim::{Controllers, Observer, Simulator, TickView};
 use cotransport_controllers::{DecentralizedLaw, RobotLaw, RobotTrajectory, SetpointFrame, Trajectory};
 use cotransport_kinematics::{attachment_pose, jacobian, Planar};
+use cotransport_record::summary::{RunRecorder, Table};
+use cotransport_scenario::scenario::{LawKind, Scenario};
+use cotransport_sim::identify::{apply_identified_setpoint, identify};
+use cotransport_sim::{Controllers, Observer, Simulator, TickView};
 use nalgebra::{Matrix3, Vector3};
 
 /// Collects the squeeze error and the largest per-robot force error over time windows.
 #[derive(Default)]
 struct Windows {
     rows: Vec<(f64, f64, f64)>, // (t, squeeze error, largest force error)
-    analysis: Option<cotransport::record::Analysis>,
+    analysis: Option<cotransport_record::summary::Analysis>,
 }
 
 impl Observer for Windows {
@@ -27,7 +26,7 @@ impl Observer for Windows {
 }
 
 fn windows(s: &Scenario) -> Vec<(f64, f64, f64)> {
-    let mut w = Windows { rows: Vec::new(), analysis: Some(cotransport::record::Analysis::new(s)) };
+    let mut w = Windows { rows: Vec::new(), analysis: Some(cotransport_record::summary::Analysis::new(s)) };
     Simulator::new(s).run(&mut w);
     w.rows
 }
@@ -36,7 +35,7 @@ fn max_in(rows: &[(f64, f64, f64)], lo: f64, hi: f64, pick: fn(&(f64, f64, f64))
     rows.iter().filter(|r| r.0 >= lo && r.0 < hi).map(pick).fold(0.0, f64::max)
 }
 
-fn summary(s: &Scenario) -> cotransport::Summary {
+fn summary(s: &Scenario) -> cotransport_record::Summary {
     let mut rec = RunRecorder::new(s, "sim", None).unwrap();
     Simulator::new(s).run(&mut rec);
     rec.finish().unwrap()
@@ -47,7 +46,7 @@ fn summary(s: &Scenario) -> cotransport::Summary {
 #[test]
 fn squeeze_component_stays_at_the_setpoint_while_the_load_moves() {
     for law in [LawKind::Decentralized, LawKind::Centralized] {
-        let mut s = load_scenario("paper-trapezoid").unwrap();
+        let mut s = Scenario::load("paper-trapezoid").unwrap();
         s.law = law;
         let rows = windows(&s);
         let moving_squeeze = max_in(&rows, 1.0, 3.0, |r| r.1);
@@ -90,7 +89,7 @@ fn solve_eq15(s: &Scenario, desired: &[Planar], start: Planar) -> Planar {
 #[test]
 fn infeasible_setpoint_settles_at_the_solution_of_eq15() {
     for name in ["identify", "identify-rigid"] {
-        let s = load_scenario(name).unwrap();
+        let s = Scenario::load(name).unwrap();
         let offsets =
             [Vector3::new(0.02, 0.004, -0.003), Vector3::new(-0.01, -0.002, 0.006), Vector3::new(0.0, 0.005, 0.001)];
         let mask = s.contact.mask();
@@ -129,7 +128,7 @@ fn infeasible_setpoint_settles_at_the_solution_of_eq15() {
 #[test]
 fn identification_finds_the_squeeze_dimension() {
     for (name, dim) in [("identify", 3), ("identify-rigid", 6), ("dual-arm", 1)] {
-        let s = load_scenario(name).unwrap();
+        let s = Scenario::load(name).unwrap();
         let r = identify(&s, &mut |_, _| {}).unwrap();
         assert_eq!(r.squeeze_dim, dim, "{name}: singular values {:?}", r.singular_values.last());
         assert_eq!(r.expected_dim, dim);
@@ -152,8 +151,8 @@ fn identification_finds_the_squeeze_dimension() {
 /// target; projected on the identified subspace it does not.
 #[test]
 fn identified_basis_builds_a_consistent_setpoint() {
-    let id = identify(&load_scenario("identify").unwrap(), &mut |_, _| {}).unwrap();
-    let mut rough = load_scenario("paper-trapezoid").unwrap();
+    let id = identify(&Scenario::load("identify").unwrap(), &mut |_, _| {}).unwrap();
+    let mut rough = Scenario::load("paper-trapezoid").unwrap();
     let skewed: Vec<Planar> = rough
         .robots
         .iter()
@@ -180,7 +179,7 @@ fn identified_basis_builds_a_consistent_setpoint() {
 /// damping it reaches `x*` exactly (Theorem 1).
 #[test]
 fn damping_leaves_the_predicted_steady_offset() {
-    let s = load_scenario("paper-trapezoid").unwrap();
+    let s = Scenario::load("paper-trapezoid").unwrap();
     let d = (0.3f64.powi(2) + 0.1f64.powi(2)).sqrt();
     let predicted = s.kf_per_s * s.load.damping_lin_nspm * d / (3.0 * s.robots[0].motion.kp[1]);
     let mut long = s.clone();
@@ -200,7 +199,7 @@ fn damping_leaves_the_predicted_steady_offset() {
 /// contact-frame set point turns with the wrist and converges.
 #[test]
 fn world_frame_setpoint_fails_under_a_rotated_start_and_contact_frame_converges() {
-    let mut s = load_scenario("paper-trapezoid").unwrap();
+    let mut s = Scenario::load("paper-trapezoid").unwrap();
     s.initial_pose = Vector3::new(0.5, 0.0, 0.0);
     s.trajectory = Trajectory::Hold { pose: s.initial_pose };
     s.set_duration(30.0).unwrap();
@@ -217,15 +216,15 @@ fn world_frame_setpoint_fails_under_a_rotated_start_and_contact_frame_converges(
 /// and contact angle; the trapezoid still ends at the same place, the circle keeps an error.
 #[test]
 fn asynchronous_start_raises_force_error_and_only_the_circle_keeps_it() {
-    let sync = summary(&load_scenario("paper-trapezoid").unwrap());
-    let early = summary(&load_scenario("paper-trapezoid-async-0.4").unwrap());
+    let sync = summary(&Scenario::load("paper-trapezoid").unwrap());
+    let early = summary(&Scenario::load("paper-trapezoid-async-0.4").unwrap());
     assert!(early.max_force_error_n > 10.0 * sync.max_force_error_n);
     assert!(early.max_contact_angle_deg > 5.0 * sync.max_contact_angle_deg);
     let d: f64 = (0..3).map(|k| (early.final_load_pose[k] - sync.final_load_pose[k]).abs()).sum();
     assert!(d < 1e-4, "same steady state: {:?} vs {:?}", early.final_load_pose, sync.final_load_pose);
     assert!(early.final_force_error_n < 1e-9);
-    let circle = summary(&load_scenario("paper-circle").unwrap());
-    let circle_early = summary(&load_scenario("paper-circle-async-1.0").unwrap());
+    let circle = summary(&Scenario::load("paper-circle").unwrap());
+    let circle_early = summary(&Scenario::load("paper-circle-async-1.0").unwrap());
     assert!(circle.final_force_error_n < 0.2);
     assert!(circle_early.final_force_error_n > 1.0, "persistent force error {}", circle_early.final_force_error_n);
     assert!(circle_early.max_path_deviation_m > 5.0 * circle.max_path_deviation_m);
@@ -235,7 +234,7 @@ fn asynchronous_start_raises_force_error_and_only_the_circle_keeps_it() {
 /// than the decentralized law, and it gets worse with speed.
 #[test]
 fn leader_follower_regulates_force_worse() {
-    let mut dec = load_scenario("paper-trapezoid").unwrap();
+    let mut dec = Scenario::load("paper-trapezoid").unwrap();
     let mut lf = dec.clone();
     lf.law = LawKind::LeaderFollower;
     let (d2, l2) = (summary(&dec), summary(&lf));
@@ -257,8 +256,8 @@ fn leader_follower_regulates_force_worse() {
 fn same_scenario_gives_bit_identical_output() {
     let dir = tempfile::tempdir().unwrap();
     let scen = dir.path().join("noisy.toml");
-    let text =
-        cotransport::builtin::get("paper-circle").unwrap().to_string() + "\n[sensor]\nnoise_std_n = 0.05\nseed = 9\n";
+    let text = cotransport_scenario::builtin::get("paper-circle").unwrap().to_string()
+        + "\n[sensor]\nnoise_std_n = 0.05\nseed = 9\n";
     std::fs::write(&scen, text).unwrap();
     let run = |out: &str| {
         let st = std::process::Command::new(env!("CARGO_BIN_EXE_cotransport"))

@@ -9,7 +9,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::*;
-use cotransport::monitor::{render_text, MonitorState};
+use cotransport_tools::monitor::{render_text, MonitorState};
 
 fn summary(dir: &Path) -> serde_json::Value {
     json(&dir.join("summary.json"))
@@ -42,7 +42,7 @@ fn incident_panel(screen: &str) -> (usize, Vec<String>) {
 
 /// The summary's incidents as the dashboard writes them.
 fn described(dir: &Path) -> Vec<String> {
-    cotransport::Summary::read_run_dir(dir).unwrap().incidents.iter().map(|i| i.describe()).collect()
+    cotransport_record::Summary::read_run_dir(dir).unwrap().incidents.iter().map(|i| i.describe()).collect()
 }
 
 fn pose_line(s: &serde_json::Value) -> String {

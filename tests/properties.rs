@@ -1,8 +1,8 @@
 //! Property tests: the scenario parser and the plant's command validation hold for any input.
 
-use cotransport::Scenario;
 use cotransport_plant::{LoadState, Plant, SafetyConfig, SafetyGate};
 use cotransport_runtime::RobotCommand;
+use cotransport_scenario::Scenario;
 use nalgebra::Vector3;
 use proptest::prelude::*;
 
@@ -70,7 +70,7 @@ proptest! {
     fn no_command_makes_the_plant_state_non_finite(
         commands in prop::collection::vec((any::<f64>(), any::<f64>(), any::<f64>(), any::<bool>()), 1..300)
     ) {
-        let s = cotransport::cli::load_scenario("paper-trapezoid").unwrap();
+        let s = cotransport_scenario::Scenario::load("paper-trapezoid").unwrap();
         let mut plant: Plant = s.plant();
         let mut gate = SafetyGate::new(SafetyConfig::default(), s.contact.mask(), &[0.1, 0.1, 0.1]);
         let mut applied = vec![Vector3::zeros(); 3];

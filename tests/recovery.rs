@@ -43,7 +43,7 @@ fn end_apart(a: &Value, b: &Value) -> f64 {
 
 /// Robot 2's safe-mode ticks from the series: (first, last, count).
 fn safe_ticks(dir: &Path, robot: usize) -> Option<(u64, u64, usize)> {
-    let t = cotransport::record::Table::read(&dir.join("robots.csv")).unwrap();
+    let t = cotransport_record::summary::Table::read(&dir.join("robots.csv")).unwrap();
     let (tick, r, safe) = (t.col("tick"), t.col("robot"), t.col("safe"));
     let ticks: Vec<u64> =
         (0..t.rows()).filter(|&i| r[i] as usize == robot && safe[i] == 1.0).map(|i| tick[i] as u64).collect();

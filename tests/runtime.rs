@@ -116,7 +116,7 @@ fn a_noisy_delayed_biased_sensor_through_real_processes_matches_the_simulator() 
     let d = domain("n");
     let (_t, dir) = tmp();
     let scenario = dir.join("noisy.toml");
-    let text = cotransport::builtin::get("paper-trapezoid").unwrap().to_string()
+    let text = cotransport_scenario::builtin::get("paper-trapezoid").unwrap().to_string()
         + "\n[sensor]\nnoise_std_n = 0.05\nbias_n = [0.0, 0.2, -0.1]\ndelay_ticks = 3\nseed = 11\n";
     std::fs::write(&scenario, text).unwrap();
     let scen = scenario.to_str().unwrap();

@@ -504,7 +504,7 @@ fn link_cut_and_restored_sends_the_robot_to_safe_mode_and_back() {
             (json(&dir.join("summary.json")), t)
         },
         |s, dir| {
-            let robots = cotransport::record::Table::read(&dir.join("robots.csv")).unwrap();
+            let robots = cotransport_record::summary::Table::read(&dir.join("robots.csv")).unwrap();
             let (tick, robot, safe) = (robots.col("tick"), robots.col("robot"), robots.col("safe"));
             let safe_ticks = |r: usize| -> Vec<u64> {
                 (0..robots.rows())

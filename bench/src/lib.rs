@@ -15,12 +15,16 @@
 //! - [`hist`]: lossless text encoding of the histograms, so that results cross process
 //!   boundaries as JSON.
 //!
-//! Each measurement is a plain function; the `cotransport` binary calls them from hidden
-//! subcommands.
+//! - [`harness`]: `cotransport bench`, the suites that measure the real runtime (the same
+//!   processes a user runs) beside these baselines in one run, with distributions and ratios.
+//!
+//! Each baseline is a plain function; the harness and the `cotransport` binary's hidden
+//! subcommands call them.
 
 pub mod cyclictest;
 mod error;
 pub mod floor;
+pub mod harness;
 pub mod hist;
 pub mod machine;
 pub mod pingpong;

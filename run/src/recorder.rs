@@ -13,80 +13,16 @@ use anyhow::{Context, Result};
 use cotransport_kinematics::Planar;
 use cotransport_plant::LoadState;
 use cotransport_runtime::ipc::{ObserverPorts, RelayPublisher};
-use cotransport_runtime::stats::{LatencyHistogram, Percentiles};
+use cotransport_runtime::stats::LatencyHistogram;
 use cotransport_runtime::status::PlantStatus;
 use cotransport_runtime::{Domain, MonitorTick, PlantTelemetry, RobotCommand, RobotSample};
 use nalgebra::Vector3;
-use serde::{Deserialize, Serialize};
 
-use crate::incidents::{OwnOverruns, PlantStalls};
-use crate::mcap_log::McapLog;
-use crate::record::RunRecorder;
-use crate::scenario::Scenario;
-use crate::sim::{RobotStatus, TickView};
-
-/// Timing figures of a real-time run (`timing` in the summary), all in microseconds.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Default)]
-pub struct Timing {
-    /// Plant wake-up latency: actual − scheduled start of each tick.
-    pub plant_wake_latency_us: Percentiles,
-    /// Plant compute per tick: wake to the end of the step.
-    pub plant_compute_us: Percentiles,
-    /// State publish → command send, all robots.
-    pub round_trip_us: Percentiles,
-    /// State publish → the plant's read of the command (at the next tick), all robots.
-    pub command_read_us: Percentiles,
-    /// Controller wake-up latency (after the publish in lockstep, after its deadline in free mode).
-    pub controller_wake_latency_us: Percentiles,
-    /// Controller compute: wake to send.
-    pub controller_compute_us: Percentiles,
-    /// Heap allocations per tick after warm-up.
-    pub allocations_per_tick: Allocations,
-    /// Whether SCHED_FIFO and pinning took effect in every real-time process (filled by the
-    /// launcher from the processes' reports).
-    #[serde(default)]
-    pub rt_granted: bool,
-    /// Ticks that started after the next deadline had passed.
-    pub overruns: u64,
-    /// Late commands per robot (1-based order).
-    pub late_per_robot: Vec<u32>,
-    /// The machine's stalls of the plant (from the plant's report; absent without one).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub plant_stalls: Option<PlantStalls>,
-    /// Ticks that the plant's own work delayed.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub own_overruns: Option<OwnOverruns>,
-    /// How far the tick grid slipped in all [ms] (the wall time the run took beyond its
-    /// simulated time).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub slip_ms: Option<f64>,
-    /// Of it, slipped because of the plant's own work [ms].
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub slip_own_ms: Option<f64>,
-    /// The run's wall time over its simulated time (ticks × period).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub real_time_factor: Option<f64>,
-}
-
-/// Allocations per tick after warm-up.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Default)]
-pub struct Allocations {
-    /// The plant loop.
-    pub plant: f64,
-    /// The worst controller loop.
-    pub controller_max: f64,
-}
-
-/// What the recorder saw (`recorder` in the summary).
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Default)]
-pub struct RecorderStats {
-    /// Ticks written to the series.
-    pub ticks_recorded: u64,
-    /// Ticks the plant ran that could not be recorded whole (a state or the telemetry lost).
-    pub missed: u64,
-    /// Messages written to the MCAP file.
-    pub mcap_messages: u64,
-}
+use cotransport_record::mcap::McapLog;
+use cotransport_record::summary::RunRecorder;
+use cotransport_record::timing::{Allocations, RecorderStats, Timing, TIMING_HEADER};
+use cotransport_scenario::scenario::Scenario;
+use cotransport_sim::{RobotStatus, TickView};
 
 /// One tick being assembled.
 struct Pending {
@@ -453,7 +389,14 @@ impl<'a> Assembler<'a> {
             status: &self.status,
         });
         if let Some(r) = self.relay.as_mut() {
-            crate::monitor::fill_relay_tick(&mut r.tick, &row, &r.mask, t, &self.round_trips, self.stats.missed);
+            cotransport_record::relay::fill_relay_tick(
+                &mut r.tick,
+                &row,
+                &r.mask,
+                t,
+                &self.round_trips,
+                self.stats.missed,
+            );
             // A monitor is a convenience: the recording never waits for or fails on one.
             let _ = r.publisher.publish(&r.tick);
         }
@@ -485,7 +428,7 @@ impl<'a> Assembler<'a> {
 
     fn timing(&self) -> Timing {
         let last = self.last_telemetry.as_deref().copied().unwrap_or_default();
-        let warmup = crate::launcher::WARMUP_TICKS;
+        let warmup = crate::config::WARMUP_TICKS;
         let counted = self.stats.ticks_recorded.saturating_sub(warmup + 1).max(1);
         let h = &self.h;
         Timing {
@@ -614,8 +557,8 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     )
     .with_context(|| format!("creating {}", mcap_path.display()))?;
     // The first MCAP error stops the recording's file, not the run: it is reported at the end.
-    let mut mcap_error: Option<crate::mcap_log::McapLogError> = None;
-    let mut keep = |r: Result<(), crate::mcap_log::McapLogError>| {
+    let mut mcap_error: Option<cotransport_record::mcap::McapLogError> = None;
+    let mut keep = |r: Result<(), cotransport_record::mcap::McapLogError>| {
         if let (Err(e), None) = (r, mcap_error.as_ref()) {
             mcap_error = Some(e);
         }
@@ -752,11 +695,11 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
         );
     }
     if let Some(stage) = o.stage {
-        unstage(stage, o.dir)?;
+        crate::domains::unstage(stage, o.dir)?;
     }
     summary.timing = Some(serde_json::to_value(&timing)?);
     summary.recorder = Some(serde_json::to_value(&a.stats)?);
-    crate::cli::write_summary(o.dir, None, &summary)?;
+    cotransport_record::output::write_summary(o.dir, None, &summary)?;
     if o.instance <= 1 {
         let (json, hlog) = (o.dir.join("timing.json"), o.dir.join("timing.hlog"));
         std::fs::write(&json, serde_json::to_string_pretty(&timing)? + "\n")
@@ -770,64 +713,4 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
         return Err(anyhow::Error::new(e).context(format!("the recording {} is incomplete", path.display())));
     }
     Ok(o.dir.join("summary.json"))
-}
-
-/// Header of `timing.csv` (one row per tick, nanoseconds; see [`cotransport_runtime::budget::TickTiming`]).
-pub const TIMING_HEADER: &str = "tick,wake_ns,before_publish_ns,round_trip_max_ns,plant_compute_ns,late";
-
-/// Reads a run directory's `timing.csv`.
-pub fn read_tick_timing(dir: &Path) -> Result<Vec<cotransport_runtime::budget::TickTiming>> {
-    let t = crate::record::Table::read(&dir.join("timing.csv"))
-        .with_context(|| format!("reading {}/timing.csv", dir.display()))?;
-    let col = |c: &str| t.col(c).to_vec();
-    let (tick, wake, before, rt, compute, late) = (
-        col("tick"),
-        col("wake_ns"),
-        col("before_publish_ns"),
-        col("round_trip_max_ns"),
-        col("plant_compute_ns"),
-        col("late"),
-    );
-    Ok((0..t.rows())
-        .map(|r| cotransport_runtime::budget::TickTiming {
-            tick: tick[r] as u64,
-            wake_ns: wake[r] as i64,
-            before_publish_ns: before[r] as i64,
-            round_trip_max_ns: rt[r] as i64,
-            plant_compute_ns: compute[r] as i64,
-            late: late[r] as u32,
-        })
-        .collect())
-}
-
-/// Moves the staged files into the run directory (a copy across file systems) and removes the
-/// staging directory once every file is out of it; returns where they went. Also used after a
-/// recorder that did not finish ([`crate::domains::rescue`]).
-pub fn unstage(stage: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
-    let entries = match std::fs::read_dir(stage) {
-        Ok(entries) => entries,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(e).with_context(|| format!("reading {}", stage.display())),
-    };
-    let mut moved = Vec::new();
-    for e in entries {
-        let from = e.with_context(|| format!("reading {}", stage.display()))?.path();
-        if !from.is_file() || from.file_name().is_some_and(|n| n == crate::domains::DESTINATION) {
-            continue;
-        }
-        let to = dir.join(from.file_name().expect("a file name"));
-        if std::fs::rename(&from, &to).is_err() {
-            std::fs::copy(&from, &to).with_context(|| format!("moving {} to {}", from.display(), to.display()))?;
-            std::fs::remove_file(&from).with_context(|| format!("removing {}", from.display()))?;
-        }
-        moved.push(to);
-    }
-    std::fs::remove_dir_all(stage)
-        .or_else(|e| if e.kind() == std::io::ErrorKind::NotFound { Ok(()) } else { Err(e) })
-        .with_context(|| format!("removing {}", stage.display()))?;
-    // The last run out leaves nothing of the user's in /dev/shm.
-    if stage.parent() == Some(cotransport_runtime::domain::stage_root().as_path()) {
-        cotransport_runtime::domain::remove_stage_root_if_empty();
-    }
-    Ok(moved)
 }

@@ -11,10 +11,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::floor::{Broadcast, FloorConfig, FloorResult};
+use crate::pingpong::{PingConfig, PingResult, PongConfig, Transport};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use cotransport_bench::floor::{Broadcast, FloorConfig, FloorResult};
-use cotransport_bench::pingpong::{PingConfig, PingResult, PongConfig, Transport};
 use cotransport_runtime::budget::{self, BudgetRule, BudgetVerdict};
 use cotransport_runtime::rt::RtRequest;
 use cotransport_runtime::stats::{read_interval_log, write_interval_log, LatencyHistogram, Percentiles};
@@ -22,12 +22,12 @@ use indicatif::ProgressBar;
 use serde::Serialize;
 use serde_json::{json, Value};
 
-use crate::cli::load_scenario;
-use crate::config::{default_controller_cores, default_core};
-use crate::plots;
-use crate::progress;
-use crate::record::{RunRecorder, Summary};
-use crate::sim::Simulator;
+use cotransport_record::plots;
+use cotransport_record::summary::{RunRecorder, Summary};
+use cotransport_run::config::{default_controller_cores, default_core};
+use cotransport_run::progress;
+use cotransport_scenario::Scenario;
+use cotransport_sim::Simulator;
 
 /// `println!` unless `--quiet` (the first argument).
 macro_rules! say {
@@ -249,7 +249,7 @@ impl RtRun {
             .with_context(|| format!("no {tag} histogram in {}/timing.hlog", self.dir.display()))
     }
 
-    fn timing(&self) -> Result<crate::recorder::Timing> {
+    fn timing(&self) -> Result<cotransport_record::timing::Timing> {
         serde_json::from_value(self.summary.timing.clone().context("a real-time summary has timing")?)
             .context("reading the timing")
     }
@@ -422,10 +422,10 @@ impl Bench {
             "--ticks".into(),
             ticks.to_string(),
         ])?;
-        let bare = cotransport_bench::hist::decode(Self::peer_output(timer, "timer loop")?.trim())?;
+        let bare = crate::hist::decode(Self::peer_output(timer, "timer loop")?.trim())?;
         pb.inc(1);
         pb.set_message("jitter: cyclictest");
-        let cyclic = cotransport_bench::cyclictest::run(core, 80, 1000, ticks)?;
+        let cyclic = crate::cyclictest::run(core, 80, 1000, ticks)?;
         pb.inc(1);
         pb.set_message("jitter: the plant's loop in a real run");
         let run = self.rt_run("jitter-plant", &["paper-trapezoid".into(), "--duration".into(), secs.to_string()])?;
@@ -599,9 +599,9 @@ impl Bench {
                     &name,
                     &[scenario.into(), "--duration".into(), secs.to_string(), "--skew".into(), skew.clone()],
                 )?;
-                let mut s = load_scenario(scenario)?;
+                let mut s = Scenario::load(scenario)?;
                 s.set_duration(secs)?;
-                let (robot, clock) = crate::config::parse_skew(&skew)?;
+                let (robot, clock) = cotransport_run::config::parse_skew(&skew)?;
                 s.set_skew(robot.number(), clock)?;
                 let mut rec = RunRecorder::new(&s, "sim", None)?;
                 Simulator::new(&s).run(&mut rec);
@@ -691,7 +691,7 @@ impl Bench {
         Ok(())
     }
 
-    /// One floor run ([`cotransport_bench::floor`]) of `n` bare controllers woken by
+    /// One floor run ([`crate::floor`]) of `n` bare controllers woken by
     /// `broadcast`, on the runtime's cores and priorities, in a `bench-peer floor` process
     /// (killed and reaped if the harness gives up on it; its region file removed if it left one).
     fn floor(&self, broadcast: Broadcast, n: usize, ticks: u64) -> Result<FloorResult> {
@@ -711,7 +711,7 @@ impl Bench {
         ])?));
         let pid = child.id();
         let out = child.output(&format!("floor ({broadcast}, {n} robots)"));
-        for f in cotransport_bench::floor::leftovers(pid) {
+        for f in crate::floor::leftovers(pid) {
             let _ = std::fs::remove_file(f);
         }
         FloorResult::from_json(out?.trim()).with_context(|| format!("the floor's result ({broadcast}, {n} robots)"))
@@ -865,11 +865,11 @@ impl Bench {
                 _ => "—".into(),
             };
             let lost = rec["missed"].as_u64().unwrap_or(0) + f["ticks_lost"].as_u64().unwrap_or(0);
-            let leftovers = crate::supervisor::stale_domains().len();
+            let leftovers = cotransport_run::supervisor::stale_domains().len();
             let safe_ticks: u64 = sm
                 .incidents
                 .iter()
-                .filter(|i| i.kind == crate::incidents::IncidentKind::SafeMode)
+                .filter(|i| i.kind == cotransport_record::incidents::IncidentKind::SafeMode)
                 .map(|i| i.last_tick - i.first_tick + 1)
                 .sum();
             let stalls = run.timing().ok().and_then(|t| t.plant_stalls);
@@ -1103,7 +1103,7 @@ impl Bench {
         while started.elapsed() < budget {
             i += 1;
             let scenario = cases[rng.random_range(0..cases.len())];
-            let s = load_scenario(scenario)?;
+            let s = Scenario::load(scenario)?;
             let seconds = s.duration_s.min(self.seconds(4.0, 10.0));
             // One run in six carries 64 robots (a generated ring) instead of the scenario's.
             let robots = if rng.random_range(0..6) == 0 { 64 } else { s.robots.len() };
@@ -1146,7 +1146,9 @@ impl Bench {
                     add(&mut totals, "launcher_kills", 1);
                     self.rt_run_killed(&name, &args, k).map(|run| (run, 137))
                 }
-                None => self.rt_run_allowing(&name, &args, &[0, 3, crate::supervisor::EXIT_INCOMPLETE as i32]),
+                None => {
+                    self.rt_run_allowing(&name, &args, &[0, 3, cotransport_run::supervisor::EXIT_INCOMPLETE as i32])
+                }
             };
             match result {
                 Ok((run, code)) => {
@@ -1182,7 +1184,7 @@ impl Bench {
                     runs.push(json!({"run": name, "scenario": scenario, "faults": faults, "error": format!("{e:#}")}));
                 }
             }
-            let stale = crate::supervisor::stale_domains();
+            let stale = cotransport_run::supervisor::stale_domains();
             add(&mut totals, "runs_with_leftovers", u64::from(!stale.is_empty()));
         }
         pb.finish_and_clear();
@@ -1242,7 +1244,7 @@ impl Bench {
                 (run.dir, run.summary.period_s * 1e6)
             }
         };
-        let mut ticks = crate::recorder::read_tick_timing(&dir)?;
+        let mut ticks = cotransport_record::timing::read_tick_timing(&dir)?;
         ticks.pop(); // the last tick's answer is never applied and is not timed
         let rule = BudgetRule {
             budget_us: self.common.budget_us.unwrap_or(period_us),
@@ -1595,8 +1597,12 @@ fn cpu_load(a: &[(u64, u64)], b: &[(u64, u64)]) -> Vec<f64> {
 
 /// Runs `cotransport bench`.
 pub fn main(a: &BenchArgs) -> Result<ExitCode> {
-    let dir = crate::cli::run_dir(a.common.out.as_deref(), "bench", if a.common.quick { "quick" } else { "full" })?;
-    let machine = cotransport_bench::machine::describe();
+    let dir = cotransport_record::output::run_dir(
+        a.common.out.as_deref(),
+        "bench",
+        if a.common.quick { "quick" } else { "full" },
+    )?;
+    let machine = crate::machine::describe();
     let mut b = Bench {
         dir: dir.clone(),
         common: a.common.clone(),
@@ -1638,13 +1644,13 @@ pub fn main(a: &BenchArgs) -> Result<ExitCode> {
         Suite::Faults => b.faults()?,
         Suite::Monitor { pairs } => {
             if *pairs == 0 {
-                bail!(crate::cli::UsageError("--pairs 0: at least one pair of runs".into()));
+                bail!(cotransport_scenario::UsageError("--pairs 0: at least one pair of runs".into()));
             }
             b.monitor(*pairs)?
         }
         Suite::Soak { minutes, seed } => {
             if !(minutes.is_finite() && *minutes > 0.0) {
-                bail!(crate::cli::UsageError(format!("--minutes {minutes}: must be a positive number")));
+                bail!(cotransport_scenario::UsageError(format!("--minutes {minutes}: must be a positive number")));
             }
             b.soak(*minutes, *seed)?
         }
@@ -1755,11 +1761,11 @@ fn rt_request(core: usize, priority: u8) -> RtRequest {
 pub fn peer(a: &PeerArgs) -> Result<ExitCode> {
     match &a.role {
         PeerRole::Timer { core, priority, ticks } => {
-            let h = cotransport_bench::timer::run(1_000_000, *ticks, &rt_request(*core, *priority))?;
-            println!("{}", cotransport_bench::hist::encode(&h));
+            let h = crate::timer::run(1_000_000, *ticks, &rt_request(*core, *priority))?;
+            println!("{}", crate::hist::encode(&h));
         }
         PeerRole::Ping { transport, endpoint, core, priority, exchanges } => {
-            let r = cotransport_bench::pingpong::ping(&PingConfig {
+            let r = crate::pingpong::ping(&PingConfig {
                 transport: *transport,
                 endpoint: endpoint.clone(),
                 exchanges: *exchanges,
@@ -1770,7 +1776,7 @@ pub fn peer(a: &PeerArgs) -> Result<ExitCode> {
             println!("{}", r.to_json());
         }
         PeerRole::Pong { transport, endpoint, core, priority } => {
-            cotransport_bench::pingpong::pong(&PongConfig {
+            crate::pingpong::pong(&PongConfig {
                 transport: *transport,
                 endpoint: endpoint.clone(),
                 rt: rt_request(*core, *priority),
@@ -1780,7 +1786,7 @@ pub fn peer(a: &PeerArgs) -> Result<ExitCode> {
             let mut cfg =
                 FloorConfig::new(*broadcast, *robots).runtime_placement(*plant_core, controller_cores.clone());
             cfg.ticks = *ticks;
-            println!("{}", cotransport_bench::floor::run(&cfg)?.to_json());
+            println!("{}", crate::floor::run(&cfg)?.to_json());
         }
         PeerRole::Hog { seconds } => hog(*seconds),
     }

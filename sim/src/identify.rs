@@ -19,8 +19,8 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::scenario::Scenario;
-use crate::sim::{Controllers, Simulator};
+use crate::{Controllers, Simulator};
+use cotransport_scenario::scenario::Scenario;
 
 /// Why identification failed.
 #[derive(Debug, Error)]
@@ -111,11 +111,14 @@ impl IdentifyReport {
 
 /// Projects the scenario's set point on an identified squeeze subspace (`--squeeze-from`),
 /// in the report's units. Returns the norm of the part removed [N].
-pub fn apply_identified_setpoint(s: &mut Scenario, report: &IdentifyReport) -> Result<f64, crate::ScenarioError> {
+pub fn apply_identified_setpoint(
+    s: &mut Scenario,
+    report: &IdentifyReport,
+) -> Result<f64, cotransport_scenario::scenario::ScenarioError> {
     let (u, w) = report.scaled_basis();
     let g = s.stacked_setpoint();
     if u.nrows() != g.len() {
-        return Err(crate::ScenarioError::Override(format!(
+        return Err(cotransport_scenario::scenario::ScenarioError::Override(format!(
             "the identified basis has {} rows but this scenario stacks {} set-point components ({} robots, {} contact); identify this scenario's grasp",
             u.nrows(),
             g.len(),

@@ -27,9 +27,10 @@ use cotransport_runtime::wake::CoreWaker;
 use cotransport_runtime::Domain;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ConfigError, RobotId, RunConfig};
+use crate::config::{Placement, RunConfig, WARMUP_ROUNDS, WARMUP_TICKS};
 use crate::recorder::{record, RecorderOptions, Stop};
-use crate::scenario::{RunMode, Scenario, TimeMode};
+use cotransport_scenario::scenario::{RunMode, Scenario, TimeMode};
+use cotransport_scenario::{ConfigError, RobotId};
 
 /// The recorder's niceness by default: normal scheduling with the largest share, so that a
 /// loaded machine's programs (nice 0) cannot starve it (measured: at 64 robots under
@@ -39,13 +40,7 @@ use crate::scenario::{RunMode, Scenario, TimeMode};
 /// packets are processed there) every robot's answers stalled for 3–35 ms in bursts.
 pub const RECORDER_NICE: i32 = -20;
 
-/// Ticks (and answered samples) before the allocation counters' baselines are taken.
-pub const WARMUP_TICKS: u64 = 100;
-/// Warm-up exchanges (one per period) between the start barrier and tick 0.
-pub const WARMUP_ROUNDS: u32 = 200;
-
 // The placement is part of the run's configuration; its defaults are where its users found them.
-pub use crate::config::{default_controller_cores, default_core, Placement, SAME_CORE_ROBOTS};
 
 /// What a plant or controller process reports at its end (`processes/<name>.json`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -93,12 +88,12 @@ extern "C" fn on_signal(sig: i32) {
 }
 
 /// Whether SIGINT or SIGTERM arrived.
-pub(crate) fn stop_requested() -> bool {
+pub fn stop_requested() -> bool {
     STOP.load(Ordering::Relaxed)
 }
 
 /// SIGINT and SIGTERM set the stop flag (async-signal-safe: one atomic store).
-pub(crate) fn catch_stop_signals() {
+pub fn catch_stop_signals() {
     for sig in [libc::SIGINT, libc::SIGTERM] {
         // SAFETY: installs a handler that only stores to atomics.
         unsafe { libc::signal(sig, on_signal as *const () as libc::sighandler_t) };
@@ -334,7 +329,7 @@ pub fn controller_main(cfg: &RunConfig, robot: RobotId, report: Option<&Path>, r
         plant_timeout: Duration::from_secs_f64(cfg.plant_timeout_s),
         start_timeout: wait,
         warmup: WARMUP_TICKS,
-        faults: crate::faults::controller_plan(&s.faults, robot, s.period_s),
+        faults: cotransport_scenario::faults::controller_plan(&s.faults, robot, s.period_s),
     };
     // A paused plant is waited for; only a gone one ends the controller (on this host: its
     // status page names its pid; a remote controller has no page and goes by the timeout).

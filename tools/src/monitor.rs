@@ -22,7 +22,7 @@ use anyhow::{bail, Context, Result};
 use cotransport_kinematics::Planar;
 use cotransport_runtime::ipc::{self, RelaySubscriber};
 use cotransport_runtime::stats::{read_interval_log, LatencyHistogram, Percentiles};
-use cotransport_runtime::{Domain, MonitorTick, PlantTelemetry, RobotSample};
+use cotransport_runtime::{Domain, MonitorTick, RobotSample};
 use nalgebra::Vector3;
 use ratatui::backend::TestBackend;
 use ratatui::layout::{Constraint, Layout, Rect};
@@ -32,12 +32,13 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Chart, Dataset, GraphType, LineGauge, Paragraph, Row, Table};
 use ratatui::{Frame, Terminal};
 
-use crate::cli::UsageError;
-use crate::incidents::{Incident, IncidentTracker, WakeStalls};
-use crate::record::{Table as SeriesTable, TickRow};
-use crate::scenario::Scenario;
-use crate::sim::RobotStatus;
-use crate::supervisor::{list_domains, RunDescriptor};
+use cotransport_record::incidents::{Incident, IncidentTracker, WakeStalls};
+use cotransport_record::relay::RobotFigures;
+use cotransport_record::summary::Table as SeriesTable;
+use cotransport_run::supervisor::{list_domains, RunDescriptor};
+use cotransport_scenario::scenario::Scenario;
+use cotransport_scenario::UsageError;
+use cotransport_sim::RobotStatus;
 
 /// `cotransport monitor` arguments.
 #[derive(clap::Args, Debug, Clone)]
@@ -69,41 +70,6 @@ pub struct MonitorArgs {
 const PATH_POINTS: usize = 20_000;
 /// Run time between two kept load-path points [s].
 const PATH_EVERY_S: f64 = 0.01;
-
-/// What the dashboard shows of one robot at one tick.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct RobotFigures {
-    /// Distance of its attachment point from its desired one [m].
-    pub position_error_m: f64,
-    /// Magnitude of its contact force (translational part) [N].
-    pub force_n: f64,
-    /// Angle of its contact force from its inward normal [deg] (NaN: no force).
-    pub contact_angle_deg: f64,
-    /// ‖f_s,i − f_sd,i‖ over its coupled components, its block of the squeeze error [N].
-    pub squeeze_error_n: f64,
-}
-
-impl RobotFigures {
-    /// From its pose and desired pose `(θ, x, y)`, its sampled force, contact angle, its block
-    /// `squeeze` of the squeeze component and its set point in the world; `mask` selects the
-    /// contact model's coupled components.
-    pub fn new(
-        position: &[f64; 3],
-        desired: &[f64; 3],
-        force: &[f64; 3],
-        contact_angle_deg: f64,
-        squeeze: &Planar,
-        setpoint_world: &Planar,
-        mask: &Planar,
-    ) -> Self {
-        Self {
-            position_error_m: (position[1] - desired[1]).hypot(position[2] - desired[2]),
-            force_n: force[1].hypot(force[2]),
-            contact_angle_deg,
-            squeeze_error_n: (squeeze - setpoint_world.component_mul(mask)).norm(),
-        }
-    }
-}
 
 /// One robot's line on the dashboard.
 #[derive(Clone, Debug, Default)]
@@ -276,7 +242,7 @@ impl MonitorState {
         }
         let mut v = self.tracker.incidents();
         v.extend(self.wake_stalls.incidents().copied());
-        crate::incidents::sort(&mut v);
+        cotransport_record::incidents::sort(&mut v);
         v
     }
 
@@ -328,7 +294,7 @@ impl MonitorState {
     /// The dashboard of a finished run, from its run directory (`load.csv`, `robots.csv`,
     /// `timing.hlog` and its summary): every tick is replayed, so maxima run over the run.
     pub fn from_run_dir(dir: &Path) -> Result<Self> {
-        let summary = crate::record::Summary::read_run_dir(dir)?;
+        let summary = cotransport_record::summary::Summary::read_run_dir(dir)?;
         let scenario = run_scenario(dir)?;
         let mut st = Self::new(&scenario, &dir.display().to_string(), &summary.mode);
         let load = SeriesTable::read(&dir.join("load.csv")).context("reading load.csv")?;
@@ -477,51 +443,6 @@ impl LiveFeed {
             }
         }
         Ok(None)
-    }
-}
-
-/// Fills the relayed tick from the recorder's analysis of tick `row` (`t` its telemetry,
-/// `round_trips` its per-robot round trips, −1 untimed).
-pub fn fill_relay_tick(
-    m: &mut MonitorTick,
-    row: &TickRow<'_>,
-    mask: &Planar,
-    t: &PlantTelemetry,
-    round_trips: &[i64],
-    recorder_missed: u64,
-) {
-    m.tick = row.tick;
-    m.t_s = row.t_s;
-    m.robots = row.robots.len() as u32;
-    m.flags = t.flags;
-    m.pose = row.load.pose.into();
-    m.desired = row.desired.into();
-    m.tracking_error_m = row.tracking_error_m;
-    m.squeeze_error_n = row.squeeze_error_n;
-    m.wake_latency_ns = t.wake_latency_ns;
-    m.stall_delay_ns = t.stall_delay_ns;
-    m.slip_ns = t.slip_ns;
-    m.overruns = t.overruns;
-    m.plant_allocations = t.allocations;
-    m.recorder_missed = recorder_missed;
-    for (i, r) in row.robots.iter().enumerate() {
-        let f = RobotFigures::new(
-            &r.sample.position,
-            &r.desired.into(),
-            &r.sample.force_n,
-            r.contact_angle_deg,
-            &r.squeeze,
-            &r.setpoint_world,
-            mask,
-        );
-        m.position_error_m[i] = f.position_error_m;
-        m.force_n[i] = f.force_n;
-        m.contact_angle_deg[i] = f.contact_angle_deg;
-        m.squeeze_error_robot_n[i] = f.squeeze_error_n;
-        m.round_trip_ns[i] = round_trips[i];
-        m.late[i] = r.status.late;
-        m.rejected[i] = r.status.rejected;
-        m.safe[i] = r.status.safe as u8;
     }
 }
 
@@ -861,7 +782,7 @@ fn print_frame(st: &MonitorState, (cols, rows): (u16, u16)) -> Result<()> {
 }
 
 fn batch_loop(mut st: MonitorState, feed: LiveFeed, a: &MonitorArgs, size: (u16, u16)) -> Result<ExitCode> {
-    crate::launcher::catch_stop_signals();
+    cotransport_run::processes::catch_stop_signals();
     let interval = Duration::from_millis(a.interval_ms);
     let mut feed = Some(feed);
     let mut last = Instant::now();
@@ -870,7 +791,7 @@ fn batch_loop(mut st: MonitorState, feed: LiveFeed, a: &MonitorArgs, size: (u16,
             st.state = RunState::Ended(why);
             feed = None; // releases the domain
         }
-        if crate::launcher::stop_requested() {
+        if cotransport_run::processes::stop_requested() {
             break;
         }
         if feed.is_some() && !a.last_only && last.elapsed() >= interval {

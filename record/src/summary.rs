@@ -17,7 +17,7 @@
 //! runs that computed the same numbers write the same bytes.
 
 use std::fs::File;
-use std::io::{self, BufRead, BufReader, BufWriter, Write};
+use std::io::{self, BufWriter, Write};
 use std::path::Path;
 
 use cotransport_kinematics::{inward_normal, Grasp, Planar};
@@ -27,8 +27,9 @@ use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::incidents::Incident;
-use crate::scenario::Scenario;
-use crate::sim::{Observer, TickView};
+pub use crate::table::Table;
+use cotransport_scenario::scenario::Scenario;
+use cotransport_sim::{Observer, TickView};
 
 /// Header of `load.csv`.
 pub const LOAD_HEADER: &str =
@@ -54,7 +55,7 @@ pub struct RobotRow {
     /// Its local time [s].
     pub t_local_s: f64,
     /// Its watchdog status.
-    pub status: crate::sim::RobotStatus,
+    pub status: cotransport_sim::RobotStatus,
 }
 
 /// The analysed tick.
@@ -249,13 +250,16 @@ impl Summary {
     /// run's is a usage error (exit 2) that says which directories are.
     pub fn read_run_dir(dir: &Path) -> anyhow::Result<Self> {
         let text = std::fs::read_to_string(dir.join("summary.json")).map_err(|e| {
-            crate::cli::UsageError(format!(
+            cotransport_scenario::UsageError(format!(
                 "{} is not a run directory ({e} reading its summary.json; `cotransport run` and `cotransport sim` make them, see --out)",
                 dir.display()
             ))
         })?;
         Ok(serde_json::from_str(&text).map_err(|e| {
-            crate::cli::UsageError(format!("{}/summary.json is not a cotransport summary: {e}", dir.display()))
+            cotransport_scenario::UsageError(format!(
+                "{}/summary.json is not a cotransport summary: {e}",
+                dir.display()
+            ))
         })?)
     }
 }
@@ -522,51 +526,6 @@ impl RunRecorder {
 impl Observer for RunRecorder {
     fn observe(&mut self, view: &TickView<'_>) {
         self.record(view);
-    }
-}
-
-/// A CSV table read back, column by column.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Table {
-    /// Column names.
-    pub names: Vec<String>,
-    /// Columns.
-    pub columns: Vec<Vec<f64>>,
-}
-
-impl Table {
-    /// Reads a CSV of numbers with a header line.
-    pub fn read(path: &Path) -> io::Result<Self> {
-        let mut lines = BufReader::new(File::open(path)?).lines();
-        let header = lines.next().ok_or_else(|| io::Error::new(io::ErrorKind::InvalidData, "empty file"))??;
-        let names: Vec<String> = header.split(',').map(str::to_string).collect();
-        let mut columns = vec![Vec::new(); names.len()];
-        for (n, line) in lines.enumerate() {
-            let line = line?;
-            for (c, field) in line.split(',').enumerate() {
-                let v = field.parse::<f64>().map_err(|e| {
-                    io::Error::new(io::ErrorKind::InvalidData, format!("{}:{}: {e}", path.display(), n + 2))
-                })?;
-                columns.get_mut(c).ok_or_else(|| io::Error::new(io::ErrorKind::InvalidData, "extra field"))?.push(v);
-            }
-        }
-        Ok(Self { names, columns })
-    }
-
-    /// Whether the table has a column called `name`.
-    pub fn has(&self, name: &str) -> bool {
-        self.names.iter().any(|n| n == name)
-    }
-
-    /// The column called `name`.
-    pub fn col(&self, name: &str) -> &[f64] {
-        let i = self.names.iter().position(|n| n == name).unwrap_or_else(|| panic!("no column {name}"));
-        &self.columns[i]
-    }
-
-    /// Number of rows.
-    pub fn rows(&self) -> usize {
-        self.columns.first().map_or(0, Vec::len)
     }
 }
 

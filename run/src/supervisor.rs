@@ -19,7 +19,7 @@
 //! directory and what killed recorders left is repaired ([`crate::domains::rescue`]), only then
 //! are the domain's files removed; the run's summary is written from the series (so it covers
 //! every recorder's part), with the merged timing, the plant's own stalls, the faults (when each
-//! was injected, detected and recovered from) and the incidents ([`crate::incidents`]).
+//! was injected, detected and recovered from) and the incidents ([`cotransport_record::incidents`]).
 //!
 //! Exit codes: 0 the run completed (incidents and survived faults included: the summary says
 //! what happened), 1 it failed (a process, the summary, leftover files), 2 bad input (nothing
@@ -36,18 +36,20 @@ use cotransport_runtime::status::PlantStatus;
 use cotransport_runtime::{monotonic_ns, Domain};
 use serde::{Deserialize, Serialize};
 
-use crate::cli::{print_summary, run_dir, write_summary};
-use crate::config::{ConfigError, RobotId, RunConfig, Supervision};
+use crate::config::{RunConfig, Supervision};
 use crate::domains::{refusal, Rescued};
+use cotransport_record::output::{print_summary, run_dir, write_summary};
+use cotransport_scenario::{ConfigError, RobotId};
 // The domains' listing, where the launcher's users have found it.
+use crate::config::Placement;
 pub use crate::domains::{list_domains, stale_domains, RunDescriptor};
-use crate::faults::{Fault, FaultKind, Target};
-use crate::incidents::{self, Incident, IncidentKind, PlantTiming, StallEpisode};
-use crate::launcher::{read_reports, staging_dir, Placement};
+use crate::processes::{read_reports, staging_dir};
 use crate::progress;
-use crate::record::{replay, Summary, Table};
-use crate::recorder::{Allocations, Timing};
-use crate::scenario::{RestartPolicy, Scenario, TimeMode};
+use cotransport_record::incidents::{self, Incident, IncidentKind, PlantTiming, StallEpisode};
+use cotransport_record::summary::{replay, Summary, Table};
+use cotransport_record::timing::{Allocations, Timing};
+use cotransport_scenario::faults::{Fault, FaultKind, Target};
+use cotransport_scenario::scenario::{RestartPolicy, Scenario, TimeMode};
 
 /// Where a run's results go and what is printed (`cotransport run`'s output flags).
 #[derive(Clone, Debug, Default)]
@@ -617,7 +619,7 @@ impl RunClock {
 }
 
 /// `cotransport run`: the whole real-time run of `cfg` (built and validated by
-/// [`crate::cli::run_config`]).
+/// `cotransport::cli::run_config`).
 pub fn run(mut cfg: RunConfig, out: &Output) -> Result<ExitCode> {
     let domain = claim_domain(&mut cfg)?;
     let guard = prepare_run_dir(&mut cfg, domain, out)?;
@@ -641,7 +643,7 @@ fn claim_domain(cfg: &mut RunConfig) -> Result<Domain> {
     }
     // Shared memory before anything exists: a run that would not fit is refused now.
     let stage = staging_dir(&cfg.scenario, &domain, cfg.no_stage);
-    crate::launcher::shm_preflight(&cfg.scenario, &cfg.placement, stage.is_some())?;
+    crate::processes::shm_preflight(&cfg.scenario, &cfg.placement, stage.is_some())?;
     // The claim: of two launchers that start in one domain at once, one creates its root.
     match domain.create_root() {
         Ok(_) => {}
@@ -720,7 +722,7 @@ struct Supervisor {
 impl Supervisor {
     /// Starts every process of the run (the launcher catches Ctrl-C and SIGTERM from now on).
     fn start(cfg: RunConfig, guard: DomainGuard, out: &Output) -> Result<Self> {
-        crate::launcher::catch_stop_signals();
+        crate::processes::catch_stop_signals();
         let spawner = Spawner::new(&cfg, &guard.dir)?;
         let procs = Processes::start(&spawner, cfg.robots())?;
         let (s, p) = (&cfg.scenario, &cfg.placement);
@@ -768,7 +770,7 @@ impl Supervisor {
         let name = self.cfg.scenario.name.clone();
         let total = self.cfg.scenario.ticks();
         loop {
-            if crate::launcher::stop_requested() && !self.interrupted {
+            if crate::processes::stop_requested() && !self.interrupted {
                 self.interrupted = true;
                 self.procs.plant.signal(libc::SIGTERM);
             }
@@ -868,7 +870,7 @@ impl Supervisor {
             write_summary(dir, out.summary_json.as_deref(), sm)?;
         }
         let figures = match (&summary, out.plots) {
-            (Some(_), true) => crate::plots::run_figures(dir, &self.cfg.scenario.name)?,
+            (Some(_), true) => cotransport_record::plots::run_figures(dir, &self.cfg.scenario.name)?,
             _ => Vec::new(),
         };
         self.pb.finish_and_clear();
@@ -926,7 +928,7 @@ fn exit_code(ending: &Ending, summary: Option<&Summary>, placement: &Placement, 
 fn died_of(st: &std::process::ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;
     if st.signal() == Some(libc::SIGBUS) {
-        let free = crate::launcher::free_bytes(Path::new(cotransport_runtime::domain::SHM_DIR))
+        let free = crate::processes::free_bytes(Path::new(cotransport_runtime::domain::SHM_DIR))
             .map_or("?".into(), |b| format!("{:.1} MiB", b as f64 / (1024.0 * 1024.0)));
         format!("SIGBUS: shared memory ran out — {} has {free} free", cotransport_runtime::domain::SHM_DIR)
     } else {
@@ -1029,7 +1031,7 @@ fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts
     let recorded = load.rows() as u64;
     let last_tick = ticks_col.last().map_or(0, |t| *t as u64);
     let ticks_run = ticks_run.unwrap_or(last_tick + 1);
-    let gaps = crate::record::missing_ranges(ticks_col, ticks_run);
+    let gaps = cotransport_record::summary::missing_ranges(ticks_col, ticks_run);
     let mut mcap_messages = 0;
     for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))?.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();

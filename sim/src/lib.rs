@@ -6,6 +6,8 @@
 
 use std::time::Duration;
 
+pub mod identify;
+
 use cotransport_controllers::process::{ControllerConfig, FaultPlan, Mode, TimeSource};
 use cotransport_controllers::{CentralizedSqueezeLaw, CentralizedTask, ControlLaw, ControllerTask, RobotLaw};
 use cotransport_kinematics::Planar;
@@ -15,7 +17,7 @@ use cotransport_runtime::inproc::InProcess;
 use cotransport_runtime::transport::ControllerTransport;
 use cotransport_runtime::{RobotCommand, RobotSample};
 
-use crate::scenario::Scenario;
+use cotransport_scenario::scenario::Scenario;
 
 /// The controllers of a run: one law per robot, or the centralized baseline.
 #[derive(Clone, Debug)]

@@ -12,8 +12,8 @@ use anyhow::{Context, Result};
 use cotransport_runtime::budget::{self, BudgetRule};
 use cotransport_runtime::stats::read_interval_log;
 
-use crate::plots::{self, Line, Panel, RunSeries, COLORS, INK};
-use crate::record::Summary;
+use cotransport_record::plots::{self, Line, Panel, RunSeries, COLORS, INK};
+use cotransport_record::summary::Summary;
 
 /// What a report wrote.
 #[derive(Clone, Debug, Default)]
@@ -81,7 +81,7 @@ pub fn report(dir: &Path) -> Result<Report> {
         figures.push(p);
     }
     if dir.join("timing.csv").exists() {
-        let mut ticks = crate::recorder::read_tick_timing(dir)?;
+        let mut ticks = cotransport_record::timing::read_tick_timing(dir)?;
         ticks.pop();
         let v = budget::check(&ticks, BudgetRule { budget_us: s.period_s * 1e6, quantile: 0.999, fail_on_late: false });
         let p = plots::budget_plot(&dir.join("budget.png"), &v)?;
@@ -94,8 +94,9 @@ pub fn report(dir: &Path) -> Result<Report> {
         );
         figures.push(p);
     }
-    let timing = s.timing.as_ref().and_then(|t| serde_json::from_value::<crate::recorder::Timing>(t.clone()).ok());
-    if let Some(line) = timing.as_ref().and_then(crate::cli::plant_stalls_line) {
+    let timing =
+        s.timing.as_ref().and_then(|t| serde_json::from_value::<cotransport_record::timing::Timing>(t.clone()).ok());
+    if let Some(line) = timing.as_ref().and_then(cotransport_record::output::plant_stalls_line) {
         let _ = writeln!(md, "\nPlant stalls (ticks the machine delayed, never charged to a robot): {line}.");
     }
     if !s.incidents.is_empty() || timing.is_some() {

@@ -22,11 +22,10 @@ use serde::Serialize;
 use serde_json::Value as Json;
 use thiserror::Error;
 
-use crate::cli::{load_scenario, UsageError};
-use crate::plots::{self, Line, Panel};
-use crate::record::RunRecorder;
-use crate::scenario::Scenario;
-use crate::sim::Simulator;
+use cotransport_record::plots::{self, Line, Panel};
+use cotransport_record::summary::RunRecorder;
+use cotransport_scenario::{Scenario, UsageError};
+use cotransport_sim::Simulator;
 
 /// `cotransport sweep`.
 #[derive(Args, Debug, Clone)]
@@ -630,7 +629,7 @@ struct SweepFile<'a> {
 /// `cotransport sweep`: exit 0 when every run completed, 1 when one failed (its row says why),
 /// 2 for bad input (nothing ran).
 pub fn main(a: &SweepArgs) -> Result<ExitCode> {
-    let base = load_scenario(&a.scenario)?;
+    let base = Scenario::load(&a.scenario)?;
     let mut axes: Vec<Axis> = Vec::new();
     for spec in &a.set {
         let axis = parse_set(spec).map_err(|e| UsageError(e.to_string()))?;
@@ -654,7 +653,7 @@ pub fn main(a: &SweepArgs) -> Result<ExitCode> {
         )));
     }
     let mode = if a.rt { "rt" } else { "sim" };
-    let dir = crate::cli::run_dir(a.out.as_deref(), &base.name, "sweep")?;
+    let dir = cotransport_record::output::run_dir(a.out.as_deref(), &base.name, "sweep")?;
     let scen_dir = dir.join("scenarios");
     std::fs::create_dir_all(&scen_dir).with_context(|| format!("creating {}", scen_dir.display()))?;
     let files: Vec<PathBuf> = rows
@@ -666,7 +665,7 @@ pub fn main(a: &SweepArgs) -> Result<ExitCode> {
             Ok(f)
         })
         .collect::<Result<_>>()?;
-    let pb = crate::progress::bar(rows.len() as u64, &format!("sweep {} ({mode})", base.name), !a.quiet);
+    let pb = cotransport_run::progress::bar(rows.len() as u64, &format!("sweep {} ({mode})", base.name), !a.quiet);
     let started = Instant::now();
     let outcomes = if a.rt {
         let exe = std::env::current_exe().context("finding the cotransport binary")?;

@@ -28,8 +28,8 @@
 use cotransport_plant::{PlantReport, PlantStall, StallCause};
 use serde::{Deserialize, Serialize};
 
-use crate::record::Table;
-use crate::sim::RobotStatus;
+use crate::table::Table;
+use cotransport_sim::RobotStatus;
 
 /// The kinds of incident.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -519,11 +519,11 @@ mod tests {
 
     #[test]
     fn a_summary_written_before_incidents_still_reads() {
-        let s = crate::cli::load_scenario("paper-trapezoid").unwrap();
-        let mut v = serde_json::to_value(crate::record::SummaryBuilder::new(&s, "sim").finish()).unwrap();
+        let s = cotransport_scenario::Scenario::load("paper-trapezoid").unwrap();
+        let mut v = serde_json::to_value(crate::summary::SummaryBuilder::new(&s, "sim").finish()).unwrap();
         assert_eq!(v["incidents"], serde_json::json!([]));
         v.as_object_mut().unwrap().remove("incidents");
-        let old: crate::record::Summary = serde_json::from_value(v).unwrap();
+        let old: crate::summary::Summary = serde_json::from_value(v).unwrap();
         assert!(old.incidents.is_empty());
     }
 

@@ -1,5 +1,5 @@
 //! Serde for the crates' parameter types that a validated [`crate::scenario::Scenario`] holds,
-//! so that a run's configuration ([`crate::config::RunConfig`]) carries the resolved scenario
+//! so that a run's configuration (`cotransport_run::config::RunConfig`) carries the resolved scenario
 //! itself and a child process reads it back without parsing or validating anything again.
 //!
 //! The crates keep no serde of their own for these plain parameter structs; the mirrors here

@@ -9,8 +9,8 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 use thiserror::Error;
 
-use crate::identify::IdentifyReport;
-use crate::record::Table;
+use crate::summary::Table;
+use cotransport_sim::identify::IdentifyReport;
 
 /// A figure could not be drawn or written.
 #[derive(Debug, Error)]

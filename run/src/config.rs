@@ -7,133 +7,19 @@
 //! directory (`run.json`). Every process it starts reads it back from the domain: nothing of the
 //! configuration travels as arguments, and no child parses or validates it again
 //! (docs/RUNTIME.md, "The run's configuration"). A process started by hand, with no launcher
-//! of its own, builds its configuration from its own flags the same way. [`read_run_config`]
+//! of its own, builds its configuration from its own flags the same way. `domains::read_run_config`
 //! reads a finished run's configuration back, to repeat or replay it exactly.
 
-use std::fmt;
 use std::path::{Path, PathBuf};
 
-use cotransport_runtime::ipc::TransportError;
 use cotransport_runtime::net::{self, TransportKind};
 use cotransport_runtime::rt::{self, RtRequest};
 use cotransport_runtime::{Domain, LocalClock, MAX_RT_ROBOTS};
 use serde::{Deserialize, Serialize};
-use thiserror::Error;
 
-use crate::identify::{apply_identified_setpoint, IdentifyReport};
-use crate::scenario::{LawKind, RestartPolicy, RunMode, Scenario, ScenarioError, TimeMode};
-
-/// Exit code of bad input: a scenario, a flag, a fault, a domain that cannot be used (nothing
-/// was started).
-pub const EXIT_BAD_INPUT: u8 = 2;
-
-/// A robot, numbered from 1 as people and the command line count them; [`RobotId::index`] is
-/// its 0-based place in the scenario's robots and every per-robot vector.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(try_from = "usize", into = "usize")]
-pub struct RobotId(u32);
-
-impl RobotId {
-    /// Robot `number` (1-based); `None` for 0 or a number beyond `u32`.
-    pub fn new(number: usize) -> Option<Self> {
-        u32::try_from(number).ok().filter(|&n| n >= 1).map(Self)
-    }
-
-    /// The robot at 0-based `index`.
-    pub fn from_index(index: usize) -> Self {
-        Self(index as u32 + 1)
-    }
-
-    /// Its 0-based index.
-    pub fn index(self) -> usize {
-        self.0 as usize - 1
-    }
-
-    /// Its 1-based number.
-    pub fn number(self) -> usize {
-        self.0 as usize
-    }
-
-    /// Robots 1 to `n`.
-    pub fn all(n: usize) -> impl Iterator<Item = RobotId> + Clone {
-        (0..n).map(Self::from_index)
-    }
-}
-
-impl fmt::Display for RobotId {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}", self.0)
-    }
-}
-
-impl TryFrom<usize> for RobotId {
-    type Error = String;
-    fn try_from(n: usize) -> Result<Self, String> {
-        Self::new(n).ok_or_else(|| format!("robot {n}: robots are numbered from 1"))
-    }
-}
-
-impl From<RobotId> for usize {
-    fn from(r: RobotId) -> usize {
-        r.number()
-    }
-}
-
-/// Why a run's configuration cannot be used: what is wrong, where (the flag, the scenario
-/// key, the domain) and how to fix it. Every kind is bad input (exit code 2,
-/// [`ConfigError::exit_code`]): nothing was started.
-#[derive(Debug, Error)]
-pub enum ConfigError {
-    /// The scenario file, or an override of it (`--robots`, `--duration`, `--skew`), is not
-    /// usable (the message names the file, line and column).
-    #[error(transparent)]
-    Scenario(#[from] ScenarioError),
-    /// A setting's value cannot be used: `what` is the flag (or the scenario key) and its
-    /// value, `problem` what is wrong and what is allowed.
-    #[error("{what}: {problem}")]
-    Value {
-        /// The flag and its value, e.g. `--record-buffer 0`.
-        what: String,
-        /// What is wrong, what is allowed.
-        problem: String,
-    },
-    /// Settings that contradict each other, or one that does not fit this scenario.
-    #[error("{0}")]
-    Conflict(String),
-    /// A scenario the real-time runtime cannot run (the simulator can).
-    #[error("{0}")]
-    SimulatorOnly(String),
-    /// The domain cannot be used: a bad id, a domain held by another run, a stale one.
-    #[error("{0}")]
-    Domain(String),
-    /// This machine cannot hold the run (its shared memory).
-    #[error("{0}")]
-    Resources(String),
-    /// A process cannot take its place in the domain: no plant there, or its robot already
-    /// has a controller.
-    #[error(transparent)]
-    Wiring(TransportError),
-    /// A file the configuration names cannot be read, or is not what it should be.
-    #[error("{path}: {problem}")]
-    File {
-        /// The file.
-        path: String,
-        /// Why.
-        problem: String,
-    },
-}
-
-impl ConfigError {
-    /// The process's exit code for it (docs/RUNTIME.md and the README's table: 2, bad input).
-    pub fn exit_code(&self) -> u8 {
-        EXIT_BAD_INPUT
-    }
-
-    /// A flag's value that cannot be used.
-    pub fn value(what: impl Into<String>, problem: impl Into<String>) -> Self {
-        Self::Value { what: what.into(), problem: problem.into() }
-    }
-}
+use cotransport_scenario::scenario::{LawKind, RestartPolicy, RunMode, Scenario, TimeMode};
+use cotransport_scenario::{ConfigError, RobotId};
+use cotransport_sim::identify::{apply_identified_setpoint, IdentifyReport};
 
 /// The scenario and its overrides as asked (on the command line, or in an older `run.json`):
 /// what [`ScenarioSource::resolve`] turns into a validated [`Scenario`].
@@ -184,7 +70,7 @@ impl ScenarioSource {
             s.set_skew(robot.number(), clock)?;
         }
         for spec in &self.fault {
-            let f = crate::faults::parse_flag(spec)?
+            let f = cotransport_scenario::faults::parse_flag(spec)?
                 .validate(s.robots.len(), s.duration_s)
                 .map_err(|(_, msg)| ConfigError::value(format!("--fault {spec}"), msg))?;
             s.faults.push(f);
@@ -239,6 +125,11 @@ pub fn parse_skew(spec: &str) -> Result<(RobotId, LocalClock), ConfigError> {
     let robot = robot.ok_or_else(|| ConfigError::value(what(), "robot=N is required"))?;
     Ok((robot, LocalClock::new(offset, drift)))
 }
+
+/// Ticks (and answered samples) before the allocation counters' baselines are taken.
+pub const WARMUP_TICKS: u64 = 100;
+/// Warm-up exchanges (one per period) between the start barrier and tick 0.
+pub const WARMUP_ROUNDS: u32 = 200;
 
 /// The plant's default core: the last one (the launcher and the recorder, unpinned, get the
 /// others).
@@ -526,26 +417,6 @@ impl RunConfig {
         }
         Ok(())
     }
-
-    /// The configuration of the run in the domain whose launcher is this process's parent
-    /// (`<domain root>/run.json`), if there is one: what a process the launcher started runs
-    /// with. A process started by hand has another parent and builds its own (`None`). A
-    /// launcher's descriptor that cannot be read is an error, never a silent fallback to the
-    /// defaults.
-    pub fn launched(domain: &Domain) -> Result<Option<RunConfig>, ConfigError> {
-        let path = domain.root().join("run.json");
-        let Ok(text) = std::fs::read_to_string(&path) else { return Ok(None) };
-        // SAFETY: getppid has no preconditions.
-        let parent = unsafe { libc::getppid() } as u64;
-        let file = |problem: String| ConfigError::File { path: path.display().to_string(), problem };
-        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| file(format!("not JSON ({e})")))?;
-        if v["launcher_pid"].as_u64() != Some(parent) {
-            return Ok(None);
-        }
-        let d: crate::domains::RunDescriptor =
-            serde_json::from_value(v).map_err(|e| file(format!("not a run descriptor of this version ({e})")))?;
-        d.config.map(Some).ok_or_else(|| file("my launcher wrote no configuration".into()))
-    }
 }
 
 /// Refuses what the real-time runtime cannot run: more robots than a domain carries, the
@@ -563,123 +434,4 @@ pub fn check_real_time_scenario(s: &Scenario) -> Result<(), ConfigError> {
         ));
     }
     Ok(())
-}
-
-/// The configuration a run directory was run with (its `run.json`), to repeat or replay the
-/// run exactly. A `run.json` of a version before [`RunConfig`] carries only the scenario and
-/// its overrides: its scenario is resolved again, and the rest is the defaults.
-pub fn read_run_config(dir: &Path) -> Result<RunConfig, ConfigError> {
-    let path = dir.join("run.json");
-    let file = |problem: String| ConfigError::File { path: path.display().to_string(), problem };
-    let text = std::fs::read_to_string(&path).map_err(|e| file(format!("cannot read it: {e}")))?;
-    let d: crate::domains::RunDescriptor =
-        serde_json::from_str(&text).map_err(|e| file(format!("not a run descriptor ({e})")))?;
-    d.run_config().ok_or_else(|| file("names no configuration and no scenario".into()))?
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::cli::{run_config, RuntimeArgs, ScenarioArgs};
-    use crate::record::RunRecorder;
-    use crate::sim::Simulator;
-
-    fn config(sa: ScenarioArgs) -> RunConfig {
-        let ra = RuntimeArgs { no_rt: true, zenoh_robots: Some(vec![2]), ..Default::default() };
-        run_config(&sa, &ra).expect("a usable configuration")
-    }
-
-    fn simulated(s: &Scenario) -> crate::Summary {
-        let mut rec = RunRecorder::new(s, "sim", None).unwrap();
-        Simulator::new(s).run(&mut rec);
-        rec.finish().unwrap()
-    }
-
-    /// What a child reads back is the launcher's configuration exactly: the same JSON, and a
-    /// run of its scenario identical to the launcher's to the last bit (a generated ring, skew
-    /// and noise included: every f64 survives the round trip).
-    #[test]
-    fn a_configuration_reads_back_exactly() {
-        let text = crate::builtin::get("paper-trapezoid").unwrap().to_string()
-            + "\n[sensor]\nnoise_std_n = 0.3\nbias_n = [0.01, 0.2, -0.1]\ndelay_ticks = 2\nseed = 7\n";
-        let dir = tempfile::tempdir().unwrap();
-        let file = dir.path().join("noisy.toml");
-        std::fs::write(&file, text).unwrap();
-        let cfg = config(ScenarioArgs {
-            scenario: file.display().to_string(),
-            duration: Some(0.5),
-            robots: Some(5),
-            skew: vec!["robot=3,offset=0.013,drift_ppm=77".into()],
-            fault: vec!["garbage:robot=4,at=0.2,for=0.01,value=inf".into(), "kill:robot=1,at=0.3".into()],
-            squeeze_from: None,
-        });
-        let json = serde_json::to_string(&cfg).unwrap();
-        let back: RunConfig = serde_json::from_str(&json).unwrap();
-        assert_eq!(serde_json::to_string(&back).unwrap(), json);
-        assert_eq!(back.scenario.robots, cfg.scenario.robots);
-        assert_eq!(back.scenario.faults, cfg.scenario.faults);
-        assert_eq!(back.placement, cfg.placement);
-        assert_eq!(back.placement.zenoh_robots, vec![RobotId::new(2).unwrap()]);
-        assert_eq!(back.scenario.robots[2].clock, LocalClock::new(0.013, 77.0));
-        let (a, b) = (simulated(&cfg.scenario), simulated(&back.scenario));
-        assert_eq!(serde_json::to_value(&a).unwrap(), serde_json::to_value(&b).unwrap());
-        assert_eq!(a.robots, 5);
-    }
-
-    /// A run directory's `run.json` gives its configuration back; one written before the
-    /// configuration existed (only the scenario's sources) is resolved again.
-    #[test]
-    fn a_run_directory_gives_its_configuration_back() {
-        let mut cfg =
-            config(ScenarioArgs { scenario: "paper-trapezoid".into(), duration: Some(2.0), ..Default::default() });
-        let dir = tempfile::tempdir().unwrap();
-        cfg.domain = Some("t1".into());
-        cfg.run_dir = Some(dir.path().to_path_buf());
-        let desc = crate::domains::RunDescriptor::new(&cfg);
-        std::fs::write(dir.path().join("run.json"), serde_json::to_string_pretty(&desc).unwrap()).unwrap();
-        let back = read_run_config(dir.path()).unwrap();
-        assert_eq!((back.scenario.duration_s, back.domain.as_deref()), (2.0, Some("t1")));
-        assert_eq!(back.source, cfg.source);
-        let old = serde_json::json!({
-            "domain": "t2", "scenario": {"scenario": "paper-trapezoid", "robots": 4, "skew": [], "fault": []},
-            "name": "paper-trapezoid", "robots": 4, "mode": "free", "run_dir": dir.path(),
-            "launcher_pid": 1, "started_unix_s": 0.0,
-        });
-        std::fs::write(dir.path().join("run.json"), old.to_string()).unwrap();
-        let back = read_run_config(dir.path()).unwrap();
-        assert_eq!((back.scenario.robots.len(), back.placement.mode), (4, RunMode::Free));
-        std::fs::write(dir.path().join("run.json"), "{}").unwrap();
-        let e = read_run_config(dir.path()).unwrap_err();
-        assert!(matches!(e, ConfigError::File { .. }) && e.to_string().contains("not a run descriptor"), "{e}");
-    }
-
-    #[test]
-    fn robot_ids_count_from_one_and_index_from_zero() {
-        assert_eq!(RobotId::new(0), None);
-        let r = RobotId::new(3).unwrap();
-        assert_eq!((r.number(), r.index(), r.to_string()), (3, 2, "3".to_string()));
-        assert_eq!(RobotId::from_index(2), r);
-        assert_eq!(RobotId::all(3).map(RobotId::number).collect::<Vec<_>>(), vec![1, 2, 3]);
-        assert_eq!(serde_json::to_string(&r).unwrap(), "3");
-        assert_eq!(serde_json::from_str::<RobotId>("3").unwrap(), r);
-        assert!(serde_json::from_str::<RobotId>("0").is_err());
-    }
-
-    /// Bad input is a [`ConfigError`] naming the flag, with exit code 2.
-    #[test]
-    fn bad_settings_are_config_errors_with_exit_code_2() {
-        let sa = ScenarioArgs { scenario: "paper-trapezoid".into(), ..Default::default() };
-        for (ra, needle) in [
-            (RuntimeArgs { record_buffer: Some(0.0), ..Default::default() }, "--record-buffer 0: give the seconds"),
-            (RuntimeArgs { zenoh_robots: Some(vec![4]), ..Default::default() }, "--zenoh-robots 4: out of range"),
-            (RuntimeArgs { zenoh_robots: Some(vec![0]), ..Default::default() }, "--zenoh-robots 0: out of range"),
-            (RuntimeArgs { restart_backoff: Some(-1.0), ..Default::default() }, "--restart-backoff: must be zero"),
-        ] {
-            let e = run_config(&sa, &ra).unwrap_err();
-            assert!(e.to_string().contains(needle), "{e}");
-            assert_eq!(e.exit_code(), 2);
-        }
-        let e = parse_skew("robot=0,offset=1").unwrap_err();
-        assert!(e.to_string().starts_with("--skew robot=0,offset=1: robot = '0' is not a robot number"), "{e}");
-    }
 }

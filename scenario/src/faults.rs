@@ -19,7 +19,7 @@
 use cotransport_controllers::process::{ControllerFault, FaultPlan, Garbage};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ConfigError, RobotId};
+use crate::input::{ConfigError, RobotId};
 
 /// The kinds of fault.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]

@@ -20,36 +20,8 @@ use cotransport_runtime::LocalClock;
 use nalgebra::{DVector, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::scenario_serde as wire;
-use thiserror::Error;
-
-/// A scenario that cannot be used, with where and why.
-#[derive(Debug, Error)]
-pub enum ScenarioError {
-    /// The file cannot be read.
-    #[error("{path}: cannot read the scenario: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The OS error.
-        source: std::io::Error,
-    },
-    /// The file is not valid TOML, has an unknown or mistyped key, or a value out of range.
-    #[error("{file}:{line}:{column}: {message}")]
-    Invalid {
-        /// The file (or `<inline>`).
-        file: String,
-        /// 1-based line.
-        line: usize,
-        /// 1-based column.
-        column: usize,
-        /// What is wrong and what is allowed.
-        message: String,
-    },
-    /// A command-line override is not usable with this scenario.
-    #[error("{0}")]
-    Override(String),
-}
+pub use crate::input::ScenarioError;
+use crate::wire;
 
 /// Which control scheme the robots run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, Default)]
@@ -391,7 +363,7 @@ pub struct IdentifySettings {
 }
 
 /// A validated scenario: everything a run needs. It serializes whole (a run's configuration
-/// carries it to every process: [`crate::config::RunConfig`]).
+/// carries it to every process: `cotransport_run::config::RunConfig`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Scenario {
     /// Short name (the file stem unless set).

@@ -9,13 +9,13 @@ use anyhow::{Context, Result};
 use cotransport_controllers::Trajectory;
 use serde::Serialize;
 
-use crate::cli::load_scenario;
-use crate::identify::{identify, IdentifyReport};
-use crate::plots::{self, Line, Panel, RunSeries, COLORS, INK};
-use crate::progress;
-use crate::record::{RunRecorder, Summary};
-use crate::scenario::{LawKind, Scenario};
-use crate::sim::Simulator;
+use cotransport_record::plots::{self, Line, Panel, RunSeries, COLORS, INK};
+use cotransport_record::summary::{RunRecorder, Summary};
+use cotransport_run::progress;
+use cotransport_scenario::scenario::LawKind;
+use cotransport_scenario::Scenario;
+use cotransport_sim::identify::{identify, IdentifyReport};
+use cotransport_sim::Simulator;
 
 /// The cases the paper shows, in its order.
 pub const CASES: &[&str] = &[
@@ -62,7 +62,7 @@ pub fn simulate_into(s: &Scenario, dir: &Path) -> Result<Summary> {
     let mut rec = RunRecorder::new(s, "sim", Some(dir))?;
     Simulator::new(s).run(&mut rec);
     let summary = rec.finish()?;
-    crate::cli::write_summary(dir, None, &summary)?;
+    cotransport_record::output::write_summary(dir, None, &summary)?;
     Ok(summary)
 }
 
@@ -119,7 +119,7 @@ pub fn reproduce(out: &Path, quiet: bool) -> Result<()> {
     let mut cases = Vec::new();
     for name in CASES {
         pb.set_message(format!("paper: {name}"));
-        let s = load_scenario(name)?;
+        let s = Scenario::load(name)?;
         let dir = out.join(name);
         let summary = simulate_into(&s, &dir)?;
         plots::run_figures(&dir, name)?;
@@ -202,7 +202,7 @@ pub fn reproduce(out: &Path, quiet: bool) -> Result<()> {
     let mut ids = Vec::new();
     for &(name, prefix) in IDENTIFICATIONS {
         pb.set_message(format!("paper: identify {name}"));
-        let s = load_scenario(name)?;
+        let s = Scenario::load(name)?;
         let report = identify(&s, &mut |_, _| {})?;
         let dir = out.join(format!("identify-{name}"));
         std::fs::create_dir_all(&dir)?;
@@ -226,7 +226,7 @@ pub fn reproduce(out: &Path, quiet: bool) -> Result<()> {
     let mut baselines = Vec::new();
     for law in BASELINE_LAWS {
         for move_s in BASELINE_MOVES_S {
-            let mut s = load_scenario("paper-trapezoid")?;
+            let mut s = Scenario::load("paper-trapezoid")?;
             s.law = law;
             if let Trajectory::Trapezoid { duration_s, accel_s, .. } = &mut s.trajectory {
                 *duration_s = move_s;
@@ -266,7 +266,7 @@ fn async_start_curve(out: &Path, cases: &[Summary]) -> Result<PathBuf> {
     let mut force = Vec::new();
     let mut angle = Vec::new();
     for (k, (base, label)) in [("paper-trapezoid", "trapezoid"), ("paper-circle", "circle")].into_iter().enumerate() {
-        let rows = crate::sweep::rows(&load_scenario(base)?, std::slice::from_ref(&axis), None)?;
+        let rows = crate::sweep::rows(&Scenario::load(base)?, std::slice::from_ref(&axis), None)?;
         let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
         let outcomes = crate::sweep::simulate_all(&rows, jobs, &|| {});
         let figure = |key: &str| -> Result<Vec<(f64, f64)>> {

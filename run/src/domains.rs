@@ -20,8 +20,9 @@ use cotransport_runtime::domain::{self, DomainsRoot};
 use cotransport_runtime::Domain;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ConfigError, Placement, RunConfig, ScenarioSource, Supervision, CONFIG_VERSION};
-use crate::scenario::{RunMode, Scenario};
+use crate::config::{Placement, RunConfig, ScenarioSource, Supervision, CONFIG_VERSION};
+use cotransport_scenario::scenario::{RunMode, Scenario};
+use cotransport_scenario::ConfigError;
 
 /// A running domain's descriptor (`<domain root>/run.json`, and a copy in the run directory),
 /// written by the launcher: who runs the domain, for `cotransport domains`, `monitor` and
@@ -59,6 +60,26 @@ pub struct RunDescriptor {
 }
 
 impl RunDescriptor {
+    /// The configuration of the run in the domain whose launcher is this process's parent
+    /// (`<domain root>/run.json`), if there is one: what a process the launcher started runs
+    /// with. A process started by hand has another parent and builds its own (`None`). A
+    /// launcher's descriptor that cannot be read is an error, never a silent fallback to the
+    /// defaults.
+    pub fn launched_config(domain: &Domain) -> Result<Option<RunConfig>, ConfigError> {
+        let path = domain.root().join("run.json");
+        let Ok(text) = std::fs::read_to_string(&path) else { return Ok(None) };
+        // SAFETY: getppid has no preconditions.
+        let parent = unsafe { libc::getppid() } as u64;
+        let file = |problem: String| ConfigError::File { path: path.display().to_string(), problem };
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| file(format!("not JSON ({e})")))?;
+        if v["launcher_pid"].as_u64() != Some(parent) {
+            return Ok(None);
+        }
+        let d: RunDescriptor =
+            serde_json::from_value(v).map_err(|e| file(format!("not a run descriptor of this version ({e})")))?;
+        d.config.map(Some).ok_or_else(|| file("my launcher wrote no configuration".into()))
+    }
+
     /// The descriptor of `domain`, if it has one.
     pub fn read(domain: &Domain) -> Option<Self> {
         serde_json::from_str(&std::fs::read_to_string(domain.root().join("run.json")).ok()?).ok()
@@ -142,6 +163,17 @@ impl RunDescriptor {
     }
 }
 
+/// The configuration a run directory was run with (its `run.json`), to repeat or replay the
+/// run exactly. A `run.json` of a version before `RunConfig` carries only the scenario and
+/// its overrides: its scenario is resolved again, and the rest is the defaults.
+pub fn read_run_config(dir: &Path) -> Result<RunConfig, ConfigError> {
+    let path = dir.join("run.json");
+    let file = |problem: String| ConfigError::File { path: path.display().to_string(), problem };
+    let text = std::fs::read_to_string(&path).map_err(|e| file(format!("cannot read it: {e}")))?;
+    let d: RunDescriptor = serde_json::from_str(&text).map_err(|e| file(format!("not a run descriptor ({e})")))?;
+    d.run_config().ok_or_else(|| file("names no configuration and no scenario".into()))?
+}
+
 /// The file in a staging directory that names the run directory its files belong to (the
 /// recorder writes it when it creates the staging directory).
 pub const DESTINATION: &str = ".run-dir";
@@ -149,6 +181,38 @@ pub const DESTINATION: &str = ".run-dir";
 /// Seconds since the Unix epoch.
 fn unix_now() -> f64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// Moves the staged files into the run directory (a copy across file systems) and removes the
+/// staging directory once every file is out of it; returns where they went. Also used after a
+/// recorder that did not finish ([`rescue`]).
+pub fn unstage(stage: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
+    let entries = match std::fs::read_dir(stage) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", stage.display())),
+    };
+    let mut moved = Vec::new();
+    for e in entries {
+        let from = e.with_context(|| format!("reading {}", stage.display()))?.path();
+        if !from.is_file() || from.file_name().is_some_and(|n| n == DESTINATION) {
+            continue;
+        }
+        let to = dir.join(from.file_name().expect("a file name"));
+        if std::fs::rename(&from, &to).is_err() {
+            std::fs::copy(&from, &to).with_context(|| format!("moving {} to {}", from.display(), to.display()))?;
+            std::fs::remove_file(&from).with_context(|| format!("removing {}", from.display()))?;
+        }
+        moved.push(to);
+    }
+    std::fs::remove_dir_all(stage)
+        .or_else(|e| if e.kind() == std::io::ErrorKind::NotFound { Ok(()) } else { Err(e) })
+        .with_context(|| format!("removing {}", stage.display()))?;
+    // The last run out leaves nothing of the user's in /dev/shm.
+    if stage.parent() == Some(cotransport_runtime::domain::stage_root().as_path()) {
+        cotransport_runtime::domain::remove_stage_root_if_empty();
+    }
+    Ok(moved)
 }
 
 /// A duration for people: `12 s`, `3 min`, `2.5 h`, `4 days`.
@@ -426,7 +490,7 @@ impl Rescued {
 }
 
 /// Makes a run directory whose recorder was killed readable: every `recording*.mcap` gets its
-/// summary back ([`crate::mcap_log::repair`]; a complete file is left alone) and the series
+/// summary back ([`cotransport_record::mcap::repair`]; a complete file is left alone) and the series
 /// end on a complete tick. `robots`: the run's robots, if known.
 pub fn repair_run_dir(dir: &Path, robots: Option<usize>) -> Result<Rescued> {
     let mut r = Rescued::default();
@@ -442,7 +506,7 @@ pub fn repair_run_dir(dir: &Path, robots: Option<usize>) -> Result<Rescued> {
     for p in mcaps {
         let complete = std::fs::read(&p).ok().is_some_and(|b| mcap::Summary::read(&b).ok().flatten().is_some());
         if !complete {
-            let kept = crate::mcap_log::repair(&p).with_context(|| format!("repairing {}", p.display()))?;
+            let kept = cotransport_record::mcap::repair(&p).with_context(|| format!("repairing {}", p.display()))?;
             r.repaired.push((p, kept));
         }
     }
@@ -457,7 +521,7 @@ pub fn repair_run_dir(dir: &Path, robots: Option<usize>) -> Result<Rescued> {
 /// once everything in it is in `dir`.
 pub fn rescue(stage: &Path, dir: &Path, robots: Option<usize>) -> Result<Rescued> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let moved = crate::recorder::unstage(stage, dir)?;
+    let moved = unstage(stage, dir)?;
     let mut r = repair_run_dir(dir, robots)?;
     r.moved = moved;
     Ok(r)
@@ -469,9 +533,9 @@ pub fn rescue(stage: &Path, dir: &Path, robots: Option<usize>) -> Result<Rescued
 /// `complete` whether there are none, and `interrupted` saying where the run stopped. The
 /// recorder's timing figures are kept. Returns a line for the user.
 pub fn summarize_interrupted(dir: &Path, desc: &RunDescriptor, plant_tick: Option<u64>) -> Result<String> {
-    use crate::record::{missing_ranges, Summary, Table};
+    use cotransport_record::summary::{missing_ranges, Summary, Table};
     let scenario = desc.scenario().context("the run's scenario (run.json)")?;
-    let mut sm = crate::record::replay(&scenario, &desc.mode, dir)
+    let mut sm = cotransport_record::summary::replay(&scenario, &desc.mode, dir)
         .with_context(|| format!("reading the series back from {}", dir.display()))?;
     let old: Option<Summary> =
         std::fs::read_to_string(dir.join("summary.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
@@ -501,13 +565,13 @@ pub fn summarize_interrupted(dir: &Path, desc: &RunDescriptor, plant_tick: Optio
         "gaps": gaps,
         "mcap_messages": mcap_messages,
     }));
-    sm.incidents = crate::incidents::from_series(&robots, &load, scenario.robots.len(), scenario.period_s);
+    sm.incidents = cotransport_record::incidents::from_series(&robots, &load, scenario.robots.len(), scenario.period_s);
     let why = format!(
         "the launcher (pid {}) died at tick {ticks_run} of {planned}: the run stopped there; `cotransport clean` rescued the recording and rebuilt this summary",
         desc.launcher_pid
     );
     sm.interrupted = Some(why);
-    crate::cli::write_summary(dir, None, &sm)?;
+    cotransport_record::output::write_summary(dir, None, &sm)?;
     Ok(if missed == 0 {
         format!("summary.json rebuilt: {recorded} ticks recorded of {ticks_run} run (the launcher died at tick {ticks_run} of {planned}), none missing")
     } else {

@@ -1,0 +1,143 @@
+//! What a finished run shows: its directory, its summary written down and printed for people.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+
+use crate::incidents::Incident;
+use crate::summary::Summary;
+
+/// A fresh run directory: `out` if given, else `runs/<name>-<mode>-<time>`.
+pub fn run_dir(out: Option<&Path>, name: &str, mode: &str) -> Result<PathBuf> {
+    let dir = match out {
+        Some(d) => d.to_path_buf(),
+        None => PathBuf::from("runs").join(format!("{name}-{mode}-{}", chrono::Local::now().format("%Y%m%d-%H%M%S"))),
+    };
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating run directory {}", dir.display()))?;
+    Ok(dir)
+}
+
+/// Writes the summary to the run directory (and `--summary-json`).
+pub fn write_summary(dir: &Path, extra: Option<&Path>, summary: &Summary) -> Result<()> {
+    let text = serde_json::to_string_pretty(summary)? + "\n";
+    std::fs::write(dir.join("summary.json"), &text)
+        .with_context(|| format!("writing {}/summary.json", dir.display()))?;
+    if let Some(p) = extra {
+        std::fs::write(p, &text).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
+
+/// Prints the human summary.
+pub fn print_summary(s: &Summary) {
+    println!(
+        "scenario            {} ({}, {} robots, {} contact, {})",
+        s.scenario, s.mode, s.robots, s.contact_model, s.law
+    );
+    println!("ticks               {} at {} ms, late commands {}", s.ticks, s.period_s * 1e3, s.late_commands);
+    println!(
+        "final load pose     θ = {:.5} rad, x = {:.5} m, y = {:.5} m (desired {:.3}, {:.3}, {:.3})",
+        s.final_load_pose[0],
+        s.final_load_pose[1],
+        s.final_load_pose[2],
+        s.final_desired_pose[0],
+        s.final_desired_pose[1],
+        s.final_desired_pose[2]
+    );
+    println!(
+        "tracking error      max {:.3} mm, rms {:.3} mm, final {:.3} mm",
+        s.max_tracking_error_m * 1e3,
+        s.rms_tracking_error_m * 1e3,
+        s.final_tracking_error_m * 1e3
+    );
+    println!("path deviation      max {:.3} mm off the desired path", s.max_path_deviation_m * 1e3);
+    println!("contact angle       max {:.3} deg from the inward normal", s.max_contact_angle_deg);
+    println!("force error         max {:.3} N, final {:.2e} N", s.max_force_error_n, s.final_force_error_n);
+    println!("squeeze error       max {:.3} N, final {:.2e} N", s.max_squeeze_error_n, s.final_squeeze_error_n);
+    if let Some(t) = s.timing.as_ref().and_then(|t| serde_json::from_value::<crate::timing::Timing>(t.clone()).ok()) {
+        println!("timing [µs]               p50      p99    p99.9      max    count");
+        for (name, p) in [
+            ("plant wake-up", &t.plant_wake_latency_us),
+            ("plant compute", &t.plant_compute_us),
+            ("round trip", &t.round_trip_us),
+            ("  → plant read", &t.command_read_us),
+            ("controller wake-up", &t.controller_wake_latency_us),
+            ("controller compute", &t.controller_compute_us),
+        ] {
+            println!("  {name:20} {:8.1} {:8.1} {:8.1} {:8.1} {:8}", p.p50, p.p99, p.p999, p.max, p.count);
+        }
+        println!(
+            "allocations/tick    plant {}, controllers {} (max); overruns {}; real time {}",
+            t.allocations_per_tick.plant,
+            t.allocations_per_tick.controller_max,
+            t.overruns,
+            if t.rt_granted { "granted (SCHED_FIFO, pinned, memory locked)" } else { "NOT fully granted (see logs/)" }
+        );
+        if let Some(line) = plant_stalls_line(&t) {
+            println!("plant stalls        {line}");
+        }
+    }
+    if let Some(r) = &s.recorder {
+        println!(
+            "recorder            {} ticks recorded, {} missed, {} MCAP messages",
+            r["ticks_recorded"], r["missed"], r["mcap_messages"]
+        );
+        if !s.complete {
+            let ranges: Vec<String> =
+                r["gaps"].as_array().into_iter().flatten().take(8).map(|g| format!("{}–{}", g[0], g[1])).collect();
+            let more = r["gaps"].as_array().map_or(0, |g| g.len().saturating_sub(8));
+            println!(
+                "INCOMPLETE          {} of {} ticks were not recorded (ticks {}{}): every figure above covers only the recorded ticks",
+                r["missed"],
+                s.ticks,
+                ranges.join(", "),
+                if more > 0 { format!(" and {more} more ranges") } else { String::new() }
+            );
+        }
+    }
+    if let Some(why) = &s.interrupted {
+        println!("INTERRUPTED         {why}");
+    }
+    if !s.incidents.is_empty() || s.timing.is_some() {
+        println!(
+            "incidents           {}",
+            if s.incidents.is_empty() { "none".to_string() } else { s.incidents.len().to_string() }
+        );
+    }
+    for line in incident_lines(&s.incidents, SHOWN_INCIDENTS) {
+        println!("  {line}");
+    }
+}
+
+/// Incidents listed one by one in the printed summary; the rest are counted.
+pub const SHOWN_INCIDENTS: usize = 10;
+
+/// The first `shown` incidents, one line each, then `and N more`.
+pub fn incident_lines(incidents: &[Incident], shown: usize) -> Vec<String> {
+    let mut v: Vec<String> = incidents.iter().take(shown).map(|i| i.describe()).collect();
+    if incidents.len() > shown {
+        v.push(format!("and {} more (summary.json lists them all)", incidents.len() - shown));
+    }
+    v
+}
+
+/// `3 (92.1 ms in all, longest 80.0 ms); grid slip 86.0 ms, real-time factor 1.021`, from a
+/// real-time run's timing (`None` without the plant's report).
+pub fn plant_stalls_line(t: &crate::timing::Timing) -> Option<String> {
+    let p = t.plant_stalls.as_ref()?;
+    let mut line = if p.count == 0 {
+        "none".to_string()
+    } else {
+        format!("{} ({:.1} ms in all, longest {:.1} ms)", p.count, p.total_ms, p.longest_ms)
+    };
+    if let Some(slip) = t.slip_ms {
+        line.push_str(&format!("; grid slip {slip:.1} ms"));
+    }
+    if let Some(o) = t.own_overruns.as_ref().filter(|o| o.count > 0) {
+        line.push_str(&format!("; own overruns {} ({:.1} ms)", o.count, o.total_ms));
+    }
+    if let Some(f) = t.real_time_factor {
+        line.push_str(&format!("; real-time factor {f:.4}"));
+    }
+    Some(line)
+}

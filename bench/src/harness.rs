@@ -250,8 +250,7 @@ impl RtRun {
     }
 
     fn timing(&self) -> Result<cotransport_record::timing::Timing> {
-        serde_json::from_value(self.summary.timing.clone().context("a real-time summary has timing")?)
-            .context("reading the timing")
+        self.summary.timing.clone().context("a real-time summary has timing")
     }
 }
 
@@ -857,14 +856,15 @@ impl Bench {
             }
             let (run, code) = self.rt_run_allowing(&format!("faults-{i}"), &args, &[0, 3])?;
             let sm = &run.summary;
-            let f = sm.faults.as_ref().and_then(|f| f.as_array()).and_then(|f| f.first()).cloned().unwrap_or_default();
-            let rec = sm.recorder.clone().unwrap_or_default();
+            // The first outcome as it stands in summary.json (its keys are the table's columns).
+            let f = sm.faults.as_ref().and_then(|f| f.first()).map_or(Value::Null, |f| json!(f));
+            let missed = sm.recorder.as_ref().map_or(0, |r| r.missed);
             let tick = |k: &str| f[k].as_i64();
             let ms = |a: Option<i64>, b: Option<i64>| match (a, b) {
                 (Some(a), Some(b)) => format!("{} ms", b - a),
                 _ => "—".into(),
             };
-            let lost = rec["missed"].as_u64().unwrap_or(0) + f["ticks_lost"].as_u64().unwrap_or(0);
+            let lost = missed + f["ticks_lost"].as_u64().unwrap_or(0);
             let leftovers = cotransport_run::supervisor::stale_domains().len();
             let safe_ticks: u64 = sm
                 .incidents
@@ -1018,7 +1018,7 @@ impl Bench {
                 a.runs += 1;
                 a.seen += seen;
                 a.late += run.summary.late_commands;
-                a.missed += run.summary.recorder.as_ref().and_then(|r| r["missed"].as_u64()).unwrap_or(0);
+                a.missed += run.summary.recorder.as_ref().map_or(0, |r| r.missed);
                 a.plant_alloc = a.plant_alloc.max(t.allocations_per_tick.plant);
                 a.controller_alloc = a.controller_alloc.max(t.allocations_per_tick.controller_max);
                 a.round_trip.merge(&run.histogram("round_trip")?);
@@ -1156,17 +1156,16 @@ impl Bench {
                         add(&mut totals, "ticks_after_kill", planned.saturating_sub(run.summary.ticks));
                     }
                     add(&mut totals, "ticks", run.summary.ticks);
-                    let recorded = run.summary.recorder.as_ref().and_then(|r| r["ticks_recorded"].as_u64());
+                    let recorded = run.summary.recorder.as_ref().map(|r| r.ticks_recorded);
                     add(&mut totals, "ticks_recorded", recorded.unwrap_or(0));
                     add(&mut totals, "incomplete_runs", u64::from(!run.summary.complete));
                     add(&mut totals, "late_commands", run.summary.late_commands);
                     add(&mut totals, "plant_killed", u64::from(code == 3));
-                    let rec = run.summary.recorder.clone().unwrap_or_default();
-                    add(&mut totals, "missed_ticks", rec["missed"].as_u64().unwrap_or(0));
-                    for f in run.summary.faults.as_ref().and_then(|f| f.as_array().cloned()).unwrap_or_default() {
-                        add(&mut totals, "detected", u64::from(!f["detected_tick"].is_null()));
-                        add(&mut totals, "recovered", u64::from(!f["recovered_tick"].is_null()));
-                        add(&mut totals, "restarts", f["restarts"].as_u64().unwrap_or(0));
+                    add(&mut totals, "missed_ticks", run.summary.recorder.as_ref().map_or(0, |r| r.missed));
+                    for f in run.summary.faults.iter().flatten() {
+                        add(&mut totals, "detected", u64::from(f.detected_tick.is_some()));
+                        add(&mut totals, "recovered", u64::from(f.recovered_tick.is_some()));
+                        add(&mut totals, "restarts", u64::from(f.restarts));
                     }
                     runs.push(
                         json!({"run": name, "scenario": scenario, "robots": robots, "faults": faults, "exit": code,

@@ -5,6 +5,7 @@
 //! run directory and printed summary ([`output`]). The process that records a real-time run is
 //! `cotransport_run::recorder`.
 
+pub mod faults;
 pub mod incidents;
 pub mod mcap;
 pub mod output;

@@ -54,7 +54,7 @@ pub fn print_summary(s: &Summary) {
     println!("contact angle       max {:.3} deg from the inward normal", s.max_contact_angle_deg);
     println!("force error         max {:.3} N, final {:.2e} N", s.max_force_error_n, s.final_force_error_n);
     println!("squeeze error       max {:.3} N, final {:.2e} N", s.max_squeeze_error_n, s.final_squeeze_error_n);
-    if let Some(t) = s.timing.as_ref().and_then(|t| serde_json::from_value::<crate::timing::Timing>(t.clone()).ok()) {
+    if let Some(t) = &s.timing {
         println!("timing [µs]               p50      p99    p99.9      max    count");
         for (name, p) in [
             ("plant wake-up", &t.plant_wake_latency_us),
@@ -73,22 +73,23 @@ pub fn print_summary(s: &Summary) {
             t.overruns,
             if t.rt_granted { "granted (SCHED_FIFO, pinned, memory locked)" } else { "NOT fully granted (see logs/)" }
         );
-        if let Some(line) = plant_stalls_line(&t) {
+        if let Some(line) = plant_stalls_line(t) {
             println!("plant stalls        {line}");
         }
     }
     if let Some(r) = &s.recorder {
         println!(
             "recorder            {} ticks recorded, {} missed, {} MCAP messages",
-            r["ticks_recorded"], r["missed"], r["mcap_messages"]
+            r.ticks_recorded,
+            r.missed,
+            r.mcap_messages.map_or("an unknown number of".to_string(), |m| m.to_string())
         );
         if !s.complete {
-            let ranges: Vec<String> =
-                r["gaps"].as_array().into_iter().flatten().take(8).map(|g| format!("{}–{}", g[0], g[1])).collect();
-            let more = r["gaps"].as_array().map_or(0, |g| g.len().saturating_sub(8));
+            let ranges: Vec<String> = r.gaps.iter().take(8).map(|g| format!("{}–{}", g[0], g[1])).collect();
+            let more = r.gaps.len().saturating_sub(8);
             println!(
                 "INCOMPLETE          {} of {} ticks were not recorded (ticks {}{}): every figure above covers only the recorded ticks",
-                r["missed"],
+                r.missed,
                 s.ticks,
                 ranges.join(", "),
                 if more > 0 { format!(" and {more} more ranges") } else { String::new() }

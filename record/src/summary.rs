@@ -22,12 +22,16 @@ use std::path::Path;
 
 use cotransport_kinematics::{inward_normal, Grasp, Planar};
 use cotransport_plant::LoadState;
+use cotransport_runtime::net::BridgeReport;
 use cotransport_runtime::RobotSample;
+use cotransport_scenario::RobotId;
 use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::faults::FaultOutcome;
 use crate::incidents::Incident;
 pub use crate::table::Table;
+use crate::timing::Timing;
 use cotransport_scenario::scenario::Scenario;
 use cotransport_sim::{Observer, TickView};
 
@@ -149,6 +153,40 @@ impl Analysis {
     }
 }
 
+/// What the recorder of a real-time run saw (`recorder` in the summary), as the launcher
+/// completes it from the series it finds (docs/RECORDING.md, "Lose nothing").
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct RecorderSummary {
+    /// Ticks written to the series.
+    pub ticks_recorded: u64,
+    /// Ticks the plant ran (absent when the recorder wrote its own summary).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ticks_run: Option<u64>,
+    /// Ticks that ran but are not in the series.
+    pub missed: u64,
+    /// The missing ticks as inclusive ranges `[first, last]`.
+    #[serde(default)]
+    pub gaps: Vec<[u64; 2]>,
+    /// Restarts of the recorder (absent when the recorder wrote its own summary).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub restarts: Option<u32>,
+    /// Messages in the MCAP file(s) (`null` when a rescued recording could not be counted).
+    pub mcap_messages: Option<u64>,
+}
+
+/// Where the controllers over Zenoh were reached (`transport` in the summary; docs/ZENOH.md).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct TransportSummary {
+    /// The robots whose controllers ran over Zenoh.
+    pub zenoh_robots: Vec<RobotId>,
+    /// The plant's listening endpoints.
+    pub listen: Vec<String>,
+    /// The endpoint each remote controller connected to.
+    pub connect: Vec<String>,
+    /// What each robot's bridge forwarded.
+    pub bridges: Vec<BridgeReport>,
+}
+
 /// The run summary (`summary.json`): the same keys for simulated and real-time runs. Maxima
 /// run over all robots and over samples `k ≥ 2` (samples 0 and 1 carry `f = 0`).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -193,17 +231,17 @@ pub struct Summary {
     pub final_squeeze_error_n: f64,
     /// Real-time timing figures (absent for the simulator).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub timing: Option<serde_json::Value>,
+    pub timing: Option<Timing>,
     /// What the recorder saw (absent for the simulator).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub recorder: Option<serde_json::Value>,
+    pub recorder: Option<RecorderSummary>,
     /// The injected faults and what became of them (absent without faults).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub faults: Option<serde_json::Value>,
+    pub faults: Option<Vec<FaultOutcome>>,
     /// Robots whose controllers ran over Zenoh and what their bridges forwarded (absent when
     /// every controller used iceoryx2).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub transport: Option<serde_json::Value>,
+    pub transport: Option<TransportSummary>,
     /// What happened to the run, injected or not: safe-mode episodes, controller stalls,
     /// restarts, plant stalls (see [`crate::incidents`]), in the order they began. A summary
     /// written before incidents were derived reads as none.

@@ -533,13 +533,13 @@ pub fn rescue(stage: &Path, dir: &Path, robots: Option<usize>) -> Result<Rescued
 /// `complete` whether there are none, and `interrupted` saying where the run stopped. The
 /// recorder's timing figures are kept. Returns a line for the user.
 pub fn summarize_interrupted(dir: &Path, desc: &RunDescriptor, plant_tick: Option<u64>) -> Result<String> {
-    use cotransport_record::summary::{missing_ranges, Summary, Table};
+    use cotransport_record::summary::{missing_ranges, RecorderSummary, Summary, Table};
     let scenario = desc.scenario().context("the run's scenario (run.json)")?;
     let mut sm = cotransport_record::summary::replay(&scenario, &desc.mode, dir)
         .with_context(|| format!("reading the series back from {}", dir.display()))?;
     let old: Option<Summary> =
         std::fs::read_to_string(dir.join("summary.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
-    if old.as_ref().is_some_and(|o| o.recorder.as_ref().is_some_and(|r| r.get("ticks_run").is_some())) {
+    if old.as_ref().is_some_and(|o| o.recorder.as_ref().is_some_and(|r| r.ticks_run.is_some())) {
         return Ok("the launcher's summary.json is whole: kept".into());
     }
     let table = |name: &str| {
@@ -557,14 +557,15 @@ pub fn summarize_interrupted(dir: &Path, desc: &RunDescriptor, plant_tick: Optio
     sm.ticks = ticks_run;
     sm.complete = gaps.is_empty();
     sm.timing = old.as_ref().and_then(|o| o.timing.clone());
-    let mcap_messages = old.as_ref().and_then(|o| o.recorder.as_ref()).and_then(|r| r["mcap_messages"].as_u64());
-    sm.recorder = Some(serde_json::json!({
-        "ticks_recorded": recorded,
-        "ticks_run": ticks_run,
-        "missed": missed,
-        "gaps": gaps,
-        "mcap_messages": mcap_messages,
-    }));
+    let mcap_messages = old.as_ref().and_then(|o| o.recorder.as_ref()).and_then(|r| r.mcap_messages);
+    sm.recorder = Some(RecorderSummary {
+        ticks_recorded: recorded,
+        ticks_run: Some(ticks_run),
+        missed,
+        gaps,
+        restarts: None,
+        mcap_messages,
+    });
     sm.incidents = cotransport_record::incidents::from_series(&robots, &load, scenario.robots.len(), scenario.period_s);
     let why = format!(
         "the launcher (pid {}) died at tick {ticks_run} of {planned}: the run stopped there; `cotransport clean` rescued the recording and rebuilt this summary",

@@ -19,6 +19,7 @@ use cotransport_runtime::{Domain, MonitorTick, PlantTelemetry, RobotCommand, Rob
 use nalgebra::Vector3;
 
 use cotransport_record::mcap::McapLog;
+use cotransport_record::summary::RecorderSummary;
 use cotransport_record::summary::RunRecorder;
 use cotransport_record::timing::{Allocations, RecorderStats, Timing, TIMING_HEADER};
 use cotransport_scenario::scenario::Scenario;
@@ -697,8 +698,13 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     if let Some(stage) = o.stage {
         crate::domains::unstage(stage, o.dir)?;
     }
-    summary.timing = Some(serde_json::to_value(&timing)?);
-    summary.recorder = Some(serde_json::to_value(&a.stats)?);
+    summary.timing = Some(timing.clone());
+    summary.recorder = Some(RecorderSummary {
+        ticks_recorded: a.stats.ticks_recorded,
+        missed: a.stats.missed,
+        mcap_messages: Some(a.stats.mcap_messages),
+        ..RecorderSummary::default()
+    });
     cotransport_record::output::write_summary(o.dir, None, &summary)?;
     if o.instance <= 1 {
         let (json, hlog) = (o.dir.join("timing.json"), o.dir.join("timing.hlog"));

@@ -34,7 +34,6 @@ use cotransport_runtime::domain::DomainError;
 use cotransport_runtime::stats::{read_interval_log, write_interval_log, LatencyHistogram};
 use cotransport_runtime::status::PlantStatus;
 use cotransport_runtime::{monotonic_ns, Domain};
-use serde::{Deserialize, Serialize};
 
 use crate::config::{RunConfig, Supervision};
 use crate::domains::{refusal, Rescued};
@@ -45,8 +44,10 @@ use crate::config::Placement;
 pub use crate::domains::{list_domains, stale_domains, RunDescriptor};
 use crate::processes::{read_reports, staging_dir};
 use crate::progress;
+use cotransport_record::faults::FaultOutcome;
 use cotransport_record::incidents::{self, Incident, IncidentKind, PlantTiming, StallEpisode};
 use cotransport_record::summary::{replay, Summary, Table};
+use cotransport_record::summary::{RecorderSummary, TransportSummary};
 use cotransport_record::timing::{Allocations, Timing};
 use cotransport_scenario::faults::{Fault, FaultKind, Target};
 use cotransport_scenario::scenario::{RestartPolicy, Scenario, TimeMode};
@@ -328,35 +329,6 @@ fn log_tail(dir: &Path, name: &str) -> String {
     let text = std::fs::read_to_string(dir.join("logs").join(format!("{name}.log"))).unwrap_or_default();
     let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
     lines[lines.len().saturating_sub(3)..].join(" | ")
-}
-
-/// What happened to one injected fault (`faults` in the summary).
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct FaultOutcome {
-    /// The fault's kind.
-    pub kind: String,
-    /// Its robot, for controller faults.
-    pub robot: Option<RobotId>,
-    /// The tick it was injected at.
-    pub injected_tick: Option<u64>,
-    /// The first tick the system saw it: a missing or rejected command at the plant, the
-    /// recorder's or plant's death at the launcher. `null` when nothing could see it (a
-    /// clock jump leaves the commands valid and on time).
-    pub detected_tick: Option<u64>,
-    /// The first tick its robot was in safe mode, if it got there.
-    pub safe_tick: Option<u64>,
-    /// The first tick from which everything was back to normal (commands applied on time, no
-    /// safe mode; a restarted recorder recording), or `null`.
-    pub recovered_tick: Option<u64>,
-    /// Restarts of the process it hit.
-    pub restarts: u32,
-    /// Largest distance of the load from its desired position from the injection to 1 s after
-    /// the recovery (or the end) [m].
-    pub peak_tracking_error_m: f64,
-    /// Largest ‖f_i − f_sd,i‖ over the robots in the same window [N].
-    pub peak_force_error_n: f64,
-    /// Ticks the recording lacks because of it.
-    pub ticks_lost: u64,
 }
 
 /// A fault of the run: one the launcher injects, or one the controllers inject on their own.
@@ -846,12 +818,12 @@ impl Supervisor {
             let domain = &self.guard.domain;
             let reports = read_reports(dir);
             let bridges = reports.iter().find(|r| r.name == "plant").map(|r| r.bridges.clone()).unwrap_or_default();
-            sm.transport = Some(serde_json::json!({
-                "zenoh_robots": p.zenoh_robots,
-                "listen": p.listen_endpoints(domain),
-                "connect": cfg.robots().filter(|r| p.over_zenoh(*r)).map(|r| p.connect_endpoint(domain, r)).collect::<Vec<_>>(),
-                "bridges": bridges,
-            }));
+            sm.transport = Some(TransportSummary {
+                zenoh_robots: p.zenoh_robots.clone(),
+                listen: p.listen_endpoints(domain),
+                connect: cfg.robots().filter(|r| p.over_zenoh(*r)).map(|r| p.connect_endpoint(domain, r)).collect(),
+                bridges,
+            });
         }
         Ok(sm)
     }
@@ -910,7 +882,7 @@ fn exit_code(ending: &Ending, summary: Option<&Summary>, placement: &Placement, 
     }
     // A run that lost data never exits 0.
     if let Some(sm) = summary.filter(|sm| !sm.complete) {
-        let missed = sm.recorder.as_ref().map_or(0, |r| r["missed"].as_u64().unwrap_or(0));
+        let missed = sm.recorder.as_ref().map_or(0, |r| r.missed);
         eprintln!(
             "error: the recording is incomplete: {missed} of {} ticks were not recorded (summary.json: recorder.gaps); the recorder fell behind by more than --record-buffer ({} s)",
             sm.ticks, placement.record_buffer_s
@@ -1045,18 +1017,17 @@ fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts
     // `ticks` is the ticks run; what the recorder missed is said, never hidden (exit 4).
     sm.ticks = ticks_run;
     sm.complete = gaps.is_empty();
-    sm.timing = Some(serde_json::to_value(&timing)?);
-    sm.recorder = Some(serde_json::json!({
-        "ticks_recorded": recorded,
-        "ticks_run": ticks_run,
-        "missed": gaps.iter().map(|[a, b]| b - a + 1).sum::<u64>(),
-        "gaps": gaps,
-        "restarts": restarts.recorder_count,
-        "mcap_messages": mcap_messages,
-    }));
+    sm.timing = Some(timing);
+    sm.recorder = Some(RecorderSummary {
+        ticks_recorded: recorded,
+        ticks_run: Some(ticks_run),
+        missed: gaps.iter().map(|[a, b]| b - a + 1).sum::<u64>(),
+        gaps,
+        restarts: Some(restarts.recorder_count),
+        mcap_messages: Some(mcap_messages),
+    });
     if !injections.is_empty() {
-        let outcomes = outcomes(s, &robots, &load, injections, restarts, &plant.episodes);
-        sm.faults = Some(serde_json::to_value(outcomes)?);
+        sm.faults = Some(outcomes(s, &robots, &load, injections, restarts, &plant.episodes));
     }
     // Incidents, whoever caused them.
     let mut incidents = incidents::from_series(&robots, &load, n, s.period_s);

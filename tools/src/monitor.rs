@@ -349,7 +349,7 @@ impl MonitorState {
         }
         st.ticks_total = summary.ticks;
         st.recorded_incidents = Some(summary.incidents.clone());
-        st.overruns = summary.timing.as_ref().and_then(|t| t["overruns"].as_u64()).unwrap_or(0);
+        st.overruns = summary.timing.as_ref().map_or(0, |t| t.overruns);
         st.state =
             RunState::Ended(format!("recorded run, {} ticks, {} late commands", summary.ticks, summary.late_commands));
         Ok(st)

@@ -94,8 +94,7 @@ pub fn report(dir: &Path) -> Result<Report> {
         );
         figures.push(p);
     }
-    let timing =
-        s.timing.as_ref().and_then(|t| serde_json::from_value::<cotransport_record::timing::Timing>(t.clone()).ok());
+    let timing = s.timing.clone();
     if let Some(line) = timing.as_ref().and_then(cotransport_record::output::plant_stalls_line) {
         let _ = writeln!(md, "\nPlant stalls (ticks the machine delayed, never charged to a robot): {line}.");
     }
@@ -118,25 +117,25 @@ pub fn report(dir: &Path) -> Result<Report> {
             }
         }
     }
-    if let Some(faults) = s.faults.as_ref().and_then(|f| f.as_array()) {
+    if let Some(faults) = &s.faults {
         let _ = writeln!(
             md,
             "\n## Faults\n\n| fault | robot | injected | detected | safe mode | recovered | restarts | peak tracking error | peak force error |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|"
         );
+        let t = |v: Option<u64>| v.map_or("—".into(), |v| v.to_string());
         for f in faults {
-            let t = |k: &str| f[k].as_u64().map_or("—".into(), |v| v.to_string());
             let _ = writeln!(
                 md,
                 "| {} | {} | {} | {} | {} | {} | {} | {:.1} mm | {:.2} N |",
-                f["kind"].as_str().unwrap_or(""),
-                f["robot"].as_u64().map_or("—".into(), |r| r.to_string()),
-                t("injected_tick"),
-                t("detected_tick"),
-                t("safe_tick"),
-                t("recovered_tick"),
-                f["restarts"],
-                f["peak_tracking_error_m"].as_f64().unwrap_or(0.0) * 1e3,
-                f["peak_force_error_n"].as_f64().unwrap_or(0.0)
+                f.kind,
+                f.robot.map_or("—".into(), |r| r.to_string()),
+                t(f.injected_tick),
+                t(f.detected_tick),
+                t(f.safe_tick),
+                t(f.recovered_tick),
+                f.restarts,
+                f.peak_tracking_error_m * 1e3,
+                f.peak_force_error_n
             );
         }
     }

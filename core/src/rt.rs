@@ -95,8 +95,8 @@ fn prefault_stack() {
 /// allocator never gives memory back (no heap trimming) and never maps a block of its own
 /// (`M_MMAP_MAX` 0), so a thread that allocates — Zenoh's do, per message — reuses the pages it
 /// has instead of shrinking its heap and growing it again: each growth of a locked heap is
-/// faulted in at once inside `mprotect` (~80 µs a page here, measured with `strace`), and
-/// an unmapped block likewise at its next `mmap`. Process-wide, from now on.
+/// faulted in at once inside `mprotect` (measured: docs/BENCHMARKS.md, "Measured reasons in the code"), and an unmapped block
+/// likewise at its next `mmap`. Process-wide, from now on.
 fn keep_heap() {
     // SAFETY: mallopt only sets the allocator's parameters.
     unsafe {

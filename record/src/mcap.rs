@@ -52,8 +52,7 @@ pub const MAX_ROBOTS: usize = 32_000;
 
 /// Target uncompressed chunk size: about 20 ms of a 64-robot, 1 kHz run (~55 MB/s of JSON).
 /// Foxglove loads a time range chunk by chunk, and larger chunks barely compress better but make
-/// the writer stall longer when one is closed (measured: 4 MiB chunks gave 4–6 ms stalls, 1 MiB
-/// about 1 ms).
+/// the writer stall longer when one is closed (measured: docs/BENCHMARKS.md, "Measured reasons in the code").
 const CHUNK_SIZE: u64 = 1 << 20;
 /// Output buffer between the MCAP writer and the file.
 const FILE_BUFFER: usize = 1 << 20;

@@ -567,7 +567,7 @@ impl Observer for RunRecorder {
     }
 }
 
-/// The `load.csv` columns [`replay`] reads.
+/// The `load.csv` columns [`summary_from_series`] reads.
 const LOAD_COLUMNS: [&str; 14] = [
     "tick",
     "t_s",
@@ -584,13 +584,13 @@ const LOAD_COLUMNS: [&str; 14] = [
     "path_deviation_m",
     "squeeze_error_n",
 ];
-/// The `robots.csv` columns [`replay`] reads.
+/// The `robots.csv` columns [`summary_from_series`] reads.
 const ROBOT_COLUMNS: [&str; 8] = ["f_tau", "f_x", "f_y", "fsd_tau", "fsd_x", "fsd_y", "contact_angle_deg", "late"];
 
 /// Recomputes a run's summary from its series files: the same numbers the streaming summary
 /// gives, also for a run whose recorder was restarted (its rows then have a gap). Late
 /// commands are the last row's counts.
-pub fn replay(scenario: &Scenario, mode: &str, dir: &Path) -> io::Result<Summary> {
+pub fn summary_from_series(scenario: &Scenario, mode: &str, dir: &Path) -> io::Result<Summary> {
     let load = Table::read(&dir.join("load.csv"))?;
     let robots = Table::read(&dir.join("robots.csv"))?;
     let n = scenario.robots.len();

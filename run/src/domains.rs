@@ -535,7 +535,7 @@ pub fn rescue(stage: &Path, dir: &Path, robots: Option<usize>) -> Result<Rescued
 pub fn summarize_interrupted(dir: &Path, desc: &RunDescriptor, plant_tick: Option<u64>) -> Result<String> {
     use cotransport_record::summary::{missing_ranges, RecorderSummary, Summary, Table};
     let scenario = desc.scenario().context("the run's scenario (run.json)")?;
-    let mut sm = cotransport_record::summary::replay(&scenario, &desc.mode, dir)
+    let mut sm = cotransport_record::summary::summary_from_series(&scenario, &desc.mode, dir)
         .with_context(|| format!("reading the series back from {}", dir.display()))?;
     let old: Option<Summary> =
         std::fs::read_to_string(dir.join("summary.json")).ok().and_then(|t| serde_json::from_str(&t).ok());

@@ -33,11 +33,10 @@ use cotransport_scenario::scenario::{RunMode, Scenario, TimeMode};
 use cotransport_scenario::{ConfigError, RobotId};
 
 /// The recorder's niceness by default: normal scheduling with the largest share, so that a
-/// loaded machine's programs (nice 0) cannot starve it (measured: at 64 robots under
-/// `stress-ng --cpu 2` it recorded 1 458 of 8 000 ticks at nice 0). Not SCHED_FIFO by default
+/// loaded machine's programs (nice 0) cannot starve it. Not SCHED_FIFO by default
 /// (`--recorder-priority` still asks for it): a real-time recorder busy on a core starves the
-/// kernel's softirq threads, and with controllers over Zenoh in network namespaces (veth
-/// packets are processed there) every robot's answers stalled for 3–35 ms in bursts.
+/// kernel's softirq threads, where veth packets of controllers over Zenoh in network
+/// namespaces are processed. Both measured: docs/BENCHMARKS.md, "Measured reasons in the code".
 pub const RECORDER_NICE: i32 = -20;
 
 // The placement is part of the run's configuration; its defaults are where its users found them.

@@ -62,8 +62,8 @@ pub struct RecorderOptions<'a> {
     /// The run directory.
     pub dir: &'a Path,
     /// Where the large files (series, recording) are written during the run, then moved to
-    /// `dir` (a RAM file system: on this VM, disk writes stall the real-time vCPU for up to a
-    /// millisecond). `None` writes them to `dir` directly.
+    /// `dir` (a RAM file system: disk writes can stall the real-time vCPU, docs/BENCHMARKS.md, "Measured reasons in the code").
+    /// `None` writes them to `dir` directly.
     pub stage: Option<&'a Path>,
     /// Which recorder of the run this is (1; 2, 3, … after restarts).
     pub instance: u32,

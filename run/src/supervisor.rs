@@ -46,7 +46,7 @@ use crate::processes::{read_reports, staging_dir};
 use crate::progress;
 use cotransport_record::faults::FaultOutcome;
 use cotransport_record::incidents::{self, Incident, IncidentKind, PlantTiming, StallEpisode};
-use cotransport_record::summary::{replay, Summary, Table};
+use cotransport_record::summary::{summary_from_series, Summary, Table};
 use cotransport_record::summary::{RecorderSummary, TransportSummary};
 use cotransport_record::timing::{Allocations, Timing};
 use cotransport_scenario::faults::{Fault, FaultKind, Target};
@@ -961,7 +961,7 @@ fn merged_timing(dir: &Path, late_per_robot: Vec<u32>) -> Result<(Timing, Vec<(S
 
 fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts: &Restarts) -> Result<Summary> {
     let (s, n) = (&cfg.scenario, cfg.scenario.robots.len());
-    let mut sm = replay(s, cfg.placement.mode.name(), dir)
+    let mut sm = summary_from_series(s, cfg.placement.mode.name(), dir)
         .with_context(|| format!("reading the series back from {}", dir.display()))?;
     let table = |name: &str| {
         let p = dir.join(name);

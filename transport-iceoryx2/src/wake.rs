@@ -12,9 +12,9 @@
 //!
 //! On a core other than the plant's, the wake-ups are made on that core: a [`CoreWaker`]
 //! thread of the plant's process, pinned there one priority above the controllers, is woken
-//! once (one cross-core wake-up instead of one per controller: on this 2-vCPU VM 1.2 µs each,
-//! 38 µs a tick for 32 controllers) and wakes its core's waiters with local wake-ups (0.4 µs
-//! each), while the plant goes on publishing.
+//! once (one cross-core wake-up instead of one per controller, which costs several times a
+//! local one: docs/BENCHMARKS.md, "The wake-up, the tick and the placement") and wakes its
+//! core's waiters with local wake-ups, while the plant goes on publishing.
 //!
 //! The page is `/dev/shm/<domain prefix>wake`: it carries the prefix, so the domain's cleanup
 //! removes it with the rest. Each group is a cache line: `seq` (bumped once a tick) and

@@ -11,9 +11,8 @@
 //!
 //! Placement: the whole network path (Zenoh's threads, the bridge's) runs on its loop's core
 //! at SCHED_FIFO one below the loop's priority ([`network_request`]): at normal priority, or on
-//! the other, idle core of this VM, each of its six thread hops per round trip could wait for
-//! a time slice or for a vCPU to wake, and a round trip took twice as long at the median and
-//! at p99 (README, "Beyond one machine").
+//! the other, idle core, each of its six thread hops per round trip can wait for a time slice
+//! or for a vCPU to wake, and a round trip takes much longer (measured: docs/BENCHMARKS.md, "Measured reasons in the code").
 //!
 //! Keys carry the domain: `cotransport/<domain>/robot/<i>/state` (plant → controller) and
 //! `…/command/<zid>` (controller → plant, `zid` its Zenoh session id). The plant declares the

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, CommandFactory, Parser, Subcommand};
+use cotransport_record::mcap::SimRecording;
 use cotransport_record::output::{print_summary, run_dir, write_summary};
 use cotransport_record::plots;
 use cotransport_record::summary::RunRecorder;
@@ -54,6 +55,19 @@ pub enum Command {
         #[arg(required = true, num_args = 1..=2)]
         runs: Vec<PathBuf>,
         /// Print the files written as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Feed a run's recorded samples through a law, open loop, and compare the commands with
+    /// the ones its controllers sent, bit for bit (exit 0 identical, 1 a difference).
+    Replay {
+        /// The run directory (of `cotransport run` or `cotransport sim`).
+        run_dir: PathBuf,
+        /// Replay through this scenario's law instead of the run's own (the run's overrides,
+        /// `--robots`, `--skew`, `--squeeze-from`, still apply).
+        #[arg(long, value_name = "FILE")]
+        scenario: Option<String>,
+        /// Print the report as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -452,6 +466,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Some(Command::Domains { json }) => cotransport_run::domains::domains(json),
         Some(Command::Report { runs, json }) => cotransport_tools::report::main(&runs, json),
         Some(Command::Monitor(a)) => cotransport_tools::monitor::main(&a),
+        Some(Command::Replay { run_dir, scenario, json }) => replay_cmd(&run_dir, scenario.as_deref(), json),
         Some(Command::Completions { shell }) => crate::shell::completions(Cli::command(), shell),
         Some(Command::Man { out }) => crate::shell::man_pages(Cli::command(), &out),
         Some(Command::Sim(a)) => sim(&a.scenario, &a.output),
@@ -638,11 +653,18 @@ fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
     let dir = run_dir(a.out.as_deref(), &s.name, "sim")?;
     let scenario_file = dir.join("scenario.toml");
     std::fs::write(&scenario_file, &s.text).with_context(|| format!("writing {}", scenario_file.display()))?;
-    let mut rec = RunRecorder::new(&s, "sim", Some(&dir))
+    let cfg = RunConfig::simulated(sa.source(), s.clone(), &dir);
+    let descriptor = serde_json::to_string_pretty(&RunDescriptor::new(&cfg))? + "\n";
+    std::fs::write(dir.join("run.json"), descriptor).with_context(|| format!("writing {}/run.json", dir.display()))?;
+    let rec = RunRecorder::new(&s, "sim", Some(&dir))
         .with_context(|| format!("creating the series files in {}", dir.display()))?;
+    let mcap = SimRecording::create(&dir.join("recording.mcap"), &s)?;
     let started = std::time::Instant::now();
-    Simulator::new(&s).run(&mut rec);
+    let mut observers = (rec, mcap);
+    Simulator::new(&s).run(&mut observers);
     let elapsed = started.elapsed();
+    let (rec, mcap) = observers;
+    mcap.finish()?;
     let summary = rec.finish().context("writing the series")?;
     write_summary(&dir, a.summary_json.as_deref(), &summary)?;
     let figures = if a.plots { plots::run_figures(&dir, &s.name)? } else { Vec::new() };
@@ -657,6 +679,21 @@ fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+fn replay_cmd(dir: &std::path::Path, scenario: Option<&str>, json: bool) -> Result<ExitCode> {
+    let r = cotransport_tools::replay::replay(dir, scenario)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else if let (Some(first), Some(largest)) = (r.first_difference, r.largest_difference) {
+        println!(
+            "first difference at tick {}, robot {}: |ΔF| {:.3e}, |Δt_local| {:.3e} s ({} of {} commands differ; the largest |ΔF| {:.3e} at tick {}, robot {})",
+            first.tick, first.robot, first.force_n, first.t_local_s, r.differing, r.compared, largest.force_n, largest.tick, largest.robot
+        );
+    } else {
+        println!("identical: {} commands, bit for bit ({} controller restarts replayed)", r.compared, r.restarts);
+    }
+    Ok(if r.identical() { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }
 
 fn identify_cmd(a: IdentifyArgs) -> Result<ExitCode> {

@@ -39,6 +39,12 @@ impl Lane {
         self.len
     }
 
+    /// The command the controller sent last and the plant has not taken yet (the simulator
+    /// records it: the command as sent, not as the plant applies it a tick later).
+    pub fn sent(&self) -> Option<&RobotCommand> {
+        self.command.as_ref()
+    }
+
     /// Queues `sample`, dropping the oldest when full.
     #[inline]
     fn push(&mut self, sample: &RobotSample) {

@@ -24,10 +24,16 @@ use std::fs::File;
 use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
 
-use cotransport_runtime::{PlantTelemetry, RobotCommand, RobotSample, MAX_RT_ROBOTS};
+use cotransport_runtime::{PlantTelemetry, RobotCommand, RobotSample, LAW_STATE_LEN, MAX_RT_ROBOTS};
+use cotransport_scenario::Scenario;
+use cotransport_sim::{Observer, TickView};
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Compression, McapError, WriteOptions};
 use serde_json::{json, Map, Value};
+
+/// The keys of a message's `law_state` words, in order (the built-in force law's rejoin state
+/// `(z_τ, z_x, z_y, k_f, I_τ, I_x, I_y)`; the last word is unused).
+const LAW_STATE_KEYS: [&str; 7] = ["z_tau", "z_x", "z_y", "kf", "integral_tau", "integral_x", "integral_y"];
 
 /// Name of the Metadata record that describes the run.
 pub const METADATA_NAME: &str = "cotransport";
@@ -95,6 +101,16 @@ pub enum McapLogError {
         path: PathBuf,
         /// Why.
         source: io::Error,
+    },
+    /// A message read back is not what its channel says (`replay` reads the robots' messages).
+    #[error("MCAP log {path}: a message on {topic} is not a cotransport {what}")]
+    BadMessage {
+        /// The file.
+        path: PathBuf,
+        /// Its channel.
+        topic: String,
+        /// What it should be.
+        what: &'static str,
     },
     /// A sample or command named a robot the file has no channel for.
     #[error("MCAP log {path}: robot {robot} has no {kind} channel (the log has robots 1..={robots})")]
@@ -488,8 +504,8 @@ struct Json<'a> {
 impl Json<'_> {
     #[inline]
     /// The built-in force law's rejoin state `(z_τ, z_x, z_y, k_f, I_τ, I_x, I_y)` as an object.
-    fn law_state(&mut self, v: &[f64; cotransport_runtime::LAW_STATE_LEN]) {
-        for (i, key) in ["z_tau", "z_x", "z_y", "kf", "integral_tau", "integral_x", "integral_y"].iter().enumerate() {
+    fn law_state(&mut self, v: &[f64; LAW_STATE_LEN]) {
+        for (i, key) in LAW_STATE_KEYS.iter().enumerate() {
             self.raw(if i == 0 { "{\"" } else { ",\"" });
             self.raw(key);
             self.raw("\":");
@@ -881,4 +897,167 @@ pub fn repair(path: &Path) -> Result<u64, McapLogError> {
     drop(w);
     std::fs::rename(&tmp, path).map_err(|source| McapLogError::Flush { path: path.to_path_buf(), source })?;
     Ok(messages.len() as u64)
+}
+
+/// The robots' messages of one or more recordings, read back exactly (floats in their shortest
+/// exact form read back to the same bits; `null` as NaN): per robot (0-based), its samples and
+/// the commands its controller sent, each sorted by tick, as `cotransport replay` feeds them
+/// to a law.
+#[derive(Clone, Debug, Default)]
+pub struct RobotMessages {
+    /// Robot `i`'s samples, by tick (one per tick; a tick recorded twice keeps the first).
+    pub states: Vec<Vec<RobotSample>>,
+    /// Robot `i`'s controller's commands in the order they answer (one per answered tick).
+    pub commands: Vec<Vec<RobotCommand>>,
+}
+
+/// Reads the robots' states and commands of the MCAP files `paths` (a run's recording, and
+/// those of its restarted recorders), for `robots` robots.
+pub fn read_robot_messages(paths: &[PathBuf], robots: usize) -> Result<RobotMessages, McapLogError> {
+    let mut out = RobotMessages { states: vec![Vec::new(); robots], commands: vec![Vec::new(); robots] };
+    for path in paths {
+        let bytes = std::fs::read(path).map_err(|source| McapLogError::Create { path: path.clone(), source })?;
+        let stream = mcap::MessageStream::new(&bytes).map_err(|source| McapLogError::Mcap {
+            path: path.clone(),
+            context: "reading the recording".into(),
+            source,
+        })?;
+        for m in stream {
+            let m = m.map_err(|source| McapLogError::Mcap {
+                path: path.clone(),
+                context: "reading a message".into(),
+                source,
+            })?;
+            let topic = m.channel.topic.as_str();
+            let (is_state, is_command) = (topic.ends_with("/state"), topic.ends_with("/command"));
+            if !(is_state || is_command) {
+                continue;
+            }
+            let what = if is_state { "RobotSample" } else { "RobotCommand" };
+            let bad = || McapLogError::BadMessage { path: path.clone(), topic: topic.to_string(), what };
+            let v: Value = serde_json::from_slice(&m.data).map_err(|_| bad())?;
+            let robot = v["robot"].as_u64().filter(|&r| r >= 1 && r as usize <= robots).ok_or_else(bad)?;
+            let i = robot as usize - 1;
+            if is_state {
+                out.states[i].push(sample_from_json(&v).ok_or_else(bad)?);
+            } else {
+                out.commands[i].push(command_from_json(&v).ok_or_else(bad)?);
+            }
+        }
+    }
+    for s in &mut out.states {
+        s.sort_by_key(|s| s.tick);
+        s.dedup_by_key(|s| s.tick);
+    }
+    for c in &mut out.commands {
+        c.sort_by_key(|c| c.answers_tick);
+        c.dedup_by_key(|c| c.answers_tick);
+    }
+    Ok(out)
+}
+
+fn num(v: &Value) -> Option<f64> {
+    if v.is_null() {
+        Some(f64::NAN)
+    } else {
+        v.as_f64()
+    }
+}
+
+fn triple(v: &Value) -> Option<[f64; 3]> {
+    // A pose `{theta, x, y}` or a wrench `{tau, fx, fy}` (see `Json::pose`, `Json::wrench`).
+    if v.get("theta").is_some() {
+        Some([num(&v["theta"])?, num(&v["x"])?, num(&v["y"])?])
+    } else {
+        Some([num(&v["tau"])?, num(&v["fx"])?, num(&v["fy"])?])
+    }
+}
+
+fn law_state_from_json(v: &Value) -> Option<[f64; LAW_STATE_LEN]> {
+    let mut a = [0.0; LAW_STATE_LEN];
+    for (i, key) in LAW_STATE_KEYS.iter().enumerate() {
+        a[i] = num(&v[*key])?;
+    }
+    Some(a)
+}
+
+fn sample_from_json(v: &Value) -> Option<RobotSample> {
+    Some(RobotSample {
+        tick: v["tick"].as_u64()?,
+        t_s: num(&v["t_s"])?,
+        position: triple(&v["position"])?,
+        velocity: triple(&v["velocity"])?,
+        force_n: triple(&v["force_n"])?,
+        robot: v["robot"].as_u64()? as u32,
+        flags: v["flags"].as_u64()? as u32,
+        published_ns: v["published_ns"].as_u64()?,
+        epoch_ns: v["epoch_ns"].as_u64()?,
+        applied_answers: if v["applied_answers"].is_null() { u64::MAX } else { v["applied_answers"].as_u64()? },
+        law_state: law_state_from_json(&v["law_state"])?,
+        force_integral_ns: triple(&v["force_integral_ns"])?,
+        force_integral_world_ns: triple(&v["force_integral_world_ns"])?,
+    })
+}
+
+fn command_from_json(v: &Value) -> Option<RobotCommand> {
+    Some(RobotCommand {
+        answers_tick: v["answers_tick"].as_u64()?,
+        force_n: triple(&v["force_n"])?,
+        t_local_s: num(&v["t_local_s"])?,
+        robot: v["robot"].as_u64()? as u32,
+        flags: v["flags"].as_u64()? as u32,
+        received_ns: v["received_ns"].as_u64()?,
+        sent_ns: v["sent_ns"].as_u64()?,
+        wake_latency_ns: v["wake_latency_ns"].as_i64()?,
+        allocations: v["allocations"].as_u64()?,
+        law_state: law_state_from_json(&v["law_state"])?,
+    })
+}
+
+/// The simulator's recording: every robot's sample and every command its controller sent,
+/// tick by tick, in the real-time recorder's MCAP layout (`recording.mcap` of a `cotransport
+/// sim` run), so that a simulated run is replayed as a real-time one is. The first write
+/// error is kept and returned by [`SimRecording::finish`].
+pub struct SimRecording {
+    log: McapLog,
+    period_s: f64,
+    error: Option<McapLogError>,
+}
+
+impl SimRecording {
+    /// A recording at `path` of `scenario`'s robots.
+    pub fn create(path: &Path, scenario: &Scenario) -> Result<Self, McapLogError> {
+        let robots = scenario.robots.len().to_string();
+        let meta = [("scenario", scenario.name.as_str()), ("mode", "sim"), ("robots", robots.as_str())];
+        Ok(Self { log: McapLog::create(path, scenario.robots.len(), &meta)?, period_s: scenario.period_s, error: None })
+    }
+
+    /// Closes the file; the first error of the run, if any.
+    pub fn finish(self) -> Result<(), McapLogError> {
+        if let Some(e) = self.error {
+            return Err(e);
+        }
+        self.log.finish()
+    }
+}
+
+impl Observer for SimRecording {
+    fn observe(&mut self, view: &TickView<'_>) {
+        if self.error.is_some() {
+            return;
+        }
+        let period_s = self.period_s;
+        let mut write = || -> Result<(), McapLogError> {
+            for s in view.samples {
+                self.log.state(s, period_s)?;
+            }
+            for c in view.sent.iter().flatten() {
+                self.log.command(c, period_s)?;
+            }
+            Ok(())
+        };
+        if let Err(e) = write() {
+            self.error = Some(e);
+        }
+    }
 }

@@ -381,6 +381,40 @@ pub struct RunConfig {
 }
 
 impl RunConfig {
+    /// The configuration of a simulated run of `scenario` (resolved from `source`): lockstep on
+    /// the sample's time, nothing placed, as `cotransport sim` writes it into its run directory
+    /// (`run.json`) so that the run can be repeated or replayed like a real-time one.
+    pub fn simulated(source: ScenarioSource, scenario: Scenario, run_dir: &Path) -> Self {
+        Self {
+            version: CONFIG_VERSION,
+            source: source.absolute(),
+            scenario,
+            placement: Placement {
+                plant_core: None,
+                controller_cores: Vec::new(),
+                plant_priority: None,
+                controller_priority: None,
+                recorder_priority: None,
+                require: false,
+                mode: RunMode::Lockstep,
+                time: TimeMode::Sample,
+                zenoh_robots: Vec::new(),
+                listen: Vec::new(),
+                connect: None,
+                overrun: cotransport_plant::OverrunPolicy::default(),
+                record_buffer_s: default_record_buffer(),
+            },
+            supervision: Supervision::default(),
+            connect_timeout_s: 0.0,
+            plant_timeout_s: 0.0,
+            controller_wrapper: None,
+            no_stage: true,
+            domain: None,
+            run_dir: std::fs::canonicalize(run_dir).ok(),
+            stage: None,
+        }
+    }
+
     /// The period [ns].
     pub fn period_ns(&self) -> u64 {
         (self.scenario.period_s * 1e9).round() as u64

@@ -387,6 +387,8 @@ impl<'a> Assembler<'a> {
             samples: &self.samples,
             applied: &self.applied,
             t_local_s: &self.t_local,
+            // The commands go to the MCAP file as they arrive, not through the analysis.
+            sent: &[],
             status: &self.status,
         });
         if let Some(r) = self.relay.as_mut() {

@@ -69,6 +69,10 @@ pub struct TickView<'a> {
     pub applied: &'a [Planar],
     /// Every robot's local time at sample `k`.
     pub t_local_s: &'a [f64],
+    /// The command each controller sent this tick, answering sample `k` (`None`: it sent none),
+    /// as sent — the plant applies it from `t_{k+1}`. Empty where the driver does not see them
+    /// (the real-time recorder writes them to its MCAP file as they arrive).
+    pub sent: &'a [Option<RobotCommand>],
     /// Every robot's watchdog status at tick `k`.
     pub status: &'a [RobotStatus],
 }
@@ -95,6 +99,14 @@ impl Observer for () {
     fn observe(&mut self, _: &TickView<'_>) {}
 }
 
+/// Two observers of one run, in order.
+impl<A: Observer, B: Observer> Observer for (A, B) {
+    fn observe(&mut self, view: &TickView<'_>) {
+        self.0.observe(view);
+        self.1.observe(view);
+    }
+}
+
 /// The controller tasks a simulator drives: the real ones ([`ControllerTask`],
 /// [`CentralizedTask`]), one step per tick.
 #[derive(Clone, Debug)]
@@ -115,6 +127,7 @@ pub struct Simulator {
     clock: MockClock,
     period_ns: u64,
     t_local_s: Vec<f64>,
+    sent: Vec<Option<RobotCommand>>,
     status: Vec<RobotStatus>,
     phases: TickPhases,
     errors: u64,
@@ -152,6 +165,7 @@ impl Simulator {
             clock: MockClock::new(0),
             period_ns,
             t_local_s: vec![0.0; n],
+            sent: vec![None; n],
             status: vec![RobotStatus::default(); n],
             phases: TickPhases::default(),
             errors: 0,
@@ -199,11 +213,15 @@ impl Simulator {
                         task.step(lane, &self.clock, now, None);
                     }
                     self.t_local_s[i] = task.t_local_s();
+                    self.sent[i] = lane.sent().copied();
                 }
             }
             Tasks::Centralized(task) => {
                 task.step(self.bus.lanes(), &self.clock, now);
                 self.t_local_s.copy_from_slice(task.t_local_s());
+                for (sent, lane) in self.sent.iter_mut().zip(self.bus.lanes().iter()) {
+                    *sent = lane.sent().copied();
+                }
             }
         }
         let gate = self.plant.safety();
@@ -217,6 +235,7 @@ impl Simulator {
             samples: self.plant.samples(),
             applied: self.plant.applied(),
             t_local_s: &self.t_local_s,
+            sent: &self.sent,
             status: &self.status,
         });
     }

@@ -5,7 +5,8 @@ use cotransport_core::{RobotCommand, RobotSample};
 use cotransport_kinematics::{to_contact, to_world, Grasp, Planar};
 use nalgebra::{DVector, Vector3};
 
-use crate::law::{ControlLaw, ForceState, IntegralForceLaw, MotionGains};
+use crate::decentralized::{DecentralizedLaw, ForceState, IntegralForceLaw, MotionGains};
+use crate::law::ControlLaw;
 use crate::trajectory::RobotTrajectory;
 
 /// Centralized squeeze control (18) of [4]: one controller that sees every robot's force and
@@ -113,7 +114,11 @@ pub struct LeaderFollowerLaw {
     pub force: IntegralForceLaw,
 }
 
+/// The rejoin state is the follower's force law ([`ForceState::save`], 7 numbers); the leader's
+/// is stateless (zeros).
 impl ControlLaw for LeaderFollowerLaw {
+    const REJOIN_WORDS: usize = ForceState::WORDS;
+
     #[inline]
     fn update(&mut self, sample: &RobotSample, t_local_s: f64) -> RobotCommand {
         let x = sample.position();
@@ -127,32 +132,20 @@ impl ControlLaw for LeaderFollowerLaw {
         RobotCommand::new(sample.tick, u)
     }
 
-    fn desired(&self, t_local_s: f64) -> Planar {
-        self.trajectory.desired(t_local_s)
-    }
-
-    fn setpoint_world(&self, theta: f64) -> Planar {
-        self.force.setpoint_world(theta)
-    }
-
-    fn start_from(&mut self, sample: &RobotSample) {
+    fn save(&self, out: &mut [f64]) {
         if self.role == Role::Follower {
-            self.force.start_from(sample.position[0], &sample.force());
+            self.force.state().save(out);
         }
     }
 
-    fn force_state(&self) -> Option<ForceState> {
-        (self.role == Role::Follower).then(|| self.force.state())
-    }
-
-    fn set_force_state(&mut self, state: ForceState) {
+    fn restore(&mut self, words: &[f64]) {
         if self.role == Role::Follower {
-            self.force.set_state(state);
+            self.force.set_state(ForceState::restored(words));
         }
     }
 
     #[inline]
-    fn catch_up(&mut self, sample: &RobotSample) {
+    fn catch_up(&mut self, sample: &RobotSample, _t_local_s: f64) {
         if self.role == Role::Follower {
             self.force.step(sample);
         }
@@ -163,6 +156,20 @@ impl ControlLaw for LeaderFollowerLaw {
             self.force.skip_to(missed, sample);
         }
     }
+
+    fn start_from(&mut self, sample: &RobotSample) {
+        if self.role == Role::Follower {
+            self.force.start_from(sample.position[0], &sample.force());
+        }
+    }
+
+    fn desired(&self, t_local_s: f64) -> Option<Planar> {
+        Some(self.trajectory.desired(t_local_s))
+    }
+
+    fn setpoint_world(&self, theta: f64) -> Planar {
+        self.force.setpoint_world(theta)
+    }
 }
 
 /// Any law that one robot runs on its own: what a controller process (or the simulator, per
@@ -170,12 +177,22 @@ impl ControlLaw for LeaderFollowerLaw {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum RobotLaw {
     /// The paper's decentralized law (14) + (20).
-    Decentralized(crate::law::DecentralizedLaw),
+    Decentralized(DecentralizedLaw),
     /// Leader/follower.
     LeaderFollower(LeaderFollowerLaw),
 }
 
+/// Each variant's own rejoin layout, in as many numbers as the larger needs.
 impl ControlLaw for RobotLaw {
+    const REJOIN_WORDS: usize = {
+        let (a, b) = (DecentralizedLaw::REJOIN_WORDS, LeaderFollowerLaw::REJOIN_WORDS);
+        if a > b {
+            a
+        } else {
+            b
+        }
+    };
+
     #[inline]
     fn update(&mut self, sample: &RobotSample, t_local_s: f64) -> RobotCommand {
         match self {
@@ -184,17 +201,32 @@ impl ControlLaw for RobotLaw {
         }
     }
 
-    fn desired(&self, t_local_s: f64) -> Planar {
+    fn save(&self, out: &mut [f64]) {
         match self {
-            RobotLaw::Decentralized(l) => l.desired(t_local_s),
-            RobotLaw::LeaderFollower(l) => l.desired(t_local_s),
+            RobotLaw::Decentralized(l) => l.save(&mut out[..DecentralizedLaw::REJOIN_WORDS]),
+            RobotLaw::LeaderFollower(l) => l.save(&mut out[..LeaderFollowerLaw::REJOIN_WORDS]),
         }
     }
 
-    fn setpoint_world(&self, theta: f64) -> Planar {
+    fn restore(&mut self, words: &[f64]) {
         match self {
-            RobotLaw::Decentralized(l) => l.setpoint_world(theta),
-            RobotLaw::LeaderFollower(l) => l.setpoint_world(theta),
+            RobotLaw::Decentralized(l) => l.restore(&words[..DecentralizedLaw::REJOIN_WORDS]),
+            RobotLaw::LeaderFollower(l) => l.restore(&words[..LeaderFollowerLaw::REJOIN_WORDS]),
+        }
+    }
+
+    #[inline]
+    fn catch_up(&mut self, sample: &RobotSample, t_local_s: f64) {
+        match self {
+            RobotLaw::Decentralized(l) => l.catch_up(sample, t_local_s),
+            RobotLaw::LeaderFollower(l) => l.catch_up(sample, t_local_s),
+        }
+    }
+
+    fn skip_to(&mut self, missed: u64, sample: &RobotSample) {
+        match self {
+            RobotLaw::Decentralized(l) => l.skip_to(missed, sample),
+            RobotLaw::LeaderFollower(l) => l.skip_to(missed, sample),
         }
     }
 
@@ -205,32 +237,17 @@ impl ControlLaw for RobotLaw {
         }
     }
 
-    fn force_state(&self) -> Option<ForceState> {
+    fn desired(&self, t_local_s: f64) -> Option<Planar> {
         match self {
-            RobotLaw::Decentralized(l) => l.force_state(),
-            RobotLaw::LeaderFollower(l) => l.force_state(),
+            RobotLaw::Decentralized(l) => l.desired(t_local_s),
+            RobotLaw::LeaderFollower(l) => l.desired(t_local_s),
         }
     }
 
-    fn set_force_state(&mut self, state: ForceState) {
+    fn setpoint_world(&self, theta: f64) -> Planar {
         match self {
-            RobotLaw::Decentralized(l) => l.set_force_state(state),
-            RobotLaw::LeaderFollower(l) => l.set_force_state(state),
-        }
-    }
-
-    #[inline]
-    fn catch_up(&mut self, sample: &RobotSample) {
-        match self {
-            RobotLaw::Decentralized(l) => l.catch_up(sample),
-            RobotLaw::LeaderFollower(l) => l.catch_up(sample),
-        }
-    }
-
-    fn skip_to(&mut self, missed: u64, sample: &RobotSample) {
-        match self {
-            RobotLaw::Decentralized(l) => l.skip_to(missed, sample),
-            RobotLaw::LeaderFollower(l) => l.skip_to(missed, sample),
+            RobotLaw::Decentralized(l) => l.setpoint_world(theta),
+            RobotLaw::LeaderFollower(l) => l.setpoint_world(theta),
         }
     }
 }

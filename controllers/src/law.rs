@@ -1,427 +1,272 @@
-//! The decentralized motion and force control law (paper §III): `F_i = F_m,i + F_s,i` with the
-//! PD motion law (14) and the integral force law (20), `C(s) = k_f/s`, discretized as docs/DESIGN.md, "The tick"
-//! fixes: the output uses the integrator state from before the sample, then the state is
-//! updated with the sample.
+//! The law API: what a decentralized control law is to the runtime (paper §III; docs/DESIGN.md,
+//! "The model" and "Exact recovery"). A law is one robot's controller as a pure function of that
+//! robot's own sample and its own local time, plus the law's own state; the runtime
+//! ([`crate::task::ControllerTask`], run by the simulator and by [`crate::process::run`]) owns
+//! everything else: waiting, the queue, the local clock, the stamps, the send, the rejoin after
+//! a restart and the hand-over after the plant's safe mode.
 //!
-//! ```text
-//! u_k     = −K_p (x_k − x_des(t_local,k)) − K_d ẋ_k + R(θ_k) (k_f z_k + f_sd)
-//! z_{k+1} = z_k − T (R(θ_k)ᵀ f_k − f_sd),   z_0 = 0
-//! ```
-//! `f_sd` and `z` live in the robot's contact (wrist) frame, turned by its own wrist angle
-//! `θ_k`; a world-frame set point (drop the rotations) is kept as an option to show why it fails
-//! once the load rotates.
+//! The paper's law ([`crate::DecentralizedLaw`]) and the decentralized baselines
+//! ([`crate::LeaderFollowerLaw`], [`crate::RobotLaw`]) implement [`ControlLaw`] through this
+//! trait only, as an out-of-tree law would.
 
 use cotransport_core::{RobotCommand, RobotSample, LAW_STATE_LEN};
-use cotransport_kinematics::{to_contact, to_world, Planar};
-use nalgebra::Vector3;
+use cotransport_kinematics::Planar;
 
-use crate::trajectory::RobotTrajectory;
-
-/// A control law run by one robot: a pure function of the robot's own sample and its local
-/// time (plus the law's own state), with no I/O and no allocation.
+/// A decentralized control law run by one robot: a pure function of the robot's own sample and
+/// its local time (plus the law's own state), with no I/O and no allocation (docs/DESIGN.md,
+/// "The model": each robot's law uses its own signals only).
+///
+/// Only [`ControlLaw::update`] is required, and it is the only hot method: the runtime calls it
+/// once per answered sample. Everything else is provided with a default that is right for a
+/// stateless law:
+///
+/// - **Rejoin state** ([`ControlLaw::REJOIN_WORDS`], [`ControlLaw::save`],
+///   [`ControlLaw::restore`]): after every answer the runtime saves the law's state into the
+///   command's [`RobotCommand::law_state`]; the plant echoes the last applied command's words
+///   in every later sample ([`RobotSample::law_state`]), and a controller restarted after a
+///   crash restores them from the newest sample and resumes where the dead one stopped
+///   (docs/DESIGN.md, "Exact recovery"). The layout is the law's own; the plant never reads it.
+/// - **Recovery** ([`ControlLaw::catch_up`], [`ControlLaw::skip_to`],
+///   [`ControlLaw::start_from`]): samples the controller took but did not answer, samples that
+///   never reached it, and the bumpless start of a controller joining a running system or
+///   coming back to find its robot in the plant's safe mode. There the runtime blends the
+///   rejoin words from their bumpless value back into their caught-up value (time constant
+///   [`crate::task::RESUME_BLEND_S`]), so a law with state gets that hand-over for free.
+/// - **Recording** ([`ControlLaw::desired`], [`ControlLaw::setpoint_world`]): what the law aims
+///   at, for the recorder and the summary.
+///
+/// A law that a [`crate::ControllerTask`] runs must also be `Clone` (a warm-up answer runs on a
+/// clone, so the law's state stays untouched before the run).
+///
+/// # Example
+///
+/// A PD law to a fixed point, stateless: it implements the hot method and says where it aims.
+///
+/// ```
+/// use cotransport_controllers::{ControlLaw, Planar, RobotCommand, RobotSample};
+///
+/// /// `u = K_p (x* − x) − K_d ẋ`, per axis.
+/// #[derive(Clone)]
+/// struct Pd {
+///     target: Planar,
+///     kp: Planar,
+///     kd: Planar,
+/// }
+///
+/// impl ControlLaw for Pd {
+///     fn update(&mut self, sample: &RobotSample, _t_local_s: f64) -> RobotCommand {
+///         let u = self.kp.component_mul(&(self.target - sample.position()))
+///             - self.kd.component_mul(&sample.velocity());
+///         RobotCommand::new(sample.tick, u)
+///     }
+///
+///     fn desired(&self, _t_local_s: f64) -> Option<Planar> {
+///         Some(self.target)
+///     }
+/// }
+///
+/// let mut law = Pd {
+///     target: Planar::new(0.0, 0.3, 0.1),
+///     kp: Planar::new(0.0, 200.0, 200.0),
+///     kd: Planar::new(0.0, 40.0, 40.0),
+/// };
+/// // Robot at (0.29, 0.1), moving at 0.05 m/s in x: 200 · 0.01 − 40 · 0.05 = 0 N in x.
+/// let sample = RobotSample {
+///     tick: 42,
+///     position: [0.0, 0.29, 0.1],
+///     velocity: [0.0, 0.05, 0.0],
+///     ..Default::default()
+/// };
+/// let command = law.update(&sample, 0.042);
+/// assert_eq!(command.answers_tick, 42);
+/// assert!(command.force_n[1].abs() < 1e-12 && command.force_n[2].abs() < 1e-12);
+/// // Stateless: nothing to save for a restart.
+/// assert_eq!(Pd::REJOIN_WORDS, 0);
+/// assert_eq!(cotransport_controllers::law::rejoin_state(&law), [0.0; cotransport_controllers::LAW_STATE_LEN]);
+/// ```
 pub trait ControlLaw {
-    /// The command answering `sample`, with the desired trajectory evaluated at `t_local_s`.
+    /// How many numbers of the rejoin state this law uses (what [`ControlLaw::save`] writes and
+    /// [`ControlLaw::restore`] reads): 0 for a stateless law, at most [`LAW_STATE_LEN`]. The
+    /// bound is checked at compile time wherever the runtime uses the law ([`rejoin_state`],
+    /// [`rejoin`]).
+    const REJOIN_WORDS: usize = 0;
+
+    /// The command answering `sample` (its `answers_tick` is `sample.tick`), with anything
+    /// time-dependent evaluated at the robot's local time `t_local_s` [s]. The hot method:
+    /// called once per answered sample; it must not allocate, lock, log or block.
     fn update(&mut self, sample: &RobotSample, t_local_s: f64) -> RobotCommand;
 
-    /// The robot's desired position at local time `t_local_s` (for recording).
-    fn desired(&self, t_local_s: f64) -> Planar;
+    /// Writes the law's state into `out` (length [`ControlLaw::REJOIN_WORDS`], arrives zeroed),
+    /// in the law's own layout: whatever [`ControlLaw::restore`] needs to resume. Called after
+    /// every answer. Default: nothing (a stateless law).
+    fn save(&self, out: &mut [f64]) {
+        let _ = out;
+    }
 
-    /// The squeeze set point this robot regulates to, turned into the world by the wrist
-    /// angle `theta` (zero if it runs no force control).
-    fn setpoint_world(&self, theta: f64) -> Planar;
+    /// Replaces the law's state by `words` (length [`ControlLaw::REJOIN_WORDS`]), written by
+    /// [`ControlLaw::save`] in an earlier controller's last applied command: a restarted
+    /// controller resumes from it. Default: nothing.
+    fn restore(&mut self, words: &[f64]) {
+        let _ = words;
+    }
 
-    /// Prepares a bumpless start from `sample` (a controller joining a running system, e.g.
-    /// restarted after a crash): the force law's integrator is set so that its output equals
-    /// the force the robot measures now, so the first command has no force step.
-    fn start_from(&mut self, sample: &RobotSample);
-
-    /// The force law's state (`None` without force control).
-    fn force_state(&self) -> Option<ForceState>;
-
-    /// Replaces the force law's state (a restart resumes from its last command's).
-    fn set_force_state(&mut self, state: ForceState);
-
-    /// Integrates a sample the controller did not answer (it was stalled or late): the state
+    /// Integrates a sample the controller took but did not answer (it was stalled or late and
+    /// found newer samples queued), at the local time of the sample's own `t_k`: the state
     /// advances exactly as if it had answered, so nothing is forgotten; no command is made.
-    fn catch_up(&mut self, sample: &RobotSample);
+    /// Default: [`ControlLaw::update`] with the command dropped (right for any law; override it
+    /// to skip work that only makes the command).
+    #[inline]
+    fn catch_up(&mut self, sample: &RobotSample, t_local_s: f64) {
+        let _ = self.update(sample, t_local_s);
+    }
 
     /// Advances the state over `missed` samples that never reached the controller (it was
     /// paused, or dead, for longer than its queue holds), up to — not including — `sample`,
-    /// from the robot's own integrating force channel ([`RobotSample::force_integral_ns`]):
-    /// the same state as [`ControlLaw::catch_up`] on each of them would give, for an outage of
-    /// any length (docs/DESIGN.md, "Exact recovery").
-    fn skip_to(&mut self, missed: u64, sample: &RobotSample);
-}
-
-impl ForceState {
-    /// As carried in a command's rejoin state (`z_τ, z_x, z_y, k_f, I_τ, I_x, I_y, 0`): the
-    /// integrator, the gain, and the sensor's integral that goes with it.
-    pub fn to_array(self) -> [f64; LAW_STATE_LEN] {
-        let (z, i) = (self.z, self.integral_next_ns);
-        [z[0], z[1], z[2], self.kf_per_s, i[0], i[1], i[2], 0.0]
-    }
-
-    /// From a command's `law_state`.
-    pub fn from_array(a: [f64; LAW_STATE_LEN]) -> Self {
-        Self { z: Vector3::new(a[0], a[1], a[2]), kf_per_s: a[3], integral_next_ns: Vector3::new(a[4], a[5], a[6]) }
-    }
-}
-
-/// Diagonal PD gains per axis `(θ, x, y)` of eq. (14). A point contact has zero rotational
-/// gains (its orientation is not a degree of freedom).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct MotionGains {
-    /// `K_p,i` [N m/rad, N/m, N/m].
-    pub kp: Planar,
-    /// `K_d,i` [N m s/rad, N s/m, N s/m].
-    pub kd: Planar,
-}
-
-impl MotionGains {
-    /// Eq. (14) for one robot: `F_m,i = −K_p,i (x_i − x_des,i) − K_d,i ẋ_i`.
-    #[inline]
-    pub fn force(&self, x: &Planar, x_des: &Planar, v: &Planar) -> Planar {
-        -self.kp.component_mul(&(x - x_des)) - self.kd.component_mul(v)
-    }
-}
-
-/// The frame the squeeze set point `f_sd,i` is held in.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum SetpointFrame {
-    /// The robot's wrist frame, turned by its own angle (docs/DESIGN.md, "The model"; default).
-    #[default]
-    Contact,
-    /// A constant world-frame vector (unstable once the load rotates; for comparison).
-    World,
-}
-
-/// The gain adaptation of §III-B.1, `k̇_f,i = −α (k_f,i − k_f,i,nom) + β ‖f_i − f_sd,i‖²`:
-/// the integral gain rises with the force error and relaxes to its nominal value.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct GainAdaptation {
-    /// `α` [1/s].
-    pub alpha_per_s: f64,
-    /// `β` [1/(s² N²)].
-    pub beta: f64,
-}
-
-/// Parameters of the integral force law (20).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ForceGains {
-    /// Nominal integral gain `k_f` [1/s].
-    pub kf_per_s: f64,
-    /// `f_sd,i` in the set point's frame, `(τ, fx, fy)` [N m, N, N].
-    pub setpoint_n: Planar,
-    /// The frame `f_sd,i` is held in.
-    pub frame: SetpointFrame,
-    /// Optional gain adaptation.
-    pub adaptation: Option<GainAdaptation>,
-}
-
-/// The integral force law's whole state: the integrator `z` and the current gain, with the
-/// reading of the sensor's integrating channel that goes with `z` (what it will read at the
-/// next sample if that sample reaches the law).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ForceState {
-    /// The integrator `z_i` (set-point frame) [N s].
-    pub z: Planar,
-    /// The current integral gain `k_f,i` [1/s].
-    pub kf_per_s: f64,
-    /// `I_{k+1}` in the set point's frame after the law took sample `k` [N s].
-    pub integral_next_ns: Planar,
-}
-
-/// The decentralized integral force law (20) with `C(s) = k_f/s`, in discrete time.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct IntegralForceLaw {
-    gains: ForceGains,
-    state: ForceState,
-    period_s: f64,
-}
-
-impl IntegralForceLaw {
-    /// A force law with `z_0 = 0`, stepping every `period_s`.
-    pub fn new(gains: ForceGains, period_s: f64) -> Self {
-        Self {
-            state: ForceState { z: Vector3::zeros(), kf_per_s: gains.kf_per_s, integral_next_ns: Vector3::zeros() },
-            gains,
-            period_s,
-        }
-    }
-
-    /// The parameters.
-    pub fn gains(&self) -> &ForceGains {
-        &self.gains
-    }
-
-    /// The current state.
-    pub fn state(&self) -> ForceState {
-        self.state
-    }
-
-    /// Replaces the state (a restarted controller resumes from a saved or estimated state).
-    pub fn set_state(&mut self, state: ForceState) {
-        self.state = state;
-    }
-
-    #[inline]
-    fn world_to_setpoint_frame(&self, theta: f64, v: &Planar) -> Planar {
-        match self.gains.frame {
-            SetpointFrame::Contact => to_contact(theta, v),
-            SetpointFrame::World => *v,
-        }
-    }
-
-    #[inline]
-    fn setpoint_frame_to_world(&self, theta: f64, v: &Planar) -> Planar {
-        match self.gains.frame {
-            SetpointFrame::Contact => to_world(theta, v),
-            SetpointFrame::World => *v,
-        }
-    }
-
-    /// `f_sd,i` in the world frame at wrist angle `theta`.
-    #[inline]
-    pub fn setpoint_world(&self, theta: f64) -> Planar {
-        self.setpoint_frame_to_world(theta, &self.gains.setpoint_n)
-    }
-
-    /// Sets the integrator so that the output `R(θ)(k_f z + f_sd)` equals `force` (world
-    /// frame): a bumpless start from the force the robot measures.
-    pub fn start_from(&mut self, theta: f64, force: &Planar) {
-        if self.state.kf_per_s > 0.0 {
-            self.state.z = (self.world_to_setpoint_frame(theta, force) - self.gains.setpoint_n) / self.state.kf_per_s;
-        }
-    }
-
-    /// The sample's integrating channel in the set point's frame.
-    #[inline]
-    fn integral_of(&self, sample: &RobotSample) -> Planar {
-        match self.gains.frame {
-            SetpointFrame::Contact => Vector3::from(sample.force_integral_ns),
-            SetpointFrame::World => Vector3::from(sample.force_integral_world_ns),
-        }
-    }
-
-    /// One sample of eq. (20): returns `F_s,i = R(θ) (k_f z_k + f_sd)` (world frame), then
-    /// updates `z_{k+1} = z_k − T (R(θ)ᵀ f_k − f_sd)` (and `k_f` if adaptation is on).
-    #[inline]
-    pub fn step(&mut self, sample: &RobotSample) -> Planar {
-        let (theta, force) = (sample.position[0], sample.force());
-        let fsd = self.gains.setpoint_n;
-        let out = self.setpoint_frame_to_world(theta, &(self.state.z * self.state.kf_per_s + fsd));
-        let measured = self.world_to_setpoint_frame(theta, &force);
-        let err = measured - fsd;
-        self.state.z -= err * self.period_s;
-        self.state.integral_next_ns = self.integral_of(sample) + measured * self.period_s;
-        if let Some(GainAdaptation { alpha_per_s, beta }) = self.gains.adaptation {
-            let kf = self.state.kf_per_s;
-            self.state.kf_per_s =
-                kf + self.period_s * (-alpha_per_s * (kf - self.gains.kf_per_s) + beta * err.norm_squared());
-        }
-        out
-    }
-
-    /// [`ControlLaw::skip_to`] for eq. (20): over samples `k0+1 … k−1` that the law never saw,
-    /// `z_k = z_{k0+1} − (I_k − I_{k0+1}) + (k − k0 − 1) T f_sd`, exact for any outage since
-    /// the sensor's channel `I` integrated the same readings (to rounding). The adapted gain,
-    /// which depends on each error's square, is kept as it was (docs/DESIGN.md).
-    pub fn skip_to(&mut self, missed: u64, sample: &RobotSample) {
-        let now = self.integral_of(sample);
-        self.state.z -= now - self.state.integral_next_ns - self.gains.setpoint_n * (missed as f64 * self.period_s);
-        self.state.integral_next_ns = now;
-    }
-}
-
-/// The paper's decentralized law for one robot: PD motion control (14) on its own desired
-/// position plus (optionally) integral force control (20) on its own force sensor.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct DecentralizedLaw {
-    /// Where this robot should be.
-    pub trajectory: RobotTrajectory,
-    /// `K_p,i`, `K_d,i`.
-    pub motion: MotionGains,
-    /// The force law; `None` runs motion control only (squeeze identification).
-    pub force: Option<IntegralForceLaw>,
-}
-
-impl ControlLaw for DecentralizedLaw {
-    #[inline]
-    fn update(&mut self, sample: &RobotSample, t_local_s: f64) -> RobotCommand {
-        let x = sample.position();
-        let mut u = self.motion.force(&x, &self.trajectory.desired(t_local_s), &sample.velocity());
-        if let Some(force) = self.force.as_mut() {
-            u += force.step(sample);
-        }
-        RobotCommand::new(sample.tick, u)
-    }
-
-    fn desired(&self, t_local_s: f64) -> Planar {
-        self.trajectory.desired(t_local_s)
-    }
-
-    fn setpoint_world(&self, theta: f64) -> Planar {
-        self.force.map_or_else(Vector3::zeros, |f| f.setpoint_world(theta))
-    }
-
-    fn start_from(&mut self, sample: &RobotSample) {
-        if let Some(f) = self.force.as_mut() {
-            f.start_from(sample.position[0], &sample.force());
-        }
-    }
-
-    fn force_state(&self) -> Option<ForceState> {
-        self.force.as_ref().map(IntegralForceLaw::state)
-    }
-
-    fn set_force_state(&mut self, state: ForceState) {
-        if let Some(f) = self.force.as_mut() {
-            f.set_state(state);
-        }
-    }
-
-    #[inline]
-    fn catch_up(&mut self, sample: &RobotSample) {
-        if let Some(f) = self.force.as_mut() {
-            f.step(sample);
-        }
-    }
-
+    /// from what `sample` carries of them: the robot's own integrating force channel
+    /// ([`RobotSample::force_integral_ns`]). A law whose state integrates the force advances it
+    /// exactly for an outage of any length (docs/DESIGN.md, "Exact recovery"). Default:
+    /// nothing (a stateless law; a stateful one that does not override it forgets the gap).
     fn skip_to(&mut self, missed: u64, sample: &RobotSample) {
-        if let Some(f) = self.force.as_mut() {
-            f.skip_to(missed, sample);
-        }
+        let _ = (missed, sample);
     }
+
+    /// Prepares a bumpless start from `sample`: the next command should not step. Called when
+    /// a controller joins a running system with nothing to resume from, and when a controller
+    /// coming back finds its robot in the plant's safe mode (the runtime then blends the
+    /// rejoin words back to their caught-up value). Default: nothing.
+    fn start_from(&mut self, sample: &RobotSample) {
+        let _ = sample;
+    }
+
+    /// Where the robot should be at local time `t_local_s`, `(θ, x, y)` (for recording; not
+    /// called in the loop). Default: `None`, the law follows no trajectory.
+    fn desired(&self, t_local_s: f64) -> Option<Planar> {
+        let _ = t_local_s;
+        None
+    }
+
+    /// The squeeze force this robot regulates to, `(τ, fx, fy)` in the world at wrist angle
+    /// `theta` (for recording). Default: zero, the law runs no force control.
+    fn setpoint_world(&self, theta: f64) -> Planar {
+        let _ = theta;
+        Planar::zeros()
+    }
+}
+
+/// `L::REJOIN_WORDS`, refused at compile time when it exceeds the message's [`LAW_STATE_LEN`]
+/// (the error names this function where the runtime is instantiated for `L`).
+///
+/// A law that fits compiles:
+///
+/// ```
+/// use cotransport_controllers::{law::rejoin_words, ControlLaw, RobotCommand, RobotSample, LAW_STATE_LEN};
+///
+/// struct Fits;
+/// impl ControlLaw for Fits {
+///     const REJOIN_WORDS: usize = LAW_STATE_LEN;
+///     fn update(&mut self, s: &RobotSample, _: f64) -> RobotCommand {
+///         RobotCommand::new(s.tick, Default::default())
+///     }
+/// }
+/// assert_eq!(rejoin_words::<Fits>(), LAW_STATE_LEN);
+/// ```
+///
+/// One word more does not:
+///
+/// ```compile_fail,E0080
+/// use cotransport_controllers::{law::rejoin_words, ControlLaw, RobotCommand, RobotSample, LAW_STATE_LEN};
+///
+/// struct TooBig;
+/// impl ControlLaw for TooBig {
+///     const REJOIN_WORDS: usize = LAW_STATE_LEN + 1;
+///     fn update(&mut self, s: &RobotSample, _: f64) -> RobotCommand {
+///         RobotCommand::new(s.tick, Default::default())
+///     }
+/// }
+/// assert_eq!(rejoin_words::<TooBig>(), LAW_STATE_LEN + 1);
+/// ```
+#[inline(always)]
+pub const fn rejoin_words<L: ControlLaw>() -> usize {
+    const {
+        assert!(L::REJOIN_WORDS <= LAW_STATE_LEN, "ControlLaw::REJOIN_WORDS exceeds LAW_STATE_LEN");
+    }
+    L::REJOIN_WORDS
+}
+
+/// The rejoin state a command carries for `law`: [`ControlLaw::save`] into its first
+/// [`ControlLaw::REJOIN_WORDS`] numbers, the rest zero.
+#[inline]
+pub fn rejoin_state<L: ControlLaw>(law: &L) -> [f64; LAW_STATE_LEN] {
+    let mut words = [0.0; LAW_STATE_LEN];
+    law.save(&mut words[..rejoin_words::<L>()]);
+    words
+}
+
+/// Resumes `law` from a rejoin state (as a sample echoes it): [`ControlLaw::restore`] from its
+/// first [`ControlLaw::REJOIN_WORDS`] numbers.
+#[inline]
+pub fn rejoin<L: ControlLaw>(law: &mut L, state: &[f64; LAW_STATE_LEN]) {
+    law.restore(&state[..rejoin_words::<L>()]);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::trajectory::Trajectory;
-    use nalgebra::Vector2;
+    use nalgebra::Vector3;
 
-    fn law(frame: SetpointFrame) -> DecentralizedLaw {
-        DecentralizedLaw {
-            trajectory: RobotTrajectory {
-                load: Trajectory::Hold { pose: Vector3::zeros() },
-                attach_m: Vector2::new(-0.1, 0.0),
-                offset: Vector3::zeros(),
-            },
-            motion: MotionGains { kp: Vector3::new(0.0, 200.0, 200.0), kd: Vector3::new(0.0, 40.0, 40.0) },
-            force: Some(IntegralForceLaw::new(
-                ForceGains { kf_per_s: 5.0, setpoint_n: Vector3::new(0.0, -10.0, 0.0), frame, adaptation: None },
-                1e-3,
-            )),
+    /// A proportional-integral law on `x` with a three-number state: the rejoin helpers round
+    /// it through the message's array.
+    #[derive(Clone, Copy, Default)]
+    struct Pi {
+        integral: f64,
+        count: f64,
+        last_t: f64,
+    }
+
+    impl ControlLaw for Pi {
+        const REJOIN_WORDS: usize = 3;
+        fn update(&mut self, s: &RobotSample, t_local_s: f64) -> RobotCommand {
+            let e = -s.position[1];
+            let u = 10.0 * e + self.integral;
+            self.integral += 1e-3 * e;
+            self.count += 1.0;
+            self.last_t = t_local_s;
+            RobotCommand::new(s.tick, Vector3::new(0.0, u, 0.0))
         }
-    }
-
-    fn sample(position: [f64; 3], velocity: [f64; 3], force_n: [f64; 3]) -> RobotSample {
-        RobotSample { tick: 7, position, velocity, force_n, ..Default::default() }
-    }
-
-    /// The output function on fixed inputs, no simulator (Drake-style): eq. (14) + (20).
-    #[test]
-    fn first_output_is_pd_plus_setpoint_feedforward() {
-        let mut l = law(SetpointFrame::Contact);
-        // The robot sits at (0.1, 0) = φ(0) for r = (−0.1, 0); move it 1 cm in x, 2 cm/s in y.
-        let c = l.update(&sample([0.0, 0.11, 0.0], [0.0, 0.0, 0.02], [0.0, 0.0, 0.0]), 0.0);
-        assert_eq!(c.answers_tick, 7);
-        let expect = [0.0, -200.0 * 0.01 - 10.0, -40.0 * 0.02];
-        for k in 0..3 {
-            assert!((c.force_n[k] - expect[k]).abs() < 1e-12, "{:?} vs {expect:?}", c.force_n);
+        fn save(&self, out: &mut [f64]) {
+            out.copy_from_slice(&[self.integral, self.count, self.last_t]);
         }
-        // The integrator moved by −T (f − f_sd) = −1e-3 · (0 − (−10)) in x.
-        let z = l.force.unwrap().state().z;
-        assert!((z - Vector3::new(0.0, -0.01, 0.0)).norm() < 1e-15);
-        let c2 = l.update(&sample([0.0, 0.1, 0.0], [0.0; 3], [0.0; 3]), 0.0);
-        assert!((c2.force_n[1] - (5.0 * -0.01 - 10.0)).abs() < 1e-12);
-    }
-
-    #[test]
-    fn contact_frame_setpoint_turns_with_the_wrist() {
-        let theta = std::f64::consts::FRAC_PI_2;
-        let mut l = law(SetpointFrame::Contact);
-        let x = l.trajectory.desired(0.0);
-        let c = l.update(&sample([theta, x[1], x[2]], [0.0; 3], [0.0; 3]), 0.0);
-        // (−10, 0) in the wrist frame is (0, −10) in the world at θ = π/2.
-        assert!((c.force_n[1]).abs() < 1e-12 && (c.force_n[2] + 10.0).abs() < 1e-12, "{:?}", c.force_n);
-        let mut w = law(SetpointFrame::World);
-        let c = w.update(&sample([theta, x[1], x[2]], [0.0; 3], [0.0; 3]), 0.0);
-        assert!((c.force_n[1] + 10.0).abs() < 1e-12 && c.force_n[2].abs() < 1e-12);
-        // A measured force equal to the turned set point leaves the integrator at rest.
-        let mut l = law(SetpointFrame::Contact);
-        l.update(&sample([theta, x[1], x[2]], [0.0; 3], [0.0, 0.0, -10.0]), 0.0);
-        assert!(l.force.unwrap().state().z.norm() < 1e-15);
-    }
-
-    #[test]
-    fn bumpless_start_outputs_the_measured_force() {
-        let mut l = law(SetpointFrame::Contact);
-        let x = l.trajectory.desired(0.0);
-        let measured = [0.0, -7.5, 2.5];
-        let s = RobotSample { tick: 500, position: [0.3, x[1], x[2]], force_n: measured, ..Default::default() };
-        l.start_from(&s);
-        // The first command is the motion part plus exactly the measured force.
-        let c = l.update(&s, 0.0);
-        let motion = l.motion.force(&s.position(), &x, &s.velocity());
-        assert!((c.force() - motion - Vector3::from(measured)).norm() < 1e-12, "{:?}", c.force_n);
-    }
-
-    /// Skipping samples through the sensor's integral gives the state that catching up on
-    /// each of them gives (the plant's channel integrates the very readings the samples carry).
-    #[test]
-    fn skipping_over_the_integral_equals_catching_up() {
-        use cotransport_kinematics::to_contact;
-        for frame in [SetpointFrame::Contact, SetpointFrame::World] {
-            let (mut stepped, mut skipped) = (law(frame), law(frame));
-            let mut integral = (Vector3::zeros(), Vector3::zeros());
-            let mut samples = Vec::new();
-            for k in 0..2000u64 {
-                let theta = 0.3 * (k as f64 * 1e-3).sin();
-                let f = [0.0, -10.0 + (k as f64 * 0.01).cos(), 2.0 * (k as f64 * 0.003).sin()];
-                let s = RobotSample {
-                    tick: k,
-                    position: [theta, 0.1, 0.0],
-                    force_n: f,
-                    force_integral_ns: integral.0.into(),
-                    force_integral_world_ns: integral.1.into(),
-                    ..Default::default()
-                };
-                integral.0 += to_contact(theta, &Vector3::from(f)) * 1e-3;
-                integral.1 += Vector3::from(f) * 1e-3;
-                samples.push(s);
-            }
-            // Both answer samples 0..10; then one catches up on 10..1990, the other skips them.
-            for s in &samples[..10] {
-                stepped.update(s, 0.0);
-                skipped.update(s, 0.0);
-            }
-            for s in &samples[10..1990] {
-                stepped.catch_up(s);
-            }
-            skipped.skip_to(1980, &samples[1990]);
-            let (a, b) = (stepped.force.unwrap().state(), skipped.force.unwrap().state());
-            assert!((a.z - b.z).norm() < 1e-10 * a.z.norm().max(1.0), "{frame:?}: {} vs {}", a.z, b.z);
-            let (ca, cb) = (stepped.update(&samples[1990], 0.0), skipped.update(&samples[1990], 0.0));
-            assert!((ca.force() - cb.force()).norm() < 1e-9, "{frame:?}");
+        fn restore(&mut self, w: &[f64]) {
+            (self.integral, self.count, self.last_t) = (w[0], w[1], w[2]);
         }
     }
 
     #[test]
-    fn adaptation_raises_the_gain_with_the_error_and_relaxes_it() {
-        let mut l = law(SetpointFrame::Contact);
-        let mut f = l.force.unwrap();
-        f.gains.adaptation = Some(GainAdaptation { alpha_per_s: 2.0, beta: 0.1 });
-        l.force = Some(f);
-        let x = l.trajectory.desired(0.0);
-        for _ in 0..100 {
-            l.update(&sample(x.into(), [0.0; 3], [0.0; 3]), 0.0); // 10 N error
+    fn the_rejoin_state_round_trips_and_pads_with_zeros() {
+        let mut a = Pi::default();
+        for k in 0..5u64 {
+            a.update(&RobotSample { tick: k, position: [0.0, 0.1 * k as f64, 0.0], ..Default::default() }, k as f64);
         }
-        let kf = l.force.unwrap().state().kf_per_s;
-        assert!(kf > 5.5, "{kf}");
-        for _ in 0..20_000 {
-            l.update(&sample(x.into(), [0.0; 3], [0.0, -10.0, 0.0]), 0.0); // no error
-        }
-        assert!((l.force.unwrap().state().kf_per_s - 5.0).abs() < 1e-6);
+        let state = rejoin_state(&a);
+        assert_eq!(&state[..3], &[a.integral, 5.0, 4.0]);
+        assert!(state[3..].iter().all(|&w| w == 0.0));
+        let mut b = Pi::default();
+        rejoin(&mut b, &state);
+        assert_eq!((b.integral, b.count, b.last_t), (a.integral, a.count, a.last_t));
+    }
+
+    /// The provided methods of a minimal law: catching up is an update without a command,
+    /// nothing else touches the state, nothing is aimed at.
+    #[test]
+    fn a_minimal_law_gets_sensible_defaults() {
+        let mut a = Pi::default();
+        let s = RobotSample { tick: 1, position: [0.0, 0.5, 0.0], ..Default::default() };
+        a.catch_up(&s, 0.25);
+        assert_eq!((a.integral, a.count, a.last_t), (-0.5e-3, 1.0, 0.25));
+        a.skip_to(100, &s);
+        a.start_from(&s);
+        assert_eq!((a.integral, a.count), (-0.5e-3, 1.0));
+        assert_eq!(a.desired(1.0), None);
+        assert_eq!(a.setpoint_world(0.3), Planar::zeros());
     }
 }

@@ -1,24 +1,44 @@
 //! What a robot's controller computes (paper §III): its desired trajectory, the decentralized
 //! PD motion law (14) and integral force law (20) with optional gain adaptation (§III-B.1),
 //! the two baselines the paper argues against (centralized squeeze control (18) and
-//! leader/follower), and squeeze-subspace identification (Proposition 2).
+//! leader/follower), and squeeze-subspace identification (Proposition 2); and the controller's
+//! per-sample task and real-time loop that run any such law.
 //!
-//! A law is a plain struct with one hot method, [`ControlLaw::update`], a pure function of the
-//! robot's own sample and its local time that never allocates; its whole state is one `Copy`
-//! struct. The simulator and the controller process call the very same code.
+//! **The law API** is [`ControlLaw`] (module [`law`]): a decentralized law is a plain struct
+//! with one required, hot method, [`ControlLaw::update`] — a pure function of the robot's own
+//! sample and its local time to its command that never allocates — and provided methods with
+//! defaults for a stateless law: its rejoin state of the size it needs
+//! ([`ControlLaw::REJOIN_WORDS`], [`ControlLaw::save`], [`ControlLaw::restore`], carried in the
+//! commands and echoed by the plant so that a restarted controller resumes), the recovery
+//! hooks ([`ControlLaw::catch_up`], [`ControlLaw::skip_to`], [`ControlLaw::start_from`]) and
+//! what it aims at, for recording ([`ControlLaw::desired`], [`ControlLaw::setpoint_world`]).
+//! The paper's law ([`DecentralizedLaw`]) and the decentralized baselines
+//! ([`LeaderFollowerLaw`], [`RobotLaw`]) are implementations like any other; a law written
+//! outside this crate needs only the items re-exported here ([`RobotSample`],
+//! [`RobotCommand`], [`Planar`], [`LAW_STATE_LEN`]).
+//!
+//! [`ControllerTask`] runs a law on its robot's samples (catch-up, rejoin, safe-mode hand-over,
+//! local time, stamps, send); the simulator drives it once per tick, [`process::run`] on every
+//! wake-up of a real-time controller: the very same code.
 
 pub mod baseline;
+pub mod config;
+pub mod decentralized;
 pub mod fault;
 pub mod identify;
 pub mod law;
 pub mod process;
+pub mod report;
 pub mod task;
 pub mod trajectory;
 
 pub use baseline::{CentralizedSqueezeLaw, LeaderFollowerLaw, RobotLaw, Role};
-pub use identify::{principal_angles, project_on_basis, SqueezeIdentifier};
-pub use law::{
-    ControlLaw, DecentralizedLaw, ForceGains, ForceState, GainAdaptation, IntegralForceLaw, MotionGains, SetpointFrame,
+pub use cotransport_core::{RobotCommand, RobotSample, LAW_STATE_LEN};
+pub use cotransport_kinematics::Planar;
+pub use decentralized::{
+    DecentralizedLaw, ForceGains, ForceState, GainAdaptation, IntegralForceLaw, MotionGains, SetpointFrame,
 };
+pub use identify::{principal_angles, project_on_basis, SqueezeIdentifier};
+pub use law::ControlLaw;
 pub use task::{CentralizedTask, ControllerTask, Step};
 pub use trajectory::{RobotTrajectory, Trajectory, TrajectoryError};

@@ -8,118 +8,31 @@ use std::time::Duration;
 
 use cotransport_core::clock::Monotonic;
 use cotransport_core::transport::ControllerTransport;
-use cotransport_core::{monotonic_ns, LocalClock, Ticker};
+use cotransport_core::{monotonic_ns, Ticker};
 
+pub use crate::config::{ControllerConfig, Mode, TimeSource};
 use crate::fault::FaultyTransport;
 pub use crate::fault::{ControllerFault, FaultPlan, Garbage};
 use crate::law::ControlLaw;
+pub use crate::report::{ControllerReport, Ending};
 use crate::task::{ControllerTask, Step};
-
-/// How the controller is woken.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum Mode {
-    /// On the plant's wake-up event, once per sample.
-    #[default]
-    Lockstep,
-    /// On its own timer: period `T / (1 + drift)` (a fast clock ticks more often), phase
-    /// `phase_ns` after each of the plant's deadlines at the start.
-    Free {
-        /// Delay of the controller's grid after the plant's [ns].
-        phase_ns: u64,
-    },
-}
-
-/// Which time the controller's clock transforms (docs/DESIGN.md, "The tick").
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum TimeSource {
-    /// The sample's simulated time `t_k` (reproducible; the simulator's).
-    #[default]
-    Sample,
-    /// `CLOCK_MONOTONIC` since the run's epoch.
-    Wall,
-}
-
-/// A controller loop's settings.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ControllerConfig {
-    /// This controller's robot (1-based).
-    pub robot: u32,
-    /// Wake-up mode.
-    pub mode: Mode,
-    /// Time source.
-    pub time: TimeSource,
-    /// Its local clock (skew injection).
-    pub clock: LocalClock,
-    /// Nominal period [ns].
-    pub period_ns: u64,
-    /// No sample for this long means the plant is gone.
-    pub plant_timeout: Duration,
-    /// Before the first sample, how long to wait for it (the plant's start barrier may wait
-    /// for other, slower controllers first).
-    pub start_timeout: Duration,
-    /// Samples answered before the allocation counter's baseline is taken.
-    pub warmup: u64,
-    /// Injected faults (none normally): [`run`] sends through a [`FaultyTransport`] and the
-    /// task reads a [`crate::fault::JumpingClock`] that follow it.
-    pub faults: FaultPlan,
-}
-
-/// How the loop ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub enum Ending {
-    /// Answered the run's last sample.
-    Last,
-    /// The plant stopped the run.
-    Stopped,
-    /// No sample for longer than the timeout: the plant is gone.
-    PlantLost,
-}
-
-/// What the loop did.
-#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct ControllerReport {
-    /// Robot (1-based).
-    pub robot: u32,
-    /// Samples answered.
-    pub answered: u64,
-    /// Samples of another robot that reached this controller (must stay 0).
-    pub foreign: u64,
-    /// Wake-ups with no new sample (free mode: timer ticks without a fresh sample).
-    pub idle_wakeups: u64,
-    /// Heap allocations after warm-up.
-    pub allocations_after_warmup: u64,
-    /// Samples counted for the allocations.
-    pub counted: u64,
-    /// Failed sends or receives.
-    pub port_errors: u64,
-    /// The first sample answered (greater than 0: a rejoining controller started bumpless).
-    pub first_tick: Option<u64>,
-    /// Commands dropped, delayed or garbled by injected faults.
-    pub faulted: u64,
-    /// How it ended.
-    pub ending: Ending,
-}
-
-/// How long a resumed controller takes to move its integrator from the bumpless value to the
-/// one it would have had (time constant): no force step at the hand-over from the plant's safe
-/// mode, and, after it, the state the law would have had without the fault, so the load still
-/// reaches its target.
-pub const RESUME_BLEND_S: f64 = 0.3;
 
 /// Runs the controller until the run's last sample, a stop, or the plant's disappearance.
 ///
 /// Every queued sample is taken in order: the older ones (missed while stalled, late, or —
 /// after a restart — while dead, from the service's history) only advance the law's state
-/// ([`ControlLaw::catch_up`]), the newest is answered. When the robot comes back from the
-/// plant's safe mode, the force integrator starts bumpless (its output equal to the measured
-/// force) and is blended, with time constant [`RESUME_BLEND_S`], into the state it would have had.
+/// ([`ControlLaw::catch_up`]), the newest is answered. When the controller, coming back,
+/// finds its robot in the plant's safe mode, the law starts bumpless ([`ControlLaw::start_from`]: for the paper's law, the force
+/// output equals the measured force) and its rejoin state is blended, with time constant
+/// [`crate::task::RESUME_BLEND_S`], into the state it would have had.
 ///
 /// With `rejoin` (a restart after a crash), the first samples come from the state service's
-/// history: the newest carries, echoed by the plant, the law state of the last command the
-/// dead controller got applied and the tick it answered; the law resumes from it and catches
-/// up on every later sample in the history, and over any gap (an outage longer than the
-/// history, or a queue that overflowed while it was paused) through the sensor's integrating
-/// channel ([`ControlLaw::skip_to`]), so an outage of any length is caught up exactly.
+/// history: the newest carries, echoed by the plant, the rejoin state of the last command the
+/// dead controller got applied and the tick it answered; the law resumes from it
+/// ([`ControlLaw::restore`]) and catches up on every later sample in the history, and over
+/// any gap (an outage longer than the history, or a queue that overflowed while it was
+/// paused) through the sensor's integrating channel ([`ControlLaw::skip_to`]), so an outage of
+/// any length is caught up exactly.
 ///
 /// `plant_alive` is asked only when no sample came for the plant timeout: a plant that is
 /// alive but paused (its process stopped, its host stalled — docs/DESIGN.md, "Stalls are the
@@ -127,7 +40,7 @@ pub const RESUME_BLEND_S: f64 = 0.3;
 ///
 /// The controller's injected faults (`cfg.faults`) are the transport's: every command goes
 /// through a [`FaultyTransport`] (its faults counted in the report's `faulted`).
-pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
+pub fn run<T: ControllerTransport, L: ControlLaw + Clone>(
     law: &mut L,
     transport: &mut T,
     cfg: &ControllerConfig,
@@ -135,7 +48,7 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Copy>(
     mut plant_alive: impl FnMut() -> bool,
 ) -> ControllerReport {
     let mut transport = FaultyTransport::new(transport, cfg.faults);
-    let mut task = ControllerTask::new(*law, *cfg, rejoin);
+    let mut task = ControllerTask::new(law.clone(), *cfg, rejoin);
     let mut ending = Ending::PlantLost;
     let mut last_seen = monotonic_ns();
     // Until the first sample, the start barrier's patience; then the plant's timeout.

@@ -11,12 +11,18 @@ use cotransport_core::alloc::thread_allocations as allocations;
 use cotransport_core::clock::Clock;
 use cotransport_core::transport::{ControllerTransport, Sent};
 use cotransport_core::{LocalClock, RobotCommand, RobotSample, LAW_STATE_LEN};
-use nalgebra::Vector3;
 
 use crate::baseline::CentralizedSqueezeLaw;
+use crate::config::{ControllerConfig, TimeSource};
 use crate::fault::JumpingClock;
-use crate::law::{ControlLaw, ForceState};
-use crate::process::{ControllerConfig, ControllerReport, Ending, TimeSource, RESUME_BLEND_S};
+use crate::law::{rejoin, rejoin_state, rejoin_words, ControlLaw};
+use crate::report::{ControllerReport, Ending};
+
+/// How long a resumed controller takes to move its law's rejoin state from the bumpless value
+/// to the one it would have had (time constant): no force step at the hand-over from the
+/// plant's safe mode, and, after it, the state the law would have had without the fault, so the
+/// load still reaches its target.
+pub const RESUME_BLEND_S: f64 = 0.3;
 
 /// What a wake-up's work came to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -51,8 +57,9 @@ pub struct ControllerTask<L> {
     backlog_next: usize,
     /// The newest sample taken.
     newest: RobotSample,
-    /// What remains of a resumed integrator's blend.
-    blend: Option<Vector3<f64>>,
+    /// What remains of the blend of the law's rejoin state after the safe mode (its first
+    /// `L::REJOIN_WORDS` numbers).
+    blend: Option<[f64; LAW_STATE_LEN]>,
     /// The blend's fraction per tick.
     alpha: f64,
     was_safe: bool,
@@ -62,10 +69,12 @@ pub struct ControllerTask<L> {
     t_local_s: f64,
 }
 
-impl<L: ControlLaw + Copy> ControllerTask<L> {
+impl<L: ControlLaw + Clone> ControllerTask<L> {
     /// The task of `cfg.robot`'s controller running `law`; `rejoin`: a restart after a crash
-    /// (it resumes from the history, see [`crate::process::run`]).
+    /// (it resumes from the history, see [`crate::process::run`]). A law whose
+    /// [`ControlLaw::REJOIN_WORDS`] exceeds [`LAW_STATE_LEN`] does not compile here.
     pub fn new(law: L, cfg: ControllerConfig, rejoin: bool) -> Self {
+        let _ = rejoin_words::<L>();
         Self {
             law,
             report: ControllerReport {
@@ -163,7 +172,7 @@ impl<L: ControlLaw + Copy> ControllerTask<L> {
         let t_local = local_time(&self.clock, self.cfg.time, sample, woke);
         self.t_local_s = t_local;
         let mut c = self.law.update(sample, t_local);
-        c.law_state = self.law.force_state().map_or([0.0; LAW_STATE_LEN], ForceState::to_array);
+        c.law_state = rejoin_state(&self.law);
         self.last_tick = Some(tick);
         let latency = match scheduled {
             Some(d) => woke as i64 - d as i64,
@@ -203,7 +212,7 @@ impl<L: ControlLaw + Copy> ControllerTask<L> {
         let Some(last) = history.last() else { return false };
         self.resuming = false;
         if last.applied_answers != u64::MAX {
-            self.law.set_force_state(ForceState::from_array(last.law_state));
+            rejoin(&mut self.law, &last.law_state);
             self.last_tick = Some(last.applied_answers);
         }
         self.backlog = history;
@@ -225,13 +234,13 @@ impl<L: ControlLaw + Copy> ControllerTask<L> {
                 self.sort(&s, &mut kind, &mut taken, &mut warm);
                 true
             } else {
-                let (law, newest, last_tick, report) =
-                    (&mut self.law, &mut self.newest, &mut self.last_tick, &mut self.report);
+                let (law, newest, last_tick, report, local) =
+                    (&mut self.law, &mut self.newest, &mut self.last_tick, &mut self.report, &self.clock);
                 let robot = self.cfg.robot;
                 match transport.take_sample(|s| {
                     kind = classify(s, robot, *last_tick);
                     match kind {
-                        Kind::Live => keep(law, newest, last_tick, &mut taken, s),
+                        Kind::Live => keep(law, local, newest, last_tick, &mut taken, s),
                         Kind::WarmUp => warm = Some(*s),
                         _ => {}
                     }
@@ -267,16 +276,16 @@ impl<L: ControlLaw + Copy> ControllerTask<L> {
     fn sort(&mut self, s: &RobotSample, kind: &mut Kind, taken: &mut Taken, warm: &mut Option<RobotSample>) {
         *kind = classify(s, self.cfg.robot, self.last_tick);
         match kind {
-            Kind::Live => keep(&mut self.law, &mut self.newest, &mut self.last_tick, taken, s),
+            Kind::Live => keep(&mut self.law, &self.clock, &mut self.newest, &mut self.last_tick, taken, s),
             Kind::WarmUp => *warm = Some(*s),
             _ => {}
         }
     }
 
-    /// A warm-up sample: exercises the law on a copy (its state stays untouched) and the send
+    /// A warm-up sample: exercises the law on a clone (its state stays untouched) and the send
     /// path.
     fn warm_up<T: ControllerTransport, C: Clock>(&mut self, transport: &mut T, clock: &C, s: &RobotSample) {
-        let mut scratch = self.law;
+        let mut scratch = self.law.clone();
         let mut c = scratch.update(s, self.cfg.clock.read(s.t_s));
         c.answers_tick = RobotCommand::WARMUP;
         c.robot = self.cfg.robot;
@@ -353,34 +362,46 @@ impl CentralizedTask {
     }
 }
 
-/// Back from the plant's safe mode: start bumpless, then blend (time constant
-/// [`RESUME_BLEND_S`], fraction `alpha` per tick) into the state the law has caught up to.
+/// Back from the plant's safe mode (docs/DESIGN.md, "Exact recovery"): on the first answered
+/// sample that finds the robot in safe mode the law starts bumpless ([`ControlLaw::start_from`]),
+/// then its rejoin state is blended (time constant [`RESUME_BLEND_S`], fraction `alpha` per
+/// tick) from the bumpless value into the one it had caught up to, word by word over its
+/// [`ControlLaw::REJOIN_WORDS`] numbers (for the paper's law only the integrator `z` differs,
+/// the words `start_from` leaves alone get zero steps).
 #[inline]
 fn blend_after_safe_mode<L: ControlLaw>(
     law: &mut L,
-    blend: &mut Option<Vector3<f64>>,
+    blend: &mut Option<[f64; LAW_STATE_LEN]>,
     was_safe: &mut bool,
     alpha: f64,
     sample: &RobotSample,
 ) {
+    let n = rejoin_words::<L>();
     let safe = sample.flags & RobotSample::FLAG_SAFE_MODE != 0;
     if safe && !*was_safe {
-        if let Some(cont) = law.force_state() {
-            law.start_from(sample);
-            if let Some(b) = law.force_state() {
-                *blend = Some(cont.z - b.z);
+        let caught_up = rejoin_state(law);
+        law.start_from(sample);
+        if n > 0 {
+            let bumpless = rejoin_state(law);
+            let mut rest = [0.0; LAW_STATE_LEN];
+            for ((r, c), b) in rest.iter_mut().zip(&caught_up).zip(&bumpless).take(n) {
+                *r = c - b;
             }
+            *blend = Some(rest);
         }
     }
     *was_safe = safe;
-    let Some(rest) = *blend else { return };
-    if let Some(mut st) = law.force_state() {
-        let step = rest * alpha;
-        st.z += step;
-        law.set_force_state(st);
-        let rest = rest - step;
-        *blend = (rest.norm() > 1e-12).then_some(rest);
+    let Some(mut rest) = *blend else { return };
+    let mut words = rejoin_state(law);
+    let mut left = 0.0;
+    for (w, r) in words.iter_mut().zip(rest.iter_mut()).take(n) {
+        let step = *r * alpha;
+        *w += step;
+        *r -= step;
+        left += *r * *r;
     }
+    rejoin(law, &words);
+    *blend = (left.sqrt() > 1e-12).then_some(rest);
 }
 
 /// What a queued sample is to the controller.
@@ -414,10 +435,11 @@ fn classify(s: &RobotSample, robot: u32, last_tick: Option<u64>) -> Kind {
 }
 
 /// A new sample `s` becomes the newest; the previous newest, if any, is caught up on (the law
-/// advances over it without answering).
+/// advances over it without answering, at the local time of its `t_k` on `clock`).
 #[inline]
 fn keep<L: ControlLaw>(
     law: &mut L,
+    clock: &JumpingClock,
     newest: &mut RobotSample,
     last_tick: &mut Option<u64>,
     taken: &mut Taken,
@@ -425,7 +447,7 @@ fn keep<L: ControlLaw>(
 ) {
     if *taken == Taken::Newest {
         bridge_gap(law, *last_tick, newest);
-        law.catch_up(newest);
+        law.catch_up(newest, clock.read(newest.tick, newest.t_s));
         *last_tick = Some(newest.tick);
     }
     *newest = *s;
@@ -471,5 +493,171 @@ fn bridge_gap<L: ControlLaw>(law: &mut L, last_tick: Option<u64>, s: &RobotSampl
         if s.tick > t + 1 {
             law.skip_to(s.tick - t - 1, s);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::Duration;
+
+    use cotransport_core::clock::MockClock;
+    use cotransport_core::inproc::InProcess;
+    use cotransport_core::transport::PlantTransport;
+    use nalgebra::Vector3;
+
+    use super::*;
+    use crate::config::Mode;
+    use crate::fault::FaultPlan;
+
+    /// A law written as a user would, through the trait only: PI on `x` to `x* = 0.1 + t`, with
+    /// the integrator and the local time of its last answer as its rejoin state (two numbers),
+    /// and a bumpless start that sets the integrator to the measured force.
+    #[derive(Clone, Copy, Debug, Default, PartialEq)]
+    struct UserPi {
+        integral: f64,
+        last_t: f64,
+    }
+
+    impl ControlLaw for UserPi {
+        const REJOIN_WORDS: usize = 2;
+
+        fn update(&mut self, s: &RobotSample, t_local_s: f64) -> RobotCommand {
+            let e = 0.1 + t_local_s - s.position[1];
+            let u = 50.0 * e + self.integral;
+            self.integral += 1e-3 * (e - s.force_n[1]);
+            self.last_t = t_local_s;
+            RobotCommand::new(s.tick, Vector3::new(0.0, u, 0.0))
+        }
+        fn save(&self, out: &mut [f64]) {
+            out.copy_from_slice(&[self.integral, self.last_t]);
+        }
+        fn restore(&mut self, w: &[f64]) {
+            (self.integral, self.last_t) = (w[0], w[1]);
+        }
+        fn start_from(&mut self, s: &RobotSample) {
+            self.integral = s.force_n[1];
+        }
+    }
+
+    fn config(offset_s: f64) -> ControllerConfig {
+        ControllerConfig {
+            robot: 1,
+            mode: Mode::Lockstep,
+            time: TimeSource::Sample,
+            clock: LocalClock::new(offset_s, 0.0),
+            period_ns: 1_000_000,
+            plant_timeout: Duration::MAX,
+            start_timeout: Duration::MAX,
+            warmup: u64::MAX,
+            faults: FaultPlan::default(),
+        }
+    }
+
+    /// Sample `k` of a scripted run; `applied`: the command the drive echoes, if any.
+    fn sample(k: u64, applied: Option<&RobotCommand>, flags: u32) -> RobotSample {
+        let kf = k as f64;
+        RobotSample {
+            tick: k,
+            t_s: kf * 1e-3,
+            position: [0.0, 0.1 + 0.002 * (kf * 0.05).sin(), 0.0],
+            force_n: [0.0, 3.0 * (kf * 0.01).cos(), 0.0],
+            robot: 1,
+            flags,
+            applied_answers: applied.map_or(u64::MAX, |c| c.answers_tick),
+            law_state: applied.map_or([0.0; LAW_STATE_LEN], |c| c.law_state),
+            ..Default::default()
+        }
+    }
+
+    /// Publishes `samples` to the task's lane, wakes it and steps it once; the command it sent.
+    fn step(task: &mut ControllerTask<UserPi>, bus: &mut InProcess, samples: &[RobotSample]) -> Option<RobotCommand> {
+        for s in samples {
+            bus.publish(0, s).unwrap();
+        }
+        bus.wake(false);
+        let clock = MockClock::new(0);
+        let lane = bus.lane(0);
+        lane.wait_wake(Duration::ZERO).unwrap();
+        task.step(lane, &clock, 0, None);
+        bus.take(0).unwrap()
+    }
+
+    /// The task saves a user law's rejoin words into every command (the rest zero), catches up
+    /// on queued samples at their own local time, and a restarted task resumes from the words
+    /// the plant echoes: its commands are the ones the uninterrupted controller sends.
+    #[test]
+    fn a_user_law_rejoins_from_its_own_words() {
+        let mut bus = InProcess::new(1, 64);
+        let mut alive = ControllerTask::new(UserPi::default(), config(0.25), false);
+        let mut sent: Vec<RobotCommand> = Vec::new();
+        for k in 0..40 {
+            let c = step(&mut alive, &mut bus, &[sample(k, sent.last(), 0)]).unwrap();
+            assert_eq!(c.answers_tick, k);
+            assert_eq!(&c.law_state[..2], &[alive.law().integral, alive.law().last_t]);
+            assert!(c.law_state[2..].iter().all(|&w| w == 0.0));
+            assert_eq!(c.t_local_s, k as f64 * 1e-3 + 0.25);
+            sent.push(c);
+        }
+        // The controller dies after answering 39; the drive holds (and echoes) command 39.
+        // The uninterrupted one finds 40..45 queued: it catches up on 40..44 and answers 45.
+        let held: Vec<RobotSample> = (40..46).map(|k| sample(k, sent.last(), 0)).collect();
+        let mut stepped = alive.clone();
+        let reference = step(&mut stepped, &mut bus, &held).unwrap();
+        assert_eq!(reference.answers_tick, 45);
+        let mut caught = *alive.law();
+        for s in &held[..5] {
+            caught.catch_up(s, s.t_s + 0.25);
+        }
+        let direct = caught.update(&held[5], held[5].t_s + 0.25);
+        assert_eq!((reference.force_n, *stepped.law()), (direct.force_n, caught));
+        // A restart reads the service's history (the whole run so far) and resumes.
+        let history: Vec<RobotSample> =
+            (0..40).map(|k| sample(k, k.checked_sub(1).map(|j| &sent[j as usize]), 0)).collect();
+        let mut restarted = ControllerTask::new(UserPi::default(), config(0.25), true);
+        let mut bus2 = InProcess::new(1, 128);
+        let all: Vec<RobotSample> = history.iter().chain(&held).copied().collect();
+        let c = step(&mut restarted, &mut bus2, &all).unwrap();
+        assert_eq!(c.answers_tick, 45);
+        assert_eq!(c.force_n, reference.force_n);
+        assert_eq!(c.law_state, reference.law_state);
+        assert_eq!(restarted.report().first_tick, Some(45));
+    }
+
+    /// Back from the plant's safe mode the task starts a user law bumpless and blends its rejoin
+    /// words back into the caught-up state with the time constant: the first command carries the
+    /// bumpless integrator, the state then converges to the uninterrupted one.
+    #[test]
+    fn a_user_law_is_blended_back_after_the_safe_mode() {
+        let mut bus = InProcess::new(1, 4);
+        let mut task = ControllerTask::new(UserPi::default(), config(0.0), false);
+        let mut twin = UserPi::default();
+        let mut last = None;
+        for k in 0..100 {
+            last = step(&mut task, &mut bus, &[sample(k, last.as_ref(), 0)]);
+            twin.update(&sample(k, None, 0), k as f64 * 1e-3);
+        }
+        assert_eq!(task.law().integral, twin.integral);
+        // Sample 100 finds the robot in safe mode: the law answers from the measured force.
+        let s = sample(100, None, RobotSample::FLAG_SAFE_MODE);
+        let c = step(&mut task, &mut bus, &[s]).unwrap();
+        let alpha = 1e-3 / RESUME_BLEND_S;
+        let caught_up = twin.integral;
+        let gap = caught_up - s.force_n[1];
+        let e = 0.1 + 0.1 - s.position[1];
+        assert!((c.force_n[1] - (50.0 * e + s.force_n[1] + gap * alpha)).abs() < 1e-12, "{c:?}");
+        twin.update(&s, 0.1);
+        for k in 101..12_000u64 {
+            let s = sample(k, None, 0);
+            step(&mut task, &mut bus, &[s]);
+            twin.update(&s, k as f64 * 1e-3);
+            let left = (task.law().integral - twin.integral).abs();
+            // Exponential with time constant RESUME_BLEND_S (the integrators' own steps are the
+            // same in both, since they do not depend on the integrator).
+            let bound = gap.abs() * (1.0 - alpha).powi((k - 99) as i32) + 1e-12;
+            assert!(left <= bound * (1.0 + 1e-9), "tick {k}: {left} > {bound}");
+        }
+        // The blend ends once what is left is below 1e-12: the uninterrupted state, to rounding.
+        assert!((task.law().integral - twin.integral).abs() < 1e-11);
+        assert!(gap.abs() > 0.1, "the test needs a step to blend: {gap}");
     }
 }

@@ -15,7 +15,8 @@
 //! The paper's law ([`DecentralizedLaw`]) and the decentralized baselines
 //! ([`LeaderFollowerLaw`], [`RobotLaw`]) are implementations like any other; a law written
 //! outside this crate needs only the items re-exported here ([`RobotSample`],
-//! [`RobotCommand`], [`Planar`], [`LAW_STATE_LEN`]).
+//! [`RobotCommand`], [`Planar`], [`LAW_STATE_LEN`], the wrist rotations [`to_world`] and
+//! [`to_contact`]); `tests/own_law.rs` writes the paper's law anew that way.
 //!
 //! [`ControllerTask`] runs a law on its robot's samples (catch-up, rejoin, safe-mode hand-over,
 //! local time, stamps, send); the simulator drives it once per tick, [`process::run`] on every
@@ -34,7 +35,7 @@ pub mod trajectory;
 
 pub use baseline::{CentralizedSqueezeLaw, LeaderFollowerLaw, RobotLaw, Role};
 pub use cotransport_core::{RobotCommand, RobotSample, LAW_STATE_LEN};
-pub use cotransport_kinematics::Planar;
+pub use cotransport_kinematics::{to_contact, to_world, Planar};
 pub use decentralized::{
     DecentralizedLaw, ForceGains, ForceState, GainAdaptation, IntegralForceLaw, MotionGains, SetpointFrame,
 };

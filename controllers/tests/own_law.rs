@@ -187,8 +187,8 @@ fn run<L: ControlLaw + Clone>(law: L, all: &[RobotSample], script: &[Wake]) -> V
 }
 
 fn bits(c: &RobotCommand) -> Vec<u64> {
-    let words = c.force_n.iter().chain([c.t_local_s].iter()).chain(c.law_state.iter());
-    std::iter::once(c.answers_tick).chain(words.map(|w| w.to_bits())).collect()
+    let words = c.force_n.iter().copied().chain([c.t_local_s]).chain(c.law_state.iter().copied());
+    std::iter::once(c.answers_tick).chain(words.map(f64::to_bits)).collect()
 }
 
 #[test]

@@ -243,6 +243,11 @@ pub struct RuntimeArgs {
     /// controller's).
     #[arg(long)]
     pub controller_wrapper: Option<String>,
+    /// (`run`) Start this program instead of the built-in controller, for every robot (`PATH`)
+    /// or one (`ROBOT=PATH`); repeatable, a robot's own over the one for all. It gets the
+    /// built-in controller's command line and placement (docs/RUNTIME.md, "Your own controller").
+    #[arg(long, value_name = "[ROBOT=]PATH")]
+    pub controller_program: Vec<String>,
     /// What the plant does when a tick cannot start on time: `delay` (default) waits, slipping
     /// the grid by whole periods, until every controller has had its period of CPU after a
     /// stall of the machine or an overrun; `catch-up` runs the missed ticks back to back on the
@@ -293,6 +298,7 @@ impl Default for RuntimeArgs {
             listen: None,
             connect: None,
             controller_wrapper: None,
+            controller_program: Vec::new(),
         }
     }
 }
@@ -570,6 +576,7 @@ pub fn run_config(sa: &ScenarioArgs, ra: &RuntimeArgs) -> Result<RunConfig, Conf
     let scenario = source.resolve()?;
     cotransport_run::config::check_real_time_scenario(&scenario)?;
     let placement = placement(&scenario, ra)?;
+    let n = scenario.robots.len();
     let sup = &scenario.supervision;
     let supervision = Supervision {
         restart: ra.restart.or(sup.restart).unwrap_or_default(),
@@ -585,6 +592,7 @@ pub fn run_config(sa: &ScenarioArgs, ra: &RuntimeArgs) -> Result<RunConfig, Conf
         connect_timeout_s: ra.connect_timeout,
         plant_timeout_s: ra.plant_timeout,
         controller_wrapper: ra.controller_wrapper.clone(),
+        controller_programs: cotransport_run::config::controller_programs(&ra.controller_program, n)?,
         no_stage: ra.no_stage,
         domain: ra.domain.clone(),
         run_dir: None,

@@ -50,8 +50,10 @@ fn delays_of_at_least(dir: &Path, ms: f64) -> Vec<(u64, f64)> {
         .collect()
 }
 
-/// Runs the trapezoid for 6 s with `extra`, and at 2.1 s of the run calls `disturb(plant pid)`.
-fn disturbed(tag: &str, dir: &Path, extra: &[&str], disturb: impl FnOnce(u32)) -> serde_json::Value {
+/// Runs the trapezoid for 6 s with `extra`, and at 2.1 s of the run calls `disturb(plant pid)`;
+/// the summary, and the plant's tick just before the disturbance. (That tick is below 2100 when
+/// the machine stalled the run before: each such stall slips the grid, by design.)
+fn disturbed(tag: &str, dir: &Path, extra: &[&str], disturb: impl FnOnce(u32)) -> (serde_json::Value, u64) {
     let _one = one_run_at_a_time();
     let d = domain(tag);
     let mut a = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "6", "--quiet"];
@@ -61,11 +63,12 @@ fn disturbed(tag: &str, dir: &Path, extra: &[&str], disturb: impl FnOnce(u32)) -
     let plant =
         processes_with(&format!("plant --expect-recorder --epoch-file {}", dir.join("processes/epoch").display()));
     assert_eq!(plant.len(), 1, "one plant process: {plant:?}");
+    let tick = plant_tick(&d).expect("the plant's status page names its tick");
     disturb(plant[0]);
     let out = launcher.wait();
     assert_nothing_left(&d);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
-    json(&dir.join("summary.json"))
+    (json(&dir.join("summary.json")), tick)
 }
 
 fn pause(pid: u32, ms: u64) {
@@ -81,7 +84,7 @@ fn a_plant_paused_80_ms_mid_move_delays_ticks_and_changes_no_number() {
     let (_s, sim) = tmp();
     simulate(&sim, &["--duration", "6"]);
     let (_t, dir) = tmp();
-    let s = disturbed("sp", &dir, &[], |pid| pause(pid, 80));
+    let (s, _) = disturbed("sp", &dir, &[], |pid| pause(pid, 80));
     assert_eq!(s["late_commands"], 0, "no command is charged to a controller");
     assert!(same_file(&dir.join("load.csv"), &sim.join("load.csv")), "load.csv is the simulator's");
     assert!(same_file(&dir.join("robots.csv"), &sim.join("robots.csv")), "robots.csv is the simulator's");
@@ -93,7 +96,7 @@ fn a_plant_paused_80_ms_mid_move_delays_ticks_and_changes_no_number() {
 #[test]
 fn the_old_catch_up_makes_the_same_pause_a_controller_fault() {
     let (_t, dir) = tmp();
-    let s = disturbed("sc", &dir, &["--overrun", "catch-up"], |pid| pause(pid, 80));
+    let (s, _) = disturbed("sc", &dir, &["--overrun", "catch-up"], |pid| pause(pid, 80));
     let late = s["late_commands"].as_u64().unwrap();
     // 80 ticks run back to back, three robots sharing the plant's core: most of them late.
     assert!(late >= 100, "{late} late commands");
@@ -125,17 +128,18 @@ fn a_stall_of_the_controllers_core_is_waited_for() {
     simulate(&sim, &["--duration", "6"]);
     let (_t, dir) = tmp();
     // Plant on core 1, the three controllers on core 0: the plant itself never stalls here.
-    let s = disturbed("sk", &dir, &["--plant-core", "1", "--controller-cores", "0"], |_| take_core(0, 50));
+    let (s, at) = disturbed("sk", &dir, &["--plant-core", "1", "--controller-cores", "0"], |_| take_core(0, 50));
     assert_eq!(s["late_commands"], 0, "no command is charged to a controller");
     assert!(same_file(&dir.join("load.csv"), &sim.join("load.csv")), "load.csv is the simulator's");
     // The tick waits until the core is back (+ one period), the grid slipping by whole
     // periods: by the stall's length less what of it fell before that tick's deadline — when
     // the stall began after the controllers had answered, one period less (49 or 50 ms). The
-    // stall is at 2.1 s of the run; a host stall elsewhere does not count.
+    // stall begins at tick `at` (2.1 s of the run's wall time, fewer ticks if the machine
+    // stalled the run before); a host stall elsewhere does not count.
     let delayed = delays_of_at_least(&dir, 49.0);
     assert!(
-        delayed.iter().any(|&(k, _)| (2_050..2_400).contains(&k)),
-        "the plant waited for the core to come back: {delayed:?}"
+        delayed.iter().any(|&(k, _)| (at..at + 300).contains(&k)),
+        "the plant waited for the core to come back from tick {at} on: {delayed:?}"
     );
     eprintln!("ticks delayed by the core's stall: {delayed:?}");
 }

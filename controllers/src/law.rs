@@ -7,7 +7,9 @@
 //!
 //! The paper's law ([`crate::DecentralizedLaw`]) and the decentralized baselines
 //! ([`crate::LeaderFollowerLaw`], [`crate::RobotLaw`]) implement [`ControlLaw`] through this
-//! trait only, as an out-of-tree law would.
+//! trait only, as an out-of-tree law would. A law of a user's own runs as a robot's real-time
+//! controller process through one call, `cotransport_run::program::main` (a crate above this
+//! one; `examples/own-controller` and docs/RUNTIME.md, "Your own controller").
 
 use cotransport_core::{RobotCommand, RobotSample, LAW_STATE_LEN};
 use cotransport_kinematics::Planar;

@@ -77,7 +77,7 @@ pub const TIMING_HEADER: &str = "tick,wake_ns,before_publish_ns,round_trip_max_n
 
 /// Reads a run directory's `timing.csv`.
 pub fn read_tick_timing(dir: &Path) -> Result<Vec<cotransport_runtime::budget::TickTiming>> {
-    let t = crate::summary::Table::read(&dir.join("timing.csv"))
+    let t = crate::table::Table::read(&dir.join("timing.csv"))
         .with_context(|| format!("reading {}/timing.csv", dir.display()))?;
     let col = |c: &str| t.col(c).to_vec();
     let (tick, wake, before, rt, compute, late) = (

@@ -126,6 +126,56 @@ pub fn parse_skew(spec: &str) -> Result<(RobotId, LocalClock), ConfigError> {
     Ok((robot, LocalClock::new(offset, drift)))
 }
 
+/// Parses `--controller-program` (`PATH` for every robot, `ROBOT=PATH` for one, repeatable; a
+/// robot's own over the one for all) for a run of `robots` robots: each robot's program
+/// (absolute), at its [`RobotId::index`], `None` for the built-in controller; empty when no
+/// program is given. A program that does not exist, is not a file or is not executable is
+/// refused here, before anything starts.
+pub fn controller_programs(specs: &[String], robots: usize) -> Result<Vec<Option<PathBuf>>, ConfigError> {
+    if specs.is_empty() {
+        return Ok(Vec::new());
+    }
+    let (mut all, mut own) = (None, vec![None; robots]);
+    for spec in specs {
+        let what = || format!("--controller-program {spec}");
+        // `ROBOT=PATH` only when what precedes `=` is a number: a path may contain `=`.
+        let (robot, path) = match spec.split_once('=') {
+            Some((r, p)) if !r.is_empty() && r.bytes().all(|b| b.is_ascii_digit()) => {
+                let robot = r.parse::<usize>().ok().and_then(RobotId::new).filter(|id| id.number() <= robots);
+                let robot = robot.ok_or_else(|| {
+                    ConfigError::value(what(), format!("robot {r} is out of range, this run has robots 1 to {robots}"))
+                })?;
+                (Some(robot), p)
+            }
+            _ => (None, spec.as_str()),
+        };
+        let path = program_path(path).map_err(|problem| ConfigError::value(what(), problem))?;
+        match robot {
+            Some(r) => own[r.index()] = Some(path),
+            None => all = Some(path),
+        }
+    }
+    Ok(own.into_iter().map(|p| p.or_else(|| all.clone())).collect())
+}
+
+/// `path` as an absolute path to an executable file, or what is wrong with it.
+fn program_path(path: &str) -> Result<PathBuf, String> {
+    use std::os::unix::fs::PermissionsExt;
+    if path.is_empty() {
+        return Err("the program's path is empty".into());
+    }
+    let p = Path::new(path);
+    let meta =
+        std::fs::metadata(p).map_err(|e| format!("{path}: not found ({e}); give the path of the built program"))?;
+    if !meta.is_file() {
+        return Err(format!("{path} is not a file"));
+    }
+    if meta.permissions().mode() & 0o111 == 0 {
+        return Err(format!("{path} is not executable (chmod +x it, or give the built binary)"));
+    }
+    std::fs::canonicalize(p).map_err(|e| format!("{path}: {e}"))
+}
+
 /// Ticks (and answered samples) before the allocation counters' baselines are taken.
 pub const WARMUP_TICKS: u64 = 100;
 /// Warm-up exchanges (one per period) between the start barrier and tick 0.
@@ -366,6 +416,11 @@ pub struct RunConfig {
     /// The command each controller is started through, `{robot}` replaced (`run` only).
     #[serde(default)]
     pub controller_wrapper: Option<String>,
+    /// The program each robot's controller is, at its [`RobotId::index`] (absolute; `None`:
+    /// the built-in `cotransport controller`); empty when every robot's is built in (`run` only,
+    /// `--controller-program`).
+    #[serde(default)]
+    pub controller_programs: Vec<Option<PathBuf>>,
     /// Whether the recorder writes straight to the run directory (`--no-stage`).
     #[serde(default)]
     pub no_stage: bool,
@@ -408,6 +463,7 @@ impl RunConfig {
             connect_timeout_s: 0.0,
             plant_timeout_s: 0.0,
             controller_wrapper: None,
+            controller_programs: Vec::new(),
             no_stage: true,
             domain: None,
             run_dir: std::fs::canonicalize(run_dir).ok(),
@@ -423,6 +479,11 @@ impl RunConfig {
     /// The run's robots.
     pub fn robots(&self) -> impl Iterator<Item = RobotId> + Clone {
         RobotId::all(self.scenario.robots.len())
+    }
+
+    /// Robot `robot`'s controller program, `None` for the built-in controller.
+    pub fn controller_program(&self, robot: RobotId) -> Option<&Path> {
+        self.controller_programs.get(robot.index()).and_then(|p| p.as_deref())
     }
 
     /// The checks a real-time run needs beyond the scenario's and the placement's own: the
@@ -468,4 +529,33 @@ pub fn check_real_time_scenario(s: &Scenario) -> Result<(), ConfigError> {
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn controller_programs_are_checked_and_a_robot_s_own_wins() {
+        let dir = tempfile::tempdir().unwrap();
+        let (exe, plain) = (dir.path().join("own"), dir.path().join("plain"));
+        std::fs::write(&exe, "#!/bin/sh\n").unwrap();
+        std::fs::write(&plain, "").unwrap();
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&exe, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let (e, p) = (exe.display().to_string(), plain.display().to_string());
+        let abs = std::fs::canonicalize(&exe).unwrap();
+
+        assert_eq!(controller_programs(&[], 3).unwrap(), Vec::<Option<PathBuf>>::new());
+        assert_eq!(controller_programs(std::slice::from_ref(&e), 2).unwrap(), vec![Some(abs.clone()); 2]);
+        let mixed = controller_programs(&[format!("2={e}")], 3).unwrap();
+        assert_eq!(mixed, vec![None, Some(abs.clone()), None]);
+
+        let err = |specs: &[String]| controller_programs(specs, 3).unwrap_err().to_string();
+        assert!(err(&[format!("4={e}")]).contains("robot 4 is out of range"), "{}", err(&[format!("4={e}")]));
+        assert!(err(&[format!("0={e}")]).contains("out of range"));
+        assert!(err(std::slice::from_ref(&p)).contains("not executable"), "{}", err(&[p]));
+        assert!(err(&["/no/such/program".into()]).contains("not found"));
+        assert!(err(&[dir.path().display().to_string()]).contains("is not a file"));
+    }
 }

@@ -154,6 +154,7 @@ impl RunDescriptor {
                 connect_timeout_s: 10.0,
                 plant_timeout_s: 0.5,
                 controller_wrapper: None,
+                controller_programs: Vec::new(),
                 no_stage: false,
                 domain: Some(self.domain.clone()),
                 run_dir: Some(self.run_dir.clone()),

@@ -14,9 +14,7 @@ use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use cotransport_controllers::process::{
-    self as controller_process, ControllerConfig, ControllerReport, Ending, Mode, TimeSource,
-};
+use cotransport_controllers::process::{self as controller_process, ControllerConfig, ControllerReport, Ending};
 use cotransport_plant::{OverrunPolicy, PlantLoop, PlantLoopConfig, PlantReport};
 use cotransport_runtime::ipc::{ControllerPorts, PlantPorts, TransportError};
 use cotransport_runtime::net::{self, Bridge, BridgeReport, TransportKind, ZenohControllerPorts};
@@ -29,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{Placement, RunConfig, WARMUP_ROUNDS, WARMUP_TICKS};
 use crate::recorder::{record, RecorderOptions, Stop};
-use cotransport_scenario::scenario::{RunMode, Scenario, TimeMode};
+use cotransport_scenario::scenario::Scenario;
 use cotransport_scenario::{ConfigError, RobotId};
 
 /// The recorder's niceness by default: normal scheduling with the largest share, so that a
@@ -278,15 +276,34 @@ enum Transport {
     Zenoh(Box<ZenohControllerPorts>),
 }
 
-/// `cotransport controller`: `robot`'s controller process.
+/// `cotransport controller`: `robot`'s controller process, running the scenario's own law
+/// for it ([`Scenario::robot_law`](cotransport_scenario::Scenario::robot_law)).
 pub fn controller_main(cfg: &RunConfig, robot: RobotId, report: Option<&Path>, rejoin: bool) -> Result<ExitCode> {
+    let law = cfg.scenario.robot_law(robot.index()).expect("checked: per-robot law");
+    run_controller(cfg, robot, law, report, rejoin)
+}
+
+/// Runs `law` as robot `robot`'s real-time controller process of the run `cfg` — what the
+/// built-in controller does, for any [`ControlLaw`](cotransport_controllers::ControlLaw):
+/// connects to the domain (iceoryx2, or Zenoh for a robot the placement puts there), applies
+/// the placement's core and SCHED_FIFO priority, waits for the plant, answers every sample
+/// ([`controller_process::run`]: catch-up, rejoin after a restart with `rejoin`, safe-mode
+/// hand-over, the injected faults), and at the end writes its report to `report` (as
+/// `processes/controller-<i>.json`). The exit code is the controller's documented one: 0 at
+/// the run's end or a stop, 3 when the plant is gone; a broken wiring is an error.
+pub fn run_controller<L: cotransport_controllers::ControlLaw + Clone>(
+    cfg: &RunConfig,
+    robot: RobotId,
+    mut law: L,
+    report: Option<&Path>,
+    rejoin: bool,
+) -> Result<ExitCode> {
     die_with_parent(libc::SIGKILL);
     // The launcher stops controllers through the plant's stop flag; ignore the terminal's.
     // SAFETY: setting a signal disposition.
     unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
     let (s, placement) = (&cfg.scenario, &cfg.placement);
     let domain = config_domain(cfg)?;
-    let mut law = s.robot_law(robot.index()).expect("checked: per-robot law");
     let usage = |e: TransportError| match e {
         e @ (TransportError::SecondPublisher { .. } | TransportError::NoPlant { .. }) => {
             anyhow::Error::new(ConfigError::Wiring(e))
@@ -315,14 +332,8 @@ pub fn controller_main(cfg: &RunConfig, robot: RobotId, report: Option<&Path>, r
     let period_ns = cfg.period_ns();
     let ctl = ControllerConfig {
         robot: robot.number() as u32,
-        mode: match placement.mode {
-            RunMode::Lockstep => Mode::Lockstep,
-            RunMode::Free => Mode::Free { phase_ns: period_ns / 2 },
-        },
-        time: match placement.time {
-            TimeMode::Sample => TimeSource::Sample,
-            TimeMode::Wall => TimeSource::Wall,
-        },
+        mode: placement.mode.controller_mode(period_ns),
+        time: placement.time.into(),
         clock: s.robots[robot.index()].clock,
         period_ns,
         plant_timeout: Duration::from_secs_f64(cfg.plant_timeout_s),

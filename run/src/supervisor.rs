@@ -50,7 +50,7 @@ use cotransport_record::summary::{summary_from_series, Summary, Table};
 use cotransport_record::summary::{RecorderSummary, TransportSummary};
 use cotransport_record::timing::{Allocations, Timing};
 use cotransport_scenario::faults::{Fault, FaultKind, Target};
-use cotransport_scenario::scenario::{RestartPolicy, Scenario, TimeMode};
+use cotransport_scenario::scenario::{RestartPolicy, Scenario};
 
 /// Where a run's results go and what is printed (`cotransport run`'s output flags).
 #[derive(Clone, Debug, Default)]
@@ -150,6 +150,8 @@ struct Spawner {
     dir: PathBuf,
     domain: String,
     wrapper: Option<String>,
+    /// `--controller-program`s, at each robot's index.
+    programs: Vec<Option<PathBuf>>,
 }
 
 impl Spawner {
@@ -159,6 +161,7 @@ impl Spawner {
             dir: dir.to_path_buf(),
             domain: cfg.domain.clone().unwrap_or_default(),
             wrapper: cfg.controller_wrapper.clone(),
+            programs: cfg.controller_programs.clone(),
         })
     }
 
@@ -187,11 +190,16 @@ impl Spawner {
         self.spawn("recorder", &[], &["record", "--out", &out, "--instance", &instance, "--domain", &self.domain])
     }
 
+    /// Robot `robot`'s controller: `cotransport controller --robot I [--rejoin] --domain D
+    /// --report FILE`, or its `--controller-program` with the same arguments after the
+    /// program's path (no `controller`) and the environment of module [`crate::program`].
     fn controller(&self, robot: RobotId, rejoin: bool) -> Result<Proc> {
         let name = format!("controller-{robot}");
         let report = self.report(&name);
         let number = robot.to_string();
-        let mut args = vec!["controller", "--robot", &number];
+        let program = self.programs.get(robot.index()).and_then(|p| p.as_deref());
+        let mut args = if program.is_some() { vec![] } else { vec!["controller"] };
+        args.extend(["--robot", &number]);
         if rejoin {
             args.push("--rejoin");
         }
@@ -202,13 +210,30 @@ impl Spawner {
             .as_deref()
             .map(|w| w.split_whitespace().map(|p| p.replace("{robot}", &number)).collect())
             .unwrap_or_default();
-        self.spawn(&name, &wrapper, &args)
+        let env = [
+            (crate::program::ENV_DOMAIN, self.domain.clone()),
+            (crate::program::ENV_ROBOT, number.clone()),
+            (crate::program::ENV_RUN_DIR, self.dir.display().to_string()),
+        ];
+        self.spawn_program(program.unwrap_or(&self.exe), &name, &wrapper, &args, &env)
     }
 
     /// Spawns the binary with `args` in its own process group, its output appended to
     /// `logs/<name>.log`, through `wrapper` (a command that execs it, e.g. `ip netns exec NS`)
     /// when not empty.
     fn spawn(&self, name: &str, wrapper: &[String], args: &[&str]) -> Result<Proc> {
+        self.spawn_program(&self.exe, name, wrapper, args, &[])
+    }
+
+    /// [`Spawner::spawn`] for `program`, with `env` set.
+    fn spawn_program(
+        &self,
+        program: &Path,
+        name: &str,
+        wrapper: &[String],
+        args: &[&str],
+        env: &[(&str, String)],
+    ) -> Result<Proc> {
         let path = self.dir.join("logs").join(format!("{name}.log"));
         let log = std::fs::OpenOptions::new()
             .create(true)
@@ -219,19 +244,20 @@ impl Spawner {
         let mut cmd = match wrapper.split_first() {
             Some((first, rest)) => {
                 let mut c = Command::new(first);
-                c.args(rest).arg(&self.exe);
+                c.args(rest).arg(program);
                 c
             }
-            None => Command::new(&self.exe),
+            None => Command::new(program),
         };
         let child = cmd
             .args(args)
+            .envs(env.iter().map(|(k, v)| (k, v)))
             .stdin(Stdio::null())
             .stdout(log.try_clone().with_context(|| format!("duplicating the descriptor of {}", path.display()))?)
             .stderr(log)
             .process_group(0)
             .spawn()
-            .with_context(|| format!("starting the {name} process"))?;
+            .with_context(|| format!("starting the {name} process ({})", program.display()))?;
         Ok(Proc { child, status: None })
     }
 }
@@ -705,10 +731,7 @@ impl Supervisor {
                 s.robots.len(),
                 guard.domain.id(),
                 p.mode.name(),
-                match p.time {
-                    TimeMode::Sample => "sample",
-                    TimeMode::Wall => "wall",
-                },
+                p.time.name(),
                 p.plant_core,
                 p.controller_cores,
                 if s.faults.is_empty() { String::new() } else { format!(", {} faults", s.faults.len()) }
@@ -866,6 +889,12 @@ impl Supervisor {
 fn exit_code(ending: &Ending, summary: Option<&Summary>, placement: &Placement, domain: &Domain) -> u8 {
     if !ending.leftovers.is_empty() {
         eprintln!("error: files of domain {} are left: {:?}", domain.id(), ending.leftovers);
+        return 1;
+    }
+    // The plant failed before its first tick (a controller that never connected, a program
+    // that exits at once): the run did not start; the plant's own reason says why.
+    if let (true, None, Some(f)) = (ending.plant_died, ending.died_at, &ending.failure) {
+        eprintln!("error: the run did not start: {f}");
         return 1;
     }
     if ending.plant_died {

@@ -307,6 +307,17 @@ impl RunMode {
             RunMode::Free => "free",
         }
     }
+
+    /// The controller loop's mode for a run in this mode with period `period_ns`: a
+    /// free-running controller's own grid starts half a period after the plant's deadlines
+    /// (docs/DESIGN.md, "The tick"). The one place the file's vocabulary becomes the loop's.
+    pub fn controller_mode(self, period_ns: u64) -> cotransport_controllers::config::Mode {
+        use cotransport_controllers::config::Mode;
+        match self {
+            RunMode::Lockstep => Mode::Lockstep,
+            RunMode::Free => Mode::Free { phase_ns: period_ns / 2 },
+        }
+    }
 }
 
 /// Which time a controller's clock transforms (docs/DESIGN.md, "The tick").
@@ -318,6 +329,26 @@ pub enum TimeMode {
     Sample,
     /// `CLOCK_MONOTONIC` since the run's epoch.
     Wall,
+}
+
+impl TimeMode {
+    /// The name used in summaries and messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            TimeMode::Sample => "sample",
+            TimeMode::Wall => "wall",
+        }
+    }
+}
+
+/// The file's and the command line's `time` as the controller loop's time source.
+impl From<TimeMode> for cotransport_controllers::config::TimeSource {
+    fn from(t: TimeMode) -> Self {
+        match t {
+            TimeMode::Sample => Self::Sample,
+            TimeMode::Wall => Self::Wall,
+        }
+    }
 }
 
 #[derive(Deserialize, Default)]

@@ -14,7 +14,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use cotransport_controllers::process::{ControllerConfig, FaultPlan, Mode, TimeSource};
+use cotransport_controllers::process::{ControllerConfig, FaultPlan};
 use cotransport_controllers::{ControllerTask, RobotLaw};
 use cotransport_record::incidents::IncidentKind;
 use cotransport_record::mcap::{read_robot_messages, RobotMessages};
@@ -146,14 +146,8 @@ pub fn replay_messages(
     for (i, law) in laws.into_iter().enumerate() {
         let cfg = ControllerConfig {
             robot: i as u32 + 1,
-            mode: match mode {
-                RunMode::Lockstep => Mode::Lockstep,
-                RunMode::Free => Mode::Free { phase_ns: period_ns / 2 },
-            },
-            time: match time {
-                TimeMode::Sample => TimeSource::Sample,
-                TimeMode::Wall => TimeSource::Wall,
-            },
+            mode: mode.controller_mode(period_ns),
+            time: time.into(),
             clock: scenario.robots[i].clock,
             period_ns,
             plant_timeout: Duration::MAX,

@@ -1,0 +1,169 @@
+//! A controller of the user's own (`examples/own-controller`, its own Cargo project: the
+//! paper's law written anew through the law API) started by `cotransport run
+//! --controller-program` for every robot, and for robot 2 only beside the built-in ones: the
+//! program really is what runs (seen in the process table), and every command it sent is the
+//! built-in law's, bit for bit (`cotransport replay` of the run, which feeds the recorded samples
+//! through the built-in law of the run's configuration); with no late command the whole run is
+//! the simulator's. Bad programs are refused, or named, with the documented exit codes.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+use common::*;
+use cotransport_runtime::Domain;
+
+fn text(o: &std::process::Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+/// The example built as a user builds it (`cargo build --release --manifest-path
+/// examples/own-controller/Cargo.toml`, into its own `target/`: a cargo of its own beside the
+/// one running the tests); once per test binary.
+fn own_controller() -> &'static Path {
+    static BUILT: OnceLock<PathBuf> = OnceLock::new();
+    BUILT.get_or_init(|| {
+        let project = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/own-controller");
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let out = Command::new(cargo)
+            .args(["build", "--release", "--quiet", "--manifest-path"])
+            .arg(project.join("Cargo.toml"))
+            .env_remove("CARGO_TARGET_DIR")
+            .output()
+            .expect("cargo");
+        assert!(out.status.success(), "building examples/own-controller: {}", text(&out));
+        project.join("target/release/own-controller")
+    })
+}
+
+/// Starts `cotransport run` in `d` into `dir`; while it runs, the live processes whose command
+/// line starts with the own controller's path, as `(pid, robot)`, once the plant ticks.
+fn run_watching(d: &Domain, dir: &Path, args: &[&str]) -> (std::process::Output, Vec<(u32, String)>) {
+    let mut a = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "3"];
+    a.extend_from_slice(args);
+    let started = Started::spawn(d, &a);
+    assert!(wait_for_tick(d, 500, Duration::from_secs(30)), "the plant never reached tick 500");
+    let program = own_controller().display().to_string();
+    let mut seen = Vec::new();
+    for pid in processes_with(&format!("{program} --robot")) {
+        let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        let words: Vec<String> = String::from_utf8_lossy(&cmd).split('\0').map(str::to_string).collect();
+        if words.first() == Some(&program) {
+            let robot = words.iter().skip_while(|w| *w != "--robot").nth(1).cloned().unwrap_or_default();
+            seen.push((pid, robot));
+        }
+    }
+    seen.sort_by(|a, b| a.1.cmp(&b.1));
+    (started.wait(), seen)
+}
+
+/// Every command the run's controllers sent equals the built-in law's on the same samples;
+/// with no late command, the run's series are the simulator's.
+fn assert_built_in_law(dir: &Path, tmp: &Path) {
+    let o = Command::new(exe()).arg("replay").arg(dir).arg("--json").output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(r["first_difference"].is_null(), "{r}");
+    assert!(r["compared"].as_u64().unwrap() >= 3 * 2990, "{r}");
+    let s = json(&dir.join("summary.json"));
+    // The program counts its allocations (program::main refuses to run otherwise): none.
+    assert_eq!(s["timing"]["allocations_per_tick"]["controller_max"], 0.0, "{}", s["timing"]);
+    if s["late_commands"] == 0 {
+        let sim = tmp.join("sim");
+        let o = Command::new(exe())
+            .args(["sim", "paper-trapezoid", "--duration", "3", "--quiet", "--out"])
+            .arg(&sim)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", text(&o));
+        for f in ["load.csv", "robots.csv"] {
+            let (a, b) = (std::fs::read(dir.join(f)).unwrap(), std::fs::read(sim.join(f)).unwrap());
+            assert!(a == b, "no late command, yet {f} differs from the simulator's");
+        }
+    } else {
+        eprintln!("note: {} late commands: replay checked the controllers' commands", s["late_commands"]);
+    }
+}
+
+#[test]
+fn every_robot_s_own_controller_is_the_built_in_law_bit_for_bit() {
+    let program = own_controller().display().to_string();
+    let _one = one_run_at_a_time();
+    let (_t, tmp) = tmp();
+    let (d, dir) = (domain("o"), tmp.join("own"));
+    let (out, seen) = run_watching(&d, &dir, &["--controller-program", &program]);
+    assert_nothing_left(&d);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
+    let robots: Vec<&str> = seen.iter().map(|(_, r)| r.as_str()).collect();
+    assert_eq!(robots, ["1", "2", "3"], "own-controller processes while running: {seen:?}");
+    assert_built_in_law(&dir, &tmp);
+}
+
+#[test]
+fn a_mixed_run_robot_2_own_the_others_built_in() {
+    let program = own_controller().display().to_string();
+    let _one = one_run_at_a_time();
+    let (_t, tmp) = tmp();
+    let (d, dir) = (domain("m"), tmp.join("mixed"));
+    let (out, seen) = run_watching(&d, &dir, &["--controller-program", &format!("2={program}")]);
+    assert_nothing_left(&d);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
+    let robots: Vec<&str> = seen.iter().map(|(_, r)| r.as_str()).collect();
+    assert_eq!(robots, ["2"], "own-controller processes while running: {seen:?}");
+    assert_built_in_law(&dir, &tmp);
+}
+
+/// A program written to `dir` as a shell script.
+fn script(dir: &Path, name: &str, body: &str) -> String {
+    use std::os::unix::fs::PermissionsExt;
+    let p = dir.join(name);
+    std::fs::write(&p, format!("#!/bin/sh\n{body}\n")).unwrap();
+    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+    p.display().to_string()
+}
+
+#[test]
+fn bad_programs_get_clear_errors() {
+    let _one = one_run_at_a_time();
+    let (_t, tmp) = tmp();
+    let run_with = |tag: &str, program: &str, extra: &[&str]| {
+        let d = domain(tag);
+        let dir = tmp.join(tag);
+        let mut a = vec!["--duration", "1", "--controller-program", program];
+        a.extend_from_slice(extra);
+        let t = Instant::now();
+        let out = run(&d, &dir, &a);
+        assert_nothing_left(&d);
+        (out, t.elapsed())
+    };
+
+    // Refused before anything starts: exit 2, the flag and the problem named.
+    let (o, _) = run_with("a", "/no/such/own-controller", &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("--controller-program /no/such/own-controller") && text(&o).contains("not found"));
+    let plain = tmp.join("plain");
+    std::fs::write(&plain, "").unwrap();
+    let (o, _) = run_with("b", plain.to_str().unwrap(), &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("not executable"), "{}", text(&o));
+    let (o, _) = run_with("c", &format!("7={}", own_controller().display()), &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("robot 7 is out of range"), "{}", text(&o));
+
+    // Exits at once (and again, restarted): the run fails, naming robot 2's controller.
+    let dies = script(&tmp, "dies", "echo 'own law: no gains' >&2; exit 4");
+    let (o, took) = run_with("d", &format!("2={dies}"), &["--connect-timeout", "3"]);
+    assert_ne!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(text(&o).contains("controller 2") || text(&o).contains("robot 2"), "{}", text(&o));
+    assert!(took < Duration::from_secs(20), "{took:?}: {}", text(&o));
+
+    // Never connects: the plant's connect timeout names it.
+    let sleeps = script(&tmp, "sleeps", "exec sleep 60");
+    let (o, took) = run_with("e", &format!("3={sleeps}"), &["--connect-timeout", "2"]);
+    assert_ne!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(text(&o).contains("robot 3"), "{}", text(&o));
+    assert!(took < Duration::from_secs(20), "{took:?}: {}", text(&o));
+}

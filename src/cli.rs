@@ -358,8 +358,12 @@ pub struct ControllerArgs {
     /// Real-time settings.
     pub runtime: RuntimeArgs,
     /// The robot (1-based) this controller drives.
-    #[arg(long)]
-    pub robot: usize,
+    #[arg(long, required_unless_present = "centralized")]
+    pub robot: Option<usize>,
+    /// The centralized baseline's one controller, wired to every robot (`law = "centralized"`;
+    /// docs/RUNTIME.md, "The centralized baseline in real time").
+    #[arg(long, conflicts_with_all = ["robot", "rejoin"])]
+    pub centralized: bool,
     /// Write the end-of-run report here.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -502,10 +506,30 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Some(Command::Controller(a)) => {
             let cfg = child_config(&a.scenario, &a.runtime)?;
+            let centralized = cfg.scenario.law == cotransport_scenario::scenario::LawKind::Centralized;
+            let Some(number) = a.robot.filter(|_| !centralized) else {
+                if !a.centralized {
+                    return Err(ConfigError::value(
+                        format!("--robot {}", a.robot.unwrap_or(0)),
+                        "the scenario's law is \"centralized\": its one controller is `cotransport controller --centralized`",
+                    )
+                    .into());
+                }
+                if !centralized {
+                    return Err(ConfigError::value(
+                        "--centralized",
+                        "the scenario's law is not \"centralized\": start one controller per robot with --robot I",
+                    )
+                    .into());
+                }
+                let r = cotransport_run::processes::centralized_main(&cfg, a.report.as_deref());
+                cotransport_run::processes::leave_domain(&cfg, a.report.is_some());
+                return r;
+            };
             let n = cfg.scenario.robots.len();
-            let robot = RobotId::new(a.robot).filter(|r| r.number() <= n).ok_or_else(|| {
+            let robot = RobotId::new(number).filter(|r| r.number() <= n).ok_or_else(|| {
                 ConfigError::value(
-                    format!("--robot {}", a.robot),
+                    format!("--robot {number}"),
                     format!("out of range, this scenario has robots 1 to {n}"),
                 )
             })?;
@@ -575,7 +599,11 @@ pub fn run_config(sa: &ScenarioArgs, ra: &RuntimeArgs) -> Result<RunConfig, Conf
     let source = sa.source();
     let scenario = source.resolve()?;
     cotransport_run::config::check_real_time_scenario(&scenario)?;
-    let placement = placement(&scenario, ra)?;
+    let mut placement = placement(&scenario, ra)?;
+    if scenario.law == cotransport_scenario::scenario::LawKind::Centralized {
+        // One process: the controllers' first core.
+        placement.controller_cores.truncate(1);
+    }
     let n = scenario.robots.len();
     let sup = &scenario.supervision;
     let supervision = Supervision {

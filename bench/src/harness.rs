@@ -722,9 +722,19 @@ impl Bench {
         let ns: &[usize] = &[3, 8, 16, 32, 64, 128];
         let compared: &[(usize, Broadcast)] =
             &[(3, Broadcast::Eventfd), (3, Broadcast::Iceoryx2), (64, Broadcast::Eventfd), (64, Broadcast::Iceoryx2)];
+        // The centralized baseline (one process wired to every robot) beside the decentralized
+        // runtime, up to 64 robots: the paper's argument for decentralization in real time.
+        let centralized_ns: &[usize] = &[3, 8, 16, 32, 64];
+        let centralized_file = self.dir.join("centralized.toml");
+        let trapezoid = cotransport_scenario::builtin::get("paper-trapezoid").context("the shipped trapezoid")?;
+        let central_text = trapezoid.replacen("law = \"decentralized\"", "law = \"centralized\"", 1);
+        anyhow::ensure!(central_text != trapezoid, "the shipped trapezoid no longer says law = \"decentralized\"");
+        std::fs::write(&centralized_file, central_text)
+            .with_context(|| format!("writing {}", centralized_file.display()))?;
         say!(self.common.quiet);
-        let pb = self.bar((2 * ns.len() + compared.len()) as u64, "scale");
+        let pb = self.bar((2 * ns.len() + compared.len() + centralized_ns.len()) as u64, "scale");
         let mut table = Vec::new();
+        let mut schemes = Vec::new();
         let mut floors: Vec<(usize, Broadcast, FloorResult)> = Vec::new();
         for &n in ns {
             pb.set_message(format!("scale: the floor, {n} bare processes (futex)"));
@@ -737,6 +747,7 @@ impl Bench {
                 &["paper-trapezoid".into(), "--robots".into(), n.to_string(), "--duration".into(), secs.to_string()],
             );
             let load = cpu_load(&before, &cpu_times());
+            let decentralized = run.as_ref().ok().map(|r| scheme_json("decentralized", r));
             let row = scale_row(n, run, &floor, load);
             if let Some(e) = row["error"].as_str() {
                 self.failed_goals.push(format!("scale: the {n}-robot run: {e}"));
@@ -744,6 +755,23 @@ impl Bench {
             table.push(row);
             floors.push((n, Broadcast::Futex, floor));
             pb.inc(1);
+            if centralized_ns.contains(&n) {
+                pb.set_message(format!("scale: {n} robots, the centralized baseline"));
+                let file = centralized_file.display().to_string();
+                let central = self.rt_run(
+                    &format!("scale-{n}-centralized"),
+                    &[file, "--robots".into(), n.to_string(), "--duration".into(), secs.to_string()],
+                );
+                let central = match central {
+                    Ok(r) => scheme_json("centralized", &r),
+                    Err(e) => {
+                        self.failed_goals.push(format!("scale: the {n}-robot centralized run: {e:#}"));
+                        json!({ "scheme": "centralized", "error": format!("{e:#}") })
+                    }
+                };
+                schemes.push(json!({ "robots": n, "decentralized": decentralized, "centralized": central }));
+                pb.inc(1);
+            }
         }
         for &(n, b) in compared {
             pb.set_message(format!("scale: the floor, {n} bare processes ({b})"));
@@ -756,6 +784,7 @@ impl Bench {
         print_scale_runtime(secs, &table, q);
         print_scale_floor(secs, &table, q);
         print_broadcasts(&floors, q);
+        print_schemes(secs, &schemes, q);
         let broadcasts: Vec<Value> = floors.iter().map(|(n, b, r)| floor_json(*n, *b, r)).collect();
         let goals = self.scale_goals(&table);
         let named: Vec<(String, &LatencyHistogram)> = floors
@@ -768,7 +797,10 @@ impl Bench {
             })
             .collect();
         self.hlog("scale", secs, &named.iter().map(|(n, h)| (n.as_str(), *h)).collect::<Vec<_>>())?;
-        self.save("scale", json!({ "seconds": secs, "rows": table, "broadcasts": broadcasts, "goals": goals }));
+        self.save(
+            "scale",
+            json!({ "seconds": secs, "rows": table, "broadcasts": broadcasts, "schemes": schemes, "goals": goals }),
+        );
         Ok(())
     }
 
@@ -1371,6 +1403,47 @@ fn print_scale_runtime(secs: f64, table: &[Value], quiet: bool) {
             g(&r["plant_compute_us"]["p99"]),
             load.join(" ")
         );
+    }
+}
+
+/// One scheme's run in `bench scale`'s comparison: round trip, late rate, figures of merit.
+fn scheme_json(scheme: &str, run: &RtRun) -> Value {
+    let s = &run.summary;
+    let rt = run.timing().ok().map(|t| t.round_trip_us);
+    let commands = rt.as_ref().map_or(0, |r| r.count) + s.late_commands;
+    json!({ "scheme": scheme, "round_trip_us": rt, "late_commands": s.late_commands,
+        "late_rate": s.late_commands as f64 / commands.max(1) as f64,
+        "max_force_error_n": s.max_force_error_n, "max_tracking_error_m": s.max_tracking_error_m,
+        "max_contact_angle_deg": s.max_contact_angle_deg, "run": run.dir })
+}
+
+fn print_schemes(secs: f64, schemes: &[Value], quiet: bool) {
+    say!(quiet, "\nscale: decentralized (one process per robot) against centralized (one process, every robot), {secs} s per run");
+    say!(
+        quiet,
+        "  {:>6} {:>14} {:>12} {:>12} {:>14} {:>12} {:>12}",
+        "robots",
+        "decentral p99",
+        "late rate",
+        "force err N",
+        "central p99",
+        "late rate",
+        "force err N"
+    );
+    let cell = |v: &Value| -> [String; 3] {
+        if v.is_null() || v.get("error").is_some() {
+            return ["failed".into(), "—".into(), "—".into()];
+        }
+        [
+            v["round_trip_us"]["p99"].as_f64().map_or("—".into(), |x| format!("{x:.1} µs")),
+            v["late_rate"].as_f64().map_or("—".into(), |x| format!("{x:.1e}")),
+            v["max_force_error_n"].as_f64().map_or("—".into(), |x| format!("{x:.3}")),
+        ]
+    };
+    for s in schemes {
+        let ([d1, d2, d3], [c1, c2, c3]) = (cell(&s["decentralized"]), cell(&s["centralized"]));
+        let n = s["robots"].as_u64().unwrap_or(0);
+        say!(quiet, "  {n:>6} {d1:>14} {d2:>12} {d3:>12} {c1:>14} {c2:>12} {c3:>12}");
     }
 }
 

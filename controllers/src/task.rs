@@ -297,9 +297,10 @@ impl<L: ControlLaw + Clone> ControllerTask<L> {
 }
 
 /// The centralized baseline's task: one controller over every robot's transport, answering
-/// every robot's newest sample at once (centralized squeeze control (18)). Not a real-time
-/// process (the runtime refuses it); it fits the same seam so that the simulator runs it the
-/// way it runs the per-robot tasks.
+/// every robot's newest sample at once (centralized squeeze control (18)). The simulator runs
+/// it the way it runs the per-robot tasks; in real time it is the one process
+/// `cotransport controller --centralized`, the only one wired to every robot (docs/RUNTIME.md,
+/// "The centralized baseline in real time").
 #[derive(Clone, Debug)]
 pub struct CentralizedTask {
     law: CentralizedSqueezeLaw,
@@ -307,6 +308,12 @@ pub struct CentralizedTask {
     samples: Vec<RobotSample>,
     t_local_s: Vec<f64>,
     commands: Vec<RobotCommand>,
+    /// Ticks answered.
+    answered: u64,
+    /// Answers before the allocation count's baseline is taken (`u64::MAX`: never, the
+    /// simulator's).
+    warmup: u64,
+    alloc_base: u64,
 }
 
 impl CentralizedTask {
@@ -319,6 +326,30 @@ impl CentralizedTask {
             samples: vec![RobotSample::default(); n],
             t_local_s: vec![0.0; n],
             commands: vec![RobotCommand::default(); n],
+            answered: 0,
+            warmup: u64::MAX,
+            alloc_base: 0,
+        }
+    }
+
+    /// Counts the calling thread's heap allocations after `warmup` answered ticks, stamped in
+    /// every command (a real-time process's loop; the simulator's task counts none).
+    pub fn counting_allocations_after(mut self, warmup: u64) -> Self {
+        self.warmup = warmup;
+        self
+    }
+
+    /// Ticks answered so far.
+    pub fn answered(&self) -> u64 {
+        self.answered
+    }
+
+    /// Heap allocations of the calling thread since the warm-up ended (0 before).
+    pub fn allocations_after_warmup(&self) -> u64 {
+        if self.answered > self.warmup {
+            allocations() - self.alloc_base
+        } else {
+            0
         }
     }
 
@@ -331,14 +362,22 @@ impl CentralizedTask {
     /// `i`): each one's newest sample, the law over all of them, each command sent on its own
     /// robot's transport. [`Step::Idle`] until every robot has a new sample.
     pub fn step<T: ControllerTransport, C: Clock>(&mut self, transports: &mut [T], clock: &C, woke: u64) -> Step {
-        let mut fresh = 0;
+        let (mut fresh, mut warm) = (0, 0);
         for (i, t) in transports.iter_mut().enumerate() {
             if let Ok(Some(s)) = t.newest() {
-                if s.robot as usize == i + 1 && s.flags & RobotSample::FLAG_WARMUP == 0 {
+                if s.robot as usize == i + 1 {
                     self.samples[i] = s;
-                    fresh += 1;
+                    if s.flags & RobotSample::FLAG_WARMUP == 0 {
+                        fresh += 1;
+                    } else {
+                        warm += 1;
+                    }
                 }
             }
+        }
+        if warm == transports.len() {
+            self.warm_up(transports, clock);
+            return Step::Idle;
         }
         if fresh < transports.len() {
             return Step::Idle;
@@ -351,14 +390,38 @@ impl CentralizedTask {
             *tl = clock.read(s.t_s);
         }
         self.law.update_all(&self.samples, &self.t_local_s, &mut self.commands);
+        self.answered += 1;
+        if self.answered == self.warmup {
+            self.alloc_base = allocations();
+        }
+        let alloc = self.allocations_after_warmup();
         for (i, t) in transports.iter_mut().enumerate() {
             let c = &mut self.commands[i];
             let latency = woke as i64 - self.samples[i].published_ns as i64;
-            stamp(c, i as u32 + 1, self.t_local_s[i], woke, latency, 0);
+            stamp(c, i as u32 + 1, self.t_local_s[i], woke, latency, alloc);
             c.sent_ns = clock.now_ns();
             let _ = t.send(c);
         }
         Step::Answered { tick: s0.tick, epoch_ns: s0.epoch_ns, last: s0.flags & RobotSample::FLAG_LAST != 0 }
+    }
+
+    /// A warm-up round (every robot's sample flagged [`RobotSample::FLAG_WARMUP`]): the law run
+    /// on a clone (its state stays untouched) and every command sent, marked
+    /// [`RobotCommand::WARMUP`], so that the law's and the sends' code paths and pages are warm
+    /// before tick 0 (as [`ControllerTask`] does for one robot).
+    fn warm_up<T: ControllerTransport, C: Clock>(&mut self, transports: &mut [T], clock: &C) {
+        let mut scratch = self.law.clone();
+        for ((tl, clock), s) in self.t_local_s.iter_mut().zip(&self.clocks).zip(&self.samples) {
+            *tl = clock.read(s.t_s);
+        }
+        scratch.update_all(&self.samples, &self.t_local_s, &mut self.commands);
+        for (i, t) in transports.iter_mut().enumerate() {
+            let c = &mut self.commands[i];
+            c.answers_tick = RobotCommand::WARMUP;
+            c.robot = i as u32 + 1;
+            c.sent_ns = clock.now_ns();
+            let _ = t.send(c);
+        }
     }
 }
 

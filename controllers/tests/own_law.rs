@@ -1,6 +1,6 @@
 //! The law API is enough to write the paper's law outside the crate: the decentralized PD
-//! motion law (14) plus the contact-frame integral force law (20), written here anew through
-//! the public API only, is run through the controller task beside the built-in
+//! motion law (14) plus the contact-frame integral force law (20), written anew through the
+//! public API only by `examples/own-controller` (its `src/law.rs`, included here), is run through the controller task beside the built-in
 //! `DecentralizedLaw` on the same scripted samples — answered one by one, queued (caught up),
 //! lost (skipped over through the sensor's integral), in the plant's safe mode (bumpless start
 //! and blend) and across a restart (rejoin from the echoed state) — and every command is the
@@ -10,8 +10,8 @@ use std::time::Duration;
 
 use cotransport_controllers::process::{ControllerConfig, FaultPlan, Mode, TimeSource};
 use cotransport_controllers::{
-    to_contact, to_world, ControlLaw, ControllerTask, DecentralizedLaw, ForceGains, IntegralForceLaw, MotionGains,
-    Planar, RobotCommand, RobotSample, RobotTrajectory, SetpointFrame, Trajectory,
+    to_contact, ControlLaw, ControllerTask, DecentralizedLaw, ForceGains, IntegralForceLaw, MotionGains, Planar,
+    RobotCommand, RobotSample, RobotTrajectory, SetpointFrame, Trajectory,
 };
 use cotransport_core::clock::MockClock;
 use cotransport_core::inproc::InProcess;
@@ -19,65 +19,10 @@ use cotransport_core::transport::{ControllerTransport, PlantTransport};
 use cotransport_core::LocalClock;
 use nalgebra::{Vector2, Vector3};
 
-/// The paper's law for one robot, as a user writes it: `u = −K_p (x − x_des) − K_d ẋ +
-/// R(θ)(k_f z + f_sd)`, `z ← z − T (R(θ)ᵀ f − f_sd)`; rejoin state `(z, k_f, I_{k+1})`.
-#[derive(Clone, Copy, Debug)]
-struct OwnLaw {
-    trajectory: RobotTrajectory,
-    motion: MotionGains,
-    kf: f64,
-    fsd: Planar,
-    period_s: f64,
-    z: Planar,
-    /// The sensor's integral at the next sample, in the contact frame.
-    i_next: Planar,
-}
-
-impl ControlLaw for OwnLaw {
-    const REJOIN_WORDS: usize = 7;
-
-    fn update(&mut self, s: &RobotSample, t_local_s: f64) -> RobotCommand {
-        let u = self.motion.force(&s.position(), &self.trajectory.desired(t_local_s), &s.velocity());
-        let out = to_world(s.position[0], &(self.z * self.kf + self.fsd));
-        self.catch_up(s, t_local_s);
-        RobotCommand::new(s.tick, u + out)
-    }
-
-    fn save(&self, out: &mut [f64]) {
-        let (z, i) = (self.z, self.i_next);
-        out.copy_from_slice(&[z[0], z[1], z[2], self.kf, i[0], i[1], i[2]]);
-    }
-
-    fn restore(&mut self, w: &[f64]) {
-        (self.z, self.kf, self.i_next) = (Vector3::new(w[0], w[1], w[2]), w[3], Vector3::new(w[4], w[5], w[6]));
-    }
-
-    fn catch_up(&mut self, s: &RobotSample, _t_local_s: f64) {
-        let measured = to_contact(s.position[0], &s.force());
-        self.z -= (measured - self.fsd) * self.period_s;
-        self.i_next = Vector3::from(s.force_integral_ns) + measured * self.period_s;
-    }
-
-    fn skip_to(&mut self, missed: u64, s: &RobotSample) {
-        let now = Vector3::from(s.force_integral_ns);
-        self.z -= now - self.i_next - self.fsd * (missed as f64 * self.period_s);
-        self.i_next = now;
-    }
-
-    fn start_from(&mut self, s: &RobotSample) {
-        if self.kf > 0.0 {
-            self.z = (to_contact(s.position[0], &s.force()) - self.fsd) / self.kf;
-        }
-    }
-
-    fn desired(&self, t_local_s: f64) -> Option<Planar> {
-        Some(self.trajectory.desired(t_local_s))
-    }
-
-    fn setpoint_world(&self, theta: f64) -> Planar {
-        to_world(theta, &self.fsd)
-    }
-}
+/// The law of `examples/own-controller`, the very file that program runs.
+#[path = "../../examples/own-controller/src/law.rs"]
+mod own_controller_law;
+use own_controller_law::OwnLaw;
 
 const T: f64 = 1e-3;
 
@@ -102,7 +47,7 @@ fn builtin() -> DecentralizedLaw {
 
 fn own() -> OwnLaw {
     let (trajectory, motion, kf, fsd) = parts();
-    OwnLaw { trajectory, motion, kf, fsd, period_s: T, z: Vector3::zeros(), i_next: Vector3::zeros() }
+    OwnLaw::new(trajectory, motion, kf, fsd, T)
 }
 
 fn config() -> ControllerConfig {

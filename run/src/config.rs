@@ -481,6 +481,33 @@ impl RunConfig {
         RobotId::all(self.scenario.robots.len())
     }
 
+    /// The centralized baseline in real time is one process over every robot's iceoryx2
+    /// ports on one core (`cotransport controller --centralized`): lockstep, no Zenoh, no
+    /// controller program, no fault aimed at one robot's controller.
+    fn check_centralized(&self) -> Result<(), ConfigError> {
+        let conflict = |what: &str| {
+            Err(ConfigError::Conflict(format!(
+                "law = \"centralized\" runs as one controller process wired to every robot over iceoryx2 in lockstep: {what}"
+            )))
+        };
+        if !self.placement.zenoh_robots.is_empty() {
+            return conflict("it cannot talk Zenoh; drop --transport zenoh / --zenoh-robots");
+        }
+        if self.placement.mode == RunMode::Free {
+            return conflict("it answers every robot's sample of a tick at once; drop --mode free");
+        }
+        if !self.controller_programs.is_empty() {
+            return conflict("--controller-program replaces per-robot controllers; drop it");
+        }
+        if let Some(f) = self.scenario.faults.iter().find(|f| f.robot().is_some()) {
+            return conflict(&format!(
+                "a fault aimed at one robot's controller ({}) would hit every robot's; drop it",
+                f.kind().name()
+            ));
+        }
+        Ok(())
+    }
+
     /// Robot `robot`'s controller program, `None` for the built-in controller.
     pub fn controller_program(&self, robot: RobotId) -> Option<&Path> {
         self.controller_programs.get(robot.index()).and_then(|p| p.as_deref())
@@ -498,6 +525,9 @@ impl RunConfig {
                 "must be zero or a positive number of seconds".to_string(),
             ));
         }
+        if self.scenario.law == LawKind::Centralized {
+            self.check_centralized()?;
+        }
         // A controller on this host waits for a paused plant (it sees the plant's process); one
         // over Zenoh goes by --plant-timeout and would take a longer pause for the plant's death.
         if !self.placement.zenoh_robots.is_empty() {
@@ -514,19 +544,13 @@ impl RunConfig {
     }
 }
 
-/// Refuses what the real-time runtime cannot run: more robots than a domain carries, the
-/// centralized baseline (one controller that sees every robot).
+/// Refuses what the real-time runtime cannot run: more robots than a domain carries.
 pub fn check_real_time_scenario(s: &Scenario) -> Result<(), ConfigError> {
     if s.robots.len() > MAX_RT_ROBOTS {
         return Err(ConfigError::SimulatorOnly(format!(
             "{} robots: a real-time domain carries at most {MAX_RT_ROBOTS} (one process each); use `cotransport sim` for more",
             s.robots.len()
         )));
-    }
-    if s.law == LawKind::Centralized {
-        return Err(ConfigError::SimulatorOnly(
-            "law = \"centralized\" is one controller that sees every robot; the real-time runtime runs one isolated process per robot. Run the centralized baseline with `cotransport sim`".into(),
-        ));
     }
     Ok(())
 }

@@ -62,6 +62,39 @@ pub struct ProcessReport {
     pub transport: TransportKind,
 }
 
+impl ProcessReport {
+    /// A controller process's report: its loop's, what real time it asked for and got.
+    fn controller(
+        name: String,
+        rt: RtGranted,
+        req: &RtRequest,
+        r: &ControllerReport,
+        transport: TransportKind,
+    ) -> Self {
+        Self {
+            name,
+            pid: std::process::id(),
+            rt,
+            rt_requested: req.fifo_priority.is_some(),
+            plant: None,
+            controller: Some(r.clone()),
+            bridges: Vec::new(),
+            transport,
+        }
+    }
+}
+
+/// A controller's transport error: a second controller for a robot, or no plant, is the run's
+/// wiring (bad input, exit 2); anything else is a failure.
+fn controller_port_error(e: TransportError) -> anyhow::Error {
+    match e {
+        e @ (TransportError::SecondPublisher { .. } | TransportError::NoPlant { .. }) => {
+            anyhow::Error::new(ConfigError::Wiring(e))
+        }
+        e => anyhow::Error::new(e),
+    }
+}
+
 fn write_report(path: Option<&Path>, r: &ProcessReport) -> Result<()> {
     if let Some(p) = path {
         std::fs::write(p, serde_json::to_string_pretty(r)? + "\n")
@@ -304,12 +337,6 @@ pub fn run_controller<L: cotransport_controllers::ControlLaw + Clone>(
     unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
     let (s, placement) = (&cfg.scenario, &cfg.placement);
     let domain = config_domain(cfg)?;
-    let usage = |e: TransportError| match e {
-        e @ (TransportError::SecondPublisher { .. } | TransportError::NoPlant { .. }) => {
-            anyhow::Error::new(ConfigError::Wiring(e))
-        }
-        e => anyhow::Error::new(e),
-    };
     let wait = Duration::from_secs_f64(cfg.connect_timeout_s);
     let mut ports = if placement.over_zenoh(robot) {
         // Before real time: Zenoh's threads start on the controller's core, one priority below
@@ -317,10 +344,11 @@ pub fn run_controller<L: cotransport_controllers::ControlLaw + Clone>(
         let connect = placement.connect_endpoint(&domain, robot);
         let net = net::network_request(&placement.controller_request(robot));
         Transport::Zenoh(Box::new(
-            ZenohControllerPorts::open(&domain, robot.number(), &[connect], wait, rejoin, &net).map_err(usage)?,
+            ZenohControllerPorts::open(&domain, robot.number(), &[connect], wait, rejoin, &net)
+                .map_err(controller_port_error)?,
         ))
     } else {
-        let p = ControllerPorts::open(&domain, robot.number(), wait, rejoin).map_err(usage)?;
+        let p = ControllerPorts::open(&domain, robot.number(), wait, rejoin).map_err(controller_port_error)?;
         p.update_connections();
         Transport::Iceoryx2(Box::new(p))
     };
@@ -359,19 +387,7 @@ pub fn run_controller<L: cotransport_controllers::ControlLaw + Clone>(
         Transport::Zenoh(_) => TransportKind::Zenoh,
     };
     drop(ports);
-    write_report(
-        report,
-        &ProcessReport {
-            name: format!("controller-{robot}"),
-            pid: std::process::id(),
-            rt: granted,
-            rt_requested: req.fifo_priority.is_some(),
-            plant: None,
-            controller: Some(r.clone()),
-            bridges: Vec::new(),
-            transport,
-        },
-    )?;
+    write_report(report, &ProcessReport::controller(format!("controller-{robot}"), granted, &req, &r, transport))?;
     if r.foreign > 0 {
         bail!("controller {robot} received {} samples of other robots: the wiring is broken", r.foreign);
     }
@@ -379,6 +395,108 @@ pub fn run_controller<L: cotransport_controllers::ControlLaw + Clone>(
         Ending::Last | Ending::Stopped => ExitCode::SUCCESS,
         Ending::PlantLost => {
             eprintln!("controller {robot}: no sample for {} s: the plant is gone", cfg.plant_timeout_s);
+            ExitCode::from(3)
+        }
+    })
+}
+
+/// The name of the centralized baseline's one controller process: its report
+/// (`processes/controller-centralized.json`), its log and its iceoryx2 nodes (what the wiring
+/// check lists as every robot's state subscriber).
+pub const CENTRALIZED_CONTROLLER: &str = "controller-centralized";
+
+/// `cotransport controller --centralized`: the centralized baseline (paper (18)) as one
+/// real-time process wired to every robot — the one process the decentralized runtime ever
+/// wires to more than its own robot, to measure what the paper argues against. It opens every
+/// robot's ports (iceoryx2, nodes named [`CENTRALIZED_CONTROLLER`]), is placed on the
+/// controllers' one core, waits on that core's wake word (every robot's slot registered in
+/// it, so the word is bumped once every robot's sample is out), and answers each tick once it
+/// has every robot's sample ([`CentralizedTask`](cotransport_controllers::CentralizedTask)):
+/// lockstep only, no per-robot faults, no restart (the launcher refuses those for it).
+pub fn centralized_main(cfg: &RunConfig, report: Option<&Path>) -> Result<ExitCode> {
+    die_with_parent(libc::SIGKILL);
+    // SAFETY: setting a signal disposition.
+    unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
+    let (s, placement) = (&cfg.scenario, &cfg.placement);
+    let domain = config_domain(cfg)?;
+    let wait = Duration::from_secs_f64(cfg.connect_timeout_s);
+    let mut ports = Vec::with_capacity(s.robots.len());
+    for r in cfg.robots() {
+        let p = ControllerPorts::open_as(&domain, r.number(), CENTRALIZED_CONTROLLER, wait, false)
+            .map_err(controller_port_error)?;
+        p.update_connections();
+        ports.push(p);
+    }
+    let first = RobotId::new(1).expect("robot 1");
+    let req = placement.controller_request(first);
+    let granted = rt::apply(&req)?;
+    for w in &granted.warnings {
+        eprintln!("warning: {CENTRALIZED_CONTROLLER}: {w}");
+    }
+    // Every robot's slot in this core's wake group, before the first real wait.
+    for p in ports.iter_mut() {
+        let _ = cotransport_runtime::transport::ControllerTransport::wait_wake(p, Duration::ZERO);
+    }
+    let clocks = s.robots.iter().map(|r| r.clock).collect();
+    let mut task = cotransport_controllers::CentralizedTask::new(s.centralized_law(), clocks)
+        .counting_allocations_after(WARMUP_TICKS);
+    let plant_timeout = Duration::from_secs_f64(cfg.plant_timeout_s);
+    let mut timeout = wait.max(plant_timeout);
+    let poll = plant_timeout.min(Duration::from_millis(100));
+    let mut status: Option<PlantStatus> = None;
+    let mut last_seen = Instant::now();
+    let mut first_tick = None;
+    let mut idle = 0;
+    let ending = loop {
+        let woke = match cotransport_runtime::transport::ControllerTransport::wait_wake(&mut ports[0], poll) {
+            Ok(true) => cotransport_runtime::monotonic_ns(),
+            _ => {
+                if last_seen.elapsed() > timeout {
+                    if status.is_none() {
+                        status = PlantStatus::open(&domain);
+                    }
+                    if status.as_ref().is_some_and(PlantStatus::plant_alive) {
+                        last_seen = Instant::now();
+                        continue;
+                    }
+                    break Ending::PlantLost;
+                }
+                continue;
+            }
+        };
+        match task.step(&mut ports, &cotransport_runtime::clock::Monotonic, woke) {
+            cotransport_controllers::Step::Stopped => break Ending::Stopped,
+            cotransport_controllers::Step::Idle => idle += 1,
+            cotransport_controllers::Step::Answered { tick, last, .. } => {
+                first_tick.get_or_insert(tick);
+                last_seen = Instant::now();
+                timeout = plant_timeout;
+                if last {
+                    break Ending::Last;
+                }
+            }
+        }
+    };
+    let answered = task.answered();
+    let r = ControllerReport {
+        robot: 0,
+        answered,
+        foreign: 0,
+        idle_wakeups: idle,
+        allocations_after_warmup: task.allocations_after_warmup(),
+        counted: answered.saturating_sub(WARMUP_TICKS),
+        port_errors: 0,
+        first_tick,
+        faulted: 0,
+        ending,
+    };
+    drop(ports);
+    let name = CENTRALIZED_CONTROLLER.to_string();
+    write_report(report, &ProcessReport::controller(name, granted, &req, &r, TransportKind::Iceoryx2))?;
+    Ok(match r.ending {
+        Ending::Last | Ending::Stopped => ExitCode::SUCCESS,
+        Ending::PlantLost => {
+            eprintln!("{CENTRALIZED_CONTROLLER}: no sample for {} s: the plant is gone", cfg.plant_timeout_s);
             ExitCode::from(3)
         }
     })

@@ -218,6 +218,14 @@ impl Spawner {
         self.spawn_program(program.unwrap_or(&self.exe), &name, &wrapper, &args, &env)
     }
 
+    /// The centralized baseline's one controller: `cotransport controller --centralized
+    /// --domain D --report <run>/processes/controller-centralized.json`.
+    fn centralized(&self) -> Result<Proc> {
+        let name = crate::processes::CENTRALIZED_CONTROLLER;
+        let report = self.report(name);
+        self.spawn(name, &[], &["controller", "--centralized", "--domain", &self.domain, "--report", &report])
+    }
+
     /// Spawns the binary with `args` in its own process group, its output appended to
     /// `logs/<name>.log`, through `wrapper` (a command that execs it, e.g. `ip netns exec NS`)
     /// when not empty.
@@ -267,18 +275,25 @@ impl Spawner {
 struct Processes {
     plant: Proc,
     recorder: Proc,
-    /// One per robot, at its [`RobotId::index`].
+    /// One per robot, at its [`RobotId::index`] (none for the centralized baseline).
     controllers: Vec<Proc>,
+    /// The centralized baseline's one controller, wired to every robot (`law = "centralized"`).
+    centralized: Option<Proc>,
 }
 
 impl Processes {
     /// Starts the plant, the recorder (instance 1) and every robot's controller (whatever was
     /// started is killed if one cannot be).
-    fn start(spawner: &Spawner, robots: impl Iterator<Item = RobotId>) -> Result<Self> {
+    /// `centralized`: one controller for every robot instead.
+    fn start(spawner: &Spawner, robots: impl Iterator<Item = RobotId>, centralized: bool) -> Result<Self> {
         let plant = spawner.plant()?;
         let recorder = spawner.recorder(1)?;
+        if centralized {
+            let one = spawner.centralized()?;
+            return Ok(Self { plant, recorder, controllers: Vec::new(), centralized: Some(one) });
+        }
         let controllers = robots.map(|r| spawner.controller(r, false)).collect::<Result<Vec<_>>>()?;
-        Ok(Self { plant, recorder, controllers })
+        Ok(Self { plant, recorder, controllers, centralized: None })
     }
 
     fn controller(&mut self, robot: RobotId) -> &mut Proc {
@@ -297,7 +312,8 @@ impl Processes {
     /// Ends what still runs: the plant and the controllers first (killed: nothing new reaches
     /// the recorder), then the recorder, asked (SIGTERM) to finish its files.
     fn stop(&mut self) {
-        for p in std::iter::once(&mut self.plant).chain(self.controllers.iter_mut()) {
+        for p in std::iter::once(&mut self.plant).chain(self.controllers.iter_mut()).chain(self.centralized.iter_mut())
+        {
             p.kill();
         }
         self.recorder.signal(libc::SIGCONT);
@@ -715,6 +731,8 @@ struct Supervisor {
     pb: indicatif::ProgressBar,
     interrupted: bool,
     failure: Option<String>,
+    /// The centralized baseline's controller died (said once: every robot is then in safe mode).
+    centralized_died: bool,
 }
 
 impl Supervisor {
@@ -722,7 +740,8 @@ impl Supervisor {
     fn start(cfg: RunConfig, guard: DomainGuard, out: &Output) -> Result<Self> {
         crate::processes::catch_stop_signals();
         let spawner = Spawner::new(&cfg, &guard.dir)?;
-        let procs = Processes::start(&spawner, cfg.robots())?;
+        let centralized = cfg.scenario.law == cotransport_scenario::scenario::LawKind::Centralized;
+        let procs = Processes::start(&spawner, cfg.robots(), centralized)?;
         let (s, p) = (&cfg.scenario, &cfg.placement);
         if out.human() {
             eprintln!(
@@ -748,7 +767,9 @@ impl Supervisor {
         Ok(Self {
             clock: RunClock::new(&guard.domain, &spawner.epoch_file(), cfg.period_ns()),
             injector: FaultInjector::new(&s.faults, s.period_s),
-            restarts: Restarts::new(cfg.supervision, s.robots.len()),
+            // The centralized baseline's one process is not restarted (below).
+            restarts: Restarts::new(cfg.supervision, if centralized { 0 } else { s.robots.len() }),
+            centralized_died: false,
             procs,
             guard,
             spawner,
@@ -790,6 +811,17 @@ impl Supervisor {
             };
             self.restarts.recorder(&mut step, quiet)?;
             self.restarts.controllers(&mut step)?;
+            if let Some(st) = self.procs.centralized.as_mut().and_then(Proc::poll) {
+                if !st.success() && !self.centralized_died {
+                    self.centralized_died = true;
+                    let tail = log_tail(&self.guard.dir, crate::processes::CENTRALIZED_CONTROLLER);
+                    self.pb.suspend(|| {
+                        eprintln!(
+                            "warning: the centralized controller died ({st}): {tail}; it is not restarted, every robot stays in safe mode"
+                        )
+                    });
+                }
+            }
             std::thread::sleep(Duration::from_millis(2));
         }
     }
@@ -804,7 +836,7 @@ impl Supervisor {
         let died_at = self.clock.tick();
         self.injector.plant_ended(died_at);
         let grace = Duration::from_secs_f64(self.cfg.plant_timeout_s + 1.0);
-        for p in self.procs.controllers.iter_mut() {
+        for p in self.procs.controllers.iter_mut().chain(self.procs.centralized.iter_mut()) {
             p.end(grace);
         }
         let rec_status = self.procs.recorder.end(Duration::from_secs(60));
@@ -1002,7 +1034,9 @@ fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts
     let late: Vec<u32> = (0..n).map(|i| late_col.get(last + i).copied().unwrap_or(0.0) as u32).collect();
     let (mut timing, hs) = merged_timing(dir, late)?;
     let reports = read_reports(dir);
-    timing.rt_granted = reports.iter().filter(|r| r.name == "plant" || r.name.starts_with("controller-")).count() > n
+    let controllers = if s.law == cotransport_scenario::scenario::LawKind::Centralized { 1 } else { n };
+    timing.rt_granted = reports.iter().filter(|r| r.name == "plant" || r.name.starts_with("controller-")).count()
+        > controllers
         && reports.iter().all(|r| r.rt_requested && r.rt.pinned && r.rt.fifo && r.rt.locked);
     // The plant's own lateness, apart from the robots' (none from a killed plant).
     let period_ns = cfg.period_ns();

@@ -427,11 +427,30 @@ impl ControllerPorts {
     /// registered by the dead process is cleaned up (iceoryx2's dead-node cleanup) and the
     /// creation retried until `wait` has passed; a live second controller is refused either way.
     pub fn open(domain: &Domain, robot: usize, wait: Duration, rejoin: bool) -> Result<Self, TransportError> {
-        Self::try_open(domain, robot, wait, rejoin).inspect_err(|_| remove_if_unused(domain))
+        Self::open_as(domain, robot, &format!("controller-{robot}"), wait, rejoin)
     }
 
-    fn try_open(domain: &Domain, robot: usize, wait: Duration, rejoin: bool) -> Result<Self, TransportError> {
-        let node = node(domain, &format!("controller-{robot}"))?;
+    /// [`ControllerPorts::open`] by a node named `node_name` (what the wiring check lists as
+    /// the subscriber): `controller-centralized` for the centralized baseline's one process,
+    /// which holds every robot's ports.
+    pub fn open_as(
+        domain: &Domain,
+        robot: usize,
+        node_name: &str,
+        wait: Duration,
+        rejoin: bool,
+    ) -> Result<Self, TransportError> {
+        Self::try_open(domain, robot, node_name, wait, rejoin).inspect_err(|_| remove_if_unused(domain))
+    }
+
+    fn try_open(
+        domain: &Domain,
+        robot: usize,
+        node_name: &str,
+        wait: Duration,
+        rejoin: bool,
+    ) -> Result<Self, TransportError> {
+        let node = node(domain, node_name)?;
         let (sn, cn) = robot_services(domain, robot);
         let started = Instant::now();
         let command_service = open_ps::<RobotCommand>(&node, domain, &cn, started, wait)?;

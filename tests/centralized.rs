@@ -1,7 +1,8 @@
 //! The centralized baseline (paper (18)) in real time: one controller process wired to every
 //! robot — the only process the runtime ever wires to more than its own robot, named
 //! `controller-centralized` in the wiring — through real processes and real iceoryx2 shared
-//! memory; with no late command the run is the simulator's, byte for byte. What it cannot do
+//! memory; with no late command the run is the simulator's, byte for byte, and `cotransport
+//! replay` finds every command it sent again. What it cannot do
 //! (per-robot faults, free mode, Zenoh, controller programs) is refused before anything starts.
 
 mod common;
@@ -74,6 +75,24 @@ fn one_process_wired_to_every_robot_runs_the_centralized_law_as_the_simulator_do
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", text(&o));
+    // Replayed through the centralized law of the run's configuration: every command the
+    // process sent, bit for bit; with kf changed, a difference.
+    let replay = |extra: &[&str]| {
+        std::process::Command::new(exe()).arg("replay").arg(&rt).args(extra).arg("--json").output().unwrap()
+    };
+    let same = replay(&[]);
+    assert_eq!(same.status.code(), Some(0), "{}", text(&same));
+    let r: serde_json::Value = serde_json::from_slice(&same.stdout).unwrap();
+    assert_eq!(r["compared"], 3 * 3000, "{r}");
+    let kf = tmp.join("kf.toml");
+    let central = std::fs::read_to_string(&file).unwrap();
+    assert!(central.contains("kf = 5.0"), "the shipped trapezoid's kf moved");
+    std::fs::write(&kf, central.replace("kf = 5.0", "kf = 2.5")).unwrap();
+    let changed = replay(&["--scenario", kf.to_str().unwrap()]);
+    assert_eq!(changed.status.code(), Some(1), "{}", text(&changed));
+    let d: serde_json::Value = serde_json::from_slice(&changed.stdout).unwrap();
+    assert!(d["first_difference"]["tick"].as_u64().unwrap() <= 2, "{d}");
+
     let late = s["late_commands"].as_u64().unwrap();
     if late == 0 {
         for f in ["load.csv", "robots.csv"] {

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use cotransport_controllers::process::{ControllerConfig, FaultPlan};
-use cotransport_controllers::{ControllerTask, RobotLaw};
+use cotransport_controllers::{CentralizedTask, ControllerTask, RobotLaw};
 use cotransport_record::incidents::IncidentKind;
 use cotransport_record::mcap::{read_robot_messages, RobotMessages};
 use cotransport_record::Summary;
@@ -135,13 +135,16 @@ pub fn replay_messages(
     messages: &RobotMessages,
     restarts: &[Vec<u64>],
 ) -> anyhow::Result<ReplayReport> {
-    let Controllers::PerRobot(laws) = Controllers::from_scenario(scenario) else {
-        anyhow::bail!(UsageError(
-            "the centralized baseline (one controller that sees every robot) cannot be replayed robot by robot".into()
-        ));
-    };
     let mut report =
         ReplayReport { compared: 0, first_difference: None, largest_difference: None, differing: 0, restarts: 0 };
+    let laws = match Controllers::from_scenario(scenario) {
+        Controllers::PerRobot(laws) => laws,
+        Controllers::Centralized(law) => {
+            let clocks = scenario.robots.iter().map(|r| r.clock).collect();
+            replay_centralized(CentralizedTask::new(*law, clocks), messages, &mut report);
+            return Ok(report);
+        }
+    };
     let period_ns = (scenario.period_s * 1e9).round() as u64;
     for (i, law) in laws.into_iter().enumerate() {
         let cfg = ControllerConfig {
@@ -196,16 +199,56 @@ fn replay_robot(
         let lane = bus.lane(0);
         let _ = lane.wait_wake(Duration::ZERO);
         task.step(lane, &clock, recorded.received_ns, None);
-        let Some(replayed) = bus.take(0).ok().flatten() else {
-            note(report, recorded, f64::INFINITY, f64::INFINITY);
+        compare(report, recorded, bus.take(0).ok().flatten());
+    }
+}
+
+/// The centralized baseline's replay: one task over every robot, given, for each tick its
+/// process answered (robot 1's commands), every robot's sample of that tick at the answer's
+/// recorded time — what the real process held when it answered (it answers the newest sample
+/// of each robot, and only once it holds all of them); each robot's command compared.
+fn replay_centralized(mut task: CentralizedTask, messages: &RobotMessages, report: &mut ReplayReport) {
+    let n = messages.states.len();
+    let by_tick: Vec<BTreeMap<u64, &RobotSample>> =
+        messages.states.iter().map(|st| st.iter().map(|s| (s.tick, s)).collect()).collect();
+    let recorded: Vec<BTreeMap<u64, &RobotCommand>> =
+        messages.commands.iter().map(|cs| cs.iter().map(|c| (c.answers_tick, c)).collect()).collect();
+    let mut bus = InProcess::new(n, 4);
+    let clock = MockClock::new(0);
+    for first in &messages.commands[0] {
+        let k = first.answers_tick;
+        let samples: Option<Vec<&RobotSample>> = by_tick.iter().map(|m| m.get(&k).copied()).collect();
+        let Some(samples) = samples else {
+            // A tick the recording lacks for some robot: nothing to feed, counted as differing.
+            note(report, first, f64::INFINITY, f64::INFINITY);
             continue;
         };
-        let df = (0..3).map(|j| delta(replayed.force_n[j], recorded.force_n[j])).fold(0.0, f64::max);
-        let dt = delta(replayed.t_local_s, recorded.t_local_s);
-        report.compared += 1;
-        if replayed.answers_tick != k || df != 0.0 || dt != 0.0 {
-            note(report, recorded, df, dt);
+        for (i, s) in samples.into_iter().enumerate() {
+            let _ = bus.publish(i, s);
         }
+        bus.wake(false);
+        clock.set(first.received_ns);
+        task.step(bus.lanes(), &clock, first.received_ns);
+        for (i, sent) in recorded.iter().enumerate() {
+            if let Some(&c) = sent.get(&k) {
+                compare(report, c, bus.take(i).ok().flatten());
+            }
+        }
+    }
+}
+
+/// The replayed answer to `recorded`'s sample (`None`: the task sent none) against `recorded`:
+/// force and local time, bit for bit.
+fn compare(report: &mut ReplayReport, recorded: &RobotCommand, replayed: Option<RobotCommand>) {
+    let Some(replayed) = replayed else {
+        note(report, recorded, f64::INFINITY, f64::INFINITY);
+        return;
+    };
+    let df = (0..3).map(|j| delta(replayed.force_n[j], recorded.force_n[j])).fold(0.0, f64::max);
+    let dt = delta(replayed.t_local_s, recorded.t_local_s);
+    report.compared += 1;
+    if replayed.answers_tick != recorded.answers_tick || df != 0.0 || dt != 0.0 {
+        note(report, recorded, df, dt);
     }
 }
 

@@ -61,7 +61,7 @@ fn one_process_wired_to_every_robot_runs_the_centralized_law_as_the_simulator_do
     let controllers = processes_with(&format!("controller --centralized --domain {}", d.id()));
     assert_eq!(controllers.len(), 1, "one centralized controller process: {controllers:?}");
     assert!(processes_with(&format!("controller --robot 1 --domain {}", d.id())).is_empty());
-    let out = started.wait();
+    let out = started.wait_clean();
     assert_nothing_left(&d);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out));
 
@@ -93,20 +93,7 @@ fn one_process_wired_to_every_robot_runs_the_centralized_law_as_the_simulator_do
     let d: serde_json::Value = serde_json::from_slice(&changed.stdout).unwrap();
     assert!(d["first_difference"]["tick"].as_u64().unwrap() <= 2, "{d}");
 
-    let late = s["late_commands"].as_u64().unwrap();
-    if late == 0 {
-        for f in ["load.csv", "robots.csv"] {
-            let same = std::fs::read(rt.join(f)).unwrap() == std::fs::read(sim.join(f)).unwrap();
-            assert!(same, "no late command, yet {f} differs from the simulator's");
-        }
-    } else {
-        // Up to the first late tick the runs are the same (row k + 1 is tick k).
-        let first = first_late_tick(&rt.join("recording.mcap")).expect("a late tick") as usize;
-        let lines = |p: &Path| std::fs::read_to_string(p).unwrap().lines().map(str::to_string).collect::<Vec<_>>();
-        let (a, b) = (lines(&rt.join("load.csv")), lines(&sim.join("load.csv")));
-        assert!(a[..=first + 1] == b[..=first + 1], "load.csv differs before the first late tick {first}");
-        eprintln!("note: {late} late commands (first at tick {first})");
-    }
+    compare_with_simulator(&rt, &sim, 3);
 }
 
 #[test]

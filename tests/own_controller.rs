@@ -11,7 +11,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use common::*;
 use cotransport_runtime::Domain;
@@ -57,11 +57,11 @@ fn run_watching(d: &Domain, dir: &Path, args: &[&str]) -> (std::process::Output,
         }
     }
     seen.sort_by(|a, b| a.1.cmp(&b.1));
-    (started.wait(), seen)
+    (started.wait_clean(), seen)
 }
 
 /// Every command the run's controllers sent equals the built-in law's on the same samples;
-/// with no late command, the run's series are the simulator's.
+/// the run's series are the simulator's (up to the first late tick, if a command was late).
 fn assert_built_in_law(dir: &Path, tmp: &Path) {
     let o = Command::new(exe()).arg("replay").arg(dir).arg("--json").output().unwrap();
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
@@ -71,21 +71,14 @@ fn assert_built_in_law(dir: &Path, tmp: &Path) {
     let s = json(&dir.join("summary.json"));
     // The program counts its allocations (program::main refuses to run otherwise): none.
     assert_eq!(s["timing"]["allocations_per_tick"]["controller_max"], 0.0, "{}", s["timing"]);
-    if s["late_commands"] == 0 {
-        let sim = tmp.join("sim");
-        let o = Command::new(exe())
-            .args(["sim", "paper-trapezoid", "--duration", "3", "--quiet", "--out"])
-            .arg(&sim)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", text(&o));
-        for f in ["load.csv", "robots.csv"] {
-            let (a, b) = (std::fs::read(dir.join(f)).unwrap(), std::fs::read(sim.join(f)).unwrap());
-            assert!(a == b, "no late command, yet {f} differs from the simulator's");
-        }
-    } else {
-        eprintln!("note: {} late commands: replay checked the controllers' commands", s["late_commands"]);
-    }
+    let sim = tmp.join("sim");
+    let o = Command::new(exe())
+        .args(["sim", "paper-trapezoid", "--duration", "3", "--quiet", "--out"])
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    compare_with_simulator(dir, &sim, 3);
 }
 
 #[test]
@@ -134,36 +127,37 @@ fn bad_programs_get_clear_errors() {
         let dir = tmp.join(tag);
         let mut a = vec!["--duration", "1", "--controller-program", program];
         a.extend_from_slice(extra);
-        let t = Instant::now();
         let out = run(&d, &dir, &a);
         assert_nothing_left(&d);
-        (out, t.elapsed())
+        out
     };
 
     // Refused before anything starts: exit 2, the flag and the problem named.
-    let (o, _) = run_with("a", "/no/such/own-controller", &[]);
+    let o = run_with("a", "/no/such/own-controller", &[]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(text(&o).contains("--controller-program /no/such/own-controller") && text(&o).contains("not found"));
     let plain = tmp.join("plain");
     std::fs::write(&plain, "").unwrap();
-    let (o, _) = run_with("b", plain.to_str().unwrap(), &[]);
+    let o = run_with("b", plain.to_str().unwrap(), &[]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(text(&o).contains("not executable"), "{}", text(&o));
-    let (o, _) = run_with("c", &format!("7={}", own_controller().display()), &[]);
+    let o = run_with("c", &format!("7={}", own_controller().display()), &[]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(text(&o).contains("robot 7 is out of range"), "{}", text(&o));
 
     // Exits at once (and again, restarted): the run fails, naming robot 2's controller.
     let dies = script(&tmp, "dies", "echo 'own law: no gains' >&2; exit 4");
-    let (o, took) = run_with("d", &format!("2={dies}"), &["--connect-timeout", "3"]);
-    assert_ne!(o.status.code(), Some(0), "{}", text(&o));
-    assert!(text(&o).contains("controller 2") || text(&o).contains("robot 2"), "{}", text(&o));
-    assert!(took < Duration::from_secs(20), "{took:?}: {}", text(&o));
+    let o = run_with("d", &format!("2={dies}"), &["--connect-timeout", "3"]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let said = text(&o);
+    assert!(said.contains("the run did not start") && said.contains("robot 2's controller did not connect"), "{said}");
+    let log = std::fs::read_to_string(tmp.join("d/logs/controller-2.log")).unwrap();
+    assert!(log.contains("own law: no gains"), "its stderr is in its log: {log}");
 
     // Never connects: the plant's connect timeout names it.
     let sleeps = script(&tmp, "sleeps", "exec sleep 60");
-    let (o, took) = run_with("e", &format!("3={sleeps}"), &["--connect-timeout", "2"]);
-    assert_ne!(o.status.code(), Some(0), "{}", text(&o));
-    assert!(text(&o).contains("robot 3"), "{}", text(&o));
-    assert!(took < Duration::from_secs(20), "{took:?}: {}", text(&o));
+    let o = run_with("e", &format!("3={sleeps}"), &["--connect-timeout", "2"]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let said = text(&o);
+    assert!(said.contains("the run did not start") && said.contains("robot 3's controller did not connect"), "{said}");
 }

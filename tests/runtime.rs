@@ -8,35 +8,6 @@ use std::time::{Duration, Instant};
 
 use common::*;
 
-fn lines(p: &std::path::Path) -> Vec<String> {
-    std::fs::read_to_string(p).unwrap().lines().map(str::to_string).collect()
-}
-
-/// Compares a real-time run's series with the simulator's: identical when no command was late,
-/// identical up to the first late tick otherwise (the difference is then reported, not hidden).
-/// Returns the late count.
-fn compare_with_simulator(rt: &std::path::Path, sim: &std::path::Path, robots: usize) -> u64 {
-    let summary = json(&rt.join("summary.json"));
-    let late = summary["late_commands"].as_u64().unwrap();
-    let (a, b) = (lines(&rt.join("load.csv")), lines(&sim.join("load.csv")));
-    let (ra, rb) = (lines(&rt.join("robots.csv")), lines(&sim.join("robots.csv")));
-    assert_eq!(a.len(), b.len(), "every tick recorded");
-    assert_eq!(ra.len(), rb.len());
-    if late == 0 {
-        assert!(a == b, "no late command, yet load.csv differs from the simulator's");
-        assert!(ra == rb, "no late command, yet robots.csv differs from the simulator's");
-        assert_eq!(std::fs::read(rt.join("summary.json")).ok().map(|_| ()), Some(()));
-    } else {
-        let first = first_late_tick(&rt.join("recording.mcap")).expect("a late tick in the telemetry") as usize;
-        // Row k + 1 (after the header) is tick k. The load's state at the late tick is still
-        // exact; the command applied at it (robots.csv's cmd) is the first thing to differ.
-        assert!(a[..=first + 1] == b[..=first + 1], "load.csv differs before the first late tick {first}");
-        assert!(ra[..=first * robots] == rb[..=first * robots], "robots.csv differs before tick {first}");
-        eprintln!("note: {late} late commands (first at tick {first}): the series match the simulator's up to it");
-    }
-    late
-}
-
 #[test]
 fn trapezoid_through_real_processes_matches_the_simulator() {
     let d = domain("i");

@@ -81,9 +81,29 @@ impl Started {
         Self { child: Some(child), domain: domain.clone() }
     }
 
-    /// Waits for it to end.
+    /// Waits for it to end. (What it left is swept when `self` drops, here: an
+    /// [`assert_nothing_left`] after this finds nothing whatever the run left; use
+    /// [`Started::wait_clean`] to check.)
     pub fn wait(mut self) -> Output {
         self.child.take().unwrap().wait_with_output().unwrap()
+    }
+
+    /// Waits for it to end and asserts that it left nothing of its domain — no process, no
+    /// file, nothing staged — before the guard sweeps the domain (so the test still cleans up
+    /// when this fails).
+    pub fn wait_clean(mut self) -> Output {
+        let out = self.child.take().unwrap().wait_with_output().unwrap();
+        let procs = wait_no_processes(&self.domain, Duration::from_secs(5));
+        let files = self.domain.leftovers();
+        let staged = self.domain.stage_dir().exists();
+        let id = self.domain.id().to_string();
+        drop(self);
+        assert!(
+            procs.is_empty() && files.is_empty() && !staged,
+            "domain {id} left processes {procs:?}, files {files:?}, staged files: {staged}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out
     }
 
     /// Its pid.
@@ -112,7 +132,7 @@ impl Drop for Started {
 pub fn run(domain: &Domain, dir: &Path, args: &[&str]) -> Output {
     let mut a = vec!["run", "--domain", domain.id(), "--out", dir.to_str().unwrap()];
     a.extend_from_slice(args);
-    Started::spawn(domain, &a).wait()
+    Started::spawn(domain, &a).wait_clean()
 }
 
 /// Asserts nothing of the domain is left: no process, no file, nothing staged.
@@ -185,4 +205,34 @@ pub fn first_late_tick(recording: &Path) -> Option<u64> {
         }
     }
     None
+}
+
+/// The lines of a text file.
+pub fn lines(p: &std::path::Path) -> Vec<String> {
+    std::fs::read_to_string(p).unwrap().lines().map(str::to_string).collect()
+}
+
+/// Compares a real-time run's series with the simulator's: identical when no command was late,
+/// identical up to the first late tick otherwise (the difference is then reported, not hidden).
+/// Returns the late count.
+pub fn compare_with_simulator(rt: &std::path::Path, sim: &std::path::Path, robots: usize) -> u64 {
+    let summary = json(&rt.join("summary.json"));
+    let late = summary["late_commands"].as_u64().unwrap();
+    let (a, b) = (lines(&rt.join("load.csv")), lines(&sim.join("load.csv")));
+    let (ra, rb) = (lines(&rt.join("robots.csv")), lines(&sim.join("robots.csv")));
+    assert_eq!(a.len(), b.len(), "every tick recorded");
+    assert_eq!(ra.len(), rb.len());
+    if late == 0 {
+        assert!(a == b, "no late command, yet load.csv differs from the simulator's");
+        assert!(ra == rb, "no late command, yet robots.csv differs from the simulator's");
+        assert_eq!(std::fs::read(rt.join("summary.json")).ok().map(|_| ()), Some(()));
+    } else {
+        let first = first_late_tick(&rt.join("recording.mcap")).expect("a late tick in the telemetry") as usize;
+        // Row k + 1 (after the header) is tick k. The load's state at the late tick is still
+        // exact; the command applied at it (robots.csv's cmd) is the first thing to differ.
+        assert!(a[..=first + 1] == b[..=first + 1], "load.csv differs before the first late tick {first}");
+        assert!(ra[..=first * robots] == rb[..=first * robots], "robots.csv differs before tick {first}");
+        eprintln!("note: {late} late commands (first at tick {first}): the series match the simulator's up to it");
+    }
+    late
 }

@@ -14,7 +14,7 @@ use cotransport_record::summary::RunRecorder;
 use cotransport_run::config::{Placement, RunConfig, ScenarioSource, Supervision, CONFIG_VERSION};
 use cotransport_run::domains::RunDescriptor;
 use cotransport_run::progress;
-use cotransport_scenario::scenario::{RunMode, Scenario, ScenarioError, TimeMode};
+use cotransport_scenario::scenario::{RunMode, Scenario, TimeMode};
 use cotransport_scenario::{ConfigError, RobotId, UsageError};
 use cotransport_sim::identify::identify;
 use cotransport_sim::Simulator;
@@ -448,19 +448,8 @@ pub fn main() -> ExitCode {
     }
 }
 
-/// The exit code of an error: 2 for bad input ([`ConfigError`], [`ScenarioError`],
-/// [`UsageError`]: nothing was started), else 1.
-pub fn exit_code(e: &anyhow::Error) -> u8 {
-    for c in e.chain() {
-        if let Some(c) = c.downcast_ref::<ConfigError>() {
-            return c.exit_code();
-        }
-        if c.downcast_ref::<ScenarioError>().is_some() || c.downcast_ref::<UsageError>().is_some() {
-            return cotransport_scenario::EXIT_BAD_INPUT;
-        }
-    }
-    1
-}
+/// The exit code of an error ([`cotransport_run::exit_code`]).
+pub use cotransport_run::exit_code;
 
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {

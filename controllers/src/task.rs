@@ -314,6 +314,10 @@ pub struct CentralizedTask {
     /// simulator's).
     warmup: u64,
     alloc_base: u64,
+    /// Samples of another robot than their transport's (a broken wiring: must stay 0).
+    foreign: u64,
+    /// Failed receives and sends.
+    port_errors: u64,
 }
 
 impl CentralizedTask {
@@ -329,6 +333,8 @@ impl CentralizedTask {
             answered: 0,
             warmup: u64::MAX,
             alloc_base: 0,
+            foreign: 0,
+            port_errors: 0,
         }
     }
 
@@ -342,6 +348,12 @@ impl CentralizedTask {
     /// Ticks answered so far.
     pub fn answered(&self) -> u64 {
         self.answered
+    }
+
+    /// Samples that came on another robot's transport (must stay 0), and failed receives and
+    /// sends, so far.
+    pub fn errors(&self) -> (u64, u64) {
+        (self.foreign, self.port_errors)
     }
 
     /// Heap allocations of the calling thread since the warm-up ended (0 before).
@@ -364,8 +376,9 @@ impl CentralizedTask {
     pub fn step<T: ControllerTransport, C: Clock>(&mut self, transports: &mut [T], clock: &C, woke: u64) -> Step {
         let (mut fresh, mut warm) = (0, 0);
         for (i, t) in transports.iter_mut().enumerate() {
-            if let Ok(Some(s)) = t.newest() {
-                if s.robot as usize == i + 1 {
+            match t.newest() {
+                Ok(Some(s)) if s.robot as usize != i + 1 => self.foreign += 1,
+                Ok(Some(s)) => {
                     self.samples[i] = s;
                     if s.flags & RobotSample::FLAG_WARMUP == 0 {
                         fresh += 1;
@@ -373,6 +386,8 @@ impl CentralizedTask {
                         warm += 1;
                     }
                 }
+                Ok(None) => {}
+                Err(_) => self.port_errors += 1,
             }
         }
         if warm == transports.len() {
@@ -400,7 +415,9 @@ impl CentralizedTask {
             let latency = woke as i64 - self.samples[i].published_ns as i64;
             stamp(c, i as u32 + 1, self.t_local_s[i], woke, latency, alloc);
             c.sent_ns = clock.now_ns();
-            let _ = t.send(c);
+            if t.send(c).is_err() {
+                self.port_errors += 1;
+            }
         }
         Step::Answered { tick: s0.tick, epoch_ns: s0.epoch_ns, last: s0.flags & RobotSample::FLAG_LAST != 0 }
     }
@@ -420,7 +437,9 @@ impl CentralizedTask {
             c.answers_tick = RobotCommand::WARMUP;
             c.robot = i as u32 + 1;
             c.sent_ns = clock.now_ns();
-            let _ = t.send(c);
+            if t.send(c).is_err() {
+                self.port_errors += 1;
+            }
         }
     }
 }

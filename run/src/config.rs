@@ -499,6 +499,11 @@ impl RunConfig {
         if !self.controller_programs.is_empty() {
             return conflict("--controller-program replaces per-robot controllers; drop it");
         }
+        if self.controller_wrapper.is_some() {
+            return conflict(
+                "--controller-wrapper starts per-robot controllers (e.g. in a robot's network namespace); drop it",
+            );
+        }
         if let Some(f) = self.scenario.faults.iter().find(|f| f.robot().is_some()) {
             return conflict(&format!(
                 "a fault aimed at one robot's controller ({}) would hit every robot's; drop it",

@@ -16,3 +16,19 @@ pub mod supervisor;
 
 pub use config::RunConfig;
 pub use domains::read_run_config;
+
+/// The exit code of an error: 2 for bad input ([`ConfigError`](cotransport_scenario::ConfigError), [`ScenarioError`](cotransport_scenario::ScenarioError),
+/// [`UsageError`](cotransport_scenario::UsageError): nothing was started), else 1.
+pub fn exit_code(e: &anyhow::Error) -> u8 {
+    for c in e.chain() {
+        if let Some(c) = c.downcast_ref::<cotransport_scenario::ConfigError>() {
+            return c.exit_code();
+        }
+        if c.downcast_ref::<cotransport_scenario::ScenarioError>().is_some()
+            || c.downcast_ref::<cotransport_scenario::UsageError>().is_some()
+        {
+            return cotransport_scenario::EXIT_BAD_INPUT;
+        }
+    }
+    1
+}

@@ -412,7 +412,8 @@ pub const CENTRALIZED_CONTROLLER: &str = "controller-centralized";
 /// controllers' one core, waits on that core's wake word (every robot's slot registered in
 /// it, so the word is bumped once every robot's sample is out), and answers each tick once it
 /// has every robot's sample ([`CentralizedTask`](cotransport_controllers::CentralizedTask)):
-/// lockstep only, no per-robot faults, no restart (the launcher refuses those for it).
+/// lockstep only, no per-robot faults, no wrapper (the launcher refuses those), and never
+/// restarted, whatever `--restart` says (its failure fails the run).
 pub fn centralized_main(cfg: &RunConfig, report: Option<&Path>) -> Result<ExitCode> {
     die_with_parent(libc::SIGKILL);
     // SAFETY: setting a signal disposition.
@@ -444,19 +445,21 @@ pub fn centralized_main(cfg: &RunConfig, report: Option<&Path>) -> Result<ExitCo
     let mut timeout = wait.max(plant_timeout);
     let poll = plant_timeout.min(Duration::from_millis(100));
     let mut status: Option<PlantStatus> = None;
-    let mut last_seen = Instant::now();
+    let mut last_seen = cotransport_runtime::monotonic_ns();
     let mut first_tick = None;
-    let mut idle = 0;
+    let (mut idle, mut wait_errors) = (0, 0);
     let ending = loop {
         let woke = match cotransport_runtime::transport::ControllerTransport::wait_wake(&mut ports[0], poll) {
             Ok(true) => cotransport_runtime::monotonic_ns(),
-            _ => {
-                if last_seen.elapsed() > timeout {
+            woke => {
+                wait_errors += u64::from(woke.is_err());
+                let now = cotransport_runtime::monotonic_ns();
+                if now.saturating_sub(last_seen) > timeout.as_nanos() as u64 {
                     if status.is_none() {
                         status = PlantStatus::open(&domain);
                     }
                     if status.as_ref().is_some_and(PlantStatus::plant_alive) {
-                        last_seen = Instant::now();
+                        last_seen = now;
                         continue;
                     }
                     break Ending::PlantLost;
@@ -469,7 +472,7 @@ pub fn centralized_main(cfg: &RunConfig, report: Option<&Path>) -> Result<ExitCo
             cotransport_controllers::Step::Idle => idle += 1,
             cotransport_controllers::Step::Answered { tick, last, .. } => {
                 first_tick.get_or_insert(tick);
-                last_seen = Instant::now();
+                last_seen = woke;
                 timeout = plant_timeout;
                 if last {
                     break Ending::Last;
@@ -478,14 +481,15 @@ pub fn centralized_main(cfg: &RunConfig, report: Option<&Path>) -> Result<ExitCo
         }
     };
     let answered = task.answered();
+    let (foreign, port_errors) = task.errors();
     let r = ControllerReport {
         robot: 0,
         answered,
-        foreign: 0,
+        foreign,
         idle_wakeups: idle,
         allocations_after_warmup: task.allocations_after_warmup(),
         counted: answered.saturating_sub(WARMUP_TICKS),
-        port_errors: 0,
+        port_errors: port_errors + wait_errors,
         first_tick,
         faulted: 0,
         ending,
@@ -493,6 +497,9 @@ pub fn centralized_main(cfg: &RunConfig, report: Option<&Path>) -> Result<ExitCo
     drop(ports);
     let name = CENTRALIZED_CONTROLLER.to_string();
     write_report(report, &ProcessReport::controller(name, granted, &req, &r, TransportKind::Iceoryx2))?;
+    if r.foreign > 0 {
+        bail!("{CENTRALIZED_CONTROLLER} received {} samples on another robot's port: the wiring is broken", r.foreign);
+    }
     Ok(match r.ending {
         Ending::Last | Ending::Stopped => ExitCode::SUCCESS,
         Ending::PlantLost => {

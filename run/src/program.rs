@@ -101,8 +101,7 @@ where
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {name}: {e:#}");
-            let bad_input = e.chain().any(|c| c.downcast_ref::<ConfigError>().is_some());
-            ExitCode::from(if bad_input { cotransport_scenario::EXIT_BAD_INPUT } else { 1 })
+            ExitCode::from(crate::exit_code(&e))
         }
     }
 }

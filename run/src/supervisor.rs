@@ -832,13 +832,19 @@ impl Supervisor {
     fn shut_down(&mut self) -> Ending {
         self.pb.set_message(format!("run {}: stopping, writing the summary", self.cfg.scenario.name));
         let plant_status = self.procs.plant.end(Duration::ZERO);
-        let plant_died = !plant_status.success() && !self.interrupted;
         let died_at = self.clock.tick();
+        // A plant that failed before its first tick (a controller that never connected, a
+        // controller program that exits at once) did not die mid-run: the run did not start,
+        // and the plant's own reason says why (exit 1, below).
+        let failed_to_start = !plant_status.success() && !self.interrupted && died_at.is_none();
+        let plant_died = !plant_status.success() && !self.interrupted && !failed_to_start;
         self.injector.plant_ended(died_at);
         let grace = Duration::from_secs_f64(self.cfg.plant_timeout_s + 1.0);
-        for p in self.procs.controllers.iter_mut().chain(self.procs.centralized.iter_mut()) {
+        for p in self.procs.controllers.iter_mut() {
             p.end(grace);
         }
+        // The centralized baseline's one controller is every robot's: its failure is the run's.
+        let centralized = self.procs.centralized.as_mut().map(|p| p.end(grace)).filter(|st| !st.success());
         let rec_status = self.procs.recorder.end(Duration::from_secs(60));
         self.procs.stop();
         let mut failure = self.failure.take();
@@ -846,9 +852,18 @@ impl Supervisor {
             failure = Some(format!("{e:#}"));
         }
         let leftovers = self.guard.domain.leftovers();
-        if plant_died && !self.injector.injected(FaultKind::KillPlant) && failure.is_none() {
-            failure =
-                Some(format!("the plant failed ({}): {}", died_of(&plant_status), log_tail(&self.guard.dir, "plant")));
+        let plant_reason =
+            || format!("the plant failed ({}): {}", died_of(&plant_status), log_tail(&self.guard.dir, "plant"));
+        if failed_to_start {
+            failure = Some(format!("the run did not start: {}", plant_reason()));
+        } else if plant_died && !self.injector.injected(FaultKind::KillPlant) && failure.is_none() {
+            failure = Some(plant_reason());
+        }
+        if let (Some(st), None, false) = (centralized, &failure, plant_died) {
+            failure = Some(format!(
+                "the centralized controller failed ({st}): {}; every robot was left in safe mode from then on",
+                log_tail(&self.guard.dir, crate::processes::CENTRALIZED_CONTROLLER)
+            ));
         }
         Ending { interrupted: self.interrupted, plant_status, plant_died, died_at, rec_status, failure, leftovers }
     }
@@ -921,12 +936,6 @@ impl Supervisor {
 fn exit_code(ending: &Ending, summary: Option<&Summary>, placement: &Placement, domain: &Domain) -> u8 {
     if !ending.leftovers.is_empty() {
         eprintln!("error: files of domain {} are left: {:?}", domain.id(), ending.leftovers);
-        return 1;
-    }
-    // The plant failed before its first tick (a controller that never connected, a program
-    // that exits at once): the run did not start; the plant's own reason says why.
-    if let (true, None, Some(f)) = (ending.plant_died, ending.died_at, &ending.failure) {
-        eprintln!("error: the run did not start: {f}");
         return 1;
     }
     if ending.plant_died {

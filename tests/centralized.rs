@@ -128,3 +128,21 @@ fn what_the_centralized_process_cannot_do_is_refused_before_anything_starts() {
     assert!(text(&o).contains("not \"centralized\""), "{}", text(&o));
     assert_nothing_left(&d);
 }
+
+#[test]
+fn a_dead_centralized_controller_fails_the_run() {
+    let _one = one_run_at_a_time();
+    let (_t, tmp) = tmp();
+    let file = centralized_scenario(&tmp);
+    let (d, dir) = (domain("y"), tmp.join("dead"));
+    let started =
+        Started::spawn(&d, &["run", &file, "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "3"]);
+    assert!(wait_for_tick(&d, 1000, Duration::from_secs(30)), "the run never reached tick 1000");
+    let pids = processes_with(&format!("controller --centralized --domain {}", d.id()));
+    assert_eq!(pids.len(), 1, "{pids:?}");
+    signal(pids[0], libc::SIGKILL);
+    let out = started.wait_clean();
+    // Every robot lost its controller: the run fails, and says which process failed.
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out));
+    assert!(text(&out).contains("the centralized controller failed (signal: 9 (SIGKILL))"), "{}", text(&out));
+}

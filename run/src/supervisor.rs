@@ -373,6 +373,17 @@ fn log_tail(dir: &Path, name: &str) -> String {
     lines[lines.len().saturating_sub(3)..].join(" | ")
 }
 
+/// What a process said last in its log, as `": …"` to append to a message (nothing when it
+/// said nothing, e.g. SIGKILLed).
+fn said_in_log(dir: &Path, name: &str) -> String {
+    let tail = log_tail(dir, name);
+    if tail.is_empty() {
+        tail
+    } else {
+        format!(": {tail}")
+    }
+}
+
 /// A fault of the run: one the launcher injects, or one the controllers inject on their own.
 struct Injection {
     fault: Fault,
@@ -814,10 +825,10 @@ impl Supervisor {
             if let Some(st) = self.procs.centralized.as_mut().and_then(Proc::poll) {
                 if !st.success() && !self.centralized_died {
                     self.centralized_died = true;
-                    let tail = log_tail(&self.guard.dir, crate::processes::CENTRALIZED_CONTROLLER);
+                    let said = said_in_log(&self.guard.dir, crate::processes::CENTRALIZED_CONTROLLER);
                     self.pb.suspend(|| {
                         eprintln!(
-                            "warning: the centralized controller died ({st}): {tail}; it is not restarted, every robot stays in safe mode"
+                            "warning: the centralized controller died ({st}){said}; it is not restarted, every robot stays in safe mode"
                         )
                     });
                 }
@@ -861,8 +872,8 @@ impl Supervisor {
         }
         if let (Some(st), None, false) = (centralized, &failure, plant_died) {
             failure = Some(format!(
-                "the centralized controller failed ({st}): {}; every robot was left in safe mode from then on",
-                log_tail(&self.guard.dir, crate::processes::CENTRALIZED_CONTROLLER)
+                "the centralized controller failed ({st}){}; every robot was left in safe mode from then on",
+                said_in_log(&self.guard.dir, crate::processes::CENTRALIZED_CONTROLLER)
             ));
         }
         Ending { interrupted: self.interrupted, plant_status, plant_died, died_at, rec_status, failure, leftovers }

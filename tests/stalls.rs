@@ -88,7 +88,9 @@ fn a_plant_paused_80_ms_mid_move_delays_ticks_and_changes_no_number() {
     assert_eq!(s["late_commands"], 0, "no command is charged to a controller");
     assert!(same_file(&dir.join("load.csv"), &sim.join("load.csv")), "load.csv is the simulator's");
     assert!(same_file(&dir.join("robots.csv"), &sim.join("robots.csv")), "robots.csv is the simulator's");
-    let delayed = delays_of_at_least(&dir, 80.0);
+    // The pause delays the next tick by its length less what of it fell before that tick's
+    // deadline: at least 80 ms less one period (the same rule as the core's stall below).
+    let delayed = delays_of_at_least(&dir, 79.0);
     assert!(!delayed.is_empty(), "the plant's report names the delayed tick");
     eprintln!("ticks delayed by the pause: {delayed:?}");
 }

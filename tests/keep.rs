@@ -147,8 +147,9 @@ fn clean_moves_what_a_killed_recorder_staged_into_the_run_directory_and_repairs_
     let dir = tmp.join("run");
     // The launcher and its recorder killed at once: the files stay staged, the MCAP unfinished.
     let (run, _) = kill_three_seconds_in(&d, &dir, true);
-    assert!(d.stage_dir().join("load.csv").exists(), "staged in {}", d.stage_dir().display());
-    assert!(!dir.join("load.csv").exists());
+    // Staged: the bag, not yet the series (they are written from it when the run ends).
+    assert!(d.stage_dir().join("recording.mcap").exists(), "staged in {}", d.stage_dir().display());
+    assert!(!d.stage_dir().join("load.csv").exists() && !dir.join("load.csv").exists());
     let dry = cli(&["clean", "--dry-run", d.id()]);
     assert!(text(&dry.stdout).contains(&format!("would move {}", d.stage_dir().display())), "{}", text(&dry.stdout));
     assert!(d.stage_dir().exists(), "--dry-run moves nothing");
@@ -163,12 +164,16 @@ fn clean_moves_what_a_killed_recorder_staged_into_the_run_directory_and_repairs_
     assert!(out.status.success(), "{said}{}", text(&out.stderr));
     assert!(said.contains(&format!("staged files into {}", dir.display())), "{said}");
     assert!(said.contains("repaired") && said.contains("recording.mcap"), "{said}");
+    assert!(said.contains(&format!("wrote the series in {} from the bag", dir.display())), "{said}");
     assert_nothing_left(&d);
-    let last = whole_series(&dir);
-    assert!(last >= 2000, "the series flushed every 50 ms reach tick {last}");
-    // Repaired: its complete chunks (written as the messages came, apart from the series).
+    // Repaired: its complete chunks (the bag's last, unfinished chunk is lost: 1 MiB, under a
+    // second at 3 robots).
     let kept = readable_mcap(&dir.join("recording.mcap"));
-    assert!(kept >= 1000, "the MCAP file keeps ticks 0–{kept}");
+    assert!(kept >= 2000, "the MCAP file keeps ticks 0–{kept} of 3 000");
+    // The series hold what the bag holds: every tick up to its last whole one (the telemetry
+    // of the last drain may be in the bag without every robot's state).
+    let last = whole_series(&dir);
+    assert!(last <= kept && kept - last < 20, "the series end at tick {last}, the bag's telemetry at {kept}");
     // And the bag's metadata.yaml written anew from the repaired part.
     let meta = cotransport_record::bag_metadata::BagMetadata::read(&dir).expect("clean wrote metadata.yaml");
     assert_eq!(meta.files.iter().map(|f| f.path.as_str()).collect::<Vec<_>>(), ["recording.mcap"]);

@@ -190,6 +190,19 @@ pub enum BagError {
         /// Robots in the file.
         robots: usize,
     },
+    /// A telemetry message's robots are not the run's (the bag is another run's, or its
+    /// scenario was changed).
+    #[error("recording {path}: the telemetry of tick {tick} has {found} robots, the run has {robots}")]
+    TelemetryRobots {
+        /// The file.
+        path: PathBuf,
+        /// The tick.
+        tick: u64,
+        /// Robots in the message.
+        found: usize,
+        /// Robots in the run.
+        robots: usize,
+    },
     /// More robots than the file or the message can hold.
     #[error("recording {path}: {what} has {robots} robots, at most {max} are supported")]
     TooManyRobots {
@@ -388,10 +401,16 @@ impl BagWriter {
                     id
                 }
             };
-            let meta = BTreeMap::from([(
-                "offered_qos_profiles".to_string(),
-                crate::bag_metadata::offered_qos_profiles_yaml(&topic),
-            )]);
+            let meta = BTreeMap::from([
+                (
+                    crate::bag_metadata::CHANNEL_QOS_KEY.to_string(),
+                    crate::bag_metadata::offered_qos_profiles_yaml(&topic),
+                ),
+                (
+                    crate::bag_metadata::CHANNEL_TYPE_HASH_KEY.to_string(),
+                    ros2::type_hash(type_name).expect("every recorded type has its .msg files"),
+                ),
+            ]);
             let id = writer
                 .add_channel(schema, &topic, MESSAGE_ENCODING, &meta)
                 .map_err(mcap_err(&format!("adding channel {topic}")))?;
@@ -971,7 +990,7 @@ pub fn read_telemetry(path: &Path) -> Result<Vec<PlantTelemetryMsg<'static, Vec<
     Ok(out)
 }
 
-fn sample_from_msg(m: &RobotState<'_>) -> RobotSample {
+pub(crate) fn sample_from_msg(m: &RobotState<'_>) -> RobotSample {
     let mut law_state = [0.0; LAW_STATE_LEN];
     law_state.copy_from_slice(&m.law_state[..LAW_STATE_LEN]);
     RobotSample {

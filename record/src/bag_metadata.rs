@@ -34,6 +34,9 @@
 //! empty. rosbag2 Jazzy records the hash its publishers announce and writes an empty one when
 //! it cannot tell; nothing in its reader or player needs it. The `rosbags` reader checks a
 //! non-empty hash against the type definition in the file and refuses the bag if they differ.
+//! The recorder gives every channel its type's hash (`topic_type_hash` in the channel's
+//! metadata, as rosbag2's MCAP storage keeps it; computed by `ros2::type_hash`), so the
+//! `metadata.yaml` written from the files carries it.
 //!
 //! Parsing uses `yaml-rust2`'s parser; the emitter is the fixed layout above, written by hand.
 //! Strings are written plain where that cannot be read back as anything but that string, and

@@ -7,6 +7,7 @@
 
 pub mod bag;
 pub mod bag_metadata;
+pub mod derive;
 pub mod faults;
 pub mod incidents;
 pub mod output;

@@ -134,6 +134,147 @@ pub fn definition(type_name: &str) -> Option<String> {
     Some(out)
 }
 
+/// One field of a type, as ROS 2's type description holds it (`type_description_interfaces`'
+/// `Field` and `FieldType`).
+struct FieldDescription {
+    name: String,
+    /// `FieldType.type_id`: the element type, plus 48 (fixed array), 96 (bounded sequence) or
+    /// 144 (unbounded sequence).
+    type_id: u8,
+    /// The array's length or the sequence's bound (0 otherwise).
+    capacity: u64,
+    /// A bounded string's bound (0 otherwise).
+    string_capacity: u64,
+    /// `pkg/msg/Type` of a nested type ("" otherwise).
+    nested_type_name: String,
+}
+
+/// `FieldType`'s id of a primitive element type (`type_description_interfaces/msg/FieldType`).
+fn primitive_type_id(name: &str) -> Option<u8> {
+    Some(match name {
+        "int8" => 2,
+        "uint8" => 3,
+        "int16" => 4,
+        "uint16" => 5,
+        "int32" => 6,
+        "uint32" => 7,
+        "int64" => 8,
+        "uint64" => 9,
+        "float32" => 10,
+        "float64" => 11,
+        "char" => 13,
+        "wchar" => 14,
+        "bool" => 15,
+        "byte" => 16,
+        "string" => 17,
+        "wstring" => 18,
+        _ => return None,
+    })
+}
+
+/// The fields of a `.msg` text of `package`, in order; constants are not fields. `None` for a
+/// line this module cannot read (a bound that is not a number).
+fn field_descriptions(text: &str, package: &str) -> Option<Vec<FieldDescription>> {
+    let mut out = Vec::new();
+    for line in text.lines() {
+        let line = line.split('#').next().unwrap_or("").trim();
+        let Some(ty) = line.split_whitespace().next() else { continue };
+        let rest = line[ty.len()..].trim_start();
+        let name: String = rest.chars().take_while(|c| !c.is_whitespace() && *c != '=').collect();
+        if rest[name.len()..].trim_start().starts_with('=') {
+            continue;
+        }
+        let (element, increment, capacity) = match ty.find('[') {
+            None => (ty, 0, 0),
+            Some(i) => {
+                let bound = ty[i + 1..].strip_suffix(']')?;
+                match bound.strip_prefix("<=") {
+                    _ if bound.is_empty() => (&ty[..i], 144, 0),
+                    Some(n) => (&ty[..i], 96, n.parse().ok()?),
+                    None => (&ty[..i], 48, bound.parse().ok()?),
+                }
+            }
+        };
+        let (type_id, string_capacity, nested_type_name) = match element.split_once("<=") {
+            // Bounded strings: FIELD_TYPE_BOUNDED_STRING (21), _WSTRING (22).
+            Some(("string", n)) => (21, n.parse().ok()?, String::new()),
+            Some(("wstring", n)) => (22, n.parse().ok()?, String::new()),
+            Some(_) => return None,
+            None => match primitive_type_id(element) {
+                Some(id) => (id, 0, String::new()),
+                None if element.contains('/') => (1, 0, full_name(element)),
+                None => (1, 0, format!("{package}/msg/{element}")),
+            },
+        };
+        out.push(FieldDescription { name, type_id: type_id + increment, capacity, string_capacity, nested_type_name });
+    }
+    Some(out)
+}
+
+/// `{"type_name": …, "fields": […]}` as Python's `json.dumps` writes it (`", "` and `": "`
+/// between items): the text REP 2011 hashes.
+fn push_type_description(out: &mut String, type_name: &str, fields: &[FieldDescription]) {
+    use std::fmt::Write;
+    let _ = write!(out, "{{\"type_name\": \"{type_name}\", \"fields\": [");
+    for (i, f) in fields.iter().enumerate() {
+        let sep = if i == 0 { "" } else { ", " };
+        let _ = write!(
+            out,
+            "{sep}{{\"name\": \"{}\", \"type\": {{\"type_id\": {}, \"capacity\": {}, \"string_capacity\": {}, \"nested_type_name\": \"{}\"}}}}",
+            f.name, f.type_id, f.capacity, f.string_capacity, f.nested_type_name
+        );
+    }
+    out.push_str("]}");
+}
+
+/// The RIHS01 type hash of `type_name` (`pkg/msg/Type`): what a Jazzy publisher announces and
+/// rosbag2 records as the topic's `type_description_hash` (REP 2011, "Type Description
+/// Distribution"). It is the SHA-256 of the JSON of the type's description — its fields with
+/// their type ids, capacities and nested type names, then every type it references, directly or
+/// not, sorted by name — the JSON as Python's `json.dumps` writes it (rosidl generates it so).
+/// `None` for a type the recording does not use.
+pub fn type_hash(type_name: &str) -> Option<String> {
+    use sha2::{Digest, Sha256};
+    let described = |name: &str| -> Option<Vec<FieldDescription>> {
+        let package = name.split('/').next().unwrap_or("");
+        let mut fields = field_descriptions(msg_text(name)?, package)?;
+        if fields.is_empty() {
+            // rosidl gives an empty type one member.
+            fields.push(FieldDescription {
+                name: "structure_needs_at_least_one_member".into(),
+                type_id: 3,
+                capacity: 0,
+                string_capacity: 0,
+                nested_type_name: String::new(),
+            });
+        }
+        Some(fields)
+    };
+    let own = described(type_name)?;
+    let mut referenced: std::collections::BTreeMap<String, Vec<FieldDescription>> = Default::default();
+    let mut todo: Vec<String> = own.iter().map(|f| f.nested_type_name.clone()).filter(|n| !n.is_empty()).collect();
+    while let Some(name) = todo.pop() {
+        if name == type_name || referenced.contains_key(&name) {
+            continue;
+        }
+        let fields = described(&name)?;
+        todo.extend(fields.iter().map(|f| f.nested_type_name.clone()).filter(|n| !n.is_empty()));
+        referenced.insert(name, fields);
+    }
+    let mut json = String::from("{\"type_description\": ");
+    push_type_description(&mut json, type_name, &own);
+    json.push_str(", \"referenced_type_descriptions\": [");
+    for (i, (name, fields)) in referenced.iter().enumerate() {
+        if i > 0 {
+            json.push_str(", ");
+        }
+        push_type_description(&mut json, name, fields);
+    }
+    json.push_str("]}");
+    let digest = Sha256::digest(json.as_bytes());
+    Some(format!("RIHS01_{}", digest.iter().map(|b| format!("{b:02x}")).collect::<String>()))
+}
+
 /// A reused CDR output buffer: ROS 2's encapsulation header, then one message.
 #[derive(Debug, Default)]
 pub struct Cdr {
@@ -685,6 +826,26 @@ pub struct EventMsg<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The standard types' hashes as ROS 2 Jazzy's own definitions give them, computed by the
+    /// `rosbags` typestore for Jazzy (`get_typestore(Stores.ROS2_JAZZY).hash_rihs01(name)`),
+    /// which shares no code with this one. `std_msgs/msg/Header`'s is the hash rosidl ships.
+    #[test]
+    fn type_hashes_are_jazzys() {
+        for (name, hash) in [
+            ("builtin_interfaces/msg/Time", "b106235e25a4c5ed35098aa0a61a3ee9c9b18d197f398b0e4206cea9acf9c197"),
+            ("std_msgs/msg/Header", "f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01"),
+            ("geometry_msgs/msg/PoseStamped", "10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8"),
+            ("geometry_msgs/msg/WrenchStamped", "8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77"),
+            ("tf2_msgs/msg/TFMessage", "e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"),
+            ("visualization_msgs/msg/MarkerArray", "86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf"),
+            ("sensor_msgs/msg/CompressedImage", "15640771531571185e2efc8a100baf923961a4d15d5569652e6cb6691e8e371a"),
+        ] {
+            assert_eq!(type_hash(name).as_deref(), Some(format!("RIHS01_{hash}").as_str()), "{name}");
+        }
+        assert!(MSG_FILES.iter().all(|(name, _)| type_hash(name).is_some()));
+        assert_eq!(type_hash("std_msgs/msg/String"), None, "a type the recording does not use");
+    }
 
     #[test]
     fn every_definition_resolves_with_its_dependencies() {

@@ -401,7 +401,8 @@ fn put3(w: &mut impl Write, buf: &mut zmij::Buffer, v: &[f64]) -> io::Result<()>
     v.iter().try_for_each(|x| put(w, buf, *x))
 }
 
-/// Streams the time series to `load.csv` and `robots.csv`. The text is made on a thread of
+/// Streams the time series to `load.csv` and `robots.csv` (the simulator's as it runs, a
+/// real-time run's from its bag after the run: [`crate::derive`]). The text is made on a thread of
 /// its own (`series`): the analysed ticks are copied into recycled buffers and handed over, so
 /// the recorder's own thread does not format them (at 128 robots, 3 700 numbers a tick: the
 /// largest part of the recorder's work, docs/BENCHMARKS.md). Its errors surface at the next
@@ -451,30 +452,6 @@ impl SeriesWriter {
         writeln!(load, "{LOAD_HEADER}")?;
         writeln!(robots, "{ROBOTS_HEADER}")?;
         Self::spawn(load, robots)
-    }
-
-    /// Opens both files in `dir` to append to them (a recorder restarted mid-run): a partial
-    /// last line (its predecessor was killed mid-write) is cut off first; missing files are
-    /// created with their headers.
-    pub fn append(dir: &Path) -> io::Result<Self> {
-        let open = |name: &str, header: &str, cap: usize| -> io::Result<BufWriter<File>> {
-            let path = dir.join(name);
-            if !path.exists() {
-                let mut w = BufWriter::with_capacity(cap, File::create(&path)?);
-                writeln!(w, "{header}")?;
-                return Ok(w);
-            }
-            let bytes = std::fs::read(&path)?;
-            let keep = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-            let f = std::fs::OpenOptions::new().write(true).open(&path)?;
-            f.set_len(keep as u64)?;
-            let mut f = std::fs::OpenOptions::new().append(true).open(&path)?;
-            if keep == 0 {
-                writeln!(f, "{header}")?;
-            }
-            Ok(BufWriter::with_capacity(cap, f))
-        };
-        Self::spawn(open("load.csv", LOAD_HEADER, 1 << 16)?, open("robots.csv", ROBOTS_HEADER, 1 << 18)?)
     }
 
     fn spawn(mut load: BufWriter<File>, mut robots: BufWriter<File>) -> io::Result<Self> {
@@ -620,16 +597,6 @@ impl RunRecorder {
             analysis: Analysis::new(scenario),
             summary: SummaryBuilder::new(scenario, mode),
             writer: dir.map(SeriesWriter::create).transpose()?,
-            error: None,
-        })
-    }
-
-    /// A recorder that appends to the series files in `dir` (see [`SeriesWriter::append`]).
-    pub fn appending(scenario: &Scenario, mode: &str, dir: &Path) -> io::Result<Self> {
-        Ok(Self {
-            analysis: Analysis::new(scenario),
-            summary: SummaryBuilder::new(scenario, mode),
-            writer: Some(SeriesWriter::append(dir)?),
             error: None,
         })
     }

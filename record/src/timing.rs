@@ -66,9 +66,10 @@ pub struct RecorderCpu {
     pub bag_ms: f64,
     /// Assembling complete ticks: the analysis, the relay.
     pub assemble_ms: f64,
-    /// Writing the series (CSV; its own thread, `series`).
+    /// Writing the series (CSV) from the bag after the run (cotransport_record::derive): not
+    /// part of a tick's work, nor of `per_tick_us`.
     #[serde(default)]
-    pub series_ms: f64,
+    pub series_after_run_ms: f64,
     /// Flushing the series and the timing snapshots.
     pub flush_ms: f64,
     /// All of it over the ticks recorded [µs].

@@ -316,8 +316,11 @@ pub struct Recording {
 impl Recording {
     /// The recording in `dir`, if it holds a series.
     fn in_dir(dir: &Path, state: &str) -> Option<Self> {
+        // The series are written from the bag when the run ends: a live or killed recorder's
+        // directory holds only the bag's parts.
         let load = dir.join("load.csv");
-        if !load.is_file() {
+        let bag = cotransport_record::bag::bag_files(dir).is_ok_and(|f| !f.is_empty());
+        if !load.is_file() && !bag {
             return None;
         }
         let bytes = std::fs::read_dir(dir)
@@ -334,6 +337,7 @@ impl Recording {
     fn describe(&self) -> String {
         let ticks = match (self.first_tick, self.last_tick) {
             (Some(a), Some(b)) => format!("ticks {a}–{b}"),
+            _ if !self.path.join("load.csv").is_file() => "a bag, its series not written yet".into(),
             _ => "no complete tick".into(),
         };
         let size = format!("{:.1} MB", self.bytes as f64 / 1e6);
@@ -439,16 +443,23 @@ pub(crate) fn repair_series(dir: &Path, robots: Option<usize>) -> Result<(bool, 
             cut = true;
         }
     }
+    cut |= repair_timing(dir)?;
+    Ok((cut, Some(load_end.tick)))
+}
+
+/// Cuts `timing.csv` in `dir` back to its last complete row (its recorder was killed mid-write).
+/// Returns whether anything was cut.
+pub(crate) fn repair_timing(dir: &Path) -> Result<bool> {
     let timing = dir.join("timing.csv");
     if timing.is_file() {
-        let t = read(&timing, 1 << 16)?;
+        let t = tail_lines(&timing, 1 << 16).with_context(|| format!("reading {}", timing.display()))?;
         let end = t.lines.last().map_or(0, |l| l.end);
         if end > 0 && end < t.len {
             truncate(&timing, end)?;
-            cut = true;
+            return Ok(true);
         }
     }
-    Ok((cut, Some(load_end.tick)))
+    Ok(false)
 }
 
 fn truncate(path: &Path, len: u64) -> Result<()> {
@@ -469,6 +480,8 @@ pub struct Rescued {
     pub repaired: Vec<(PathBuf, u64)>,
     /// Whether the series' end was cut back to the last complete tick.
     pub series_cut: bool,
+    /// Whether the series were written anew from the bag.
+    pub series_derived: bool,
     /// The series' last tick.
     pub last_tick: Option<u64>,
 }
@@ -486,6 +499,10 @@ impl Rescued {
         }
         if self.series_cut {
             out.push(format!("cut the series in {} back to their last complete tick", dir.display()));
+        }
+        if self.series_derived {
+            let ticks = self.last_tick.map_or(String::new(), |t| format!(", up to tick {t}"));
+            out.push(format!("wrote the series in {} from the bag{ticks}", dir.display()));
         }
         out
     }
@@ -510,6 +527,19 @@ pub fn repair_run_dir(dir: &Path, robots: Option<usize>) -> Result<Rescued> {
         let custom: Vec<(&str, &str)> = custom.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
         cotransport_record::bag::write_metadata(dir, &custom)
             .with_context(|| format!("writing the bag's metadata.yaml in {}", dir.display()))?;
+    }
+    // The series come from the bag (docs/RECORDING.md, "The series come from the bag"): written
+    // anew from every part the rescue kept, when the run's descriptor says what ran.
+    let desc: Option<RunDescriptor> =
+        std::fs::read_to_string(dir.join("run.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
+    if let (false, Some(desc)) = (files.is_empty(), desc) {
+        let scenario = desc.scenario().with_context(|| format!("the run's scenario ({}/run.json)", dir.display()))?;
+        let derived = cotransport_record::derive::series_from_bag(&files, &scenario, &desc.mode, dir)
+            .with_context(|| format!("writing the series in {} from the bag", dir.display()))?;
+        r.series_derived = true;
+        r.series_cut = repair_timing(dir)?;
+        r.last_tick = derived.last_tick;
+        return Ok(r);
     }
     let (cut, last) = repair_series(dir, robots)?;
     r.series_cut = cut;

@@ -189,19 +189,19 @@ struct PhaseCpu {
     bag: u64,
     assemble: u64,
     flush: u64,
-    /// The series thread's.
-    series: u64,
+    /// Deriving the series from the bag after the run (both threads), not part of a tick's.
+    series_after: u64,
 }
 
 impl PhaseCpu {
     fn summary(&self, ticks: u64) -> cotransport_record::timing::RecorderCpu {
         let ms = |ns: u64| ns as f64 / 1e6;
-        let all = self.drain + self.bag + self.assemble + self.flush + self.series;
+        let all = self.drain + self.bag + self.assemble + self.flush;
         cotransport_record::timing::RecorderCpu {
             drain_ms: ms(self.drain),
             bag_ms: ms(self.bag),
             assemble_ms: ms(self.assemble),
-            series_ms: ms(self.series),
+            series_after_run_ms: ms(self.series_after),
             flush_ms: ms(self.flush),
             per_tick_us: all as f64 / 1e3 / ticks.max(1) as f64,
         }
@@ -745,10 +745,11 @@ fn snapshot(dir: &Path, instance: u32, seconds: f64, a: &Assembler<'_>) -> Resul
 
 /// Records a run until its last tick (or the plant's end). Returns the summary path.
 ///
-/// Instance 1 creates the series files; a later instance (the launcher restarted a dead
-/// recorder) appends to them from the first tick it sees after the last one written, and
-/// writes its own MCAP file. Every instance flushes the series every 50 ms and writes a timing
-/// snapshot every second, so a killed recorder loses only its last moments.
+/// Every instance writes its own part of the bag; a later instance (the launcher restarted a
+/// dead recorder) starts its part after the last tick the earlier parts hold whole. The one
+/// that ends the run writes the series from every part (cotransport_record::derive). Every
+/// instance writes a timing snapshot every second, so a killed recorder loses only its last
+/// moments (and the bag's last unfinished chunk, which `cotransport clean` cannot read back).
 pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     let s = o.scenario;
     let n = s.robots.len();
@@ -771,22 +772,17 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
             .with_context(|| format!("writing {}", marker.display()))?;
     }
     let rejoin = o.instance > 1;
-    // A killed predecessor's files end where their buffers did, each at another tick (robots.csv
-    // ahead of load.csv, or a row cut): cut both back to their last tick in common first, and
-    // resume after it.
-    let resume_after = if rejoin {
-        crate::domains::repair_series(work, Some(s.robots.len()))
-            .with_context(|| format!("repairing the series in {} before appending", work.display()))?
-            .1
-    } else {
-        None
-    };
-    let mut rec =
-        if rejoin { RunRecorder::appending(s, o.mode, work) } else { RunRecorder::new(s, o.mode, Some(work)) }
-            .with_context(|| format!("opening the series files in {}", work.display()))?;
+    // The analysis feeds the monitors and the summary; the series' text is derived from the
+    // bag when the run ends (cotransport_record::derive), not made while the loops run.
+    let mut rec = RunRecorder::new(s, o.mode, None)?;
     // The bag's earlier parts end where their writer died (the repair keeps complete chunks
-    // only, which may end before the series do): this part starts after the last tick they
-    // hold whole, from the history the services replay to a new subscriber.
+    // only): this part starts after the last tick they hold whole, from the history the
+    // services replay to a new subscriber.
+    if rejoin {
+        // A killed predecessor's timing.csv may end in half a row.
+        crate::domains::repair_timing(work)
+            .with_context(|| format!("repairing {} before appending", work.join("timing.csv").display()))?;
+    }
     let bag_resume_after = if rejoin {
         let earlier: Vec<PathBuf> = cotransport_record::bag::bag_files(work)
             .with_context(|| format!("reading {}", work.display()))?
@@ -835,7 +831,7 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
         writeln!(timing_csv, "{TIMING_HEADER}").with_context(|| format!("writing {}", timing_path.display()))?;
     }
     let mut a = Assembler::new(s, Some(timing_csv));
-    a.start_after = resume_after;
+    a.start_after = bag_resume_after;
     match RelayPublisher::create(&ports, o.domain) {
         Ok(publisher) => {
             a.relay = Some(Relay { publisher, tick: Box::default(), mask: s.contact.mask() });
@@ -928,12 +924,11 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
         }
         let t3 = thread_cpu_ns();
         if last_flush.elapsed() > Duration::from_millis(50) {
-            rec.flush().with_context(|| format!("writing the series in {}", work.display()))?;
             a.flush_timing().with_context(|| format!("writing {}", timing_path.display()))?;
             last_flush = Instant::now();
         }
         if last_snapshot.elapsed() > Duration::from_secs(1) {
-            (cpu.bag, cpu.series) = (out.cpu_ns(), rec.series_cpu_ns());
+            cpu.bag = out.cpu_ns();
             a.cpu = Some(cpu.summary(a.stats.ticks_recorded));
             snapshot(work, o.instance, s.duration_s, &a)?;
             last_snapshot = Instant::now();
@@ -960,20 +955,30 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     a.flush_timing().with_context(|| format!("writing {}", timing_path.display()))?;
     let (messages, bag_error, bag_cpu_ns) = out.finish();
     a.stats.mcap_messages = messages;
-    (cpu.bag, cpu.series) = (bag_cpu_ns, rec.series_cpu_ns());
+    cpu.bag = bag_cpu_ns;
     a.cpu = Some(cpu.summary(a.stats.ticks_recorded));
     let timing = snapshot(work, o.instance, s.duration_s, &a)?;
     rec.summary_mut().add_late(timing.late_per_robot.iter().map(|&l| l as u64).sum());
-    let mut summary = rec.finish().with_context(|| format!("writing the series in {}", work.display()))?;
+    let mut summary = rec.finish().with_context(|| format!("analysing the run in {}", work.display()))?;
     if stopped == Some(Stop::Asked) {
-        // The launcher lives and starts the next recorder, which appends to these files.
+        // The launcher lives and starts the next recorder, which writes the next part of the bag
+        // and, at the run's end, the series from every part.
         anyhow::bail!(
-            "stopped by SIGTERM: the series and {} end at tick {} and stay in {} for the next recorder",
+            "stopped by SIGTERM: {} ends at tick {} and stays in {} for the next recorder",
             cotransport_record::bag::file_name(o.instance),
             a.next.saturating_sub(1),
             work.display()
         );
     }
+    // The series from the bag, every part of it (a restarted recorder's too), now that the loops
+    // are done (docs/RECORDING.md, "The series come from the bag").
+    let t0 = thread_cpu_ns();
+    let parts = cotransport_record::bag::bag_files(work).with_context(|| format!("reading {}", work.display()))?;
+    let derived = cotransport_record::derive::series_from_bag(&parts, s, o.mode, work)
+        .with_context(|| format!("writing the series in {} from the bag", work.display()))?;
+    cpu.series_after = thread_cpu_ns() - t0 + derived.writer_cpu_ns;
+    a.cpu = Some(cpu.summary(a.stats.ticks_recorded));
+    let timing = snapshot(work, o.instance, s.duration_s, &a)?;
     if let Some(stage) = o.stage {
         crate::domains::unstage(stage, o.dir)?;
     }

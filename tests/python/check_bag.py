@@ -20,6 +20,8 @@ RUN_DIR is a rosbag2 (Jazzy) bag directory: metadata.yaml and the bag's MCAP fil
     `mcap-ros2-support` from the file's schemas, gives the same count per topic as rosbags;
 (d) metadata.yaml's per-topic counts, total, file list (== the .mcap files present, in
     relative_file_paths and files alike), per-file counts and times agree with what was decoded.
+(e) every topic has a RIHS01 type_description_hash (rosbags checks it against the embedded
+    definition), and a standard type's is ROS 2 Jazzy's own;
 
 Prints one JSON object on its last line and exits 0:
     {"messages": total, "topics": {topic: count}, "tf_load_checked": n,
@@ -49,6 +51,7 @@ try:
     from mcap_ros2.decoder import DecoderFactory
     from rosbags.highlevel import AnyReader
     from rosbags.interfaces import MessageDefinitionFormat
+    from rosbags.typesys import Stores, get_typestore
     from ruamel.yaml import YAML
 except ImportError as exc:  # pragma: no cover - depends on the machine
     sys.exit(
@@ -77,6 +80,8 @@ ROBOT_TOPICS = {
 # Required topics that may hold no message in a short run (events happen as they happen).
 MAY_BE_EMPTY = {'/events'}
 DEFAULT_PERIOD_S = 0.001
+# ROS 2 Jazzy's standard types, as rosbags ships them: a standard type's hash must be theirs.
+JAZZY = get_typestore(Stores.ROS2_JAZZY)
 ROTATION_TOLERANCE = 1e-12
 # Child frames of /tf checked against load.csv, with the columns of their pose.
 TF_FRAMES = {'load': ('theta', 'x', 'y'), 'load_desired': ('theta_des', 'x_des', 'y_des')}
@@ -256,6 +261,12 @@ def read_with_rosbags(run_dir: Path, expect_robots: int | None, tf: TfCheck, fai
                 types[c.topic] = c.msgtype
                 if c.msgdef.format == MessageDefinitionFormat.NONE:
                     failures.add('rosbags', f'{c.topic} ({c.msgtype}): no message definition in the bag')
+                # rosbags checked the hash against the bag's own definition when it opened it;
+                # a standard type's must also be Jazzy's own.
+                if not c.digest.startswith('RIHS01_'):
+                    failures.add('hash', f'{c.topic} ({c.msgtype}): type_description_hash {c.digest!r}, not RIHS01_...')
+                elif c.msgtype in JAZZY.fielddefs and c.digest != JAZZY.hash_rihs01(c.msgtype):
+                    failures.add('hash', f'{c.topic}: {c.digest} is not Jazzy\'s {c.msgtype} ({JAZZY.hash_rihs01(c.msgtype)})')
             for topic, typ in required_topics(expect_robots).items():
                 if topic not in types:
                     failures.add('topics', f'{topic} ({typ}) is missing from the bag')
@@ -614,6 +625,23 @@ def self_test() -> int:
         with (run / METADATA_FILE).open('w') as f:
             YAML(typ='safe').dump(info, f)
         fails_with('a wrong topic count in metadata.yaml is found', run, 2, 'metadata', 'message_count')
+
+        # /tf: a standard type, checked against Jazzy's; /events: a type of cotransport_msgs
+        # only, on one topic, checked by rosbags against the bag's definition.
+        zeros = 'RIHS01_' + '0' * 64
+        for name, topic, digest, kind, text in [
+            ('no-hash', '/tf', '', 'hash', "type_description_hash '', not RIHS01_"),
+            ('not-jazzys', '/tf', zeros, 'hash', "is not Jazzy's tf2_msgs/msg/TFMessage"),
+            ('wrong-hash', '/events', zeros, 'rosbags', 'hash mismatch'),
+        ]:
+            run = variant(name)
+            info = YAML(typ='safe').load((run / METADATA_FILE).read_text())
+            topics = info['rosbag2_bagfile_information']['topics_with_message_count']
+            t = next(t for t in topics if t['topic_metadata']['name'] == topic)
+            t['topic_metadata']['type_description_hash'] = digest
+            with (run / METADATA_FILE).open('w') as f:
+                YAML(typ='safe').dump(info, f)
+            fails_with(f'a {topic} type_description_hash {digest!r} is found', run, 2, kind, text)
 
         run = variant('ulp')
         rows = (run / 'load.csv').read_text().splitlines()

@@ -1,0 +1,262 @@
+//! The series (`load.csv`, `robots.csv`) of a real-time run, derived from its bag after the run
+//! (docs/RECORDING.md, "The series come from the bag"). The bag holds every number the series
+//! show — each robot's sample, the command that answered it, the plant's telemetry with the
+//! load's pose, the applied commands and the watchdog status — so the live recorder writes only
+//! the bag, and the series' text (at 128 robots, a third of what recording a tick cost) is made
+//! here, from what the bag kept, through the same analysis and the same writer as the
+//! simulator's. A run's recorder derives them when it ends; `cotransport clean` does for a
+//! recorder that was killed, from the parts it rescued.
+
+use std::collections::BTreeMap;
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+
+use cotransport_core::RobotSample;
+use cotransport_kinematics::Planar;
+use cotransport_plant::observe::{RobotStatus, TickView};
+use cotransport_plant::LoadState;
+use cotransport_scenario::scenario::Scenario;
+use nalgebra::Vector3;
+
+use crate::bag::{sample_from_msg, BagError, TELEMETRY_TOPIC};
+use crate::ros2::{self, PlantTelemetryMsg, RobotCommandMsg, RobotState, RobotTruth};
+use crate::summary::RunRecorder;
+
+/// How far, in simulated time, a message may come after the telemetry of later ticks in a bag's
+/// file order and still count [s]: the recorder writes what it drains together (each stream
+/// within microseconds of the others), and a command answers its sample within its watchdog;
+/// the recorder's own buffer (`--record-buffer`, 2 s by default) bounds it from above.
+const REORDER_WINDOW_S: f64 = 4.0;
+
+/// What the bag held of one tick.
+#[derive(Clone, Debug)]
+struct HeldTick {
+    /// The telemetry's load pose and velocity, and per robot its truth entry.
+    telemetry: Option<(f64, LoadState, Vec<RobotTruth>)>,
+    /// Each robot's sample.
+    states: Vec<Option<RobotSample>>,
+    /// Each robot's local time, from the command that answered this tick's sample.
+    t_local_s: Vec<Option<f64>>,
+}
+
+impl HeldTick {
+    fn new(robots: usize) -> Self {
+        Self { telemetry: None, states: vec![None; robots], t_local_s: vec![None; robots] }
+    }
+}
+
+/// What [`series_from_bag`] wrote.
+#[derive(Clone, Debug)]
+pub struct DerivedSeries {
+    /// Ticks written (each whole: its telemetry and every robot's sample were in the bag).
+    pub ticks: u64,
+    /// Ticks the bag held only in part (some of their messages never reached it), not written.
+    pub partial: u64,
+    /// The last tick written.
+    pub last_tick: Option<u64>,
+    /// CPU time of the thread that wrote the text [ns].
+    pub writer_cpu_ns: u64,
+}
+
+/// Writes `load.csv` and `robots.csv` in `dir` from the bag files `paths` (a run's parts, in
+/// order) of a run of `scenario` in `mode`: every tick whose telemetry and samples the bag holds,
+/// in tick order, each once (a tick two parts hold keeps its first messages). A robot's local
+/// time is the one its controller sent with the command answering the tick's sample, else its
+/// clock model's reading (no command answered it), as the live recorder takes it.
+pub fn series_from_bag(
+    paths: &[PathBuf],
+    scenario: &Scenario,
+    mode: &str,
+    dir: &Path,
+) -> Result<DerivedSeries, BagError> {
+    let n = scenario.robots.len();
+    let io_err = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| BagError::Io { path, source }
+    };
+    let mut rec = RunRecorder::new(scenario, mode, Some(dir)).map_err(io_err(&dir.join("robots.csv")))?;
+    let window = (REORDER_WINDOW_S / scenario.period_s).ceil() as u64;
+    let mut out = Emitter { rec: &mut rec, scenario, robots: n, next: 0, ticks: 0, partial: 0, last: None };
+    let mut held: BTreeMap<u64, HeldTick> = BTreeMap::new();
+    for path in paths {
+        let file = std::fs::File::open(path).map_err(io_err(path))?;
+        for m in mcap::io::MessageReader::new(BufReader::with_capacity(1 << 20, file)) {
+            let m =
+                m.map_err(|source| BagError::Mcap { path: path.clone(), context: "reading a message".into(), source })?;
+            let topic = m.channel.topic.as_str();
+            let (is_state, is_command) = (topic.ends_with("/state"), topic.ends_with("/command"));
+            if !(is_state || is_command || topic == TELEMETRY_TOPIC) {
+                continue;
+            }
+            let what = if is_state {
+                ros2::ROBOT_STATE
+            } else if is_command {
+                ros2::ROBOT_COMMAND
+            } else {
+                ros2::PLANT_TELEMETRY
+            };
+            let bad = |source| BagError::BadMessage { path: path.clone(), topic: topic.to_string(), what, source };
+            let robot_index = |robot: u32, kind| {
+                (robot as usize).checked_sub(1).filter(|&i| i < n).ok_or_else(|| BagError::UnknownRobot {
+                    path: path.clone(),
+                    kind,
+                    robot,
+                    robots: n,
+                })
+            };
+            if is_state {
+                let s = sample_from_msg(&ros2::decode::<RobotState<'_>>(&m.data).map_err(bad)?);
+                let i = robot_index(s.robot, "state")?;
+                if let Some(t) = out.slot(&mut held, s.tick) {
+                    t.states[i].get_or_insert(s);
+                }
+            } else if is_command {
+                let c: RobotCommandMsg<'_> = ros2::decode(&m.data).map_err(bad)?;
+                let i = robot_index(c.robot, "command")?;
+                if let Some(t) = out.slot(&mut held, c.answers_tick) {
+                    t.t_local_s[i].get_or_insert(c.t_local_s);
+                }
+            } else {
+                let t: PlantTelemetryMsg<'_, Vec<RobotTruth>> = ros2::decode(&m.data).map_err(bad)?;
+                if t.robots.len() != n {
+                    return Err(BagError::TelemetryRobots {
+                        path: path.clone(),
+                        tick: t.tick,
+                        found: t.robots.len(),
+                        robots: n,
+                    });
+                }
+                let load = LoadState { pose: Vector3::from(t.pose), velocity: Vector3::from(t.velocity) };
+                let tick = t.tick;
+                if let Some(h) = out.slot(&mut held, tick) {
+                    h.telemetry.get_or_insert((t.t_s, load, t.robots));
+                }
+                // What is more than the window behind this telemetry is whole, or never will be.
+                out.emit_until(&mut held, tick.saturating_sub(window));
+            }
+        }
+    }
+    out.emit_until(&mut held, u64::MAX);
+    let (ticks, partial, last_tick) = (out.ticks, out.partial, out.last);
+    let writer_cpu_ns = rec.series_cpu_ns();
+    rec.finish().map_err(io_err(&dir.join("robots.csv")))?;
+    Ok(DerivedSeries { ticks, partial, last_tick, writer_cpu_ns })
+}
+
+/// Hands the held ticks to the analysis and the series in tick order.
+struct Emitter<'a> {
+    rec: &'a mut RunRecorder,
+    scenario: &'a Scenario,
+    robots: usize,
+    /// Ticks before it are written (or were partial): their late messages are dropped.
+    next: u64,
+    ticks: u64,
+    partial: u64,
+    last: Option<u64>,
+}
+
+impl Emitter<'_> {
+    /// The entry of `tick`, unless it is written already.
+    fn slot<'h>(&self, held: &'h mut BTreeMap<u64, HeldTick>, tick: u64) -> Option<&'h mut HeldTick> {
+        (tick >= self.next).then(|| held.entry(tick).or_insert_with(|| HeldTick::new(self.robots)))
+    }
+
+    /// Writes every held tick before `end`, in order.
+    fn emit_until(&mut self, held: &mut BTreeMap<u64, HeldTick>, end: u64) {
+        while let Some(entry) = held.first_entry().filter(|e| *e.key() < end) {
+            let (tick, h) = entry.remove_entry();
+            self.next = tick + 1;
+            let (Some((t_s, load, truth)), true) = (h.telemetry, h.states.iter().all(Option::is_some)) else {
+                self.partial += 1;
+                continue;
+            };
+            let samples: Vec<RobotSample> = h.states.into_iter().flatten().collect();
+            let applied: Vec<Planar> = truth.iter().map(|r| Vector3::from(r.applied_n)).collect();
+            let status: Vec<RobotStatus> =
+                truth.iter().map(|r| RobotStatus { safe: r.safe, late: r.late, rejected: r.rejected }).collect();
+            let t_local_s: Vec<f64> = (h.t_local_s.iter().enumerate())
+                .map(|(i, t)| t.unwrap_or_else(|| self.scenario.robots[i].clock.read(t_s)))
+                .collect();
+            self.rec.record(&TickView {
+                tick,
+                t_s,
+                load: &load,
+                samples: &samples,
+                applied: &applied,
+                t_local_s: &t_local_s,
+                sent: &[],
+                status: &status,
+                telemetry: None,
+            });
+            self.ticks += 1;
+            self.last = Some(tick);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bag::BagWriter;
+    use crate::table::Table;
+    use cotransport_core::{PlantTelemetry, RobotCommand};
+
+    fn sample(robot: u32, tick: u64, x: f64) -> RobotSample {
+        RobotSample { tick, t_s: tick as f64 * 1e-3, robot, position: [0.0, x, 0.1], ..Default::default() }
+    }
+
+    fn telemetry(tick: u64, robots: u32) -> PlantTelemetry {
+        PlantTelemetry { tick, t_s: tick as f64 * 1e-3, robots, ..Default::default() }
+    }
+
+    fn command(robot: u32, tick: u64, t_local_s: f64) -> RobotCommand {
+        RobotCommand { answers_tick: tick, robot, t_local_s, ..Default::default() }
+    }
+
+    /// Every whole tick once, in order, whatever the parts' order; a tick missing a robot's
+    /// sample is not written; a robot's local time is its controller's where it answered; a
+    /// message that comes more than the window after later ticks' telemetry is dropped.
+    #[test]
+    fn every_whole_tick_once_in_tick_order_with_the_controllers_local_time() {
+        let s = Scenario::load("paper-trapezoid").unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
+        let (a, b) = (dir.join("recording.mcap"), dir.join("recording.2.mcap"));
+        let late_tick = 4_500;
+        let mut w = BagWriter::create(&a, &s, &[]).unwrap();
+        for k in (0..=10).rev() {
+            // Tick 10: the telemetry, not every robot's sample.
+            w.telemetry(&telemetry(k, 3)).unwrap();
+            for r in 1..=if k == 10 { 2 } else { 3 } {
+                w.state(&sample(r, k, 0.3)).unwrap();
+            }
+            w.command(&command(2, k, k as f64 * 1e-3 + 0.5)).unwrap();
+        }
+        w.finish().unwrap();
+        let mut w = BagWriter::create(&b, &s, &[]).unwrap();
+        for k in (9..=late_tick).filter(|&k| k != 10) {
+            // Tick 9 again, with another position: the first part's is kept.
+            w.telemetry(&telemetry(k, 3)).unwrap();
+            (1..=3).for_each(|r| w.state(&sample(r, k, 0.31)).unwrap());
+        }
+        // Robot 1's answer to tick 3 long after: no longer counted. Robot 3's to tick 4 000: in time.
+        w.command(&command(1, 3, 9.0)).unwrap();
+        w.command(&command(3, 4_000, 9.0)).unwrap();
+        w.finish().unwrap();
+        let d = series_from_bag(&[a, b], &s, "lockstep", dir).unwrap();
+        assert_eq!((d.ticks, d.partial, d.last_tick), (late_tick, 1, Some(late_tick)));
+        let load = Table::read(&dir.join("load.csv")).unwrap();
+        let expect: Vec<f64> = (0..=late_tick).filter(|&k| k != 10).map(|k| k as f64).collect();
+        assert_eq!(load.col("tick"), expect.as_slice());
+        let robots = Table::read(&dir.join("robots.csv")).unwrap();
+        assert_eq!(robots.rows(), 3 * expect.len());
+        let row = |tick: usize, robot: usize| 3 * expect.iter().position(|&k| k == tick as f64).unwrap() + robot - 1;
+        let (x, t_local) = (robots.col("x_x"), robots.col("t_local_s"));
+        assert_eq!(x[row(9, 1)], 0.3, "the first part's tick 9");
+        assert_eq!(x[row(11, 1)], 0.31);
+        assert_eq!(t_local[row(5, 2)], 0.005 + 0.5, "robot 2's controller's local time");
+        assert_eq!(t_local[row(5, 1)], 0.005, "robot 1's clock model (no skew, no answer)");
+        assert_eq!(t_local[row(3, 1)], 0.003, "an answer past the window is dropped");
+        assert_eq!(t_local[row(4_000, 3)], 9.0, "an answer within the window counts");
+    }
+}

@@ -1,7 +1,7 @@
 //! The plant's transport work per tick, through real iceoryx2 services and the real wake page,
 //! in one process (no scheduling noise): publishing N samples, taking N commands, and the
-//! futex wake-up with and without a waiter. At N = 64 this is most of a tick (issue 13,
-//! docs/BENCHMARKS.md "The wake-up, the tick and the placement"); the services are sized as a
+//! futex wake-up with and without a waiter. At N = 64 this is most of a tick
+//! (docs/BENCHMARKS.md, "The wake-up, the tick and the placement"); the services are sized as a
 //! run sizes them (history and recorder buffers of `--record-buffer` 2 s), and also with the
 //! smallest history, to show what the deep buffers cost.
 

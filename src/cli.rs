@@ -14,7 +14,7 @@ use cotransport_record::summary::RunRecorder;
 use cotransport_run::config::{Placement, RunConfig, ScenarioSource, Supervision, CONFIG_VERSION};
 use cotransport_run::domains::RunDescriptor;
 use cotransport_run::progress;
-use cotransport_scenario::scenario::{RunMode, Scenario, TimeMode};
+use cotransport_scenario::scenario::{RestartPolicy, RunMode, Scenario, TimeMode};
 use cotransport_scenario::{ConfigError, RobotId, UsageError};
 use cotransport_sim::identify::identify;
 use cotransport_sim::Simulator;
@@ -45,7 +45,7 @@ pub enum Command {
     Paper(PaperArgs),
     /// One scenario over the cartesian product of swept parameters (`--set gains.kf=1:10:1`),
     /// in the simulator on every core (or `--rt`): sweep.csv, sweep.json, sweep.md and plots.
-    Sweep(cotransport_tools::sweep::SweepArgs),
+    Sweep(crate::tool_args::SweepArgs),
     /// List the scenarios shipped with cotransport.
     Scenarios,
     /// A report from run directories: paper-style and timing plots, report.md; with two, a
@@ -88,7 +88,7 @@ pub enum Command {
         dry_run: bool,
     },
     /// A live terminal dashboard of a running domain (the newest by default), read-only.
-    Monitor(cotransport_tools::monitor::MonitorArgs),
+    Monitor(crate::tool_args::MonitorArgs),
     /// Shell completions for bash, zsh, fish, elvish or PowerShell, on stdout.
     Completions {
         /// The shell.
@@ -108,10 +108,10 @@ pub enum Command {
     /// The recorder process (normally started by `cotransport run`).
     Record(RecordArgs),
     /// The latency harness: jitter, round trip, clock skew, scale, loop-timing budget.
-    Bench(cotransport_bench::harness::BenchArgs),
+    Bench(crate::bench_args::BenchArgs),
     /// A baseline process of the latency harness (started by `cotransport bench`).
     #[command(hide = true)]
-    BenchPeer(cotransport_bench::harness::PeerArgs),
+    BenchPeer(crate::bench_args::PeerArgs),
 }
 
 /// The scenario and its overrides (converted into a [`ScenarioSource`], then resolved into the
@@ -170,10 +170,10 @@ pub struct RuntimeArgs {
     #[arg(long)]
     pub domain: Option<String>,
     /// Controllers wake on the plant's event (`lockstep`) or on their own timers (`free`).
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = named(&RunMode::ALL, RunMode::name))]
     pub mode: Option<RunMode>,
     /// The time controllers' clocks transform: the sample's (`sample`) or CLOCK_MONOTONIC (`wall`).
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = named(&TimeMode::ALL, TimeMode::name))]
     pub time: Option<TimeMode>,
     /// Core of the plant [default: the last core].
     #[arg(long)]
@@ -220,8 +220,8 @@ pub struct RuntimeArgs {
     #[arg(long)]
     pub no_stage: bool,
     /// Restart a controller that dies (`on-failure`, default) or not (`never`).
-    #[arg(long, value_enum)]
-    pub restart: Option<cotransport_scenario::scenario::RestartPolicy>,
+    #[arg(long, value_parser = named(&RestartPolicy::ALL, RestartPolicy::name))]
+    pub restart: Option<RestartPolicy>,
     /// Restarts allowed per controller [default: 3].
     #[arg(long)]
     pub max_restarts: Option<u32>,
@@ -260,6 +260,18 @@ pub struct RuntimeArgs {
     /// fixed grid (the behaviour before; the controllers on the plant's core are then late).
     #[arg(long, value_parser = parse_overrun)]
     pub overrun: Option<cotransport_plant::OverrunPolicy>,
+}
+
+/// A command-line value that is one of a library's choices, by the name scenario files use
+/// (`--help` lists them; a typo is refused with the list). The libraries take the typed value
+/// and know nothing of the command line.
+fn named<T: Copy + Send + Sync + 'static>(
+    all: &'static [T],
+    name: fn(T) -> &'static str,
+) -> impl clap::builder::TypedValueParser<Value = T> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(all.iter().map(|&v| name(v)))
+        .map(move |s| *all.iter().find(|&&v| name(v) == s).expect("clap accepted one of the names"))
 }
 
 fn parse_overrun(s: &str) -> Result<cotransport_plant::OverrunPolicy, String> {
@@ -471,13 +483,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Some(Command::Clean { domains, dry_run }) => cotransport_run::domains::clean(&domains, dry_run),
         Some(Command::Domains { json }) => cotransport_run::domains::domains(json),
         Some(Command::Report { runs, json }) => cotransport_tools::report::main(&runs, json),
-        Some(Command::Monitor(a)) => cotransport_tools::monitor::main(&a),
+        Some(Command::Monitor(a)) => cotransport_tools::monitor::main(&a.into()),
         Some(Command::Replay { run_dir, scenario, json }) => replay_cmd(&run_dir, scenario.as_deref(), json),
         Some(Command::Completions { shell }) => crate::shell::completions(Cli::command(), shell),
         Some(Command::Man { out }) => crate::shell::man_pages(Cli::command(), &out),
         Some(Command::Sim(a)) => sim(&a.scenario, &a.output),
         Some(Command::Identify(a)) => identify_cmd(a),
-        Some(Command::Sweep(a)) => cotransport_tools::sweep::main(&a),
+        Some(Command::Sweep(a)) => cotransport_tools::sweep::main(&a.into()),
         Some(Command::Paper(a)) => {
             paper::reproduce(&a.out, a.quiet)?;
             Ok(ExitCode::SUCCESS)
@@ -535,8 +547,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
             cotransport_run::processes::leave_domain(&cfg, a.report.is_some());
             r
         }
-        Some(Command::Bench(a)) => cotransport_bench::harness::main(&a),
-        Some(Command::BenchPeer(a)) => cotransport_bench::harness::peer(&a),
+        Some(Command::Bench(a)) => cotransport_bench::harness::main(&a.into()),
+        Some(Command::BenchPeer(a)) => cotransport_bench::harness::peer(&a.into()),
         Some(Command::Record(a)) => {
             let cfg = child_config(&a.scenario, &a.runtime)?;
             let out = a.out.clone().or_else(|| cfg.run_dir.clone()).ok_or_else(|| {

@@ -1,4 +1,4 @@
-//! The recorder cannot be starved and is never silent (issue 12, "Lose nothing"), through real
+//! The recorder cannot be starved and is never silent (docs/DESIGN.md, "Lose nothing"), through real
 //! processes: 64 robots with both cores loaded by other programs record every tick; a
 //! recorder paused 3 s records everything when its buffer covers the pause and otherwise ends
 //! the run with exit 4 and the missing ranges; a `/dev/shm` too small for the run is refused

@@ -1,5 +1,5 @@
 //! A silent controller keeps the grasp, and one that comes back resumes its law exactly
-//! (docs/DESIGN.md, "Safe mode keeps the grasp; an outage is caught up"), through real
+//! (docs/DESIGN.md, "Safe mode keeps the grasp" and "Exact recovery"), through real
 //! processes: robot 2's controller paused 1.5 s at rest and mid-move, killed and restarted
 //! after 2 s. At rest the load ends where the fault-free run ends (the simulator's end, which
 //! a fault-free real-time run equals) and every robot's force stays near its inward normal

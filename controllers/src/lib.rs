@@ -41,5 +41,5 @@ pub use decentralized::{
 };
 pub use identify::{principal_angles, project_on_basis, SqueezeIdentifier};
 pub use law::ControlLaw;
-pub use task::{CentralizedTask, ControllerTask, Step};
+pub use task::{CentralizedTask, ControllerTask, WakeOutcome};
 pub use trajectory::{RobotTrajectory, Trajectory, TrajectoryError};

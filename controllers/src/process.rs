@@ -15,7 +15,7 @@ use crate::fault::FaultyTransport;
 pub use crate::fault::{ControllerFault, FaultPlan, Garbage};
 use crate::law::ControlLaw;
 pub use crate::report::{ControllerReport, Ending};
-use crate::task::{ControllerTask, Step};
+use crate::task::{ControllerTask, WakeOutcome};
 
 /// Runs the controller until the run's last sample, a stop, or the plant's disappearance.
 ///
@@ -85,11 +85,11 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Clone>(
             }
         };
         match task.step(&mut transport, &Monotonic, woke, scheduled) {
-            Step::Stopped => {
+            WakeOutcome::Stopped => {
                 ending = Ending::Stopped;
                 break;
             }
-            Step::Idle => {
+            WakeOutcome::Idle => {
                 let now = monotonic_ns();
                 if now.saturating_sub(last_seen) > timeout_ns {
                     if plant_alive() {
@@ -99,7 +99,7 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Clone>(
                     break;
                 }
             }
-            Step::Answered { tick, epoch_ns, last } => {
+            WakeOutcome::Answered { tick, epoch_ns, last } => {
                 last_seen = woke;
                 timeout_ns = cfg.plant_timeout.as_nanos() as u64;
                 if let (Mode::Free { phase_ns }, None) = (cfg.mode, grid) {

@@ -26,7 +26,7 @@ pub const RESUME_BLEND_S: f64 = 0.3;
 
 /// What a wake-up's work came to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Step {
+pub enum WakeOutcome {
     /// Sample `tick` of the run that started at `epoch_ns` was answered (or its answer
     /// withheld by the transport, an injected drop: then `last` is false); `last`: it was the
     /// run's last.
@@ -145,17 +145,17 @@ impl<L: ControlLaw + Clone> ControllerTask<L> {
         clock: &C,
         woke: u64,
         scheduled: Option<u64>,
-    ) -> Step {
+    ) -> WakeOutcome {
         if self.resuming && !self.resume(transport) {
-            return Step::Idle;
+            return WakeOutcome::Idle;
         }
         match self.take(transport, clock) {
             Taken::Newest => {}
             Taken::Nothing => {
                 self.report.idle_wakeups += 1;
-                return Step::Idle;
+                return WakeOutcome::Idle;
             }
-            Taken::Stop => return Step::Stopped,
+            Taken::Stop => return WakeOutcome::Stopped,
         }
         let sample = &self.newest;
         // Samples that never reached this controller (paused, or dead, longer than its queue
@@ -190,11 +190,11 @@ impl<L: ControlLaw + Clone> ControllerTask<L> {
         c.sent_ns = clock.now_ns();
         match transport.send_answer(&c) {
             Ok(Sent::Delivered) => {}
-            Ok(Sent::Withheld) => return Step::Answered { tick, epoch_ns, last: false },
+            Ok(Sent::Withheld) => return WakeOutcome::Answered { tick, epoch_ns, last: false },
             Err(_) => self.report.port_errors += 1,
         }
         self.report.answered = answered;
-        Step::Answered { tick, epoch_ns, last }
+        WakeOutcome::Answered { tick, epoch_ns, last }
     }
 
     /// Heap allocations since the warm-up (the loop's report).
@@ -233,7 +233,7 @@ impl<L: ControlLaw + Clone> ControllerTask<L> {
             let got = if self.backlog_next < self.backlog.len() {
                 self.backlog_next += 1;
                 let s = self.backlog[self.backlog_next - 1];
-                self.sort(&s, &mut kind, &mut taken, &mut warm);
+                self.classify(&s, &mut kind, &mut taken, &mut warm);
                 true
             } else {
                 let (law, newest, last_tick, report, local) =
@@ -275,7 +275,7 @@ impl<L: ControlLaw + Clone> ControllerTask<L> {
     }
 
     /// A sample of the history: classified and kept like a live one.
-    fn sort(&mut self, s: &RobotSample, kind: &mut Kind, taken: &mut Taken, warm: &mut Option<RobotSample>) {
+    fn classify(&mut self, s: &RobotSample, kind: &mut Kind, taken: &mut Taken, warm: &mut Option<RobotSample>) {
         *kind = classify(s, self.cfg.robot, self.last_tick);
         match kind {
             Kind::Live => {
@@ -388,8 +388,13 @@ impl CentralizedTask {
 
     /// The work of one wake-up at `woke` over every robot's transport (robot `i` + 1's at
     /// `i`): each one's newest sample, the law over all of them, each command sent on its own
-    /// robot's transport. [`Step::Idle`] until every robot has a new sample.
-    pub fn step<T: ControllerTransport, C: Clock>(&mut self, transports: &mut [T], clock: &C, woke: u64) -> Step {
+    /// robot's transport. [`WakeOutcome::Idle`] until every robot has a new sample.
+    pub fn step<T: ControllerTransport, C: Clock>(
+        &mut self,
+        transports: &mut [T],
+        clock: &C,
+        woke: u64,
+    ) -> WakeOutcome {
         let (mut fresh, mut warm) = (0, 0);
         for (i, t) in transports.iter_mut().enumerate() {
             match t.newest() {
@@ -408,14 +413,14 @@ impl CentralizedTask {
         }
         if warm == transports.len() {
             self.warm_up(transports, clock);
-            return Step::Idle;
+            return WakeOutcome::Idle;
         }
         if fresh < transports.len() {
-            return Step::Idle;
+            return WakeOutcome::Idle;
         }
         let s0 = self.samples[0];
         if s0.flags & RobotSample::FLAG_STOP != 0 {
-            return Step::Stopped;
+            return WakeOutcome::Stopped;
         }
         for ((tl, clock), s) in self.t_local_s.iter_mut().zip(&self.clocks).zip(&self.samples) {
             *tl = clock.read(s.t_s);
@@ -439,7 +444,7 @@ impl CentralizedTask {
                 self.port_errors += 1;
             }
         }
-        Step::Answered { tick: s0.tick, epoch_ns: s0.epoch_ns, last: s0.flags & RobotSample::FLAG_LAST != 0 }
+        WakeOutcome::Answered { tick: s0.tick, epoch_ns: s0.epoch_ns, last: s0.flags & RobotSample::FLAG_LAST != 0 }
     }
 
     /// A warm-up round (every robot's sample flagged [`RobotSample::FLAG_WARMUP`]): the law run

@@ -64,14 +64,15 @@ pub struct BridgeReport {
 /// A service or port could not be set up.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum TransportError {
-    /// The iceoryx2 node could not be created.
-    #[error("cannot create the iceoryx2 node '{node}' in domain {domain}: {cause}")]
-    Node {
-        /// Node name.
-        node: String,
-        /// Domain id.
-        domain: String,
-        /// iceoryx2's error.
+    /// The middleware under the transport (`middleware`: its name, e.g. "iceoryx2" or "Zenoh")
+    /// failed while `what` was being done: a node, a session, a declaration, a setting.
+    #[error("{middleware}: {what}: {cause}")]
+    Middleware {
+        /// The middleware's name.
+        middleware: &'static str,
+        /// What was being done, e.g. "creating node 'plant' in domain 2fde-c9a1".
+        what: String,
+        /// The middleware's own error, as it tells it.
         cause: String,
     },
     /// A service could not be created (the plant) or opened (everyone else).
@@ -97,15 +98,7 @@ pub enum TransportError {
         port: &'static str,
         /// Full service name.
         service: String,
-        /// iceoryx2's error.
-        cause: String,
-    },
-    /// A Zenoh session, declaration or setting failed.
-    #[error("zenoh: {what}: {cause}")]
-    Zenoh {
-        /// What was being done.
-        what: String,
-        /// Zenoh's error.
+        /// The middleware's error.
         cause: String,
     },
     /// The plant's services did not appear in time.

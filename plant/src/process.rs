@@ -355,7 +355,7 @@ impl PlantTick {
     /// integrate `[t_k, t_{k+1})` (unless stopping), publish `y_k` and wake the controllers,
     /// then the telemetry. Failed publishes are counted in `errors`.
     #[inline]
-    pub fn work<T: PlantTransport, C: Clock>(
+    pub fn sample_integrate_publish<T: PlantTransport, C: Clock>(
         &mut self,
         transport: &mut T,
         clock: &C,
@@ -610,7 +610,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
 
     /// Runs the ticks on the grid `epoch_ns + k · period + slip`, the slip growing by whole
     /// periods as the timing contract needs (module docs); each tick's work is
-    /// [`PlantTick::work`].
+    /// [`PlantTick::sample_integrate_publish`].
     pub fn run(mut self, epoch_ns: u64) -> PlantReport {
         let period = self.config.period_ns;
         let n = self.work.samples.len();
@@ -650,8 +650,14 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
                 stall_delay_ns: start.delay_ns,
                 allocations: if k > self.config.warmup_ticks { allocations() - alloc_base } else { 0 },
             };
-            let out =
-                self.work.work(&mut self.transport, &Monotonic, k, &input, &mut report.phases, &mut report.port_errors);
+            let out = self.work.sample_integrate_publish(
+                &mut self.transport,
+                &Monotonic,
+                k,
+                &input,
+                &mut report.phases,
+                &mut report.port_errors,
+            );
             report.wake_calls += u64::from(out.wake_calls);
             report.ticks = k + 1;
             if let Some(st) = &self.status {
@@ -661,7 +667,11 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             // The controllers' period counts from when they were woken (the wake-ups are the
             // publish's end): a stall between the samples' stamps and the wake-ups is a late
             // publish too.
-            previous = Previous { woke_ns: start.woke_ns, published_ns: out.woken_ns, late: start.machine };
+            previous = Previous {
+                woke_ns: start.woke_ns,
+                published_ns: out.woken_ns,
+                late: start.cause == StallCause::Machine,
+            };
             if stopping {
                 report.stopped = true;
                 report.wall_ns = done.saturating_sub(epoch_ns);
@@ -772,7 +782,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             latency_ns: woke as i64 - deadline as i64,
             taken_ns: taken,
             delay_ns,
-            machine: cause == StallCause::Machine,
+            cause,
         }
     }
 
@@ -801,5 +811,6 @@ struct TickStart {
     latency_ns: i64,
     taken_ns: u64,
     delay_ns: u64,
-    machine: bool,
+    /// Whose the tick's lateness or delay was (the plant's own when undisturbed).
+    cause: StallCause,
 }

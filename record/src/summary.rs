@@ -154,7 +154,7 @@ impl Analysis {
 }
 
 /// What the recorder of a real-time run saw (`recorder` in the summary), as the launcher
-/// completes it from the series it finds (docs/RECORDING.md, "Lose nothing").
+/// completes it from the series it finds (docs/DESIGN.md, "Lose nothing").
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct RecorderSummary {
     /// Ticks written to the series.

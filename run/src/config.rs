@@ -191,7 +191,7 @@ pub fn default_core() -> usize {
 pub const SAME_CORE_ROBOTS: usize = 8;
 
 /// The controllers' default cores, chosen by measurement on this 2-vCPU VM after the futex
-/// wake-up (docs/BENCHMARKS.md, "Placement"; `scripts/study/placement.sh`): up to 8 robots
+/// wake-up (docs/BENCHMARKS.md, "The wake-up, the tick and the placement"; `scripts/study/placement.sh`): up to 8 robots
 /// all real-time processes on the plant's core (a wake-up on the other, idle vCPU costs more
 /// than queueing behind the plant); with more, spread over every core.
 pub fn default_controller_cores(robots: usize) -> Vec<usize> {

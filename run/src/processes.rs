@@ -167,7 +167,7 @@ pub fn plant_main(cfg: &RunConfig, opts: &PlantOptions<'_>) -> Result<ExitCode> 
         let (prio, core) = (placement.controller_priority, placement.plant_core);
         let remote: Vec<usize> = placement.zenoh_robots.iter().map(|r| r.number()).collect();
         let b = Bridge::start(&domain, &remote, &listen, wait, prio, core).map_err(|e| match e {
-            TransportError::Zenoh { .. } => anyhow::Error::new(ConfigError::value(
+            TransportError::Middleware { middleware: net::MIDDLEWARE, .. } => anyhow::Error::new(ConfigError::value(
                 "--listen",
                 format!("{e} (listening on {}; is the address this host's, and the port free?)", listen.join(", ")),
             )),
@@ -468,9 +468,9 @@ pub fn centralized_main(cfg: &RunConfig, report: Option<&Path>) -> Result<ExitCo
             }
         };
         match task.step(&mut ports, &cotransport_runtime::clock::Monotonic, woke) {
-            cotransport_controllers::Step::Stopped => break Ending::Stopped,
-            cotransport_controllers::Step::Idle => idle += 1,
-            cotransport_controllers::Step::Answered { tick, last, .. } => {
+            cotransport_controllers::WakeOutcome::Stopped => break Ending::Stopped,
+            cotransport_controllers::WakeOutcome::Idle => idle += 1,
+            cotransport_controllers::WakeOutcome::Answered { tick, last, .. } => {
                 first_tick.get_or_insert(tick);
                 last_seen = woke;
                 timeout = plant_timeout;

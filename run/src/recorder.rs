@@ -750,52 +750,103 @@ fn snapshot(dir: &Path, instance: u32, seconds: f64, a: &Assembler<'_>) -> Resul
 /// that ends the run writes the series from every part (cotransport_record::derive). Every
 /// instance writes a timing snapshot every second, so a killed recorder loses only its last
 /// moments (and the bag's last unfinished chunk, which `cotransport clean` cannot read back).
+///
+/// Its steps: connect to the plant's services, set up its files ([`RecorderFiles::open`]), run
+/// until the plant's last tick or a stop ([`record_until_done`]), then write what is left
+/// ([`finish_recording`]).
 pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
-    let s = o.scenario;
-    let n = s.robots.len();
-    let ports = ObserverPorts::open(o.domain, "recorder", n, o.connect_wait)?;
+    let ports = ObserverPorts::open(o.domain, "recorder", o.scenario.robots.len(), o.connect_wait)?;
     (o.connected)();
-    let work = o.stage.unwrap_or(o.dir);
-    std::fs::create_dir_all(o.dir).with_context(|| format!("creating {}", o.dir.display()))?;
-    if let Some(stage) = o.stage {
-        // In /dev/shm, which every user may write to: the user's own private directory, and in
-        // it the run's, which names the run directory its files belong to (a rescue after a
-        // crash moves them there).
-        if o.domain.stage_dir() == stage {
-            o.domain.create_stage_dir()?;
-        } else {
-            cotransport_runtime::domain::private_dir(stage)?;
+    let mut files = RecorderFiles::open(o)?;
+    if let Ok(publisher) = RelayPublisher::create(&ports, o.domain).inspect_err(|e| {
+        eprintln!("warning: no relay for monitors ({e}); the recording is not affected");
+    }) {
+        files.assembler.relay = Some(Relay { publisher, tick: Box::default(), mask: o.scenario.contact.mask() });
+    }
+    let stopped = record_until_done(o, &ports, &mut files)?;
+    finish_recording(o, files, stopped)
+}
+
+/// What a recorder writes into: the analysis, the bag's part, the assembler (with the timing
+/// series) and where they go.
+struct RecorderFiles<'a> {
+    /// Where the files are written during the run (the staging directory, or the run directory).
+    work: PathBuf,
+    rec: RunRecorder,
+    out: Recording,
+    assembler: Assembler<'a>,
+    /// The last tick the bag's earlier parts hold whole (a restarted recorder's).
+    resume_after: Option<u64>,
+    timing_path: PathBuf,
+    cpu: PhaseCpu,
+}
+
+impl<'a> RecorderFiles<'a> {
+    /// The staging directory (if any) and its note of the run directory, the bag's part, the
+    /// live view's tap, `timing.csv` and the assembler; a restarted recorder's part starts
+    /// after what its predecessors' parts hold.
+    fn open(o: &RecorderOptions<'a>) -> Result<Self> {
+        let s = o.scenario;
+        let work = o.stage.unwrap_or(o.dir).to_path_buf();
+        std::fs::create_dir_all(o.dir).with_context(|| format!("creating {}", o.dir.display()))?;
+        if let Some(stage) = o.stage {
+            // In /dev/shm, which every user may write to: the user's own private directory, and
+            // in it the run's, which names the run directory its files belong to (a rescue after
+            // a crash moves them there).
+            if o.domain.stage_dir() == stage {
+                o.domain.create_stage_dir()?;
+            } else {
+                cotransport_runtime::domain::private_dir(stage)?;
+            }
+            let dir = std::fs::canonicalize(o.dir).with_context(|| format!("resolving {}", o.dir.display()))?;
+            let marker = stage.join(crate::domains::DESTINATION);
+            std::fs::write(&marker, format!("{}\n", dir.display()))
+                .with_context(|| format!("writing {}", marker.display()))?;
         }
-        let dir = std::fs::canonicalize(o.dir).with_context(|| format!("resolving {}", o.dir.display()))?;
-        let marker = stage.join(crate::domains::DESTINATION);
-        std::fs::write(&marker, format!("{}\n", dir.display()))
-            .with_context(|| format!("writing {}", marker.display()))?;
+        let rejoin = o.instance > 1;
+        // The analysis feeds the monitors and the summary; the series' text is derived from the
+        // bag when the run ends (cotransport_record::derive), not made while the loops run.
+        let rec = RunRecorder::new(s, o.mode, None)?;
+        // The bag's earlier parts end where their writer died (the repair keeps complete chunks
+        // only): this part starts after the last tick they hold whole, from the history the
+        // services replay to a new subscriber.
+        let resume_after = if rejoin {
+            // A killed predecessor's timing.csv may end in half a row.
+            crate::domains::repair_timing(&work)
+                .with_context(|| format!("repairing {} before appending", work.join("timing.csv").display()))?;
+            let earlier: Vec<PathBuf> = cotransport_record::bag::bag_files(&work)
+                .with_context(|| format!("reading {}", work.display()))?
+                .into_iter()
+                .filter(|p| *p != work.join(cotransport_record::bag::file_name(o.instance)))
+                .collect();
+            cotransport_record::bag::last_tick_held(&earlier, s.robots.len(), s.period_s)
+        } else {
+            None
+        };
+        let out = open_bag(o, &work)?;
+        let timing_path = work.join("timing.csv");
+        let timing_csv = if rejoin && timing_path.exists() {
+            std::fs::OpenOptions::new().append(true).open(&timing_path)
+        } else {
+            std::fs::File::create(&timing_path)
+        }
+        .with_context(|| format!("opening {}", timing_path.display()))?;
+        let mut timing_csv = std::io::BufWriter::new(timing_csv);
+        if !rejoin || timing_path.metadata().map(|m| m.len() == 0).unwrap_or(true) {
+            use std::io::Write;
+            writeln!(timing_csv, "{TIMING_HEADER}").with_context(|| format!("writing {}", timing_path.display()))?;
+        }
+        let mut assembler = Assembler::new(s, Some(timing_csv));
+        assembler.start_after = resume_after;
+        Ok(Self { work, rec, out, assembler, resume_after, timing_path, cpu: PhaseCpu::default() })
     }
-    let rejoin = o.instance > 1;
-    // The analysis feeds the monitors and the summary; the series' text is derived from the
-    // bag when the run ends (cotransport_record::derive), not made while the loops run.
-    let mut rec = RunRecorder::new(s, o.mode, None)?;
-    // The bag's earlier parts end where their writer died (the repair keeps complete chunks
-    // only): this part starts after the last tick they hold whole, from the history the
-    // services replay to a new subscriber.
-    if rejoin {
-        // A killed predecessor's timing.csv may end in half a row.
-        crate::domains::repair_timing(work)
-            .with_context(|| format!("repairing {} before appending", work.join("timing.csv").display()))?;
-    }
-    let bag_resume_after = if rejoin {
-        let earlier: Vec<PathBuf> = cotransport_record::bag::bag_files(work)
-            .with_context(|| format!("reading {}", work.display()))?
-            .into_iter()
-            .filter(|p| *p != work.join(cotransport_record::bag::file_name(o.instance)))
-            .collect();
-        cotransport_record::bag::last_tick_held(&earlier, n, s.period_s)
-    } else {
-        None
-    };
+}
+
+/// The bag's part of this recorder instance, with the live view's tap if one is asked for.
+fn open_bag(o: &RecorderOptions<'_>, work: &Path) -> Result<Recording> {
+    let s = o.scenario;
     let mcap_path = work.join(cotransport_record::bag::file_name(o.instance));
-    let period = s.period_s.to_string();
-    let instance = o.instance.to_string();
+    let (period, instance) = (s.period_s.to_string(), o.instance.to_string());
     let mut bag = BagWriter::create(
         &mcap_path,
         s,
@@ -817,28 +868,11 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
             Err(e) => eprintln!("warning: no live view: {e:#}; the recording is not affected"),
         }
     }
-    let mut out = Recording::start(bag, &mcap_path)?;
-    let timing_path = work.join("timing.csv");
-    let timing_csv = if rejoin && timing_path.exists() {
-        std::fs::OpenOptions::new().append(true).open(&timing_path)
-    } else {
-        std::fs::File::create(&timing_path)
-    }
-    .with_context(|| format!("opening {}", timing_path.display()))?;
-    let mut timing_csv = std::io::BufWriter::new(timing_csv);
-    if !rejoin || timing_path.metadata().map(|m| m.len() == 0).unwrap_or(true) {
-        use std::io::Write;
-        writeln!(timing_csv, "{TIMING_HEADER}").with_context(|| format!("writing {}", timing_path.display()))?;
-    }
-    let mut a = Assembler::new(s, Some(timing_csv));
-    a.start_after = bag_resume_after;
-    match RelayPublisher::create(&ports, o.domain) {
-        Ok(publisher) => {
-            a.relay = Some(Relay { publisher, tick: Box::default(), mask: s.contact.mask() });
-        }
-        Err(e) => eprintln!("warning: no relay for monitors ({e}); the recording is not affected"),
-    }
-    // The faults planned for this run, logged at their ticks.
+    Recording::start(bag, &mcap_path)
+}
+
+/// The faults planned for a run, as the events logged at their ticks, in tick order.
+fn planned_faults(s: &Scenario) -> Vec<(u64, String)> {
     let mut planned: Vec<(u64, String)> = s
         .faults
         .iter()
@@ -848,48 +882,64 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
         })
         .collect();
     planned.sort();
-    let mut last_activity = Instant::now();
-    let mut last_flush = Instant::now();
-    let mut last_snapshot = Instant::now();
+    planned
+}
+
+/// Takes everything waiting in the subscribers into a fresh inbox — a copy of each message,
+/// every stream within microseconds of the others — and says whether anything came. Behind
+/// (paused, starved of CPU), the recorder then loses whole ticks (the oldest, beyond its
+/// buffers) and records the others whole; working through one stream while the others were
+/// being overwritten left every tick of its backlog incomplete, and it never caught up. A
+/// restarted recorder skips what the bag's earlier parts hold (`resume_after`): the history the
+/// services replay to it is not recorded twice.
+fn drain(ports: &ObserverPorts, n: usize, resume_after: Option<u64>, inbox: &mut Inbox) -> bool {
+    let new = |tick: u64| resume_after.is_none_or(|last| tick > last);
+    let mut got = false;
+    let _ = ports.drain_telemetry(usize::MAX, |t| {
+        got = true;
+        if t.flags & RobotSample::FLAG_WARMUP == 0 && new(t.tick) {
+            inbox.telemetry.push(*t);
+        }
+    });
+    for i in 0..n {
+        let _ = ports.drain_states(i, usize::MAX, |x| {
+            got = true;
+            if x.flags & RobotSample::FLAG_WARMUP == 0 && new(x.tick) {
+                inbox.states.push((i, *x));
+            }
+        });
+        let _ = ports.drain_commands(i, usize::MAX, |c| {
+            got = true;
+            if c.answers_tick != RobotCommand::WARMUP && new(c.answers_tick) {
+                inbox.commands.push((i, *c));
+            }
+        });
+    }
+    got
+}
+
+/// The recorder's loop: every 2 ms, drains the subscribers, assembles and records the ticks
+/// that are whole, logs the planned faults and the watchdog's events, and writes a timing
+/// snapshot every second; until the plant's last tick, a stop (returned), or the plant's end
+/// (a paused plant is waited for).
+fn record_until_done(
+    o: &RecorderOptions<'_>,
+    ports: &ObserverPorts,
+    f: &mut RecorderFiles<'_>,
+) -> Result<Option<Stop>> {
+    let (s, n) = (o.scenario, o.scenario.robots.len());
+    let (a, rec, out, cpu) = (&mut f.assembler, &mut f.rec, &mut f.out, &mut f.cpu);
+    let mut planned = planned_faults(s);
+    let (mut last_activity, mut last_flush, mut last_snapshot) = (Instant::now(), Instant::now(), Instant::now());
     let mut events: Vec<(u64, &'static str, Option<u32>, String)> = Vec::new();
     let mut status: Option<PlantStatus> = None;
-    let mut stopped = None;
-    let mut cpu = PhaseCpu::default();
     while !a.finished {
         std::thread::sleep(Duration::from_millis(2));
         // Asked before the drain: what reached the buffers until now is recorded.
         let stop = (o.stop)();
-        // Take everything waiting first — a copy of each message, every stream within
-        // microseconds of the others — then work through it. Behind (paused, starved of CPU),
-        // the recorder then loses whole ticks (the oldest, beyond its buffers) and records the
-        // others whole; working through one stream while the others were being overwritten left
-        // every tick of its backlog incomplete, and it never caught up.
         let t0 = thread_cpu_ns();
-        // A restarted recorder's part of the bag starts after the last tick the earlier parts
-        // hold whole: the history the services replay to it is not recorded twice.
-        let new = |tick: u64| bag_resume_after.is_none_or(|last| tick > last);
         let mut inbox = out.inbox();
-        let mut got = false;
-        let _ = ports.drain_telemetry(usize::MAX, |t| {
-            got = true;
-            if t.flags & RobotSample::FLAG_WARMUP == 0 && new(t.tick) {
-                inbox.telemetry.push(*t);
-            }
-        });
-        for i in 0..n {
-            let _ = ports.drain_states(i, usize::MAX, |x| {
-                got = true;
-                if x.flags & RobotSample::FLAG_WARMUP == 0 && new(x.tick) {
-                    inbox.states.push((i, *x));
-                }
-            });
-            let _ = ports.drain_commands(i, usize::MAX, |c| {
-                got = true;
-                if c.answers_tick != RobotCommand::WARMUP && new(c.answers_tick) {
-                    inbox.commands.push((i, *c));
-                }
-            });
-        }
+        let got = drain(ports, n, f.resume_after, &mut inbox);
         let t1 = thread_cpu_ns();
         cpu.drain += t1 - t0;
         inbox.telemetry.iter().for_each(|t| a.telemetry(t));
@@ -902,9 +952,9 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
             last_activity = Instant::now();
         }
         if stop.is_some() {
-            a.close(&mut rec, &mut out, &mut events);
+            a.close(rec, out, &mut events);
         }
-        a.finalize(&mut rec, &mut out, &mut events);
+        a.finalize(rec, out, &mut events);
         cpu.assemble += thread_cpu_ns() - t1;
         while planned.first().is_some_and(|(k, _)| *k <= a.next) {
             let (k, text) = planned.remove(0);
@@ -919,18 +969,17 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
                 Stop::Asked => "the recorder was stopped (SIGTERM): its files end here",
             };
             out.event(a.next, s.period_s, "recorder-stop", None, text);
-            stopped = Some(why);
-            break;
+            return Ok(Some(why));
         }
         let t3 = thread_cpu_ns();
         if last_flush.elapsed() > Duration::from_millis(50) {
-            a.flush_timing().with_context(|| format!("writing {}", timing_path.display()))?;
+            a.flush_timing().with_context(|| format!("writing {}", f.timing_path.display()))?;
             last_flush = Instant::now();
         }
         if last_snapshot.elapsed() > Duration::from_secs(1) {
             cpu.bag = out.cpu_ns();
             a.cpu = Some(cpu.summary(a.stats.ticks_recorded));
-            snapshot(work, o.instance, s.duration_s, &a)?;
+            snapshot(&f.work, o.instance, s.duration_s, a)?;
             last_snapshot = Instant::now();
         }
         cpu.flush += thread_cpu_ns() - t3;
@@ -944,7 +993,7 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
                 last_activity = Instant::now();
                 continue;
             }
-            a.close(&mut rec, &mut out, &mut events);
+            a.close(rec, out, &mut events);
             for (k, kind, robot, text) in events.drain(..) {
                 out.event(k, s.period_s, kind, robot, &text);
             }
@@ -952,12 +1001,23 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
             break;
         }
     }
+    Ok(None)
+}
+
+/// After the loop: the bag's part finished, the timing snapshot, and — unless the launcher
+/// stopped this recorder to start the next one — the series from every part of the bag, the
+/// files moved into the run directory, the bag's `metadata.yaml`, the summary and the timing
+/// figures. A bag that could not be written whole is an error after all of that.
+fn finish_recording(o: &RecorderOptions<'_>, f: RecorderFiles<'_>, stopped: Option<Stop>) -> Result<PathBuf> {
+    let s = o.scenario;
+    let RecorderFiles { work, rec, out, assembler: mut a, mut cpu, timing_path, .. } = f;
+    let mut rec = rec;
     a.flush_timing().with_context(|| format!("writing {}", timing_path.display()))?;
     let (messages, bag_error, bag_cpu_ns) = out.finish();
     a.stats.mcap_messages = messages;
     cpu.bag = bag_cpu_ns;
     a.cpu = Some(cpu.summary(a.stats.ticks_recorded));
-    let timing = snapshot(work, o.instance, s.duration_s, &a)?;
+    let timing = snapshot(&work, o.instance, s.duration_s, &a)?;
     rec.summary_mut().add_late(timing.late_per_robot.iter().map(|&l| l as u64).sum());
     let mut summary = rec.finish().with_context(|| format!("analysing the run in {}", work.display()))?;
     if stopped == Some(Stop::Asked) {
@@ -973,17 +1033,17 @@ pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
     // The series from the bag, every part of it (a restarted recorder's too), now that the loops
     // are done (docs/RECORDING.md, "The series come from the bag").
     let t0 = thread_cpu_ns();
-    let parts = cotransport_record::bag::bag_files(work).with_context(|| format!("reading {}", work.display()))?;
-    let derived = cotransport_record::derive::series_from_bag(&parts, s, o.mode, work)
+    let parts = cotransport_record::bag::bag_files(&work).with_context(|| format!("reading {}", work.display()))?;
+    let derived = cotransport_record::derive::series_from_bag(&parts, s, o.mode, &work)
         .with_context(|| format!("writing the series in {} from the bag", work.display()))?;
     cpu.series_after = thread_cpu_ns() - t0 + derived.writer_cpu_ns;
     a.cpu = Some(cpu.summary(a.stats.ticks_recorded));
-    let timing = snapshot(work, o.instance, s.duration_s, &a)?;
+    let timing = snapshot(&work, o.instance, s.duration_s, &a)?;
     if let Some(stage) = o.stage {
         crate::domains::unstage(stage, o.dir)?;
     }
     // The bag's parts are all in the run directory now: list them, as rosbag2 lists a split bag.
-    let robots = n.to_string();
+    let (period, robots) = (s.period_s.to_string(), s.robots.len().to_string());
     cotransport_record::bag::write_metadata(
         o.dir,
         &[("scenario", s.name.as_str()), ("mode", o.mode), ("period_s", period.as_str()), ("robots", robots.as_str())],

@@ -520,7 +520,7 @@ impl Restarts {
 
     /// A dead recorder: restarted after the back-off, at most `max_restarts` times (no restart
     /// loop). `quiet` (a failure is already reported) keeps its warning back.
-    fn recorder(&mut self, s: &mut Step<'_>, quiet: bool) -> Result<()> {
+    fn recorder(&mut self, s: &mut SupervisionRound<'_>, quiet: bool) -> Result<()> {
         if self.recorder_gone.is_some() {
             return Ok(());
         }
@@ -562,7 +562,7 @@ impl Restarts {
     }
 
     /// Dead controllers: restarted after the back-off (policy `on-failure`), or left dead.
-    fn controllers(&mut self, s: &mut Step<'_>) -> Result<()> {
+    fn controllers(&mut self, s: &mut SupervisionRound<'_>) -> Result<()> {
         for r in RobotId::all(self.controller_count.len()) {
             let Some(st) = s.procs.controller(r).poll() else { continue };
             if st.success() || self.lost_for_good.contains(&r) {
@@ -596,8 +596,8 @@ impl Restarts {
     }
 }
 
-/// What one step of the restart policy works on.
-struct Step<'a> {
+/// The launcher's handles a round of supervision (the restart policy) works with.
+struct SupervisionRound<'a> {
     procs: &'a mut Processes,
     spawner: &'a Spawner,
     clock: &'a RunClock,
@@ -813,7 +813,7 @@ impl Supervisor {
                 return Ok(());
             }
             let quiet = self.failure.is_some();
-            let mut step = Step {
+            let mut step = SupervisionRound {
                 procs: &mut self.procs,
                 spawner: &self.spawner,
                 clock: &self.clock,

@@ -114,7 +114,7 @@ pub struct RawSupervision {
 }
 
 /// Whether the launcher restarts a dead controller.
-#[derive(Deserialize, serde::Serialize, Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Deserialize, serde::Serialize, Clone, Copy, Debug, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum RestartPolicy {
     /// A dead controller stays dead (its robot stays in safe mode).
@@ -288,8 +288,21 @@ pub struct RawRuntime {
     pub connect: Option<String>,
 }
 
+impl RestartPolicy {
+    /// Every policy, for a command line's choices.
+    pub const ALL: [Self; 2] = [Self::Never, Self::OnFailure];
+
+    /// The name used in scenario files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Never => "never",
+            Self::OnFailure => "on-failure",
+        }
+    }
+}
+
 /// How controllers are woken (docs/DESIGN.md, "The tick").
-#[derive(Deserialize, serde::Serialize, Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Deserialize, serde::Serialize, Clone, Copy, Debug, PartialEq, Eq, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum RunMode {
     /// Controllers wake on the plant's event.
@@ -300,6 +313,9 @@ pub enum RunMode {
 }
 
 impl RunMode {
+    /// Every mode, for a command line's choices.
+    pub const ALL: [Self; 2] = [Self::Lockstep, Self::Free];
+
     /// The name used in summaries.
     pub fn name(self) -> &'static str {
         match self {
@@ -321,7 +337,7 @@ impl RunMode {
 }
 
 /// Which time a controller's clock transforms (docs/DESIGN.md, "The tick").
-#[derive(Deserialize, serde::Serialize, Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Deserialize, serde::Serialize, Clone, Copy, Debug, PartialEq, Eq, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum TimeMode {
     /// The sample's simulated time.
@@ -332,6 +348,9 @@ pub enum TimeMode {
 }
 
 impl TimeMode {
+    /// Every time source, for a command line's choices.
+    pub const ALL: [Self; 2] = [Self::Sample, Self::Wall];
+
     /// The name used in summaries and messages.
     pub fn name(self) -> &'static str {
         match self {

@@ -147,7 +147,7 @@ impl Simulator {
 
     /// One tick of docs/DESIGN.md, "The tick", at `t_k` on the mock clock: the plant takes the
     /// commands answering sample `k − 1` through its watchdog, samples, integrates and
-    /// publishes `y_k` (the real-time plant loop's [`PlantTick::work`]); every controller
+    /// publishes `y_k` (the real-time plant loop's [`PlantTick::sample_integrate_publish`]); every controller
     /// answers `y_k` at its own local time (the real-time controller's task step); its
     /// command acts from `t_{k+1}`.
     #[inline]
@@ -161,7 +161,7 @@ impl Simulator {
         }
         let flags = if k + 1 == self.ticks { RobotSample::FLAG_LAST } else { 0 };
         let input = TickInput { flags, ..TickInput::default() };
-        self.plant.work(&mut self.bus, &self.clock, k, &input, &mut self.phases, &mut self.errors);
+        self.plant.sample_integrate_publish(&mut self.bus, &self.clock, k, &input, &mut self.phases, &mut self.errors);
         match &mut self.tasks {
             Tasks::PerRobot(tasks) => {
                 for (i, task) in tasks.iter_mut().enumerate() {

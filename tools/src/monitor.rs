@@ -40,29 +40,23 @@ use cotransport_scenario::scenario::Scenario;
 use cotransport_scenario::UsageError;
 use cotransport_sim::RobotStatus;
 
-/// `cotransport monitor` arguments.
-#[derive(clap::Args, Debug, Clone)]
-pub struct MonitorArgs {
-    /// The domain to attach to [default: the newest running one, see `cotransport domains`].
+/// What `cotransport monitor` shows and how (the binary parses its flags into these).
+#[derive(Debug, Clone)]
+pub struct MonitorOptions {
+    /// The domain to attach to (`None`: the newest running one).
     pub domain: Option<String>,
     /// Show a finished run from its run directory instead of a live domain.
-    #[arg(long, value_name = "RUN_DIR", conflicts_with = "domain")]
     pub from: Option<PathBuf>,
     /// Screen refresh interval [ms].
-    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(20..=10_000))]
     pub interval_ms: u64,
-    /// Print plain-text frames on stdout (one per interval, until the run ends) instead of the
-    /// dashboard: for scripts and logs. Implied when stdout is not a terminal.
-    #[arg(long)]
+    /// Plain-text frames on stdout (one per interval, until the run ends) instead of the
+    /// dashboard.
     pub batch: bool,
-    /// With --batch, print only the last frame (when the run ends).
-    #[arg(long, requires = "batch")]
+    /// With `batch`, only the last frame (when the run ends).
     pub last_only: bool,
-    /// Frame size of --batch, COLUMNSxROWS.
-    #[arg(long, default_value = "120x36", value_name = "COLSxROWS")]
+    /// Frame size of `batch`, `COLUMNSxROWS`.
     pub size: String,
     /// How long to wait for a named domain to start, and for its recorder's relay [s].
-    #[arg(long, default_value_t = 10.0)]
     pub wait: f64,
 }
 
@@ -750,7 +744,7 @@ fn keep_off(core: Option<usize>) {
 }
 
 /// `cotransport monitor`.
-pub fn main(a: &MonitorArgs) -> Result<ExitCode> {
+pub fn main(a: &MonitorOptions) -> Result<ExitCode> {
     let size = parse_size(&a.size)?;
     if !(a.wait.is_finite() && a.wait >= 0.0) {
         return Err(UsageError(format!("--wait {}: must be a number of seconds ≥ 0", a.wait)).into());
@@ -781,7 +775,7 @@ fn print_frame(st: &MonitorState, (cols, rows): (u16, u16)) -> Result<()> {
     Ok(())
 }
 
-fn batch_loop(mut st: MonitorState, feed: LiveFeed, a: &MonitorArgs, size: (u16, u16)) -> Result<ExitCode> {
+fn batch_loop(mut st: MonitorState, feed: LiveFeed, a: &MonitorOptions, size: (u16, u16)) -> Result<ExitCode> {
     cotransport_run::processes::catch_stop_signals();
     let interval = Duration::from_millis(a.interval_ms);
     let mut feed = Some(feed);
@@ -804,7 +798,7 @@ fn batch_loop(mut st: MonitorState, feed: LiveFeed, a: &MonitorArgs, size: (u16,
     Ok(ExitCode::SUCCESS)
 }
 
-fn interactive(mut st: MonitorState, mut feed: Option<LiveFeed>, a: &MonitorArgs) -> Result<ExitCode> {
+fn interactive(mut st: MonitorState, mut feed: Option<LiveFeed>, a: &MonitorOptions) -> Result<ExitCode> {
     use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
     let interval = Duration::from_millis(a.interval_ms);
     let mut terminal =

@@ -17,7 +17,6 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use clap::Args;
 use serde::Serialize;
 use serde_json::Value as Json;
 use thiserror::Error;
@@ -27,31 +26,23 @@ use cotransport_record::summary::RunRecorder;
 use cotransport_scenario::{Scenario, UsageError};
 use cotransport_sim::Simulator;
 
-/// `cotransport sweep`.
-#[derive(Args, Debug, Clone)]
-pub struct SweepArgs {
+/// What `cotransport sweep` runs (the binary parses its flags into these).
+#[derive(Debug, Clone)]
+pub struct SweepOptions {
     /// The scenario (a file or a shipped name, as for `sim`).
     pub scenario: String,
-    /// `KEY=VALUES`: a dotted key into the scenario and its values, `A:B:STEP` (A + i·STEP up
-    /// to B, computed in decimal so that 0.4 is exactly 0.4) or a comma list (`1,2.5,4`);
-    /// repeat for a cartesian product.
-    #[arg(long = "set", value_name = "KEY=VALUES", required = true)]
+    /// `KEY=VALUES` specs: a dotted key into the scenario and its values, `A:B:STEP` or a
+    /// comma list; several make a cartesian product.
     pub set: Vec<String>,
-    /// Run every combination with sensor-noise seeds 1..=N (`sensor.seed`; a `seed` column).
-    #[arg(long)]
+    /// Run every combination with sensor-noise seeds 1..=N.
     pub seeds: Option<u64>,
-    /// Through real processes at 1 kHz (`cotransport run`), one run after another, instead of
-    /// the simulator.
-    #[arg(long)]
+    /// Through real processes at 1 kHz instead of the simulator.
     pub rt: bool,
-    /// Output directory (default: `runs/<scenario>-sweep-<time>`).
-    #[arg(long)]
+    /// Output directory (`None`: `runs/<scenario>-sweep-<time>`).
     pub out: Option<PathBuf>,
-    /// Parallel simulator runs (default: every core).
-    #[arg(long)]
+    /// Parallel simulator runs (`None`: every core).
     pub jobs: Option<usize>,
     /// Print nothing but errors and the output directory.
-    #[arg(long, short)]
     pub quiet: bool,
 }
 
@@ -628,7 +619,7 @@ struct SweepFile<'a> {
 
 /// `cotransport sweep`: exit 0 when every run completed, 1 when one failed (its row says why),
 /// 2 for bad input (nothing ran).
-pub fn main(a: &SweepArgs) -> Result<ExitCode> {
+pub fn main(a: &SweepOptions) -> Result<ExitCode> {
     let base = Scenario::load(&a.scenario)?;
     let mut axes: Vec<Axis> = Vec::new();
     for spec in &a.set {

@@ -79,7 +79,11 @@ pub fn quiet_logs() {
 /// Creates a node of the domain with iceoryx2's signal handling disabled (the launcher owns
 /// the signals).
 pub fn node(domain: &Domain, name: &str) -> Result<Node<Ipc>, TransportError> {
-    let err = |cause: String| TransportError::Node { node: name.into(), domain: domain.id().into(), cause };
+    let err = |cause: String| TransportError::Middleware {
+        middleware: "iceoryx2",
+        what: format!("creating node '{name}' in domain {}", domain.id()),
+        cause,
+    };
     let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
     NodeBuilder::new()
         .name(&node_name)

@@ -50,6 +50,9 @@ use cotransport_iceoryx2::ipc::{CommandPort, StateTap, OBSERVER_BUFFER};
 use cotransport_iceoryx2::Domain;
 
 /// How long a bridge thread or a wait on a token sleeps between looks.
+/// The middleware's name in [`TransportError::Middleware`].
+pub const MIDDLEWARE: &str = "Zenoh";
+
 const POLL: Duration = Duration::from_millis(20);
 
 /// Checks a Zenoh endpoint (`tcp/HOST:PORT`, `tcp/[fe80::1%veth0]:7447`, ...); the error says
@@ -72,7 +75,7 @@ pub fn default_endpoint(domain: &Domain) -> String {
 }
 
 fn zerr(what: &str) -> impl Fn(zenoh::Error) -> TransportError + '_ {
-    move |e| TransportError::Zenoh { what: what.into(), cause: e.to_string() }
+    move |e| TransportError::Middleware { middleware: MIDDLEWARE, what: what.into(), cause: e.to_string() }
 }
 
 /// Opens a Zenoh peer session that listens on `listen` and connects to `connect`, with
@@ -92,8 +95,11 @@ pub fn open_session(listen: &[String], connect: &[String]) -> Result<Session, Tr
         ("connect/exit_on_failure", "false".into()),
         ("listen/exit_on_failure", "true".into()),
     ] {
-        c.insert_json5(key, &value)
-            .map_err(|e| TransportError::Zenoh { what: format!("config {key}"), cause: e.to_string() })?;
+        c.insert_json5(key, &value).map_err(|e| TransportError::Middleware {
+            middleware: MIDDLEWARE,
+            what: format!("config {key}"),
+            cause: e.to_string(),
+        })?;
     }
     zenoh::open(c).wait().map_err(zerr("opening the Zenoh session"))
 }
@@ -332,7 +338,8 @@ impl ZenohControllerPorts {
                 }
                 None => {
                     let _ = session.close().wait();
-                    return Err(TransportError::Zenoh {
+                    return Err(TransportError::Middleware {
+                        middleware: MIDDLEWARE,
                         what: format!("robot {robot}"),
                         cause: format!(
                             "the plant of domain {} does not bridge it over Zenoh (see its --zenoh-robots)",
@@ -525,23 +532,29 @@ impl Bridge {
                 .map_err(zerr("admission queryable"))?;
             declarations.push((tokens, admit));
             let spawn = |name: String, f: Box<dyn FnOnce() -> Result<(), TransportError> + Send>| {
-                std::thread::Builder::new()
-                    .name(name)
-                    .spawn(move || f().err().map(|e| e.to_string()))
-                    .map_err(|e| TransportError::Zenoh { what: "bridge thread".into(), cause: e.to_string() })
+                std::thread::Builder::new().name(name).spawn(move || f().err().map(|e| e.to_string())).map_err(|e| {
+                    TransportError::Middleware {
+                        middleware: MIDDLEWARE,
+                        what: "bridge thread".into(),
+                        cause: e.to_string(),
+                    }
+                })
             };
             let (s, d, dn, cc) = (session.clone(), domain.clone(), done.clone(), c.clone());
             threads.push((
                 robot,
                 spawn(
                     format!("bridge-{robot}-down"),
-                    Box::new(move || down(&s, &d, robot, wait, tap_priority, &dn, &cc)),
+                    Box::new(move || forward_states(&s, &d, robot, wait, tap_priority, &dn, &cc)),
                 )?,
             ));
             let (s, d, dn, cc) = (session.clone(), domain.clone(), done.clone(), c);
             threads.push((
                 robot,
-                spawn(format!("bridge-{robot}-up"), Box::new(move || up(&s, &d, robot, wait, &dn, &cc, &adm)))?,
+                spawn(
+                    format!("bridge-{robot}-up"),
+                    Box::new(move || forward_commands(&s, &d, robot, wait, &dn, &cc, &adm)),
+                )?,
             ));
         }
         let token = session.liveliness().declare_token(plant_key(domain)).wait().map_err(zerr("plant token"))?;
@@ -589,7 +602,7 @@ fn controller_arrived(
 }
 
 /// Plant → controller: every sample of the robot, in order, as the plant wakes it.
-fn down(
+fn forward_states(
     s: &Session,
     d: &Domain,
     robot: usize,
@@ -707,7 +720,7 @@ fn down(
 }
 
 /// Controller → plant: every command, published into the robot's iceoryx2 command service.
-fn up(
+fn forward_commands(
     s: &Session,
     d: &Domain,
     robot: usize,

@@ -304,34 +304,7 @@ impl BagMetadata {
         let ros_distro = field(info, "ros_distro", p)?;
         str_of(ros_distro, &format!("{p}.ros_distro"))?;
 
-        let tp = format!("{p}.topics_with_message_count");
-        let mut topics: Vec<TopicInfo> = Vec::new();
-        for (i, t) in seq_of(field(info, "topics_with_message_count", p)?, &tp)?.iter().enumerate() {
-            let tp = format!("{tp}[{i}]");
-            let t = map_of(t, &tp)?;
-            let message_count = u64_of(field(t, "message_count", &tp)?, &format!("{tp}.message_count"))?;
-            let mp = format!("{tp}.topic_metadata");
-            let m = map_of(field(t, "topic_metadata", &tp)?, &mp)?;
-            let name = str_of(field(m, "name", &mp)?, &format!("{mp}.name"))?;
-            let type_name = str_of(field(m, "type", &mp)?, &format!("{mp}.type"))?;
-            expect_str(m, "serialization_format", &mp, SERIALIZATION_FORMAT)?;
-            let qp = format!("{mp}.offered_qos_profiles");
-            let qos = field(m, "offered_qos_profiles", &mp)?;
-            seq_of(qos, &qp)?;
-            let ours = offered_qos_node(&name);
-            if !qos.semantic_eq(&ours) {
-                return Err(BagMetadataError::Unsupported {
-                    path: qp,
-                    found: qos.brief(),
-                    expected: format!("rosbag2's default-publisher profile for {name}"),
-                });
-            }
-            let hash = str_of(field(m, "type_description_hash", &mp)?, &format!("{mp}.type_description_hash"))?;
-            if topics.iter().any(|t| t.name == name) {
-                return Err(BagMetadataError::DuplicateTopic(name));
-            }
-            topics.push(TopicInfo { name, type_name, message_count, type_description_hash: hash });
-        }
+        let topics = topics_from_yaml(info, p)?;
 
         let rp = format!("{p}.relative_file_paths");
         let relative: Vec<String> = seq_of(field(info, "relative_file_paths", p)?, &rp)?
@@ -438,6 +411,40 @@ impl BagMetadata {
         let text = fs::read_to_string(&path).map_err(|source| BagMetadataError::Io { path, source })?;
         Self::from_yaml(&text)
     }
+}
+
+/// `topics_with_message_count` of `metadata.yaml`'s `info` (at `p`): each topic's name, type,
+/// message count and type hash; CDR and this module's QoS, each topic once.
+fn topics_from_yaml(info: &[(String, Node)], p: &str) -> Result<Vec<TopicInfo>, BagMetadataError> {
+    let tp = format!("{p}.topics_with_message_count");
+    let mut topics: Vec<TopicInfo> = Vec::new();
+    for (i, t) in seq_of(field(info, "topics_with_message_count", p)?, &tp)?.iter().enumerate() {
+        let tp = format!("{tp}[{i}]");
+        let t = map_of(t, &tp)?;
+        let message_count = u64_of(field(t, "message_count", &tp)?, &format!("{tp}.message_count"))?;
+        let mp = format!("{tp}.topic_metadata");
+        let m = map_of(field(t, "topic_metadata", &tp)?, &mp)?;
+        let name = str_of(field(m, "name", &mp)?, &format!("{mp}.name"))?;
+        let type_name = str_of(field(m, "type", &mp)?, &format!("{mp}.type"))?;
+        expect_str(m, "serialization_format", &mp, SERIALIZATION_FORMAT)?;
+        let qp = format!("{mp}.offered_qos_profiles");
+        let qos = field(m, "offered_qos_profiles", &mp)?;
+        seq_of(qos, &qp)?;
+        let ours = offered_qos_node(&name);
+        if !qos.semantic_eq(&ours) {
+            return Err(BagMetadataError::Unsupported {
+                path: qp,
+                found: qos.brief(),
+                expected: format!("rosbag2's default-publisher profile for {name}"),
+            });
+        }
+        let hash = str_of(field(m, "type_description_hash", &mp)?, &format!("{mp}.type_description_hash"))?;
+        if topics.iter().any(|t| t.name == name) {
+            return Err(BagMetadataError::DuplicateTopic(name));
+        }
+        topics.push(TopicInfo { name, type_name, message_count, type_description_hash: hash });
+    }
+    Ok(topics)
 }
 
 /// The offered QoS profiles rosbag2 records for `topic`, as the YAML text (a list of one

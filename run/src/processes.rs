@@ -147,7 +147,9 @@ fn config_domain(cfg: &RunConfig) -> Result<Domain> {
 }
 
 /// `cotransport plant`: creates the domain's services, publishes sample 0, waits for every
-/// controller (and the recorder), then runs the hard loop.
+/// controller (and the recorder), then runs the hard loop. Its steps: set up (the services, the
+/// remote robots' bridge, the loop), connect ([`wait_for_peers`]), the real-time helpers and the
+/// plant's own real time, warm up, run, report.
 pub fn plant_main(cfg: &RunConfig, opts: &PlantOptions<'_>) -> Result<ExitCode> {
     let PlantOptions { expect_recorder, report, epoch_file } = *opts;
     die_with_parent(libc::SIGKILL);
@@ -157,113 +159,18 @@ pub fn plant_main(cfg: &RunConfig, opts: &PlantOptions<'_>) -> Result<ExitCode> 
     let mut ports = PlantPorts::create(&domain, s.robots.len(), placement.record_depth(s.period_s))?;
     // The controllers on the plant's core are woken after the other cores' (module wake).
     ports.set_plant_core(placement.plant_core);
-    // Remote robots: their bridge threads start now, before real time is applied, on the
-    // plant's core below its priority (Zenoh's own threads too), off the loop's thread.
-    let bridge = if placement.zenoh_robots.is_empty() {
-        None
-    } else {
-        let listen = placement.listen_endpoints(&domain);
-        let wait = Duration::from_secs_f64(cfg.connect_timeout_s);
-        let (prio, core) = (placement.controller_priority, placement.plant_core);
-        let remote: Vec<usize> = placement.zenoh_robots.iter().map(|r| r.number()).collect();
-        let b = Bridge::start(&domain, &remote, &listen, wait, prio, core).map_err(|e| match e {
-            TransportError::Middleware { middleware: net::MIDDLEWARE, .. } => anyhow::Error::new(ConfigError::value(
-                "--listen",
-                format!("{e} (listening on {}; is the address this host's, and the port free?)", listen.join(", ")),
-            )),
-            e => anyhow::Error::new(e),
-        })?;
-        Some(b)
-    };
-    let period_ns = cfg.period_ns();
-    let mut config = PlantLoopConfig::new(s.ticks(), period_ns, WARMUP_TICKS);
-    config.overrun = placement.overrun;
-    // Waiting for a stalled core never outlasts the controllers' patience with the plant.
-    config.max_stall_wait_ns = config.max_stall_wait_ns.min((cfg.plant_timeout_s * 0.5e9) as u64);
-    let watched = placement.watched_cores(s.robots.len());
-    config.plant_slot = placement.plant_core.and_then(|c| watched.iter().position(|&w| w == c));
-    config.controller_slots = cfg
-        .robots()
-        .map(|r| {
-            let core = (!placement.over_zenoh(r)).then(|| placement.controller_core(r));
-            core.and_then(|c| watched.iter().position(|&w| w == c))
-        })
-        .collect();
+    let bridge = start_bridge(cfg, &domain)?;
+    let config = plant_loop_config(cfg);
     let status =
         PlantStatus::create(&domain).with_context(|| format!("creating {}", PlantStatus::path(&domain).display()))?;
     let mut lp = PlantLoop::new(s.plant(), ports, s.safety_gate(), config.clone(), &STOP).with_status(status);
     lp.publish_initial();
-    let started = Instant::now();
-    let timeout = Duration::from_secs_f64(cfg.connect_timeout_s);
-    loop {
-        let missing = lp.transport().missing(expect_recorder);
-        if missing.none() {
-            break;
-        }
-        if STOP.load(Ordering::Relaxed) {
-            bail!("stopped while waiting for the controllers");
-        }
-        if started.elapsed() > timeout {
-            let mut what: Vec<String> = missing.controllers.iter().map(|r| format!("robot {r}'s controller")).collect();
-            if missing.recorder {
-                what.push("the recorder".into());
-            }
-            bail!(
-                "{} did not connect to domain {} within {:.1} s (--connect-timeout)",
-                what.join(", "),
-                domain.id(),
-                timeout.as_secs_f64()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    wait_for_peers(&lp, expect_recorder, cfg, &domain)?;
     lp.transport().update_connections();
-    // The stall watch, one priority above the plant on every core of the run (only under
-    // SCHED_FIFO: at normal priority it would take the run's own load for stalls). Started
-    // before the plant pins itself: its threads must be free to go to every core.
-    let watch = match placement.plant_priority {
-        Some(p) if placement.overrun == OverrunPolicy::Delay => {
-            let cfg = StallWatchConfig::for_period(period_ns, Some(p.saturating_add(1).min(99)));
-            let w = StallWatch::start(&watched, cfg).context("starting the stall watch")?;
-            for m in &w.warnings {
-                eprintln!("warning: plant: {m}");
-            }
-            // A watch that is not above the run everywhere would take its load for stalls.
-            if w.warnings.is_empty() {
-                Some(w)
-            } else {
-                eprintln!("warning: plant: the stall watch is off; only the plant's own stalls are seen");
-                None
-            }
-        }
-        _ => None,
-    };
-    // The wake-ups of the other cores' controllers are made on those cores (module
-    // cotransport_runtime::wake), by a thread one priority above the controllers: started,
-    // like the watch, before the plant pins itself.
-    let wakers: Vec<CoreWaker> = match (placement.controller_priority, placement.plant_core) {
-        (Some(p), Some(plant_core)) => {
-            let mut cores: Vec<usize> = cfg
-                .robots()
-                .filter(|&r| !placement.over_zenoh(r))
-                .map(|r| placement.controller_core(r))
-                .filter(|&c| c != plant_core)
-                .collect();
-            cores.sort_unstable();
-            cores.dedup();
-            cores
-                .into_iter()
-                .filter_map(|c| {
-                    CoreWaker::start(&domain, c, p.saturating_add(1).min(99))
-                        .inspect_err(|e| {
-                            eprintln!("warning: plant: {e}; the plant wakes core {c}'s controllers itself")
-                        })
-                        .ok()
-                })
-                .collect()
-        }
-        _ => Vec::new(),
-    };
+    // The stall watch and the other cores' wakers are started before the plant pins itself:
+    // their threads must be free to go to every core.
+    let watch = start_stall_watch(cfg)?;
+    let wakers = start_core_wakers(cfg, &domain);
     let req = placement.plant_request();
     let granted = rt::apply(&req)?;
     for w in &granted.warnings {
@@ -301,6 +208,131 @@ pub fn plant_main(cfg: &RunConfig, opts: &PlantOptions<'_>) -> Result<ExitCode> 
         },
     )?;
     Ok(if r.stopped { ExitCode::from(130) } else { ExitCode::SUCCESS })
+}
+
+/// The remote robots' bridge, if the run has any: its threads start now, before real time is
+/// applied, on the plant's core below its priority (Zenoh's own threads too), off the loop's
+/// thread. An endpoint that cannot be listened on is the user's `--listen` (exit 2).
+fn start_bridge(cfg: &RunConfig, domain: &Domain) -> Result<Option<Bridge>> {
+    let placement = &cfg.placement;
+    if placement.zenoh_robots.is_empty() {
+        return Ok(None);
+    }
+    let listen = placement.listen_endpoints(domain);
+    let wait = Duration::from_secs_f64(cfg.connect_timeout_s);
+    let (prio, core) = (placement.controller_priority, placement.plant_core);
+    let remote: Vec<usize> = placement.zenoh_robots.iter().map(|r| r.number()).collect();
+    let b = Bridge::start(domain, &remote, &listen, wait, prio, core).map_err(|e| match e {
+        TransportError::Middleware { middleware: net::MIDDLEWARE, .. } => anyhow::Error::new(ConfigError::value(
+            "--listen",
+            format!("{e} (listening on {}; is the address this host's, and the port free?)", listen.join(", ")),
+        )),
+        e => anyhow::Error::new(e),
+    })?;
+    Ok(Some(b))
+}
+
+/// The hard loop's configuration for `cfg`: its ticks and period, the overrun policy, the
+/// longest wait for a stalled core, and which stall-watch slot watches the plant's core and each
+/// robot's controller's.
+fn plant_loop_config(cfg: &RunConfig) -> PlantLoopConfig {
+    let (s, placement) = (&cfg.scenario, &cfg.placement);
+    let mut config = PlantLoopConfig::new(s.ticks(), cfg.period_ns(), WARMUP_TICKS);
+    config.overrun = placement.overrun;
+    // Waiting for a stalled core never outlasts the controllers' patience with the plant.
+    config.max_stall_wait_ns = config.max_stall_wait_ns.min((cfg.plant_timeout_s * 0.5e9) as u64);
+    let watched = placement.watched_cores(s.robots.len());
+    config.plant_slot = placement.plant_core.and_then(|c| watched.iter().position(|&w| w == c));
+    config.controller_slots = cfg
+        .robots()
+        .map(|r| {
+            let core = (!placement.over_zenoh(r)).then(|| placement.controller_core(r));
+            core.and_then(|c| watched.iter().position(|&w| w == c))
+        })
+        .collect();
+    config
+}
+
+/// Waits until every controller (and the recorder, if expected) has connected, for
+/// `--connect-timeout`; names who did not.
+fn wait_for_peers(
+    lp: &PlantLoop<'_, PlantPorts>,
+    expect_recorder: bool,
+    cfg: &RunConfig,
+    domain: &Domain,
+) -> Result<()> {
+    let started = Instant::now();
+    let timeout = Duration::from_secs_f64(cfg.connect_timeout_s);
+    loop {
+        let missing = lp.transport().missing(expect_recorder);
+        if missing.none() {
+            return Ok(());
+        }
+        if STOP.load(Ordering::Relaxed) {
+            bail!("stopped while waiting for the controllers");
+        }
+        if started.elapsed() > timeout {
+            let mut what: Vec<String> = missing.controllers.iter().map(|r| format!("robot {r}'s controller")).collect();
+            if missing.recorder {
+                what.push("the recorder".into());
+            }
+            bail!(
+                "{} did not connect to domain {} within {:.1} s (--connect-timeout)",
+                what.join(", "),
+                domain.id(),
+                timeout.as_secs_f64()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// The stall watch, one priority above the plant on every core of the run, only under
+/// SCHED_FIFO with the delay policy (at normal priority it would take the run's own load for
+/// stalls); `None` when it cannot be above the run everywhere.
+fn start_stall_watch(cfg: &RunConfig) -> Result<Option<StallWatch>> {
+    let placement = &cfg.placement;
+    let Some(p) = placement.plant_priority.filter(|_| placement.overrun == OverrunPolicy::Delay) else {
+        return Ok(None);
+    };
+    let watched = placement.watched_cores(cfg.scenario.robots.len());
+    let watch_cfg = StallWatchConfig::for_period(cfg.period_ns(), Some(p.saturating_add(1).min(99)));
+    let w = StallWatch::start(&watched, watch_cfg).context("starting the stall watch")?;
+    for m in &w.warnings {
+        eprintln!("warning: plant: {m}");
+    }
+    // A watch that is not above the run everywhere would take its load for stalls.
+    if w.warnings.is_empty() {
+        Ok(Some(w))
+    } else {
+        eprintln!("warning: plant: the stall watch is off; only the plant's own stalls are seen");
+        Ok(None)
+    }
+}
+
+/// The wake-ups of the other cores' controllers are made on those cores (module
+/// cotransport_runtime::wake), by a thread one priority above the controllers on each.
+fn start_core_wakers(cfg: &RunConfig, domain: &Domain) -> Vec<CoreWaker> {
+    let placement = &cfg.placement;
+    let (Some(p), Some(plant_core)) = (placement.controller_priority, placement.plant_core) else {
+        return Vec::new();
+    };
+    let mut cores: Vec<usize> = cfg
+        .robots()
+        .filter(|&r| !placement.over_zenoh(r))
+        .map(|r| placement.controller_core(r))
+        .filter(|&c| c != plant_core)
+        .collect();
+    cores.sort_unstable();
+    cores.dedup();
+    cores
+        .into_iter()
+        .filter_map(|c| {
+            CoreWaker::start(domain, c, p.saturating_add(1).min(99))
+                .inspect_err(|e| eprintln!("warning: plant: {e}; the plant wakes core {c}'s controllers itself"))
+                .ok()
+        })
+        .collect()
 }
 
 /// A controller's ports: the loop is generic over [`ControllerTransport`]; this picks one.

@@ -9,7 +9,8 @@
 
 use std::io::IsTerminal;
 
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressFinish, ProgressStyle};
+pub use indicatif::ProgressBar;
+use indicatif::{ProgressDrawTarget, ProgressFinish, ProgressStyle};
 
 /// Whether a bar should be drawn: not with `--quiet` or `--json`, and only when stdout is a
 /// terminal (output piped or redirected to a file is read by a script, not watched).

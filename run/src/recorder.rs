@@ -595,33 +595,7 @@ impl<'a> Assembler<'a> {
                 tick.late
             );
         }
-        for (i, st) in self.status.iter_mut().enumerate() {
-            let now = RobotStatus { safe: t.safe[i] != 0, late: t.late[i], rejected: t.rejected[i] };
-            let robot = Some(i as u32 + 1);
-            if now.safe && !st.safe {
-                events.push((
-                    self.next,
-                    "safe-mode",
-                    robot,
-                    format!("robot {} in safe mode ({} commands missing)", i + 1, now.late),
-                ));
-            }
-            if !now.safe && st.safe {
-                events.push((self.next, "recovered", robot, format!("robot {} left safe mode", i + 1)));
-            }
-            if now.rejected > st.rejected && st.rejected == 0 {
-                events.push((
-                    self.next,
-                    "rejected",
-                    robot,
-                    format!("robot {}: a command was rejected (NaN, infinite or over the limit)", i + 1),
-                ));
-            }
-            if now.late > st.late && (st.late == 0 || now.late > st.late + 100 * (st.late / 100 + 1)) {
-                events.push((self.next, "late", robot, format!("robot {}: {} late commands so far", i + 1, now.late)));
-            }
-            *st = now;
-        }
+        self.status_events(t, events);
         let load = LoadState { pose: Vector3::from(t.pose), velocity: Vector3::from(t.velocity) };
         out.visuals(self.next, &t.pose, &self.samples);
         let row = rec.record(&TickView {
@@ -653,6 +627,39 @@ impl<'a> Assembler<'a> {
             self.finished = true;
         }
         self.last_telemetry = p.telemetry.clone();
+    }
+
+    /// What changed in the robots' watchdog status at this tick, as events: a robot into and
+    /// out of safe mode, its first rejected command, its late commands (the first, then at
+    /// growing intervals).
+    fn status_events(&mut self, t: &PlantTelemetry, events: &mut Vec<(u64, &'static str, Option<u32>, String)>) {
+        for (i, st) in self.status.iter_mut().enumerate() {
+            let now = RobotStatus { safe: t.safe[i] != 0, late: t.late[i], rejected: t.rejected[i] };
+            let robot = Some(i as u32 + 1);
+            if now.safe && !st.safe {
+                events.push((
+                    self.next,
+                    "safe-mode",
+                    robot,
+                    format!("robot {} in safe mode ({} commands missing)", i + 1, now.late),
+                ));
+            }
+            if !now.safe && st.safe {
+                events.push((self.next, "recovered", robot, format!("robot {} left safe mode", i + 1)));
+            }
+            if now.rejected > st.rejected && st.rejected == 0 {
+                events.push((
+                    self.next,
+                    "rejected",
+                    robot,
+                    format!("robot {}: a command was rejected (NaN, infinite or over the limit)", i + 1),
+                ));
+            }
+            if now.late > st.late && (st.late == 0 || now.late > st.late + 100 * (st.late / 100 + 1)) {
+                events.push((self.next, "late", robot, format!("robot {}: {} late commands so far", i + 1, now.late)));
+            }
+            *st = now;
+        }
     }
 
     /// No message will come any more (the recorder stops, or the plant is gone): records every

@@ -70,15 +70,96 @@ pub fn apply_identified_setpoint(
     Ok(removed)
 }
 
+/// One experiment's set-point offsets: per robot, a normal draw of `sigma_m` on each
+/// identified axis (a torque's divided by the robot's lever arm).
+fn random_offsets(s: &Scenario, first: usize, normal: &Normal<f64>, rng: &mut ChaCha8Rng) -> Vec<Planar> {
+    (0..s.robots.len())
+        .map(|i| {
+            let r = s.robots[i].body.attach_m.norm();
+            let mut d = Vector3::zeros();
+            for c in first..3 {
+                let v: f64 = normal.sample(rng);
+                d[c] = if c == 0 { v / r } else { v };
+            }
+            d
+        })
+        .collect()
+}
+
+/// Holds the load at its initial pose with each robot's set point moved by `offsets` (motion
+/// control only) until the stacked position-error force `g` settles (every robot at rest and
+/// `g` still within 1e-11 of itself over `check_every` ticks), for at most `limit` ticks.
+/// Returns the tick, `g` and the simulator then; the largest speed when it did not settle.
+fn settle(
+    s: &Scenario,
+    offsets: &[Planar],
+    limit: u64,
+    check_every: u64,
+) -> Result<(u64, DVector<f64>, Simulator), f64> {
+    let (n, first, dof) = (s.robots.len(), s.contact.first_axis(), s.contact.dof());
+    let hold = Trajectory::Hold { pose: s.initial_pose };
+    let laws = (0..n)
+        .map(|i| {
+            RobotLaw::Decentralized(DecentralizedLaw {
+                trajectory: RobotTrajectory { load: hold, attach_m: s.robots[i].body.attach_m, offset: offsets[i] },
+                motion: s.robots[i].motion,
+                force: None,
+            })
+        })
+        .collect();
+    let mut sim = Simulator::with_controllers(s, Controllers::PerRobot(laws));
+    let mut last_g: Option<DVector<f64>> = None;
+    for k in 1..=limit {
+        sim.tick(&mut ());
+        if k % check_every != 0 {
+            continue;
+        }
+        let samples = sim.samples();
+        let g = DVector::from_iterator(
+            n * dof,
+            samples.iter().enumerate().flat_map(|(i, smp)| {
+                let x = smp.position();
+                let xd =
+                    cotransport_kinematics::attachment_pose(&s.initial_pose, &s.robots[i].body.attach_m) + offsets[i];
+                let gi = s.robots[i].motion.kp.component_mul(&(x - xd));
+                (first..3).map(move |c| gi[c])
+            }),
+        );
+        let speed = samples.iter().map(|smp| smp.velocity().norm()).fold(0.0, f64::max);
+        if let Some(prev) = &last_g {
+            if speed < 1e-10 && (&g - prev).norm() <= 1e-11 * g.norm().max(1e-300) {
+                return Ok((k, g, sim));
+            }
+        }
+        last_g = Some(g);
+    }
+    Err(sim.samples().iter().map(|smp| smp.velocity().norm()).fold(0.0, f64::max))
+}
+
+/// The principal angles [deg] between the identified `basis` and the true squeeze subspace,
+/// in the same frame and units (validation only: the identification never sees the truth).
+fn angles_to_truth(s: &Scenario, theta0: f64, basis: &DMatrix<f64>, w: &DVector<f64>) -> Vec<f64> {
+    let truth = s.grasp().squeeze_basis(theta0);
+    let grasp = s.grasp();
+    let truth_scaled = DMatrix::from_columns(
+        &(0..truth.ncols())
+            .map(|c| {
+                let v: Vec<Planar> =
+                    grasp.unstack(&truth.column(c).into_owned()).iter().map(|v| to_contact(theta0, v)).collect();
+                grasp.stack(&v).component_mul(w)
+            })
+            .collect::<Vec<_>>(),
+    );
+    principal_angles(basis, &truth_scaled).into_iter().map(f64::to_degrees).collect()
+}
+
 /// Runs the identification.
 pub fn identify(s: &Scenario, progress: &mut dyn FnMut(usize, usize)) -> Result<IdentifyReport, IdentifyError> {
     let opts = s.identify;
     let n = s.robots.len();
     let contact = s.contact;
-    let dof = contact.dof();
     let first = contact.first_axis();
     let theta0 = s.initial_pose[0];
-    let hold = Trajectory::Hold { pose: s.initial_pose };
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let normal =
         Normal::new(0.0, opts.sigma_m).map_err(|e| IdentifyError::Options(format!("identify.sigma_m: {e}")))?;
@@ -98,58 +179,12 @@ pub fn identify(s: &Scenario, progress: &mut dyn FnMut(usize, usize)) -> Result<
     let check_every = ((0.05 / s.period_s) as u64).max(1);
     for e in 0..opts.setpoints {
         progress(e, opts.setpoints);
-        let offsets: Vec<Planar> = (0..n)
-            .map(|i| {
-                let r = s.robots[i].body.attach_m.norm();
-                let mut d = Vector3::zeros();
-                for c in first..3 {
-                    let v: f64 = normal.sample(&mut rng);
-                    d[c] = if c == 0 { v / r } else { v };
-                }
-                d
-            })
-            .collect();
-        let laws = (0..n)
-            .map(|i| {
-                RobotLaw::Decentralized(DecentralizedLaw {
-                    trajectory: RobotTrajectory { load: hold, attach_m: s.robots[i].body.attach_m, offset: offsets[i] },
-                    motion: s.robots[i].motion,
-                    force: None,
-                })
-            })
-            .collect();
-        let mut sim = Simulator::with_controllers(s, Controllers::PerRobot(laws));
-        let mut last_g: Option<DVector<f64>> = None;
-        let mut settled = None;
-        for k in 1..=limit {
-            sim.tick(&mut ());
-            if k % check_every != 0 {
-                continue;
-            }
-            let samples = sim.samples();
-            let g = DVector::from_iterator(
-                n * dof,
-                samples.iter().enumerate().flat_map(|(i, smp)| {
-                    let x = smp.position();
-                    let xd = cotransport_kinematics::attachment_pose(&s.initial_pose, &s.robots[i].body.attach_m)
-                        + offsets[i];
-                    let gi = s.robots[i].motion.kp.component_mul(&(x - xd));
-                    (first..3).map(move |c| gi[c])
-                }),
-            );
-            let speed = samples.iter().map(|smp| smp.velocity().norm()).fold(0.0, f64::max);
-            if let Some(prev) = &last_g {
-                if speed < 1e-10 && (&g - prev).norm() <= 1e-11 * g.norm().max(1e-300) {
-                    settled = Some((k, g));
-                    break;
-                }
-            }
-            last_g = Some(g);
-        }
-        let Some((k, g)) = settled else {
-            let speed = sim.samples().iter().map(|smp| smp.velocity().norm()).fold(0.0, f64::max);
-            return Err(IdentifyError::NotSettled { experiment: e + 1, limit_s, velocity: speed });
-        };
+        let offsets = random_offsets(s, first, &normal, &mut rng);
+        let (k, g, sim) = settle(s, &offsets, limit, check_every).map_err(|speed| IdentifyError::NotSettled {
+            experiment: e + 1,
+            limit_s,
+            velocity: speed,
+        })?;
         // Into the load frame at the start (the set point's contact frame), scaled units.
         let per_robot = s.grasp().unstack(&g);
         let turned: Vec<Planar> = per_robot.iter().map(|v| to_contact(theta0, v)).collect();
@@ -178,19 +213,7 @@ pub fn identify(s: &Scenario, progress: &mut dyn FnMut(usize, usize)) -> Result<
         ContactModel::Point => 2 * n - 3,
         ContactModel::Rigid => 3 * n - 3,
     };
-    // The truth, in the same frame and units (validation only).
-    let truth = s.grasp().squeeze_basis(theta0);
-    let grasp = s.grasp();
-    let truth_scaled = DMatrix::from_columns(
-        &(0..truth.ncols())
-            .map(|c| {
-                let v: Vec<Planar> =
-                    grasp.unstack(&truth.column(c).into_owned()).iter().map(|v| to_contact(theta0, v)).collect();
-                grasp.stack(&v).component_mul(&w)
-            })
-            .collect::<Vec<_>>(),
-    );
-    let angles: Vec<f64> = principal_angles(&basis, &truth_scaled).into_iter().map(f64::to_degrees).collect();
+    let angles = angles_to_truth(s, theta0, &basis, &w);
     Ok(IdentifyReport {
         scenario: s.name.clone(),
         contact_model: contact.name().to_string(),

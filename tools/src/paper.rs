@@ -116,6 +116,31 @@ pub fn reproduce(out: &Path, quiet: bool) -> Result<()> {
             pb.suspend(|| println!("{line}"));
         }
     };
+    let cases = simulate_cases(out, &pb, &say)?;
+    numbered_figures(out)?;
+    // The asynchronous start as a curve: robot 1's offset from 0 to 1 s, the paper's two
+    // cases (0.4 s and 1.0 s, run above) marked on it.
+    pb.set_message("paper: asynchronous start, 0 to 1 s");
+    async_start_curve(out, &cases)?;
+
+    let ids = identifications(out, &pb, &say)?;
+    let baselines = baseline_runs(out, &pb)?;
+    let ids: [IdentifyReport; 3] = ids.try_into().expect("three identifications");
+    let [identify, identify_rigid, identify_dual_arm] = ids;
+    let results = PaperResults { cases, identify, identify_rigid, identify_dual_arm, baselines };
+    std::fs::write(out.join("results.json"), serde_json::to_string_pretty(&results)? + "\n")?;
+    let md = results_markdown(&results);
+    std::fs::write(out.join("results.md"), &md)?;
+    pb.finish_and_clear();
+    if !quiet {
+        println!("\n{md}");
+        println!("figures and run directories in {}", out.display());
+    }
+    Ok(())
+}
+
+/// Every case of [`CASES`] simulated into `out/<case>`, with its figures; their summaries.
+fn simulate_cases(out: &Path, pb: &progress::ProgressBar, say: &dyn Fn(String)) -> Result<Vec<Summary>> {
     let mut cases = Vec::new();
     for name in CASES {
         pb.set_message(format!("paper: {name}"));
@@ -134,6 +159,11 @@ pub fn reproduce(out: &Path, quiet: bool) -> Result<()> {
         ));
         cases.push(summary);
     }
+    Ok(cases)
+}
+
+/// The paper's figures in its numbering (Figs. 4–12), from the cases' run directories.
+fn numbered_figures(out: &Path) -> Result<()> {
     // The figures in the paper's numbering.
     let copy = |from: &str, file: &str, to: &str| -> Result<()> {
         std::fs::copy(out.join(from).join(file), out.join(to))
@@ -193,11 +223,11 @@ pub fn reproduce(out: &Path, quiet: bool) -> Result<()> {
         &["‖f_1‖ [N]", "robot 1 angle from normal [deg]"],
     )?;
 
-    // The asynchronous start as a curve: robot 1's offset from 0 to 1 s, the paper's two
-    // cases (0.4 s and 1.0 s, run above) marked on it.
-    pb.set_message("paper: asynchronous start, 0 to 1 s");
-    async_start_curve(out, &cases)?;
+    Ok(())
+}
 
+/// The squeeze-subspace identifications (Figs. 2, 3, 15) into `out/identify-<name>`.
+fn identifications(out: &Path, pb: &progress::ProgressBar, say: &dyn Fn(String)) -> Result<Vec<IdentifyReport>> {
     // Identification (Figs. 2, 3, 15).
     let mut ids = Vec::new();
     for &(name, prefix) in IDENTIFICATIONS {
@@ -222,6 +252,11 @@ pub fn reproduce(out: &Path, quiet: bool) -> Result<()> {
         ids.push(report);
     }
 
+    Ok(ids)
+}
+
+/// The baselines: the same move at three speeds under each scheme, into `out/baselines`.
+fn baseline_runs(out: &Path, pb: &progress::ProgressBar) -> Result<Vec<BaselineRow>> {
     // Baselines: the same move at three speeds under each scheme.
     let mut baselines = Vec::new();
     for law in BASELINE_LAWS {
@@ -240,18 +275,7 @@ pub fn reproduce(out: &Path, quiet: bool) -> Result<()> {
         }
     }
 
-    let ids: [IdentifyReport; 3] = ids.try_into().expect("three identifications");
-    let [identify, identify_rigid, identify_dual_arm] = ids;
-    let results = PaperResults { cases, identify, identify_rigid, identify_dual_arm, baselines };
-    std::fs::write(out.join("results.json"), serde_json::to_string_pretty(&results)? + "\n")?;
-    let md = results_markdown(&results);
-    std::fs::write(out.join("results.md"), &md)?;
-    pb.finish_and_clear();
-    if !quiet {
-        println!("\n{md}");
-        println!("figures and run directories in {}", out.display());
-    }
-    Ok(())
+    Ok(baselines)
 }
 
 /// Robot 1's clock offsets of the asynchronous-start curve [s].

@@ -61,7 +61,20 @@ pub fn report(dir: &Path) -> Result<Report> {
     ] {
         let _ = writeln!(md, "| {k} | {v} |");
     }
-    // Timing, for a real-time run.
+    timing_section(dir, &s, &mut md, &mut figures)?;
+    incidents_and_faults(&s, &mut md);
+    let _ = writeln!(md, "\n## Figures\n");
+    for f in &figures {
+        let _ = writeln!(md, "![{}]({})\n", rel(dir, f), rel(dir, f));
+    }
+    let markdown = dir.join("report.md");
+    std::fs::write(&markdown, md).with_context(|| format!("writing {}", markdown.display()))?;
+    Ok(Report { figures, markdown })
+}
+
+/// A real-time run's timing: the latency table and plot (`timing.hlog`) and the loop-timing
+/// budget (`timing.csv`), appended to `md`; their figures to `figures`.
+fn timing_section(dir: &Path, s: &Summary, md: &mut String, figures: &mut Vec<PathBuf>) -> Result<()> {
     if let Ok(text) = std::fs::read(dir.join("timing.hlog")) {
         let hs = read_interval_log(&text)?;
         let _ =
@@ -94,6 +107,11 @@ pub fn report(dir: &Path) -> Result<Report> {
         );
         figures.push(p);
     }
+    Ok(())
+}
+
+/// The plant's stalls, the incidents and the faults' outcomes, appended to `md`.
+fn incidents_and_faults(s: &Summary, md: &mut String) {
     let timing = s.timing.clone();
     if let Some(line) = timing.as_ref().and_then(cotransport_record::output::plant_stalls_line) {
         let _ = writeln!(md, "\nPlant stalls (ticks the machine delayed, never charged to a robot): {line}.");
@@ -139,13 +157,6 @@ pub fn report(dir: &Path) -> Result<Report> {
             );
         }
     }
-    let _ = writeln!(md, "\n## Figures\n");
-    for f in &figures {
-        let _ = writeln!(md, "![{}]({})\n", rel(dir, f), rel(dir, f));
-    }
-    let markdown = dir.join("report.md");
-    std::fs::write(&markdown, md).with_context(|| format!("writing {}", markdown.display()))?;
-    Ok(Report { figures, markdown })
 }
 
 /// Compares run `b` with run `a` on the same axes, into `a`.

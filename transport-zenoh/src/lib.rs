@@ -646,77 +646,96 @@ fn forward_states(
     // Preallocated: the reader runs at the controllers' priority and must not allocate.
     let (queue, outbox) = std::sync::mpsc::sync_channel::<RobotSample>(OUTBOX_SAMPLES);
     std::thread::scope(|scope| {
-        scope.spawn(move || {
-            let mut newest = std::collections::VecDeque::with_capacity(BACKLOG_SENT);
-            while let Ok(sample) = outbox.recv() {
-                newest.push_back(sample);
-                // What queued while the last put blocked: only its newest go out.
-                while let Ok(s) = outbox.try_recv() {
-                    if newest.len() == BACKLOG_SENT {
-                        newest.pop_front();
-                        c.skipped.fetch_add(1, Ordering::Relaxed);
-                    }
-                    newest.push_back(s);
-                }
-                while let Some(s) = newest.pop_front() {
-                    match publisher.put(s.as_bytes().to_vec()).wait() {
-                        Ok(()) => c.samples.fetch_add(1, Ordering::Relaxed),
-                        Err(_) => c.errors.fetch_add(1, Ordering::Relaxed),
-                    };
-                }
-            }
-        });
+        scope.spawn(move || send_states(&publisher, &outbox, c));
         // The sender (spawned above, at the network priority like Zenoh's threads) may fall
         // behind; this reader must keep up with the plant, the queue behind it holds 10 s.
         if tap_priority.is_some() {
             let req = rt::RtRequest { fifo_priority: tap_priority, ..Default::default() };
             let _ = rt::apply(&req);
         }
-        let mut last: Option<u64> = None;
-        while !done.load(Ordering::Relaxed) {
-            if tap.wait_wake(Duration::from_millis(100)).is_err() {
-                c.errors.fetch_add(1, Ordering::Relaxed);
-            }
-            loop {
-                match tap.next_sample() {
-                    Ok(Some(sample)) => {
-                        // Ticks the tap's buffer dropped (it was not drained in time).
-                        if sample.flags & RobotSample::FLAG_WARMUP == 0 {
-                            if let Some(l) = last {
-                                c.lost.fetch_add(sample.tick.saturating_sub(l + 1), Ordering::Relaxed);
-                            }
-                            last = Some(sample.tick);
-                        }
-                        if let Ok(mut v) = history.lock() {
-                            if v.len() == OBSERVER_BUFFER {
-                                v.pop_front();
-                            }
-                            v.push_back(sample);
-                        }
-                        match queue.try_send(sample) {
-                            Ok(()) => {}
-                            // The link has been stuck for OUTBOX_SAMPLES ticks.
-                            Err(std::sync::mpsc::TrySendError::Full(_)) => {
-                                c.lost.fetch_add(1, Ordering::Relaxed);
-                            }
-                            Err(std::sync::mpsc::TrySendError::Disconnected(_)) => {
-                                c.errors.fetch_add(1, Ordering::Relaxed);
-                            }
-                        }
-                    }
-                    Ok(None) => break,
-                    Err(_) => {
-                        c.errors.fetch_add(1, Ordering::Relaxed);
-                        break;
-                    }
-                }
-            }
-        }
+        read_states(&mut tap, &history, &queue, done, c);
         // Ends the sender once it has sent what is queued (or, on a cut link, when the
         // session closes).
         drop(queue);
     });
     Ok(())
+}
+
+/// The state sender's loop: every sample from `outbox` onto the link, in order; after a put
+/// that blocked (a stuck link), only the newest [`BACKLOG_SENT`] of what queued meanwhile (the
+/// others counted skipped). Ends when the reader drops its end of the queue.
+fn send_states(publisher: &Publisher<'_>, outbox: &std::sync::mpsc::Receiver<RobotSample>, c: &BridgeCounters) {
+    let mut newest = std::collections::VecDeque::with_capacity(BACKLOG_SENT);
+    while let Ok(sample) = outbox.recv() {
+        newest.push_back(sample);
+        // What queued while the last put blocked: only its newest go out.
+        while let Ok(s) = outbox.try_recv() {
+            if newest.len() == BACKLOG_SENT {
+                newest.pop_front();
+                c.skipped.fetch_add(1, Ordering::Relaxed);
+            }
+            newest.push_back(s);
+        }
+        while let Some(s) = newest.pop_front() {
+            match publisher.put(s.as_bytes().to_vec()).wait() {
+                Ok(()) => c.samples.fetch_add(1, Ordering::Relaxed),
+                Err(_) => c.errors.fetch_add(1, Ordering::Relaxed),
+            };
+        }
+    }
+}
+
+/// The state reader's loop, at the controllers' priority: every sample the plant publishes for
+/// the robot, from its tap into the history (for a restarted controller) and the sender's
+/// queue, counting the ticks the tap dropped and a queue full for [`OUTBOX_SAMPLES`] ticks as
+/// lost; until `done`.
+fn read_states(
+    tap: &mut StateTap,
+    history: &std::sync::Mutex<std::collections::VecDeque<RobotSample>>,
+    queue: &std::sync::mpsc::SyncSender<RobotSample>,
+    done: &AtomicBool,
+    c: &BridgeCounters,
+) {
+    let mut last: Option<u64> = None;
+    while !done.load(Ordering::Relaxed) {
+        if tap.wait_wake(Duration::from_millis(100)).is_err() {
+            c.errors.fetch_add(1, Ordering::Relaxed);
+        }
+        loop {
+            match tap.next_sample() {
+                Ok(Some(sample)) => {
+                    // Ticks the tap's buffer dropped (it was not drained in time).
+                    if sample.flags & RobotSample::FLAG_WARMUP == 0 {
+                        if let Some(l) = last {
+                            c.lost.fetch_add(sample.tick.saturating_sub(l + 1), Ordering::Relaxed);
+                        }
+                        last = Some(sample.tick);
+                    }
+                    if let Ok(mut v) = history.lock() {
+                        if v.len() == OBSERVER_BUFFER {
+                            v.pop_front();
+                        }
+                        v.push_back(sample);
+                    }
+                    match queue.try_send(sample) {
+                        Ok(()) => {}
+                        // The link has been stuck for OUTBOX_SAMPLES ticks.
+                        Err(std::sync::mpsc::TrySendError::Full(_)) => {
+                            c.lost.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Err(std::sync::mpsc::TrySendError::Disconnected(_)) => {
+                            c.errors.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                }
+                Ok(None) => break,
+                Err(_) => {
+                    c.errors.fetch_add(1, Ordering::Relaxed);
+                    break;
+                }
+            }
+        }
+    }
 }
 
 /// Controller → plant: every command, published into the robot's iceoryx2 command service.

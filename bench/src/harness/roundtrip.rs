@@ -13,35 +13,7 @@ impl Bench {
         let mut base = Vec::new();
         for t in transports {
             pb.set_message(format!("roundtrip: {t} ping-pong"));
-            let endpoint = format!("bp{}", cotransport_runtime::Domain::unique().id().replace('-', ""));
-            let endpoint = endpoint[..endpoint.len().min(12)].to_string();
-            let pong = self.peer(&[
-                "pong".into(),
-                "--transport".into(),
-                t.to_string(),
-                "--endpoint".into(),
-                endpoint.clone(),
-                "--core".into(),
-                controller_core.to_string(),
-                "--priority".into(),
-                "79".into(),
-            ])?;
-            let ping = self.peer(&[
-                "ping".into(),
-                "--transport".into(),
-                t.to_string(),
-                "--endpoint".into(),
-                endpoint.clone(),
-                "--core".into(),
-                plant_core.to_string(),
-                "--priority".into(),
-                "80".into(),
-                "--exchanges".into(),
-                exchanges.to_string(),
-            ])?;
-            let r = PingResult::from_json(Self::peer_output(ping, &format!("{t} ping"))?.trim())?;
-            Self::peer_output(pong, &format!("{t} pong"))?;
-            base.push((t, r));
+            base.push((t, self.ping_pong(t, plant_core, controller_core, exchanges)?));
             pb.inc(1);
         }
         pb.set_message("roundtrip: the runtime (3 robots)");
@@ -121,5 +93,39 @@ impl Bench {
             json!({ "seconds": secs, "plant_core": plant_core, "controller_core": controller_core, "rows": table, "full_round_trip": full_rows, "baseline_timeouts": timeouts, "runtime_late_commands": run.summary.late_commands, "zenoh_runtime_late_commands": zrun.summary.late_commands, "goals": [g1, g1_all, g2], "plot": plot, "run": run.dir, "zenoh_run": zrun.dir }),
         );
         Ok(())
+    }
+
+    /// One bare ping-pong over `t`: the pong on the controllers' core (FIFO 79), the ping on the
+    /// plant's (FIFO 80), `exchanges` at 1 kHz; the ping's result.
+    fn ping_pong(&self, t: Transport, plant_core: usize, controller_core: usize, exchanges: u64) -> Result<PingResult> {
+        let endpoint = format!("bp{}", cotransport_runtime::Domain::unique().id().replace('-', ""));
+        let endpoint = endpoint[..endpoint.len().min(12)].to_string();
+        let pong = self.peer(&[
+            "pong".into(),
+            "--transport".into(),
+            t.to_string(),
+            "--endpoint".into(),
+            endpoint.clone(),
+            "--core".into(),
+            controller_core.to_string(),
+            "--priority".into(),
+            "79".into(),
+        ])?;
+        let ping = self.peer(&[
+            "ping".into(),
+            "--transport".into(),
+            t.to_string(),
+            "--endpoint".into(),
+            endpoint.clone(),
+            "--core".into(),
+            plant_core.to_string(),
+            "--priority".into(),
+            "80".into(),
+            "--exchanges".into(),
+            exchanges.to_string(),
+        ])?;
+        let r = PingResult::from_json(Self::peer_output(ping, &format!("{t} ping"))?.trim())?;
+        Self::peer_output(pong, &format!("{t} pong"))?;
+        Ok(r)
     }
 }

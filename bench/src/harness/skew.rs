@@ -46,47 +46,7 @@ impl Bench {
             }
         }
         pb.finish_and_clear();
-        println_unless_quiet!(
-            self.common.quiet,
-            "\nskew: robot 1's clock ahead by an offset and/or fast by a drift (real time | simulated)"
-        );
-        println_unless_quiet!(
-            self.common.quiet,
-            "  {:16} {:>6} {:>6} {:>17} {:>17} {:>15} {:>17} {:>17} {:>6}",
-            "scenario",
-            "off s",
-            "ppm",
-            "max track mm",
-            "max angle °",
-            "max force N",
-            "final track mm",
-            "final force N",
-            "late"
-        );
-        for r in &table {
-            let (a, b) = (&r["real_time"], &r["simulated"]);
-            let pair = |k: &str, scale: f64, prec: usize| {
-                format!(
-                    "{:.p$} | {:.p$}",
-                    a[k].as_f64().unwrap_or(f64::NAN) * scale,
-                    b[k].as_f64().unwrap_or(f64::NAN) * scale,
-                    p = prec
-                )
-            };
-            println_unless_quiet!(
-                self.common.quiet,
-                "  {:16} {:>6} {:>6} {:>17} {:>17} {:>15} {:>17} {:>17} {:>6}",
-                r["scenario"].as_str().unwrap_or(""),
-                format!("{:.1}", r["offset_s"].as_f64().unwrap_or(0.0)),
-                format!("{:.0}", r["drift_ppm"].as_f64().unwrap_or(0.0)),
-                pair("max_tracking_error_m", 1e3, 2),
-                pair("max_contact_angle_deg", 1.0, 2),
-                pair("max_force_error_n", 1.0, 2),
-                pair("final_tracking_error_m", 1e3, 2),
-                pair("final_force_error_n", 1.0, 3),
-                r["late_commands"]
-            );
-        }
+        print_skew_table(&table, self.common.quiet);
         // The paper's effect, checked on the simulated figures (the real-time ones equal them
         // when no command was late).
         let find = |sc: &str, off: f64| {
@@ -125,4 +85,49 @@ fn ratios(s: &Summary, sync: &Summary) -> Value {
         "max_contact_angle": r(s.max_contact_angle_deg, sync.max_contact_angle_deg),
         "max_force_error": r(s.max_force_error_n, sync.max_force_error_n),
     })
+}
+
+/// Prints the skew table: per case, real time beside simulated.
+fn print_skew_table(table: &[Value], quiet: bool) {
+    println_unless_quiet!(
+        quiet,
+        "\nskew: robot 1's clock ahead by an offset and/or fast by a drift (real time | simulated)"
+    );
+    println_unless_quiet!(
+        quiet,
+        "  {:16} {:>6} {:>6} {:>17} {:>17} {:>15} {:>17} {:>17} {:>6}",
+        "scenario",
+        "off s",
+        "ppm",
+        "max track mm",
+        "max angle °",
+        "max force N",
+        "final track mm",
+        "final force N",
+        "late"
+    );
+    for r in table {
+        let (a, b) = (&r["real_time"], &r["simulated"]);
+        let pair = |k: &str, scale: f64, prec: usize| {
+            format!(
+                "{:.p$} | {:.p$}",
+                a[k].as_f64().unwrap_or(f64::NAN) * scale,
+                b[k].as_f64().unwrap_or(f64::NAN) * scale,
+                p = prec
+            )
+        };
+        println_unless_quiet!(
+            quiet,
+            "  {:16} {:>6} {:>6} {:>17} {:>17} {:>15} {:>17} {:>17} {:>6}",
+            r["scenario"].as_str().unwrap_or(""),
+            format!("{:.1}", r["offset_s"].as_f64().unwrap_or(0.0)),
+            format!("{:.0}", r["drift_ppm"].as_f64().unwrap_or(0.0)),
+            pair("max_tracking_error_m", 1e3, 2),
+            pair("max_contact_angle_deg", 1.0, 2),
+            pair("max_force_error_n", 1.0, 2),
+            pair("final_tracking_error_m", 1e3, 2),
+            pair("final_force_error_n", 1.0, 3),
+            r["late_commands"]
+        );
+    }
 }

@@ -16,93 +16,42 @@ impl Bench {
             "late_commands": 0, "missed_ticks": 0, "runs_with_leftovers": 0, "failed_runs": 0, "plant_killed": 0,
             "launcher_kills": 0, "ticks_after_kill": 0});
         let mut runs = Vec::new();
-        let add = |t: &mut Value, k: &str, v: u64| t[k] = json!(t[k].as_u64().unwrap_or(0) + v);
         let mut i = 0;
         while started.elapsed() < budget {
             i += 1;
-            let scenario = cases[rng.random_range(0..cases.len())];
-            let s = Scenario::load(scenario)?;
-            let seconds = s.duration_s.min(self.seconds(4.0, 10.0));
-            // One run in six carries 64 robots (a generated ring) instead of the scenario's.
-            let robots = if rng.random_range(0..6) == 0 { 64 } else { s.robots.len() };
-            let faults: Vec<String> =
-                (0..rng.random_range(0..=2)).map(|_| random_fault(&mut rng, seconds, robots)).collect();
-            // The recorder's buffer covers its longest pause, so that nothing recorded is lost.
-            let longest_pause = faults
-                .iter()
-                .filter(|f| f.starts_with("stall-recorder:"))
-                .filter_map(|f| f.split("for=").nth(1).and_then(|v| v.parse::<f64>().ok()))
-                .fold(0.0, f64::max);
-            let record_buffer = (longest_pause + 1.0).max(cotransport_runtime::ipc::RECORD_BUFFER_S);
+            let plan = self.plan_soak_run(&mut rng, &cases)?;
+            let (scenario, faults, args) = (plan.case, &plan.faults, &plan.args);
             pb.set_message(format!(
                 "run {i}: {scenario}, {}",
                 if faults.is_empty() { "no fault".into() } else { faults.join(" ") }
             ));
             pb.set_position(started.elapsed().as_secs().min(budget.as_secs()));
-            let mut args = vec![
-                scenario.to_string(),
-                "--duration".into(),
-                seconds.to_string(),
-                "--record-buffer".into(),
-                format!("{record_buffer:.1}"),
-            ];
-            if robots != s.robots.len() {
-                args.extend(["--robots".into(), robots.to_string()]);
-            }
-            for f in &faults {
-                args.extend(["--fault".into(), f.clone()]);
-            }
             let name = format!("soak-{i:04}");
-            add(&mut totals, "runs", 1);
-            add(&mut totals, "faults", faults.len() as u64);
+            add_total(&mut totals, "runs", 1);
+            add_total(&mut totals, "faults", faults.len() as u64);
             // One run in eight has its launcher SIGKILLed, then its domain cleaned: every tick
             // run up to the kill must be in the rescued run directory.
-            let planned = (seconds / s.period_s).round() as u64;
+            let planned = (plan.seconds / plan.period_s).round() as u64;
             let kill_at = (rng.random_range(0..8) == 0).then(|| (rng.random_range(0.2..0.8) * planned as f64) as u64);
             let result = match kill_at {
                 Some(k) => {
-                    add(&mut totals, "launcher_kills", 1);
-                    self.rt_run_killed(&name, &args, k).map(|run| (run, 137))
+                    add_total(&mut totals, "launcher_kills", 1);
+                    self.rt_run_killed(&name, args, k).map(|run| (run, 137))
                 }
-                None => {
-                    self.rt_run_allowing(&name, &args, &[0, 3, cotransport_run::supervisor::EXIT_INCOMPLETE as i32])
-                }
+                None => self.rt_run_allowing(&name, args, &[0, 3, cotransport_run::supervisor::EXIT_INCOMPLETE as i32]),
             };
             match result {
                 Ok((run, code)) => {
-                    if kill_at.is_some() {
-                        add(&mut totals, "ticks_after_kill", planned.saturating_sub(run.summary.ticks));
-                    }
-                    add(&mut totals, "ticks", run.summary.ticks);
-                    let recorded = run.summary.recorder.as_ref().map(|r| r.ticks_recorded);
-                    add(&mut totals, "ticks_recorded", recorded.unwrap_or(0));
-                    add(&mut totals, "incomplete_runs", u64::from(!run.summary.complete));
-                    add(&mut totals, "late_commands", run.summary.late_commands);
-                    add(&mut totals, "plant_killed", u64::from(code == 3));
-                    add(&mut totals, "missed_ticks", run.summary.recorder.as_ref().map_or(0, |r| r.missed));
-                    for f in run.summary.faults.iter().flatten() {
-                        add(&mut totals, "detected", u64::from(f.detected_tick.is_some()));
-                        add(&mut totals, "recovered", u64::from(f.recovered_tick.is_some()));
-                        add(&mut totals, "restarts", u64::from(f.restarts));
-                    }
-                    runs.push(
-                        json!({"run": name, "scenario": scenario, "robots": robots, "faults": faults, "exit": code,
-                        "launcher_killed_at": kill_at,
-                        "ticks": run.summary.ticks, "ticks_recorded": recorded, "complete": run.summary.complete,
-                        "late": run.summary.late_commands, "outcomes": run.summary.faults}),
-                    );
-                    // Keep the disk bounded: a soak's runs are summarized, their series dropped.
-                    for f in ["robots.csv", "load.csv"] {
-                        let _ = std::fs::remove_file(run.dir.join(f));
-                    }
+                    let end = SoakEnd { code, kill_at, planned };
+                    runs.push(count_soak_run(&mut totals, &name, &plan, &run, &end));
                 }
                 Err(e) => {
-                    add(&mut totals, "failed_runs", 1);
+                    add_total(&mut totals, "failed_runs", 1);
                     runs.push(json!({"run": name, "scenario": scenario, "faults": faults, "error": format!("{e:#}")}));
                 }
             }
             let stale = cotransport_run::supervisor::stale_domains();
-            add(&mut totals, "runs_with_leftovers", u64::from(!stale.is_empty()));
+            add_total(&mut totals, "runs_with_leftovers", u64::from(!stale.is_empty()));
         }
         pb.finish_and_clear();
         let (rss1, avail1) = memory();
@@ -111,42 +60,138 @@ impl Bench {
         totals["available_kb_start"] = json!(avail0);
         totals["available_kb_end"] = json!(avail1);
         totals["minutes"] = json!(started.elapsed().as_secs_f64() / 60.0);
-        println_unless_quiet!(
-            self.common.quiet,
-            "\nsoak: {:.1} minutes, seed {seed}{}",
-            started.elapsed().as_secs_f64() / 60.0,
-            if self.common.stress { ", under load" } else { "" }
-        );
-        for k in [
-            "runs",
-            "ticks",
-            "ticks_recorded",
-            "incomplete_runs",
-            "faults",
-            "detected",
-            "recovered",
-            "restarts",
-            "late_commands",
-            "missed_ticks",
-            "plant_killed",
-            "launcher_kills",
-            "ticks_after_kill",
-            "failed_runs",
-            "runs_with_leftovers",
-        ] {
-            println_unless_quiet!(self.common.quiet, "  {k:22} {}", totals[k]);
-        }
-        println_unless_quiet!(self.common.quiet, "  {:22} {} kB → {} kB (this process)", "resident memory", rss0, rss1);
-        println_unless_quiet!(
-            self.common.quiet,
-            "  {:22} {} MB → {} MB (machine)",
-            "available memory",
-            avail0 / 1024,
-            avail1 / 1024
-        );
+        print_soak_totals(&totals, seed, started.elapsed().as_secs_f64(), self.common.stress, self.common.quiet);
         self.save("soak", json!({ "seed": seed, "totals": totals, "runs": runs }));
         Ok(())
     }
+
+    /// One soak run's plan: a random case of `cases`, one run in six at 64 robots, up to two
+    /// random faults, and the recorder's buffer covering its longest pause.
+    fn plan_soak_run(&self, rng: &mut rand_chacha::ChaCha8Rng, cases: &[&'static str]) -> Result<SoakPlan> {
+        use rand::RngExt;
+        let scenario = cases[rng.random_range(0..cases.len())];
+        let s = Scenario::load(scenario)?;
+        let seconds = s.duration_s.min(self.seconds(4.0, 10.0));
+        // One run in six carries 64 robots (a generated ring) instead of the scenario's.
+        let robots = if rng.random_range(0..6) == 0 { 64 } else { s.robots.len() };
+        let faults: Vec<String> = (0..rng.random_range(0..=2)).map(|_| random_fault(rng, seconds, robots)).collect();
+        // The recorder's buffer covers its longest pause, so that nothing recorded is lost.
+        let longest_pause = faults
+            .iter()
+            .filter(|f| f.starts_with("stall-recorder:"))
+            .filter_map(|f| f.split("for=").nth(1).and_then(|v| v.parse::<f64>().ok()))
+            .fold(0.0, f64::max);
+        let record_buffer = (longest_pause + 1.0).max(cotransport_runtime::ipc::RECORD_BUFFER_S);
+        let mut args = vec![
+            scenario.to_string(),
+            "--duration".into(),
+            seconds.to_string(),
+            "--record-buffer".into(),
+            format!("{record_buffer:.1}"),
+        ];
+        if robots != s.robots.len() {
+            args.extend(["--robots".into(), robots.to_string()]);
+        }
+        for f in &faults {
+            args.extend(["--fault".into(), f.clone()]);
+        }
+        Ok(SoakPlan { case: scenario, period_s: s.period_s, robots, faults, args, seconds })
+    }
+}
+
+/// Adds `v` to the soak's total `k`.
+fn add_total(t: &mut Value, k: &str, v: u64) {
+    t[k] = json!(t[k].as_u64().unwrap_or(0) + v);
+}
+
+/// One soak run before it runs.
+struct SoakPlan {
+    /// The shipped scenario.
+    case: &'static str,
+    period_s: f64,
+    robots: usize,
+    /// Its `--fault` specs.
+    faults: Vec<String>,
+    /// The `cotransport run` arguments.
+    args: Vec<String>,
+    seconds: f64,
+}
+
+/// How a soak run ended.
+struct SoakEnd {
+    /// Its exit code (137: its launcher was SIGKILLed).
+    code: i32,
+    /// The tick at which its launcher was SIGKILLed, if it was.
+    kill_at: Option<u64>,
+    /// Its planned ticks.
+    planned: u64,
+}
+
+/// Adds a finished soak run to the totals; its row for `bench.json`.
+fn count_soak_run(totals: &mut Value, name: &str, plan: &SoakPlan, run: &RtRun, end: &SoakEnd) -> Value {
+    let (scenario, robots, faults) = (plan.case, plan.robots, &plan.faults);
+    let SoakEnd { code, kill_at, planned } = *end;
+    if kill_at.is_some() {
+        add_total(totals, "ticks_after_kill", planned.saturating_sub(run.summary.ticks));
+    }
+    add_total(totals, "ticks", run.summary.ticks);
+    let recorded = run.summary.recorder.as_ref().map(|r| r.ticks_recorded);
+    add_total(totals, "ticks_recorded", recorded.unwrap_or(0));
+    add_total(totals, "incomplete_runs", u64::from(!run.summary.complete));
+    add_total(totals, "late_commands", run.summary.late_commands);
+    add_total(totals, "plant_killed", u64::from(code == 3));
+    add_total(totals, "missed_ticks", run.summary.recorder.as_ref().map_or(0, |r| r.missed));
+    for f in run.summary.faults.iter().flatten() {
+        add_total(totals, "detected", u64::from(f.detected_tick.is_some()));
+        add_total(totals, "recovered", u64::from(f.recovered_tick.is_some()));
+        add_total(totals, "restarts", u64::from(f.restarts));
+    }
+    let row = json!({"run": name, "scenario": scenario, "robots": robots, "faults": faults, "exit": code,
+            "launcher_killed_at": kill_at,
+            "ticks": run.summary.ticks, "ticks_recorded": recorded, "complete": run.summary.complete,
+            "late": run.summary.late_commands, "outcomes": run.summary.faults});
+    // Keep the disk bounded: a soak's runs are summarized, their series dropped.
+    for f in ["robots.csv", "load.csv"] {
+        let _ = std::fs::remove_file(run.dir.join(f));
+    }
+    row
+}
+
+/// Prints the soak's totals.
+fn print_soak_totals(totals: &Value, seed: u64, seconds: f64, stress: bool, quiet: bool) {
+    let (rss0, rss1, avail0, avail1) = (
+        &totals["resident_kb_start"],
+        &totals["resident_kb_end"],
+        totals["available_kb_start"].as_u64().unwrap_or(0),
+        totals["available_kb_end"].as_u64().unwrap_or(0),
+    );
+    println_unless_quiet!(
+        quiet,
+        "\nsoak: {:.1} minutes, seed {seed}{}",
+        seconds / 60.0,
+        if stress { ", under load" } else { "" }
+    );
+    for k in [
+        "runs",
+        "ticks",
+        "ticks_recorded",
+        "incomplete_runs",
+        "faults",
+        "detected",
+        "recovered",
+        "restarts",
+        "late_commands",
+        "missed_ticks",
+        "plant_killed",
+        "launcher_kills",
+        "ticks_after_kill",
+        "failed_runs",
+        "runs_with_leftovers",
+    ] {
+        println_unless_quiet!(quiet, "  {k:22} {}", totals[k]);
+    }
+    println_unless_quiet!(quiet, "  {:22} {} kB → {} kB (this process)", "resident memory", rss0, rss1);
+    println_unless_quiet!(quiet, "  {:22} {} MB → {} MB (machine)", "available memory", avail0 / 1024, avail1 / 1024);
 }
 
 /// Resident memory of this process [kB] and the machine's available memory [kB].

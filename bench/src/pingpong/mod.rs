@@ -424,22 +424,17 @@ fn exchange<L: PingLink>(link: &mut L, sample: &RobotSample, deadline_ns: u64) -
 /// The ticks of probes: counting down from here, never a grid index.
 const PROBE_TICK: u64 = u64::MAX;
 
-fn run_ping<L: PingLink>(
-    mut link: L,
+/// Sends probes (warm-up samples counting down from [`PROBE_TICK`]) every
+/// [`PROBE_INTERVAL`] until side B answers one, or the connect timeout; the probes sent.
+fn probe_until_answered<L: PingLink>(
+    link: &mut L,
+    sample: &mut RobotSample,
     cfg: &PingConfig,
     timeouts: &Timeouts,
     started: Instant,
-) -> Result<PingResult, BenchError> {
-    let counting = alloc::counting();
-    let mut publish_to_reply = LatencyHistogram::new();
-    let mut round_trip = LatencyHistogram::new();
-    let mut wake = LatencyHistogram::new();
-    let granted = rt::apply(&cfg.rt)?;
-
-    // Probe until B answers.
-    let mut sample = RobotSample { robot: 1, flags: RobotSample::FLAG_WARMUP, ..Default::default() };
+) -> Result<u64, BenchError> {
     let mut probes = 0_u64;
-    'probe: loop {
+    loop {
         if started.elapsed() > timeouts.connect {
             return Err(no_peer(cfg.transport, &cfg.endpoint, "pong", started));
         }
@@ -447,13 +442,13 @@ fn run_ping<L: PingLink>(
         sample.published_ns = monotonic_ns();
         probes += 1;
         // B may not be there yet: failures here (UDP's ECONNREFUSED) only mean "try again".
-        let _ = link.send(&sample);
+        let _ = link.send(sample);
         let until = monotonic_ns() + PROBE_INTERVAL.as_nanos() as u64;
         loop {
             match link.wait(until) {
                 Ok(true) => loop {
                     match link.take() {
-                        Ok(Some(c)) if c.answers_tick == sample.tick => break 'probe,
+                        Ok(Some(c)) if c.answers_tick == sample.tick => return Ok(probes),
                         Ok(Some(_)) => {}
                         Ok(None) => break,
                         Err(LinkError::Closed) => {
@@ -470,6 +465,23 @@ fn run_ping<L: PingLink>(
             }
         }
     }
+}
+
+fn run_ping<L: PingLink>(
+    mut link: L,
+    cfg: &PingConfig,
+    timeouts: &Timeouts,
+    started: Instant,
+) -> Result<PingResult, BenchError> {
+    let counting = alloc::counting();
+    let mut publish_to_reply = LatencyHistogram::new();
+    let mut round_trip = LatencyHistogram::new();
+    let mut wake = LatencyHistogram::new();
+    let granted = rt::apply(&cfg.rt)?;
+
+    // Probe until B answers.
+    let mut sample = RobotSample { robot: 1, flags: RobotSample::FLAG_WARMUP, ..Default::default() };
+    let probes = probe_until_answered(&mut link, &mut sample, cfg, timeouts, started)?;
 
     // The exchanges, on the grid. Nothing below allocates until the loop ends.
     let ticker = Ticker { epoch_ns: monotonic_ns() + cfg.period_ns, period_ns: cfg.period_ns };

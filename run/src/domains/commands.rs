@@ -82,28 +82,8 @@ pub fn clean(only: &[String], dry_run: bool) -> Result<ExitCode> {
     }
     for d in mine.into_iter().filter(|d| only.is_empty() || only.iter().any(|id| id == d.id())) {
         let desc = RunDescriptor::read(&d);
-        let procs = domain_processes(&d);
-        if !procs.is_empty() {
-            let ending = desc.as_ref().is_some_and(|r| !r.launcher_alive());
-            if !ending {
-                if !only.is_empty() {
-                    println!("domain {} is running (processes {procs:?}): left alone", d.id());
-                }
-                continue;
-            }
-            if dry_run {
-                println!("ending domain {} (its launcher is gone; processes {procs:?} still finishing)", d.id());
-                continue;
-            }
-            println!("domain {}: its launcher is gone; waiting for processes {procs:?} to finish their files", d.id());
-            if !wait_for_ending(&d) {
-                println!(
-                    "domain {}: processes {:?} still alive after {ENDING_WAIT:?}: left alone",
-                    d.id(),
-                    domain_processes(&d)
-                );
-                continue;
-            }
+        if !ready_to_clean(&d, desc.as_ref(), !only.is_empty(), dry_run) {
+            continue;
         }
         let files = d.leftovers();
         let stage = d.stage_dir();
@@ -170,4 +150,34 @@ pub fn clean(only: &[String], dry_run: bool) -> Result<ExitCode> {
         println!("no stale domain");
     }
     Ok(if failed { ExitCode::from(1) } else { ExitCode::SUCCESS })
+}
+
+/// Whether domain `d` can be cleaned now: no process of it is left, or its launcher is gone and
+/// its processes finished their files within [`ENDING_WAIT`]. Says why not (a running domain
+/// only when it was `named`); with `dry_run`, waits for nothing.
+fn ready_to_clean(d: &Domain, desc: Option<&RunDescriptor>, named: bool, dry_run: bool) -> bool {
+    let procs = domain_processes(d);
+    if procs.is_empty() {
+        return true;
+    }
+    if desc.is_none_or(|r| r.launcher_alive()) {
+        if named {
+            println!("domain {} is running (processes {procs:?}): left alone", d.id());
+        }
+        return false;
+    }
+    if dry_run {
+        println!("ending domain {} (its launcher is gone; processes {procs:?} still finishing)", d.id());
+        return false;
+    }
+    println!("domain {}: its launcher is gone; waiting for processes {procs:?} to finish their files", d.id());
+    if !wait_for_ending(d) {
+        println!(
+            "domain {}: processes {:?} still alive after {ENDING_WAIT:?}: left alone",
+            d.id(),
+            domain_processes(d)
+        );
+        return false;
+    }
+    true
 }

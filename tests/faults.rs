@@ -251,6 +251,10 @@ fn a_killed_recorder_is_restarted_and_nothing_is_lost() {
     let robots = cotransport_record::summary::Table::read(&dir.join("robots.csv")).unwrap();
     assert!(robots.col("safe").iter().all(|&v| v == 0.0));
     covers_every_tick(&dir, &s, 5000);
+    // The restarted recorder wrote the series itself, from both parts (the killed one's
+    // repaired first): no error in its log, none left to the launcher's rescue.
+    let log = std::fs::read_to_string(dir.join("logs/recorder.log")).unwrap();
+    assert!(!log.contains("error"), "the recorder's log: {log}");
 }
 
 #[test]

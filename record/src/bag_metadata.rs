@@ -588,6 +588,12 @@ fn from_summary(path: &Path, summary: &mcap::Summary) -> Result<FileContent, Bag
 
 /// The summary section of an MCAP file, if it has one, read from the end of the file without
 /// reading the rest (as `mcap::Summary::read` does on a file mapped in memory).
+/// Whether the MCAP file at `path` ends in its summary (its writer finished it), read from its
+/// end without reading the file whole.
+pub fn has_summary(path: &Path) -> bool {
+    File::open(path).ok().is_some_and(|mut f| read_summary(&mut f).ok().flatten().is_some())
+}
+
 fn read_summary(file: &mut File) -> mcap::McapResult<Option<mcap::Summary>> {
     use mcap::sans_io::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
     let size = file.metadata()?.len();

@@ -22,11 +22,17 @@ use crate::bag::{sample_from_msg, BagError, TELEMETRY_TOPIC};
 use crate::ros2::{self, PlantTelemetryMsg, RobotCommandMsg, RobotState, RobotTruth};
 use crate::summary::RunRecorder;
 
-/// How far, in simulated time, a message may come after the telemetry of later ticks in a bag's
-/// file order and still count [s]: the recorder writes what it drains together (each stream
-/// within microseconds of the others), and a command answers its sample within its watchdog;
-/// the recorder's own buffer (`--record-buffer`, 2 s by default) bounds it from above.
-const REORDER_WINDOW_S: f64 = 4.0;
+/// How long, in ticks' simulated time, a whole tick waits for the command that answered it
+/// before it is written [s]: the recorder writes what it drains together, a command a tick or
+/// two after the sample it answers, and a late one within its watchdog.
+const ANSWER_WAIT_S: f64 = 1.0;
+
+/// How far behind the newest telemetry an incomplete tick may stay held [s]: twice the longest
+/// `--record-buffer` (60 s). The recorder writes each drain's telemetry before its states, so a
+/// drain after a long pause holds telemetry up to a buffer's length ahead of the states that
+/// complete a tick; a tick is written once every robot's states have passed it (or it is this
+/// far behind), never while its states may still come.
+const INCOMPLETE_WAIT_S: f64 = 120.0;
 
 /// What the bag held of one tick.
 #[derive(Clone, Debug)]
@@ -50,8 +56,12 @@ impl HeldTick {
 pub struct DerivedSeries {
     /// Ticks written (each whole: its telemetry and every robot's sample were in the bag).
     pub ticks: u64,
-    /// Ticks the bag held only in part (some of their messages never reached it), not written.
+    /// Ticks the bag held only in part (some of their messages never reached it), not written:
+    /// the run's series miss them, as the recorder's count of missed ticks does.
     pub partial: u64,
+    /// Messages that came after their tick was written (a tick two parts hold, or a command
+    /// later than [`ANSWER_WAIT_S`]), not used.
+    pub ignored: u64,
     /// The last tick written.
     pub last_tick: Option<u64>,
     /// CPU time of the thread that wrote the text [ns].
@@ -60,24 +70,49 @@ pub struct DerivedSeries {
 
 /// Writes `load.csv` and `robots.csv` in `dir` from the bag files `paths` (a run's parts, in
 /// order) of a run of `scenario` in `mode`: every tick whose telemetry and samples the bag holds,
-/// in tick order, each once (a tick two parts hold keeps its first messages). A robot's local
-/// time is the one its controller sent with the command answering the tick's sample, else its
-/// clock model's reading (no command answered it), as the live recorder takes it.
+/// in tick order, each once. A tick two parts hold (a restarted recorder's part starts with what
+/// the services replayed to it, the same messages) keeps its first. A robot's local time is the
+/// one its controller sent with the command answering the tick's sample, else (no command in
+/// the bag) its clock model's reading; the live recorder, which stops waiting for a command two
+/// ticks on, takes the clock model's for a late one, which the two agree on unless the
+/// controller's clock was faulted (`clock-jump`) or reads the wall (`time = wall`).
+///
+/// The files are written beside and renamed into place once whole: an error leaves the series
+/// that were there (if any) as they were.
 pub fn series_from_bag(
     paths: &[PathBuf],
     scenario: &Scenario,
     mode: &str,
     dir: &Path,
 ) -> Result<DerivedSeries, BagError> {
+    let staging = dir.join(".series-from-bag");
+    let _ = std::fs::remove_dir_all(&staging);
+    std::fs::create_dir_all(&staging).map_err(|source| BagError::Io { path: staging.clone(), source })?;
+    let derived = write_series(paths, scenario, mode, &staging).and_then(|d| {
+        for name in ["load.csv", "robots.csv"] {
+            std::fs::rename(staging.join(name), dir.join(name))
+                .map_err(|source| BagError::Io { path: dir.join(name), source })?;
+        }
+        Ok(d)
+    });
+    let _ = std::fs::remove_dir_all(&staging);
+    derived
+}
+
+/// [`series_from_bag`] into `dir` as it goes.
+fn write_series(paths: &[PathBuf], scenario: &Scenario, mode: &str, dir: &Path) -> Result<DerivedSeries, BagError> {
     let n = scenario.robots.len();
     let io_err = |path: &Path| {
         let path = path.to_path_buf();
         move |source| BagError::Io { path, source }
     };
     let mut rec = RunRecorder::new(scenario, mode, Some(dir)).map_err(io_err(&dir.join("robots.csv")))?;
-    let window = (REORDER_WINDOW_S / scenario.period_s).ceil() as u64;
-    let mut out = Emitter { rec: &mut rec, scenario, robots: n, next: 0, ticks: 0, partial: 0, last: None };
+    let ticks_of = |s: f64| (s / scenario.period_s).ceil() as u64;
+    let (answer_wait, incomplete_wait) = (ticks_of(ANSWER_WAIT_S), ticks_of(INCOMPLETE_WAIT_S));
+    let mut out = Emitter { rec: &mut rec, scenario, robots: n, next: 0, ticks: 0, partial: 0, ignored: 0, last: None };
     let mut held: BTreeMap<u64, HeldTick> = BTreeMap::new();
+    // Per robot, the newest tick of its samples so far.
+    let mut newest_state: Vec<Option<u64>> = vec![None; n];
     for path in paths {
         let file = std::fs::File::open(path).map_err(io_err(path))?;
         for m in mcap::io::MessageReader::new(BufReader::with_capacity(1 << 20, file)) {
@@ -107,14 +142,17 @@ pub fn series_from_bag(
             if is_state {
                 let s = sample_from_msg(&ros2::decode::<RobotState<'_>>(&m.data).map_err(bad)?);
                 let i = robot_index(s.robot, "state")?;
-                if let Some(t) = out.slot(&mut held, s.tick) {
-                    t.states[i].get_or_insert(s);
+                newest_state[i] = Some(newest_state[i].map_or(s.tick, |t| t.max(s.tick)));
+                match out.slot(&mut held, s.tick) {
+                    Some(t) => drop(t.states[i].get_or_insert(s)),
+                    None => out.ignored += 1,
                 }
             } else if is_command {
                 let c: RobotCommandMsg<'_> = ros2::decode(&m.data).map_err(bad)?;
                 let i = robot_index(c.robot, "command")?;
-                if let Some(t) = out.slot(&mut held, c.answers_tick) {
-                    t.t_local_s[i].get_or_insert(c.t_local_s);
+                match out.slot(&mut held, c.answers_tick) {
+                    Some(t) => drop(t.t_local_s[i].get_or_insert(c.t_local_s)),
+                    None => out.ignored += 1,
                 }
             } else {
                 let t: PlantTelemetryMsg<'_, Vec<RobotTruth>> = ros2::decode(&m.data).map_err(bad)?;
@@ -128,19 +166,22 @@ pub fn series_from_bag(
                 }
                 let load = LoadState { pose: Vector3::from(t.pose), velocity: Vector3::from(t.velocity) };
                 let tick = t.tick;
-                if let Some(h) = out.slot(&mut held, tick) {
-                    h.telemetry.get_or_insert((t.t_s, load, t.robots));
+                match out.slot(&mut held, tick) {
+                    Some(h) => drop(h.telemetry.get_or_insert((t.t_s, load, t.robots))),
+                    None => out.ignored += 1,
                 }
-                // What is more than the window behind this telemetry is whole, or never will be.
-                out.emit_until(&mut held, tick.saturating_sub(window));
+                // Whole once every robot's samples have passed it and its answers had their
+                // time; given up on (partial) once far behind.
+                let states_past = newest_state.iter().map(|t| t.map_or(0, |t| t + 1)).min().unwrap_or(0);
+                let whole_until = states_past.min(tick.saturating_sub(answer_wait));
+                out.emit_until(&mut held, whole_until.max(tick.saturating_sub(incomplete_wait)));
             }
         }
     }
     out.emit_until(&mut held, u64::MAX);
-    let (ticks, partial, last_tick) = (out.ticks, out.partial, out.last);
-    let writer_cpu_ns = rec.series_cpu_ns();
-    rec.finish().map_err(io_err(&dir.join("robots.csv")))?;
-    Ok(DerivedSeries { ticks, partial, last_tick, writer_cpu_ns })
+    let (ticks, partial, ignored, last_tick) = (out.ticks, out.partial, out.ignored, out.last);
+    let (_, writer_cpu_ns) = rec.finish_counting().map_err(io_err(&dir.join("robots.csv")))?;
+    Ok(DerivedSeries { ticks, partial, ignored, last_tick, writer_cpu_ns })
 }
 
 /// Hands the held ticks to the analysis and the series in tick order.
@@ -148,10 +189,11 @@ struct Emitter<'a> {
     rec: &'a mut RunRecorder,
     scenario: &'a Scenario,
     robots: usize,
-    /// Ticks before it are written (or were partial): their late messages are dropped.
+    /// Ticks before it are written (or were partial): their late messages are ignored.
     next: u64,
     ticks: u64,
     partial: u64,
+    ignored: u64,
     last: Option<u64>,
 }
 
@@ -245,6 +287,7 @@ mod tests {
         w.finish().unwrap();
         let d = series_from_bag(&[a, b], &s, "lockstep", dir).unwrap();
         assert_eq!((d.ticks, d.partial, d.last_tick), (late_tick, 1, Some(late_tick)));
+        assert_eq!(d.ignored, 1, "robot 1's answer to tick 3, after tick 3 was written");
         let load = Table::read(&dir.join("load.csv")).unwrap();
         let expect: Vec<f64> = (0..=late_tick).filter(|&k| k != 10).map(|k| k as f64).collect();
         assert_eq!(load.col("tick"), expect.as_slice());
@@ -256,7 +299,36 @@ mod tests {
         assert_eq!(x[row(11, 1)], 0.31);
         assert_eq!(t_local[row(5, 2)], 0.005 + 0.5, "robot 2's controller's local time");
         assert_eq!(t_local[row(5, 1)], 0.005, "robot 1's clock model (no skew, no answer)");
-        assert_eq!(t_local[row(3, 1)], 0.003, "an answer past the window is dropped");
+        assert_eq!(t_local[row(3, 1)], 0.003, "an answer past its wait is not used");
         assert_eq!(t_local[row(4_000, 3)], 9.0, "an answer within the window counts");
+    }
+
+    /// A drain after a long pause: the recorder writes its telemetry (here 6 s of ticks) before
+    /// its states. Every tick is whole all the same: none is written while its states may come.
+    #[test]
+    fn a_long_drain_with_its_telemetry_first_loses_no_tick() {
+        let s = Scenario::load("paper-trapezoid").unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("recording.mcap");
+        let mut w = BagWriter::create(&path, &s, &[]).unwrap();
+        let ticks = 6_000;
+        (0..ticks).for_each(|k| w.telemetry(&telemetry(k, 3)).unwrap());
+        (0..ticks).for_each(|k| (1..=3).for_each(|r| w.state(&sample(r, k, 0.3)).unwrap()));
+        w.finish().unwrap();
+        let d = series_from_bag(&[path], &s, "lockstep", tmp.path()).unwrap();
+        assert_eq!((d.ticks, d.partial, d.ignored), (ticks, 0, 0));
+        assert!(!tmp.path().join(".series-from-bag").exists(), "its staging directory is gone");
+    }
+
+    /// A bag that cannot be read leaves the series that were there.
+    #[test]
+    fn an_unreadable_bag_leaves_the_series_as_they_were() {
+        let s = Scenario::load("paper-trapezoid").unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        std::fs::write(tmp.path().join("robots.csv"), "before\n").unwrap();
+        std::fs::write(tmp.path().join("recording.mcap"), b"not an mcap file").unwrap();
+        assert!(series_from_bag(&[tmp.path().join("recording.mcap")], &s, "lockstep", tmp.path()).is_err());
+        assert_eq!(std::fs::read_to_string(tmp.path().join("robots.csv")).unwrap(), "before\n");
+        assert!(!tmp.path().join(".series-from-bag").exists());
     }
 }

@@ -519,13 +519,13 @@ impl SeriesWriter {
         self.send(SeriesJob::Tick(t))
     }
 
-    /// Writes what is queued and flushes both files.
-    pub fn finish(mut self) -> io::Result<()> {
+    /// Writes what is queued and flushes both files; the series thread's CPU time [ns].
+    pub fn finish(mut self) -> io::Result<u64> {
         self.jobs = None;
         match self.thread.take().map(|t| t.join()) {
-            Some(Ok(r)) => r,
+            Some(Ok(r)) => r.map(|()| self.cpu_ns()),
             Some(Err(_)) => Err(io::Error::other("the series thread panicked")),
-            None => Ok(()),
+            None => Ok(self.cpu_ns()),
         }
     }
 }
@@ -621,13 +621,20 @@ impl RunRecorder {
 
     /// Flushes the files and returns the summary.
     pub fn finish(self) -> io::Result<Summary> {
+        self.finish_counting().map(|(s, _)| s)
+    }
+
+    /// [`RunRecorder::finish`], and the series thread's CPU time over the whole run [ns] (0
+    /// without series), counted once it has written everything.
+    pub fn finish_counting(self) -> io::Result<(Summary, u64)> {
         if let Some(e) = self.error {
             return Err(e);
         }
-        if let Some(w) = self.writer {
-            w.finish()?;
-        }
-        Ok(self.summary.finish())
+        let cpu = match self.writer {
+            Some(w) => w.finish()?,
+            None => 0,
+        };
+        Ok((self.summary.finish(), cpu))
     }
 }
 

@@ -70,7 +70,7 @@ pub struct RecorderCpu {
     /// part of a tick's work, nor of `per_tick_us`.
     #[serde(default)]
     pub series_after_run_ms: f64,
-    /// Flushing the series and the timing snapshots.
+    /// Flushing `timing.csv` and writing the timing snapshots.
     pub flush_ms: f64,
     /// All of it over the ticks recorded [µs].
     pub per_tick_us: f64,

@@ -1041,6 +1041,9 @@ fn finish_recording(o: &RecorderOptions<'_>, f: RecorderFiles<'_>, stopped: Opti
     // are done (docs/RECORDING.md, "The series come from the bag").
     let t0 = thread_cpu_ns();
     let parts = cotransport_record::bag::bag_files(&work).with_context(|| format!("reading {}", work.display()))?;
+    // A killed predecessor's part ends mid-chunk: its complete chunks are what it kept.
+    crate::domains::repair_bag_parts(&parts)
+        .with_context(|| format!("repairing the bag's parts in {}", work.display()))?;
     let derived = cotransport_record::derive::series_from_bag(&parts, s, o.mode, &work)
         .with_context(|| format!("writing the series in {} from the bag", work.display()))?;
     cpu.series_after = thread_cpu_ns() - t0 + derived.writer_cpu_ns;

@@ -49,10 +49,10 @@ use cotransport_core::{ControllerTransport, PortError, RobotCommand, RobotSample
 use cotransport_iceoryx2::ipc::{CommandPort, StateTap, OBSERVER_BUFFER};
 use cotransport_iceoryx2::Domain;
 
-/// How long a bridge thread or a wait on a token sleeps between looks.
 /// The middleware's name in [`TransportError::Middleware`].
 pub const MIDDLEWARE: &str = "Zenoh";
 
+/// How long a bridge thread or a wait on a token sleeps between looks.
 const POLL: Duration = Duration::from_millis(20);
 
 /// Checks a Zenoh endpoint (`tcp/HOST:PORT`, `tcp/[fe80::1%veth0]:7447`, ...); the error says

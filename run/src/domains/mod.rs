@@ -31,8 +31,8 @@ mod repair;
 pub use commands::{clean, domains};
 use processes::*;
 pub use processes::{domain_alive, domain_processes};
-pub(crate) use repair::repair_timing;
 use repair::*;
+pub(crate) use repair::{repair_bag_parts, repair_timing};
 pub use repair::{repair_run_dir, rescue, summarize_interrupted, unstage, Rescued};
 
 /// A running domain's descriptor (`<domain root>/run.json`, and a copy in the run directory),
@@ -227,7 +227,7 @@ pub struct Recording {
 }
 
 impl Recording {
-    /// The recording in `dir`, if it holds a series.
+    /// The recording in `dir`, if it holds a series or a bag.
     fn in_dir(dir: &Path, state: &str) -> Option<Self> {
         // The series are written from the bag when the run ends: a live or killed recorder's
         // directory holds only the bag's parts.

@@ -166,6 +166,8 @@ pub struct Rescued {
     pub series_cut: bool,
     /// Whether the series were written anew from the bag.
     pub series_derived: bool,
+    /// Whether `timing.csv` was cut back to its last complete row.
+    pub timing_cut: bool,
     /// The series' last tick.
     pub last_tick: Option<u64>,
 }
@@ -184,6 +186,9 @@ impl Rescued {
         if self.series_cut {
             out.push(format!("cut the series in {} back to their last complete tick", dir.display()));
         }
+        if self.timing_cut {
+            out.push(format!("cut {}/timing.csv back to its last complete row", dir.display()));
+        }
         if self.series_derived {
             let ticks = self.last_tick.map_or(String::new(), |t| format!(", up to tick {t}"));
             out.push(format!("wrote the series in {} from the bag{ticks}", dir.display()));
@@ -199,13 +204,7 @@ impl Rescued {
 pub fn repair_run_dir(dir: &Path, robots: Option<usize>) -> Result<Rescued> {
     let mut r = Rescued::default();
     let files = cotransport_record::bag::bag_files(dir).with_context(|| format!("reading {}", dir.display()))?;
-    for p in &files {
-        let complete = std::fs::read(p).ok().is_some_and(|b| mcap::Summary::read(&b).ok().flatten().is_some());
-        if !complete {
-            let kept = cotransport_record::bag::repair(p).with_context(|| format!("repairing {}", p.display()))?;
-            r.repaired.push((p.clone(), kept));
-        }
-    }
+    r.repaired = repair_bag_parts(&files)?;
     if !files.is_empty() {
         let custom = bag_custom_data(dir);
         let custom: Vec<(&str, &str)> = custom.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
@@ -213,22 +212,39 @@ pub fn repair_run_dir(dir: &Path, robots: Option<usize>) -> Result<Rescued> {
             .with_context(|| format!("writing the bag's metadata.yaml in {}", dir.display()))?;
     }
     // The series come from the bag (docs/RECORDING.md, "The series come from the bag"): written
-    // anew from every part the rescue kept, when the run's descriptor says what ran.
+    // anew from every part, when the run's descriptor says what ran and the recorder that ended
+    // the run did not (they are missing, or a part had to be repaired: its writer was killed).
+    let series_whole = dir.join("load.csv").is_file() && dir.join("robots.csv").is_file();
     let desc: Option<RunDescriptor> =
         std::fs::read_to_string(dir.join("run.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
-    if let (false, Some(desc)) = (files.is_empty(), desc) {
+    if let (false, Some(desc), true) = (files.is_empty(), desc, !series_whole || !r.repaired.is_empty()) {
         let scenario = desc.scenario().with_context(|| format!("the run's scenario ({}/run.json)", dir.display()))?;
         let derived = cotransport_record::derive::series_from_bag(&files, &scenario, &desc.mode, dir)
             .with_context(|| format!("writing the series in {} from the bag", dir.display()))?;
         r.series_derived = true;
-        r.series_cut = repair_timing(dir)?;
+        r.timing_cut = repair_timing(dir)?;
         r.last_tick = derived.last_tick;
         return Ok(r);
     }
+    // Series of a recorder before they came from the bag (flushed as it went), or none.
     let (cut, last) = repair_series(dir, robots)?;
     r.series_cut = cut;
     r.last_tick = last;
     Ok(r)
+}
+
+/// Gives every part of a bag whose writer was killed before its summary its summary back
+/// ([`cotransport_record::bag::repair`]: its complete chunks); a complete part is left alone.
+/// Returns the parts repaired, with the messages each kept.
+pub(crate) fn repair_bag_parts(files: &[PathBuf]) -> Result<Vec<(PathBuf, u64)>> {
+    let mut repaired = Vec::new();
+    for p in files {
+        if !cotransport_record::bag_metadata::has_summary(p) {
+            let kept = cotransport_record::bag::repair(p).with_context(|| format!("repairing {}", p.display()))?;
+            repaired.push((p.clone(), kept));
+        }
+    }
+    Ok(repaired)
 }
 
 /// The `custom_data` of a repaired bag: what its old `metadata.yaml` said, else what the run's

@@ -513,40 +513,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             cotransport_run::processes::leave_domain(&cfg, a.report.is_some());
             r
         }
-        Some(Command::Controller(a)) => {
-            served_by_the_recorder(&a.runtime, "controller")?;
-            let cfg = child_config(&a.scenario, &a.runtime)?;
-            let centralized = cfg.scenario.law == cotransport_scenario::scenario::LawKind::Centralized;
-            let Some(number) = a.robot.filter(|_| !centralized) else {
-                if !a.centralized {
-                    return Err(ConfigError::value(
-                        format!("--robot {}", a.robot.unwrap_or(0)),
-                        "the scenario's law is \"centralized\": its one controller is `cotransport controller --centralized`",
-                    )
-                    .into());
-                }
-                if !centralized {
-                    return Err(ConfigError::value(
-                        "--centralized",
-                        "the scenario's law is not \"centralized\": start one controller per robot with --robot I",
-                    )
-                    .into());
-                }
-                let r = cotransport_run::processes::centralized_main(&cfg, a.report.as_deref());
-                cotransport_run::processes::leave_domain(&cfg, a.report.is_some());
-                return r;
-            };
-            let n = cfg.scenario.robots.len();
-            let robot = RobotId::new(number).filter(|r| r.number() <= n).ok_or_else(|| {
-                ConfigError::value(
-                    format!("--robot {number}"),
-                    format!("out of range, this scenario has robots 1 to {n}"),
-                )
-            })?;
-            let r = cotransport_run::processes::controller_main(&cfg, robot, a.report.as_deref(), a.rejoin);
-            cotransport_run::processes::leave_domain(&cfg, a.report.is_some());
-            r
-        }
+        Some(Command::Controller(a)) => controller_cmd(&a),
         Some(Command::Bench(a)) => cotransport_bench::harness::main(&a.into()),
         Some(Command::BenchPeer(a)) => cotransport_bench::harness::peer(&a.into()),
         Some(Command::Record(a)) => {
@@ -558,6 +525,40 @@ fn run(cli: Cli) -> Result<ExitCode> {
             cotransport_run::processes::record_main(&cfg, &out, stage.as_deref(), a.instance)
         }
     }
+}
+
+/// `cotransport controller`: robot `--robot I`'s controller, or (`--centralized`) the
+/// centralized baseline's one controller; each must match the scenario's law.
+fn controller_cmd(a: &ControllerArgs) -> Result<ExitCode> {
+    served_by_the_recorder(&a.runtime, "controller")?;
+    let cfg = child_config(&a.scenario, &a.runtime)?;
+    let centralized = cfg.scenario.law == cotransport_scenario::scenario::LawKind::Centralized;
+    let Some(number) = a.robot.filter(|_| !centralized) else {
+        if !a.centralized {
+            return Err(ConfigError::value(
+                format!("--robot {}", a.robot.unwrap_or(0)),
+                "the scenario's law is \"centralized\": its one controller is `cotransport controller --centralized`",
+            )
+            .into());
+        }
+        if !centralized {
+            return Err(ConfigError::value(
+                "--centralized",
+                "the scenario's law is not \"centralized\": start one controller per robot with --robot I",
+            )
+            .into());
+        }
+        let r = cotransport_run::processes::centralized_main(&cfg, a.report.as_deref());
+        cotransport_run::processes::leave_domain(&cfg, a.report.is_some());
+        return r;
+    };
+    let n = cfg.scenario.robots.len();
+    let robot = RobotId::new(number).filter(|r| r.number() <= n).ok_or_else(|| {
+        ConfigError::value(format!("--robot {number}"), format!("out of range, this scenario has robots 1 to {n}"))
+    })?;
+    let r = cotransport_run::processes::controller_main(&cfg, robot, a.report.as_deref(), a.rejoin);
+    cotransport_run::processes::leave_domain(&cfg, a.report.is_some());
+    r
 }
 
 /// The configuration of a plant, controller or recorder process: its launcher's

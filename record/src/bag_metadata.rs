@@ -306,33 +306,7 @@ impl BagMetadata {
 
         let topics = topics_from_yaml(info, p)?;
 
-        let rp = format!("{p}.relative_file_paths");
-        let relative: Vec<String> = seq_of(field(info, "relative_file_paths", p)?, &rp)?
-            .iter()
-            .enumerate()
-            .map(|(i, n)| str_of(n, &format!("{rp}[{i}]")))
-            .collect::<Result<_, _>>()?;
-        let fp = format!("{p}.files");
-        let mut files = Vec::new();
-        for (i, f) in seq_of(field(info, "files", p)?, &fp)?.iter().enumerate() {
-            let fp = format!("{fp}[{i}]");
-            let f = map_of(f, &fp)?;
-            let path = str_of(field(f, "path", &fp)?, &format!("{fp}.path"))?;
-            check_file_name(&path)?;
-            let starting_time_ns = nested_u64(f, "starting_time", "nanoseconds_since_epoch", &fp)?;
-            let duration_ns = nested_u64(f, "duration", "nanoseconds", &fp)?;
-            let message_count = u64_of(field(f, "message_count", &fp)?, &format!("{fp}.message_count"))?;
-            files.push(BagFile { path, starting_time_ns, duration_ns, message_count });
-        }
-        if relative.len() != files.len() || relative.iter().zip(&files).any(|(r, f)| *r != f.path) {
-            return Err(BagMetadataError::Field {
-                path: rp,
-                problem: format!(
-                    "{relative:?} differs from the paths of `files`, {:?}",
-                    files.iter().map(|f| f.path.as_str()).collect::<Vec<_>>()
-                ),
-            });
-        }
+        let files = files_from_yaml(info, p)?;
 
         let cp = format!("{p}.custom_data");
         let mut custom_data: Vec<(String, String)> = Vec::new();
@@ -411,6 +385,39 @@ impl BagMetadata {
         let text = fs::read_to_string(&path).map_err(|source| BagMetadataError::Io { path, source })?;
         Self::from_yaml(&text)
     }
+}
+
+/// `relative_file_paths` and `files` of `metadata.yaml`'s `info` (at `p`): each file's path,
+/// start, duration and message count; the two lists must name the same files in the same order.
+fn files_from_yaml(info: &[(String, Node)], p: &str) -> Result<Vec<BagFile>, BagMetadataError> {
+    let rp = format!("{p}.relative_file_paths");
+    let relative: Vec<String> = seq_of(field(info, "relative_file_paths", p)?, &rp)?
+        .iter()
+        .enumerate()
+        .map(|(i, n)| str_of(n, &format!("{rp}[{i}]")))
+        .collect::<Result<_, _>>()?;
+    let fp = format!("{p}.files");
+    let mut files = Vec::new();
+    for (i, f) in seq_of(field(info, "files", p)?, &fp)?.iter().enumerate() {
+        let fp = format!("{fp}[{i}]");
+        let f = map_of(f, &fp)?;
+        let path = str_of(field(f, "path", &fp)?, &format!("{fp}.path"))?;
+        check_file_name(&path)?;
+        let starting_time_ns = nested_u64(f, "starting_time", "nanoseconds_since_epoch", &fp)?;
+        let duration_ns = nested_u64(f, "duration", "nanoseconds", &fp)?;
+        let message_count = u64_of(field(f, "message_count", &fp)?, &format!("{fp}.message_count"))?;
+        files.push(BagFile { path, starting_time_ns, duration_ns, message_count });
+    }
+    if relative.len() != files.len() || relative.iter().zip(&files).any(|(r, f)| *r != f.path) {
+        return Err(BagMetadataError::Field {
+            path: rp,
+            problem: format!(
+                "{relative:?} differs from the paths of `files`, {:?}",
+                files.iter().map(|f| f.path.as_str()).collect::<Vec<_>>()
+            ),
+        });
+    }
+    Ok(files)
 }
 
 /// `topics_with_message_count` of `metadata.yaml`'s `info` (at `p`): each topic's name, type,

@@ -118,64 +118,7 @@ fn write_series(paths: &[PathBuf], scenario: &Scenario, mode: &str, dir: &Path) 
         for m in mcap::io::MessageReader::new(BufReader::with_capacity(1 << 20, file)) {
             let m =
                 m.map_err(|source| BagError::Mcap { path: path.clone(), context: "reading a message".into(), source })?;
-            let topic = m.channel.topic.as_str();
-            let (is_state, is_command) = (topic.ends_with("/state"), topic.ends_with("/command"));
-            if !(is_state || is_command || topic == TELEMETRY_TOPIC) {
-                continue;
-            }
-            let what = if is_state {
-                ros2::ROBOT_STATE
-            } else if is_command {
-                ros2::ROBOT_COMMAND
-            } else {
-                ros2::PLANT_TELEMETRY
-            };
-            let bad = |source| BagError::BadMessage { path: path.clone(), topic: topic.to_string(), what, source };
-            let robot_index = |robot: u32, kind| {
-                (robot as usize).checked_sub(1).filter(|&i| i < n).ok_or_else(|| BagError::UnknownRobot {
-                    path: path.clone(),
-                    kind,
-                    robot,
-                    robots: n,
-                })
-            };
-            if is_state {
-                let s = sample_from_msg(&ros2::decode::<RobotState<'_>>(&m.data).map_err(bad)?);
-                let i = robot_index(s.robot, "state")?;
-                newest_state[i] = Some(newest_state[i].map_or(s.tick, |t| t.max(s.tick)));
-                match out.slot(&mut held, s.tick) {
-                    Some(t) => drop(t.states[i].get_or_insert(s)),
-                    None => out.ignored += 1,
-                }
-            } else if is_command {
-                let c: RobotCommandMsg<'_> = ros2::decode(&m.data).map_err(bad)?;
-                let i = robot_index(c.robot, "command")?;
-                match out.slot(&mut held, c.answers_tick) {
-                    Some(t) => drop(t.t_local_s[i].get_or_insert(c.t_local_s)),
-                    None => out.ignored += 1,
-                }
-            } else {
-                let t: PlantTelemetryMsg<'_, Vec<RobotTruth>> = ros2::decode(&m.data).map_err(bad)?;
-                if t.robots.len() != n {
-                    return Err(BagError::TelemetryRobots {
-                        path: path.clone(),
-                        tick: t.tick,
-                        found: t.robots.len(),
-                        robots: n,
-                    });
-                }
-                let load = LoadState { pose: Vector3::from(t.pose), velocity: Vector3::from(t.velocity) };
-                let tick = t.tick;
-                match out.slot(&mut held, tick) {
-                    Some(h) => drop(h.telemetry.get_or_insert((t.t_s, load, t.robots))),
-                    None => out.ignored += 1,
-                }
-                // Whole once every robot's samples have passed it and its answers had their
-                // time; given up on (partial) once far behind.
-                let states_past = newest_state.iter().map(|t| t.map_or(0, |t| t + 1)).min().unwrap_or(0);
-                let whole_until = states_past.min(tick.saturating_sub(answer_wait));
-                out.emit_until(&mut held, whole_until.max(tick.saturating_sub(incomplete_wait)));
-            }
+            out.message(&mut held, &mut newest_state, path, &m.channel.topic, &m.data, (answer_wait, incomplete_wait))?;
         }
     }
     out.emit_until(&mut held, u64::MAX);
@@ -201,6 +144,79 @@ impl Emitter<'_> {
     /// The entry of `tick`, unless it is written already.
     fn slot<'h>(&self, held: &'h mut BTreeMap<u64, HeldTick>, tick: u64) -> Option<&'h mut HeldTick> {
         (tick >= self.next).then(|| held.entry(tick).or_insert_with(|| HeldTick::new(self.robots)))
+    }
+
+    /// Takes one message of the bag (`topic`, CDR `data`, from the file `path`) into the held
+    /// ticks, and writes the ticks that are whole or given up on (`waits`: the answer wait and
+    /// the incomplete wait, in ticks).
+    fn message(
+        &mut self,
+        held: &mut BTreeMap<u64, HeldTick>,
+        newest_state: &mut [Option<u64>],
+        path: &Path,
+        topic: &str,
+        data: &[u8],
+        (answer_wait, incomplete_wait): (u64, u64),
+    ) -> Result<(), BagError> {
+        let n = self.robots;
+        let (is_state, is_command) = (topic.ends_with("/state"), topic.ends_with("/command"));
+        if !(is_state || is_command || topic == TELEMETRY_TOPIC) {
+            return Ok(());
+        }
+        let what = if is_state {
+            ros2::ROBOT_STATE
+        } else if is_command {
+            ros2::ROBOT_COMMAND
+        } else {
+            ros2::PLANT_TELEMETRY
+        };
+        let bad = |source| BagError::BadMessage { path: path.to_path_buf(), topic: topic.to_string(), what, source };
+        let robot_index = |robot: u32, kind| {
+            (robot as usize).checked_sub(1).filter(|&i| i < n).ok_or_else(|| BagError::UnknownRobot {
+                path: path.to_path_buf(),
+                kind,
+                robot,
+                robots: n,
+            })
+        };
+        if is_state {
+            let s = sample_from_msg(&ros2::decode::<RobotState<'_>>(data).map_err(bad)?);
+            let i = robot_index(s.robot, "state")?;
+            newest_state[i] = Some(newest_state[i].map_or(s.tick, |t| t.max(s.tick)));
+            match self.slot(held, s.tick) {
+                Some(t) => drop(t.states[i].get_or_insert(s)),
+                None => self.ignored += 1,
+            }
+        } else if is_command {
+            let c: RobotCommandMsg<'_> = ros2::decode(data).map_err(bad)?;
+            let i = robot_index(c.robot, "command")?;
+            match self.slot(held, c.answers_tick) {
+                Some(t) => drop(t.t_local_s[i].get_or_insert(c.t_local_s)),
+                None => self.ignored += 1,
+            }
+        } else {
+            let t: PlantTelemetryMsg<'_, Vec<RobotTruth>> = ros2::decode(data).map_err(bad)?;
+            if t.robots.len() != n {
+                return Err(BagError::TelemetryRobots {
+                    path: path.to_path_buf(),
+                    tick: t.tick,
+                    found: t.robots.len(),
+                    robots: n,
+                });
+            }
+            let load = LoadState { pose: Vector3::from(t.pose), velocity: Vector3::from(t.velocity) };
+            let tick = t.tick;
+            match self.slot(held, tick) {
+                Some(h) => drop(h.telemetry.get_or_insert((t.t_s, load, t.robots))),
+                None => self.ignored += 1,
+            }
+            // Whole once every robot's samples have passed it and its answers had their
+            // time; given up on (partial) once far behind.
+            let states_past = newest_state.iter().map(|t| t.map_or(0, |t| t + 1)).min().unwrap_or(0);
+            let whole_until = states_past.min(tick.saturating_sub(answer_wait));
+            self.emit_until(held, whole_until.max(tick.saturating_sub(incomplete_wait)));
+        }
+        Ok(())
     }
 
     /// Writes every held tick before `end`, in order.

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 
 use crate::incidents::Incident;
-use crate::summary::Summary;
+use crate::summary::{RecorderSummary, Summary};
+use crate::timing::Timing;
 
 /// A fresh run directory: `out` if given, else `runs/<name>-<mode>-<time>`.
 pub fn run_dir(out: Option<&Path>, name: &str, mode: &str) -> Result<PathBuf> {
@@ -55,51 +56,10 @@ pub fn print_summary(s: &Summary) {
     println!("force error         max {:.3} N, final {:.2e} N", s.max_force_error_n, s.final_force_error_n);
     println!("squeeze error       max {:.3} N, final {:.2e} N", s.max_squeeze_error_n, s.final_squeeze_error_n);
     if let Some(t) = &s.timing {
-        println!("timing [µs]               p50      p99    p99.9      max    count");
-        for (name, p) in [
-            ("plant wake-up", &t.plant_wake_latency_us),
-            ("plant compute", &t.plant_compute_us),
-            ("round trip", &t.round_trip_us),
-            ("  → plant read", &t.command_read_us),
-            ("controller wake-up", &t.controller_wake_latency_us),
-            ("controller compute", &t.controller_compute_us),
-        ] {
-            println!("  {name:20} {:8.1} {:8.1} {:8.1} {:8.1} {:8}", p.p50, p.p99, p.p999, p.max, p.count);
-        }
-        println!(
-            "allocations/tick    plant {}, controllers {} (max); overruns {}; real time {}",
-            t.allocations_per_tick.plant,
-            t.allocations_per_tick.controller_max,
-            t.overruns,
-            if t.rt_granted { "granted (SCHED_FIFO, pinned, memory locked)" } else { "NOT fully granted (see logs/)" }
-        );
-        if let Some(line) = plant_stalls_line(t) {
-            println!("plant stalls        {line}");
-        }
+        print_timing(t);
     }
     if let Some(r) = &s.recorder {
-        let cpu = s
-            .timing
-            .as_ref()
-            .and_then(|t| t.recorder_cpu.as_ref())
-            .map_or(String::new(), |c| format!(", {:.0} µs of CPU per tick", c.per_tick_us));
-        println!(
-            "recorder            {} ticks recorded, {} missed, {} messages in the bag{cpu}",
-            r.ticks_recorded,
-            r.missed,
-            r.mcap_messages.map_or("an unknown number of".to_string(), |m| m.to_string())
-        );
-        if !s.complete {
-            let ranges: Vec<String> = r.gaps.iter().take(8).map(|g| format!("{}–{}", g[0], g[1])).collect();
-            let more = r.gaps.len().saturating_sub(8);
-            println!(
-                "INCOMPLETE          {} of {} ticks were not recorded (ticks {}{}): every figure above covers only the recorded ticks",
-                r.missed,
-                s.ticks,
-                ranges.join(", "),
-                if more > 0 { format!(" and {more} more ranges") } else { String::new() }
-            );
-        }
+        print_recorder(s, r);
     }
     if let Some(why) = &s.interrupted {
         println!("INTERRUPTED         {why}");
@@ -112,6 +72,57 @@ pub fn print_summary(s: &Summary) {
     }
     for line in incident_lines(&s.incidents, SHOWN_INCIDENTS) {
         println!("  {line}");
+    }
+}
+
+/// The printed summary's timing: the latency table, allocations, overruns, real time, stalls.
+fn print_timing(t: &Timing) {
+    println!("timing [µs]               p50      p99    p99.9      max    count");
+    for (name, p) in [
+        ("plant wake-up", &t.plant_wake_latency_us),
+        ("plant compute", &t.plant_compute_us),
+        ("round trip", &t.round_trip_us),
+        ("  → plant read", &t.command_read_us),
+        ("controller wake-up", &t.controller_wake_latency_us),
+        ("controller compute", &t.controller_compute_us),
+    ] {
+        println!("  {name:20} {:8.1} {:8.1} {:8.1} {:8.1} {:8}", p.p50, p.p99, p.p999, p.max, p.count);
+    }
+    println!(
+        "allocations/tick    plant {}, controllers {} (max); overruns {}; real time {}",
+        t.allocations_per_tick.plant,
+        t.allocations_per_tick.controller_max,
+        t.overruns,
+        if t.rt_granted { "granted (SCHED_FIFO, pinned, memory locked)" } else { "NOT fully granted (see logs/)" }
+    );
+    if let Some(line) = plant_stalls_line(t) {
+        println!("plant stalls        {line}");
+    }
+}
+
+/// The printed summary's recorder line, and what was not recorded.
+fn print_recorder(s: &Summary, r: &RecorderSummary) {
+    let cpu = s
+        .timing
+        .as_ref()
+        .and_then(|t| t.recorder_cpu.as_ref())
+        .map_or(String::new(), |c| format!(", {:.0} µs of CPU per tick", c.per_tick_us));
+    println!(
+        "recorder            {} ticks recorded, {} missed, {} messages in the bag{cpu}",
+        r.ticks_recorded,
+        r.missed,
+        r.mcap_messages.map_or("an unknown number of".to_string(), |m| m.to_string())
+    );
+    if !s.complete {
+        let ranges: Vec<String> = r.gaps.iter().take(8).map(|g| format!("{}–{}", g[0], g[1])).collect();
+        let more = r.gaps.len().saturating_sub(8);
+        println!(
+            "INCOMPLETE          {} of {} ticks were not recorded (ticks {}{}): every figure above covers only the recorded ticks",
+            r.missed,
+            s.ticks,
+            ranges.join(", "),
+            if more > 0 { format!(" and {more} more ranges") } else { String::new() }
+        );
     }
 }
 

@@ -286,12 +286,9 @@ pub enum Marker {
     Load { x: f64, y: f64, r: f64, theta: f64 },
 }
 
-/// A figure in the plane with equal axes (paths, poses).
-pub fn plane(path: &Path, title: &str, lines: &[Line], markers: &[Marker]) -> Result<(), PlotError> {
-    ensure_fonts();
-    let root = BitMapBackend::new(path, (900, 900)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
-    let root = root.titled(title, ("sans-serif", 26)).map_err(|e| draw_err(path, e))?;
+/// The square view of a plane figure: its centre and half width, holding every line's points
+/// and every marker with a margin.
+fn equal_axes(lines: &[Line], markers: &[Marker]) -> (f64, f64, f64) {
     let mut xs: Vec<f64> = lines.iter().flat_map(|l| l.points.iter().map(|p| p.0)).collect();
     let mut ys: Vec<f64> = lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)).collect();
     for m in markers {
@@ -309,7 +306,16 @@ pub fn plane(path: &Path, title: &str, lines: &[Line], markers: &[Marker]) -> Re
     let (x0, x1) = range(xs.into_iter(), 0.08);
     let (y0, y1) = range(ys.into_iter(), 0.08);
     let half = ((x1 - x0).max(y1 - y0)) / 2.0;
-    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    ((x0 + x1) / 2.0, (y0 + y1) / 2.0, half)
+}
+
+/// A figure in the plane with equal axes (paths, poses).
+pub fn plane(path: &Path, title: &str, lines: &[Line], markers: &[Marker]) -> Result<(), PlotError> {
+    ensure_fonts();
+    let root = BitMapBackend::new(path, (900, 900)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+    let root = root.titled(title, ("sans-serif", 26)).map_err(|e| draw_err(path, e))?;
+    let (cx, cy, half) = equal_axes(lines, markers);
     let mut chart = ChartBuilder::on(&root)
         .margin(16)
         .x_label_area_size(46)

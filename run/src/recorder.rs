@@ -541,32 +541,7 @@ impl<'a> Assembler<'a> {
         let t = p.telemetry.as_ref().expect("complete");
         let next_tick = self.taken_at.get(&(self.next + 1)).copied();
         let taken_next = next_tick.map(|(taken, _)| taken);
-        let mut round_trip_max = 0i64;
-        for (i, ((sample, applied), t_local)) in
-            self.samples.iter_mut().zip(&mut self.applied).zip(&mut self.t_local).enumerate()
-        {
-            *sample = p.states[i].expect("complete");
-            *applied = Vector3::from(t.applied_n[i]);
-            *t_local = p.commands[i].map_or_else(|| self.s.robots[i].clock.read(t.t_s), |c| c.t_local_s);
-            self.round_trips[i] = -1;
-            // The answer to the run's last sample is never applied and waits behind the
-            // plant's teardown: it is recorded, but not timed.
-            let last = t.flags & (RobotSample::FLAG_LAST | RobotSample::FLAG_STOP) != 0;
-            if let Some(c) = p.commands[i].as_ref().filter(|_| !last) {
-                let rt = c.sent_ns as i64 - sample.published_ns as i64;
-                self.round_trips[i] = rt;
-                round_trip_max = round_trip_max.max(rt);
-                self.h.round_trip.record_ns(rt);
-                if i == 0 {
-                    self.h.round_trip_first.record_ns(rt);
-                }
-                self.h.controller_wake.record_ns(c.wake_latency_ns);
-                self.h.controller_compute.record_ns(c.sent_ns as i64 - c.received_ns as i64);
-                if let Some(taken) = taken_next {
-                    self.h.command_read.record_ns(taken as i64 - sample.published_ns as i64);
-                }
-            }
-        }
+        let round_trip_max = self.take_robots(p, t, taken_next);
         self.h.plant_wake.record_ns(t.wake_latency_ns);
         if self.next > 0 {
             self.h.plant_compute.record_ns(t.previous_compute_ns as i64);
@@ -627,6 +602,40 @@ impl<'a> Assembler<'a> {
             self.finished = true;
         }
         self.last_telemetry = p.telemetry.clone();
+    }
+
+    /// The tick's robots from its messages: each one's sample, applied command and local time
+    /// for the analysis, and the round trips (and the controllers' wake-up and compute) into the
+    /// histograms; `taken_next`: when the plant took the commands, from the next tick's
+    /// telemetry. Returns the tick's largest round trip [ns].
+    fn take_robots(&mut self, p: &Pending, t: &PlantTelemetry, taken_next: Option<u64>) -> i64 {
+        let mut round_trip_max = 0i64;
+        for (i, ((sample, applied), t_local)) in
+            self.samples.iter_mut().zip(&mut self.applied).zip(&mut self.t_local).enumerate()
+        {
+            *sample = p.states[i].expect("complete");
+            *applied = Vector3::from(t.applied_n[i]);
+            *t_local = p.commands[i].map_or_else(|| self.s.robots[i].clock.read(t.t_s), |c| c.t_local_s);
+            self.round_trips[i] = -1;
+            // The answer to the run's last sample is never applied and waits behind the
+            // plant's teardown: it is recorded, but not timed.
+            let last = t.flags & (RobotSample::FLAG_LAST | RobotSample::FLAG_STOP) != 0;
+            if let Some(c) = p.commands[i].as_ref().filter(|_| !last) {
+                let rt = c.sent_ns as i64 - sample.published_ns as i64;
+                self.round_trips[i] = rt;
+                round_trip_max = round_trip_max.max(rt);
+                self.h.round_trip.record_ns(rt);
+                if i == 0 {
+                    self.h.round_trip_first.record_ns(rt);
+                }
+                self.h.controller_wake.record_ns(c.wake_latency_ns);
+                self.h.controller_compute.record_ns(c.sent_ns as i64 - c.received_ns as i64);
+                if let Some(taken) = taken_next {
+                    self.h.command_read.record_ns(taken as i64 - sample.published_ns as i64);
+                }
+            }
+        }
+        round_trip_max
     }
 
     /// What changed in the robots' watchdog status at this tick, as events: a robot into and
@@ -925,6 +934,23 @@ fn drain(ports: &ObserverPorts, n: usize, resume_after: Option<u64>, inbox: &mut
     got
 }
 
+/// Logs the planned faults due by tick `next` and the watchdog's events to the bag's `/events`.
+fn log_events(
+    out: &mut Recording,
+    planned: &mut Vec<(u64, String)>,
+    events: &mut Vec<(u64, &'static str, Option<u32>, String)>,
+    next: u64,
+    period_s: f64,
+) {
+    while planned.first().is_some_and(|(k, _)| *k <= next) {
+        let (k, text) = planned.remove(0);
+        out.event(k, period_s, "fault", None, &text);
+    }
+    for (k, kind, robot, text) in events.drain(..) {
+        out.event(k, period_s, kind, robot, &text);
+    }
+}
+
 /// The recorder's loop: every 2 ms, drains the subscribers, assembles and records the ticks
 /// that are whole, logs the planned faults and the watchdog's events, and writes a timing
 /// snapshot every second; until the plant's last tick, a stop (returned), or the plant's end
@@ -963,13 +989,7 @@ fn record_until_done(
         }
         a.finalize(rec, out, &mut events);
         cpu.assemble += thread_cpu_ns() - t1;
-        while planned.first().is_some_and(|(k, _)| *k <= a.next) {
-            let (k, text) = planned.remove(0);
-            out.event(k, s.period_s, "fault", None, &text);
-        }
-        for (k, kind, robot, text) in events.drain(..) {
-            out.event(k, s.period_s, kind, robot, &text);
-        }
+        log_events(out, &mut planned, &mut events, a.next, s.period_s);
         if let Some(why) = stop {
             let text = match why {
                 Stop::Orphaned => "the launcher is gone: the recorder finished its files",

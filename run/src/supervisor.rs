@@ -1077,13 +1077,7 @@ fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts
         timing.own_overruns = Some(t.own_overruns.clone());
     }
     let plant = plant.unwrap_or_default();
-    // The merged timing as the single-recorder files a run normally has.
-    let (json, hlog) = (dir.join("timing.json"), dir.join("timing.hlog"));
-    std::fs::write(&json, serde_json::to_string_pretty(&timing)? + "\n")
-        .with_context(|| format!("writing {}", json.display()))?;
-    let mut log = std::fs::File::create(&hlog).with_context(|| format!("creating {}", hlog.display()))?;
-    let refs: Vec<(&str, &LatencyHistogram)> = hs.iter().map(|(t, h)| (t.as_str(), h)).collect();
-    write_interval_log(&mut log, s.duration_s, &refs).with_context(|| format!("writing {}", hlog.display()))?;
+    write_merged_timing(dir, &timing, &hs, s.duration_s)?;
     // Ticks: the plant's report, or (a killed plant) the last tick recorded.
     let ticks_run = reports.iter().find(|r| r.name == "plant").and_then(|r| r.plant.as_ref()).map(|p| p.ticks);
     let ticks_col = load.col("tick");
@@ -1091,20 +1085,7 @@ fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts
     let last_tick = ticks_col.last().map_or(0, |t| *t as u64);
     let ticks_run = ticks_run.unwrap_or(last_tick + 1);
     let gaps = cotransport_record::summary::missing_ranges(ticks_col, ticks_run);
-    // The bag's metadata.yaml, which the last recorder wrote from its parts' summaries, counts
-    // the messages; reading every part again (hundreds of MB at 128 robots) would only repeat it.
-    // Without it (a recorder that died before writing it), the parts' own summaries count them.
-    let mcap_messages = cotransport_record::bag_metadata::BagMetadata::read(dir)
-        .ok()
-        .or_else(|| {
-            let names: Vec<String> = cotransport_record::bag::bag_files(dir)
-                .ok()?
-                .iter()
-                .filter_map(|p| p.file_name()?.to_str().map(str::to_string))
-                .collect();
-            cotransport_record::bag_metadata::from_mcap_files(dir, &names).ok()
-        })
-        .map(|m| m.message_count());
+    let mcap_messages = bag_message_count(dir);
     // `ticks` is the ticks run; what the recorder missed is said, never hidden (exit 4).
     sm.ticks = ticks_run;
     sm.complete = gaps.is_empty();
@@ -1123,7 +1104,44 @@ fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts
     // Incidents, whoever caused them.
     let mut incidents = incidents::from_series(&robots, &load, n, s.period_s);
     incidents.extend(plant.incidents(period_ns));
-    incidents.extend(restarts.restarted.iter().filter_map(|r| {
+    incidents.extend(restart_incidents(restarts, s.period_s));
+    incidents::sort(&mut incidents);
+    sm.incidents = incidents;
+    Ok(sm)
+}
+
+/// The merged timing written as the single-recorder files a run normally has (`timing.json`,
+/// `timing.hlog`).
+fn write_merged_timing(dir: &Path, timing: &Timing, hs: &[(String, LatencyHistogram)], seconds: f64) -> Result<()> {
+    let (json, hlog) = (dir.join("timing.json"), dir.join("timing.hlog"));
+    std::fs::write(&json, serde_json::to_string_pretty(timing)? + "\n")
+        .with_context(|| format!("writing {}", json.display()))?;
+    let mut log = std::fs::File::create(&hlog).with_context(|| format!("creating {}", hlog.display()))?;
+    let refs: Vec<(&str, &LatencyHistogram)> = hs.iter().map(|(t, h)| (t.as_str(), h)).collect();
+    write_interval_log(&mut log, seconds, &refs).with_context(|| format!("writing {}", hlog.display()))
+}
+
+/// The bag's messages: its `metadata.yaml`, which the last recorder wrote from its parts'
+/// summaries, counts them (reading every part again, hundreds of MB at 128 robots, would only
+/// repeat it); without it (a recorder that died before writing it), the parts' own summaries.
+fn bag_message_count(dir: &Path) -> Option<u64> {
+    cotransport_record::bag_metadata::BagMetadata::read(dir)
+        .ok()
+        .or_else(|| {
+            let names: Vec<String> = cotransport_record::bag::bag_files(dir)
+                .ok()?
+                .iter()
+                .filter_map(|p| p.file_name()?.to_str().map(str::to_string))
+                .collect();
+            cotransport_record::bag_metadata::from_mcap_files(dir, &names).ok()
+        })
+        .map(|m| m.message_count())
+}
+
+/// A controller's or the recorder's restart as an incident: from the tick it died (or, unknown,
+/// was started again) to the tick it was started again.
+fn restart_incidents(restarts: &Restarts, period_s: f64) -> impl Iterator<Item = Incident> + '_ {
+    restarts.restarted.iter().filter_map(move |r| {
         let first = r.died_tick.or(r.started_tick)?;
         let last = r.started_tick.unwrap_or(first).max(first);
         Some(Incident {
@@ -1131,12 +1149,9 @@ fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts
             robot: r.robot.map(RobotId::number),
             first_tick: first,
             last_tick: last,
-            duration_ms: (last - first + 1) as f64 * s.period_s * 1e3,
+            duration_ms: (last - first + 1) as f64 * period_s * 1e3,
         })
-    }));
-    incidents::sort(&mut incidents);
-    sm.incidents = incidents;
-    Ok(sm)
+    })
 }
 
 /// When each fault was detected and recovered from, and what it cost, from the series (and,

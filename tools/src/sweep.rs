@@ -617,10 +617,8 @@ struct SweepFile<'a> {
     rows: &'a [Vec<Json>],
 }
 
-/// `cotransport sweep`: exit 0 when every run completed, 1 when one failed (its row says why),
-/// 2 for bad input (nothing ran).
-pub fn main(a: &SweepOptions) -> Result<ExitCode> {
-    let base = Scenario::load(&a.scenario)?;
+/// The sweep's axes from its `--set` specs, each key once; `--seeds 0` and `--jobs 0` refused.
+fn checked_axes(a: &SweepOptions) -> Result<Vec<Axis>> {
     let mut axes: Vec<Axis> = Vec::new();
     for spec in &a.set {
         let axis = parse_set(spec).map_err(|e| UsageError(e.to_string()))?;
@@ -635,6 +633,29 @@ pub fn main(a: &SweepOptions) -> Result<ExitCode> {
     if a.jobs == Some(0) {
         bail!(UsageError("--jobs 0: at least 1".into()));
     }
+    Ok(axes)
+}
+
+/// Each row's scenario file, `scenarios/row-NNNN.toml` in the sweep's directory (what a
+/// real-time row runs, and what a user reruns).
+fn write_row_scenarios(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>> {
+    let scen_dir = dir.join("scenarios");
+    std::fs::create_dir_all(&scen_dir).with_context(|| format!("creating {}", scen_dir.display()))?;
+    rows.iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let f = scen_dir.join(format!("row-{:04}.toml", i + 1));
+            std::fs::write(&f, &r.scenario.text).with_context(|| format!("writing {}", f.display()))?;
+            Ok(f)
+        })
+        .collect()
+}
+
+/// `cotransport sweep`: exit 0 when every run completed, 1 when one failed (its row says why),
+/// 2 for bad input (nothing ran).
+pub fn main(a: &SweepOptions) -> Result<ExitCode> {
+    let base = Scenario::load(&a.scenario)?;
+    let axes = checked_axes(a)?;
     let rows = rows(&base, &axes, a.seeds)?;
     if a.rt && rows.len() > MAX_RT_RUNS {
         bail!(UsageError(format!(
@@ -645,17 +666,7 @@ pub fn main(a: &SweepOptions) -> Result<ExitCode> {
     }
     let mode = if a.rt { "rt" } else { "sim" };
     let dir = cotransport_record::output::run_dir(a.out.as_deref(), &base.name, "sweep")?;
-    let scen_dir = dir.join("scenarios");
-    std::fs::create_dir_all(&scen_dir).with_context(|| format!("creating {}", scen_dir.display()))?;
-    let files: Vec<PathBuf> = rows
-        .iter()
-        .enumerate()
-        .map(|(i, r)| {
-            let f = scen_dir.join(format!("row-{:04}.toml", i + 1));
-            std::fs::write(&f, &r.scenario.text).with_context(|| format!("writing {}", f.display()))?;
-            Ok(f)
-        })
-        .collect::<Result<_>>()?;
+    let files = write_row_scenarios(&dir, &rows)?;
     let pb = cotransport_run::progress::bar(rows.len() as u64, &format!("sweep {} ({mode})", base.name), !a.quiet);
     let started = Instant::now();
     let outcomes = if a.rt {

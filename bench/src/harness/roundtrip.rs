@@ -49,26 +49,8 @@ impl Bench {
             base.iter().map(|(t, r)| (format!("{t} ping-pong, full round trip"), &r.round_trip)).collect();
         let full_rows = rows(&full.iter().map(|(n, h)| (n.as_str(), *h)).collect::<Vec<_>>());
         print_table("roundtrip: the baselines' full round trip (reply received back)", &full_rows, self.common.quiet);
+        let [g1, g1_all, g2] = self.roundtrip_goals(&first, &runtime, &base);
         let rt99 = runtime.percentiles().p99;
-        let first99 = first.percentiles().p99;
-        let iox99 = base[0].1.publish_to_reply.percentiles().p99;
-        let uds99 = base[1].1.publish_to_reply.percentiles().p99;
-        let udp99 = base[2].1.publish_to_reply.percentiles().p99;
-        let g1 = self.goal(
-            "runtime p99 (robot 1, one exchange like the ping-pong) ≤ 1.2 × bare iceoryx2 ping-pong's",
-            first99 <= 1.2 * iox99,
-            format!("{first99:.1} µs vs {iox99:.1} µs ({:.2}×)", first99 / iox99),
-        );
-        let g1_all = self.goal(
-            "runtime p99 (all 3 robots, queued on one core) ≤ 1.2 × bare iceoryx2 ping-pong's",
-            rt99 <= 1.2 * iox99,
-            format!("{rt99:.1} µs vs {iox99:.1} µs ({:.2}×)", rt99 / iox99),
-        );
-        let g2 = self.goal(
-            "runtime p99 (robot 1) below the socket baselines'",
-            first99 < uds99 && first99 < udp99,
-            format!("{first99:.1} µs vs Unix socket {uds99:.1} µs, UDP {udp99:.1} µs"),
-        );
         println_unless_quiet!(self.common.quiet,
             "  (the runtime's robots share the plant's core: each tick robot k also waits for the k − 1 woken before it)"
         );
@@ -93,6 +75,37 @@ impl Bench {
             json!({ "seconds": secs, "plant_core": plant_core, "controller_core": controller_core, "rows": table, "full_round_trip": full_rows, "baseline_timeouts": timeouts, "runtime_late_commands": run.summary.late_commands, "zenoh_runtime_late_commands": zrun.summary.late_commands, "goals": [g1, g1_all, g2], "plot": plot, "run": run.dir, "zenoh_run": zrun.dir }),
         );
         Ok(())
+    }
+
+    /// The round trip's goals: robot 1's p99 within 1.2 × the bare iceoryx2 ping-pong's, all
+    /// three robots' too, and robot 1's below both socket baselines'.
+    fn roundtrip_goals(
+        &mut self,
+        first: &LatencyHistogram,
+        runtime: &LatencyHistogram,
+        base: &[(Transport, PingResult)],
+    ) -> [Value; 3] {
+        let rt99 = runtime.percentiles().p99;
+        let first99 = first.percentiles().p99;
+        let iox99 = base[0].1.publish_to_reply.percentiles().p99;
+        let uds99 = base[1].1.publish_to_reply.percentiles().p99;
+        let udp99 = base[2].1.publish_to_reply.percentiles().p99;
+        let g1 = self.goal(
+            "runtime p99 (robot 1, one exchange like the ping-pong) ≤ 1.2 × bare iceoryx2 ping-pong's",
+            first99 <= 1.2 * iox99,
+            format!("{first99:.1} µs vs {iox99:.1} µs ({:.2}×)", first99 / iox99),
+        );
+        let g1_all = self.goal(
+            "runtime p99 (all 3 robots, queued on one core) ≤ 1.2 × bare iceoryx2 ping-pong's",
+            rt99 <= 1.2 * iox99,
+            format!("{rt99:.1} µs vs {iox99:.1} µs ({:.2}×)", rt99 / iox99),
+        );
+        let g2 = self.goal(
+            "runtime p99 (robot 1) below the socket baselines'",
+            first99 < uds99 && first99 < udp99,
+            format!("{first99:.1} µs vs Unix socket {uds99:.1} µs, UDP {udp99:.1} µs"),
+        );
+        [g1, g1_all, g2]
     }
 
     /// One bare ping-pong over `t`: the pong on the controllers' core (FIFO 79), the ping on the

@@ -29,6 +29,32 @@ impl Bench {
         FloorResult::from_json(out?.trim()).with_context(|| format!("the floor's result ({broadcast}, {n} robots)"))
     }
 
+    /// The paper's trapezoid under the centralized law, written into the bench directory.
+    fn centralized_trapezoid(&self) -> Result<PathBuf> {
+        let file = self.dir.join("centralized.toml");
+        let trapezoid = cotransport_scenario::builtin::get("paper-trapezoid").context("the shipped trapezoid")?;
+        let central_text = trapezoid.replacen("law = \"decentralized\"", "law = \"centralized\"", 1);
+        anyhow::ensure!(central_text != trapezoid, "the shipped trapezoid no longer says law = \"decentralized\"");
+        std::fs::write(&file, central_text).with_context(|| format!("writing {}", file.display()))?;
+        Ok(file)
+    }
+
+    /// The centralized baseline at `n` robots for `secs`: its scheme's figures, or its error
+    /// (then also a failed goal).
+    fn centralized_run(&mut self, file: &Path, n: usize, secs: f64) -> Value {
+        let central = self.rt_run(
+            &format!("scale-{n}-centralized"),
+            &[file.display().to_string(), "--robots".into(), n.to_string(), "--duration".into(), secs.to_string()],
+        );
+        match central {
+            Ok(r) => scheme_json("centralized", &r),
+            Err(e) => {
+                self.failed_goals.push(format!("scale: the {n}-robot centralized run: {e:#}"));
+                json!({ "scheme": "centralized", "error": format!("{e:#}") })
+            }
+        }
+    }
+
     pub(super) fn scale(&mut self) -> Result<()> {
         let secs = self.seconds(3.0, 10.0);
         let ticks = (secs * 1000.0) as u64;
@@ -38,12 +64,7 @@ impl Bench {
         // The centralized baseline (one process wired to every robot) beside the decentralized
         // runtime, up to 64 robots: the paper's argument for decentralization in real time.
         let centralized_ns: &[usize] = &[3, 8, 16, 32, 64];
-        let centralized_file = self.dir.join("centralized.toml");
-        let trapezoid = cotransport_scenario::builtin::get("paper-trapezoid").context("the shipped trapezoid")?;
-        let central_text = trapezoid.replacen("law = \"decentralized\"", "law = \"centralized\"", 1);
-        anyhow::ensure!(central_text != trapezoid, "the shipped trapezoid no longer says law = \"decentralized\"");
-        std::fs::write(&centralized_file, central_text)
-            .with_context(|| format!("writing {}", centralized_file.display()))?;
+        let centralized_file = self.centralized_trapezoid()?;
         println_unless_quiet!(self.common.quiet);
         let pb = self.bar((2 * ns.len() + compared.len() + centralized_ns.len()) as u64, "scale");
         let mut table = Vec::new();
@@ -70,18 +91,7 @@ impl Bench {
             pb.inc(1);
             if centralized_ns.contains(&n) {
                 pb.set_message(format!("scale: {n} robots, the centralized baseline"));
-                let file = centralized_file.display().to_string();
-                let central = self.rt_run(
-                    &format!("scale-{n}-centralized"),
-                    &[file, "--robots".into(), n.to_string(), "--duration".into(), secs.to_string()],
-                );
-                let central = match central {
-                    Ok(r) => scheme_json("centralized", &r),
-                    Err(e) => {
-                        self.failed_goals.push(format!("scale: the {n}-robot centralized run: {e:#}"));
-                        json!({ "scheme": "centralized", "error": format!("{e:#}") })
-                    }
-                };
+                let central = self.centralized_run(&centralized_file, n, secs);
                 schemes.push(json!({ "robots": n, "decentralized": decentralized, "centralized": central }));
                 pb.inc(1);
             }
@@ -117,7 +127,7 @@ impl Bench {
         Ok(())
     }
 
-    /// The goals for the runtime against the floor measured in the same run.
+    /// The scale goals: the runtime against the floor measured in the same run.
     pub(super) fn scale_goals(&mut self, table: &[Value]) -> Vec<Value> {
         let row = |n: usize| table.iter().find(|r| r["robots"] == n).cloned().unwrap_or(Value::Null);
         let (r64, r3) = (row(64), row(3));

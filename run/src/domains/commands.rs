@@ -121,29 +121,7 @@ pub fn clean(only: &[String], dry_run: bool) -> Result<ExitCode> {
                 .filter(|r| r.run_dir.is_dir())
                 .map(|r| repair_run_dir(&r.run_dir, robots).map(|x| (x, r.run_dir.clone()))),
         };
-        match rescued {
-            Some(Ok((r, to))) => {
-                for line in r.lines(&to) {
-                    println!("  {line}");
-                }
-                if let Some(desc) = desc.as_ref().filter(|_| to.join("load.csv").is_file()) {
-                    let plant_tick = cotransport_runtime::status::PlantStatus::open(&d).and_then(|s| s.tick());
-                    match summarize_interrupted(&to, desc, plant_tick) {
-                        Ok(line) => println!("  {line}"),
-                        // The recording is safe either way: a summary that cannot be rebuilt
-                        // (a series without the columns of one) is said, not a failure.
-                        Err(e) => {
-                            eprintln!("warning: domain {}: {}/summary.json not rebuilt: {e:#}", d.id(), to.display())
-                        }
-                    }
-                }
-            }
-            Some(Err(e)) => {
-                failed = true;
-                eprintln!("error: domain {}: {e:#}; what is staged stays in {}", d.id(), stage.display());
-            }
-            None => {}
-        }
+        failed |= !report_rescue(&d, desc.as_ref(), &stage, rescued);
         d.remove_files().with_context(|| format!("removing domain {}", d.id()))?;
     }
     if !any && only.is_empty() {
@@ -180,4 +158,39 @@ fn ready_to_clean(d: &Domain, desc: Option<&RunDescriptor>, named: bool, dry_run
         return false;
     }
     true
+}
+
+/// Says what a rescue of domain `d` did (and rebuilds the summary of its interrupted run), or
+/// why it failed (what is staged stays in `stage`). Returns false on a failure.
+fn report_rescue(
+    d: &Domain,
+    desc: Option<&RunDescriptor>,
+    stage: &Path,
+    rescued: Option<Result<(Rescued, PathBuf)>>,
+) -> bool {
+    let mut ok = true;
+    match rescued {
+        Some(Ok((r, to))) => {
+            for line in r.lines(&to) {
+                println!("  {line}");
+            }
+            if let Some(desc) = desc.filter(|_| to.join("load.csv").is_file()) {
+                let plant_tick = cotransport_runtime::status::PlantStatus::open(d).and_then(|s| s.tick());
+                match summarize_interrupted(&to, desc, plant_tick) {
+                    Ok(line) => println!("  {line}"),
+                    // The recording is safe either way: a summary that cannot be rebuilt
+                    // (a series without the columns of one) is said, not a failure.
+                    Err(e) => {
+                        eprintln!("warning: domain {}: {}/summary.json not rebuilt: {e:#}", d.id(), to.display())
+                    }
+                }
+            }
+        }
+        Some(Err(e)) => {
+            ok = false;
+            eprintln!("error: domain {}: {e:#}; what is staged stays in {}", d.id(), stage.display());
+        }
+        None => {}
+    }
+    ok
 }

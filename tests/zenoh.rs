@@ -572,6 +572,13 @@ fn link_cut_and_restored_sends_the_robot_to_safe_mode_and_back() {
             assert!(s["max_tracking_error_m"].as_f64().unwrap() < 0.1, "{}", s["max_tracking_error_m"]);
             assert_eq!(s["recorder"]["missed"], 0);
             check_transport(dir, s, &[1, 2, 3], 7000);
+            // The cut link's backlog (0.2 s and more of samples) was not sent whole once the
+            // link came back: only its newest few went out, the rest were skipped (the
+            // controller bridged them from the sensor's integral, and the load still ended on
+            // target above).
+            let bridges = s["transport"]["bridges"].as_array().unwrap();
+            let robot2 = bridges.iter().find(|b| b["robot"] == 2).expect("robot 2's bridge");
+            assert!(robot2["skipped"].as_u64().unwrap() > 0, "robot 2's backlog was sent whole: {robot2}");
         },
     );
     drop(h);

@@ -255,6 +255,8 @@ fn a_killed_recorder_is_restarted_and_nothing_is_lost() {
     // repaired first): no error in its log, none left to the launcher's rescue.
     let log = std::fs::read_to_string(dir.join("logs/recorder.log")).unwrap();
     assert!(!log.contains("error"), "the recorder's log: {log}");
+    let cpu = &s["timing"]["recorder_cpu"];
+    assert!(cpu["series_after_run_ms"].as_f64().unwrap() > 0.0, "the last recorder's work is counted: {cpu}");
 }
 
 #[test]

@@ -998,7 +998,7 @@ fn merged_timing(dir: &Path, late_per_robot: Vec<u32>) -> Result<(Timing, Vec<(S
     let mut alloc = Allocations::default();
     let mut overruns = 0;
     let mut found = false;
-    let mut recorder_cpu = None;
+    let mut recorder_cpu: Option<cotransport_record::timing::RecorderCpu> = None;
     for i in 1.. {
         let (j, h) = (dir.join(format!("timing.{i}.json")), dir.join(format!("timing.{i}.hlog")));
         if !j.exists() {
@@ -1013,8 +1013,15 @@ fn merged_timing(dir: &Path, late_per_robot: Vec<u32>) -> Result<(Timing, Vec<(S
         alloc.plant = alloc.plant.max(t.allocations_per_tick.plant);
         alloc.controller_max = alloc.controller_max.max(t.allocations_per_tick.controller_max);
         overruns = overruns.max(t.overruns);
-        // The first recorder's: it records the run unless it was restarted.
-        recorder_cpu = recorder_cpu.or(t.recorder_cpu);
+        // The first recorder's figures per tick (it records the run unless it was restarted);
+        // the series after the run are the last one's work.
+        recorder_cpu = match (recorder_cpu, t.recorder_cpu) {
+            (Some(mut first), Some(later)) => {
+                first.series_after_run_ms = first.series_after_run_ms.max(later.series_after_run_ms);
+                Some(first)
+            }
+            (first, later) => first.or(later),
+        };
         let log = std::fs::read(&h).with_context(|| format!("reading {}", h.display()))?;
         for (tag, hist) in read_interval_log(&log).with_context(|| format!("parsing {}", h.display()))? {
             match hs.iter_mut().find(|(t, _)| *t == tag) {

@@ -116,7 +116,7 @@ fn killed_controller_is_restarted_and_the_load_still_reaches_its_target() {
     assert_eq!(incidents(&s, "safe-mode", Some(2)).len(), 1, "{}", s["incidents"]);
     // A controller's death costs the controllers sharing its core a few ticks at most: the
     // kernel frees the dead process's locked memory (~26 MB) at its real-time priority on their
-    // core (README, "When a controller goes quiet": 1–3 late commands each, measured before and
+    // core (docs/RUNTIME.md, "When a controller goes quiet": 1–3 late commands each, measured before and
     // after the futex wake-up alike). Nothing else of the other robots may be an incident.
     for i in other_robots_incidents(&s, 2) {
         let first = tick(&i["first_tick"]);

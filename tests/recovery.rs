@@ -121,7 +121,7 @@ fn a_controller_paused_mid_move_rejoins_and_the_load_ends_near_where_it_would() 
     // What is left is the paper's law, not the recovery: the held robot turns the load (up to
     // ~19° here), and the integral force law's invariant Σ A_i(θ)ᵀ z_i holds only while θ
     // stays put, so the final pose moves by about 1 mm (a run whose load turns less ends
-    // nearer: README, "When a controller goes quiet"). The bound is that measurement's.
+    // nearer: docs/RUNTIME.md, "When a controller goes quiet"). The bound is that measurement's.
     let apart = end_apart(&s, &fault_free);
     assert!(apart < 2e-3, "ends {:.3} mm from the fault-free end", apart * 1e3);
     assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);

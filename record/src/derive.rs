@@ -109,7 +109,17 @@ fn write_series(paths: &[PathBuf], scenario: &Scenario, mode: &str, dir: &Path) 
     let mut rec = RunRecorder::new(scenario, mode, Some(dir)).map_err(io_err(&dir.join("robots.csv")))?;
     let ticks_of = |s: f64| (s / scenario.period_s).ceil() as u64;
     let (answer_wait, incomplete_wait) = (ticks_of(ANSWER_WAIT_S), ticks_of(INCOMPLETE_WAIT_S));
-    let mut out = Emitter { rec: &mut rec, scenario, robots: n, next: 0, ticks: 0, partial: 0, ignored: 0, last: None };
+    let mut out = Emitter {
+        rec: &mut rec,
+        scenario,
+        robots: n,
+        next: 0,
+        ticks: 0,
+        partial: 0,
+        ignored: 0,
+        last: None,
+        view: ViewBuffers::default(),
+    };
     let mut held: BTreeMap<u64, HeldTick> = BTreeMap::new();
     // Per robot, the newest tick of its samples so far.
     let mut newest_state: Vec<Option<u64>> = vec![None; n];
@@ -138,6 +148,17 @@ struct Emitter<'a> {
     partial: u64,
     ignored: u64,
     last: Option<u64>,
+    /// The tick view's per-robot arrays, reused from tick to tick.
+    view: ViewBuffers,
+}
+
+/// A tick view's per-robot arrays.
+#[derive(Default)]
+struct ViewBuffers {
+    samples: Vec<RobotSample>,
+    applied: Vec<Planar>,
+    status: Vec<RobotStatus>,
+    t_local_s: Vec<f64>,
 }
 
 impl Emitter<'_> {
@@ -228,22 +249,25 @@ impl Emitter<'_> {
                 self.partial += 1;
                 continue;
             };
-            let samples: Vec<RobotSample> = h.states.into_iter().flatten().collect();
-            let applied: Vec<Planar> = truth.iter().map(|r| Vector3::from(r.applied_n)).collect();
-            let status: Vec<RobotStatus> =
-                truth.iter().map(|r| RobotStatus { safe: r.safe, late: r.late, rejected: r.rejected }).collect();
-            let t_local_s: Vec<f64> = (h.t_local_s.iter().enumerate())
-                .map(|(i, t)| t.unwrap_or_else(|| self.scenario.robots[i].clock.read(t_s)))
-                .collect();
+            let v = &mut self.view;
+            v.samples.clear();
+            v.samples.extend(h.states.into_iter().flatten());
+            v.applied.clear();
+            v.applied.extend(truth.iter().map(|r| Vector3::from(r.applied_n)));
+            v.status.clear();
+            v.status.extend(truth.iter().map(|r| RobotStatus { safe: r.safe, late: r.late, rejected: r.rejected }));
+            v.t_local_s.clear();
+            let clocks = self.scenario.robots.iter().map(|r| r.clock);
+            v.t_local_s.extend(h.t_local_s.iter().zip(clocks).map(|(t, c)| t.unwrap_or_else(|| c.read(t_s))));
             self.rec.record(&TickView {
                 tick,
                 t_s,
                 load: &load,
-                samples: &samples,
-                applied: &applied,
-                t_local_s: &t_local_s,
+                samples: &v.samples,
+                applied: &v.applied,
+                t_local_s: &v.t_local_s,
                 sent: &[],
-                status: &status,
+                status: &v.status,
                 telemetry: None,
             });
             self.ticks += 1;

@@ -609,11 +609,6 @@ impl RunRecorder {
         }
     }
 
-    /// The series thread's CPU time so far [ns] (0 without series).
-    pub fn series_cpu_ns(&self) -> u64 {
-        self.writer.as_ref().map_or(0, SeriesWriter::cpu_ns)
-    }
-
     /// The summary builder (to add late commands or timing).
     pub fn summary_mut(&mut self) -> &mut SummaryBuilder {
         &mut self.summary

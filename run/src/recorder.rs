@@ -791,8 +791,6 @@ struct RecorderFiles<'a> {
     rec: RunRecorder,
     out: Recording,
     assembler: Assembler<'a>,
-    /// The last tick the bag's earlier parts hold whole (a restarted recorder's).
-    resume_after: Option<u64>,
     timing_path: PathBuf,
     cpu: PhaseCpu,
 }
@@ -854,7 +852,7 @@ impl<'a> RecorderFiles<'a> {
         }
         let mut assembler = Assembler::new(s, Some(timing_csv));
         assembler.start_after = resume_after;
-        Ok(Self { work, rec, out, assembler, resume_after, timing_path, cpu: PhaseCpu::default() })
+        Ok(Self { work, rec, out, assembler, timing_path, cpu: PhaseCpu::default() })
     }
 }
 
@@ -972,7 +970,7 @@ fn record_until_done(
         let stop = (o.stop)();
         let t0 = thread_cpu_ns();
         let mut inbox = out.inbox();
-        let got = drain(ports, n, f.resume_after, &mut inbox);
+        let got = drain(ports, n, a.start_after, &mut inbox);
         let t1 = thread_cpu_ns();
         cpu.drain += t1 - t0;
         inbox.telemetry.iter().for_each(|t| a.telemetry(t));
@@ -1037,8 +1035,7 @@ fn record_until_done(
 /// figures. A bag that could not be written whole is an error after all of that.
 fn finish_recording(o: &RecorderOptions<'_>, f: RecorderFiles<'_>, stopped: Option<Stop>) -> Result<PathBuf> {
     let s = o.scenario;
-    let RecorderFiles { work, rec, out, assembler: mut a, mut cpu, timing_path, .. } = f;
-    let mut rec = rec;
+    let RecorderFiles { work, mut rec, out, assembler: mut a, mut cpu, timing_path } = f;
     a.flush_timing().with_context(|| format!("writing {}", timing_path.display()))?;
     let (messages, bag_error, bag_cpu_ns) = out.finish();
     a.stats.mcap_messages = messages;

@@ -230,7 +230,7 @@ pub struct RuntimeArgs {
     pub restart_backoff: Option<f64>,
     /// The controllers' transport: iceoryx2 shared memory, or Zenoh over the network (every
     /// robot; see --zenoh-robots for a mix) [default: iceoryx2].
-    #[arg(long, value_parser = parse_transport)]
+    #[arg(long, value_parser = named(&cotransport_runtime::net::TransportKind::ALL, cotransport_runtime::net::TransportKind::name))]
     pub transport: Option<cotransport_runtime::net::TransportKind>,
     /// Robots whose controllers talk Zenoh (bridged in the plant's process), the others
     /// iceoryx2, e.g. `3` or `2,3`.
@@ -258,7 +258,7 @@ pub struct RuntimeArgs {
     /// the grid by whole periods, until every controller has had its period of CPU after a
     /// stall of the machine or an overrun; `catch-up` runs the missed ticks back to back on the
     /// fixed grid (the behaviour before; the controllers on the plant's core are then late).
-    #[arg(long, value_parser = parse_overrun)]
+    #[arg(long, value_parser = named(&cotransport_plant::OverrunPolicy::ALL, cotransport_plant::OverrunPolicy::name))]
     pub overrun: Option<cotransport_plant::OverrunPolicy>,
 }
 
@@ -272,22 +272,6 @@ fn named<T: Copy + Send + Sync + 'static>(
     use clap::builder::TypedValueParser;
     clap::builder::PossibleValuesParser::new(all.iter().map(|&v| name(v)))
         .map(move |s| *all.iter().find(|&&v| name(v) == s).expect("clap accepted one of the names"))
-}
-
-fn parse_overrun(s: &str) -> Result<cotransport_plant::OverrunPolicy, String> {
-    match s {
-        "delay" => Ok(cotransport_plant::OverrunPolicy::Delay),
-        "catch-up" => Ok(cotransport_plant::OverrunPolicy::CatchUp),
-        _ => Err(format!("'{s}' is not an overrun policy: use delay or catch-up")),
-    }
-}
-
-fn parse_transport(s: &str) -> Result<cotransport_runtime::net::TransportKind, String> {
-    use cotransport_runtime::net::TransportKind;
-    [TransportKind::Iceoryx2, TransportKind::Zenoh]
-        .into_iter()
-        .find(|t| t.name() == s)
-        .ok_or_else(|| format!("'{s}': expected iceoryx2 or zenoh"))
 }
 
 impl Default for RuntimeArgs {

@@ -371,7 +371,10 @@ fn zenoh_bad_input_is_refused_with_exit_2_and_nothing_started() {
             vec!["--transport", "zenoh", "--listen", "carrier-pigeon/x"],
             "--listen: 'carrier-pigeon/x' is not a Zenoh endpoint",
         ),
-        (vec!["--transport", "udp"], "'udp': expected iceoryx2 or zenoh"),
+        (
+            vec!["--transport", "udp"],
+            "invalid value 'udp' for '--transport <TRANSPORT>'\n  [possible values: iceoryx2, zenoh]",
+        ),
     ] {
         let (_t, dir) = tmp();
         let out = run(&d, &dir, &args);

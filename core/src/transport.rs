@@ -24,6 +24,9 @@ pub enum TransportKind {
 }
 
 impl TransportKind {
+    /// Every transport, for a command line's choices.
+    pub const ALL: [Self; 2] = [Self::Iceoryx2, Self::Zenoh];
+
     /// `iceoryx2` or `zenoh`.
     pub fn name(self) -> &'static str {
         match self {

@@ -52,6 +52,9 @@ pub enum OverrunPolicy {
 }
 
 impl OverrunPolicy {
+    /// Every policy, for a command line's choices.
+    pub const ALL: [Self; 2] = [Self::Delay, Self::CatchUp];
+
     /// The CLI's name.
     pub fn name(self) -> &'static str {
         match self {

@@ -59,11 +59,12 @@ fn simulator_ticks_allocate_nothing() {
         for _ in 0..10 {
             sim.tick(&mut ());
         }
-        let before = allocations();
+        let (before, first) = (allocations(), sim.plant().tick());
         for _ in 0..2000 {
             sim.tick(&mut ());
         }
         let after = allocations();
+        assert_eq!(sim.plant().tick() - first, 2000, "{name}: the ticks counted ran");
         assert_eq!(after - before, 0, "{name} with {law:?}: {} allocations in 2000 ticks", after - before);
         // The counter does count: building a simulator allocates.
         let b = allocations();

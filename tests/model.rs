@@ -106,7 +106,10 @@ fn infeasible_setpoint_settles_at_the_solution_of_eq15() {
                 })
             })
             .collect();
-        let mut sim = Simulator::with_controllers(&s, Controllers::PerRobot(laws));
+        // 20 s: the simulator runs a scenario's ticks, no more.
+        let mut long = s.clone();
+        long.set_duration(20.0).unwrap();
+        let mut sim = Simulator::with_controllers(&long, Controllers::PerRobot(laws));
         for _ in 0..20_000 {
             sim.tick(&mut ());
         }

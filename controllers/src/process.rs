@@ -3,10 +3,17 @@
 //! `lockstep` wakes on the plant's event; `free` runs its own periodic timer (an independent
 //! DSP clock, optionally drifting) and answers the newest sample. Setup allocates;
 //! [`run`]'s ticks do not.
+//!
+//! The loop is in step form ([`ControllerLoop`], docs/DESIGN.md, "The lifecycle"): it says what
+//! to wait for next ([`ControllerLoop::next_wait`]) and what a wake-up, a timer or a quiet wait
+//! does. A real-time process blocks in the wait ([`run_loop`]); the simulator, which runs every
+//! loop in one thread, hands each loop its wake-ups between the plant's polls
+//! ([`ControllerLoop::poll_without_waiting`]). The centralized baseline runs the same loop over
+//! its [`CentralizedTask`](crate::CentralizedTask).
 
 use std::time::Duration;
 
-use cotransport_core::clock::Monotonic;
+use cotransport_core::clock::{sleep_until_ns, Clock, Monotonic};
 use cotransport_core::transport::ControllerTransport;
 use cotransport_core::{monotonic_ns, Ticker};
 
@@ -15,7 +22,243 @@ use crate::fault::FaultyTransport;
 pub use crate::fault::{ControllerFault, FaultPlan, Garbage};
 use crate::law::ControlLaw;
 pub use crate::report::{ControllerReport, Ending};
-use crate::task::{ControllerTask, WakeOutcome};
+use crate::task::{ControllerTask, WakeOutcome, WakeTask};
+
+/// How a controller's loop waits: its wake-up mode and its patience with the plant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoopTiming {
+    /// Woken by the plant, or by its own timer.
+    pub mode: Mode,
+    /// The plant's period [ns].
+    pub period_ns: u64,
+    /// The local clock's rate error (free mode: its timer's period is `T / (1 + drift)`).
+    pub drift: f64,
+    /// No sample for this long means the plant is gone (asked of `plant_alive` first).
+    pub plant_timeout: Duration,
+    /// Before the first sample, how long to wait for it.
+    pub start_timeout: Duration,
+}
+
+impl LoopTiming {
+    /// A robot controller's timing, from its settings.
+    pub fn of(cfg: &ControllerConfig) -> Self {
+        Self {
+            mode: cfg.mode,
+            period_ns: cfg.period_ns,
+            drift: cfg.clock.drift,
+            plant_timeout: cfg.plant_timeout,
+            start_timeout: cfg.start_timeout,
+        }
+    }
+}
+
+/// What the loop waits for next.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ControllerWait {
+    /// The plant's wake-up, for at most `timeout` (then [`ControllerLoop::quiet`]).
+    Wake {
+        /// The longest wait before the loop looks at the plant's timeout.
+        timeout: Duration,
+    },
+    /// Its own timer's deadline [ns] (free mode, once the grid is known).
+    Until(u64),
+}
+
+/// A controller's loop in step form, over any [`WakeTask`]: the plant's timeout, the free
+/// mode's own grid, the endings. One copy of these rules for every controller of a run, the
+/// simulator's included.
+pub struct ControllerLoop<K> {
+    task: K,
+    timing: LoopTiming,
+    /// The timeout now: until the first sample the start barrier's patience, then the plant's.
+    timeout_ns: u64,
+    /// The longest single wait for a wake-up.
+    poll: Duration,
+    last_seen_ns: u64,
+    /// Free mode: the timer's grid, from the first sample's epoch.
+    grid: Option<Ticker>,
+    /// The next of the grid's ticks.
+    j: u64,
+}
+
+/// `d` in nanoseconds, `u64::MAX` for anything longer (`Duration::MAX`: never).
+fn saturating_ns(d: Duration) -> u64 {
+    u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
+}
+
+impl<K> ControllerLoop<K> {
+    /// The loop of `task`, started at `now_ns`.
+    pub fn new(task: K, timing: LoopTiming, now_ns: u64) -> Self {
+        Self {
+            task,
+            timing,
+            timeout_ns: saturating_ns(timing.start_timeout.max(timing.plant_timeout)),
+            poll: timing.plant_timeout.min(Duration::from_millis(100)),
+            last_seen_ns: now_ns,
+            grid: None,
+            j: 0,
+        }
+    }
+
+    /// The task.
+    pub fn task(&self) -> &K {
+        &self.task
+    }
+
+    /// The task, once the loop is over.
+    pub fn into_task(self) -> K {
+        self.task
+    }
+
+    /// What to wait for next.
+    #[inline]
+    pub fn next_wait(&self) -> ControllerWait {
+        match (self.timing.mode, self.grid) {
+            (Mode::Free { .. }, Some(t)) => ControllerWait::Until(t.deadline(self.j)),
+            _ => ControllerWait::Wake { timeout: self.poll },
+        }
+    }
+
+    /// The plant woke the loop at `woke_ns`: the task's work. `Some`: the loop is over.
+    #[inline]
+    pub fn woke<P: ?Sized, C: Clock>(
+        &mut self,
+        ports: &mut P,
+        clock: &C,
+        woke_ns: u64,
+        plant_alive: &mut impl FnMut() -> bool,
+    ) -> Option<Ending>
+    where
+        K: WakeTask<P>,
+    {
+        self.work(ports, clock, woke_ns, None, plant_alive)
+    }
+
+    /// The loop's own timer fired at `woke_ns` (free mode): the task's work on the grid's
+    /// deadline. `Some`: the loop is over.
+    #[inline]
+    pub fn timer<P: ?Sized, C: Clock>(
+        &mut self,
+        ports: &mut P,
+        clock: &C,
+        woke_ns: u64,
+        plant_alive: &mut impl FnMut() -> bool,
+    ) -> Option<Ending>
+    where
+        K: WakeTask<P>,
+    {
+        let scheduled = self.grid.map(|t| t.deadline(self.j));
+        self.j += 1;
+        self.work(ports, clock, woke_ns, scheduled, plant_alive)
+    }
+
+    /// A wait for the wake-up ended without one at `now_ns`: past the timeout, the plant is
+    /// asked whether it is alive (a paused plant is waited for, docs/DESIGN.md, "Stalls are the
+    /// machine's"). `Some(Ending::PlantLost)`: it is gone.
+    #[inline]
+    pub fn quiet(&mut self, now_ns: u64, plant_alive: &mut impl FnMut() -> bool) -> Option<Ending> {
+        if now_ns.saturating_sub(self.last_seen_ns) <= self.timeout_ns {
+            return None;
+        }
+        if plant_alive() {
+            self.last_seen_ns = now_ns;
+            return None;
+        }
+        Some(Ending::PlantLost)
+    }
+
+    /// A wait that failed (counted in the task's report).
+    pub fn wait_failed<P: ?Sized>(&mut self)
+    where
+        K: WakeTask<P>,
+    {
+        self.task.wait_failed();
+    }
+
+    /// For a driver that never blocks (the simulator, at `clock`'s now): the task's work if the
+    /// plant has woken the loop, or its timer is due. `Some`: the loop is over.
+    #[inline]
+    pub fn poll_without_waiting<P: ?Sized, C: Clock>(&mut self, ports: &mut P, clock: &C) -> Option<Ending>
+    where
+        K: WakeTask<P>,
+    {
+        let now = clock.now_ns();
+        match self.next_wait() {
+            ControllerWait::Wake { .. } => match K::wait(ports, Duration::ZERO) {
+                Ok(true) => self.woke(ports, clock, now, &mut || true),
+                Ok(false) => None,
+                Err(_) => {
+                    self.task.wait_failed();
+                    None
+                }
+            },
+            ControllerWait::Until(d) if now >= d => self.timer(ports, clock, now, &mut || true),
+            ControllerWait::Until(_) => None,
+        }
+    }
+
+    /// One wake-up's work and what it means for the loop: an answer resets the timeout (and,
+    /// in free mode, the first one lays the timer's grid); no answer for the timeout asks
+    /// whether the plant is alive.
+    #[inline]
+    fn work<P: ?Sized, C: Clock>(
+        &mut self,
+        ports: &mut P,
+        clock: &C,
+        woke_ns: u64,
+        scheduled_ns: Option<u64>,
+        plant_alive: &mut impl FnMut() -> bool,
+    ) -> Option<Ending>
+    where
+        K: WakeTask<P>,
+    {
+        match self.task.step(ports, clock, woke_ns, scheduled_ns) {
+            WakeOutcome::Stopped => Some(Ending::Stopped),
+            WakeOutcome::Idle => self.quiet(clock.now_ns(), plant_alive),
+            WakeOutcome::Answered { tick, epoch_ns, last } => {
+                self.last_seen_ns = woke_ns;
+                self.timeout_ns = saturating_ns(self.timing.plant_timeout);
+                if let (Mode::Free { phase_ns }, None) = (self.timing.mode, self.grid) {
+                    // Own grid: T/(1 + drift), starting `phase` after the plant's deadline of
+                    // this tick.
+                    let period = (self.timing.period_ns as f64 / (1.0 + self.timing.drift)).round() as u64;
+                    let start = epoch_ns + tick * self.timing.period_ns + phase_ns;
+                    self.grid = Some(Ticker { epoch_ns: start, period_ns: period });
+                }
+                last.then_some(Ending::Last)
+            }
+        }
+    }
+}
+
+/// Runs `lp` in real time until it ends: blocks in the plant's wake-up (or sleeps to its own
+/// timer), then hands the wake-up to the loop. `plant_alive` is asked only when no sample came
+/// for the timeout. Returns how it ended.
+pub fn run_loop<P: ?Sized, K: WakeTask<P>>(
+    lp: &mut ControllerLoop<K>,
+    ports: &mut P,
+    mut plant_alive: impl FnMut() -> bool,
+) -> Ending {
+    loop {
+        let ended = match lp.next_wait() {
+            ControllerWait::Wake { timeout } => match K::wait(ports, timeout) {
+                Ok(true) => lp.woke(ports, &Monotonic, monotonic_ns(), &mut plant_alive),
+                Ok(false) => lp.quiet(monotonic_ns(), &mut plant_alive),
+                Err(_) => {
+                    lp.wait_failed::<P>();
+                    None
+                }
+            },
+            ControllerWait::Until(deadline) => {
+                let woke = sleep_until_ns(deadline);
+                lp.timer(ports, &Monotonic, woke, &mut plant_alive)
+            }
+        };
+        if let Some(ending) = ended {
+            return ending;
+        }
+    }
+}
 
 /// Runs the controller until the run's last sample, a stop, or the plant's disappearance.
 ///
@@ -45,82 +288,16 @@ pub fn run<T: ControllerTransport, L: ControlLaw + Clone>(
     transport: &mut T,
     cfg: &ControllerConfig,
     rejoin: bool,
-    mut plant_alive: impl FnMut() -> bool,
+    plant_alive: impl FnMut() -> bool,
 ) -> ControllerReport {
     let mut transport = FaultyTransport::new(transport, cfg.faults);
-    let mut task = ControllerTask::new(law.clone(), *cfg, rejoin);
-    let mut ending = Ending::PlantLost;
-    let mut last_seen = monotonic_ns();
-    // Until the first sample, the start barrier's patience; then the plant's timeout.
-    let mut timeout_ns = cfg.start_timeout.max(cfg.plant_timeout).as_nanos() as u64;
-    let poll = cfg.plant_timeout.min(Duration::from_millis(100));
-    // Free mode: the timer grid starts at the run's epoch, known from the first sample.
-    let mut grid: Option<Ticker> = None;
-    let mut j: u64 = 0;
-    loop {
-        let (woke, scheduled) = match (cfg.mode, grid) {
-            (Mode::Lockstep, _) | (Mode::Free { .. }, None) => match transport.wait_wake(poll) {
-                Ok(true) => (monotonic_ns(), None),
-                Ok(false) => {
-                    let now = monotonic_ns();
-                    if now.saturating_sub(last_seen) > timeout_ns {
-                        if plant_alive() {
-                            last_seen = now;
-                            continue;
-                        }
-                        break;
-                    }
-                    continue;
-                }
-                Err(_) => {
-                    task.report_mut().port_errors += 1;
-                    continue;
-                }
-            },
-            (Mode::Free { .. }, Some(t)) => {
-                let (w, _) = t.wait(j);
-                let d = t.deadline(j);
-                j += 1;
-                (w, Some(d))
-            }
-        };
-        match task.step(&mut transport, &Monotonic, woke, scheduled) {
-            WakeOutcome::Stopped => {
-                ending = Ending::Stopped;
-                break;
-            }
-            WakeOutcome::Idle => {
-                let now = monotonic_ns();
-                if now.saturating_sub(last_seen) > timeout_ns {
-                    if plant_alive() {
-                        last_seen = now;
-                        continue;
-                    }
-                    break;
-                }
-            }
-            WakeOutcome::Answered { tick, epoch_ns, last } => {
-                last_seen = woke;
-                timeout_ns = cfg.plant_timeout.as_nanos() as u64;
-                if let (Mode::Free { phase_ns }, None) = (cfg.mode, grid) {
-                    // Own grid: T/(1 + drift), starting `phase` after the plant's deadline of
-                    // this tick.
-                    let period = (cfg.period_ns as f64 / (1.0 + cfg.clock.drift)).round() as u64;
-                    let start = epoch_ns + tick * cfg.period_ns + phase_ns;
-                    grid = Some(Ticker { epoch_ns: start, period_ns: period });
-                }
-                if last {
-                    ending = Ending::Last;
-                    break;
-                }
-            }
-        }
-    }
-    let mut r = task.report().clone();
+    let task = ControllerTask::new(law.clone(), *cfg, rejoin);
+    let mut lp = ControllerLoop::new(task, LoopTiming::of(cfg), monotonic_ns());
+    let ending = run_loop(&mut lp, &mut transport, plant_alive);
+    let task = lp.into_task();
+    let mut r = WakeTask::<FaultyTransport<&mut T>>::final_report(&task);
     r.ending = ending;
     r.faulted = transport.faulted();
-    r.allocations_after_warmup = task.allocations_after_warmup();
-    r.counted = r.answered.saturating_sub(cfg.warmup);
     *law = task.into_law();
     r
 }

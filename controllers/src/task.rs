@@ -7,9 +7,11 @@
 //! transport ([`CentralizedTask`]). Set up in `new`; no method allocates (but the history a
 //! restarted controller reads once).
 
+use std::time::Duration;
+
 use cotransport_core::alloc::thread_allocations as allocations;
 use cotransport_core::clock::Clock;
-use cotransport_core::transport::{ControllerTransport, Sent};
+use cotransport_core::transport::{ControllerTransport, PortError, Sent};
 use cotransport_core::{LocalClock, RobotCommand, RobotSample, LAW_STATE_LEN};
 
 use crate::baseline::CentralizedSqueezeLaw;
@@ -42,6 +44,83 @@ pub enum WakeOutcome {
     Idle,
     /// The plant stopped the run.
     Stopped,
+}
+
+/// The work a controller's loop wakes for ([`crate::process::ControllerLoop`], docs/DESIGN.md,
+/// "The lifecycle"): one robot's [`ControllerTask`] over its own transport, or the centralized
+/// baseline's [`CentralizedTask`] over every robot's. Both share the one loop, its waits, its
+/// timeouts and its endings.
+pub trait WakeTask<P: ?Sized> {
+    /// Waits up to `timeout` for the plant's wake-up on `ports` (`Ok(false)`: none came).
+    fn wait(ports: &mut P, timeout: Duration) -> Result<bool, PortError>;
+
+    /// The work of one wake-up at `woke_ns` (`scheduled_ns`: its own timer's deadline in free
+    /// mode, `None` when the plant woke it).
+    fn step<C: Clock>(&mut self, ports: &mut P, clock: &C, woke_ns: u64, scheduled_ns: Option<u64>) -> WakeOutcome;
+
+    /// Counts a failed wait.
+    fn wait_failed(&mut self);
+
+    /// What the task did, as its process reports it (the loop sets how it ended).
+    fn final_report(&self) -> ControllerReport;
+}
+
+impl<L: ControlLaw + Clone, T: ControllerTransport> WakeTask<T> for ControllerTask<L> {
+    #[inline]
+    fn wait(ports: &mut T, timeout: Duration) -> Result<bool, PortError> {
+        ports.wait_wake(timeout)
+    }
+
+    #[inline]
+    fn step<C: Clock>(&mut self, ports: &mut T, clock: &C, woke_ns: u64, scheduled_ns: Option<u64>) -> WakeOutcome {
+        ControllerTask::step(self, ports, clock, woke_ns, scheduled_ns)
+    }
+
+    fn wait_failed(&mut self) {
+        self.report.port_errors += 1;
+    }
+
+    fn final_report(&self) -> ControllerReport {
+        let mut r = self.report.clone();
+        r.allocations_after_warmup = self.allocations_after_warmup();
+        r.counted = r.answered.saturating_sub(self.cfg.warmup);
+        r
+    }
+}
+
+impl<T: ControllerTransport> WakeTask<[T]> for CentralizedTask {
+    /// Every robot's slot is in one wake group (the controller's core's): the first robot's
+    /// wait is the wake-up of all.
+    #[inline]
+    fn wait(ports: &mut [T], timeout: Duration) -> Result<bool, PortError> {
+        ports[0].wait_wake(timeout)
+    }
+
+    #[inline]
+    fn step<C: Clock>(&mut self, ports: &mut [T], clock: &C, woke_ns: u64, _scheduled_ns: Option<u64>) -> WakeOutcome {
+        CentralizedTask::step(self, ports, clock, woke_ns)
+    }
+
+    fn wait_failed(&mut self) {
+        self.port_errors += 1;
+    }
+
+    fn final_report(&self) -> ControllerReport {
+        ControllerReport {
+            robot: 0,
+            answered: self.answered,
+            caught_up: 0,
+            bridged: self.skipped,
+            foreign: self.foreign,
+            idle_wakeups: self.idle,
+            allocations_after_warmup: self.allocations_after_warmup(),
+            counted: if self.warmup == u64::MAX { 0 } else { self.answered.saturating_sub(self.warmup) },
+            port_errors: self.port_errors,
+            first_tick: self.first_tick,
+            faulted: 0,
+            ending: Ending::PlantLost,
+        }
+    }
 }
 
 /// One robot's controller task: its law and what the law's answers depend on between samples.
@@ -324,8 +403,12 @@ pub struct CentralizedTask {
     alloc_base: u64,
     /// Samples of another robot than their transport's (a broken wiring: must stay 0).
     foreign: u64,
-    /// Failed receives and sends.
+    /// Failed receives, sends and waits.
     port_errors: u64,
+    /// Wake-ups that answered nothing (a warm-up round, or not every robot's sample new yet).
+    idle: u64,
+    /// The first tick answered.
+    first_tick: Option<u64>,
 }
 
 impl CentralizedTask {
@@ -345,6 +428,8 @@ impl CentralizedTask {
             alloc_base: 0,
             foreign: 0,
             port_errors: 0,
+            idle: 0,
+            first_tick: None,
         }
     }
 
@@ -413,9 +498,11 @@ impl CentralizedTask {
         }
         if warm == transports.len() {
             self.warm_up(transports, clock);
+            self.idle += 1;
             return WakeOutcome::Idle;
         }
         if fresh < transports.len() {
+            self.idle += 1;
             return WakeOutcome::Idle;
         }
         let s0 = self.samples[0];
@@ -431,6 +518,7 @@ impl CentralizedTask {
             self.skipped += s0.tick.saturating_sub(t + 1);
         }
         self.last_tick = Some(s0.tick);
+        self.first_tick.get_or_insert(s0.tick);
         if self.answered == self.warmup {
             self.alloc_base = allocations();
         }

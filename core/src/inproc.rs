@@ -118,6 +118,11 @@ impl InProcess {
         self
     }
 
+    /// Starts keeping the newest telemetry ([`InProcess::with_telemetry`], in place).
+    pub fn keep_telemetry(&mut self) {
+        self.telemetry.get_or_insert_with(Box::default);
+    }
+
     /// Robot `robot`'s (0-based) lane: what its controller holds.
     #[inline]
     pub fn lane(&mut self, robot: usize) -> &mut Lane {

@@ -62,6 +62,29 @@ pub struct StallView {
 }
 
 impl StallView {
+    /// A view of `slots` cores whose stamps no thread writes: the simulator's stall watch,
+    /// stamped by its driver through [`StallView::stamp`] as its stepped clock advances.
+    pub fn stamped_by_driver(slots: usize, config: StallWatchConfig) -> Self {
+        Self { beats: (0..slots).map(|_| Beat::default()).collect(), cores: (0..slots).collect(), config }
+    }
+
+    /// What the watch thread of core `slot` would have stamped by `now_ns`: a beat at
+    /// `now_ns` if the core runs (`running`), and, when a stall of it ended at `stall_end_ns`
+    /// (later than the last one recorded), that stall, from the last beat before it. A core
+    /// that does not run keeps its last beat, which goes overdue.
+    pub fn stamp(&self, slot: usize, now_ns: u64, running: bool, stall_end_ns: Option<u64>) {
+        let b = &self.beats[slot];
+        if let Some(end) = stall_end_ns.filter(|&e| e > b.stall_end_ns.load(Ordering::Relaxed)) {
+            let length = end.saturating_sub(b.last_ns.load(Ordering::Relaxed));
+            b.stall_end_ns.store(end, Ordering::Release);
+            b.stalls.fetch_add(1, Ordering::Relaxed);
+            b.longest_ns.fetch_max(length, Ordering::Relaxed);
+        }
+        if running {
+            b.last_ns.store(now_ns, Ordering::Release);
+        }
+    }
+
     /// The slot of `core` in this view (`None`: not watched).
     pub fn slot(&self, core: usize) -> Option<usize> {
         self.cores.iter().position(|&c| c == core)

@@ -512,7 +512,13 @@ impl PlantTick {
     }
 }
 
-/// The plant loop over a transport: [`PlantTick`]'s work on the timing contract's grid.
+/// The plant loop over a transport, being set up: [`PlantTick`]'s work on the timing
+/// contract's grid. Its lifecycle is in its types (docs/DESIGN.md, "The lifecycle"): a
+/// `PlantLoop` is set up and connected; [`PlantLoop::warm_up_from`] warms it up into a
+/// [`WarmPlant`], the only one that can [`WarmPlant::run`] in real time; every tick is then a
+/// [`PlantRun::poll`], driven by the real clock ([`WarmPlant::run`]) or by the simulator's
+/// stepped clock ([`PlantLoop::start_unwarmed`]). The same code decides both: the stall and slip
+/// rules, the wait for a missing answer, the flags, the report.
 pub struct PlantLoop<'a, T: PlantTransport> {
     work: PlantTick,
     transport: T,
@@ -527,6 +533,18 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
     pub fn new(plant: Plant, transport: T, safety: SafetyGate, config: PlantLoopConfig, stop: &'a AtomicBool) -> Self {
         let n = plant.model().robots().len();
         assert!(n <= MAX_RT_ROBOTS, "at most {MAX_RT_ROBOTS} robots in a real-time domain");
+        Self::for_simulation(plant, transport, safety, config, stop)
+    }
+
+    /// [`PlantLoop::new`] without the real-time domain's robot limit: the simulator's, whose
+    /// in-process transport has none.
+    pub fn for_simulation(
+        plant: Plant,
+        transport: T,
+        safety: SafetyGate,
+        config: PlantLoopConfig,
+        stop: &'a AtomicBool,
+    ) -> Self {
         Self { work: PlantTick::new(plant, safety), transport, config, stalls: None, status: None, stop }
     }
 
@@ -562,29 +580,25 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
         }
     }
 
-    /// Warm-up before tick 0: `rounds` times, one period apart, publishes sample 0 flagged
-    /// [`RobotSample::FLAG_WARMUP`], wakes every controller and drains their answers, so that
-    /// every connection, shared-memory mapping and code path has been used (and every page
-    /// faulted in) before the first real tick. Nothing of the plant's state changes.
-    ///
-    /// The rounds run on the grid that the ticks continue: returns the epoch (the deadline of
-    /// tick 0, one period after the last round), so there is no idle gap before the first tick.
-    pub fn warm_up(&mut self, rounds: u32) -> u64 {
-        self.warm_up_from(Self::warm_up_start(), rounds)
-    }
-
     /// A start for [`PlantLoop::warm_up_from`]: a whole millisecond a little ahead. The run's
     /// epoch is then `start + rounds · period`, known before the warm-up begins.
     pub fn warm_up_start() -> u64 {
         (monotonic_ns() / 1_000_000 + 2) * 1_000_000
     }
 
-    /// [`PlantLoop::warm_up`] from a given start; returns the epoch.
-    pub fn warm_up_from(&mut self, start: u64, rounds: u32) -> u64 {
+    /// Warm-up before tick 0, from `start` [ns, CLOCK_MONOTONIC]: `rounds` times, one period
+    /// apart, publishes sample 0 flagged [`RobotSample::FLAG_WARMUP`], wakes every controller
+    /// and drains their answers, so that every connection, shared-memory mapping and code path
+    /// has been used (and every page faulted in) before the first real tick. Nothing of the
+    /// plant's state changes.
+    ///
+    /// The rounds run on the grid that the ticks continue: the run's epoch (the deadline of
+    /// tick 0) is one period after the last round, so there is no idle gap before the first tick.
+    pub fn warm_up_from(mut self, start: u64, rounds: u32) -> WarmPlant<'a, T> {
         let period = self.config.period_ns;
         let w = &mut self.work;
         for r in 0..rounds {
-            cotransport_core::clock::sleep_until_ns(start + r as u64 * period);
+            sleep_until_ns(start + r as u64 * period);
             let now = monotonic_ns();
             for i in 0..w.samples.len() {
                 let _ = self.transport.take(i);
@@ -608,191 +622,337 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
         for i in 0..w.samples.len() {
             let _ = self.transport.take(i);
         }
-        start + rounds as u64 * period
+        WarmPlant { lp: self, epoch_ns: start + rounds as u64 * period }
     }
 
-    /// Runs the ticks on the grid `epoch_ns + k · period + slip`, the slip growing by whole
-    /// periods as the timing contract needs (module docs); each tick's work is
-    /// [`PlantTick::sample_integrate_publish`].
-    pub fn run(mut self, epoch_ns: u64) -> PlantReport {
-        let period = self.config.period_ns;
-        let n = self.work.samples.len();
+    /// The ticks from `epoch_ns` without a warm-up: the simulator's, whose in-process
+    /// transport has no connection to use nor page to fault in, driven by its stepped clock.
+    pub fn start_unwarmed(self, epoch_ns: u64) -> PlantRun<'a, T> {
+        PlantRun::new(self, epoch_ns)
+    }
+}
+
+/// A plant loop set up, connected and warmed up ([`PlantLoop::warm_up_from`]): what can run.
+pub struct WarmPlant<'a, T: PlantTransport> {
+    lp: PlantLoop<'a, T>,
+    epoch_ns: u64,
+}
+
+impl<'a, T: PlantTransport> WarmPlant<'a, T> {
+    /// The run's epoch: tick 0's deadline [ns, CLOCK_MONOTONIC].
+    pub fn epoch_ns(&self) -> u64 {
+        self.epoch_ns
+    }
+
+    /// Runs the ticks in real time on the grid `epoch + k · period + slip`, the slip growing by
+    /// whole periods as the timing contract needs (module docs): [`PlantRun::poll`] on
+    /// `CLOCK_MONOTONIC`, with an absolute sleep between polls.
+    pub fn run(self) -> PlantReport {
+        let mut run = PlantRun::new(self.lp, self.epoch_ns);
+        let mut until = run.first_deadline_ns();
+        loop {
+            sleep_until_ns(until);
+            match run.poll(&Monotonic) {
+                PlantPoll::Published { next_ns: Some(t), .. } | PlantPoll::Waiting { until_ns: t } => until = t,
+                PlantPoll::Published { next_ns: None, .. } => break,
+            }
+        }
+        run.finish()
+    }
+}
+
+/// What a [`PlantRun::poll`] did, and when its driver is to poll again (sleep until then).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlantPoll {
+    /// Tick `tick` was worked and its samples published; the next tick's deadline is
+    /// `next_ns` (`None`: it was the run's last tick, or a stop was seen: [`PlantRun::finish`]).
+    Published {
+        /// The tick published.
+        tick: u64,
+        /// The next tick's deadline [ns], after any slip the contract needs.
+        next_ns: Option<u64>,
+    },
+    /// Tick `k`'s answer is missing from a controller that could not run (a stall): the tick
+    /// waits, with the grid slipped, until `until_ns`, and takes again then.
+    Waiting {
+        /// When to take again [ns].
+        until_ns: u64,
+    },
+}
+
+/// Where a tick's start stands between two polls.
+#[derive(Clone, Copy, Debug)]
+enum Phase {
+    /// Sleeping to tick `k`'s deadline.
+    ToDeadline {
+        /// Its deadline before the contract slipped it for a late publish [ns].
+        scheduled_ns: u64,
+        /// The slip for a late publish, and whose.
+        own_slip_ns: u64,
+        cause: StallCause,
+    },
+    /// Woken for tick `k`, waiting with the grid slipped for a controller that could not run.
+    ForMissing(Woken),
+    /// The run is over.
+    Done,
+}
+
+/// Tick `k`'s wake-up, kept while it waits for a missing answer.
+#[derive(Clone, Copy, Debug)]
+struct Woken {
+    scheduled_ns: u64,
+    own_slip_ns: u64,
+    cause: StallCause,
+    deadline_ns: u64,
+    woke_ns: u64,
+    woke_late: bool,
+    stopping: bool,
+}
+
+/// A plant loop running its ticks: one [`PlantRun::poll`] per wake-up of its driver, which
+/// sleeps between them to the time the poll returns. No method but [`PlantRun::finish`]
+/// allocates.
+pub struct PlantRun<'a, T: PlantTransport> {
+    lp: PlantLoop<'a, T>,
+    report: PlantReport,
+    grid: Grid,
+    epoch_ns: u64,
+    k: u64,
+    phase: Phase,
+    previous: Previous,
+    previous_compute_ns: u64,
+    alloc_base: u64,
+}
+
+impl<'a, T: PlantTransport> PlantRun<'a, T> {
+    fn new(lp: PlantLoop<'a, T>, epoch_ns: u64) -> Self {
+        let (n, period) = (lp.work.samples.len(), lp.config.period_ns);
         let mut report = PlantReport { late: vec![0; n], ..Default::default() };
         report.stalls.reserve_exact(MAX_STALL_ENTRIES);
-        let mut grid = Grid::new(epoch_ns, period);
-        let mut previous_compute = 0u64;
-        let mut previous = Previous { woke_ns: epoch_ns, published_ns: epoch_ns.saturating_sub(period), late: false };
-        let mut alloc_base = allocations();
-        let last = self.config.ticks.saturating_sub(1);
-        if let Some(st) = &self.status {
+        if let Some(st) = &lp.status {
             st.set_epoch(epoch_ns);
         }
-        for k in 0..self.config.ticks {
-            let stopping = self.stop.load(Ordering::Relaxed);
-            let start = self.start_tick(k, &mut grid, &previous, &mut report);
-            report.phases.take_ns += monotonic_ns().saturating_sub(start.woke_ns);
-            if start.woke_ns > grid.deadline(k + 1) {
-                report.overruns += 1;
-            }
-            let flags = if stopping {
-                RobotSample::FLAG_STOP
-            } else if k == last {
-                RobotSample::FLAG_LAST
+        let done = lp.config.ticks == 0;
+        Self {
+            report,
+            grid: Grid::new(epoch_ns, period),
+            epoch_ns,
+            k: 0,
+            phase: if done {
+                Phase::Done
             } else {
-                0
-            };
-            let input = TickInput {
-                epoch_ns,
-                flags,
-                deadline_ns: start.deadline_ns,
-                wake_latency_ns: start.latency_ns,
-                commands_taken_ns: start.taken_ns,
-                previous_compute_ns: previous_compute,
-                overruns: report.overruns,
-                slip_ns: grid.slip_ns,
-                stall_delay_ns: start.delay_ns,
-                allocations: if k > self.config.warmup_ticks { allocations() - alloc_base } else { 0 },
-            };
-            let out = self.work.sample_integrate_publish(
-                &mut self.transport,
-                &Monotonic,
-                k,
-                &input,
-                &mut report.phases,
-                &mut report.port_errors,
-            );
-            report.wake_calls += u64::from(out.wake_calls);
-            report.ticks = k + 1;
-            if let Some(st) = &self.status {
-                st.publish(k + 1, grid.slip_ns);
-            }
-            let done = monotonic_ns();
-            // The controllers' period counts from when they were woken (the wake-ups are the
-            // publish's end): a stall between the samples' stamps and the wake-ups is a late
-            // publish too.
-            previous = Previous {
-                woke_ns: start.woke_ns,
-                published_ns: out.woken_ns,
-                late: start.cause == StallCause::Machine,
-            };
-            if stopping {
-                report.stopped = true;
-                report.wall_ns = done.saturating_sub(epoch_ns);
-                break;
-            }
-            previous_compute = done.saturating_sub(start.woke_ns);
-            report.wall_ns = done.saturating_sub(epoch_ns);
-            if k == self.config.warmup_ticks {
-                cotransport_core::alloc::arm();
-                alloc_base = allocations();
-            }
+                Phase::ToDeadline { scheduled_ns: epoch_ns, own_slip_ns: 0, cause: StallCause::Own }
+            },
+            previous: Previous { woke_ns: epoch_ns, published_ns: epoch_ns.saturating_sub(period), late: false },
+            previous_compute_ns: 0,
+            alloc_base: allocations(),
+            lp,
         }
-        report.slip_ns = grid.slip_ns;
-        report.allocations_after_warmup = allocations() - alloc_base;
-        report.counted_ticks = report.ticks.saturating_sub(self.config.warmup_ticks + 1);
-        let w = &self.work;
-        report.late = w.late.clone();
-        report.rejected = (0..n).map(|i| w.safety.rejected(i)).collect();
-        report.safe_entries = (0..n).map(|i| w.safety.entries(i)).collect();
-        report
     }
 
-    /// The start of tick `k` under the timing contract: sleeps to its deadline, takes the
-    /// commands answering `k − 1`, and — with [`OverrunPolicy::Delay`] — slips the grid and
-    /// waits again while a controller has not had its period (module docs). Records a
-    /// [`PlantStall`] for a late or delayed tick. No allocation (the stall list is reserved).
+    /// When to poll first: tick 0's deadline [ns].
+    pub fn first_deadline_ns(&self) -> u64 {
+        self.grid.deadline(0)
+    }
+
+    /// The tick's work (the plant, its samples, the watchdog).
+    pub fn work(&self) -> &PlantTick {
+        &self.lp.work
+    }
+
+    /// The transport.
+    pub fn transport(&self) -> &T {
+        &self.lp.transport
+    }
+
+    /// The transport (the simulator drives the controllers' ends of it between polls).
+    pub fn transport_mut(&mut self) -> &mut T {
+        &mut self.lp.transport
+    }
+
+    /// One wake-up of the loop at `clock`'s now: the start of the tick under the timing
+    /// contract (module docs) — its commands taken, and with [`OverrunPolicy::Delay`] the grid
+    /// slipped while a controller has not had its period — then, once the tick may go, its
+    /// work ([`PlantTick::sample_integrate_publish`]). Polled after the run is over, it
+    /// returns the last tick again.
     #[inline]
-    fn start_tick(&mut self, k: u64, grid: &mut Grid, previous: &Previous, report: &mut PlantReport) -> TickStart {
-        let period = self.config.period_ns;
-        let (threshold, max_wait) = (self.config.stall_threshold_ns, self.config.max_stall_wait_ns);
-        let delay = self.config.overrun == OverrunPolicy::Delay && k > 0;
-        let scheduled = grid.deadline(k);
-        let mut cause = StallCause::Own;
-        // A late publish leaves the controllers less than their period: at least half a
-        // period after it (the plant's own overrun, or a stall during its tick).
-        if delay {
-            let earliest = previous.published_ns + period / 2;
-            if grid.deadline(k) < earliest {
-                grid.slip_to(k, earliest);
-                let stalled =
-                    previous.late || self.plant_core_stalled_after(previous.woke_ns, previous.published_ns).is_some();
-                if stalled {
-                    cause = StallCause::Machine;
+    pub fn poll<C: Clock>(&mut self, clock: &C) -> PlantPoll {
+        let woken = match self.phase {
+            Phase::Done => return PlantPoll::Published { tick: self.report.ticks.saturating_sub(1), next_ns: None },
+            Phase::ToDeadline { scheduled_ns, own_slip_ns, cause } => {
+                let stopping = self.lp.stop.load(Ordering::Relaxed);
+                let deadline_ns = self.grid.deadline(self.k);
+                let woke_ns = clock.now_ns();
+                let woke_late = woke_ns.saturating_sub(deadline_ns) > self.lp.config.stall_threshold_ns;
+                let cause = if woke_late { StallCause::Machine } else { cause };
+                self.lp.work.clear_taken();
+                Woken { scheduled_ns, own_slip_ns, cause, deadline_ns, woke_ns, woke_late, stopping }
+            }
+            Phase::ForMissing(w) => w,
+        };
+        let missing = if self.k > 0 {
+            self.lp.work.take(&mut self.lp.transport, self.k, &mut self.report.port_errors)
+        } else {
+            0
+        };
+        let taken_ns = clock.now_ns();
+        let mut woken = woken;
+        if missing > 0 && self.lp.config.overrun == OverrunPolicy::Delay && self.k > 0 {
+            if let Some(until_ns) = self.wait_for_missing(&woken, taken_ns) {
+                woken.cause = StallCause::Machine;
+                self.grid.slip_to(self.k, until_ns);
+                self.phase = Phase::ForMissing(woken);
+                return PlantPoll::Waiting { until_ns: self.grid.deadline(self.k) };
+            }
+        }
+        self.work_tick(clock, &woken, taken_ns)
+    }
+
+    /// Until when a missing robot's controller could not run, if the tick is to wait for it:
+    /// after the plant's own late wake-up (its core was stalled or the process stopped), and
+    /// after any stall of the robot's core seen since the sample went out; never past the
+    /// longest wait. Only a robot whose previous answer was on time is waited for.
+    #[inline]
+    fn wait_for_missing(&self, woken: &Woken, now_ns: u64) -> Option<u64> {
+        let w = &self.lp.work;
+        let n = w.fresh.len();
+        if !(0..n).any(|i| w.excusable(i)) || now_ns >= woken.woke_ns + self.lp.config.max_stall_wait_ns {
+            return None;
+        }
+        let period = self.lp.config.period_ns;
+        let mut until = if woken.woke_late { woken.woke_ns + period } else { 0 };
+        if let Some(v) = &self.lp.stalls {
+            for i in (0..n).filter(|&i| w.excusable(i)) {
+                let slot = self.lp.config.controller_slots.get(i).copied().flatten().or(self.lp.config.plant_slot);
+                if let Some(t) = slot.and_then(|slot| v.unavailable_after(slot, self.previous.published_ns, now_ns)) {
+                    until = until.max(t + period);
                 }
             }
         }
-        let own_slip = grid.deadline(k) - scheduled;
-        let deadline = grid.deadline(k);
-        let woke = sleep_until_ns(deadline);
-        let late_ns = woke.saturating_sub(deadline);
-        let woke_late = late_ns > threshold;
-        if woke_late {
-            cause = StallCause::Machine;
+        (until > now_ns).then_some(until)
+    }
+
+    /// Tick `k`'s work once it may go: the stall entry, the flags and timing figures, the
+    /// samples published; then the next tick's deadline, slipped to half a period after this
+    /// publish if it came late.
+    #[inline]
+    fn work_tick<C: Clock>(&mut self, clock: &C, woken: &Woken, taken_ns: u64) -> PlantPoll {
+        let k = self.k;
+        let config = &self.lp.config;
+        let delay_ns = self.grid.deadline(k) - woken.scheduled_ns;
+        let late_ns = woken.woke_ns.saturating_sub(woken.deadline_ns);
+        if woken.cause == StallCause::Own {
+            self.report.slip_own_ns += woken.own_slip_ns;
         }
-        self.work.clear_taken();
-        let mut missing = if k > 0 { self.work.take(&mut self.transport, k, &mut report.port_errors) } else { 0 };
-        let mut taken = monotonic_ns();
-        if delay && missing > 0 {
-            let give_up = woke + max_wait;
-            let n = self.work.fresh.len();
-            loop {
-                let now = taken;
-                // Until when a missing robot's controller could not run: after the plant's own
-                // late wake-up (its core was stalled or the process stopped), and after any
-                // stall of the robot's core seen since the sample went out.
-                if !(0..n).any(|i| self.work.excusable(i)) {
-                    break;
-                }
-                let mut until = if woke_late { woke + period } else { 0 };
-                if let Some(v) = &self.stalls {
-                    for i in (0..n).filter(|&i| self.work.excusable(i)) {
-                        let slot = self.config.controller_slots.get(i).copied().flatten().or(self.config.plant_slot);
-                        if let Some(slot) = slot {
-                            if let Some(t) = v.unavailable_after(slot, previous.published_ns, now) {
-                                until = until.max(t + period);
-                            }
-                        }
-                    }
-                }
-                if until <= now || now >= give_up {
-                    break;
-                }
-                cause = StallCause::Machine;
-                grid.slip_to(k, until);
-                sleep_until_ns(grid.deadline(k));
-                missing = self.work.take(&mut self.transport, k, &mut report.port_errors);
-                taken = monotonic_ns();
-                if missing == 0 {
-                    break;
-                }
-            }
-        }
-        let delay_ns = grid.deadline(k) - scheduled;
-        if cause == StallCause::Own {
-            report.slip_own_ns += own_slip;
-        }
-        if woke_late || delay_ns > 0 {
-            let entry = PlantStall { tick: k, late_ns, delay_ns, cause };
-            if report.stalls.len() < MAX_STALL_ENTRIES {
-                report.stalls.push(entry);
+        if woken.woke_late || delay_ns > 0 {
+            let entry = PlantStall { tick: k, late_ns, delay_ns, cause: woken.cause };
+            if self.report.stalls.len() < MAX_STALL_ENTRIES {
+                self.report.stalls.push(entry);
             } else {
-                report.stalls_dropped += 1;
+                self.report.stalls_dropped += 1;
             }
         }
-        TickStart {
-            deadline_ns: deadline,
-            woke_ns: woke,
-            latency_ns: woke as i64 - deadline as i64,
-            taken_ns: taken,
-            delay_ns,
-            cause,
+        self.report.phases.take_ns += clock.now_ns().saturating_sub(woken.woke_ns);
+        if woken.woke_ns > self.grid.deadline(k + 1) {
+            self.report.overruns += 1;
         }
+        let last = k + 1 == config.ticks;
+        let flags = if woken.stopping {
+            RobotSample::FLAG_STOP
+        } else if last {
+            RobotSample::FLAG_LAST
+        } else {
+            0
+        };
+        let input = TickInput {
+            epoch_ns: self.epoch_ns,
+            flags,
+            deadline_ns: woken.deadline_ns,
+            wake_latency_ns: woken.woke_ns as i64 - woken.deadline_ns as i64,
+            commands_taken_ns: taken_ns,
+            previous_compute_ns: self.previous_compute_ns,
+            overruns: self.report.overruns,
+            slip_ns: self.grid.slip_ns,
+            stall_delay_ns: delay_ns,
+            allocations: if k > config.warmup_ticks { allocations() - self.alloc_base } else { 0 },
+        };
+        let out = self.lp.work.sample_integrate_publish(
+            &mut self.lp.transport,
+            clock,
+            k,
+            &input,
+            &mut self.report.phases,
+            &mut self.report.port_errors,
+        );
+        self.report.wake_calls += u64::from(out.wake_calls);
+        self.report.ticks = k + 1;
+        if let Some(st) = &self.lp.status {
+            st.publish(k + 1, self.grid.slip_ns);
+        }
+        let done = clock.now_ns();
+        self.report.wall_ns = done.saturating_sub(self.epoch_ns);
+        // The controllers' period counts from when they were woken (the wake-ups are the
+        // publish's end): a stall between the samples' stamps and the wake-ups is a late
+        // publish too.
+        self.previous =
+            Previous { woke_ns: woken.woke_ns, published_ns: out.woken_ns, late: woken.cause == StallCause::Machine };
+        if woken.stopping || last {
+            self.report.stopped = woken.stopping;
+            self.phase = Phase::Done;
+            return PlantPoll::Published { tick: k, next_ns: None };
+        }
+        self.previous_compute_ns = done.saturating_sub(woken.woke_ns);
+        if k == config.warmup_ticks {
+            cotransport_core::alloc::arm();
+            self.alloc_base = allocations();
+        }
+        self.k = k + 1;
+        self.phase = self.next_deadline();
+        PlantPoll::Published { tick: k, next_ns: Some(self.grid.deadline(self.k)) }
+    }
+
+    /// The next tick's sleep: with [`OverrunPolicy::Delay`], a late publish leaves the
+    /// controllers less than their period, so the tick moves to at least half a period after
+    /// it (the plant's own overrun, or a stall during its tick: then the machine's).
+    #[inline]
+    fn next_deadline(&mut self) -> Phase {
+        let (k, period) = (self.k, self.lp.config.period_ns);
+        let scheduled_ns = self.grid.deadline(k);
+        let mut cause = StallCause::Own;
+        if self.lp.config.overrun == OverrunPolicy::Delay {
+            let earliest = self.previous.published_ns + period / 2;
+            if self.grid.slip_to(k, earliest)
+                && (self.previous.late
+                    || self.plant_core_stalled_after(self.previous.woke_ns, self.previous.published_ns).is_some())
+            {
+                cause = StallCause::Machine;
+            }
+        }
+        Phase::ToDeadline { scheduled_ns, own_slip_ns: self.grid.deadline(k) - scheduled_ns, cause }
     }
 
     /// When the plant's own core was last unavailable after `since_ns` (stall watch).
     fn plant_core_stalled_after(&self, since_ns: u64, now_ns: u64) -> Option<u64> {
-        let (v, slot) = (self.stalls.as_ref()?, self.config.plant_slot?);
+        let (v, slot) = (self.lp.stalls.as_ref()?, self.lp.config.plant_slot?);
         v.unavailable_after(slot, since_ns, now_ns)
+    }
+
+    /// The report of the run (allocates: the per-robot figures).
+    pub fn finish(self) -> PlantReport {
+        self.report()
+    }
+
+    /// The report of the ticks so far (allocates: a copy).
+    pub fn report(&self) -> PlantReport {
+        let mut report = self.report.clone();
+        let (w, n) = (&self.lp.work, self.lp.work.samples.len());
+        report.slip_ns = self.grid.slip_ns;
+        report.allocations_after_warmup = allocations() - self.alloc_base;
+        report.counted_ticks = report.ticks.saturating_sub(self.lp.config.warmup_ticks + 1);
+        report.late = w.late.clone();
+        report.rejected = (0..n).map(|i| w.safety.rejected(i)).collect();
+        report.safe_entries = (0..n).map(|i| w.safety.entries(i)).collect();
+        report
     }
 }
 
@@ -804,16 +964,4 @@ struct Previous {
     published_ns: u64,
     /// The machine delayed it.
     late: bool,
-}
-
-/// How a tick started.
-#[derive(Clone, Copy, Debug)]
-struct TickStart {
-    deadline_ns: u64,
-    woke_ns: u64,
-    latency_ns: i64,
-    taken_ns: u64,
-    delay_ns: u64,
-    /// Whose the tick's lateness or delay was (the plant's own when undisturbed).
-    cause: StallCause,
 }

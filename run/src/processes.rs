@@ -14,7 +14,10 @@ use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use cotransport_controllers::process::{self as controller_process, ControllerConfig, ControllerReport, Ending};
+use cotransport_controllers::process::{
+    self as controller_process, run_loop, ControllerConfig, ControllerLoop, ControllerReport, Ending, LoopTiming, Mode,
+};
+use cotransport_controllers::task::WakeTask;
 use cotransport_plant::{OverrunPolicy, PlantLoop, PlantLoopConfig, PlantReport};
 use cotransport_runtime::ipc::{ControllerPorts, PlantPorts, TransportError};
 use cotransport_runtime::net::{self, Bridge, BridgeReport, TransportKind, ZenohControllerPorts};
@@ -185,8 +188,7 @@ pub fn plant_main(cfg: &RunConfig, opts: &PlantOptions<'_>) -> Result<ExitCode> 
         // Before the warm-up: the launcher times its faults from the epoch.
         std::fs::write(f, epoch.to_string()).with_context(|| format!("writing {}", f.display()))?;
     }
-    let epoch = lp.warm_up_from(start, WARMUP_ROUNDS);
-    let r = lp.run(epoch);
+    let r = lp.warm_up_from(start, WARMUP_ROUNDS).run();
     drop(watch);
     drop(wakers);
     // The loop is over: give the bridges time to forward the last sample and its answer.
@@ -471,63 +473,23 @@ pub fn centralized_main(cfg: &RunConfig, report: Option<&Path>) -> Result<ExitCo
         let _ = cotransport_runtime::transport::ControllerTransport::wait_wake(p, Duration::ZERO);
     }
     let clocks = s.robots.iter().map(|r| r.clock).collect();
-    let mut task = cotransport_controllers::CentralizedTask::new(s.centralized_law(), clocks)
+    let task = cotransport_controllers::CentralizedTask::new(s.centralized_law(), clocks)
         .counting_allocations_after(WARMUP_TICKS);
-    let plant_timeout = Duration::from_secs_f64(cfg.plant_timeout_s);
-    let mut timeout = wait.max(plant_timeout);
-    let poll = plant_timeout.min(Duration::from_millis(100));
+    let timing = LoopTiming {
+        mode: Mode::Lockstep,
+        period_ns: cfg.period_ns(),
+        drift: 0.0,
+        plant_timeout: Duration::from_secs_f64(cfg.plant_timeout_s),
+        start_timeout: wait,
+    };
+    let mut lp = ControllerLoop::new(task, timing, cotransport_runtime::monotonic_ns());
     let mut status: Option<PlantStatus> = None;
-    let mut last_seen = cotransport_runtime::monotonic_ns();
-    let mut first_tick = None;
-    let (mut idle, mut wait_errors) = (0, 0);
-    let ending = loop {
-        let woke = match cotransport_runtime::transport::ControllerTransport::wait_wake(&mut ports[0], poll) {
-            Ok(true) => cotransport_runtime::monotonic_ns(),
-            woke => {
-                wait_errors += u64::from(woke.is_err());
-                let now = cotransport_runtime::monotonic_ns();
-                if now.saturating_sub(last_seen) > timeout.as_nanos() as u64 {
-                    if status.is_none() {
-                        status = PlantStatus::open(&domain);
-                    }
-                    if status.as_ref().is_some_and(PlantStatus::plant_alive) {
-                        last_seen = now;
-                        continue;
-                    }
-                    break Ending::PlantLost;
-                }
-                continue;
-            }
-        };
-        match task.step(&mut ports, &cotransport_runtime::clock::Monotonic, woke) {
-            cotransport_controllers::WakeOutcome::Stopped => break Ending::Stopped,
-            cotransport_controllers::WakeOutcome::Idle => idle += 1,
-            cotransport_controllers::WakeOutcome::Answered { tick, last, .. } => {
-                first_tick.get_or_insert(tick);
-                last_seen = woke;
-                timeout = plant_timeout;
-                if last {
-                    break Ending::Last;
-                }
-            }
-        }
-    };
-    let answered = task.answered();
-    let (foreign, port_errors) = task.errors();
-    let r = ControllerReport {
-        robot: 0,
-        answered,
-        caught_up: 0,
-        bridged: task.skipped(),
-        foreign,
-        idle_wakeups: idle,
-        allocations_after_warmup: task.allocations_after_warmup(),
-        counted: answered.saturating_sub(WARMUP_TICKS),
-        port_errors: port_errors + wait_errors,
-        first_tick,
-        faulted: 0,
-        ending,
-    };
+    let ending = run_loop(&mut lp, ports.as_mut_slice(), || {
+        status = status.take().or_else(|| PlantStatus::open(&domain));
+        status.as_ref().is_some_and(PlantStatus::plant_alive)
+    });
+    let mut r = WakeTask::<[ControllerPorts]>::final_report(lp.task());
+    r.ending = ending;
     drop(ports);
     let name = CENTRALIZED_CONTROLLER.to_string();
     write_report(report, &ProcessReport::controller(name, granted, &req, &r, TransportKind::Iceoryx2))?;

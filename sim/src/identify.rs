@@ -107,7 +107,10 @@ fn settle(
             })
         })
         .collect();
-    let mut sim = Simulator::with_controllers(s, Controllers::PerRobot(laws));
+    // The run lasts as long as the experiment may (ticks past a scenario's end are not run).
+    let mut long = s.clone();
+    long.duration_s = s.duration_s.max((limit + 1) as f64 * s.period_s);
+    let mut sim = Simulator::with_controllers(&long, Controllers::PerRobot(laws));
     let mut last_g: Option<DVector<f64>> = None;
     for k in 1..=limit {
         sim.tick(&mut ());

@@ -1,20 +1,26 @@
-//! The in-process simulator: the real-time plant's tick and the real controller tasks, driven
-//! one after the other over the in-process transport with a mock clock (docs/DESIGN.md, "The
-//! tick"). A real-time run in lockstep mode with `sample` time and no late command produces the
-//! same numbers, because both run the very same per-tick code in the same order; only the
-//! timing (deadline sleeps, wake-ups, stalls) is the real-time loops' own.
+//! The in-process simulator: the real-time plant's loop and the real controller loops, driven
+//! in one thread over the in-process transport by a stepped clock (docs/DESIGN.md, "The tick"
+//! and "The lifecycle"). A real-time run in lockstep mode with `sample` time and no late
+//! command produces the same numbers, because both run the very same loops in the same order;
+//! only the clock differs (`CLOCK_MONOTONIC` and absolute sleeps there, a time set by the
+//! driver here), and the simulator's clock can inject the stalls the machine would
+//! ([`InjectedStall`]).
 
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 pub mod identify;
 
-use cotransport_controllers::process::{ControllerConfig, FaultPlan, Mode, TimeSource};
+use cotransport_controllers::process::{
+    ControllerConfig, ControllerLoop, ControllerReport, FaultPlan, LoopTiming, Mode, TimeSource,
+};
+use cotransport_controllers::task::WakeTask;
 use cotransport_controllers::{CentralizedSqueezeLaw, CentralizedTask, ControlLaw, ControllerTask, RobotLaw};
-use cotransport_core::clock::MockClock;
-use cotransport_core::inproc::InProcess;
-use cotransport_core::transport::ControllerTransport;
+use cotransport_core::clock::{Clock, MockClock};
+use cotransport_core::inproc::{InProcess, Lane};
+use cotransport_core::stall::{StallView, StallWatchConfig};
 use cotransport_core::{RobotCommand, RobotSample};
-use cotransport_plant::{Plant, PlantTick, TickInput, TickPhases};
+use cotransport_plant::{Plant, PlantLoop, PlantLoopConfig, PlantPoll, PlantReport, PlantRun};
 
 use cotransport_scenario::scenario::Scenario;
 
@@ -56,30 +62,87 @@ impl Controllers {
     }
 }
 
-/// The controller tasks a simulator drives: the real ones ([`ControllerTask`],
-/// [`CentralizedTask`]), one step per tick.
-#[derive(Clone, Debug)]
-enum Tasks {
-    PerRobot(Vec<ControllerTask<RobotLaw>>),
-    Centralized(Box<CentralizedTask>),
+/// The controller loops a simulator drives: the real ones ([`ControllerLoop`] over
+/// [`ControllerTask`] or [`CentralizedTask`]), handed their wake-ups between the plant's polls.
+enum Loops {
+    PerRobot(Vec<ControllerLoop<ControllerTask<RobotLaw>>>),
+    Centralized(Box<ControllerLoop<CentralizedTask>>),
 }
 
-/// The simulator: the real plant tick ([`PlantTick`]) and the real controller tasks, driven
-/// tick after tick over the in-process transport with a mock clock (docs/DESIGN.md, "The
-/// tick"): no second copy of the timing contract. Everything is allocated in
-/// [`Simulator::new`]; [`Simulator::tick`] does not allocate (the observer may).
-#[derive(Clone, Debug)]
+/// The simulator's plant never stops early: its stop flag is never set.
+static NEVER_STOPPED: AtomicBool = AtomicBool::new(false);
+
+/// A disturbance the simulator injects through its stepped clock (docs/DESIGN.md, "Stalls are
+/// the machine's"), from `at_ns` for `for_ns` on that clock (tick `k`'s deadline is `k · T`
+/// until the grid slips).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InjectedStall {
+    /// The plant's process is not run: a deadline that falls in the stall is woken for at its
+    /// end, late.
+    Plant {
+        /// Start [ns].
+        at_ns: u64,
+        /// Length [ns].
+        for_ns: u64,
+    },
+    /// Robot `robot`'s (0-based) controller process is not run (paused); its core runs on, so
+    /// the stall watch sees nothing and its missing answers are late.
+    Controller {
+        /// The robot, 0-based.
+        robot: usize,
+        /// Start [ns].
+        at_ns: u64,
+        /// Length [ns].
+        for_ns: u64,
+    },
+    /// Robot `robot`'s controller's core is not run (the host stalled it): the controller
+    /// cannot run, and the stall watch sees the core's beats stop.
+    ControllerCore {
+        /// The robot, 0-based.
+        robot: usize,
+        /// Start [ns].
+        at_ns: u64,
+        /// Length [ns].
+        for_ns: u64,
+    },
+}
+
+impl InjectedStall {
+    /// Its interval on the stepped clock, `[from, until)` [ns].
+    fn span(&self) -> (u64, u64) {
+        let (InjectedStall::Plant { at_ns, for_ns }
+        | InjectedStall::Controller { at_ns, for_ns, .. }
+        | InjectedStall::ControllerCore { at_ns, for_ns, .. }) = *self;
+        (at_ns, at_ns + for_ns)
+    }
+
+    /// Whether it keeps robot `i`'s controller from running at `t_ns`.
+    fn holds_controller(&self, i: usize, t_ns: u64) -> bool {
+        let (from, until) = self.span();
+        matches!(*self, InjectedStall::Controller { robot, .. } | InjectedStall::ControllerCore { robot, .. }
+            if robot == i && from <= t_ns && t_ns < until)
+    }
+}
+
+/// The simulator: the real plant loop ([`PlantRun`]) and the real controller loops, driven in
+/// one thread over the in-process transport by a stepped clock (docs/DESIGN.md, "The tick" and
+/// "The lifecycle"): the clock is set to each time the plant asks to be polled at, and the
+/// controllers the plant woke are run between its polls. No second copy of the timing
+/// contract: the stall and slip rules and the wait for a missing answer are the plant loop's
+/// own. Everything is allocated in [`Simulator::new`]; [`Simulator::tick`] does not allocate
+/// (the observer may).
 pub struct Simulator {
-    plant: PlantTick,
-    bus: InProcess,
-    tasks: Tasks,
+    plant: PlantRun<'static, InProcess>,
+    loops: Loops,
     clock: MockClock,
-    period_ns: u64,
+    /// When the plant is to be polled next (`None`: the run is over).
+    next_ns: Option<u64>,
+    stalls: Vec<InjectedStall>,
+    /// The stall watch the simulator stamps (only when a controller's core is stalled).
+    watch: Option<StallView>,
     t_local_s: Vec<f64>,
     sent: Vec<Option<RobotCommand>>,
     status: Vec<RobotStatus>,
-    phases: TickPhases,
-    errors: u64,
     ticks: u64,
 }
 
@@ -93,51 +156,84 @@ impl Simulator {
     /// ([`TickView::telemetry`]), as the real-time plant publishes it (a recording wants it;
     /// the analysis alone does not, and skips its cost).
     pub fn with_telemetry(mut self) -> Self {
-        self.bus = std::mem::replace(&mut self.bus, InProcess::new(0, 1)).with_telemetry();
+        self.plant.transport_mut().keep_telemetry();
         self
     }
 
     /// A simulator for `scenario` running `controllers` instead of the scenario's laws
     /// (squeeze identification runs motion control only).
     pub fn with_controllers(scenario: &Scenario, controllers: Controllers) -> Self {
+        Self::build(scenario, controllers, Vec::new())
+    }
+
+    /// A simulator for `scenario` whose stepped clock injects `stalls` (the timing contract's
+    /// tests: a stalled plant, a paused controller, a stalled core).
+    pub fn with_stalls(scenario: &Scenario, stalls: Vec<InjectedStall>) -> Self {
+        Self::build(scenario, Controllers::from_scenario(scenario), stalls)
+    }
+
+    fn build(scenario: &Scenario, controllers: Controllers, stalls: Vec<InjectedStall>) -> Self {
         let n = scenario.robots.len();
         let period_ns = (scenario.period_s * 1e9).round() as u64;
-        let tasks = match controllers {
-            Controllers::PerRobot(laws) => Tasks::PerRobot(
+        let timing = |cfg: &ControllerConfig| LoopTiming::of(cfg);
+        let loops = match controllers {
+            Controllers::PerRobot(laws) => Loops::PerRobot(
                 laws.into_iter()
                     .enumerate()
-                    .map(|(i, law)| ControllerTask::new(law, sim_config(scenario, i, period_ns), false))
+                    .map(|(i, law)| {
+                        let cfg = sim_config(scenario, i, period_ns);
+                        ControllerLoop::new(ControllerTask::new(law, cfg, false), timing(&cfg), 0)
+                    })
                     .collect(),
             ),
-            Controllers::Centralized(law) => Tasks::Centralized(Box::new(CentralizedTask::new(
-                *law,
-                scenario.robots.iter().map(|r| r.clock).collect(),
-            ))),
+            Controllers::Centralized(law) => {
+                let task = CentralizedTask::new(*law, scenario.robots.iter().map(|r| r.clock).collect());
+                Loops::Centralized(Box::new(ControllerLoop::new(task, timing(&sim_config(scenario, 0, period_ns)), 0)))
+            }
         };
-        Self {
-            plant: PlantTick::new(scenario.plant(), scenario.safety_gate()),
-            // Lockstep: each controller takes its sample in the tick it is published.
-            bus: InProcess::new(n, 1),
-            tasks,
+        let mut config = PlantLoopConfig::new(scenario.ticks(), period_ns, u64::MAX);
+        let cores_stalled = stalls.iter().any(|s| matches!(s, InjectedStall::ControllerCore { .. }));
+        let watch = cores_stalled.then(|| {
+            // One core per robot's controller; the plant's own is not watched.
+            config.controller_slots = (0..n).map(Some).collect();
+            StallView::stamped_by_driver(n, StallWatchConfig::for_period(period_ns, None))
+        });
+        // Lockstep: each controller takes its sample in the tick it is published.
+        let mut lp = PlantLoop::for_simulation(
+            scenario.plant(),
+            InProcess::new(n, 1),
+            scenario.safety_gate(),
+            config,
+            &NEVER_STOPPED,
+        );
+        if let Some(v) = &watch {
+            lp = lp.with_stall_view(v.clone());
+        }
+        let plant = lp.start_unwarmed(0);
+        let mut sim = Self {
+            next_ns: (scenario.ticks() > 0).then(|| plant.first_deadline_ns()),
+            plant,
+            loops,
             clock: MockClock::new(0),
-            period_ns,
+            stalls,
+            watch,
             t_local_s: vec![0.0; n],
             sent: vec![None; n],
             status: vec![RobotStatus::default(); n],
-            phases: TickPhases::default(),
-            errors: 0,
             ticks: scenario.ticks(),
-        }
+        };
+        sim.next_ns = sim.next_ns.map(|t| sim.plant_runs_at(t));
+        sim
     }
 
     /// The plant.
     pub fn plant(&self) -> &Plant {
-        self.plant.plant()
+        self.plant.work().plant()
     }
 
     /// The last samples taken.
     pub fn samples(&self) -> &[RobotSample] {
-        self.plant.samples()
+        self.plant.work().samples()
     }
 
     /// Ticks the scenario runs.
@@ -145,64 +241,146 @@ impl Simulator {
         self.ticks
     }
 
-    /// One tick of docs/DESIGN.md, "The tick", at `t_k` on the mock clock: the plant takes the
-    /// commands answering sample `k − 1` through its watchdog, samples, integrates and
-    /// publishes `y_k` (the real-time plant loop's [`PlantTick::sample_integrate_publish`]); every controller
-    /// answers `y_k` at its own local time (the real-time controller's task step); its
-    /// command acts from `t_{k+1}`.
+    /// The plant loop's report so far (its stalls, late commands, slip), as its process would
+    /// write it (allocates).
+    pub fn plant_report(&self) -> PlantReport {
+        self.plant.report()
+    }
+
+    /// Every controller's report so far, as its process would write it (the centralized
+    /// baseline's is one, robot 0).
+    pub fn controller_reports(&self) -> Vec<ControllerReport> {
+        match &self.loops {
+            Loops::PerRobot(loops) => loops.iter().map(|lp| WakeTask::<Lane>::final_report(lp.task())).collect(),
+            Loops::Centralized(lp) => vec![WakeTask::<[Lane]>::final_report(lp.task())],
+        }
+    }
+
+    /// One tick of docs/DESIGN.md, "The tick": the plant loop polled at each time it asks for
+    /// on the stepped clock (its deadline, and while it waits for a controller that could not
+    /// run, each later take) until it publishes `y_k`; every controller it woke answers `y_k`
+    /// at once (their commands act from `t_{k+1}`); the observer sees the tick. After the
+    /// run's last tick it does nothing.
     #[inline]
     pub fn tick(&mut self, observer: &mut impl Observer) {
-        let k = self.plant.tick();
-        let now = k * self.period_ns;
-        self.clock.set(now);
-        self.plant.clear_taken();
-        if k > 0 {
-            self.plant.take(&mut self.bus, k, &mut self.errors);
-        }
-        let flags = if k + 1 == self.ticks { RobotSample::FLAG_LAST } else { 0 };
-        let input = TickInput { flags, ..TickInput::default() };
-        self.plant.sample_integrate_publish(&mut self.bus, &self.clock, k, &input, &mut self.phases, &mut self.errors);
-        match &mut self.tasks {
-            Tasks::PerRobot(tasks) => {
-                for (i, task) in tasks.iter_mut().enumerate() {
-                    let lane = self.bus.lane(i);
-                    if let Ok(true) = lane.wait_wake(Duration::ZERO) {
-                        task.step(lane, &self.clock, now, None);
-                    }
-                    self.t_local_s[i] = task.t_local_s();
-                    self.sent[i] = lane.sent().copied();
-                }
-            }
-            Tasks::Centralized(task) => {
-                task.step(self.bus.lanes(), &self.clock, now);
-                self.t_local_s.copy_from_slice(task.t_local_s());
-                for (sent, lane) in self.sent.iter_mut().zip(self.bus.lanes().iter()) {
-                    *sent = lane.sent().copied();
+        while let Some(now) = self.next_ns {
+            self.advance_to(now);
+            // A controller whose core or process has come back runs at once.
+            self.run_controllers();
+            match self.plant.poll(&self.clock) {
+                PlantPoll::Waiting { until_ns } => self.next_ns = Some(self.plant_runs_at(until_ns)),
+                PlantPoll::Published { tick, next_ns } => {
+                    self.run_controllers();
+                    self.observe(tick, observer);
+                    self.next_ns = next_ns.map(|t| self.plant_runs_at(t));
+                    return;
                 }
             }
         }
-        let gate = self.plant.safety();
-        for (i, st) in self.status.iter_mut().enumerate() {
-            *st = RobotStatus { safe: gate.is_safe(i), late: self.plant.late(i), rejected: gate.rejected(i) };
-        }
-        observer.observe(&TickView {
-            tick: k,
-            t_s: k as f64 * self.plant.plant().period_s(),
-            load: self.plant.sampled_state(),
-            samples: self.plant.samples(),
-            applied: self.plant.applied(),
-            t_local_s: &self.t_local_s,
-            sent: &self.sent,
-            status: &self.status,
-            telemetry: self.bus.telemetry(),
-        });
     }
 
     /// Runs every tick of the scenario.
     pub fn run(&mut self, observer: &mut impl Observer) {
-        while self.plant.tick() < self.ticks {
+        while self.next_ns.is_some() {
             self.tick(observer);
         }
+    }
+
+    /// When the plant, asking to be polled at `t_ns`, runs: at `t_ns`, or at the end of an
+    /// injected stall of the plant that covers it.
+    #[inline]
+    fn plant_runs_at(&self, t_ns: u64) -> u64 {
+        let mut t = t_ns;
+        for s in &self.stalls {
+            if let (InjectedStall::Plant { .. }, (from, until)) = (s, s.span()) {
+                if from <= t && t < until {
+                    t = until;
+                }
+            }
+        }
+        t
+    }
+
+    /// Sets the stepped clock to `now_ns` and stamps the stall watch as its threads would have.
+    #[inline]
+    fn advance_to(&mut self, now_ns: u64) {
+        self.clock.set(now_ns);
+        let Some(v) = &self.watch else { return };
+        for i in 0..self.t_local_s.len() {
+            let mut running = true;
+            let mut ended = None;
+            for s in &self.stalls {
+                if let (InjectedStall::ControllerCore { robot, .. }, (from, until)) = (s, s.span()) {
+                    if *robot == i && from <= now_ns {
+                        if now_ns < until {
+                            running = false;
+                        } else {
+                            ended = ended.max(Some(until));
+                        }
+                    }
+                }
+            }
+            v.stamp(i, now_ns, running, ended);
+        }
+    }
+
+    /// Every controller loop that can run now is handed its wake-up (a loop the plant did not
+    /// wake does nothing).
+    #[inline]
+    fn run_controllers(&mut self) {
+        let now = self.clock.now_ns();
+        let bus = self.plant.transport_mut();
+        match &mut self.loops {
+            Loops::PerRobot(loops) => {
+                for (i, lp) in loops.iter_mut().enumerate() {
+                    if self.stalls.iter().any(|s| s.holds_controller(i, now)) {
+                        continue;
+                    }
+                    // The loop's ending needs nothing more here: the plant's last tick ends the run.
+                    let _ = lp.poll_without_waiting(bus.lane(i), &self.clock);
+                }
+            }
+            Loops::Centralized(lp) => {
+                let _ = lp.poll_without_waiting(bus.lanes(), &self.clock);
+            }
+        }
+    }
+
+    /// Shows tick `k` to the observer: the plant's samples and applied commands, every
+    /// controller's local time and the command it sent, the watchdog's view.
+    #[inline]
+    fn observe(&mut self, k: u64, observer: &mut impl Observer) {
+        let bus = self.plant.transport_mut();
+        match &self.loops {
+            Loops::PerRobot(loops) => {
+                for (i, lp) in loops.iter().enumerate() {
+                    self.t_local_s[i] = lp.task().t_local_s();
+                    self.sent[i] = bus.lane(i).sent().copied();
+                }
+            }
+            Loops::Centralized(lp) => {
+                self.t_local_s.copy_from_slice(lp.task().t_local_s());
+                for (sent, lane) in self.sent.iter_mut().zip(bus.lanes().iter()) {
+                    *sent = lane.sent().copied();
+                }
+            }
+        }
+        let work = self.plant.work();
+        let gate = work.safety();
+        for (i, st) in self.status.iter_mut().enumerate() {
+            *st = RobotStatus { safe: gate.is_safe(i), late: work.late(i), rejected: gate.rejected(i) };
+        }
+        observer.observe(&TickView {
+            tick: k,
+            t_s: k as f64 * work.plant().period_s(),
+            load: work.sampled_state(),
+            samples: work.samples(),
+            applied: work.applied(),
+            t_local_s: &self.t_local_s,
+            sent: &self.sent,
+            status: &self.status,
+            telemetry: self.plant.transport().telemetry(),
+        });
     }
 }
 

@@ -19,8 +19,9 @@
 //! [`to_contact`]); `tests/own_law.rs` writes the paper's law anew that way.
 //!
 //! [`ControllerTask`] runs a law on its robot's samples (catch-up, rejoin, safe-mode hand-over,
-//! local time, stamps, send); the simulator drives it once per tick, [`process::run`] on every
-//! wake-up of a real-time controller: the very same code.
+//! local time, stamps, send); [`process::ControllerLoop`] runs it (or the centralized baseline's
+//! [`CentralizedTask`]) on every wake-up, blocked in a real-time process ([`process::run`]) and
+//! handed its wake-ups by the simulator: the very same loop.
 
 pub mod baseline;
 pub mod config;

@@ -245,8 +245,9 @@ pub fn run_loop<P: ?Sized, K: WakeTask<P>>(
                 Ok(true) => lp.woke(ports, &Monotonic, monotonic_ns(), &mut plant_alive),
                 Ok(false) => lp.quiet(monotonic_ns(), &mut plant_alive),
                 Err(_) => {
+                    // Counted, and a port that keeps failing still ends once the plant is gone.
                     lp.wait_failed::<P>();
-                    None
+                    lp.quiet(monotonic_ns(), &mut plant_alive)
                 }
             },
             ControllerWait::Until(deadline) => {

@@ -1,10 +1,10 @@
 //! A controller's per-sample work, without its waiting (docs/DESIGN.md, "The tick"): take
 //! every queued sample of its robot (catch up on the older ones, answer the newest), the
 //! bumpless start after the plant's safe mode, the local time, the law's update, the stamps,
-//! the send. [`crate::process::run`] calls it on every wake-up of a real-time controller; the
-//! simulator calls it once per tick over the in-process transport with a mock clock. The
+//! the send. The one controller loop ([`crate::process::ControllerLoop`]) calls it on every
+//! wake-up, in a real-time process ([`crate::process::run`]) and in the simulator alike. The
 //! centralized baseline, which sees every robot, has its own task over every robot's
-//! transport ([`CentralizedTask`]). Set up in `new`; no method allocates (but the history a
+//! transport ([`CentralizedTask`]); both are a [`WakeTask`], the loop's one interface. Set up in `new`; no method allocates (but the history a
 //! restarted controller reads once).
 
 use std::time::Duration;

@@ -3,7 +3,7 @@
 //! publishes the samples and wakes the controllers — core by core, the other cores' first, one
 //! `FUTEX_WAKE` per core where a controller waits (the transport's wake-up: `cotransport-iceoryx2`'s wake board) — and
 //! publishes the telemetry last (observers only). Setup ([`PlantLoop::new`],
-//! [`PlantLoop::publish_initial`]) allocates; [`PlantLoop::run`] does not, takes no lock, logs
+//! [`PlantLoop::publish_initial`]) allocates; the ticks ([`PlantRun::poll`]) do not, takes no lock, logs
 //! nothing, and makes no system call but the deadline sleep and the wake-ups (the clock reads
 //! are the vDSO's).
 //!
@@ -235,8 +235,8 @@ pub struct Published {
 
 /// The plant's per-tick work, without its timing (docs/DESIGN.md, "The tick"): take the
 /// commands that answer the previous sample through the watchdog, sample, integrate, publish
-/// and wake. [`PlantLoop::run`] calls it on its grid of deadlines; the simulator calls it tick
-/// after tick over the in-process transport with a mock clock. Allocated in
+/// and wake. [`PlantRun::poll`] calls it once a tick may go, on the real clock in a real-time
+/// run ([`WarmPlant::run`]) and on the simulator's stepped clock. Allocated in
 /// [`PlantTick::new`]; no method allocates.
 #[derive(Clone, Debug)]
 pub struct PlantTick {
@@ -650,7 +650,7 @@ impl<'a, T: PlantTransport> WarmPlant<'a, T> {
     pub fn run(self) -> PlantReport {
         let mut run = PlantRun::new(self.lp, self.epoch_ns);
         let mut until = run.first_deadline_ns();
-        loop {
+        while run.lp.config.ticks > 0 {
             sleep_until_ns(until);
             match run.poll(&Monotonic) {
                 PlantPoll::Published { next_ns: Some(t), .. } | PlantPoll::Waiting { until_ns: t } => until = t,
@@ -942,13 +942,14 @@ impl<'a, T: PlantTransport> PlantRun<'a, T> {
         self.report()
     }
 
-    /// The report of the ticks so far (allocates: a copy).
+    /// The report of the ticks so far (allocates: a copy, after the allocations are read).
     pub fn report(&self) -> PlantReport {
+        let allocations_after_warmup = allocations() - self.alloc_base;
         let mut report = self.report.clone();
         let (w, n) = (&self.lp.work, self.lp.work.samples.len());
         report.slip_ns = self.grid.slip_ns;
-        report.allocations_after_warmup = allocations() - self.alloc_base;
-        report.counted_ticks = report.ticks.saturating_sub(self.lp.config.warmup_ticks + 1);
+        report.allocations_after_warmup = allocations_after_warmup;
+        report.counted_ticks = report.ticks.saturating_sub(self.lp.config.warmup_ticks.saturating_add(1));
         report.late = w.late.clone();
         report.rejected = (0..n).map(|i| w.safety.rejected(i)).collect();
         report.safe_entries = (0..n).map(|i| w.safety.entries(i)).collect();

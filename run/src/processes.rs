@@ -157,35 +157,23 @@ pub fn plant_main(cfg: &RunConfig, opts: &PlantOptions<'_>) -> Result<ExitCode> 
     let PlantOptions { expect_recorder, report, epoch_file } = *opts;
     die_with_parent(libc::SIGKILL);
     catch_stop_signals();
-    let (s, placement) = (&cfg.scenario, &cfg.placement);
     let domain = config_domain(cfg)?;
-    let mut ports = PlantPorts::create(&domain, s.robots.len(), placement.record_depth(s.period_s))?;
-    // The controllers on the plant's core are woken after the other cores' (module wake).
-    ports.set_plant_core(placement.plant_core);
-    let bridge = start_bridge(cfg, &domain)?;
-    let config = plant_loop_config(cfg);
-    let status =
-        PlantStatus::create(&domain).with_context(|| format!("creating {}", PlantStatus::path(&domain).display()))?;
-    let mut lp = PlantLoop::new(s.plant(), ports, s.safety_gate(), config.clone(), &STOP).with_status(status);
-    lp.publish_initial();
+    let (mut lp, bridge) = set_up_plant(cfg, &domain)?;
     wait_for_peers(&lp, expect_recorder, cfg, &domain)?;
     lp.transport().update_connections();
     // The stall watch and the other cores' wakers are started before the plant pins itself:
     // their threads must be free to go to every core.
     let watch = start_stall_watch(cfg)?;
     let wakers = start_core_wakers(cfg, &domain);
-    let req = placement.plant_request();
-    let granted = rt::apply(&req)?;
-    for w in &granted.warnings {
-        eprintln!("warning: plant: {w}");
-    }
+    let req = cfg.placement.plant_request();
+    let granted = apply_real_time(&req, "plant")?;
     if let Some(w) = &watch {
         lp = lp.with_stall_view(w.view());
     }
     let start = PlantLoop::<PlantPorts>::warm_up_start();
-    let epoch = start + WARMUP_ROUNDS as u64 * config.period_ns;
     if let Some(f) = epoch_file {
         // Before the warm-up: the launcher times its faults from the epoch.
+        let epoch = start + WARMUP_ROUNDS as u64 * cfg.period_ns();
         std::fs::write(f, epoch.to_string()).with_context(|| format!("writing {}", f.display()))?;
     }
     let r = lp.warm_up_from(start, WARMUP_ROUNDS).run();
@@ -210,6 +198,21 @@ pub fn plant_main(cfg: &RunConfig, opts: &PlantOptions<'_>) -> Result<ExitCode> 
         },
     )?;
     Ok(if r.stopped { ExitCode::from(130) } else { ExitCode::SUCCESS })
+}
+
+/// The plant's set-up: its services, the remote robots' bridge, the status page and the loop,
+/// with sample 0 published (what every controller sees while the plant waits for them).
+fn set_up_plant<'a>(cfg: &RunConfig, domain: &Domain) -> Result<(PlantLoop<'a, PlantPorts>, Option<Bridge>)> {
+    let (s, placement) = (&cfg.scenario, &cfg.placement);
+    let mut ports = PlantPorts::create(domain, s.robots.len(), placement.record_depth(s.period_s))?;
+    // The controllers on the plant's core are woken after the other cores' (module wake).
+    ports.set_plant_core(placement.plant_core);
+    let bridge = start_bridge(cfg, domain)?;
+    let status =
+        PlantStatus::create(domain).with_context(|| format!("creating {}", PlantStatus::path(domain).display()))?;
+    let mut lp = PlantLoop::new(s.plant(), ports, s.safety_gate(), plant_loop_config(cfg), &STOP).with_status(status);
+    lp.publish_initial();
+    Ok((lp, bridge))
 }
 
 /// The remote robots' bridge, if the run has any: its threads start now, before real time is
@@ -365,70 +368,101 @@ pub fn run_controller<L: cotransport_controllers::ControlLaw + Clone>(
     report: Option<&Path>,
     rejoin: bool,
 ) -> Result<ExitCode> {
+    ignore_the_terminal();
+    let domain = config_domain(cfg)?;
+    let mut ports = open_controller_ports(cfg, &domain, robot, rejoin)?;
+    let req = cfg.placement.controller_request(robot);
+    let granted = apply_real_time(&req, &format!("controller {robot}"))?;
+    let ctl = controller_config(cfg, robot);
+    let plant_alive = plant_alive_check(&domain);
+    let (r, transport) = match &mut ports {
+        Transport::Iceoryx2(p) => {
+            (controller_process::run(&mut law, p.as_mut(), &ctl, rejoin, plant_alive), TransportKind::Iceoryx2)
+        }
+        Transport::Zenoh(p) => {
+            (controller_process::run(&mut law, p.as_mut(), &ctl, rejoin, plant_alive), TransportKind::Zenoh)
+        }
+    };
+    drop(ports);
+    let name = format!("controller {robot}");
+    write_report(report, &ProcessReport::controller(format!("controller-{robot}"), granted, &req, &r, transport))?;
+    controller_exit(&name, &r, cfg)
+}
+
+/// The launcher stops controllers through the plant's stop flag, and a controller dies with
+/// its launcher: it ignores the terminal's interrupt.
+fn ignore_the_terminal() {
     die_with_parent(libc::SIGKILL);
-    // The launcher stops controllers through the plant's stop flag; ignore the terminal's.
     // SAFETY: setting a signal disposition.
     unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
-    let (s, placement) = (&cfg.scenario, &cfg.placement);
-    let domain = config_domain(cfg)?;
+}
+
+/// `robot`'s controller ports: Zenoh for a robot on another host, else iceoryx2, connected.
+fn open_controller_ports(cfg: &RunConfig, domain: &Domain, robot: RobotId, rejoin: bool) -> Result<Transport> {
+    let placement = &cfg.placement;
     let wait = Duration::from_secs_f64(cfg.connect_timeout_s);
-    let mut ports = if placement.over_zenoh(robot) {
+    Ok(if placement.over_zenoh(robot) {
         // Before real time: Zenoh's threads start on the controller's core, one priority below
         // its loop.
-        let connect = placement.connect_endpoint(&domain, robot);
+        let connect = placement.connect_endpoint(domain, robot);
         let net = net::network_request(&placement.controller_request(robot));
         Transport::Zenoh(Box::new(
-            ZenohControllerPorts::open(&domain, robot.number(), &[connect], wait, rejoin, &net)
+            ZenohControllerPorts::open(domain, robot.number(), &[connect], wait, rejoin, &net)
                 .map_err(controller_port_error)?,
         ))
     } else {
-        let p = ControllerPorts::open(&domain, robot.number(), wait, rejoin).map_err(controller_port_error)?;
+        let p = ControllerPorts::open(domain, robot.number(), wait, rejoin).map_err(controller_port_error)?;
         p.update_connections();
         Transport::Iceoryx2(Box::new(p))
-    };
-    let req = placement.controller_request(robot);
-    let granted = rt::apply(&req)?;
+    })
+}
+
+/// Pins and raises the calling process as `req` asks; says what it could not get.
+fn apply_real_time(req: &RtRequest, who: &str) -> Result<RtGranted> {
+    let granted = rt::apply(req)?;
     for w in &granted.warnings {
-        eprintln!("warning: controller {robot}: {w}");
+        eprintln!("warning: {who}: {w}");
     }
+    Ok(granted)
+}
+
+/// `robot`'s controller's settings in the run `cfg`.
+fn controller_config(cfg: &RunConfig, robot: RobotId) -> ControllerConfig {
+    let (s, placement) = (&cfg.scenario, &cfg.placement);
     let period_ns = cfg.period_ns();
-    let ctl = ControllerConfig {
+    ControllerConfig {
         robot: robot.number() as u32,
         mode: placement.mode.controller_mode(period_ns),
         time: placement.time.into(),
         clock: s.robots[robot.index()].clock,
         period_ns,
         plant_timeout: Duration::from_secs_f64(cfg.plant_timeout_s),
-        start_timeout: wait,
+        start_timeout: Duration::from_secs_f64(cfg.connect_timeout_s),
         warmup: WARMUP_TICKS,
         faults: cotransport_scenario::faults::controller_plan(&s.faults, robot, s.period_s),
-    };
-    // A paused plant is waited for; only a gone one ends the controller (on this host: its
-    // status page names its pid; a remote controller has no page and goes by the timeout).
+    }
+}
+
+/// Whether the plant of `domain` is alive: a paused plant is waited for, only a gone one ends a
+/// controller (on this host its status page names its pid; a remote controller has no page and
+/// goes by the timeout). The page is opened on the first question.
+fn plant_alive_check(domain: &Domain) -> impl FnMut() -> bool + '_ {
     let mut status: Option<PlantStatus> = None;
-    let plant_alive = || {
-        if status.is_none() {
-            status = PlantStatus::open(&domain);
-        }
+    move || {
+        status = status.take().or_else(|| PlantStatus::open(domain));
         status.as_ref().is_some_and(PlantStatus::plant_alive)
-    };
-    let r = match &mut ports {
-        Transport::Iceoryx2(p) => controller_process::run(&mut law, p.as_mut(), &ctl, rejoin, plant_alive),
-        Transport::Zenoh(p) => controller_process::run(&mut law, p.as_mut(), &ctl, rejoin, plant_alive),
-    };
-    let transport = match &ports {
-        Transport::Iceoryx2(_) => TransportKind::Iceoryx2,
-        Transport::Zenoh(_) => TransportKind::Zenoh,
-    };
-    drop(ports);
-    write_report(report, &ProcessReport::controller(format!("controller-{robot}"), granted, &req, &r, transport))?;
+    }
+}
+
+/// A controller's exit: a broken wiring is an error; the plant gone is exit 3.
+fn controller_exit(who: &str, r: &ControllerReport, cfg: &RunConfig) -> Result<ExitCode> {
     if r.foreign > 0 {
-        bail!("controller {robot} received {} samples of other robots: the wiring is broken", r.foreign);
+        bail!("{who} received {} samples of other robots: the wiring is broken", r.foreign);
     }
     Ok(match r.ending {
         Ending::Last | Ending::Stopped => ExitCode::SUCCESS,
         Ending::PlantLost => {
-            eprintln!("controller {robot}: no sample for {} s: the plant is gone", cfg.plant_timeout_s);
+            eprintln!("{who}: no sample for {} s: the plant is gone", cfg.plant_timeout_s);
             ExitCode::from(3)
         }
     })
@@ -449,10 +483,8 @@ pub const CENTRALIZED_CONTROLLER: &str = "controller-centralized";
 /// lockstep only, no per-robot faults, no wrapper (the launcher refuses those), and never
 /// restarted, whatever `--restart` says (its failure fails the run).
 pub fn centralized_main(cfg: &RunConfig, report: Option<&Path>) -> Result<ExitCode> {
-    die_with_parent(libc::SIGKILL);
-    // SAFETY: setting a signal disposition.
-    unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
-    let (s, placement) = (&cfg.scenario, &cfg.placement);
+    ignore_the_terminal();
+    let s = &cfg.scenario;
     let domain = config_domain(cfg)?;
     let wait = Duration::from_secs_f64(cfg.connect_timeout_s);
     let mut ports = Vec::with_capacity(s.robots.len());
@@ -463,11 +495,8 @@ pub fn centralized_main(cfg: &RunConfig, report: Option<&Path>) -> Result<ExitCo
         ports.push(p);
     }
     let first = RobotId::new(1).expect("robot 1");
-    let req = placement.controller_request(first);
-    let granted = rt::apply(&req)?;
-    for w in &granted.warnings {
-        eprintln!("warning: {CENTRALIZED_CONTROLLER}: {w}");
-    }
+    let req = cfg.placement.controller_request(first);
+    let granted = apply_real_time(&req, CENTRALIZED_CONTROLLER)?;
     // Every robot's slot in this core's wake group, before the first real wait.
     for p in ports.iter_mut() {
         let _ = cotransport_runtime::transport::ControllerTransport::wait_wake(p, Duration::ZERO);
@@ -475,34 +504,15 @@ pub fn centralized_main(cfg: &RunConfig, report: Option<&Path>) -> Result<ExitCo
     let clocks = s.robots.iter().map(|r| r.clock).collect();
     let task = cotransport_controllers::CentralizedTask::new(s.centralized_law(), clocks)
         .counting_allocations_after(WARMUP_TICKS);
-    let timing = LoopTiming {
-        mode: Mode::Lockstep,
-        period_ns: cfg.period_ns(),
-        drift: 0.0,
-        plant_timeout: Duration::from_secs_f64(cfg.plant_timeout_s),
-        start_timeout: wait,
-    };
+    let timing = LoopTiming { mode: Mode::Lockstep, drift: 0.0, ..LoopTiming::of(&controller_config(cfg, first)) };
     let mut lp = ControllerLoop::new(task, timing, cotransport_runtime::monotonic_ns());
-    let mut status: Option<PlantStatus> = None;
-    let ending = run_loop(&mut lp, ports.as_mut_slice(), || {
-        status = status.take().or_else(|| PlantStatus::open(&domain));
-        status.as_ref().is_some_and(PlantStatus::plant_alive)
-    });
+    let ending = run_loop(&mut lp, ports.as_mut_slice(), plant_alive_check(&domain));
     let mut r = WakeTask::<[ControllerPorts]>::final_report(lp.task());
     r.ending = ending;
     drop(ports);
     let name = CENTRALIZED_CONTROLLER.to_string();
     write_report(report, &ProcessReport::controller(name, granted, &req, &r, TransportKind::Iceoryx2))?;
-    if r.foreign > 0 {
-        bail!("{CENTRALIZED_CONTROLLER} received {} samples on another robot's port: the wiring is broken", r.foreign);
-    }
-    Ok(match r.ending {
-        Ending::Last | Ending::Stopped => ExitCode::SUCCESS,
-        Ending::PlantLost => {
-            eprintln!("{CENTRALIZED_CONTROLLER}: no sample for {} s: the plant is gone", cfg.plant_timeout_s);
-            ExitCode::from(3)
-        }
-    })
+    controller_exit(CENTRALIZED_CONTROLLER, &r, cfg)
 }
 
 /// A process started by hand (not by a launcher, which passes `--report` and cleans up after
@@ -545,24 +555,7 @@ pub fn record_main(cfg: &RunConfig, out: &Path, stage: Option<&Path>, instance: 
     let (s, placement) = (&cfg.scenario, &cfg.placement);
     let domain = config_domain(cfg)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    // Normal scheduling at the highest share (nice −20): a loaded machine's normal-priority
-    // programs cannot starve it, and it stays below the kernel's own softirq and I/O threads,
-    // which a SCHED_FIFO recorder starved (docs/RUNTIME.md, "Real time and placement").
-    // SAFETY: plain system call on this process.
-    if placement.recorder_priority.is_none() && unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, RECORDER_NICE) } != 0
-    {
-        eprintln!(
-            "warning: recorder: nice {RECORDER_NICE} refused ({}); normal priority",
-            std::io::Error::last_os_error()
-        );
-    }
-    if placement.recorder_priority.is_some() {
-        let req =
-            RtRequest { core: None, fifo_priority: placement.recorder_priority, lock_memory: false, require: false };
-        for w in rt::apply(&req)?.warnings {
-            eprintln!("warning: recorder: {w}");
-        }
-    }
+    recorder_priority(placement)?;
     let recorded = record(&RecorderOptions {
         domain: &domain,
         dir: out,
@@ -584,6 +577,27 @@ pub fn record_main(cfg: &RunConfig, out: &Path, stage: Option<&Path>, instance: 
             Err(e) => Err(e),
         },
     }
+}
+
+/// The recorder's priority: normal scheduling at the highest share (nice −20), so that a loaded
+/// machine's normal-priority programs cannot starve it and it stays below the kernel's own
+/// softirq and I/O threads, which a SCHED_FIFO recorder starved (docs/RUNTIME.md, "Real time and
+/// placement"); SCHED_FIFO only when `--recorder-priority` asks.
+fn recorder_priority(placement: &Placement) -> Result<()> {
+    if placement.recorder_priority.is_some() {
+        let req =
+            RtRequest { core: None, fifo_priority: placement.recorder_priority, lock_memory: false, require: false };
+        apply_real_time(&req, "recorder")?;
+        return Ok(());
+    }
+    // SAFETY: plain system call on this process.
+    if unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, RECORDER_NICE) } != 0 {
+        eprintln!(
+            "warning: recorder: nice {RECORDER_NICE} refused ({}); normal priority",
+            std::io::Error::last_os_error()
+        );
+    }
+    Ok(())
 }
 
 /// The domain of `--domain`, in the user's domains' root (created private, checked to be

@@ -8,6 +8,7 @@
 
 pub mod config;
 pub mod domains;
+pub mod lifecycle;
 pub mod processes;
 pub mod program;
 pub mod progress;

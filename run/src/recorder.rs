@@ -7,13 +7,15 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use cotransport_kinematics::Planar;
 use cotransport_plant::LoadState;
 use cotransport_runtime::clock::thread_cpu_ns;
-use cotransport_runtime::ipc::{ObserverPorts, RelayPublisher};
+use cotransport_runtime::ipc::{ObserverPorts, RelayPublisher, TransportError};
+use cotransport_runtime::rt::RtRequest;
 use cotransport_runtime::stats::LatencyHistogram;
 use cotransport_runtime::status::PlantStatus;
 use cotransport_runtime::{Domain, MonitorTick, PlantTelemetry, RobotCommand, RobotSample};
@@ -24,6 +26,13 @@ use cotransport_record::summary::RecorderSummary;
 use cotransport_record::summary::RunRecorder;
 use cotransport_record::timing::{Allocations, RecorderStats, Timing, TIMING_HEADER};
 use cotransport_scenario::scenario::Scenario;
+use cotransport_scenario::ConfigError;
+
+use crate::config::{Placement, RunConfig};
+use crate::lifecycle::{run_process, Lifecycle};
+use crate::processes::{
+    apply_real_time, catch_stop_signals, config_domain, die_with_parent, on_signal, stop_requested, RECORDER_NICE,
+};
 use cotransport_sim::{RobotStatus, TickView};
 
 /// The run's bag, written on a thread of its own (`bag`): the recorder's thread drains the
@@ -241,7 +250,7 @@ struct Histograms {
 /// Options of the recorder.
 pub struct RecorderOptions<'a> {
     /// The domain to observe.
-    pub domain: &'a Domain,
+    pub domain: Domain,
     /// The run directory.
     pub dir: &'a Path,
     /// Where the large files (series, recording) are written during the run, then moved to
@@ -261,9 +270,9 @@ pub struct RecorderOptions<'a> {
     pub plant_timeout: Duration,
     /// Called once the recorder is connected, before it creates its files (the launcher's
     /// recorder catches SIGTERM from then on: before, it has nothing to finish).
-    pub connected: &'a dyn Fn(),
+    pub connected: fn(),
     /// Asked every few milliseconds: whether to stop before the run's last tick, and why.
-    pub stop: &'a dyn Fn() -> Option<Stop>,
+    pub stop: Box<dyn Fn() -> Option<Stop>>,
     /// Where to serve the live view (Foxglove's WebSocket protocol), if anywhere.
     pub foxglove: Option<std::net::SocketAddr>,
 }
@@ -759,7 +768,14 @@ fn snapshot(dir: &Path, instance: u32, seconds: f64, a: &Assembler<'_>) -> Resul
     Ok(timing)
 }
 
-/// Records a run until its last tick (or the plant's end). Returns the summary path.
+/// `cotransport record`: records the run of `cfg` into `out`, staging its large files in
+/// `stage` if given ([`RecorderProcess`]'s steps).
+pub fn record_main(cfg: &RunConfig, out: &Path, stage: Option<&Path>, instance: u32) -> Result<ExitCode> {
+    run_process(RecorderProcess { cfg, out, stage, instance })
+}
+
+/// The recorder process of the run `cfg`: records the run until its last tick (or the plant's
+/// end), then writes the summary.
 ///
 /// Every instance writes its own part of the bag; a later instance (the launcher restarted a
 /// dead recorder) starts its part after the last tick the earlier parts hold whole. The one
@@ -767,20 +783,153 @@ fn snapshot(dir: &Path, instance: u32, seconds: f64, a: &Assembler<'_>) -> Resul
 /// instance writes a timing snapshot every second, so a killed recorder loses only its last
 /// moments (and the bag's last unfinished chunk, which `cotransport clean` cannot read back).
 ///
-/// Its steps: connect to the plant's services, set up its files ([`RecorderFiles::open`]), run
-/// until the plant's last tick or a stop ([`record_until_done`]), then write what is left
-/// ([`finish_recording`]).
-pub fn record(o: &RecorderOptions<'_>) -> Result<PathBuf> {
-    let ports = ObserverPorts::open(o.domain, "recorder", o.scenario.robots.len(), o.connect_wait)?;
-    (o.connected)();
-    let mut files = RecorderFiles::open(o)?;
-    if let Ok(publisher) = RelayPublisher::create(&ports, o.domain).inspect_err(|e| {
-        eprintln!("warning: no relay for monitors ({e}); the recording is not affected");
-    }) {
-        files.assembler.relay = Some(Relay { publisher, tick: Box::default(), mask: o.scenario.contact.mask() });
+/// Its steps ([`Lifecycle`]): set up (the signals, the domain, the run directory, its
+/// priority), connect to the plant's services, warm up (its files, [`RecorderFiles::open`], and
+/// the monitors' relay: the warm-up samples themselves it skips), run until the plant's last
+/// tick or a stop ([`record_until_done`]), report: write what is left ([`finish_recording`]).
+pub struct RecorderProcess<'a> {
+    cfg: &'a RunConfig,
+    out: &'a Path,
+    stage: Option<&'a Path>,
+    instance: u32,
+}
+
+/// The recorder set up: what it records, and how.
+pub struct RecorderSetUp<'a>(RecorderOptions<'a>);
+
+/// The recorder connected to the plant's services.
+pub struct RecorderConnected<'a> {
+    o: RecorderOptions<'a>,
+    ports: ObserverPorts,
+}
+
+/// The recorder with its files open.
+pub struct RecorderReady<'a> {
+    c: RecorderConnected<'a>,
+    files: RecorderFiles<'a>,
+}
+
+/// What the recording came to: its files, to finish, and why it stopped early if it did.
+pub struct RecorderOutcome<'a> {
+    r: RecorderReady<'a>,
+    stopped: Option<Stop>,
+}
+
+/// The recorder's parent, to tell the launcher's death (a new parent) from a stop.
+static PARENT: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
+
+impl<'a> Lifecycle for RecorderProcess<'a> {
+    type SetUp = RecorderSetUp<'a>;
+    type Connected = RecorderConnected<'a>;
+    type Ready = RecorderReady<'a>;
+    type Outcome = RecorderOutcome<'a>;
+
+    /// The launcher's death (SIGTERM from the kernel, or a new parent) and a SIGTERM of its own
+    /// stop the recorder cleanly once it records: it records what it holds and finishes its
+    /// files. (While it connects, SIGTERM ends it at once: there is nothing to finish.)
+    fn set_up(self) -> Result<RecorderSetUp<'a>> {
+        // SAFETY: getppid has no preconditions.
+        PARENT.store(unsafe { libc::getppid() }, std::sync::atomic::Ordering::Relaxed);
+        die_with_parent(libc::SIGTERM);
+        // SAFETY: setting a signal disposition; the recorder ends with the run, not the terminal.
+        unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
+        let (cfg, out) = (self.cfg, self.out);
+        let (s, placement) = (&cfg.scenario, &cfg.placement);
+        let domain = config_domain(cfg)?;
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        recorder_priority(placement)?;
+        Ok(RecorderSetUp(RecorderOptions {
+            domain,
+            dir: out,
+            stage: self.stage,
+            instance: self.instance,
+            scenario: s,
+            mode: placement.mode.name(),
+            connect_wait: Duration::from_secs_f64(cfg.connect_timeout_s),
+            plant_timeout: Duration::from_secs_f64(cfg.plant_timeout_s.max(3.0)),
+            connected: catch_recorder_signals,
+            stop: Box::new(stop_or_orphaned),
+            foxglove: placement.foxglove,
+        }))
     }
-    let stopped = record_until_done(o, &ports, &mut files)?;
-    finish_recording(o, files, stopped)
+
+    /// The plant's services (no plant is the run's wiring: exit 2).
+    fn connect(RecorderSetUp(o): RecorderSetUp<'a>) -> Result<RecorderConnected<'a>> {
+        let ports = ObserverPorts::open(&o.domain, "recorder", o.scenario.robots.len(), o.connect_wait).map_err(
+            |e| match e {
+                t @ TransportError::NoPlant { .. } => anyhow::Error::new(ConfigError::Wiring(t)),
+                t => anyhow::Error::new(t),
+            },
+        )?;
+        (o.connected)();
+        Ok(RecorderConnected { o, ports })
+    }
+
+    /// Its files, then the monitors' relay (without one, the recording is not affected).
+    fn warm_up(c: RecorderConnected<'a>) -> Result<RecorderReady<'a>> {
+        let mut files = RecorderFiles::open(&c.o)?;
+        if let Ok(publisher) = RelayPublisher::create(&c.ports, &c.o.domain).inspect_err(|e| {
+            eprintln!("warning: no relay for monitors ({e}); the recording is not affected");
+        }) {
+            files.assembler.relay = Some(Relay { publisher, tick: Box::default(), mask: c.o.scenario.contact.mask() });
+        }
+        Ok(RecorderReady { c, files })
+    }
+
+    fn run(mut r: RecorderReady<'a>) -> Result<RecorderOutcome<'a>> {
+        let stopped = record_until_done(&r.c.o, &r.c.ports, &mut r.files)?;
+        Ok(RecorderOutcome { r, stopped })
+    }
+
+    fn report(o: RecorderOutcome<'a>) -> Result<ExitCode> {
+        let RecorderOutcome { r: RecorderReady { c: RecorderConnected { o, ports }, files }, stopped } = o;
+        finish_recording(&o, files, stopped)?;
+        drop(ports);
+        Ok(ExitCode::SUCCESS)
+    }
+}
+
+/// Once connected, SIGINT, SIGTERM and SIGHUP stop the recorder cleanly: the kernel sends
+/// SIGHUP (then SIGCONT) to a stopped recorder whose launcher died, its process group orphaned.
+/// SIGINT stays ignored (the terminal's Ctrl-C would stop it).
+fn catch_recorder_signals() {
+    catch_stop_signals();
+    // SAFETY: setting signal dispositions to a handler that only stores to atomics.
+    unsafe {
+        libc::signal(libc::SIGINT, libc::SIG_IGN);
+        libc::signal(libc::SIGHUP, on_signal as *const () as libc::sighandler_t);
+    }
+}
+
+/// Whether to stop before the run's last tick: the launcher died (a new parent) or asked.
+fn stop_or_orphaned() -> Option<Stop> {
+    // SAFETY: getppid has no preconditions.
+    if unsafe { libc::getppid() } != PARENT.load(std::sync::atomic::Ordering::Relaxed) {
+        Some(Stop::Orphaned)
+    } else {
+        stop_requested().then_some(Stop::Asked)
+    }
+}
+
+/// The recorder's priority: normal scheduling at the highest share (nice −20), so that a loaded
+/// machine's normal-priority programs cannot starve it and it stays below the kernel's own
+/// softirq and I/O threads, which a SCHED_FIFO recorder starved (docs/RUNTIME.md, "Real time and
+/// placement"); SCHED_FIFO only when `--recorder-priority` asks.
+fn recorder_priority(placement: &Placement) -> Result<()> {
+    if placement.recorder_priority.is_some() {
+        let req =
+            RtRequest { core: None, fifo_priority: placement.recorder_priority, lock_memory: false, require: false };
+        apply_real_time(&req, "recorder")?;
+        return Ok(());
+    }
+    // SAFETY: plain system call on this process.
+    if unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, RECORDER_NICE) } != 0 {
+        eprintln!(
+            "warning: recorder: nice {RECORDER_NICE} refused ({}); normal priority",
+            std::io::Error::last_os_error()
+        );
+    }
+    Ok(())
 }
 
 /// What a recorder writes into: the analysis, the bag's part, the assembler (with the timing
@@ -1012,7 +1161,7 @@ fn record_until_done(
             // A paused plant (its process stopped, its host stalled) is waited for; only a
             // plant that is gone ends the recording.
             if status.is_none() {
-                status = PlantStatus::open(o.domain);
+                status = PlantStatus::open(&o.domain);
             }
             if status.as_ref().is_some_and(PlantStatus::plant_alive) {
                 last_activity = Instant::now();

@@ -718,6 +718,8 @@ fn zenoh_robots(s: &cotransport_scenario::scenario::Scenario, a: &RuntimeArgs) -
 
 fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
     let s = sa.source().resolve()?;
+    // Before anything is written: a fault the simulator cannot inject is refused, not left out.
+    let stalls = cotransport_sim::injected_stalls(&s)?;
     let dir = run_dir(a.out.as_deref(), &s.name, "sim")?;
     let scenario_file = dir.join("scenario.toml");
     std::fs::write(&scenario_file, &s.text).with_context(|| format!("writing {}", scenario_file.display()))?;
@@ -729,7 +731,7 @@ fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
     let mcap = SimRecording::create(&dir.join("recording.mcap"), &s)?;
     let started = std::time::Instant::now();
     let mut observers = (rec, mcap);
-    Simulator::new(&s).with_telemetry().run(&mut observers);
+    Simulator::with_stalls(&s, stalls).with_telemetry().run(&mut observers);
     let elapsed = started.elapsed();
     let (rec, mcap) = observers;
     mcap.finish()?;

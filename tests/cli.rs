@@ -55,6 +55,8 @@ fn impossible_values_and_flags_exit_2() {
         vec!["sim", "paper-trapezoid", "--skew", "robot=1,ofset=0.4"],
         vec!["sim", "paper-trapezoid", "--robots", "1"],
         vec!["sim", "paper-trapezoid", "--duration", "nan"],
+        // A fault the simulator cannot inject is refused, not left out.
+        vec!["sim", "paper-trapezoid", "--fault", "kill:robot=2,at=3"],
         vec!["identify", "identify", "--sigma", "-1"],
     ] {
         let o = cotransport(&args);
@@ -213,6 +215,32 @@ fn man_writes_a_page_per_visible_subcommand() {
     let o = cotransport(&["man", "--out", bad.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).starts_with("error: ") && stderr(&o).contains(bad.to_str().unwrap()), "{}", stderr(&o));
+}
+
+/// The simulator injects a paused controller (and a paused plant) through its stepped clock:
+/// robot 2 paused 50 ms from sample 1 700's publish misses 49 answers (tests/sim_stalls.rs
+/// has why), and a paused plant changes no number.
+#[test]
+fn sim_injects_the_stalls_it_is_given() {
+    let (_t, dir) = tmp();
+    let run = |name: &str, fault: &str| {
+        let out = dir.join(name);
+        let mut args = vec!["sim", "paper-trapezoid", "--duration", "3", "--quiet", "--out", out.to_str().unwrap()];
+        if !fault.is_empty() {
+            args.extend(["--fault", fault]);
+        }
+        let o = cotransport(&args);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        out
+    };
+    let clean = run("clean", "");
+    let paused = run("paused", "stall:robot=2,at=1.7,for=0.05");
+    assert_eq!(json(&clean.join("summary.json"))["late_commands"], 0);
+    assert_eq!(json(&paused.join("summary.json"))["late_commands"], 49);
+    let plant = run("plant", "stall-plant:at=1.7005,for=0.2");
+    for f in ["robots.csv", "load.csv"] {
+        assert!(std::fs::read(clean.join(f)).unwrap() == std::fs::read(plant.join(f)).unwrap(), "{f} differs");
+    }
 }
 
 #[test]

@@ -26,6 +26,12 @@ pub enum SafeMode {
     /// the wrist): the squeeze goes on.
     #[default]
     HoldSqueeze,
+    /// Keep pushing with the force measured at the loss (turned with the wrist) and hold no
+    /// position: the robot yields along the motion the others give the load, so the held robot
+    /// does not fight them. Once its speed exceeds [`SafetyConfig::comply_max_speed_mps`] (it
+    /// is pushing into free space: the grasp is gone) it falls back to `hold-squeeze` where it
+    /// is, until its controller is back.
+    Comply,
     /// Hold the position at the loss (stiff PD) plus the last applied command (turned with
     /// the wrist).
     HoldCommand,
@@ -55,6 +61,9 @@ pub struct SafetyConfig {
     pub hold_kd: f64,
     /// `damping`: `D` [N s/m].
     pub damping_nspm: f64,
+    /// `comply`: the robot's linear speed beyond which it is taken to push into free space
+    /// (the grasp gone) and holds where it is [m/s].
+    pub comply_max_speed_mps: f64,
 }
 
 impl SafeMode {
@@ -62,6 +71,7 @@ impl SafeMode {
     pub fn name(self) -> &'static str {
         match self {
             SafeMode::HoldSqueeze => "hold-squeeze",
+            SafeMode::Comply => "comply",
             SafeMode::HoldCommand => "hold-command",
             SafeMode::Hold => "hold",
             SafeMode::Damping => "damping",
@@ -70,8 +80,8 @@ impl SafeMode {
     }
 
     /// Every mode, the default first.
-    pub const ALL: [SafeMode; 5] =
-        [SafeMode::HoldSqueeze, SafeMode::HoldCommand, SafeMode::Hold, SafeMode::Damping, SafeMode::Zero];
+    pub const ALL: [SafeMode; 6] =
+        [SafeMode::HoldSqueeze, SafeMode::Comply, SafeMode::HoldCommand, SafeMode::Hold, SafeMode::Damping, SafeMode::Zero];
 }
 
 impl Default for SafetyConfig {
@@ -84,6 +94,7 @@ impl Default for SafetyConfig {
             hold_kp: 2000.0,
             hold_kd: 100.0,
             damping_nspm: 40.0,
+            comply_max_speed_mps: 0.5,
         }
     }
 }
@@ -107,9 +118,11 @@ struct Watch {
     missing: u32,
     safe: bool,
     hold: Planar,
-    /// The force kept while held (`hold-squeeze`, `hold-command`), in the wrist frame at the
-    /// loss.
+    /// The force kept while held (`hold-squeeze`, `hold-command`, `comply`), in the wrist
+    /// frame at the loss.
     keep_contact: Planar,
+    /// `comply`: it went too fast and holds at `hold` from then on.
+    comply_fell_back: bool,
 }
 
 /// The watchdog of every robot. Preallocated; [`SafetyGate::gate`] never allocates.
@@ -168,6 +181,7 @@ impl SafetyGate {
         if let Some(c) = valid {
             w.missing = 0;
             w.safe = false;
+            w.comply_fell_back = false;
             *applied = Vector3::from(c.force_n);
             return Gate::Applied;
         }
@@ -176,7 +190,7 @@ impl SafetyGate {
             w.safe = true;
             w.hold = *x;
             w.keep_contact = match self.config.mode {
-                SafeMode::HoldSqueeze => to_contact(x[0], &sample.force()),
+                SafeMode::HoldSqueeze | SafeMode::Comply => to_contact(x[0], &sample.force()),
                 SafeMode::HoldCommand => to_contact(x[0], applied),
                 _ => Vector3::zeros(),
             };
@@ -186,10 +200,17 @@ impl SafetyGate {
             return if rejected { Gate::Rejected } else { Gate::Held };
         }
         let c = &self.config;
+        let complying = c.mode == SafeMode::Comply && !w.comply_fell_back;
+        if complying && v[1].hypot(v[2]) > c.comply_max_speed_mps {
+            // Pushing into free space: hold here.
+            w.comply_fell_back = true;
+            w.hold = *x;
+        }
         *applied = match c.mode {
+            SafeMode::Comply if !w.comply_fell_back => to_world(x[0], &w.keep_contact),
             SafeMode::Zero => Vector3::zeros(),
             SafeMode::Damping => -c.damping_nspm * v,
-            SafeMode::Hold | SafeMode::HoldSqueeze | SafeMode::HoldCommand => {
+            SafeMode::Hold | SafeMode::HoldSqueeze | SafeMode::HoldCommand | SafeMode::Comply => {
                 let r2 = self.radius2[i];
                 let kp = Vector3::new(c.hold_kp * r2, c.hold_kp, c.hold_kp);
                 let kd = Vector3::new(c.hold_kd * r2, c.hold_kd, c.hold_kd);

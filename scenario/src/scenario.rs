@@ -99,6 +99,7 @@ struct RawSafety {
     hold_kp: Option<f64>,
     hold_kd: Option<f64>,
     damping_nspm: Option<f64>,
+    comply_max_speed_mps: Option<f64>,
 }
 
 /// `[supervision]`: what the launcher does when a controller or the recorder dies.
@@ -988,6 +989,7 @@ impl Scenario {
             hold_kp: sf.hold_kp.unwrap_or(d.hold_kp),
             hold_kd: sf.hold_kd.unwrap_or(d.hold_kd),
             damping_nspm: sf.damping_nspm.unwrap_or(d.damping_nspm),
+            comply_max_speed_mps: sf.comply_max_speed_mps.unwrap_or(d.comply_max_speed_mps),
         };
         if !(1..=10_000).contains(&safety.watchdog_ticks) {
             return Err(bad(&[K("safety"), K("watchdog_ticks")], "safety.watchdog_ticks must be between 1 and 10000"));
@@ -998,6 +1000,7 @@ impl Scenario {
             ("hold_kp", safety.hold_kp),
             ("hold_kd", safety.hold_kd),
             ("damping_nspm", safety.damping_nspm),
+            ("comply_max_speed_mps", safety.comply_max_speed_mps),
         ] {
             finite_positive(&[K("safety"), K(key)], v, &format!("safety.{key}"))?;
         }

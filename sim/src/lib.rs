@@ -22,7 +22,9 @@ use cotransport_core::stall::{StallView, StallWatchConfig};
 use cotransport_core::{RobotCommand, RobotSample};
 use cotransport_plant::{Plant, PlantLoop, PlantLoopConfig, PlantPoll, PlantReport, PlantRun};
 
+use cotransport_scenario::faults::Fault;
 use cotransport_scenario::scenario::Scenario;
+use cotransport_scenario::UsageError;
 
 /// What a tick shows an observer: the plant's words (`cotransport_plant::observe`), so that
 /// the recording builds without the simulator.
@@ -122,6 +124,41 @@ impl InjectedStall {
         matches!(*self, InjectedStall::Controller { robot, .. } | InjectedStall::ControllerCore { robot, .. }
             if robot == i && from <= t_ns && t_ns < until)
     }
+}
+
+impl InjectedStall {
+    /// What `fault` of a scenario is in the simulator: a controller paused (`stall`) or the
+    /// plant paused (`stall-plant`), from `at` seconds after the run's start (tick 0) on the
+    /// stepped clock. `None` for a fault the simulator cannot inject: a process killed, the
+    /// recorder (there is none), or a fault of the controller's wrappers (a command garbled,
+    /// dropped or delayed, a clock jump), which need real processes.
+    pub fn from_fault(fault: &Fault) -> Option<Self> {
+        let ns = |s: f64| (s * 1e9).round() as u64;
+        match *fault {
+            Fault::Stall { robot, at_s, duration_s } => {
+                Some(InjectedStall::Controller { robot: robot.index(), at_ns: ns(at_s), for_ns: ns(duration_s) })
+            }
+            Fault::StallPlant { at_s, duration_s } => Some(InjectedStall::Plant { at_ns: ns(at_s), for_ns: ns(duration_s) }),
+            _ => None,
+        }
+    }
+}
+
+/// Every fault of `scenario` as the simulator injects it ([`InjectedStall::from_fault`]); the
+/// first it cannot inject is refused (bad input, exit 2: never silently left out).
+pub fn injected_stalls(scenario: &Scenario) -> Result<Vec<InjectedStall>, UsageError> {
+    scenario
+        .faults
+        .iter()
+        .map(|f| {
+            InjectedStall::from_fault(f).ok_or_else(|| {
+                UsageError(format!(
+                    "the simulator injects `stall` and `stall-plant` faults only; `{}` needs real processes: run it with `cotransport run`",
+                    f.kind().name()
+                ))
+            })
+        })
+        .collect()
 }
 
 /// The simulator: the real plant loop ([`PlantRun`]) and the real controller loops, driven in

@@ -731,9 +731,12 @@ fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
     let mcap = SimRecording::create(&dir.join("recording.mcap"), &s)?;
     let started = std::time::Instant::now();
     let mut observers = (rec, mcap);
-    Simulator::with_stalls(&s, stalls).with_telemetry().run(&mut observers);
+    let mut simulator = Simulator::with_stalls(&s, stalls).with_telemetry();
+    simulator.run(&mut observers);
     let elapsed = started.elapsed();
-    let (rec, mcap) = observers;
+    let (mut rec, mcap) = observers;
+    // The late commands, as the real-time recorder counts them from the plant's report.
+    rec.summary_mut().add_late(simulator.plant_report().late.iter().map(|&l| u64::from(l)).sum());
     mcap.finish()?;
     let (period, robots) = (s.period_s.to_string(), s.robots.len().to_string());
     cotransport_record::bag::write_metadata(

@@ -428,3 +428,26 @@ fn the_domain_is_private_to_its_user() {
     assert!(started.wait().status.success());
     assert_nothing_left(&d);
 }
+
+/// A run into a directory an earlier run used starts clean: the earlier run's epoch (which
+/// timed the new run's faults from the old start), its process reports and its later bag parts
+/// are gone before the new run begins, so the fault lands where it was asked for.
+#[test]
+fn a_reused_run_directory_keeps_nothing_of_the_earlier_run() {
+    let (_t, dir) = tmp();
+    std::fs::create_dir_all(dir.join("processes")).unwrap();
+    std::fs::write(dir.join("run.json"), "{}").unwrap();
+    // An epoch of long ago, a controller report of a robot this run does not have, a stray part.
+    std::fs::write(dir.join("processes/epoch"), "1000").unwrap();
+    std::fs::write(dir.join("processes/controller-9.json"), "{}").unwrap();
+    std::fs::write(dir.join("recording.2.mcap"), "an earlier run's part").unwrap();
+    std::fs::write(dir.join("notes.txt"), "the user's own").unwrap();
+    let (code, s) = faulty_run("u", &dir, "3", &["--fault", "stall:robot=2,at=1.5,for=0.3"]);
+    assert_eq!(code, Some(0));
+    let f = the_fault(&s);
+    let injected = tick(&f["injected_tick"]);
+    assert!((1495..=1510).contains(&injected), "the stall was injected at tick {injected}, not 1 500: {f}");
+    assert!(!dir.join("processes/controller-9.json").exists() && !dir.join("recording.2.mcap").exists());
+    assert!(dir.join("notes.txt").exists(), "files a run does not write stay");
+    covers_every_tick(&dir, &s, 3000);
+}

@@ -3,7 +3,8 @@
 //! processes: robot 2's controller paused 1.5 s at rest and mid-move, killed and restarted
 //! after 2 s. At rest the load ends where the fault-free run ends (the simulator's end, which
 //! a fault-free real-time run equals) and every robot's force stays near its inward normal
-//! for the whole run; mid-move it ends near it (what is left is the paper's law, said below).
+//! for the whole run; mid-move too, the default safe mode (`comply`) keeping the grasp while
+//! the others carry the held robot along.
 //! No test here asserts a wall-clock time.
 
 mod common;
@@ -110,7 +111,7 @@ fn a_controller_paused_at_rest_keeps_the_grasp_and_the_load_ends_where_it_would(
 }
 
 #[test]
-fn a_controller_paused_mid_move_rejoins_and_the_load_ends_near_where_it_would() {
+fn a_controller_paused_mid_move_keeps_the_grasp_and_the_load_ends_where_it_would() {
     let (_s, sim_dir) = tmp();
     let fault_free = simulated(&sim_dir);
     let (_t, dir) = tmp();
@@ -118,12 +119,17 @@ fn a_controller_paused_mid_move_rejoins_and_the_load_ends_near_where_it_would() 
     report("paused 1.5 s mid-move", &s, &fault_free, &dir);
     assert!(safe_ticks(&dir, 2).is_some(), "robot 2 went to safe mode while paused");
     assert!(!incidents(&s, "controller-stall", 2).is_empty(), "{}", s["incidents"]);
-    // What is left is the paper's law, not the recovery: the held robot turns the load (up to
-    // ~19° here), and the integral force law's invariant Σ A_i(θ)ᵀ z_i holds only while θ
-    // stays put, so the final pose moves by about 1 mm (a run whose load turns less ends
-    // nearer: docs/RUNTIME.md, "When a controller goes quiet"). The bound is that measurement's.
+    // The default safe mode (`comply`) keeps the held robot's squeeze and lets the others carry
+    // it along (docs/DESIGN.md, "Safe mode keeps the grasp"): the grasp holds mid-move. The
+    // goals: every force within 10° of its inward normal, within 2 N of its set point, and the
+    // end within 1 mm of the fault-free end (measured: 3.4°, 0.68 N, 0.01 mm; `hold-squeeze`,
+    // which holds the position at the loss, gives 121°, 32 N and 1.3 mm).
+    let angle = s["max_contact_angle_deg"].as_f64().unwrap();
+    assert!(angle <= 10.0, "max contact angle {angle}°");
+    let force = s["max_force_error_n"].as_f64().unwrap();
+    assert!(force <= 2.0, "max force error {force} N");
     let apart = end_apart(&s, &fault_free);
-    assert!(apart < 2e-3, "ends {:.3} mm from the fault-free end", apart * 1e3);
+    assert!(apart < 1e-3, "ends {:.3} mm from the fault-free end", apart * 1e3);
     assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);
 }
 

@@ -5,14 +5,17 @@
 //! flagged in its samples and the telemetry; it recovers on the first valid, on-time command.
 //!
 //! Safe modes (docs/DESIGN.md, "Safe mode keeps the grasp"): a robot whose controller is
-//! silent is holding a load together with others, so the default, `hold-squeeze`, holds the
-//! position it had when the controller was lost (a stiff PD: the brake of a real arm) *and*
-//! keeps pushing with the force its own sensor read then, turned with its wrist: the squeeze
-//! goes on, the others' integral force laws see no change, and the grasp holds. `hold-command`
-//! adds the last applied command instead of the measured force; `hold` is the stiff PD alone
-//! (the robot stops squeezing and the others' squeeze pushes it: at rest its force turns to
-//! pull); `damping` (`−D ẋ_i`) and `zero` (no force) let go, so the others' integrators wind
-//! up and the load drifts for as long as the robot is lost. The README's table measures each.
+//! silent is holding a load together with others. The default, `comply`, keeps pushing with the
+//! force its own sensor read at the loss, turned with its wrist, and holds no position: the
+//! squeeze goes on, the others' integral force laws see no change, and while they move the load
+//! the held robot is carried along instead of fighting them; a robot faster than a bound is
+//! pushing into free space (the grasp is gone) and holds where it is. `hold-squeeze` holds the
+//! position it had at the loss as well (a stiff PD: the brake of a real arm), which at rest is
+//! the same and mid-move crushes the grasp; `hold-command` adds the last applied command
+//! instead of the measured force; `hold` is the stiff PD alone (the robot stops squeezing and
+//! the others' squeeze pushes it: at rest its force turns to pull); `damping` (`−D ẋ_i`) and
+//! `zero` (no force) let go, so the others' integrators wind up and the load drifts for as long
+//! as the robot is lost. docs/RUNTIME.md's table measures each.
 
 use cotransport_core::{RobotCommand, RobotSample};
 use cotransport_kinematics::{to_contact, to_world, Planar};
@@ -24,13 +27,14 @@ use nalgebra::Vector3;
 pub enum SafeMode {
     /// Hold the position at the loss (stiff PD) and keep the force measured then (turned with
     /// the wrist): the squeeze goes on.
-    #[default]
     HoldSqueeze,
     /// Keep pushing with the force measured at the loss (turned with the wrist) and hold no
     /// position: the robot yields along the motion the others give the load, so the held robot
     /// does not fight them. Once its speed exceeds [`SafetyConfig::comply_max_speed_mps`] (it
     /// is pushing into free space: the grasp is gone) it falls back to `hold-squeeze` where it
-    /// is, until its controller is back.
+    /// is, until its controller is back. The default: at rest it is `hold-squeeze`'s equal, and
+    /// mid-move it does not crush the grasp (docs/DESIGN.md, "Safe mode keeps the grasp").
+    #[default]
     Comply,
     /// Hold the position at the loss (stiff PD) plus the last applied command (turned with
     /// the wrist).
@@ -80,15 +84,21 @@ impl SafeMode {
     }
 
     /// Every mode, the default first.
-    pub const ALL: [SafeMode; 6] =
-        [SafeMode::HoldSqueeze, SafeMode::Comply, SafeMode::HoldCommand, SafeMode::Hold, SafeMode::Damping, SafeMode::Zero];
+    pub const ALL: [SafeMode; 6] = [
+        SafeMode::Comply,
+        SafeMode::HoldSqueeze,
+        SafeMode::HoldCommand,
+        SafeMode::Hold,
+        SafeMode::Damping,
+        SafeMode::Zero,
+    ];
 }
 
 impl Default for SafetyConfig {
     fn default() -> Self {
         Self {
             watchdog_ticks: 20,
-            mode: SafeMode::HoldSqueeze,
+            mode: SafeMode::Comply,
             max_force_n: 500.0,
             max_torque_nm: 50.0,
             hold_kp: 2000.0,
@@ -294,6 +304,8 @@ mod tests {
             let hold = Vector3::new(0.0, -2000.0 * 0.01 - 100.0 * 0.5, 0.0);
             let expect = match mode {
                 SafeMode::HoldSqueeze => hold + Vector3::new(0.0, -4.0, 1.0),
+                // No position held: the kept force alone.
+                SafeMode::Comply => Vector3::new(0.0, -4.0, 1.0),
                 SafeMode::HoldCommand => hold + Vector3::new(0.0, 5.0, 0.0),
                 SafeMode::Hold => hold,
                 SafeMode::Damping => Vector3::new(0.0, -40.0 * 0.5, 0.0),
@@ -312,5 +324,35 @@ mod tests {
             assert!(!g.is_safe(0));
             assert_eq!(g.entries(0), 1);
         }
+    }
+
+    /// `comply` keeps the force and yields; a robot faster than the bound is pushing into free
+    /// space and holds where it found itself, until its controller is back.
+    #[test]
+    fn comply_yields_and_falls_back_to_holding_when_too_fast() {
+        let config = SafetyConfig { watchdog_ticks: 1, mode: SafeMode::Comply, ..Default::default() };
+        let mut g = SafetyGate::new(config, Vector3::new(0.0, 1.0, 1.0), &[0.1]);
+        let mut a = Vector3::zeros();
+        let lost = at(Vector3::new(0.0, 0.1, 0.0), Vector3::zeros(), [0.0, -4.0, 1.0]);
+        g.gate(0, None, &lost, &mut a);
+        assert_eq!(g.gate(0, None, &lost, &mut a), Gate::Safe);
+        // Carried along by the others, 0.3 m/s and 2 cm from where it was lost: the force alone.
+        let carried = at(Vector3::new(0.0, 0.12, 0.0), Vector3::new(0.0, 0.3, 0.0), [0.0; 3]);
+        g.gate(0, None, &carried, &mut a);
+        assert!((a - Vector3::new(0.0, -4.0, 1.0)).norm() < 1e-12, "{a}");
+        // Faster than the bound (0.5 m/s): it holds there, the force kept.
+        let fast = at(Vector3::new(0.0, 0.13, 0.0), Vector3::new(0.0, 0.6, 0.0), [0.0; 3]);
+        g.gate(0, None, &fast, &mut a);
+        assert!((a - Vector3::new(0.0, -100.0 * 0.6 - 4.0, 1.0)).norm() < 1e-9, "{a}");
+        // And stays holding when slow again.
+        let slow = at(Vector3::new(0.0, 0.14, 0.0), Vector3::zeros(), [0.0; 3]);
+        g.gate(0, None, &slow, &mut a);
+        assert!((a - Vector3::new(0.0, -2000.0 * 0.01 - 4.0, 1.0)).norm() < 1e-9, "{a}");
+        // Back on the first valid command; a later loss complies again.
+        assert_eq!(g.gate(0, Some(&cmd([0.0, 1.0, 2.0])), &slow, &mut a), Gate::Applied);
+        g.gate(0, None, &lost, &mut a);
+        g.gate(0, None, &lost, &mut a);
+        g.gate(0, None, &carried, &mut a);
+        assert!((a - Vector3::new(0.0, -4.0, 1.0)).norm() < 1e-12, "{a}");
     }
 }

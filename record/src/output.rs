@@ -15,7 +15,55 @@ pub fn run_dir(out: Option<&Path>, name: &str, mode: &str) -> Result<PathBuf> {
         None => PathBuf::from("runs").join(format!("{name}-{mode}-{}", chrono::Local::now().format("%Y%m%d-%H%M%S"))),
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("creating run directory {}", dir.display()))?;
+    clear_previous_run(&dir)?;
     Ok(dir)
+}
+
+/// The files a run writes into its directory, by name or by name's start and end: what a new
+/// run into the same directory removes first, so that nothing of the old one is read as its
+/// own (an old `processes/epoch` timed the new run's faults; an old `recording.2.mcap` joined the
+/// new bag). Anything else in the directory stays.
+const RUN_FILES: [&str; 15] = [
+    "run.json",
+    "scenario.toml",
+    "summary.json",
+    "load.csv",
+    "robots.csv",
+    "timing.csv",
+    "timing.json",
+    "timing.hlog",
+    "metadata.yaml",
+    "recording.mcap",
+    "motion.png",
+    "path.png",
+    "forces.png",
+    "squeeze.png",
+    "identify_setpoints.png",
+];
+
+/// Removes what an earlier run left in `dir` (a directory with a `run.json`): its files
+/// ([`RUN_FILES`], the bag's later parts `recording.<n>.mcap`, the recorders' `timing.<n>.*`)
+/// and its `processes/` and `logs/`.
+fn clear_previous_run(dir: &Path) -> Result<()> {
+    if !dir.join("run.json").is_file() {
+        return Ok(());
+    }
+    for sub in ["processes", "logs"] {
+        let p = dir.join(sub);
+        if p.is_dir() {
+            std::fs::remove_dir_all(&p).with_context(|| format!("removing the earlier run's {}", p.display()))?;
+        }
+    }
+    for entry in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
+        let entry = entry.with_context(|| format!("reading {}", dir.display()))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let part = name.starts_with("recording.") && name.ends_with(".mcap");
+        if RUN_FILES.contains(&name.as_str()) || part || name.starts_with("timing.") {
+            let p = entry.path();
+            std::fs::remove_file(&p).with_context(|| format!("removing the earlier run's {}", p.display()))?;
+        }
+    }
+    Ok(())
 }
 
 /// Writes the summary to the run directory (and `--summary-json`).

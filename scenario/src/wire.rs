@@ -185,4 +185,12 @@ pub struct SafetyConfigDef {
     hold_kp: f64,
     hold_kd: f64,
     damping_nspm: f64,
+    /// Absent in a run.json written before `comply` existed: its default.
+    #[serde(default = "default_comply_max_speed_mps")]
+    comply_max_speed_mps: f64,
+}
+
+/// [`SafetyConfig::comply_max_speed_mps`]'s default.
+fn default_comply_max_speed_mps() -> f64 {
+    SafetyConfig::default().comply_max_speed_mps
 }

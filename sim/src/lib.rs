@@ -138,7 +138,9 @@ impl InjectedStall {
             Fault::Stall { robot, at_s, duration_s } => {
                 Some(InjectedStall::Controller { robot: robot.index(), at_ns: ns(at_s), for_ns: ns(duration_s) })
             }
-            Fault::StallPlant { at_s, duration_s } => Some(InjectedStall::Plant { at_ns: ns(at_s), for_ns: ns(duration_s) }),
+            Fault::StallPlant { at_s, duration_s } => {
+                Some(InjectedStall::Plant { at_ns: ns(at_s), for_ns: ns(duration_s) })
+            }
             _ => None,
         }
     }

@@ -141,6 +141,16 @@ fn count_soak_run(totals: &mut Value, name: &str, plan: &SoakPlan, run: &RtRun, 
     add_total(totals, "late_commands", run.summary.late_commands);
     add_total(totals, "plant_killed", u64::from(code == 3));
     add_total(totals, "missed_ticks", run.summary.recorder.as_ref().map_or(0, |r| r.missed));
+    // The grasp under the faults of a robot's controller: the worst over every such run.
+    let controller_lost = faults.iter().any(|f| f.starts_with("kill:") || f.starts_with("stall:"));
+    if controller_lost {
+        for (k, v) in [
+            ("worst_contact_angle_deg", run.summary.max_contact_angle_deg),
+            ("worst_force_error_n", run.summary.max_force_error_n),
+        ] {
+            totals[k] = json!(totals[k].as_f64().unwrap_or(0.0).max(v));
+        }
+    }
     for f in run.summary.faults.iter().flatten() {
         add_total(totals, "detected", u64::from(f.detected_tick.is_some()));
         add_total(totals, "recovered", u64::from(f.recovered_tick.is_some()));
@@ -190,6 +200,15 @@ fn print_soak_totals(totals: &Value, seed: u64, seconds: f64, stress: bool, quie
     ] {
         println_unless_quiet!(quiet, "  {k:22} {}", totals[k]);
     }
+    // Over the runs whose faults lost a robot's controller (0 when none did).
+    let worst = |k: &str| totals[k].as_f64().unwrap_or(0.0);
+    println_unless_quiet!(
+        quiet,
+        "  {:22} {:.2}° from the inward normal, {:.2} N from the set point (a controller lost)",
+        "worst grasp",
+        worst("worst_contact_angle_deg"),
+        worst("worst_force_error_n")
+    );
     println_unless_quiet!(quiet, "  {:22} {} kB → {} kB (this process)", "resident memory", rss0, rss1);
     println_unless_quiet!(quiet, "  {:22} {} MB → {} MB (machine)", "available memory", avail0 / 1024, avail1 / 1024);
 }
@@ -212,9 +231,12 @@ fn memory() -> (u64, u64) {
 fn random_fault(rng: &mut impl rand::RngExt, seconds: f64, robots: usize) -> String {
     let robot = rng.random_range(1..=robots);
     let at = rng.random_range(0.2..0.7) * seconds;
+    // Half the controllers lost are lost while the load moves: the trapezoids move from 1 s to
+    // 3 s (the circles all the time), and a run lasts at least 4 s.
+    let mid_move = if rng.random_range(0..2) == 0 { rng.random_range(1.0..3.0) } else { at };
     match rng.random_range(0..100) {
-        0..=17 => format!("kill:robot={robot},at={at:.3}"),
-        18..=31 => format!("stall:robot={robot},at={at:.3},for={:.3}", rng.random_range(0.05..0.5)),
+        0..=17 => format!("kill:robot={robot},at={mid_move:.3}"),
+        18..=31 => format!("stall:robot={robot},at={mid_move:.3},for={:.3}", rng.random_range(0.05..1.5)),
         32..=45 => format!(
             "delay:robot={robot},at={at:.3},for={:.3},by={:.4}",
             rng.random_range(0.1..1.0),

@@ -141,9 +141,12 @@ fn count_soak_run(totals: &mut Value, name: &str, plan: &SoakPlan, run: &RtRun, 
     add_total(totals, "late_commands", run.summary.late_commands);
     add_total(totals, "plant_killed", u64::from(code == 3));
     add_total(totals, "missed_ticks", run.summary.recorder.as_ref().map_or(0, |r| r.missed));
-    // The grasp under the faults of a robot's controller: the worst over every such run.
-    let controller_lost = faults.iter().any(|f| f.starts_with("kill:") || f.starts_with("stall:"));
-    if controller_lost {
+    // The grasp when robots' controllers are lost: the worst over the runs whose faults are all
+    // kills and pauses of controllers, in scenarios whose robots start together (an
+    // asynchronous start's own force errors are the paper's result, 5-35°, not a fault's; a
+    // clock jump or garbage is another fault).
+    let lost_only = faults.iter().all(|f| f.starts_with("kill:") || f.starts_with("stall:"));
+    if !faults.is_empty() && lost_only && !scenario.contains("-async") {
         for (k, v) in [
             ("worst_contact_angle_deg", run.summary.max_contact_angle_deg),
             ("worst_force_error_n", run.summary.max_force_error_n),
@@ -204,7 +207,7 @@ fn print_soak_totals(totals: &Value, seed: u64, seconds: f64, stress: bool, quie
     let worst = |k: &str| totals[k].as_f64().unwrap_or(0.0);
     println_unless_quiet!(
         quiet,
-        "  {:22} {:.2}° from the inward normal, {:.2} N from the set point (a controller lost)",
+        "  {:22} {:.2}° from the inward normal, {:.2} N from the set point (runs that only lost controllers)",
         "worst grasp",
         worst("worst_contact_angle_deg"),
         worst("worst_force_error_n")

@@ -210,8 +210,7 @@ impl SafetyGate {
             return if rejected { Gate::Rejected } else { Gate::Held };
         }
         let c = &self.config;
-        let complying = c.mode == SafeMode::Comply && !w.comply_fell_back;
-        if complying && v[1].hypot(v[2]) > c.comply_max_speed_mps {
+        if c.mode == SafeMode::Comply && !w.comply_fell_back && v[1].hypot(v[2]) > c.comply_max_speed_mps {
             // Pushing into free space: hold here.
             w.comply_fell_back = true;
             w.hold = *x;

@@ -57,8 +57,14 @@ fn clear_previous_run(dir: &Path) -> Result<()> {
     for entry in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
         let entry = entry.with_context(|| format!("reading {}", dir.display()))?;
         let name = entry.file_name().to_string_lossy().into_owned();
-        let part = name.starts_with("recording.") && name.ends_with(".mcap");
-        if RUN_FILES.contains(&name.as_str()) || part || name.starts_with("timing.") {
+        // The numbered files of a run's later instances: recording.<n>.mcap, timing.<n>.json/.hlog.
+        let numbered = |stem: &str, ext: &str| {
+            name.strip_prefix(stem)
+                .and_then(|r| r.strip_suffix(ext))
+                .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+        };
+        let part = numbered("recording.", ".mcap") || numbered("timing.", ".json") || numbered("timing.", ".hlog");
+        if RUN_FILES.contains(&name.as_str()) || part {
             let p = entry.path();
             std::fs::remove_file(&p).with_context(|| format!("removing the earlier run's {}", p.display()))?;
         }
@@ -205,4 +211,33 @@ pub fn plant_stalls_line(t: &crate::timing::Timing) -> Option<String> {
         line.push_str(&format!("; real-time factor {f:.4}"));
     }
     Some(line)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_earlier_runs_files_go_and_the_users_stay() {
+        let t = tempfile::tempdir().unwrap();
+        let d = t.path();
+        let run = ["run.json", "summary.json", "recording.mcap", "recording.2.mcap", "timing.3.json", "timing.1.hlog"];
+        let users = ["timing.notes", "timing..json", "recording.x.mcap", "notes.txt"];
+        for f in run.iter().chain(&users) {
+            std::fs::write(d.join(f), "x").unwrap();
+        }
+        std::fs::create_dir(d.join("processes")).unwrap();
+        std::fs::write(d.join("processes/epoch"), "1").unwrap();
+        clear_previous_run(d).unwrap();
+        for f in run.iter().chain(&["processes"]) {
+            assert!(!d.join(f).exists(), "{f} stayed");
+        }
+        for f in users {
+            assert!(d.join(f).exists(), "{f} went");
+        }
+        // Without an earlier run's run.json nothing is touched.
+        std::fs::write(d.join("summary.json"), "x").unwrap();
+        clear_previous_run(d).unwrap();
+        assert!(d.join("summary.json").exists());
+    }
 }

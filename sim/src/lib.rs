@@ -149,10 +149,18 @@ impl InjectedStall {
 /// Every fault of `scenario` as the simulator injects it ([`InjectedStall::from_fault`]); the
 /// first it cannot inject is refused (bad input, exit 2: never silently left out).
 pub fn injected_stalls(scenario: &Scenario) -> Result<Vec<InjectedStall>, UsageError> {
+    let centralized = scenario.robot_law(0).is_none();
     scenario
         .faults
         .iter()
         .map(|f| {
+            if centralized && matches!(f, Fault::Stall { .. }) {
+                // One controller for every robot: a robot's own controller cannot pause (the
+                // real-time launcher refuses per-robot faults for it too).
+                return Err(UsageError(
+                    "the centralized baseline has one controller for every robot: a `stall` of one robot's controller does not exist; use a per-robot law".into(),
+                ));
+            }
             InjectedStall::from_fault(f).ok_or_else(|| {
                 UsageError(format!(
                     "the simulator injects `stall` and `stall-plant` faults only; `{}` needs real processes: run it with `cotransport run`",
@@ -214,20 +222,23 @@ impl Simulator {
     fn build(scenario: &Scenario, controllers: Controllers, stalls: Vec<InjectedStall>) -> Self {
         let n = scenario.robots.len();
         let period_ns = (scenario.period_s * 1e9).round() as u64;
-        let timing = |cfg: &ControllerConfig| LoopTiming::of(cfg);
         let loops = match controllers {
             Controllers::PerRobot(laws) => Loops::PerRobot(
                 laws.into_iter()
                     .enumerate()
                     .map(|(i, law)| {
                         let cfg = sim_config(scenario, i, period_ns);
-                        ControllerLoop::new(ControllerTask::new(law, cfg, false), timing(&cfg), 0)
+                        ControllerLoop::new(ControllerTask::new(law, cfg, false), LoopTiming::of(&cfg), 0)
                     })
                     .collect(),
             ),
             Controllers::Centralized(law) => {
                 let task = CentralizedTask::new(*law, scenario.robots.iter().map(|r| r.clock).collect());
-                Loops::Centralized(Box::new(ControllerLoop::new(task, timing(&sim_config(scenario, 0, period_ns)), 0)))
+                Loops::Centralized(Box::new(ControllerLoop::new(
+                    task,
+                    LoopTiming::of(&sim_config(scenario, 0, period_ns)),
+                    0,
+                )))
             }
         };
         let mut config = PlantLoopConfig::new(scenario.ticks(), period_ns, u64::MAX);
@@ -304,8 +315,11 @@ impl Simulator {
     pub fn tick(&mut self, observer: &mut impl Observer) {
         while let Some(now) = self.next_ns {
             self.advance_to(now);
-            // A controller whose core or process has come back runs at once.
-            self.run_controllers();
+            // A controller whose core or process has come back runs at once (without injected
+            // stalls every wake-up was handed on after the last publish: nothing to do).
+            if !self.stalls.is_empty() {
+                self.run_controllers();
+            }
             match self.plant.poll(&self.clock) {
                 PlantPoll::Waiting { until_ns } => self.next_ns = Some(self.plant_runs_at(until_ns)),
                 PlantPoll::Published { tick, next_ns } => {

@@ -95,7 +95,8 @@ impl Bench {
         for f in &faults {
             args.extend(["--fault".into(), f.clone()]);
         }
-        Ok(SoakPlan { case: scenario, period_s: s.period_s, robots, faults, args, seconds })
+        let clocks_agree = s.robots.iter().all(|r| r.clock.is_ideal());
+        Ok(SoakPlan { case: scenario, period_s: s.period_s, robots, clocks_agree, faults, args, seconds })
     }
 }
 
@@ -110,6 +111,8 @@ struct SoakPlan {
     case: &'static str,
     period_s: f64,
     robots: usize,
+    /// Every robot's clock is the reference (no asynchronous start).
+    clocks_agree: bool,
     /// Its `--fault` specs.
     faults: Vec<String>,
     /// The `cotransport run` arguments.
@@ -146,7 +149,8 @@ fn count_soak_run(totals: &mut Value, name: &str, plan: &SoakPlan, run: &RtRun, 
     // asynchronous start's own force errors are the paper's result, 5-35°, not a fault's; a
     // clock jump or garbage is another fault).
     let lost_only = faults.iter().all(|f| f.starts_with("kill:") || f.starts_with("stall:"));
-    if !faults.is_empty() && lost_only && !scenario.contains("-async") {
+    // A run whose launcher was killed has a partial summary: not counted.
+    if !faults.is_empty() && lost_only && plan.clocks_agree && kill_at.is_none() {
         for (k, v) in [
             ("worst_contact_angle_deg", run.summary.max_contact_angle_deg),
             ("worst_force_error_n", run.summary.max_force_error_n),
@@ -236,7 +240,7 @@ fn random_fault(rng: &mut impl rand::RngExt, seconds: f64, robots: usize) -> Str
     let at = rng.random_range(0.2..0.7) * seconds;
     // Half the controllers lost are lost while the load moves: the trapezoids move from 1 s to
     // 3 s (the circles all the time), and a run lasts at least 4 s.
-    let mid_move = if rng.random_range(0..2) == 0 { rng.random_range(1.0..3.0) } else { at };
+    let mid_move = if rng.random_range(0..2) == 0 { rng.random_range(1.0..3.0f64).min(0.7 * seconds) } else { at };
     match rng.random_range(0..100) {
         0..=17 => format!("kill:robot={robot},at={mid_move:.3}"),
         18..=31 => format!("stall:robot={robot},at={mid_move:.3},for={:.3}", rng.random_range(0.05..1.5)),

@@ -1,6 +1,6 @@
 //! Property tests: the scenario parser and the plant's command validation hold for any input.
 
-use cotransport_plant::{LoadState, Plant, SafetyConfig, SafetyGate};
+use cotransport_plant::{LoadState, Plant, SafetyConfig};
 use cotransport_runtime::RobotCommand;
 use cotransport_scenario::Scenario;
 use nalgebra::Vector3;
@@ -72,7 +72,7 @@ proptest! {
     ) {
         let s = cotransport_scenario::Scenario::load("paper-trapezoid").unwrap();
         let mut plant: Plant = s.plant();
-        let mut gate = SafetyGate::new(SafetyConfig::default(), s.contact.mask(), &[0.1, 0.1, 0.1]);
+        let mut gate = s.safety_gate();
         let mut applied = vec![Vector3::zeros(); 3];
         let mut samples = vec![cotransport_runtime::RobotSample::default(); 3];
         for (k, &(a, b, c, missing)) in commands.iter().enumerate() {

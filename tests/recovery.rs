@@ -1,7 +1,7 @@
 //! A silent controller keeps the grasp, and one that comes back resumes its law exactly
 //! (docs/DESIGN.md, "Safe mode keeps the grasp" and "Exact recovery"), through real
-//! processes: robot 2's controller paused 1.5 s at rest and mid-move, killed and restarted
-//! after 2 s. At rest the load ends where the fault-free run ends (the simulator's end, which
+//! processes: robot 2's controller paused 1.5 s at rest and mid-move, robots 1 and 2 paused
+//! 1.5 s mid-move, robot 2's killed and restarted after 2 s. At rest the load ends where the fault-free run ends (the simulator's end, which
 //! a fault-free real-time run equals) and every robot's force stays near its inward normal
 //! for the whole run; mid-move too, the default safe mode (`comply`) keeping the grasp while
 //! the others carry the held robot along.
@@ -110,6 +110,19 @@ fn a_controller_paused_at_rest_keeps_the_grasp_and_the_load_ends_where_it_would(
     assert_eq!(incidents(&s, "safe-mode", 2).len(), 1, "{}", s["incidents"]);
 }
 
+/// The goals of docs/DESIGN.md, "Safe mode keeps the grasp", for a run whose robots were lost
+/// mid-move: every force within 10° of its inward normal and within 2 N of its set point, the
+/// end within 1 mm of the fault-free end, the squeeze settled.
+fn assert_grasp_kept(s: &Value, fault_free: &Value) {
+    let angle = s["max_contact_angle_deg"].as_f64().unwrap();
+    assert!(angle <= 10.0, "max contact angle {angle}°");
+    let force = s["max_force_error_n"].as_f64().unwrap();
+    assert!(force <= 2.0, "max force error {force} N");
+    let apart = end_apart(s, fault_free);
+    assert!(apart < 1e-3, "ends {:.3} mm from the fault-free end", apart * 1e3);
+    assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);
+}
+
 #[test]
 fn a_controller_paused_mid_move_keeps_the_grasp_and_the_load_ends_where_it_would() {
     let (_s, sim_dir) = tmp();
@@ -119,18 +132,28 @@ fn a_controller_paused_mid_move_keeps_the_grasp_and_the_load_ends_where_it_would
     report("paused 1.5 s mid-move", &s, &fault_free, &dir);
     assert!(safe_ticks(&dir, 2).is_some(), "robot 2 went to safe mode while paused");
     assert!(!incidents(&s, "controller-stall", 2).is_empty(), "{}", s["incidents"]);
-    // The default safe mode (`comply`) keeps the held robot's squeeze and lets the others carry
-    // it along (docs/DESIGN.md, "Safe mode keeps the grasp"): the grasp holds mid-move. The
-    // goals: every force within 10° of its inward normal, within 2 N of its set point, and the
-    // end within 1 mm of the fault-free end (measured: 3.4°, 0.68 N, 0.01 mm; `hold-squeeze`,
-    // which holds the position at the loss, gives 121°, 32 N and 1.3 mm).
-    let angle = s["max_contact_angle_deg"].as_f64().unwrap();
-    assert!(angle <= 10.0, "max contact angle {angle}°");
-    let force = s["max_force_error_n"].as_f64().unwrap();
-    assert!(force <= 2.0, "max force error {force} N");
-    let apart = end_apart(&s, &fault_free);
-    assert!(apart < 1e-3, "ends {:.3} mm from the fault-free end", apart * 1e3);
-    assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);
+    // The default safe mode (`comply`) keeps the held robot's squeeze, carries its share of its
+    // own mass and lets the others carry it along (docs/DESIGN.md, "Safe mode keeps the grasp"):
+    // the grasp holds mid-move (`hold-squeeze`, which holds the position at the loss, gives
+    // 128°, 27 N and 1.1 mm).
+    assert_grasp_kept(&s, &fault_free);
+}
+
+#[test]
+fn two_controllers_paused_mid_move_keep_the_grasp_and_the_load_ends_where_it_would() {
+    let (_s, sim_dir) = tmp();
+    let fault_free = simulated(&sim_dir);
+    let (_t, dir) = tmp();
+    // Robots 1 and 2 lost through the end of the motion (1.5 s to 3 s): robot 3 alone stops
+    // the load, the worst of the simulator's grid (docs/DESIGN.md, "Safe mode keeps the grasp").
+    let s =
+        faulted("r2", &dir, &["--fault", "stall:robot=1,at=1.5,for=1.5", "--fault", "stall:robot=2,at=1.5,for=1.5"]);
+    report("robots 1 and 2 paused 1.5 s mid-move", &s, &fault_free, &dir);
+    for robot in [1, 2] {
+        assert!(safe_ticks(&dir, robot).is_some(), "robot {robot} went to safe mode while paused");
+        assert!(!incidents(&s, "controller-stall", robot as u64).is_empty(), "{}", s["incidents"]);
+    }
+    assert_grasp_kept(&s, &fault_free);
 }
 
 #[test]

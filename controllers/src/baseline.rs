@@ -157,9 +157,12 @@ impl ControlLaw for LeaderFollowerLaw {
         }
     }
 
-    fn start_from(&mut self, sample: &RobotSample) {
+    /// The follower's whole command, damping included, starts at the measured force (the
+    /// leader is stateless: nothing to start).
+    fn start_from(&mut self, sample: &RobotSample, _t_local_s: f64) {
         if self.role == Role::Follower {
-            self.force.start_from(sample.position[0], &sample.force());
+            let damping = -self.motion.kd.component_mul(&sample.velocity());
+            self.force.start_from(sample.position[0], &(sample.force() - damping));
         }
     }
 
@@ -230,10 +233,10 @@ impl ControlLaw for RobotLaw {
         }
     }
 
-    fn start_from(&mut self, sample: &RobotSample) {
+    fn start_from(&mut self, sample: &RobotSample, t_local_s: f64) {
         match self {
-            RobotLaw::Decentralized(l) => l.start_from(sample),
-            RobotLaw::LeaderFollower(l) => l.start_from(sample),
+            RobotLaw::Decentralized(l) => l.start_from(sample, t_local_s),
+            RobotLaw::LeaderFollower(l) => l.start_from(sample, t_local_s),
         }
     }
 

@@ -257,11 +257,16 @@ impl ControlLaw for DecentralizedLaw {
         }
     }
 
-    /// The force law's integrator is set so that its output equals the force the robot
-    /// measures now ([`IntegralForceLaw::start_from`]).
-    fn start_from(&mut self, sample: &RobotSample) {
+    /// The force law's integrator is set so that the whole command, motion part (14)
+    /// included, equals the force the robot measures now ([`IntegralForceLaw::start_from`]):
+    /// a robot coming back far from its trajectory (its partners moved the load while it was
+    /// lost) does not step by `K_p` times that distance; the blend back of the integrator
+    /// brings the motion part in smoothly (docs/DESIGN.md, "Safe mode keeps the grasp").
+    fn start_from(&mut self, sample: &RobotSample, t_local_s: f64) {
+        let x = sample.position();
+        let motion = self.motion.force(&x, &self.trajectory.desired(t_local_s), &sample.velocity());
         if let Some(f) = self.force.as_mut() {
-            f.start_from(sample.position[0], &sample.force());
+            f.start_from(sample.position[0], &(sample.force() - motion));
         }
     }
 
@@ -339,12 +344,19 @@ mod tests {
         let mut l = law(SetpointFrame::Contact);
         let x = l.trajectory.desired(0.0);
         let measured = [0.0, -7.5, 2.5];
-        let s = RobotSample { tick: 500, position: [0.3, x[1], x[2]], force_n: measured, ..Default::default() };
-        l.start_from(&s);
-        // The first command is the motion part plus exactly the measured force.
+        // 20 mm from its trajectory and moving: the motion part is far from zero.
+        let s = RobotSample {
+            tick: 500,
+            position: [0.3, x[1] + 0.02, x[2] - 0.01],
+            velocity: [0.0, 0.05, 0.0],
+            force_n: measured,
+            ..Default::default()
+        };
+        assert!(l.motion.force(&s.position(), &x, &s.velocity()).norm() > 1.0);
+        l.start_from(&s, 0.0);
+        // The first command, motion part included, is exactly the measured force.
         let c = l.update(&s, 0.0);
-        let motion = l.motion.force(&s.position(), &x, &s.velocity());
-        assert!((c.force() - motion - Vector3::from(measured)).norm() < 1e-12, "{:?}", c.force_n);
+        assert!((c.force() - Vector3::from(measured)).norm() < 1e-12, "{:?}", c.force_n);
     }
 
     /// Skipping samples through the sensor's integral gives the state that catching up on

@@ -132,12 +132,16 @@ pub trait ControlLaw {
         let _ = (missed, sample);
     }
 
-    /// Prepares a bumpless start from `sample`: the next command should not step. Called when
-    /// a controller joins a running system with nothing to resume from, and when a controller
-    /// coming back finds its robot in the plant's safe mode (the runtime then blends the
-    /// rejoin words back to their caught-up value). Default: nothing.
-    fn start_from(&mut self, sample: &RobotSample) {
-        let _ = sample;
+    /// Prepares a bumpless start from `sample` at local time `t_local_s` (the time the next
+    /// [`ControlLaw::update`] gets): the next command should not step from what the drive
+    /// applies now, which for a robot in the plant's safe mode is about the force it measures
+    /// (docs/DESIGN.md, "Safe mode keeps the grasp"). Called when a controller joins a running
+    /// system with nothing to resume from, and when a controller coming back finds its robot
+    /// in the plant's safe mode (the runtime then blends the rejoin words back to their
+    /// caught-up value, so whatever the start absorbed comes back in with time constant
+    /// [`crate::task::RESUME_BLEND_S`]). Default: nothing.
+    fn start_from(&mut self, sample: &RobotSample, t_local_s: f64) {
+        let _ = (sample, t_local_s);
     }
 
     /// Where the robot should be at local time `t_local_s`, `(θ, x, y)` (for recording; not
@@ -266,7 +270,7 @@ mod tests {
         a.catch_up(&s, 0.25);
         assert_eq!((a.integral, a.count, a.last_t), (-0.5e-3, 1.0, 0.25));
         a.skip_to(100, &s);
-        a.start_from(&s);
+        a.start_from(&s, 0.0);
         assert_eq!((a.integral, a.count), (-0.5e-3, 1.0));
         assert_eq!(a.desired(1.0), None);
         assert_eq!(a.setpoint_world(0.3), Planar::zeros());

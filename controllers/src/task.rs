@@ -240,18 +240,18 @@ impl<L: ControlLaw + Clone> ControllerTask<L> {
         // Samples that never reached this controller (paused, or dead, longer than its queue
         // holds): the law's state advances over them from the sensor's integral.
         self.report.bridged += bridge_gap(&mut self.law, self.last_tick, sample);
+        let t_local = local_time(&self.clock, self.cfg.time, sample, woke);
+        self.t_local_s = t_local;
         if self.report.first_tick.is_none() {
             self.report.first_tick = Some(sample.tick);
             if sample.tick > 0 && self.last_tick.is_none() {
                 // Joining a running system with nothing to resume from: no force step.
-                self.law.start_from(sample);
+                self.law.start_from(sample, t_local);
             }
         }
-        blend_after_safe_mode(&mut self.law, &mut self.blend, &mut self.was_safe, self.alpha, sample);
+        blend_after_safe_mode(&mut self.law, &mut self.blend, &mut self.was_safe, self.alpha, sample, t_local);
         let (tick, epoch_ns, published_ns) = (sample.tick, sample.epoch_ns, sample.published_ns);
         let last = sample.flags & RobotSample::FLAG_LAST != 0;
-        let t_local = local_time(&self.clock, self.cfg.time, sample, woke);
-        self.t_local_s = t_local;
         let mut c = self.law.update(sample, t_local);
         c.law_state = rejoin_state(&self.law);
         self.last_tick = Some(tick);
@@ -570,12 +570,13 @@ fn blend_after_safe_mode<L: ControlLaw>(
     was_safe: &mut bool,
     alpha: f64,
     sample: &RobotSample,
+    t_local_s: f64,
 ) {
     let n = rejoin_words::<L>();
     let safe = sample.flags & RobotSample::FLAG_SAFE_MODE != 0;
     if safe && !*was_safe {
         let caught_up = rejoin_state(law);
-        law.start_from(sample);
+        law.start_from(sample, t_local_s);
         if n > 0 {
             let bumpless = rejoin_state(law);
             let mut rest = [0.0; LAW_STATE_LEN];
@@ -735,7 +736,7 @@ mod tests {
         fn restore(&mut self, w: &[f64]) {
             (self.integral, self.last_t) = (w[0], w[1]);
         }
-        fn start_from(&mut self, s: &RobotSample) {
+        fn start_from(&mut self, s: &RobotSample, _t_local_s: f64) {
             self.integral = s.force_n[1];
         }
     }

@@ -21,6 +21,8 @@ use cotransport_core::{RobotCommand, RobotSample};
 use cotransport_kinematics::{to_contact, to_world, Planar};
 use nalgebra::Vector3;
 
+use crate::RobotBody;
+
 /// What a robot's drive does without valid commands.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -30,7 +32,9 @@ pub enum SafeMode {
     HoldSqueeze,
     /// Keep pushing with the force measured at the loss (turned with the wrist) and hold no
     /// position: the robot yields along the motion the others give the load, so the held robot
-    /// does not fight them. Once its speed exceeds [`SafetyConfig::comply_max_speed_mps`] (it
+    /// does not fight them; the drive also carries a share of its own robot's inertia
+    /// ([`SafetyConfig::comply_inertia_fraction`] of `m_i` times its own measured
+    /// acceleration), so the others do not have to drag the lost robot's mass. Once its speed exceeds [`SafetyConfig::comply_max_speed_mps`] (it
     /// is pushing into free space: the grasp is gone) it falls back to `hold-squeeze` where it
     /// is, until its controller is back. The default: at rest it is `hold-squeeze`'s equal, and
     /// mid-move it does not crush the grasp (docs/DESIGN.md, "Safe mode keeps the grasp").
@@ -68,6 +72,13 @@ pub struct SafetyConfig {
     /// `comply`: the robot's linear speed beyond which it is taken to push into free space
     /// (the grasp gone) and holds where it is [m/s].
     pub comply_max_speed_mps: f64,
+    /// `comply`: the share of its own robot's mass the drive accelerates by itself, in
+    /// `[0, 1)`: it adds `β m_i a_i` to the kept force, `a_i` the robot's own acceleration over
+    /// the last period (from its own velocities). 0 leaves the others to drag the lost robot's
+    /// mass (two robots lost: the last one carries the load and 2 × 1.5 kg of arms through one
+    /// point contact); near 1 the drive cancels its own mass, which a delayed estimate makes
+    /// unstable (docs/DESIGN.md, "Safe mode keeps the grasp").
+    pub comply_inertia_fraction: f64,
 }
 
 impl SafeMode {
@@ -105,6 +116,7 @@ impl Default for SafetyConfig {
             hold_kd: 100.0,
             damping_nspm: 40.0,
             comply_max_speed_mps: 0.5,
+            comply_inertia_fraction: 0.8,
         }
     }
 }
@@ -133,6 +145,8 @@ struct Watch {
     keep_contact: Planar,
     /// `comply`: it went too fast and holds at `hold` from then on.
     comply_fell_back: bool,
+    /// The robot's velocity at the previous tick (for its acceleration).
+    velocity_before: Planar,
 }
 
 /// The watchdog of every robot. Preallocated; [`SafetyGate::gate`] never allocates.
@@ -146,19 +160,23 @@ pub struct SafetyGate {
     entries: Vec<u32>,
     mask: Planar,
     radius2: Vec<f64>,
+    /// `β m_i / T` per robot: the `comply` inertia term's gain on a velocity change [kg/s].
+    inertia_per_s: Vec<f64>,
 }
 
 impl SafetyGate {
-    /// A gate for robots whose attachment radii are `radius_m` (for the rotational hold gains).
-    pub fn new(config: SafetyConfig, mask: Planar, radius_m: &[f64]) -> Self {
-        let n = radius_m.len();
+    /// A gate for `robots` (their attachment radii give the rotational hold gains, their masses
+    /// the `comply` inertia term), gated every `period_s`.
+    pub fn new(config: SafetyConfig, mask: Planar, robots: &[RobotBody], period_s: f64) -> Self {
+        let n = robots.len();
         Self {
             config,
             watch: vec![Watch::default(); n],
             rejected: vec![0; n],
             entries: vec![0; n],
             mask,
-            radius2: radius_m.iter().map(|r| r * r).collect(),
+            radius2: robots.iter().map(|r| r.attach_m.norm_squared()).collect(),
+            inertia_per_s: robots.iter().map(|r| config.comply_inertia_fraction * r.mass_kg / period_s).collect(),
         }
     }
 
@@ -188,6 +206,8 @@ impl SafetyGate {
             self.rejected[i] += 1;
         }
         let w = &mut self.watch[i];
+        let velocity_change = v - w.velocity_before;
+        w.velocity_before = *v;
         if let Some(c) = valid {
             w.missing = 0;
             w.safe = false;
@@ -216,7 +236,18 @@ impl SafetyGate {
             w.hold = *x;
         }
         *applied = match c.mode {
-            SafeMode::Comply if !w.comply_fell_back => to_world(x[0], &w.keep_contact),
+            SafeMode::Comply if !w.comply_fell_back => {
+                // Linear only: the wrist's own inertia is not the grasp's burden.
+                let inertia = self.inertia_per_s[i] * Vector3::new(0.0, velocity_change[1], velocity_change[2]);
+                let mut f = to_world(x[0], &w.keep_contact) + inertia;
+                // Within the actuator's limit, as any drive's output is.
+                let linear = f[1].hypot(f[2]);
+                if linear > c.max_force_n {
+                    let scale = c.max_force_n / linear;
+                    (f[1], f[2]) = (f[1] * scale, f[2] * scale);
+                }
+                f
+            }
             SafeMode::Zero => Vector3::zeros(),
             SafeMode::Damping => -c.damping_nspm * v,
             SafeMode::Hold | SafeMode::HoldSqueeze | SafeMode::HoldCommand | SafeMode::Comply => {
@@ -255,17 +286,19 @@ mod tests {
         RobotCommand { force_n: f, ..Default::default() }
     }
 
+    /// One robot of 1.5 kg holding 0.1 m from the load's centre, gated every millisecond.
+    fn new_gate(config: SafetyConfig) -> SafetyGate {
+        let body = RobotBody { attach_m: nalgebra::Vector2::new(0.1, 0.0), mass_kg: 1.5, inertia_kg_m2: 0.0 };
+        SafetyGate::new(config, Vector3::new(0.0, 1.0, 1.0), &[body], 0.001)
+    }
+
     fn at(x: Planar, v: Planar, f: [f64; 3]) -> RobotSample {
         RobotSample { position: x.into(), velocity: v.into(), force_n: f, ..Default::default() }
     }
 
     #[test]
     fn invalid_commands_are_rejected_and_count_as_missing() {
-        let mut g = SafetyGate::new(
-            SafetyConfig { watchdog_ticks: 2, ..Default::default() },
-            Vector3::new(0.0, 1.0, 1.0),
-            &[0.1],
-        );
+        let mut g = new_gate(SafetyConfig { watchdog_ticks: 2, ..Default::default() });
         let s = at(Vector3::new(0.0, 0.1, 0.2), Vector3::zeros(), [0.0; 3]);
         let mut a = Vector3::zeros();
         assert_eq!(g.gate(0, Some(&cmd([0.0, 3.0, 4.0])), &s, &mut a), Gate::Applied);
@@ -284,11 +317,7 @@ mod tests {
     #[test]
     fn the_watchdog_enters_safe_mode_and_recovers() {
         for mode in SafeMode::ALL {
-            let mut g = SafetyGate::new(
-                SafetyConfig { watchdog_ticks: 3, mode, ..Default::default() },
-                Vector3::new(0.0, 1.0, 1.0),
-                &[0.1],
-            );
+            let mut g = new_gate(SafetyConfig { watchdog_ticks: 3, mode, ..Default::default() });
             let mut a = Vector3::new(0.0, 5.0, 0.0);
             // At the loss the sensor reads a squeeze of (−4, 1) N.
             let s0 = at(Vector3::new(0.0, 0.1, 0.0), Vector3::zeros(), [0.0, -4.0, 1.0]);
@@ -303,8 +332,12 @@ mod tests {
             let hold = Vector3::new(0.0, -2000.0 * 0.01 - 100.0 * 0.5, 0.0);
             let expect = match mode {
                 SafeMode::HoldSqueeze => hold + Vector3::new(0.0, -4.0, 1.0),
-                // No position held: the kept force alone.
-                SafeMode::Comply => Vector3::new(0.0, -4.0, 1.0),
+                // No position held: the kept force, plus 0.8 of its 1.5 kg accelerated by the
+                // 0.5 m/s gained in this 1 ms (600 N), within the 500 N actuator limit.
+                SafeMode::Comply => {
+                    let f: Planar = Vector3::new(0.0, -4.0 + 0.8 * 1.5 * 0.5 / 0.001, 1.0);
+                    f * (500.0 / f[1].hypot(f[2]))
+                }
                 SafeMode::HoldCommand => hold + Vector3::new(0.0, 5.0, 0.0),
                 SafeMode::Hold => hold,
                 SafeMode::Damping => Vector3::new(0.0, -40.0 * 0.5, 0.0),
@@ -329,8 +362,14 @@ mod tests {
     /// space and holds where it found itself, until its controller is back.
     #[test]
     fn comply_yields_and_falls_back_to_holding_when_too_fast() {
-        let config = SafetyConfig { watchdog_ticks: 1, mode: SafeMode::Comply, ..Default::default() };
-        let mut g = SafetyGate::new(config, Vector3::new(0.0, 1.0, 1.0), &[0.1]);
+        // Without the inertia term (its own test below): the force alone.
+        let config = SafetyConfig {
+            watchdog_ticks: 1,
+            mode: SafeMode::Comply,
+            comply_inertia_fraction: 0.0,
+            ..Default::default()
+        };
+        let mut g = new_gate(config);
         let mut a = Vector3::zeros();
         let lost = at(Vector3::new(0.0, 0.1, 0.0), Vector3::zeros(), [0.0, -4.0, 1.0]);
         g.gate(0, None, &lost, &mut a);
@@ -352,6 +391,27 @@ mod tests {
         g.gate(0, None, &lost, &mut a);
         g.gate(0, None, &lost, &mut a);
         g.gate(0, None, &carried, &mut a);
+        assert!((a - Vector3::new(0.0, -4.0, 1.0)).norm() < 1e-12, "{a}");
+    }
+
+    /// `comply` carries its share of its own robot's mass: `β m Δv / T` on top of the kept
+    /// force, linear axes only, and nothing while the robot's velocity is steady.
+    #[test]
+    fn comply_accelerates_its_own_mass() {
+        let config = SafetyConfig { watchdog_ticks: 1, mode: SafeMode::Comply, ..Default::default() };
+        assert_eq!(config.comply_inertia_fraction, 0.8);
+        let mut g = new_gate(config);
+        let mut a = Vector3::zeros();
+        let lost = at(Vector3::new(0.0, 0.1, 0.0), Vector3::zeros(), [0.0, -4.0, 1.0]);
+        g.gate(0, None, &lost, &mut a);
+        assert_eq!(g.gate(0, None, &lost, &mut a), Gate::Safe);
+        // 2 mm/s gained in x and lost in y, and 1 rad/s in θ, in the 1 ms since the last tick.
+        let v = Vector3::new(1.0, 0.002, -0.002);
+        g.gate(0, None, &at(Vector3::new(0.0, 0.1, 0.0), v, [0.0; 3]), &mut a);
+        let expect = Vector3::new(0.0, -4.0 + 0.8 * 1.5 * 2.0, 1.0 - 0.8 * 1.5 * 2.0);
+        assert!((a - expect).norm() < 1e-9, "{a}");
+        // Steady: the kept force alone.
+        g.gate(0, None, &at(Vector3::new(0.0, 0.1, 0.0), v, [0.0; 3]), &mut a);
         assert!((a - Vector3::new(0.0, -4.0, 1.0)).norm() < 1e-12, "{a}");
     }
 }

@@ -100,6 +100,7 @@ struct RawSafety {
     hold_kd: Option<f64>,
     damping_nspm: Option<f64>,
     comply_max_speed_mps: Option<f64>,
+    comply_inertia_fraction: Option<f64>,
 }
 
 /// `[supervision]`: what the launcher does when a controller or the recorder dies.
@@ -990,7 +991,14 @@ impl Scenario {
             hold_kd: sf.hold_kd.unwrap_or(d.hold_kd),
             damping_nspm: sf.damping_nspm.unwrap_or(d.damping_nspm),
             comply_max_speed_mps: sf.comply_max_speed_mps.unwrap_or(d.comply_max_speed_mps),
+            comply_inertia_fraction: sf.comply_inertia_fraction.unwrap_or(d.comply_inertia_fraction),
         };
+        if !(0.0..1.0).contains(&safety.comply_inertia_fraction) {
+            return Err(bad(
+                &[K("safety"), K("comply_inertia_fraction")],
+                "safety.comply_inertia_fraction must be in [0, 1) (1 cancels the robot's whole mass: unstable)",
+            ));
+        }
         if !(1..=10_000).contains(&safety.watchdog_ticks) {
             return Err(bad(&[K("safety"), K("watchdog_ticks")], "safety.watchdog_ticks must be between 1 and 10000"));
         }
@@ -1211,8 +1219,8 @@ impl Scenario {
 
     /// The plant's watchdog for this scenario's robots.
     pub fn safety_gate(&self) -> SafetyGate {
-        let radii: Vec<f64> = self.robots.iter().map(|r| r.body.attach_m.norm()).collect();
-        SafetyGate::new(self.safety, self.contact.mask(), &radii)
+        let bodies: Vec<RobotBody> = self.robots.iter().map(|r| r.body).collect();
+        SafetyGate::new(self.safety, self.contact.mask(), &bodies, self.period_s)
     }
 
     /// Robot `i`'s (0-based) own desired trajectory.
@@ -1351,6 +1359,11 @@ kind = "hold"
         assert!(msg.contains("kf·T < 1"), "{msg}");
         let (_, _, msg) = err(&format!("{MINIMAL}\n[contact]\nmodel = \"sticky\"\n"));
         assert!(msg.contains("point") && msg.contains("rigid"), "{msg}");
+        // The drive cancelling its whole mass (or more) would be unstable.
+        for beta in ["1.0", "-0.1", "nan"] {
+            let (_, _, msg) = err(&format!("{MINIMAL}\n[safety]\ncomply_inertia_fraction = {beta}\n"));
+            assert!(msg.contains("comply_inertia_fraction must be in [0, 1)"), "{beta}: {msg}");
+        }
     }
 
     #[test]

@@ -62,9 +62,11 @@ impl ControlLaw for OwnLaw {
         self.i_next = now;
     }
 
-    fn start_from(&mut self, s: &RobotSample) {
+    fn start_from(&mut self, s: &RobotSample, t_local_s: f64) {
+        // The whole next command, motion part included, equals the measured force.
+        let u = self.motion.force(&s.position(), &self.trajectory.desired(t_local_s), &s.velocity());
         if self.kf > 0.0 {
-            self.z = (to_contact(s.position[0], &s.force()) - self.fsd) / self.kf;
+            self.z = (to_contact(s.position[0], &(s.force() - u)) - self.fsd) / self.kf;
         }
     }
 

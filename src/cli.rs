@@ -101,6 +101,25 @@ pub enum Command {
         #[arg(long, default_value = "man")]
         out: PathBuf,
     },
+    /// Make the certificates of the Zenoh links: a CA and one certificate per role (`plant`,
+    /// `robot-1` … `robot-N`, the role in the certificate's common name), for `--certs` on
+    /// `run`, `plant` and `controller` (docs/ZENOH.md, "Nobody gets in").
+    Certs {
+        /// Directory to write them to (made 0700; a directory that holds a CA is refused).
+        #[arg(long)]
+        out: PathBuf,
+        /// Robots: certificates robot-1 … robot-N.
+        #[arg(long)]
+        robots: usize,
+        /// A host name or address the plant is reached at (repeatable; `localhost` and
+        /// 127.0.0.1 are always in): a controller checks the plant's certificate against the
+        /// host of its `--connect` endpoint.
+        #[arg(long = "host", value_name = "NAME")]
+        hosts: Vec<String>,
+        /// Days the certificates are valid.
+        #[arg(long, default_value_t = cotransport_certs::DEFAULT_VALID_DAYS)]
+        days: u32,
+    },
     /// The plant process (normally started by `cotransport run`).
     Plant(PlantArgs),
     /// One robot's controller process (normally started by `cotransport run`).
@@ -244,6 +263,16 @@ pub struct RuntimeArgs {
     /// robot's number [default: the plant's first endpoint].
     #[arg(long)]
     pub connect: Option<String>,
+    /// The Zenoh links' certificates: a directory `cotransport certs` made (each process uses
+    /// its role's files: `ca.pem`, `plant.pem`/`.key`, `robot-<i>.pem`/`.key`) [default for
+    /// `run`: short-lived ones made for the run and deleted at its end].
+    #[arg(long, value_name = "DIR")]
+    pub certs: Option<PathBuf>,
+    /// Plain TCP for the Zenoh links instead of mutual TLS: anyone who reaches the plant's
+    /// endpoint can read every robot's state and command the robots (docs/ZENOH.md says what
+    /// was measured). Endpoints are then `tcp/…`.
+    #[arg(long)]
+    pub insecure: bool,
     /// (`run`) Start each controller through this command, `{robot}` replaced, e.g.
     /// `ip netns exec robot{robot}` (it must exec the controller, so that its pid is the
     /// controller's).
@@ -300,6 +329,8 @@ impl Default for RuntimeArgs {
             zenoh_robots: None,
             listen: None,
             connect: None,
+            certs: None,
+            insecure: false,
             controller_wrapper: None,
             controller_program: Vec::new(),
         }
@@ -469,6 +500,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Some(Command::Report { runs, json }) => cotransport_tools::report::main(&runs, json),
         Some(Command::Monitor(a)) => cotransport_tools::monitor::main(&a.into()),
         Some(Command::Replay { run_dir, scenario, json }) => replay_cmd(&run_dir, scenario.as_deref(), json),
+        Some(Command::Certs { out, robots, hosts, days }) => certs_cmd(&out, robots, hosts, days),
         Some(Command::Completions { shell }) => crate::shell::completions(Cli::command(), shell),
         Some(Command::Man { out }) => crate::shell::man_pages(Cli::command(), &out),
         Some(Command::Sim(a)) => sim(&a.scenario, &a.output),
@@ -645,6 +677,8 @@ fn placement(s: &cotransport_scenario::scenario::Scenario, a: &RuntimeArgs) -> R
         zenoh_robots: zenoh_robots(s, a)?,
         listen: a.listen.clone().or_else(|| r.listen.clone()).unwrap_or_default(),
         connect: a.connect.clone().or_else(|| r.connect.clone()),
+        insecure: a.insecure,
+        certs: a.certs.clone().or_else(|| r.certs.clone()).map(|d| std::path::absolute(&d).unwrap_or(d)),
         overrun: a.overrun.unwrap_or_default(),
         record_buffer_s: a.record_buffer.unwrap_or(cotransport_runtime::ipc::RECORD_BUFFER_S),
         foxglove: a.foxglove.as_deref().map(foxglove_addr).transpose()?,
@@ -755,6 +789,29 @@ fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
         for f in figures {
             println!("plot                {}", f.display());
         }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `cotransport certs`: the CA and every role's certificate in `out` (exit 2 on a directory
+/// that already holds a CA, or a host name a certificate cannot carry).
+fn certs_cmd(out: &std::path::Path, robots: usize, hosts: Vec<String>, days: u32) -> Result<ExitCode> {
+    if !(1..=cotransport_runtime::MAX_RT_ROBOTS).contains(&robots) || days == 0 {
+        return Err(ConfigError::value(
+            format!("--robots {robots} --days {days}"),
+            format!("give 1 to {} robots and at least 1 day", cotransport_runtime::MAX_RT_ROBOTS),
+        )
+        .into());
+    }
+    let opts = cotransport_certs::MakeOptions::valid_for_days(robots, hosts, days);
+    let written = cotransport_certs::make(out, &opts).map_err(|e| ConfigError::value("--out", e.to_string()))?;
+    println!(
+        "made a CA and {} certificates in {} (valid {days} days; keys 0600): give each host ca.pem and its role's .pem and .key only, keep ca.key off the robots' hosts",
+        robots + 1,
+        out.display()
+    );
+    for p in written {
+        println!("  {}", p.display());
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -209,6 +209,8 @@ struct ZenohFixture {
     shm: ShmFixture,
     bridge: Bridge,
     controllers: Vec<ZenohControllerPorts>,
+    /// The links' certificates (mutual TLS, as every run's links).
+    _certs: tempfile::TempDir,
 }
 
 impl ZenohFixture {
@@ -216,10 +218,16 @@ impl ZenohFixture {
         let domain = Domain::unique();
         let plant = PlantPorts::create(&domain, ROBOTS, OBSERVER_BUFFER).expect("the plant's services");
         let robots: Vec<usize> = (1..=ROBOTS).collect();
-        let endpoint = net::default_endpoint(&domain);
+        let endpoint = net::default_endpoint(&domain, false);
         let wait = Duration::from_secs(10);
-        let bridge = Bridge::start(&domain, &robots, std::slice::from_ref(&endpoint), wait, None, None)
-            .expect("the plant's bridge");
+        let certs = tempfile::tempdir().unwrap();
+        let dir = certs.path().join("certs");
+        cotransport_certs::make(&dir, &cotransport_certs::MakeOptions::valid_for_days(ROBOTS, Vec::new(), 1)).unwrap();
+        let files = |role| cotransport_certs::check(&dir, role).unwrap();
+        let plant_security = net::LinkSecurity::plant(files(cotransport_certs::Role::Plant), &domain, &robots);
+        let bridge =
+            Bridge::start(&domain, &robots, std::slice::from_ref(&endpoint), &plant_security, wait, None, None)
+                .expect("the plant's bridge");
         let controllers: Vec<_> = robots
             .iter()
             .map(|&r| {
@@ -227,6 +235,7 @@ impl ZenohFixture {
                     &domain,
                     r,
                     std::slice::from_ref(&endpoint),
+                    &net::LinkSecurity::controller(files(cotransport_certs::Role::Robot(r)), &domain, r),
                     wait,
                     false,
                     &Default::default(),
@@ -237,7 +246,7 @@ impl ZenohFixture {
         plant.update_connections();
         let files = RemovedAtTheEnd(domain.clone());
         let shm = ShmFixture { domain, plant, controllers: Vec::new(), _files: files };
-        let mut f = Self { shm, bridge, controllers };
+        let mut f = Self { shm, bridge, controllers, _certs: certs };
         f.wait_connected();
         f
     }
@@ -292,11 +301,12 @@ impl Fixture for ZenohFixture {
         &mut self.controllers[robot]
     }
     fn close(self) {
-        let Self { shm, bridge, controllers } = self;
+        let Self { shm, bridge, controllers, _certs } = self;
         drop(controllers);
         let reports = bridge.stop();
         assert_eq!(reports.len(), ROBOTS);
         shm.close();
+        drop(_certs);
     }
 }
 

@@ -5,8 +5,8 @@
 //! 10° of its inward normal and 2 N of its set point, the load's end within 1 mm of the
 //! fault-free end — for each robot and each pair of robots lost 0.3 s or 1.5 s from 1.5, 2.0 or
 //! 2.5 s, on the paper's trapezoid and circle. `hold-squeeze`, which holds the position at the
-//! loss, crushes the grasp in the same faults; `comply` without the drive's own mass misses the
-//! goals with two robots lost.
+//! loss, crushes the grasp in the same faults; `comply` without the drive's own mass is at the
+//! bounds with two robots lost (9.4°, 1.95 N).
 
 use cotransport_plant::SafeMode;
 use cotransport_record::summary::RunRecorder;

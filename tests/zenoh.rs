@@ -24,7 +24,7 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 
 /// The port of the plant's default endpoint for `d` (derived from the domain id).
 fn port(d: &Domain) -> u16 {
-    cotransport_runtime::net::default_endpoint(d).rsplit(':').next().unwrap().parse().unwrap()
+    cotransport_runtime::net::default_endpoint(d, false).rsplit(':').next().unwrap().parse().unwrap()
 }
 
 /// A short tag of `d` for namespace and interface names (at most 15 characters in all).
@@ -90,14 +90,14 @@ impl Hosts {
     /// `run` flags: the plant listens on every host-side address, robot r's controller runs in
     /// namespace r and connects to its own pair's host side.
     fn run_args(&self, robots: usize, port: u16) -> Vec<String> {
-        let listen: Vec<String> = (1..=robots).map(|r| format!("tcp/{}:{port}", self.host_ip(r))).collect();
+        let listen: Vec<String> = (1..=robots).map(|r| format!("tls/{}:{port}", self.host_ip(r))).collect();
         vec![
             "--transport".into(),
             "zenoh".into(),
             "--listen".into(),
             listen.join(","),
             "--connect".into(),
-            format!("tcp/169.254.{}{{robot}}.1:{port}", self.block),
+            format!("tls/169.254.{}{{robot}}.1:{port}", self.block),
             "--controller-wrapper".into(),
             format!("ip netns exec ct{}{{robot}}", self.tag),
         ]
@@ -279,7 +279,7 @@ fn trapezoid_with_every_controller_in_its_own_network_namespace() {
             assert_eq!(s["recorder"]["missed"], 0);
             check_transport(dir, s, &[1, 2, 3], 8000);
             if let Some(h) = &hosts {
-                assert_eq!(s["transport"]["connect"][1], format!("tcp/{}:{}", h.host_ip(2), port_used.get()));
+                assert_eq!(s["transport"]["connect"][1], format!("tls/{}:{}", h.host_ip(2), port_used.get()));
             }
         },
     );
@@ -383,23 +383,15 @@ fn zenoh_bad_input_is_refused_with_exit_2_and_nothing_started() {
         assert!(err.contains(want), "{args:?}: {err}");
         assert_nothing_left(&d);
     }
-    // A controller over Zenoh with no plant at its endpoint says so.
-    let out = Started::spawn(
-        &d,
-        &[
-            "controller",
-            "--domain",
-            d.id(),
-            "--robot",
-            "1",
-            "--transport",
-            "zenoh",
-            "--connect-timeout",
-            "0.5",
-            "--no-rt",
-        ],
-    )
-    .wait();
+    // A controller over Zenoh with no certificates says how to get them.
+    let controller = ["controller", "--domain", d.id(), "--robot", "1", "--transport", "zenoh", "--no-rt"];
+    let out = Started::spawn(&d, &controller).wait();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("give --certs DIR with ca.pem and robot-1.pem/robot-1.key"), "{err}");
+    assert_nothing_left(&d);
+    // One with no plant at its endpoint says so.
+    let out = Started::spawn(&d, &[&controller[..], &["--insecure", "--connect-timeout", "0.5"]].concat()).wait();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains(&format!("no plant in domain {}", d.id())));
     assert_nothing_left(&d);
@@ -579,9 +571,14 @@ fn link_cut_and_restored_sends_the_robot_to_safe_mode_and_back() {
             // link came back: only its newest few went out, the rest were skipped (the
             // controller bridged them from the sensor's integral, and the load still ended on
             // target above).
+            // Over plain TCP the put blocked while the link was down and the backlog was skipped;
+            // over TLS it does not block (measured, 2 runs: nothing skipped, one put failed with
+            // the link, the other robots never left normal mode, above): either way the cut
+            // shows in the bridge's counters (docs/ZENOH.md, "Nobody gets in").
             let bridges = s["transport"]["bridges"].as_array().unwrap();
             let robot2 = bridges.iter().find(|b| b["robot"] == 2).expect("robot 2's bridge");
-            assert!(robot2["skipped"].as_u64().unwrap() > 0, "robot 2's backlog was sent whole: {robot2}");
+            let (skipped, errors) = (robot2["skipped"].as_u64().unwrap(), robot2["errors"].as_u64().unwrap());
+            assert!(skipped > 0 || errors > 0, "robot 2's backlog was sent whole: {robot2}");
         },
     );
     drop(h);

@@ -76,8 +76,8 @@ pub struct SafetyConfig {
     /// `[0, 1)`: it adds `β m_i a_i` to the kept force, `a_i` the robot's own acceleration over
     /// the last period (from its own velocities). 0 leaves the others to drag the lost robot's
     /// mass (two robots lost: the last one carries the load and 2 × 1.5 kg of arms through one
-    /// point contact); near 1 the drive cancels its own mass, which a delayed estimate makes
-    /// unstable (docs/DESIGN.md, "Safe mode keeps the grasp").
+    /// point contact); it is a positive feedback on a one-period-old estimate, kept below 1 for
+    /// margin against delay and compliance (docs/DESIGN.md, "Safe mode keeps the grasp").
     pub comply_inertia_fraction: f64,
 }
 
@@ -240,7 +240,7 @@ impl SafetyGate {
                 // Linear only: the wrist's own inertia is not the grasp's burden.
                 let inertia = self.inertia_per_s[i] * Vector3::new(0.0, velocity_change[1], velocity_change[2]);
                 let mut f = to_world(x[0], &w.keep_contact) + inertia;
-                // Within the actuator's limit, as any drive's output is.
+                // Within the actuator's limit (the inertia term can be large at a jolt).
                 let linear = f[1].hypot(f[2]);
                 if linear > c.max_force_n {
                     let scale = c.max_force_n / linear;

@@ -115,6 +115,18 @@ pub fn print_summary(s: &Summary) {
     if let Some(r) = &s.recorder {
         print_recorder(s, r);
     }
+    if let Some(t) = &s.transport {
+        let robots: Vec<String> = t.zenoh_robots.iter().map(ToString::to_string).collect();
+        if t.secure {
+            println!("zenoh links         robots {}: mutual TLS, access by identity", robots.join(", "));
+        } else {
+            println!(
+                "zenoh links         robots {}: INSECURE plain TCP (--insecure): any peer that reached {} could read every robot's state and command the robots",
+                robots.join(", "),
+                t.listen.join(", ")
+            );
+        }
+    }
     if let Some(why) = &s.interrupted {
         println!("INTERRUPTED         {why}");
     }

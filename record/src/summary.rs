@@ -185,6 +185,11 @@ pub struct TransportSummary {
     pub connect: Vec<String>,
     /// What each robot's bridge forwarded.
     pub bridges: Vec<BridgeReport>,
+    /// Whether the links were mutual TLS with access control by identity (`false`:
+    /// `--insecure`, plain TCP that admits any peer; docs/ZENOH.md, "Nobody gets in"). Absent
+    /// in a summary from before the links were secured: they were plain TCP then.
+    #[serde(default)]
+    pub secure: bool,
 }
 
 /// The run summary (`summary.json`): the same keys for simulated and real-time runs. Maxima

@@ -12,6 +12,7 @@
 
 use std::path::{Path, PathBuf};
 
+use cotransport_certs::Role;
 use cotransport_runtime::net::{self, TransportKind};
 use cotransport_runtime::rt::{self, RtRequest};
 use cotransport_runtime::{Domain, LocalClock, MAX_RT_ROBOTS};
@@ -237,6 +238,15 @@ pub struct Placement {
     /// The endpoint Zenoh controllers connect to, `{robot}` replaced (none: the plant's first).
     #[serde(default)]
     pub connect: Option<String>,
+    /// Plain TCP for the Zenoh links instead of mutual TLS (`--insecure`): anyone who reaches
+    /// the plant's endpoint is a peer (docs/ZENOH.md, "Nobody gets in").
+    #[serde(default)]
+    pub insecure: bool,
+    /// The Zenoh links' certificates (`--certs`, a directory `cotransport certs` made); `None`:
+    /// the launcher makes short-lived ones in the domain's private directory
+    /// ([`Placement::certs_dir`]) and they go with it when the run ends.
+    #[serde(default)]
+    pub certs: Option<std::path::PathBuf>,
     /// What the plant does when a tick cannot start on time (docs/DESIGN.md, "Stalls are the
     /// machine's").
     #[serde(default)]
@@ -260,10 +270,17 @@ impl Placement {
             ));
         }
         for e in &self.listen {
-            net::check_endpoint(e).map_err(|m| ConfigError::value("--listen", m))?;
+            net::check_endpoint(e, self.insecure).map_err(|m| ConfigError::value("--listen", m))?;
         }
         if let Some(c) = &self.connect {
-            net::check_endpoint(&c.replace("{robot}", "1")).map_err(|m| ConfigError::value("--connect", m))?;
+            net::check_endpoint(&c.replace("{robot}", "1"), self.insecure)
+                .map_err(|m| ConfigError::value("--connect", m))?;
+        }
+        if let (true, Some(dir)) = (self.insecure, &self.certs) {
+            return Err(ConfigError::value(
+                format!("--certs {}", dir.display()),
+                "--insecure runs plain TCP, which uses no certificates: drop one of the two",
+            ));
         }
         for (what, core) in std::iter::once(("--plant-core", self.plant_core))
             .chain(self.controller_cores.iter().map(|c| ("--controller-cores", Some(*c))))
@@ -321,10 +338,42 @@ impl Placement {
     /// The plant's Zenoh endpoints in `domain`.
     pub fn listen_endpoints(&self, domain: &Domain) -> Vec<String> {
         if self.listen.is_empty() {
-            vec![net::default_endpoint(domain)]
+            vec![net::default_endpoint(domain, self.insecure)]
         } else {
             self.listen.clone()
         }
+    }
+
+    /// Where the Zenoh links' certificates are: `--certs`, else the domain's private
+    /// directory's `certs/` (made by the launcher, [`crate::links::prepare`]).
+    pub fn certs_dir(&self, domain: &Domain) -> std::path::PathBuf {
+        self.certs.clone().unwrap_or_else(|| domain.root().join("certs"))
+    }
+
+    /// The Zenoh links' security for `role` in `domain` (the plant's bridges every Zenoh robot;
+    /// a controller its own robot), its files checked (exit 2 on a bad one, naming it).
+    pub fn link_security(&self, role: Role, domain: &Domain) -> Result<net::LinkSecurity, ConfigError> {
+        if self.insecure {
+            return Ok(net::LinkSecurity::Insecure);
+        }
+        let dir = self.certs_dir(domain);
+        if self.certs.is_none() && !dir.exists() {
+            return Err(ConfigError::value(
+                "--certs",
+                format!(
+                    "the Zenoh links are mutual TLS and this process has no certificates: give --certs DIR with ca.pem and {0}.pem/{0}.key (`cotransport certs` makes them), or --insecure for plain TCP",
+                    role.name()
+                ),
+            ));
+        }
+        let files = cotransport_certs::check(&dir, role).map_err(|e| ConfigError::value("--certs", e.to_string()))?;
+        Ok(match role {
+            Role::Plant => {
+                let robots: Vec<usize> = self.zenoh_robots.iter().map(|r| r.number()).collect();
+                net::LinkSecurity::plant(files, domain, &robots)
+            }
+            Role::Robot(i) => net::LinkSecurity::controller(files, domain, i),
+        })
     }
 
     /// The endpoint `robot`'s Zenoh controller connects to.
@@ -460,6 +509,8 @@ impl RunConfig {
                 zenoh_robots: Vec::new(),
                 listen: Vec::new(),
                 connect: None,
+                insecure: false,
+                certs: None,
                 overrun: cotransport_plant::OverrunPolicy::default(),
                 record_buffer_s: default_record_buffer(),
                 foxglove: None,

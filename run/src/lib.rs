@@ -9,6 +9,7 @@
 pub mod config;
 pub mod domains;
 pub mod lifecycle;
+pub mod links;
 pub mod processes;
 pub mod program;
 pub mod progress;

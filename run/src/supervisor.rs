@@ -648,6 +648,7 @@ impl RunClock {
 pub fn run(mut cfg: RunConfig, out: &Output) -> Result<ExitCode> {
     let domain = claim_domain(&mut cfg)?;
     let guard = prepare_run_dir(&mut cfg, domain, out)?;
+    crate::links::prepare(&cfg, &guard.domain)?;
     let mut sup = Supervisor::start(cfg, guard, out)?;
     sup.supervise()?;
     let ending = sup.shut_down();
@@ -904,6 +905,7 @@ impl Supervisor {
                 listen: p.listen_endpoints(domain),
                 connect: cfg.robots().filter(|r| p.over_zenoh(*r)).map(|r| p.connect_endpoint(domain, r)).collect(),
                 bridges,
+                secure: !p.insecure,
             });
         }
         Ok(sm)

@@ -288,6 +288,8 @@ pub struct RawRuntime {
     pub listen: Option<Vec<String>>,
     /// The endpoint Zenoh controllers connect to (`{robot}` replaced).
     pub connect: Option<String>,
+    /// The Zenoh links' certificates (a directory `cotransport certs` made).
+    pub certs: Option<std::path::PathBuf>,
 }
 
 impl RestartPolicy {
@@ -996,7 +998,7 @@ impl Scenario {
         if !(0.0..1.0).contains(&safety.comply_inertia_fraction) {
             return Err(bad(
                 &[K("safety"), K("comply_inertia_fraction")],
-                "safety.comply_inertia_fraction must be in [0, 1) (1 cancels the robot's whole mass: unstable)",
+                "safety.comply_inertia_fraction must be in [0, 1) (a share of the robot's own mass, below 1 for margin)",
             ));
         }
         if !(1..=10_000).contains(&safety.watchdog_ticks) {

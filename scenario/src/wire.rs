@@ -188,17 +188,13 @@ pub struct SafetyConfigDef {
     /// Absent in a run.json written before `comply` existed: its default.
     #[serde(default = "default_comply_max_speed_mps")]
     comply_max_speed_mps: f64,
-    /// Absent in a run.json written before it existed: its default.
-    #[serde(default = "default_comply_inertia_fraction")]
+    /// Absent in a run.json written before it existed: 0, as those runs' drives did (a replay
+    /// repeats them exactly).
+    #[serde(default)]
     comply_inertia_fraction: f64,
 }
 
 /// [`SafetyConfig::comply_max_speed_mps`]'s default.
 fn default_comply_max_speed_mps() -> f64 {
     SafetyConfig::default().comply_max_speed_mps
-}
-
-/// [`SafetyConfig::comply_inertia_fraction`]'s default.
-fn default_comply_inertia_fraction() -> f64 {
-    SafetyConfig::default().comply_inertia_fraction
 }

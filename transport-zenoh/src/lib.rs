@@ -25,7 +25,12 @@
 //! exactly as for local ones, and names the missing robots.
 //!
 //! Sessions are Zenoh peers (no router), with multicast and gossip scouting off: they talk to
-//! the endpoints they are given and to no other address.
+//! the endpoints they are given and to no other address. Their links are mutual TLS with the
+//! run's certificates and access control by identity ([`LinkSecurity`], [`security`]); plain
+//! TCP only when the user says `--insecure`.
+
+pub mod security;
+pub use security::LinkSecurity;
 
 use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -55,23 +60,45 @@ pub const MIDDLEWARE: &str = "Zenoh";
 /// How long a bridge thread or a wait on a token sleeps between looks.
 const POLL: Duration = Duration::from_millis(20);
 
-/// Checks a Zenoh endpoint (`tcp/HOST:PORT`, `tcp/[fe80::1%veth0]:7447`, ...); the error says
-/// what is wrong.
-pub fn check_endpoint(endpoint: &str) -> Result<(), String> {
-    let bad = |why: String| format!("'{endpoint}' is not a Zenoh endpoint ({why}); expected e.g. tcp/127.0.0.1:7447");
+/// Checks a Zenoh endpoint (`tls/HOST:PORT`, `tls/[fe80::1%veth0]:7447`, `tcp/…` with
+/// `insecure`); the error says what is wrong and how to fix it.
+pub fn check_endpoint(endpoint: &str, insecure: bool) -> Result<(), String> {
+    let bad = |why: String| format!("'{endpoint}' is not a Zenoh endpoint ({why}); expected e.g. tls/127.0.0.1:7447");
     let e = zenoh::config::EndPoint::from_str(endpoint).map_err(|e| bad(e.to_string()))?;
-    if e.protocol().as_str() != "tcp" {
-        return Err(bad(format!("protocol '{}': this build has Zenoh's TCP transport only", e.protocol().as_str())));
+    match (e.protocol().as_str(), insecure) {
+        ("tls", false) | ("tcp", true) => Ok(()),
+        ("tcp", false) => Err(format!(
+            "'{endpoint}' is plain TCP: anyone who reaches it could read every robot's state and command the robots; use tls/{} (mutual TLS with the run's certificates, --certs), or say --insecure to accept that",
+            e.address()
+        )),
+        ("tls", true) => Err(format!(
+            "'{endpoint}' is TLS, but --insecure runs plain TCP: use tcp/{} with --insecure, or drop --insecure",
+            e.address()
+        )),
+        (p, _) => Err(bad(format!("protocol '{p}': this build links Zenoh over tls (and tcp with --insecure) only"))),
     }
-    Ok(())
+}
+
+/// The host part of an endpoint (`tls/10.0.0.1:7447` → `10.0.0.1`, `tls/[fe80::1%veth0]:7447`
+/// → `fe80::1`): what a certificate must name for the link to verify.
+pub fn endpoint_host(endpoint: &str) -> Option<String> {
+    let e = zenoh::config::EndPoint::from_str(endpoint).ok()?;
+    let address = e.address();
+    let a = address.as_str();
+    let host = match a.strip_prefix('[') {
+        Some(rest) => rest.split(']').next()?.split('%').next()?,
+        None => a.rsplit_once(':').map_or(a, |(h, _)| h),
+    };
+    Some(host.to_string())
 }
 
 /// The plant's default endpoint for a domain: loopback, a port derived from the domain id
-/// (10000–29999, below Linux's ephemeral range), so parallel runs do not meet.
-pub fn default_endpoint(domain: &Domain) -> String {
+/// (10000–29999, below Linux's ephemeral range), so parallel runs do not meet; `tls`, or
+/// `tcp` when `insecure`.
+pub fn default_endpoint(domain: &Domain, insecure: bool) -> String {
     let h =
         domain.id().bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3));
-    format!("tcp/127.0.0.1:{}", 10_000 + h % 20_000)
+    format!("{}/127.0.0.1:{}", if insecure { "tcp" } else { "tls" }, 10_000 + h % 20_000)
 }
 
 fn zerr(what: &str) -> impl Fn(zenoh::Error) -> TransportError + '_ {
@@ -79,8 +106,8 @@ fn zerr(what: &str) -> impl Fn(zenoh::Error) -> TransportError + '_ {
 }
 
 /// Opens a Zenoh peer session that listens on `listen` and connects to `connect`, with
-/// scouting off (it reaches no address it was not given).
-pub fn open_session(listen: &[String], connect: &[String]) -> Result<Session, TransportError> {
+/// scouting off (it reaches no address it was not given), its links secured by `security`.
+pub fn open_session(listen: &[String], connect: &[String], security: &LinkSecurity) -> Result<Session, TransportError> {
     let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
     let mut c = zenoh::Config::default();
     for (key, value) in [
@@ -94,7 +121,10 @@ pub fn open_session(listen: &[String], connect: &[String]) -> Result<Session, Tr
         ("connect/timeout_ms", "-1".into()),
         ("connect/exit_on_failure", "false".into()),
         ("listen/exit_on_failure", "true".into()),
-    ] {
+    ]
+    .into_iter()
+    .chain(security.config_entries())
+    {
         c.insert_json5(key, &value).map_err(|e| TransportError::Middleware {
             middleware: MIDDLEWARE,
             what: format!("config {key}"),
@@ -286,7 +316,8 @@ pub struct ZenohControllerPorts {
 }
 
 impl ZenohControllerPorts {
-    /// Connects to the plant at `connect`, waits up to `wait` for its token (else
+    /// Connects to the plant at `connect` (its links secured by `security`: for robot `robot`'s
+    /// identity, [`LinkSecurity::controller`]), waits up to `wait` for its token (else
     /// [`TransportError::NoPlant`]), refuses to start while another controller holds robot
     /// `robot`'s token ([`TransportError::SecondPublisher`]; with `rejoin`, a restart, it waits
     /// up to `wait` for the dead one's to go), then opens its ports and declares its token.
@@ -299,21 +330,23 @@ impl ZenohControllerPorts {
         domain: &Domain,
         robot: usize,
         connect: &[String],
+        security: &LinkSecurity,
         wait: Duration,
         rejoin: bool,
         net: &rt::RtRequest,
     ) -> Result<Self, TransportError> {
-        rt::spawning_at(net, || Self::open_here(domain, robot, connect, wait, rejoin)).0
+        rt::spawning_at(net, || Self::open_here(domain, robot, connect, security, wait, rejoin)).0
     }
 
     fn open_here(
         domain: &Domain,
         robot: usize,
         connect: &[String],
+        security: &LinkSecurity,
         wait: Duration,
         rejoin: bool,
     ) -> Result<Self, TransportError> {
-        let session = open_session(&[], connect)?;
+        let session = open_session(&[], connect, security)?;
         let never = AtomicBool::new(false);
         let started = Instant::now();
         if !wait_token(&session, &plant_key(domain), wait, &never)? {
@@ -471,8 +504,8 @@ pub struct Bridge {
 }
 
 impl Bridge {
-    /// Listens on `listen` and bridges `robots` (1-based) of `domain`, whose iceoryx2 services
-    /// the plant has created. A bridge waits for its controller as long as the plant's start
+    /// Listens on `listen` (secured by `security`: [`LinkSecurity::plant`]) and bridges `robots`
+    /// (1-based) of `domain`, whose iceoryx2 services the plant has created. A bridge waits for its controller as long as the plant's start
     /// barrier does (`wait`).
     ///
     /// `tap_priority`: the SCHED_FIFO priority of the threads that drain the robots' taps (the
@@ -485,22 +518,24 @@ impl Bridge {
         domain: &Domain,
         robots: &[usize],
         listen: &[String],
+        security: &LinkSecurity,
         wait: Duration,
         tap_priority: Option<u8>,
         core: Option<usize>,
     ) -> Result<Self, TransportError> {
         let net = network_request(&rt::RtRequest { core, fifo_priority: tap_priority, ..Default::default() });
-        rt::spawning_at(&net, || Self::start_here(domain, robots, listen, wait, tap_priority)).0
+        rt::spawning_at(&net, || Self::start_here(domain, robots, listen, security, wait, tap_priority)).0
     }
 
     fn start_here(
         domain: &Domain,
         robots: &[usize],
         listen: &[String],
+        security: &LinkSecurity,
         wait: Duration,
         tap_priority: Option<u8>,
     ) -> Result<Self, TransportError> {
-        let session = open_session(listen, &[])?;
+        let session = open_session(listen, &[], security)?;
         let done = Arc::new(AtomicBool::new(false));
         let mut threads = Vec::new();
         let mut counters = Vec::new();

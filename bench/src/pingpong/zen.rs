@@ -89,22 +89,23 @@ impl<T> Drop for ZenohLink<T> {
 }
 
 /// Opens a session whose Zenoh threads run where the runtime puts a controller's
-/// ([`net::network_request`] of the side's own placement `rt`).
+/// ([`net::network_request`] of the side's own placement `rt`), over plain TCP: the bare
+/// Zenoh row measures the middleware's own hop.
 fn session(rt: &RtRequest, listen: &[String], connect: &[String]) -> Result<Session, BenchError> {
-    rt::spawning_at(&net::network_request(rt), || open_session(listen, connect))
+    rt::spawning_at(&net::network_request(rt), || open_session(listen, connect, &net::LinkSecurity::Insecure))
         .0
         .map_err(|e| BenchError::Zenoh { what: "session".into(), cause: e.to_string() })
 }
 
 /// A's side: listens.
 pub(crate) fn ping(domain: &Domain, rt: &RtRequest) -> Result<ZenohLink<RobotCommand>, BenchError> {
-    ZenohLink::open(session(rt, &[net::default_endpoint(domain)], &[])?, domain.id(), "ping", "pong")
+    ZenohLink::open(session(rt, &[net::default_endpoint(domain, true)], &[])?, domain.id(), "ping", "pong")
 }
 
 /// B's side: connects (Zenoh retries until A listens), and waits until `deadline` for A's
 /// publisher to be there.
 pub(crate) fn pong(domain: &Domain, _deadline: Instant, rt: &RtRequest) -> Result<ZenohLink<RobotSample>, BenchError> {
-    ZenohLink::open(session(rt, &[], &[net::default_endpoint(domain)])?, domain.id(), "pong", "ping")
+    ZenohLink::open(session(rt, &[], &[net::default_endpoint(domain, true)])?, domain.id(), "pong", "ping")
 }
 
 impl PingLink for ZenohLink<RobotCommand> {

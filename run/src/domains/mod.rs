@@ -157,6 +157,8 @@ impl RunDescriptor {
                     zenoh_robots: Vec::new(),
                     listen: Vec::new(),
                     connect: None,
+                    insecure: false,
+                    certs: None,
                     overrun: Default::default(),
                     record_buffer_s: cotransport_runtime::ipc::RECORD_BUFFER_S,
                     foxglove: None,

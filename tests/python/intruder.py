@@ -2,7 +2,7 @@
 
 It connects to the plant's endpoint as it is told (plain TCP, TLS without a certificate, TLS
 with a certificate of its own), then for --seconds: subscribes to every key of the domain and
-counts the samples it receives per robot, declares robot R's controller token, asks the
+counts the samples of others it receives per robot, declares robot R's controller token, asks the
 bridge to admit it, asks for robot R's history, and publishes commands on robot R's command
 key at about 1 kHz (message-sized: a bridge that took them would count them `refused`).
 Prints one JSON object: what it received and what was answered.
@@ -68,8 +68,11 @@ def main():
     robot = f"{base}/robot/{args.robot}"
 
     def on_sample(s):
-        parts = str(s.key_expr).split("/")
-        received[parts[3] if len(parts) > 3 and parts[2] == "robot" else str(s.key_expr)] += 1
+        key = str(s.key_expr)
+        if zid in key:
+            return  # its own commands, delivered to its own subscriber
+        parts = key.split("/")
+        received[parts[3] if len(parts) > 3 and parts[2] == "robot" else key] += 1
 
     sub = session.declare_subscriber(f"{base}/**", on_sample)
     token = session.liveliness().declare_token(f"{robot}/controller/{zid}")

@@ -1,0 +1,262 @@
+//! Nobody gets in (docs/ZENOH.md, "Nobody gets in"): a run over Zenoh is mutual TLS with the
+//! run's certificates and access control by identity. Intruders — Zenoh's own Python peer
+//! (tests/python/intruder.py), at the plant's endpoint while the paper's trapezoid runs — over
+//! plain TCP, TLS without a certificate, TLS with a certificate of another CA, and a valid
+//! `robot-3` certificate going for robot 2's keys: none receives another robot's sample, none
+//! has an admission, a history or a command accepted, and the run ends where the simulator's
+//! does. The same intruder with `--insecure` reads every robot and reaches the bridges: what the
+//! flag gives away, measured. Bad certificates get exit 2 before anything starts, naming the
+//! file and the fix. No test here asserts a wall-clock time.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+use cotransport_runtime::Domain;
+use serde_json::Value;
+
+/// `cotransport certs --out DIR --robots 3`.
+fn make_certs(dir: &Path) {
+    let out = Command::new(exe()).args(["certs", "--out", dir.to_str().unwrap(), "--robots", "3"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// `cotransport run` over Zenoh in `d` into `dir` with `extra` flags, in the background, once
+/// something listens on the plant's loopback endpoint (`insecure`: its TCP one).
+fn start_run(d: &Domain, dir: &Path, insecure: bool, extra: &[&str]) -> (Started, u16) {
+    let port: u16 =
+        cotransport_runtime::net::default_endpoint(d, insecure).rsplit(':').next().unwrap().parse().unwrap();
+    let mut args = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--transport", "zenoh", "--quiet"];
+    args.extend_from_slice(extra);
+    let mut run = Started::spawn(d, &args);
+    wait_listening(port, &mut run);
+    (run, port)
+}
+
+/// Waits until something listens on the loopback port (the plant's bridge is up).
+fn wait_listening(port: u16, run: &mut Started) {
+    let until = Instant::now() + Duration::from_secs(20);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(run.running(), "the run ended before it listened");
+        assert!(Instant::now() < until, "nothing listened on {port}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// An intruder for `seconds`: `endpoint`, optionally a CA to trust and a certificate of its own.
+struct Intruder {
+    what: &'static str,
+    child: Child,
+}
+
+impl Intruder {
+    fn start(what: &'static str, endpoint: &str, d: &Domain, tls: &[(&str, PathBuf)], seconds: f64) -> Self {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/intruder.py");
+        let mut cmd = Command::new("python3");
+        cmd.arg(script).args(["--endpoint", endpoint, "--domain", d.id(), "--robot", "2"]);
+        cmd.args(["--seconds", &seconds.to_string()]);
+        for (flag, path) in tls {
+            cmd.arg(flag).arg(path);
+        }
+        let child = cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("python3 with eclipse-zenoh");
+        Self { what, child }
+    }
+
+    /// Its report (it exits by itself after its seconds).
+    fn report(self) -> (&'static str, Value) {
+        let out = self.child.wait_with_output().unwrap();
+        assert!(out.status.success(), "{}: {}", self.what, String::from_utf8_lossy(&out.stderr));
+        (self.what, serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{}: {e}", self.what)))
+    }
+}
+
+/// The simulator's summary of the same run (its end: a lockstep run without late commands ends
+/// there exactly).
+fn simulated(dir: &Path, duration: &str) -> Value {
+    let out = Command::new(exe())
+        .args(["sim", "paper-trapezoid", "--duration", duration, "--out", dir.to_str().unwrap(), "--quiet"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    json(&dir.join("summary.json"))
+}
+
+fn bridge(s: &Value, robot: u64) -> &Value {
+    s["transport"]["bridges"].as_array().unwrap().iter().find(|b| b["robot"] == robot).expect("the robot's bridge")
+}
+
+#[test]
+fn intruders_at_the_plants_endpoint_get_nothing_and_move_nothing() {
+    let _one = one_run_at_a_time();
+    let (_c, tmpdir) = tmp();
+    let (ours, theirs) = (tmpdir.join("ours"), tmpdir.join("theirs"));
+    make_certs(&ours);
+    make_certs(&theirs);
+    let d = domain("zt");
+    let (_t, dir) = tmp();
+    let (run, port) = start_run(&d, &dir, false, &["--certs", ours.to_str().unwrap(), "--duration", "8"]);
+    let (tls, tcp) = (format!("tls/127.0.0.1:{port}"), format!("tcp/127.0.0.1:{port}"));
+    let ca = ("--ca", ours.join("ca.pem"));
+    let intruders = vec![
+        Intruder::start("plain TCP", &tcp, &d, &[], 3.0),
+        Intruder::start("TLS without a certificate", &tls, &d, std::slice::from_ref(&ca), 3.0),
+        Intruder::start(
+            "TLS with another CA's robot-2 certificate",
+            &tls,
+            &d,
+            &[ca.clone(), ("--cert", theirs.join("robot-2.pem")), ("--key", theirs.join("robot-2.key"))],
+            3.0,
+        ),
+        Intruder::start(
+            "robot-3's certificate going for robot 2",
+            &tls,
+            &d,
+            &[ca.clone(), ("--cert", ours.join("robot-3.pem")), ("--key", ours.join("robot-3.key"))],
+            3.0,
+        ),
+    ];
+    for (what, r) in intruders.into_iter().map(Intruder::report) {
+        eprintln!("{what}: {r}");
+        let samples = r["samples"].as_object().unwrap();
+        // robot-3's certificate may see what robot 3 may see; nobody sees robots 1 and 2.
+        for robot in ["1", "2"] {
+            assert!(!samples.contains_key(robot), "{what} received robot {robot}'s samples: {r}");
+        }
+        if what.starts_with("robot-3") {
+            assert!(samples.keys().all(|k| k == "3"), "{what}: {r}");
+        } else {
+            assert!(samples.is_empty(), "{what}: {r}");
+            assert_eq!(r["plant_token_seen"], 0, "{what} reached the plant: {r}");
+        }
+        assert_eq!(r["admit_replies"], 0, "{what} was answered on robot 2's admission: {r}");
+        assert_eq!(r["history_replies"], 0, "{what} was answered robot 2's history: {r}");
+        assert!(r["commands_sent"].as_u64().unwrap() > 100, "{what}: {r}");
+    }
+    let out = run.wait_clean();
+    assert_nothing_left(&d);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(s["transport"]["secure"], true);
+    // No intruder's command, token or query reached a bridge, and every controller was its
+    // robot's own.
+    for robot in 1..=3 {
+        let b = bridge(&s, robot);
+        assert_eq!(b["refused"], 0, "robot {robot}'s bridge saw foreign commands: {b}");
+        assert_eq!(b["malformed"], 0, "{b}");
+        assert!(b["commands"].as_u64().unwrap() > 7000, "{b}");
+    }
+    // The load went where it goes without intruders.
+    let (_u, sim_dir) = tmp();
+    let sim = simulated(&sim_dir, "8");
+    let (p, q) = (&s["final_load_pose"], &sim["final_load_pose"]);
+    let apart =
+        (p[1].as_f64().unwrap() - q[1].as_f64().unwrap()).hypot(p[2].as_f64().unwrap() - q[2].as_f64().unwrap());
+    eprintln!("late commands {}, end {:.6} mm from the simulator's", s["late_commands"], apart * 1e3);
+    assert!(apart < 1e-4, "ends {:.4} mm from the simulator's end", apart * 1e3);
+}
+
+/// What `--insecure` gives away: the same intruder over plain TCP reads every robot's state, is
+/// answered robot 2's history and admission, and its commands reach robot 2's bridge (which
+/// refuses them only because another controller holds the robot).
+#[test]
+fn an_insecure_run_admits_the_intruder() {
+    let _one = one_run_at_a_time();
+    let d = domain("zi");
+    let (_t, dir) = tmp();
+    let (run, port) = start_run(&d, &dir, true, &["--insecure", "--duration", "6"]);
+    let (what, r) = Intruder::start("plain TCP", &format!("tcp/127.0.0.1:{port}"), &d, &[], 2.0).report();
+    eprintln!("{what} (--insecure): {r}");
+    let out = run.wait_clean();
+    assert_nothing_left(&d);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    for robot in ["1", "2", "3"] {
+        assert!(r["samples"][robot].as_u64().unwrap_or(0) > 100, "robot {robot}'s samples: {r}");
+    }
+    assert!(r["history_replies"].as_u64().unwrap() >= 1, "{r}");
+    assert!(r["admit_replies"].as_u64().unwrap() >= 1, "{r}");
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(s["transport"]["secure"], false);
+    let b = bridge(&s, 2);
+    eprintln!("robot 2's bridge: {b}");
+    assert!(b["refused"].as_u64().unwrap() > 100, "the intruder's commands did not reach the bridge: {b}");
+}
+
+/// A bad certificate directory: exit 2 before anything starts, naming the file and the fix.
+#[test]
+fn bad_certificates_are_refused_with_exit_2_naming_the_file() {
+    let (_c, tmpdir) = tmp();
+    let good = tmpdir.join("good");
+    make_certs(&good);
+    let other = tmpdir.join("other");
+    make_certs(&other);
+    let variant = |name: &str, change: &dyn Fn(&Path)| -> PathBuf {
+        let dir = tmpdir.join(name);
+        std::fs::create_dir(&dir).unwrap();
+        for e in std::fs::read_dir(&good).unwrap().flatten() {
+            std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
+        }
+        change(&dir);
+        dir
+    };
+    use std::os::unix::fs::PermissionsExt;
+    let expired = tmpdir.join("expired");
+    let now = time::OffsetDateTime::now_utc();
+    let opts = cotransport_certs::MakeOptions {
+        robots: 3,
+        hosts: Vec::new(),
+        not_before: now - time::Duration::days(10),
+        not_after: now - time::Duration::days(1),
+    };
+    cotransport_certs::make(&expired, &opts).unwrap();
+    let cases: Vec<(PathBuf, String)> = vec![
+        (
+            variant("swapped", &|d| {
+                std::fs::copy(d.join("robot-3.pem"), d.join("robot-2.pem")).unwrap();
+                std::fs::copy(d.join("robot-3.key"), d.join("robot-2.key")).unwrap();
+            }),
+            "robot-2.pem is the certificate of 'robot-3', not of 'robot-2'".into(),
+        ),
+        (
+            variant("open", &|d| {
+                std::fs::set_permissions(d.join("robot-1.key"), std::fs::Permissions::from_mode(0o644)).unwrap()
+            }),
+            "robot-1.key: private key permissions 0644 are too open (readable by others); run `chmod 600".into(),
+        ),
+        (
+            variant("wrong-ca", &|d| {
+                std::fs::copy(other.join("ca.pem"), d.join("ca.pem")).unwrap();
+            }),
+            "plant.pem is not signed by the CA in".into(),
+        ),
+        (variant("no-key", &|d| std::fs::remove_file(d.join("plant.key")).unwrap()), "plant.key: ".into()),
+        (expired.clone(), "ca.pem is valid from".into()),
+    ];
+    for (dir, want) in cases {
+        let d = domain("zc");
+        let (_t, out_dir) = tmp();
+        let out = run(&d, &out_dir, &["--transport", "zenoh", "--certs", dir.to_str().unwrap(), "--duration", "1"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}: {err}", dir.display());
+        assert!(err.contains(&want), "{}: wanted '{want}' in: {err}", dir.display());
+        assert!(!out_dir.join("summary.json").exists(), "something started");
+        assert_nothing_left(&d);
+    }
+    // --insecure with --certs, and a plain endpoint without --insecure.
+    let d = domain("zc");
+    let (_t, out_dir) = tmp();
+    let g = good.to_str().unwrap();
+    for (args, want) in [
+        (vec!["--insecure", "--certs", g], "--insecure runs plain TCP, which uses no certificates"),
+        (vec!["--listen", "tcp/127.0.0.1:17555"], "'tcp/127.0.0.1:17555' is plain TCP"),
+        (vec!["--insecure", "--listen", "tls/127.0.0.1:17555"], "--insecure runs plain TCP: use tcp/127.0.0.1:17555"),
+    ] {
+        let out = run(&d, &out_dir, &[&["--transport", "zenoh"], &args[..]].concat());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert_nothing_left(&d);
+    }
+}

@@ -1,7 +1,8 @@
 //! Nobody gets in (docs/ZENOH.md, "Nobody gets in"): a run over Zenoh is mutual TLS with the
 //! run's certificates and access control by identity. Intruders — Zenoh's own Python peer
 //! (tests/python/intruder.py), at the plant's endpoint while the paper's trapezoid runs — over
-//! plain TCP, TLS without a certificate, TLS with a certificate of another CA, and a valid
+//! plain TCP, TLS without a certificate, TLS with a certificate of another CA, a certificate of
+//! the run's CA that names no one (an identity access control cannot read), and a valid
 //! `robot-3` certificate going for robot 2's keys: none receives another robot's sample, none
 //! has an admission, a history or a command accepted, and the run ends where the simulator's
 //! does. The same intruder with `--insecure` reads every robot and reaches the bridges: what the
@@ -95,6 +96,10 @@ fn intruders_at_the_plants_endpoint_get_nothing_and_move_nothing() {
     let (ours, theirs) = (tmpdir.join("ours"), tmpdir.join("theirs"));
     make_certs(&ours);
     make_certs(&theirs);
+    // A certificate of the run's own CA that names no identity: access control cannot read who
+    // it is, and must deny it.
+    cotransport_certs::issue(&ours, None, "nobody", &cotransport_certs::MakeOptions::valid_for_days(0, Vec::new(), 1))
+        .unwrap();
     let d = domain("zt");
     let (_t, dir) = tmp();
     let (run, port) = start_run(&d, &dir, false, &["--certs", ours.to_str().unwrap(), "--duration", "8"]);
@@ -108,6 +113,13 @@ fn intruders_at_the_plants_endpoint_get_nothing_and_move_nothing() {
             &tls,
             &d,
             &[ca.clone(), ("--cert", theirs.join("robot-2.pem")), ("--key", theirs.join("robot-2.key"))],
+            3.0,
+        ),
+        Intruder::start(
+            "the run's CA's certificate naming no one",
+            &tls,
+            &d,
+            &[ca.clone(), ("--cert", ours.join("nobody.pem")), ("--key", ours.join("nobody.key"))],
             3.0,
         ),
         Intruder::start(
@@ -138,6 +150,21 @@ fn intruders_at_the_plants_endpoint_get_nothing_and_move_nothing() {
     let out = run.wait_clean();
     assert_nothing_left(&d);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    // The plant's log keeps what Zenoh refused (its own words, Zenoh 1.10): each handshake and
+    // the identity its access control could not read.
+    let log = std::fs::read_to_string(dir.join("logs/plant.log")).unwrap();
+    eprintln!(
+        "the plant's log of the links:\n{}",
+        log.lines().filter(|l| l.contains("zenoh")).collect::<Vec<_>>().join("\n")
+    );
+    for refused in [
+        "received corrupt message",               // plain TCP at a TLS endpoint
+        "peer sent no certificates",              // TLS without a certificate
+        "invalid peer certificate: BadSignature", // another CA's
+        "did not match any configured ACL subject. Default permission `Deny`", // naming no one
+    ] {
+        assert!(log.contains(refused), "the plant's log lacks '{refused}':\n{log}");
+    }
     let s = json(&dir.join("summary.json"));
     assert_eq!(s["transport"]["secure"], true);
     // No intruder's command, token or query reached a bridge, and every controller was its

@@ -189,14 +189,16 @@ fn write_file(path: &Path, text: &str, mode: u32) -> Result<(), CertError> {
     fs::set_permissions(path, fs::Permissions::from_mode(mode)).map_err(io(path))
 }
 
-/// A role's certificate parameters: its common name, the hosts, both TLS purposes (a Zenoh
-/// peer both listens and connects).
-fn leaf_params(role: Role, opts: &MakeOptions) -> Result<CertificateParams, CertError> {
+/// A certificate's parameters: its common name (`None`: none), the hosts, both TLS purposes (a
+/// Zenoh peer both listens and connects).
+fn leaf_params(common_name: Option<&str>, opts: &MakeOptions) -> Result<CertificateParams, CertError> {
     let mut names = vec!["localhost".to_string(), "127.0.0.1".to_string()];
     names.extend(opts.hosts.iter().filter(|h| !names.contains(h)).cloned().collect::<Vec<_>>());
     let mut p = CertificateParams::new(names).map_err(make_err)?;
     p.distinguished_name = DistinguishedName::new();
-    p.distinguished_name.push(DnType::CommonName, role.name());
+    if let Some(cn) = common_name {
+        p.distinguished_name.push(DnType::CommonName, cn);
+    }
     p.extended_key_usages = vec![ExtendedKeyUsagePurpose::ServerAuth, ExtendedKeyUsagePurpose::ClientAuth];
     p.key_usages = vec![KeyUsagePurpose::DigitalSignature];
     (p.not_before, p.not_after) = (opts.not_before, opts.not_after);
@@ -229,13 +231,43 @@ pub fn make(dir: &Path, opts: &MakeOptions) -> Result<Vec<PathBuf>, CertError> {
     let issuer = Issuer::new(ca, ca_key);
     let roles = std::iter::once(Role::Plant).chain((1..=opts.robots).map(Role::Robot));
     for role in roles {
-        let key = KeyPair::generate().map_err(make_err)?;
-        let cert = leaf_params(role, opts)?.signed_by(&key, &issuer).map_err(make_err)?;
-        write_file(&role.key_path(dir), &key.serialize_pem(), 0o600)?;
-        write_file(&role.cert_path(dir), &cert.pem(), 0o644)?;
-        written.extend([role.cert_path(dir), role.key_path(dir)]);
+        written.extend(write_leaf(dir, &issuer, Some(&role.name()), &role.name(), opts)?);
     }
     Ok(written)
+}
+
+/// Makes one certificate and its key, signed by `issuer`, as `<stem>.pem` (0644) and
+/// `<stem>.key` (0600) in `dir`.
+fn write_leaf(
+    dir: &Path,
+    issuer: &Issuer<'_, KeyPair>,
+    common_name: Option<&str>,
+    stem: &str,
+    opts: &MakeOptions,
+) -> Result<[PathBuf; 2], CertError> {
+    let key = KeyPair::generate().map_err(make_err)?;
+    let cert = leaf_params(common_name, opts)?.signed_by(&key, issuer).map_err(make_err)?;
+    let (cert_path, key_path) = (dir.join(format!("{stem}.pem")), dir.join(format!("{stem}.key")));
+    write_file(&key_path, &key.serialize_pem(), 0o600)?;
+    write_file(&cert_path, &cert.pem(), 0o644)?;
+    Ok([cert_path, key_path])
+}
+
+/// Issues one more certificate from the CA in `dir` (its `ca.pem` and `ca.key`), with
+/// `common_name` (`None`: a certificate that names no identity, which access control must
+/// refuse), as `<stem>.pem` and `<stem>.key` there. Returns the files written.
+pub fn issue(dir: &Path, common_name: Option<&str>, stem: &str, opts: &MakeOptions) -> Result<[PathBuf; 2], CertError> {
+    let (ca_path, key_path) = (dir.join(CA_CERT), dir.join(CA_KEY));
+    check_key_permissions(&key_path)?;
+    let unreadable = |path: &Path, what| {
+        let path = path.to_path_buf();
+        move |e: rcgen::Error| CertError::Unreadable { path, what, cause: e.to_string() }
+    };
+    let ca_key = KeyPair::from_pem(&fs::read_to_string(&key_path).map_err(io(&key_path))?)
+        .map_err(unreadable(&key_path, "private key"))?;
+    let issuer = Issuer::from_ca_cert_pem(&fs::read_to_string(&ca_path).map_err(io(&ca_path))?, ca_key)
+        .map_err(unreadable(&ca_path, "certificate"))?;
+    write_leaf(dir, &issuer, common_name, stem, opts)
 }
 
 /// A PEM file's first block's DER bytes.
@@ -340,6 +372,12 @@ mod tests {
         assert_eq!(fs::metadata(&dir).unwrap().permissions().mode() & 0o777, 0o700);
         assert!(!Role::Robot(4).cert_path(&dir).exists());
         assert!(matches!(make(&dir, &MakeOptions::valid_for_days(1, vec![], 1)), Err(CertError::Exists { .. })));
+        // One more from the same CA checks as its role; one naming no one checks as nobody's.
+        issue(&dir, Some("robot-4"), "robot-4", &MakeOptions::valid_for_days(0, vec![], 1)).unwrap();
+        check(&dir, Role::Robot(4)).unwrap();
+        issue(&dir, None, "robot-5", &MakeOptions::valid_for_days(0, vec![], 1)).unwrap();
+        let e = check(&dir, Role::Robot(5)).unwrap_err();
+        assert!(matches!(&e, CertError::WrongRole { found, .. } if found.is_empty()), "{e}");
     }
 
     #[test]

@@ -105,6 +105,26 @@ fn zerr(what: &str) -> impl Fn(zenoh::Error) -> TransportError + '_ {
     move |e| TransportError::Middleware { middleware: MIDDLEWARE, what: what.into(), cause: e.to_string() }
 }
 
+/// What of Zenoh's own log a process keeps by default (`RUST_LOG` replaces it): warnings (a
+/// TLS handshake refused, a peer unreachable) and the peers its access control matches to no
+/// identity (one line per session: everything they send is denied).
+pub const DEFAULT_LOG: &str = "warn,zenoh::net::routing::interceptor::access_control=info";
+
+/// Sends Zenoh's log to stderr (the process's log in a run), filtered by `RUST_LOG` or
+/// [`DEFAULT_LOG`], plain text. Once per process, before its first session; later calls do
+/// nothing. Zenoh logs from its own threads, never from a loop.
+pub fn init_log() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG));
+    let subscriber = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_ansi(false)
+        .with_target(true)
+        .with_env_filter(filter)
+        .finish();
+    let _ = tracing_subscriber::util::SubscriberInitExt::try_init(subscriber);
+}
+
 /// Opens a Zenoh peer session that listens on `listen` and connects to `connect`, with
 /// scouting off (it reaches no address it was not given), its links secured by `security`.
 pub fn open_session(listen: &[String], connect: &[String], security: &LinkSecurity) -> Result<Session, TransportError> {

@@ -276,6 +276,7 @@ fn open_controller_ports(cfg: &RunConfig, domain: &Domain, robot: RobotId, rejoi
         let connect = placement.connect_endpoint(domain, robot);
         let net = net::network_request(&placement.controller_request(robot));
         let security = placement.link_security(cotransport_certs::Role::Robot(robot.number()), domain)?;
+        net::init_log();
         Transport::Zenoh(Box::new(
             ZenohControllerPorts::open(domain, robot.number(), &[connect], &security, wait, rejoin, &net)
                 .map_err(controller_port_error)?,

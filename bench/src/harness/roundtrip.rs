@@ -9,7 +9,7 @@ impl Bench {
         let plant_core = default_core();
         let controller_core = default_controller_cores(3)[0];
         let transports = Transport::ALL;
-        let pb = self.bar(2 + transports.len() as u64, "roundtrip");
+        let pb = self.bar(3 + transports.len() as u64, "roundtrip");
         let mut base = Vec::new();
         for t in transports {
             pb.set_message(format!("roundtrip: {t} ping-pong"));
@@ -22,13 +22,16 @@ impl Bench {
         let runtime = run.histogram("round_trip")?;
         let first = run.histogram("round_trip_first")?;
         pb.inc(1);
-        pb.set_message("roundtrip: the runtime over Zenoh (3 robots)");
-        let zrun = self.rt_run(
-            "roundtrip-runtime-zenoh",
-            &["paper-trapezoid".into(), "--duration".into(), secs.to_string(), "--transport".into(), "zenoh".into()],
-        )?;
+        pb.set_message("roundtrip: the runtime over Zenoh, mutual TLS (3 robots)");
+        let zenoh_args = ["paper-trapezoid".into(), "--duration".into(), secs.to_string(), "--transport".into(), "zenoh".into()];
+        let zrun = self.rt_run("roundtrip-runtime-zenoh", &zenoh_args)?;
         let zruntime = zrun.histogram("round_trip")?;
         let zfirst = zrun.histogram("round_trip_first")?;
+        pb.inc(1);
+        pb.set_message("roundtrip: the runtime over Zenoh, plain TCP (--insecure, 3 robots)");
+        let tcp_args: Vec<String> = zenoh_args.iter().cloned().chain(["--insecure".to_string()]).collect();
+        let trun = self.rt_run("roundtrip-runtime-zenoh-tcp", &tcp_args)?;
+        let truntime = trun.histogram("round_trip")?;
         pb.finish_and_clear();
         let names: Vec<String> = base.iter().map(|(t, _)| format!("{t} ping-pong, publish → reply")).collect();
         let mut named: Vec<(&str, &LatencyHistogram)> = Vec::new();
@@ -37,8 +40,9 @@ impl Bench {
         }
         named.push(("runtime, robot 1 (woken first)", &first));
         named.push(("runtime, all 3 robots", &runtime));
-        named.push(("runtime over Zenoh, robot 1", &zfirst));
-        named.push(("runtime over Zenoh, all 3 robots", &zruntime));
+        named.push(("runtime, Zenoh TLS, robot 1", &zfirst));
+        named.push(("runtime, Zenoh TLS, all 3 robots", &zruntime));
+        named.push(("runtime, Zenoh TCP (--insecure), all 3", &truntime));
         let table = rows(&named);
         print_table(
             &format!("roundtrip: {} B request, {} B reply, plant side on core {plant_core} (FIFO 80), controller side on core {controller_core} (FIFO 79), {secs} s", std::mem::size_of::<cotransport_runtime::RobotSample>(), std::mem::size_of::<cotransport_runtime::RobotCommand>()),
@@ -58,11 +62,24 @@ impl Bench {
         let zen99 = base[3].1.publish_to_reply.percentiles().p99;
         println_unless_quiet!(
             self.common.quiet,
-            "  over Zenoh (bridged in the plant, TCP on loopback): round trip p99 {z99:.1} µs, {:.1}× the runtime on iceoryx2, {:.2}× the bare Zenoh ping-pong; {} late commands against {} on iceoryx2",
+            "  over Zenoh (bridged in the plant, mutual TLS on loopback): round trip p99 {z99:.1} µs, {:.1}× the runtime on iceoryx2, {:.2}× the bare Zenoh ping-pong (plain TCP); {} late commands against {} on iceoryx2",
             z99 / rt99.max(1e-9),
             z99 / zen99.max(1e-9),
             zrun.summary.late_commands,
             run.summary.late_commands
+        );
+        let (tls, tcp) = (zruntime.percentiles(), truntime.percentiles());
+        println_unless_quiet!(
+            self.common.quiet,
+            "  what TLS costs: round trip p50 {:.1} against {:.1} µs over plain TCP ({:.2}×), p99 {:.1} against {:.1} µs ({:.2}×); {} late commands against {}",
+            tls.p50,
+            tcp.p50,
+            tls.p50 / tcp.p50.max(1e-9),
+            tls.p99,
+            tcp.p99,
+            tls.p99 / tcp.p99.max(1e-9),
+            zrun.summary.late_commands,
+            trun.summary.late_commands
         );
         self.hlog("roundtrip", secs, &named)?;
         let plot = self.percentile_plot("roundtrip.png", "State publish → command send (1 kHz)", &named)?;
@@ -72,7 +89,7 @@ impl Bench {
             .collect();
         self.save(
             "roundtrip",
-            json!({ "seconds": secs, "plant_core": plant_core, "controller_core": controller_core, "rows": table, "full_round_trip": full_rows, "baseline_timeouts": timeouts, "runtime_late_commands": run.summary.late_commands, "zenoh_runtime_late_commands": zrun.summary.late_commands, "goals": [g1, g1_all, g2], "plot": plot, "run": run.dir, "zenoh_run": zrun.dir }),
+            json!({ "seconds": secs, "plant_core": plant_core, "controller_core": controller_core, "rows": table, "full_round_trip": full_rows, "baseline_timeouts": timeouts, "runtime_late_commands": run.summary.late_commands, "zenoh_runtime_late_commands": zrun.summary.late_commands, "zenoh_tcp_runtime_late_commands": trun.summary.late_commands, "goals": [g1, g1_all, g2], "plot": plot, "run": run.dir, "zenoh_run": zrun.dir, "zenoh_tcp_run": trun.dir }),
         );
         Ok(())
     }

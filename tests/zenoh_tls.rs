@@ -55,8 +55,20 @@ struct Intruder {
 
 impl Intruder {
     fn start(what: &'static str, endpoint: &str, d: &Domain, tls: &[(&str, PathBuf)], seconds: f64) -> Self {
+        Self::start_in(None, what, endpoint, d, tls, seconds)
+    }
+
+    /// The same in network namespace `netns` (another host).
+    fn start_in(
+        netns: Option<&str>,
+        what: &'static str,
+        endpoint: &str,
+        d: &Domain,
+        tls: &[(&str, PathBuf)],
+        seconds: f64,
+    ) -> Self {
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/intruder.py");
-        let mut cmd = Command::new("python3");
+        let mut cmd = in_netns(netns, "python3");
         cmd.arg(script).args(["--endpoint", endpoint, "--domain", d.id(), "--robot", "2"]);
         cmd.args(["--seconds", &seconds.to_string()]);
         for (flag, path) in tls {
@@ -71,6 +83,18 @@ impl Intruder {
         let out = self.child.wait_with_output().unwrap();
         assert!(out.status.success(), "{}: {}", self.what, String::from_utf8_lossy(&out.stderr));
         (self.what, serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{}: {e}", self.what)))
+    }
+}
+
+/// `program`, in network namespace `netns` if one is given.
+fn in_netns(netns: Option<&str>, program: &str) -> Command {
+    match netns {
+        Some(ns) => {
+            let mut c = Command::new("ip");
+            c.args(["netns", "exec", ns, program]);
+            c
+        }
+        None => Command::new(program),
     }
 }
 
@@ -286,4 +310,148 @@ fn bad_certificates_are_refused_with_exit_2_naming_the_file() {
         assert!(err.contains(want), "{args:?}: {err}");
         assert_nothing_left(&d);
     }
+}
+
+/// Network namespaces for robots 1–3 and a fourth, the intruder's host, routed to the plant's
+/// host; the certificates (ours, valid for the plant's addresses, and another CA's); and a run
+/// of `seconds` with each controller in its own namespace, started and listening.
+struct HostedRun {
+    d: Domain,
+    h: common::netns::Hosts,
+    tag: String,
+    ours: PathBuf,
+    theirs: PathBuf,
+    port: u16,
+    dir: PathBuf,
+    run: Started,
+    _tmp: (tempfile::TempDir, tempfile::TempDir),
+}
+
+impl HostedRun {
+    fn start(tag: &str, seconds: &str) -> Option<Self> {
+        let d = domain(tag);
+        let tag = common::netns::short(&d);
+        let h = common::netns::hosts(&tag, 2, 4)?;
+        common::netns::ip(&["-n", &h.ns(4), "route", "add", "default", "via", &h.host_ip(4)]).unwrap();
+        let (c, tmpdir) = tmp();
+        let (ours, theirs) = (tmpdir.join("ours"), tmpdir.join("theirs"));
+        let host_ips: Vec<String> = (1..=3).map(|r| h.host_ip(r)).collect();
+        let mut certs = vec!["certs", "--out", ours.to_str().unwrap(), "--robots", "3"];
+        for ip in &host_ips {
+            certs.extend(["--host", ip.as_str()]);
+        }
+        let out = Command::new(exe()).args(&certs).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        make_certs(&theirs);
+        let port: u16 =
+            cotransport_runtime::net::default_endpoint(&d, false).rsplit(':').next().unwrap().parse().unwrap();
+        let (t, dir) = tmp();
+        let mut args: Vec<String> =
+            ["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--quiet", "--duration", seconds]
+                .into_iter()
+                .map(String::from)
+                .collect();
+        args.extend(["--certs".into(), ours.display().to_string()]);
+        args.extend(h.run_args(3, port));
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        let mut run = Started::spawn(&d, &a);
+        let until = Instant::now() + Duration::from_secs(20);
+        while std::net::TcpStream::connect((h.host_ip(1).as_str(), port)).is_err() {
+            assert!(run.running() && Instant::now() < until, "the plant never listened");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        std::thread::sleep(Duration::from_secs(1));
+        Some(Self { d, h, tag, ours, theirs, port, dir, run, _tmp: (c, t) })
+    }
+
+    /// The plant's endpoint as the intruder's host reaches it.
+    fn target(&self) -> String {
+        format!("tls/{}:{}", self.h.host_ip(1), self.port)
+    }
+
+    /// Waits for the run's end (exit 0, nothing left) and returns its summary, having checked
+    /// that no bridge saw a foreign command and that the load ended where the simulator's does.
+    fn finish(self, seconds: &str) -> Value {
+        let out = self.run.wait_clean();
+        assert_nothing_left(&self.d);
+        assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+        let s = json(&self.dir.join("summary.json"));
+        for robot in 1..=3 {
+            assert_eq!(bridge(&s, robot)["refused"], 0, "{}", bridge(&s, robot));
+        }
+        let (_u, sim_dir) = tmp();
+        let sim = simulated(&sim_dir, seconds);
+        let (p, q) = (&s["final_load_pose"], &sim["final_load_pose"]);
+        let apart =
+            (p[1].as_f64().unwrap() - q[1].as_f64().unwrap()).hypot(p[2].as_f64().unwrap() - q[2].as_f64().unwrap());
+        let safe = s["incidents"].as_array().unwrap().iter().filter(|i| i["kind"] == "safe-mode").count();
+        eprintln!(
+            "late commands {} of {}, plant stalls {} ({:.1} ms), safe-mode episodes {safe}, end {:.6} mm from the simulator's",
+            s["late_commands"],
+            s["ticks"].as_u64().unwrap() * 3,
+            s["timing"]["plant_stalls"]["count"],
+            s["timing"]["plant_stalls"]["total_ms"].as_f64().unwrap_or(0.0),
+            apart * 1e3
+        );
+        assert!(apart < 1e-4, "ends {:.4} mm from the simulator's end", apart * 1e3);
+        drop(self.h);
+        assert!(common::netns::namespaces_left(&self.tag).is_empty());
+        s
+    }
+}
+
+/// The intruders from another host (a network namespace of their own, routed to the plant's
+/// host) while each controller runs in its own: nothing gets in, and the load ends where the
+/// simulator's does. (The intruders' own processes share this machine's two cores with the
+/// run: what they cost it is printed, not judged; on a real network they are another host's.)
+#[test]
+fn intruders_from_another_host_get_nothing() {
+    let _one = one_run_at_a_time();
+    let Some(r) = HostedRun::start("zh", "8") else { return };
+    let (target, ns) = (r.target(), r.h.ns(4));
+    let ca = ("--ca", r.ours.join("ca.pem"));
+    let start = |what, extra: &[(&str, PathBuf)]| Intruder::start_in(Some(&ns), what, &target, &r.d, extra, 3.0);
+    let intruders = vec![
+        start("plain TCP", &[]),
+        start("TLS without a certificate", std::slice::from_ref(&ca)),
+        start(
+            "TLS with another CA's robot-2 certificate",
+            &[ca.clone(), ("--cert", r.theirs.join("robot-2.pem")), ("--key", r.theirs.join("robot-2.key"))],
+        ),
+        start(
+            "robot-3's certificate going for robot 2",
+            &[ca.clone(), ("--cert", r.ours.join("robot-3.pem")), ("--key", r.ours.join("robot-3.key"))],
+        ),
+    ];
+    for (what, report) in intruders.into_iter().map(Intruder::report) {
+        eprintln!("{what} (another host): {report}");
+        assert!(report["samples"].as_object().unwrap().is_empty(), "{what}: {report}");
+        assert_eq!(report["admit_replies"], 0, "{what}: {report}");
+        assert_eq!(report["history_replies"], 0, "{what}: {report}");
+    }
+    r.finish("8");
+}
+
+/// A flood of 100 TLS handshakes a second without a certificate at the plant's endpoint from
+/// another host, for 5 s of a run: every one refused, none answered, and the load ends where
+/// the simulator's does (late commands and safe-mode episodes printed, docs/ZENOH.md).
+#[test]
+fn a_handshake_flood_from_another_host_is_refused() {
+    let _one = one_run_at_a_time();
+    let Some(r) = HostedRun::start("zd", "8") else { return };
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/flood.py");
+    let flood = in_netns(Some(&r.h.ns(4)), "python3")
+        .arg(script)
+        .args(["--host", &r.h.host_ip(1), "--port", &r.port.to_string(), "--rate", "100", "--seconds", "5"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let flooded: Value = serde_json::from_slice(&flood.wait_with_output().unwrap().stdout).unwrap();
+    eprintln!("the flood: {flooded}");
+    assert!(flooded["attempts"].as_u64().unwrap() >= 400, "{flooded}");
+    assert_eq!(flooded["answered"], 0, "a handshake without a certificate got in: {flooded}");
+    let log = std::fs::read_to_string(r.dir.join("logs/plant.log")).unwrap_or_default();
+    let refused = log.lines().filter(|l| l.contains("zenoh_link_tls::unicast")).count();
+    eprintln!("handshakes the plant's log shows refused: {refused}");
+    r.finish("8");
 }

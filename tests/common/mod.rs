@@ -2,6 +2,8 @@
 //! sure that nothing of them outlives the test, whether it passes or fails.
 #![allow(dead_code)]
 
+pub mod netns;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};

@@ -23,7 +23,8 @@ impl Bench {
         let first = run.histogram("round_trip_first")?;
         pb.inc(1);
         pb.set_message("roundtrip: the runtime over Zenoh, mutual TLS (3 robots)");
-        let zenoh_args = ["paper-trapezoid".into(), "--duration".into(), secs.to_string(), "--transport".into(), "zenoh".into()];
+        let zenoh_args =
+            ["paper-trapezoid".into(), "--duration".into(), secs.to_string(), "--transport".into(), "zenoh".into()];
         let zrun = self.rt_run("roundtrip-runtime-zenoh", &zenoh_args)?;
         let zruntime = zrun.histogram("round_trip")?;
         let zfirst = zrun.histogram("round_trip_first")?;

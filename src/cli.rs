@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use clap::{Args, CommandFactory, Parser, Subcommand};
 use cotransport_record::bag::SimRecording;
-use cotransport_record::output::{print_summary, run_dir, write_summary};
+use cotransport_record::output::{fresh_run_dir, print_summary, run_dir, write_summary};
 use cotransport_record::plots;
 use cotransport_record::summary::RunRecorder;
 use cotransport_run::config::{Placement, RunConfig, ScenarioSource, Supervision, CONFIG_VERSION};
@@ -754,7 +754,7 @@ fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
     let s = sa.source().resolve()?;
     // Before anything is written: a fault the simulator cannot inject is refused, not left out.
     let stalls = cotransport_sim::injected_stalls(&s)?;
-    let dir = run_dir(a.out.as_deref(), &s.name, "sim")?;
+    let dir = fresh_run_dir(a.out.as_deref(), &s.name, "sim")?;
     let scenario_file = dir.join("scenario.toml");
     std::fs::write(&scenario_file, &s.text).with_context(|| format!("writing {}", scenario_file.display()))?;
     let cfg = RunConfig::simulated(sa.source(), s.clone(), &dir);

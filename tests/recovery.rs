@@ -123,37 +123,37 @@ fn assert_grasp_kept(s: &Value, fault_free: &Value) {
     assert!(s["final_squeeze_error_n"].as_f64().unwrap() < 1e-3, "{}", s["final_squeeze_error_n"]);
 }
 
-#[test]
-fn a_controller_paused_mid_move_keeps_the_grasp_and_the_load_ends_where_it_would() {
+/// Robots `robots` paused 1.5 s from 1.5 s (mid-move) through real processes: each went to
+/// safe mode and is named in the incidents, and the grasp held ([`assert_grasp_kept`]).
+fn lost_mid_move(tag: &str, robots: &[u64]) {
     let (_s, sim_dir) = tmp();
     let fault_free = simulated(&sim_dir);
     let (_t, dir) = tmp();
-    let s = faulted("rm", &dir, &["--fault", "stall:robot=2,at=1.5,for=1.5"]);
-    report("paused 1.5 s mid-move", &s, &fault_free, &dir);
-    assert!(safe_ticks(&dir, 2).is_some(), "robot 2 went to safe mode while paused");
-    assert!(!incidents(&s, "controller-stall", 2).is_empty(), "{}", s["incidents"]);
-    // The default safe mode (`comply`) keeps the held robot's squeeze, carries its share of its
-    // own mass and lets the others carry it along (docs/DESIGN.md, "Safe mode keeps the grasp"):
-    // the grasp holds mid-move (`hold-squeeze`, which holds the position at the loss, gives
-    // 128°, 27 N and 1.1 mm).
+    let faults: Vec<String> = robots.iter().map(|r| format!("stall:robot={r},at=1.5,for=1.5")).collect();
+    let args: Vec<&str> = faults.iter().flat_map(|f| ["--fault", f.as_str()]).collect();
+    let s = faulted(tag, &dir, &args);
+    report(&format!("robots {robots:?} paused 1.5 s mid-move"), &s, &fault_free, &dir);
+    for &robot in robots {
+        assert!(safe_ticks(&dir, robot as usize).is_some(), "robot {robot} went to safe mode while paused");
+        assert!(!incidents(&s, "controller-stall", robot).is_empty(), "{}", s["incidents"]);
+    }
     assert_grasp_kept(&s, &fault_free);
 }
 
+/// The default safe mode (`comply`) keeps the held robot's squeeze, carries its share of its own
+/// mass and lets the others carry it along (docs/DESIGN.md, "Safe mode keeps the grasp"): the
+/// grasp holds mid-move (`hold-squeeze`, which holds the position at the loss, gives 128°, 27 N
+/// and 1.1 mm).
+#[test]
+fn a_controller_paused_mid_move_keeps_the_grasp_and_the_load_ends_where_it_would() {
+    lost_mid_move("rm", &[2]);
+}
+
+/// Robots 1 and 2 lost through the end of the motion (1.5 s to 3 s): robot 3 alone stops the
+/// load, the worst of the simulator's grid.
 #[test]
 fn two_controllers_paused_mid_move_keep_the_grasp_and_the_load_ends_where_it_would() {
-    let (_s, sim_dir) = tmp();
-    let fault_free = simulated(&sim_dir);
-    let (_t, dir) = tmp();
-    // Robots 1 and 2 lost through the end of the motion (1.5 s to 3 s): robot 3 alone stops
-    // the load, the worst of the simulator's grid (docs/DESIGN.md, "Safe mode keeps the grasp").
-    let s =
-        faulted("r2", &dir, &["--fault", "stall:robot=1,at=1.5,for=1.5", "--fault", "stall:robot=2,at=1.5,for=1.5"]);
-    report("robots 1 and 2 paused 1.5 s mid-move", &s, &fault_free, &dir);
-    for robot in [1, 2] {
-        assert!(safe_ticks(&dir, robot).is_some(), "robot {robot} went to safe mode while paused");
-        assert!(!incidents(&s, "controller-stall", robot as u64).is_empty(), "{}", s["incidents"]);
-    }
-    assert_grasp_kept(&s, &fault_free);
+    lost_mid_move("r2", &[1, 2]);
 }
 
 #[test]

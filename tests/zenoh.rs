@@ -23,16 +23,11 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// The port of the plant's default endpoint for `d` (derived from the domain id).
-fn port(d: &Domain) -> u16 {
-    cotransport_runtime::net::default_endpoint(d, false).rsplit(':').next().unwrap().parse().unwrap()
-}
-
 /// The `run` flags for every controller over Zenoh in domain `d`: through the namespaces of
 /// `hosts`, or over loopback where there are none.
 fn over_zenoh(hosts: Option<&Hosts>, d: &Domain) -> Vec<String> {
     match hosts {
-        Some(h) => h.run_args(3, port(d)),
+        Some(h) => h.run_args(3, cotransport_runtime::net::default_port(d)),
         None => vec!["--transport".into(), "zenoh".into()],
     }
 }
@@ -127,7 +122,7 @@ fn trapezoid_with_every_controller_in_its_own_network_namespace() {
     judged(
         || {
             let d = domain("zn");
-            port_used.set(port(&d));
+            port_used.set(cotransport_runtime::net::default_port(&d));
             let (t, dir) = tmp();
             let mut args: Vec<String> = vec!["--duration".into(), "8".into()];
             args.extend(over_zenoh(hosts.as_ref(), &d));
@@ -372,7 +367,7 @@ fn link_cut_and_restored_sends_the_robot_to_safe_mode_and_back() {
         || {
             let d = domain("zl");
             let (t, dir) = tmp();
-            let args = h.run_args(3, port(&d));
+            let args = h.run_args(3, cotransport_runtime::net::default_port(&d));
             let mut full = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "7"];
             full.extend(args.iter().map(String::as_str));
             let launcher = Started::spawn(&d, &full);

@@ -26,10 +26,9 @@ fn make_certs(dir: &Path) {
 }
 
 /// `cotransport run` over Zenoh in `d` into `dir` with `extra` flags, in the background, once
-/// something listens on the plant's loopback endpoint (`insecure`: its TCP one).
-fn start_run(d: &Domain, dir: &Path, insecure: bool, extra: &[&str]) -> (Started, u16) {
-    let port: u16 =
-        cotransport_runtime::net::default_endpoint(d, insecure).rsplit(':').next().unwrap().parse().unwrap();
+/// something listens on the plant's loopback endpoint.
+fn start_run(d: &Domain, dir: &Path, extra: &[&str]) -> (Started, u16) {
+    let port = cotransport_runtime::net::default_port(d);
     let mut args = vec!["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--transport", "zenoh", "--quiet"];
     args.extend_from_slice(extra);
     let mut run = Started::spawn(d, &args);
@@ -98,6 +97,68 @@ fn in_netns(netns: Option<&str>, program: &str) -> Command {
     }
 }
 
+/// An intruder's TLS files (`--ca`, `--cert`, `--key` and their paths).
+type TlsFiles = Vec<(&'static str, PathBuf)>;
+
+/// The intruders, each for 3 s, at the plant's endpoint `host:port` (from network namespace
+/// `netns` if given): plain TCP; TLS without a certificate; another CA's robot-2 certificate;
+/// (with `nameless`) a certificate of the run's CA naming no one (`nobody.pem` in `ours`); and
+/// robot 3's own certificate going for robot 2. Those with a certificate trust the run's CA.
+fn start_intruders(
+    netns: Option<&str>,
+    host: &str,
+    port: u16,
+    d: &Domain,
+    ours: &Path,
+    theirs: &Path,
+    nameless: bool,
+) -> Vec<Intruder> {
+    let (tls, tcp) = (format!("tls/{host}:{port}"), format!("tcp/{host}:{port}"));
+    let ca = ("--ca", ours.join("ca.pem"));
+    let with = |dir: &Path, stem: &str| {
+        vec![ca.clone(), ("--cert", dir.join(format!("{stem}.pem"))), ("--key", dir.join(format!("{stem}.key")))]
+    };
+    let mut kinds: Vec<(&'static str, &str, TlsFiles)> = vec![
+        ("plain TCP", &tcp, Vec::new()),
+        ("TLS without a certificate", &tls, vec![ca.clone()]),
+        ("TLS with another CA's robot-2 certificate", &tls, with(theirs, "robot-2")),
+    ];
+    if nameless {
+        kinds.push(("the run's CA's certificate naming no one", &tls, with(ours, "nobody")));
+    }
+    kinds.push(("robot-3's certificate going for robot 2", &tls, with(ours, "robot-3")));
+    kinds.into_iter().map(|(what, endpoint, files)| Intruder::start_in(netns, what, endpoint, d, &files, 3.0)).collect()
+}
+
+/// What no intruder may get: another robot's sample (robot 3's certificate may see what robot 3
+/// may see, nothing of robots 1 and 2; the others nothing at all, not even the plant's token), an
+/// answer on robot 2's admission or history. It did try (it published commands throughout).
+fn assert_kept_out(what: &str, r: &Value) {
+    let samples = r["samples"].as_object().unwrap();
+    for robot in ["1", "2"] {
+        assert!(!samples.contains_key(robot), "{what} received robot {robot}'s samples: {r}");
+    }
+    if what.starts_with("robot-3") {
+        assert!(samples.keys().all(|k| k == "3"), "{what}: {r}");
+    } else {
+        assert!(samples.is_empty(), "{what}: {r}");
+        assert_eq!(r["plant_token_seen"], 0, "{what} reached the plant: {r}");
+    }
+    assert_eq!(r["admit_replies"], 0, "{what} was answered on robot 2's admission: {r}");
+    assert_eq!(r["history_replies"], 0, "{what} was answered robot 2's history: {r}");
+    assert!(r["commands_sent"].as_u64().unwrap() > 100, "{what}: {r}");
+}
+
+/// How far the run of summary `s` ended from the simulator's run of the same `seconds` [m]: a
+/// lockstep run without late commands ends there exactly.
+fn apart_from_simulator(s: &Value, seconds: &str) -> f64 {
+    let (_u, sim_dir) = tmp();
+    let sim = simulated(&sim_dir, seconds);
+    let (p, q) = (&s["final_load_pose"], &sim["final_load_pose"]);
+    let d = |i: usize| p[i].as_f64().unwrap() - q[i].as_f64().unwrap();
+    d(1).hypot(d(2))
+}
+
 /// The simulator's summary of the same run (its end: a lockstep run without late commands ends
 /// there exactly).
 fn simulated(dir: &Path, duration: &str) -> Value {
@@ -126,50 +187,11 @@ fn intruders_at_the_plants_endpoint_get_nothing_and_move_nothing() {
         .unwrap();
     let d = domain("zt");
     let (_t, dir) = tmp();
-    let (run, port) = start_run(&d, &dir, false, &["--certs", ours.to_str().unwrap(), "--duration", "8"]);
-    let (tls, tcp) = (format!("tls/127.0.0.1:{port}"), format!("tcp/127.0.0.1:{port}"));
-    let ca = ("--ca", ours.join("ca.pem"));
-    let intruders = vec![
-        Intruder::start("plain TCP", &tcp, &d, &[], 3.0),
-        Intruder::start("TLS without a certificate", &tls, &d, std::slice::from_ref(&ca), 3.0),
-        Intruder::start(
-            "TLS with another CA's robot-2 certificate",
-            &tls,
-            &d,
-            &[ca.clone(), ("--cert", theirs.join("robot-2.pem")), ("--key", theirs.join("robot-2.key"))],
-            3.0,
-        ),
-        Intruder::start(
-            "the run's CA's certificate naming no one",
-            &tls,
-            &d,
-            &[ca.clone(), ("--cert", ours.join("nobody.pem")), ("--key", ours.join("nobody.key"))],
-            3.0,
-        ),
-        Intruder::start(
-            "robot-3's certificate going for robot 2",
-            &tls,
-            &d,
-            &[ca.clone(), ("--cert", ours.join("robot-3.pem")), ("--key", ours.join("robot-3.key"))],
-            3.0,
-        ),
-    ];
+    let (run, port) = start_run(&d, &dir, &["--certs", ours.to_str().unwrap(), "--duration", "8"]);
+    let intruders = start_intruders(None, "127.0.0.1", port, &d, &ours, &theirs, true);
     for (what, r) in intruders.into_iter().map(Intruder::report) {
         eprintln!("{what}: {r}");
-        let samples = r["samples"].as_object().unwrap();
-        // robot-3's certificate may see what robot 3 may see; nobody sees robots 1 and 2.
-        for robot in ["1", "2"] {
-            assert!(!samples.contains_key(robot), "{what} received robot {robot}'s samples: {r}");
-        }
-        if what.starts_with("robot-3") {
-            assert!(samples.keys().all(|k| k == "3"), "{what}: {r}");
-        } else {
-            assert!(samples.is_empty(), "{what}: {r}");
-            assert_eq!(r["plant_token_seen"], 0, "{what} reached the plant: {r}");
-        }
-        assert_eq!(r["admit_replies"], 0, "{what} was answered on robot 2's admission: {r}");
-        assert_eq!(r["history_replies"], 0, "{what} was answered robot 2's history: {r}");
-        assert!(r["commands_sent"].as_u64().unwrap() > 100, "{what}: {r}");
+        assert_kept_out(what, &r);
     }
     let out = run.wait_clean();
     assert_nothing_left(&d);
@@ -200,11 +222,7 @@ fn intruders_at_the_plants_endpoint_get_nothing_and_move_nothing() {
         assert!(b["commands"].as_u64().unwrap() > 7000, "{b}");
     }
     // The load went where it goes without intruders.
-    let (_u, sim_dir) = tmp();
-    let sim = simulated(&sim_dir, "8");
-    let (p, q) = (&s["final_load_pose"], &sim["final_load_pose"]);
-    let apart =
-        (p[1].as_f64().unwrap() - q[1].as_f64().unwrap()).hypot(p[2].as_f64().unwrap() - q[2].as_f64().unwrap());
+    let apart = apart_from_simulator(&s, "8");
     eprintln!("late commands {}, end {:.6} mm from the simulator's", s["late_commands"], apart * 1e3);
     assert!(apart < 1e-4, "ends {:.4} mm from the simulator's end", apart * 1e3);
 }
@@ -217,7 +235,7 @@ fn an_insecure_run_admits_the_intruder() {
     let _one = one_run_at_a_time();
     let d = domain("zi");
     let (_t, dir) = tmp();
-    let (run, port) = start_run(&d, &dir, true, &["--insecure", "--duration", "6"]);
+    let (run, port) = start_run(&d, &dir, &["--insecure", "--duration", "6"]);
     let (what, r) = Intruder::start("plain TCP", &format!("tcp/127.0.0.1:{port}"), &d, &[], 2.0).report();
     eprintln!("{what} (--insecure): {r}");
     let out = run.wait_clean();
@@ -287,12 +305,19 @@ fn bad_certificates_are_refused_with_exit_2_naming_the_file() {
     ];
     for (dir, want) in cases {
         let d = domain("zc");
+        // --out names an earlier run's directory: refused before anything starts, it stays whole.
         let (_t, out_dir) = tmp();
+        for f in ["run.json", "summary.json", "recording.mcap"] {
+            std::fs::write(out_dir.join(f), "the earlier run").unwrap();
+        }
         let out = run(&d, &out_dir, &["--transport", "zenoh", "--certs", dir.to_str().unwrap(), "--duration", "1"]);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{}: {err}", dir.display());
         assert!(err.contains(&want), "{}: wanted '{want}' in: {err}", dir.display());
-        assert!(!out_dir.join("summary.json").exists(), "something started");
+        for f in ["run.json", "summary.json", "recording.mcap"] {
+            let kept = std::fs::read_to_string(out_dir.join(f)).unwrap_or_default();
+            assert_eq!(kept, "the earlier run", "{f} of the earlier run in --out was touched");
+        }
         assert_nothing_left(&d);
     }
     // --insecure with --certs, and a plain endpoint without --insecure.
@@ -343,8 +368,7 @@ impl HostedRun {
         let out = Command::new(exe()).args(&certs).output().unwrap();
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         make_certs(&theirs);
-        let port: u16 =
-            cotransport_runtime::net::default_endpoint(&d, false).rsplit(':').next().unwrap().parse().unwrap();
+        let port = cotransport_runtime::net::default_port(&d);
         let (t, dir) = tmp();
         let mut args: Vec<String> =
             ["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--quiet", "--duration", seconds]
@@ -364,11 +388,6 @@ impl HostedRun {
         Some(Self { d, h, tag, ours, theirs, port, dir, run, _tmp: (c, t) })
     }
 
-    /// The plant's endpoint as the intruder's host reaches it.
-    fn target(&self) -> String {
-        format!("tls/{}:{}", self.h.host_ip(1), self.port)
-    }
-
     /// Waits for the run's end (exit 0, nothing left) and returns its summary, having checked
     /// that no bridge saw a foreign command and that the load ended where the simulator's does.
     fn finish(self, seconds: &str) -> Value {
@@ -379,11 +398,7 @@ impl HostedRun {
         for robot in 1..=3 {
             assert_eq!(bridge(&s, robot)["refused"], 0, "{}", bridge(&s, robot));
         }
-        let (_u, sim_dir) = tmp();
-        let sim = simulated(&sim_dir, seconds);
-        let (p, q) = (&s["final_load_pose"], &sim["final_load_pose"]);
-        let apart =
-            (p[1].as_f64().unwrap() - q[1].as_f64().unwrap()).hypot(p[2].as_f64().unwrap() - q[2].as_f64().unwrap());
+        let apart = apart_from_simulator(&s, seconds);
         let safe = s["incidents"].as_array().unwrap().iter().filter(|i| i["kind"] == "safe-mode").count();
         eprintln!(
             "late commands {} of {}, plant stalls {} ({:.1} ms), safe-mode episodes {safe}, end {:.6} mm from the simulator's",
@@ -408,26 +423,10 @@ impl HostedRun {
 fn intruders_from_another_host_get_nothing() {
     let _one = one_run_at_a_time();
     let Some(r) = HostedRun::start("zh", "8") else { return };
-    let (target, ns) = (r.target(), r.h.ns(4));
-    let ca = ("--ca", r.ours.join("ca.pem"));
-    let start = |what, extra: &[(&str, PathBuf)]| Intruder::start_in(Some(&ns), what, &target, &r.d, extra, 3.0);
-    let intruders = vec![
-        start("plain TCP", &[]),
-        start("TLS without a certificate", std::slice::from_ref(&ca)),
-        start(
-            "TLS with another CA's robot-2 certificate",
-            &[ca.clone(), ("--cert", r.theirs.join("robot-2.pem")), ("--key", r.theirs.join("robot-2.key"))],
-        ),
-        start(
-            "robot-3's certificate going for robot 2",
-            &[ca.clone(), ("--cert", r.ours.join("robot-3.pem")), ("--key", r.ours.join("robot-3.key"))],
-        ),
-    ];
+    let intruders = start_intruders(Some(&r.h.ns(4)), &r.h.host_ip(1), r.port, &r.d, &r.ours, &r.theirs, false);
     for (what, report) in intruders.into_iter().map(Intruder::report) {
         eprintln!("{what} (another host): {report}");
-        assert!(report["samples"].as_object().unwrap().is_empty(), "{what}: {report}");
-        assert_eq!(report["admit_replies"], 0, "{what}: {report}");
-        assert_eq!(report["history_replies"], 0, "{what}: {report}");
+        assert_kept_out(what, &report);
     }
     r.finish("8");
 }

@@ -157,8 +157,9 @@ impl ControlLaw for LeaderFollowerLaw {
         }
     }
 
-    /// The follower's whole command, damping included, starts at the measured force (the
-    /// leader is stateless: nothing to start).
+    /// The follower's whole command, damping included, starts at the measured force. The leader
+    /// is stateless: it has nothing to absorb its PD term with, so a leader coming back far from
+    /// its trajectory still steps by `K_p` times that distance.
     fn start_from(&mut self, sample: &RobotSample, _t_local_s: f64) {
         if self.role == Role::Follower {
             let damping = -self.motion.kd.component_mul(&sample.velocity());

@@ -263,9 +263,9 @@ impl ControlLaw for DecentralizedLaw {
     /// lost) does not step by `K_p` times that distance; the blend back of the integrator
     /// brings the motion part in smoothly (docs/DESIGN.md, "Safe mode keeps the grasp").
     fn start_from(&mut self, sample: &RobotSample, t_local_s: f64) {
-        let x = sample.position();
-        let motion = self.motion.force(&x, &self.trajectory.desired(t_local_s), &sample.velocity());
         if let Some(f) = self.force.as_mut() {
+            let desired = self.trajectory.desired(t_local_s);
+            let motion = self.motion.force(&sample.position(), &desired, &sample.velocity());
             f.start_from(sample.position[0], &(sample.force() - motion));
         }
     }

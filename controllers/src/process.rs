@@ -266,8 +266,9 @@ pub fn run_loop<P: ?Sized, K: WakeTask<P>>(
 /// Every queued sample is taken in order: the older ones (missed while stalled, late, or —
 /// after a restart — while dead, from the service's history) only advance the law's state
 /// ([`ControlLaw::catch_up`]), the newest is answered. When the controller, coming back,
-/// finds its robot in the plant's safe mode, the law starts bumpless ([`ControlLaw::start_from`]:
-/// for the paper's law, the whole command, motion part included, equals the measured force) and its rejoin state is blended, with time constant
+/// finds its robot in the plant's safe mode, the law starts bumpless
+/// ([`ControlLaw::start_from`]: for the paper's law, the whole command, motion part included,
+/// equals the measured force) and its rejoin state is blended, with time constant
 /// [`crate::task::RESUME_BLEND_S`], into the state it would have had.
 ///
 /// With `rejoin` (a restart after a crash), the first samples come from the state service's

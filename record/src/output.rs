@@ -8,22 +8,22 @@ use crate::incidents::Incident;
 use crate::summary::{RecorderSummary, Summary};
 use crate::timing::Timing;
 
-/// A fresh run directory: `out` if given, else `runs/<name>-<mode>-<time>`.
+/// A run directory: `out` if given, else `runs/<name>-<mode>-<time>`, created. What an earlier
+/// run left there stays (for the commands that write beside a run: identify, sweep).
 pub fn run_dir(out: Option<&Path>, name: &str, mode: &str) -> Result<PathBuf> {
     let dir = match out {
         Some(d) => d.to_path_buf(),
         None => PathBuf::from("runs").join(format!("{name}-{mode}-{}", chrono::Local::now().format("%Y%m%d-%H%M%S"))),
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("creating run directory {}", dir.display()))?;
-    clear_previous_run(&dir)?;
     Ok(dir)
 }
 
-/// The files a run writes into its directory, by name or by name's start and end: what a new
-/// run into the same directory removes first, so that nothing of the old one is read as its
-/// own (an old `processes/epoch` timed the new run's faults; an old `recording.2.mcap` joined the
-/// new bag). Anything else in the directory stays.
-const RUN_FILES: [&str; 15] = [
+/// The files a whole run (`cotransport run`, `cotransport sim`) writes into its directory,
+/// beside the bag's parts and the recorders' numbered `timing.<n>.*`: what a new run into the
+/// same directory removes first, so that nothing of the old one is read as its own (an old
+/// `processes/epoch` timed the new run's faults; an old `recording.2.mcap` joined the new bag).
+const RUN_FILES: [&str; 14] = [
     "run.json",
     "scenario.toml",
     "summary.json",
@@ -33,43 +33,61 @@ const RUN_FILES: [&str; 15] = [
     "timing.json",
     "timing.hlog",
     "metadata.yaml",
-    "recording.mcap",
     "motion.png",
     "path.png",
     "forces.png",
     "squeeze.png",
-    "identify_setpoints.png",
+    "processes/epoch",
 ];
 
-/// Removes what an earlier run left in `dir` (a directory with a `run.json`): its files
-/// ([`RUN_FILES`], the bag's later parts `recording.<n>.mcap`, the recorders' `timing.<n>.*`)
-/// and its `processes/` and `logs/`.
-fn clear_previous_run(dir: &Path) -> Result<()> {
+/// Removes what an earlier whole run left in `dir` (a directory with a `run.json`) before a
+/// new one writes there, once the new run has passed every check: its files ([`RUN_FILES`]),
+/// the bag's parts ([`crate::bag::bag_files`]), the recorders' `timing.<n>.json/.hlog`, and
+/// the processes' reports and logs (`processes/*.json`, `logs/*.log`). Anything else stays.
+pub fn clear_previous_run(dir: &Path) -> Result<()> {
     if !dir.join("run.json").is_file() {
         return Ok(());
     }
-    for sub in ["processes", "logs"] {
-        let p = dir.join(sub);
-        if p.is_dir() {
-            std::fs::remove_dir_all(&p).with_context(|| format!("removing the earlier run's {}", p.display()))?;
+    let remove = |p: &Path| -> Result<()> {
+        match std::fs::remove_file(p) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                Err(e).with_context(|| format!("removing the earlier run's {}", p.display()))
+            }
+            _ => Ok(()),
         }
+    };
+    for name in RUN_FILES {
+        remove(&dir.join(name))?;
     }
-    for entry in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
-        let entry = entry.with_context(|| format!("reading {}", dir.display()))?;
-        let name = entry.file_name().to_string_lossy().into_owned();
-        // The numbered files of a run's later instances: recording.<n>.mcap, timing.<n>.json/.hlog.
-        let numbered = |stem: &str, ext: &str| {
-            name.strip_prefix(stem)
-                .and_then(|r| r.strip_suffix(ext))
-                .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
-        };
-        let part = numbered("recording.", ".mcap") || numbered("timing.", ".json") || numbered("timing.", ".hlog");
-        if RUN_FILES.contains(&name.as_str()) || part {
-            let p = entry.path();
-            std::fs::remove_file(&p).with_context(|| format!("removing the earlier run's {}", p.display()))?;
-        }
+    for p in crate::bag::bag_files(dir).with_context(|| format!("reading {}", dir.display()))? {
+        remove(&p)?;
+    }
+    let listed = |sub: &str| std::fs::read_dir(dir.join(sub)).into_iter().flatten().flatten().map(|e| e.path());
+    let numbered_timing = |p: &Path| {
+        p.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_prefix("timing.")).is_some_and(|r| {
+            r.split_once('.').is_some_and(|(k, ext)| {
+                !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit()) && (ext == "json" || ext == "hlog")
+            })
+        })
+    };
+    let ext_is = |p: &Path, ext: &str| p.extension().is_some_and(|e| e == ext);
+    let stale: Vec<PathBuf> = listed(".")
+        .filter(|p| numbered_timing(p))
+        .chain(listed("processes").filter(|p| ext_is(p, "json")))
+        .chain(listed("logs").filter(|p| ext_is(p, "log")))
+        .collect();
+    for p in stale {
+        remove(&p)?;
     }
     Ok(())
+}
+
+/// [`run_dir`] for a whole run: an earlier run's files there are removed first
+/// ([`clear_previous_run`]).
+pub fn fresh_run_dir(out: Option<&Path>, name: &str, mode: &str) -> Result<PathBuf> {
+    let dir = run_dir(out, name, mode)?;
+    clear_previous_run(&dir)?;
+    Ok(dir)
 }
 
 /// Writes the summary to the run directory (and `--summary-json`).
@@ -238,13 +256,18 @@ mod tests {
         for f in run.iter().chain(&users) {
             std::fs::write(d.join(f), "x").unwrap();
         }
-        std::fs::create_dir(d.join("processes")).unwrap();
-        std::fs::write(d.join("processes/epoch"), "1").unwrap();
+        for sub in ["processes", "logs"] {
+            std::fs::create_dir(d.join(sub)).unwrap();
+        }
+        let (run_sub, users_sub) = (["processes/epoch", "processes/plant.json", "logs/plant.log"], ["logs/notes.txt"]);
+        for f in run_sub.iter().chain(&users_sub) {
+            std::fs::write(d.join(f), "1").unwrap();
+        }
         clear_previous_run(d).unwrap();
-        for f in run.iter().chain(&["processes"]) {
+        for f in run.iter().chain(&run_sub) {
             assert!(!d.join(f).exists(), "{f} stayed");
         }
-        for f in users {
+        for f in users.iter().chain(&users_sub) {
             assert!(d.join(f).exists(), "{f} went");
         }
         // Without an earlier run's run.json nothing is touched.

@@ -37,7 +37,7 @@ use cotransport_runtime::{monotonic_ns, Domain};
 
 use crate::config::{RunConfig, Supervision};
 use crate::domains::{refusal, Rescued};
-use cotransport_record::output::{print_summary, run_dir, write_summary};
+use cotransport_record::output::{fresh_run_dir, print_summary, write_summary};
 use cotransport_scenario::{ConfigError, RobotId};
 // The domains' listing, where the launcher's users have found it.
 use crate::config::Placement;
@@ -647,8 +647,13 @@ impl RunClock {
 /// `cotransport::cli::run_config`).
 pub fn run(mut cfg: RunConfig, out: &Output) -> Result<ExitCode> {
     let domain = claim_domain(&mut cfg)?;
+    // The links' certificates before the run directory: a bad --certs leaves an earlier run
+    // in --out as it was.
+    if let Err(e) = crate::links::prepare(&cfg, &domain) {
+        let _ = domain.remove_files();
+        return Err(e.into());
+    }
     let guard = prepare_run_dir(&mut cfg, domain, out)?;
-    crate::links::prepare(&cfg, &guard.domain)?;
     let mut sup = Supervisor::start(cfg, guard, out)?;
     sup.supervise()?;
     let ending = sup.shut_down();
@@ -688,7 +693,7 @@ fn claim_domain(cfg: &mut RunConfig) -> Result<Domain> {
 /// descriptor, with its configuration, to the domain's root and the run directory: what every
 /// process reads. From here on the domain is ended on every way out.
 fn prepare_run_dir(cfg: &mut RunConfig, domain: Domain, out: &Output) -> Result<DomainGuard> {
-    let dir = match run_dir(out.out.as_deref(), &cfg.scenario.name, cfg.placement.mode.name()) {
+    let dir = match fresh_run_dir(out.out.as_deref(), &cfg.scenario.name, cfg.placement.mode.name()) {
         Ok(dir) => dir,
         Err(e) => {
             let _ = domain.remove_files();

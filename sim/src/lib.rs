@@ -124,9 +124,7 @@ impl InjectedStall {
         matches!(*self, InjectedStall::Controller { robot, .. } | InjectedStall::ControllerCore { robot, .. }
             if robot == i && from <= t_ns && t_ns < until)
     }
-}
 
-impl InjectedStall {
     /// What `fault` of a scenario is in the simulator: a controller paused (`stall`) or the
     /// plant paused (`stall-plant`), from `at` seconds after the run's start (tick 0) on the
     /// stepped clock. `None` for a fault the simulator cannot inject: a process killed, the
@@ -149,7 +147,7 @@ impl InjectedStall {
 /// Every fault of `scenario` as the simulator injects it ([`InjectedStall::from_fault`]); the
 /// first it cannot inject is refused (bad input, exit 2: never silently left out).
 pub fn injected_stalls(scenario: &Scenario) -> Result<Vec<InjectedStall>, UsageError> {
-    let centralized = scenario.robot_law(0).is_none();
+    let centralized = scenario.law == cotransport_scenario::scenario::LawKind::Centralized;
     scenario
         .faults
         .iter()

@@ -92,13 +92,18 @@ pub fn endpoint_host(endpoint: &str) -> Option<String> {
     Some(host.to_string())
 }
 
-/// The plant's default endpoint for a domain: loopback, a port derived from the domain id
-/// (10000–29999, below Linux's ephemeral range), so parallel runs do not meet; `tls`, or
-/// `tcp` when `insecure`.
-pub fn default_endpoint(domain: &Domain, insecure: bool) -> String {
+/// The port of the plant's default endpoint for a domain, derived from the domain id
+/// (10000–29999, below Linux's ephemeral range), so parallel runs do not meet.
+pub fn default_port(domain: &Domain) -> u16 {
     let h =
         domain.id().bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3));
-    format!("{}/127.0.0.1:{}", if insecure { "tcp" } else { "tls" }, 10_000 + h % 20_000)
+    10_000 + (h % 20_000) as u16
+}
+
+/// The plant's default endpoint for a domain: loopback, [`default_port`]; `tls`, or `tcp` when
+/// `insecure`.
+pub fn default_endpoint(domain: &Domain, insecure: bool) -> String {
+    format!("{}/127.0.0.1:{}", if insecure { "tcp" } else { "tls" }, default_port(domain))
 }
 
 fn zerr(what: &str) -> impl Fn(zenoh::Error) -> TransportError + '_ {

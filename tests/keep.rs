@@ -281,20 +281,29 @@ fn operating_system_errors_name_the_operation_and_the_path() {
 /// The unprivileged user the test runs as beside root.
 const USER: &str = "cotransport-test";
 
+/// A second unprivileged user: the one whose predictable names `USER` takes first.
+const VICTIM: &str = "cotransport-test2";
+
 /// The uid of `USER`, creating the user if it is missing (as root). `None` (with the reason
 /// printed) when not root.
 fn test_user() -> Option<u32> {
+    named_user(USER)
+}
+
+/// The uid of `name`, creating the user if it is missing (as root). `None` (with the reason
+/// printed) when not root.
+fn named_user(name: &str) -> Option<u32> {
     if domain::uid() != 0 {
-        eprintln!("skipped: running two users side by side needs root (to create `{USER}` and run as it)");
+        eprintln!("skipped: running two users side by side needs root (to create `{name}` and run as it)");
         return None;
     }
-    let id = || Command::new("id").args(["-u", USER]).output().unwrap();
+    let id = || Command::new("id").args(["-u", name]).output().unwrap();
     if !id().status.success() {
         let made = Command::new("useradd")
-            .args(["--system", "--no-create-home", "--shell", "/usr/sbin/nologin", USER])
+            .args(["--system", "--no-create-home", "--shell", "/usr/sbin/nologin", name])
             .output()
             .unwrap();
-        assert!(made.status.success(), "useradd {USER}: {}", text(&made.stderr));
+        assert!(made.status.success(), "useradd {name}: {}", text(&made.stderr));
     }
     Some(text(&id().stdout).trim().parse().unwrap())
 }
@@ -324,8 +333,13 @@ fn exe_for(uid: u32, scratch: &Path) -> PathBuf {
 
 /// `cotransport ARGS` as the test user, with `env` added.
 fn as_user(bin: &Path, env: &[(&str, &Path)], args: &[&str]) -> Command {
+    as_named(USER, bin, env, args)
+}
+
+/// `cotransport ARGS` as user `name`, with `env` added.
+fn as_named(name: &str, bin: &Path, env: &[(&str, &Path)], args: &[&str]) -> Command {
     let mut c = Command::new("runuser");
-    c.args(["-u", USER, "--", "env"]);
+    c.args(["-u", name, "--", "env"]);
     for (k, v) in env {
         c.arg(format!("{k}={}", v.display()));
     }
@@ -519,4 +533,174 @@ fn a_domains_root_that_another_user_made_is_refused_by_name() {
         err.contains(&format!("{} belongs to uid 0, not to you (uid {uid})", xdg.join("cotransport").display())),
         "{err}"
     );
+}
+
+/// Tries, as the test user, to read and to write each of `files` and to list each of `dirs` and
+/// create a file in it; returns what it managed (nothing, when the run is closed to it).
+fn what_the_user_reaches(files: &[PathBuf], dirs: &[PathBuf]) -> Vec<String> {
+    const PROBE: &str = r#"for f; do
+  case "$f" in
+    dir:*) d=${f#dir:}
+      ls "$d" >/dev/null 2>&1 && echo "listed $d"
+      (: > "$d/intruder") 2>/dev/null && echo "created a file in $d" ;;
+    *) head -c1 "$f" >/dev/null 2>&1 && echo "read $f"
+      (: >> "$f") 2>/dev/null && echo "opened for writing $f" ;;
+  esac
+done
+echo probed"#;
+    let mut c = Command::new("runuser");
+    c.args(["-u", USER, "--", "sh", "-c", PROBE, "probe"]);
+    c.args(files).args(dirs.iter().map(|d| format!("dir:{}", d.display())));
+    let out = c.output().unwrap();
+    let said = text(&out.stdout);
+    assert!(said.trim_end().ends_with("probed"), "the probe did not run: {said} {}", text(&out.stderr));
+    said.lines().filter(|l| *l != "probed").map(str::to_string).collect()
+}
+
+#[test]
+fn another_user_can_neither_read_nor_write_a_running_domain() {
+    let Some(uid) = test_user() else { return };
+    let _one = one_run_at_a_time();
+    let (_t, tmp) = tmp();
+    let bin = exe_for(uid, &tmp);
+    let rd = domain("cl");
+    let (_rt, dir) = common::tmp();
+    let run = Started::spawn(&rd, &["run", "--domain", rd.id(), "--out", dir.to_str().unwrap(), "--duration", "4"]);
+    assert!(wait_for_tick(&rd, 1000, Duration::from_secs(60)), "the run never ticked");
+    // Everything the run has while it runs: its shared memory (the services' segments and
+    // connections, the status page, the wake page), its root and descriptor, its staging
+    // directory and the bag, timing and series staged in it.
+    let mut files: Vec<PathBuf> = std::fs::read_dir(domain::SHM_DIR)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&rd.prefix()))
+        .map(|e| e.path())
+        .collect();
+    for page in [cotransport_runtime::status::PlantStatus::path(&rd), cotransport_runtime::wake::WakeBoard::path(&rd)] {
+        assert!(files.contains(&page), "{} is among the run's objects", page.display());
+    }
+    let services = files.len();
+    let stage = rd.stage_dir();
+    let staged: Vec<PathBuf> = std::fs::read_dir(&stage).unwrap().flatten().map(|e| e.path()).collect();
+    assert!(staged.iter().any(|p| p.extension().is_some_and(|x| x == "mcap")), "the bag is staged: {staged:?}");
+    files.extend(staged);
+    files.push(rd.root().join("run.json"));
+    let dirs = [rd.root(), stage.clone(), domain::stage_root(), domain::DomainsRoot::current().path.clone()];
+    let reached = what_the_user_reaches(&files, &dirs);
+    assert!(reached.is_empty(), "{USER} reached a run of root's: {reached:#?}");
+    eprintln!("{USER} read, wrote and listed none of {} shared-memory objects, {} staged files, the descriptor and {} directories", services, files.len() - services - 1, dirs.len());
+    // Through the tools: the user's monitor and domains do not see root's domain.
+    let monitor = as_user(&bin, &[], &["monitor", rd.id(), "--batch", "--last-only", "--wait", "1"]).output().unwrap();
+    assert_ne!(monitor.status.code(), Some(0), "{USER}'s monitor attached: {}", text(&monitor.stdout));
+    eprintln!("{USER}'s monitor: {}", text(&monitor.stderr).trim());
+    // The run is unaffected: it completes whole, and leaves nothing.
+    let out = run.wait();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    whole_series(&dir);
+    assert_nothing_left(&rd);
+}
+
+/// Removes, as root, what the test planted (a symbolic link itself, never its target).
+struct Planted(Vec<PathBuf>);
+
+impl Drop for Planted {
+    fn drop(&mut self) {
+        for p in &self.0 {
+            match std::fs::symlink_metadata(p) {
+                Ok(m) if m.is_dir() => drop(std::fs::remove_dir_all(p)),
+                Ok(_) => drop(std::fs::remove_file(p)),
+                Err(_) => {}
+            }
+        }
+    }
+}
+
+#[test]
+fn names_another_user_made_first_are_refused_by_name_and_never_followed() {
+    use std::os::unix::fs::MetadataExt;
+    let (Some(attacker), Some(victim)) = (test_user(), named_user(VICTIM)) else { return };
+    let (_t, tmp) = tmp();
+    let bin = exe_for(victim, &tmp);
+    // The attacker's directory, open to everyone: where a followed name would write.
+    let trap = owned_dir(&tmp.join("trap"), attacker);
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&trap, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let scratch = owned_dir(&tmp.join("victim"), victim);
+    let precious = scratch.join("precious");
+    std::fs::write(&precious, b"the victim's own file").unwrap();
+    let root = PathBuf::from(format!("/tmp/cotransport-{victim}"));
+    let stage_root = PathBuf::from(format!("/dev/shm/cotransport-stage-{victim}"));
+    let fixed = domain("pl");
+    let page = cotransport_runtime::status::PlantStatus::path(&fixed);
+    let _planted = Planted(vec![root.clone(), stage_root.clone(), page.clone()]);
+    // The attacker's commands, as the attacker.
+    let attack = |script: &str| {
+        let out = Command::new("runuser").args(["-u", USER, "--", "sh", "-c", script]).output().unwrap();
+        assert!(out.status.success(), "{script}: {}", text(&out.stderr));
+    };
+    let as_root_remove = |p: &Path| drop(Planted(vec![p.to_path_buf()]));
+    // The victim's XDG_RUNTIME_DIR is not theirs: their domains go to /tmp/cotransport-<uid>.
+    let no_xdg = tmp.join("no-xdg");
+    let victim_run = |n: usize, extra: &[&str]| {
+        let out_dir = scratch.join(format!("run{n}"));
+        let mut args = vec!["run", "--duration", "0.5", "--out", out_dir.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let out = as_named(VICTIM, &bin, &[("XDG_RUNTIME_DIR", no_xdg.as_path())], &args).output().unwrap();
+        (out.status.code(), text(&out.stderr))
+    };
+    let cases: Vec<(String, String, Vec<&str>, String)> = vec![
+        (
+            "the domains' root as a symbolic link".into(),
+            format!("ln -s {} {}", trap.display(), root.display()),
+            vec![],
+            format!("{} is not a directory (a symbolic link or a file is there)", root.display()),
+        ),
+        (
+            "the domains' root as the attacker's directory".into(),
+            format!("mkdir -m 777 {}", root.display()),
+            vec![],
+            format!("{} belongs to uid {attacker}, not to you (uid {victim})", root.display()),
+        ),
+        (
+            "the staging root as a symbolic link".into(),
+            format!("ln -s {} {}", trap.display(), stage_root.display()),
+            vec![],
+            format!("{} is not a directory (a symbolic link or a file is there)", stage_root.display()),
+        ),
+        (
+            "the staging root as the attacker's directory".into(),
+            format!("mkdir -m 777 {}", stage_root.display()),
+            vec![],
+            format!("{} belongs to uid {attacker}, not to you (uid {victim})", stage_root.display()),
+        ),
+        (
+            "a domain's status page as a symbolic link to the victim's file".into(),
+            format!("ln -s {} {}", precious.display(), page.display()),
+            vec!["--domain", fixed.id()],
+            format!("domain {} is used by another user (uid {attacker})", fixed.id()),
+        ),
+    ];
+    for (n, (what, plant, extra, expected)) in cases.iter().enumerate() {
+        attack(plant);
+        let (code, err) = victim_run(n, extra);
+        assert!(code.is_some_and(|c| c != 0) && err.contains(expected.as_str()), "{what}: exit {code:?}, {err}");
+        eprintln!("{what}: exit {code:?}: {}", err.lines().last().unwrap_or(""));
+        // Refused before anything started: not even the run directory was made.
+        let out_dir = scratch.join(format!("run{n}"));
+        assert!(!out_dir.exists(), "{what}: the run started before it was refused: {err}");
+        let in_trap: Vec<_> = std::fs::read_dir(&trap).unwrap().flatten().map(|e| e.path()).collect();
+        assert!(in_trap.is_empty(), "{what}: the victim wrote into the attacker's directory: {in_trap:?}");
+        assert_eq!(std::fs::read(&precious).unwrap(), b"the victim's own file", "{what}");
+        for p in [&root, &stage_root, &page] {
+            if std::fs::symlink_metadata(p).is_ok_and(|m| m.uid() == attacker) {
+                as_root_remove(p);
+            }
+        }
+        // Nothing of the refused run is left: no domain of the victim's, nothing in /dev/shm.
+        let left: Vec<_> = std::fs::read_dir(&root).into_iter().flatten().flatten().map(|e| e.path()).collect();
+        assert!(left.is_empty(), "{what}: the refused run left {left:?}");
+    }
+    // With nothing planted, the victim's run goes (the refusals were the names', not the user's).
+    let (code, err) = victim_run(cases.len(), &[]);
+    assert_eq!(code, Some(0), "{err}");
 }

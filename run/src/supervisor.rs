@@ -675,6 +675,12 @@ fn claim_domain(cfg: &mut RunConfig) -> Result<Domain> {
     // Shared memory before anything exists: a run that would not fit is refused now.
     let stage = staging_dir(&cfg.scenario, &domain, cfg.no_stage);
     crate::processes::shm_preflight(&cfg.scenario, &cfg.placement, stage.is_some())?;
+    // The staging root's name in /dev/shm is predictable: one that another user made first (a
+    // directory, a symbolic link) is refused now, by name, not when the recorder starts.
+    let stage_root = cotransport_runtime::domain::stage_root();
+    if stage.is_some() && std::fs::symlink_metadata(&stage_root).is_ok() {
+        cotransport_runtime::domain::private_dir(&stage_root)?;
+    }
     // The claim: of two launchers that start in one domain at once, one creates its root.
     match domain.create_root() {
         Ok(_) => {}

@@ -722,8 +722,8 @@ fn pick_domain(name: Option<&str>, wait: Duration) -> Result<(Domain, RunDescrip
         UsageError(format!(
             "domain {} has no run descriptor ({}) after {:.0} s: it is not running, or was not started by `cotransport run` (`cotransport domains` lists the running ones)",
             domain.id(),
-            wait.as_secs_f64(),
-            domain.root().join("run.json").display()
+            domain.root().join("run.json").display(),
+            wait.as_secs_f64()
         ))
     })?;
     Ok((domain, desc))

@@ -55,7 +55,7 @@ pub enum DomainError {
     /// A directory that must be the user's belongs to someone else (another user created it
     /// first, in a directory every user may write to).
     #[error(
-        "{} belongs to uid {owner}, not to you (uid {uid}): cotransport keeps each user's domains apart; remove it (as its owner or root), or set XDG_RUNTIME_DIR to a directory of yours",
+        "{} belongs to uid {owner}, not to you (uid {uid}): cotransport keeps each user's domains apart; remove it (as its owner or root){hint}",
         path.display()
     )]
     NotOwned {
@@ -65,6 +65,8 @@ pub enum DomainError {
         owner: u32,
         /// This process's effective uid.
         uid: u32,
+        /// Another way out, where there is one (`, or …`).
+        hint: &'static str,
     },
     /// Something other than a directory (a file, a symbolic link) is where a directory must be.
     #[error("{} is not a directory (a symbolic link or a file is there): remove it", .0.display())]
@@ -147,7 +149,15 @@ impl DomainsRoot {
     /// Creates the root (mode 0700) if it is missing and checks that it is the user's own
     /// and private; returns its path.
     pub fn ensure(&self) -> Result<&Path, DomainError> {
-        private_dir(&self.path)?;
+        private_dir(&self.path).map_err(|e| match e {
+            DomainError::NotOwned { path, owner, uid, .. } => DomainError::NotOwned {
+                path,
+                owner,
+                uid,
+                hint: ", or set XDG_RUNTIME_DIR to a directory of yours",
+            },
+            e => e,
+        })?;
         Ok(&self.path)
     }
 }
@@ -165,7 +175,7 @@ pub fn private_dir(path: &Path) -> Result<(), DomainError> {
         return Err(DomainError::NotADirectory(path.to_path_buf()));
     }
     if m.uid() != uid() {
-        return Err(DomainError::NotOwned { path: path.to_path_buf(), owner: m.uid(), uid: uid() });
+        return Err(DomainError::NotOwned { path: path.to_path_buf(), owner: m.uid(), uid: uid(), hint: "" });
     }
     if m.mode() & 0o077 != 0 {
         std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o700))

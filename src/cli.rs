@@ -105,9 +105,14 @@ pub enum Command {
     /// `robot-1` … `robot-N`, the role in the certificate's common name), for `--certs` on
     /// `run`, `plant` and `controller` (docs/ZENOH.md, "Nobody gets in").
     Certs {
-        /// Directory to write them to (made 0700; a directory that holds a CA is refused).
+        /// Directory to write them to (made 0700; a directory that holds a CA is refused unless
+        /// --add).
         #[arg(long)]
         out: PathBuf,
+        /// Add to the CA already in --out the roles that have no certificate yet (a robot
+        /// joining: `--robots 4 --add` makes robot-4 only); the existing ones are kept.
+        #[arg(long)]
+        add: bool,
         /// Robots: certificates robot-1 … robot-N.
         #[arg(long)]
         robots: usize,
@@ -500,7 +505,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Some(Command::Report { runs, json }) => cotransport_tools::report::main(&runs, json),
         Some(Command::Monitor(a)) => cotransport_tools::monitor::main(&a.into()),
         Some(Command::Replay { run_dir, scenario, json }) => replay_cmd(&run_dir, scenario.as_deref(), json),
-        Some(Command::Certs { out, robots, hosts, days }) => certs_cmd(&out, robots, hosts, days),
+        Some(Command::Certs { out, add, robots, hosts, days }) => certs_cmd(&out, add, robots, hosts, days),
         Some(Command::Completions { shell }) => crate::shell::completions(Cli::command(), shell),
         Some(Command::Man { out }) => crate::shell::man_pages(Cli::command(), &out),
         Some(Command::Sim(a)) => sim(&a.scenario, &a.output),
@@ -793,9 +798,10 @@ fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// `cotransport certs`: the CA and every role's certificate in `out` (exit 2 on a directory
-/// that already holds a CA, or a host name a certificate cannot carry).
-fn certs_cmd(out: &std::path::Path, robots: usize, hosts: Vec<String>, days: u32) -> Result<ExitCode> {
+/// `cotransport certs`: the CA and every role's certificate in `out`, or with `add` the roles
+/// missing from the CA there (exit 2 on a directory that already holds a CA, or none with
+/// `add`, or a host name a certificate cannot carry).
+fn certs_cmd(out: &std::path::Path, add: bool, robots: usize, hosts: Vec<String>, days: u32) -> Result<ExitCode> {
     if !(1..=cotransport_runtime::MAX_RT_ROBOTS).contains(&robots) || days == 0 {
         return Err(ConfigError::value(
             format!("--robots {robots} --days {days}"),
@@ -804,6 +810,35 @@ fn certs_cmd(out: &std::path::Path, robots: usize, hosts: Vec<String>, days: u32
         .into());
     }
     let opts = cotransport_certs::MakeOptions::valid_for_days(robots, hosts, days);
+    if add {
+        if !out.join(cotransport_certs::CA_CERT).exists() {
+            return Err(ConfigError::value(
+                "--add",
+                format!(
+                    "{} holds no CA to add to: make one with `cotransport certs --out {0}` (without --add)",
+                    out.display()
+                ),
+            )
+            .into());
+        }
+        let written = cotransport_certs::add(out, &opts).map_err(|e| ConfigError::value("--out", e.to_string()))?;
+        if written.is_empty() {
+            println!(
+                "nothing to add: the plant and robot-1 … robot-{robots} have certificates in {} already",
+                out.display()
+            );
+            return Ok(ExitCode::SUCCESS);
+        }
+        println!(
+            "added {} certificate(s) to the CA in {} (the others kept; none ends after the CA): give each new host ca.pem and its role's .pem and .key only",
+            written.len() / 2,
+            out.display()
+        );
+        for p in written {
+            println!("  {}", p.display());
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
     let written = cotransport_certs::make(out, &opts).map_err(|e| ConfigError::value("--out", e.to_string()))?;
     println!(
         "made a CA and {} certificates in {} (valid {days} days; keys 0600): give each host ca.pem and its role's .pem and .key only, keep ca.key off the robots' hosts",

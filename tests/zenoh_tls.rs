@@ -320,6 +320,22 @@ fn bad_certificates_are_refused_with_exit_2_naming_the_file() {
         }
         assert_nothing_left(&d);
     }
+    // Valid now, but not until the run would end: refused, not left to close the links halfway.
+    let short = tmpdir.join("short");
+    let opts = cotransport_certs::MakeOptions { not_after: now + time::Duration::hours(1), ..opts };
+    cotransport_certs::make(
+        &short,
+        &cotransport_certs::MakeOptions { not_before: now - time::Duration::minutes(1), ..opts },
+    )
+    .unwrap();
+    let d = domain("zc");
+    let (_t, out_dir) = tmp();
+    let out = run(&d, &out_dir, &["--transport", "zenoh", "--certs", short.to_str().unwrap(), "--duration", "7200"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("ca.pem expires at") && err.contains("before this run ends"), "{err}");
+    assert!(!out_dir.join("run.json").exists(), "{err}");
+    assert_nothing_left(&d);
     // --insecure with --certs, and a plain endpoint without --insecure.
     let d = domain("zc");
     let (_t, out_dir) = tmp();
@@ -419,6 +435,44 @@ impl HostedRun {
 /// host) while each controller runs in its own: nothing gets in, and the load ends where the
 /// simulator's does. (The intruders' own processes share this machine's two cores with the
 /// run: what they cost it is printed, not judged; on a real network they are another host's.)
+#[test]
+fn certs_add_gives_a_joining_robot_its_certificate_and_keeps_the_others() {
+    let (_t, tmpdir) = tmp();
+    let dir = tmpdir.join("lab");
+    make_certs(&dir);
+    let before: Vec<Vec<u8>> =
+        ["ca.pem", "ca.key", "plant.pem", "robot-3.key"].iter().map(|f| std::fs::read(dir.join(f)).unwrap()).collect();
+    let add = |robots: &str| {
+        Command::new(exe())
+            .args(["certs", "--out", dir.to_str().unwrap(), "--robots", robots, "--add"])
+            .output()
+            .unwrap()
+    };
+    let out = add("4");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("robot-4.pem"));
+    let after: Vec<Vec<u8>> =
+        ["ca.pem", "ca.key", "plant.pem", "robot-3.key"].iter().map(|f| std::fs::read(dir.join(f)).unwrap()).collect();
+    assert_eq!(before, after, "the CA and the existing roles are kept");
+    let files = cotransport_certs::check(&dir, cotransport_certs::Role::Robot(4)).unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    assert_eq!(std::fs::metadata(&files.key).unwrap().permissions().mode() & 0o777, 0o600);
+    // Verified by a reader no one here wrote.
+    let verify = Command::new("openssl")
+        .args(["verify", "-CAfile", dir.join("ca.pem").to_str().unwrap(), files.cert.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(verify.status.success(), "{}", String::from_utf8_lossy(&verify.stdout));
+    // Nothing left to add; no CA to add to.
+    assert!(String::from_utf8_lossy(&add("4").stdout).contains("nothing to add"));
+    let none = Command::new(exe())
+        .args(["certs", "--out", tmpdir.join("none").to_str().unwrap(), "--robots", "1", "--add"])
+        .output()
+        .unwrap();
+    assert_eq!(none.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&none.stderr).contains("holds no CA to add to"));
+}
+
 #[test]
 fn intruders_from_another_host_get_nothing() {
     let _one = one_run_at_a_time();

@@ -126,6 +126,16 @@ pub enum CertError {
         /// The time checked.
         now: String,
     },
+    /// A certificate valid now that ends before the run it is for would.
+    #[error("{path} expires at {not_after}, before this run ends (about {run_end}): Zenoh would close its links then; make new certificates with `cotransport certs` (--days)")]
+    ExpiresDuringRun {
+        /// The certificate.
+        path: PathBuf,
+        /// End of validity.
+        not_after: String,
+        /// When the run would end.
+        run_end: String,
+    },
     /// A private key that is not the certificate's.
     #[error("{key} is not the private key of {cert}; use the key made with it")]
     KeyMismatch {
@@ -270,6 +280,24 @@ pub fn issue(dir: &Path, common_name: Option<&str>, stem: &str, opts: &MakeOptio
     write_leaf(dir, &issuer, common_name, stem, opts)
 }
 
+/// Adds the roles among `plant`, `robot-1` … `robot-<opts.robots>` that have no certificate in
+/// `dir` yet, issued by the CA there (a robot joins a team without new certificates for the
+/// others); the roles that have one are left as they are. The new certificates end no later
+/// than the CA does. Returns the files written (none when every role has one).
+pub fn add(dir: &Path, opts: &MakeOptions) -> Result<Vec<PathBuf>, CertError> {
+    let ca_path = dir.join(CA_CERT);
+    let ca_der = pem_der(&ca_path, "certificate")?;
+    let ca_end = parse_cert(&ca_path, &ca_der)?.validity().not_after.to_datetime();
+    let opts = MakeOptions { not_after: opts.not_after.min(ca_end), ..opts.clone() };
+    let mut written = Vec::new();
+    for role in std::iter::once(Role::Plant).chain((1..=opts.robots).map(Role::Robot)) {
+        if !role.cert_path(dir).exists() && !role.key_path(dir).exists() {
+            written.extend(issue(dir, Some(&role.name()), &role.name(), &opts)?);
+        }
+    }
+    Ok(written)
+}
+
 /// A PEM file's first block's DER bytes.
 fn pem_der(path: &Path, what: &'static str) -> Result<Vec<u8>, CertError> {
     let text = fs::read(path).map_err(io(path))?;
@@ -307,6 +335,18 @@ fn common_name(cert: &X509Certificate<'_>) -> Option<String> {
 /// readable, the key 0600 or tighter and the certificate's, the certificate of `role`, signed
 /// by the CA and valid now. The first problem found is the error.
 pub fn check_at(dir: &Path, role: Role, now: OffsetDateTime) -> Result<RoleFiles, CertError> {
+    check_during(dir, role, now, now)
+}
+
+/// [`check_at`] `now`, and that the CA's and the role's certificates are still valid at
+/// `run_end` (a run's links must not close halfway: Zenoh closes a link whose certificate
+/// expires).
+pub fn check_during(
+    dir: &Path,
+    role: Role,
+    now: OffsetDateTime,
+    run_end: OffsetDateTime,
+) -> Result<RoleFiles, CertError> {
     let files = RoleFiles { ca: dir.join(CA_CERT), cert: role.cert_path(dir), key: role.key_path(dir) };
     let ca_der = pem_der(&files.ca, "certificate")?;
     let ca = parse_cert(&files.ca, &ca_der)?;
@@ -337,6 +377,13 @@ pub fn check_at(dir: &Path, role: Role, now: OffsetDateTime) -> Result<RoleFiles
                 now: now.to_string(),
             });
         }
+        if run_end > to {
+            return Err(CertError::ExpiresDuringRun {
+                path: path.clone(),
+                not_after: to.to_string(),
+                run_end: run_end.to_string(),
+            });
+        }
     }
     if key.public_key_raw() != cert.public_key().subject_public_key.data.as_ref() {
         return Err(CertError::KeyMismatch { cert: files.cert.clone(), key: files.key.clone() });
@@ -347,6 +394,12 @@ pub fn check_at(dir: &Path, role: Role, now: OffsetDateTime) -> Result<RoleFiles
 /// [`check_at`] now.
 pub fn check(dir: &Path, role: Role) -> Result<RoleFiles, CertError> {
     check_at(dir, role, OffsetDateTime::now_utc())
+}
+
+/// [`check_during`] a run of `seconds` that starts now.
+pub fn check_for_run(dir: &Path, role: Role, seconds: f64) -> Result<RoleFiles, CertError> {
+    let now = OffsetDateTime::now_utc();
+    check_during(dir, role, now, now + Duration::seconds_f64(seconds.max(0.0)))
 }
 
 #[cfg(test)]
@@ -378,6 +431,34 @@ mod tests {
         issue(&dir, None, "robot-5", &MakeOptions::valid_for_days(0, vec![], 1)).unwrap();
         let e = check(&dir, Role::Robot(5)).unwrap_err();
         assert!(matches!(&e, CertError::WrongRole { found, .. } if found.is_empty()), "{e}");
+    }
+
+    #[test]
+    fn add_issues_only_the_missing_roles_and_a_run_longer_than_a_certificate_is_refused() {
+        let (_t, dir) = made(2);
+        let before = fs::read(Role::Robot(1).cert_path(&dir)).unwrap();
+        let long = MakeOptions::valid_for_days(4, vec![], 3650);
+        let written = add(&dir, &long).unwrap();
+        assert_eq!(
+            written,
+            [Role::Robot(3), Role::Robot(4)]
+                .iter()
+                .flat_map(|r| [r.cert_path(&dir), r.key_path(&dir)])
+                .collect::<Vec<_>>()
+        );
+        assert_eq!(fs::read(Role::Robot(1).cert_path(&dir)).unwrap(), before, "an existing role is kept");
+        assert!(add(&dir, &long).unwrap().is_empty());
+        check(&dir, Role::Robot(4)).unwrap();
+        // The CA ends in 30 days: so does robot 4's, although 3650 were asked.
+        let month = 30.0 * 86_400.0;
+        check_for_run(&dir, Role::Robot(4), month - 3600.0).unwrap();
+        let e = check_for_run(&dir, Role::Robot(4), month + 3600.0).unwrap_err();
+        assert!(matches!(&e, CertError::ExpiresDuringRun { .. }), "{e}");
+        assert!(e.to_string().contains("before this run ends"), "{e}");
+        // No CA: nothing to add from.
+        let empty = dir.parent().unwrap().join("empty");
+        fs::create_dir(&empty).unwrap();
+        assert!(matches!(add(&empty, &long), Err(CertError::Io { .. })));
     }
 
     #[test]

@@ -351,8 +351,9 @@ impl Placement {
     }
 
     /// The Zenoh links' security for `role` in `domain` (the plant's bridges every Zenoh robot;
-    /// a controller its own robot), its files checked (exit 2 on a bad one, naming it).
-    pub fn link_security(&self, role: Role, domain: &Domain) -> Result<net::LinkSecurity, ConfigError> {
+    /// a controller its own robot), its files checked, valid for the `run_s` seconds from now
+    /// that the links must last (exit 2 on a bad one, naming it).
+    pub fn link_security(&self, role: Role, domain: &Domain, run_s: f64) -> Result<net::LinkSecurity, ConfigError> {
         if self.insecure {
             return Ok(net::LinkSecurity::Insecure);
         }
@@ -366,7 +367,8 @@ impl Placement {
                 ),
             ));
         }
-        let files = cotransport_certs::check(&dir, role).map_err(|e| ConfigError::value("--certs", e.to_string()))?;
+        let files = cotransport_certs::check_for_run(&dir, role, run_s)
+            .map_err(|e| ConfigError::value("--certs", e.to_string()))?;
         Ok(match role {
             Role::Plant => {
                 let robots: Vec<usize> = self.zenoh_robots.iter().map(|r| r.number()).collect();

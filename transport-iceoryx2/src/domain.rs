@@ -150,12 +150,9 @@ impl DomainsRoot {
     /// and private; returns its path.
     pub fn ensure(&self) -> Result<&Path, DomainError> {
         private_dir(&self.path).map_err(|e| match e {
-            DomainError::NotOwned { path, owner, uid, .. } => DomainError::NotOwned {
-                path,
-                owner,
-                uid,
-                hint: ", or set XDG_RUNTIME_DIR to a directory of yours",
-            },
+            DomainError::NotOwned { path, owner, uid, .. } => {
+                DomainError::NotOwned { path, owner, uid, hint: ", or set XDG_RUNTIME_DIR to a directory of yours" }
+            }
             e => e,
         })?;
         Ok(&self.path)

@@ -275,7 +275,9 @@ fn open_controller_ports(cfg: &RunConfig, domain: &Domain, robot: RobotId, rejoi
         // its loop.
         let connect = placement.connect_endpoint(domain, robot);
         let net = net::network_request(&placement.controller_request(robot));
-        let security = placement.link_security(cotransport_certs::Role::Robot(robot.number()), domain)?;
+        // A restarted controller joins a run whose certificates were checked to its end.
+        let lasting_s = if rejoin { 0.0 } else { cfg.scenario.duration_s };
+        let security = placement.link_security(cotransport_certs::Role::Robot(robot.number()), domain, lasting_s)?;
         net::init_log();
         Transport::Zenoh(Box::new(
             ZenohControllerPorts::open(domain, robot.number(), &[connect], &security, wait, rejoin, &net)

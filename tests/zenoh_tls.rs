@@ -369,7 +369,7 @@ struct HostedRun {
 }
 
 impl HostedRun {
-    fn start(tag: &str, seconds: &str) -> Option<Self> {
+    fn start(tag: &str, seconds: &str, extra: &[&str]) -> Option<Self> {
         let d = domain(tag);
         let tag = common::netns::short(&d);
         let h = common::netns::hosts(&tag, 2, 4)?;
@@ -392,6 +392,7 @@ impl HostedRun {
                 .map(String::from)
                 .collect();
         args.extend(["--certs".into(), ours.display().to_string()]);
+        args.extend(extra.iter().map(|a| a.to_string()));
         args.extend(h.run_args(3, port));
         let a: Vec<&str> = args.iter().map(String::as_str).collect();
         let mut run = Started::spawn(&d, &a);
@@ -431,10 +432,6 @@ impl HostedRun {
     }
 }
 
-/// The intruders from another host (a network namespace of their own, routed to the plant's
-/// host) while each controller runs in its own: nothing gets in, and the load ends where the
-/// simulator's does. (The intruders' own processes share this machine's two cores with the
-/// run: what they cost it is printed, not judged; on a real network they are another host's.)
 #[test]
 fn certs_add_gives_a_joining_robot_its_certificate_and_keeps_the_others() {
     let (_t, tmpdir) = tmp();
@@ -473,10 +470,14 @@ fn certs_add_gives_a_joining_robot_its_certificate_and_keeps_the_others() {
     assert!(String::from_utf8_lossy(&none.stderr).contains("holds no CA to add to"));
 }
 
+/// The intruders from another host (a network namespace of their own, routed to the plant's
+/// host) while each controller runs in its own: nothing gets in, and the load ends where the
+/// simulator's does. (The intruders' own processes share this machine's two cores with the
+/// run: what they cost it is printed, not judged; on a real network they are another host's.)
 #[test]
 fn intruders_from_another_host_get_nothing() {
     let _one = one_run_at_a_time();
-    let Some(r) = HostedRun::start("zh", "8") else { return };
+    let Some(r) = HostedRun::start("zh", "8", &[]) else { return };
     let intruders = start_intruders(Some(&r.h.ns(4)), &r.h.host_ip(1), r.port, &r.d, &r.ours, &r.theirs, false);
     for (what, report) in intruders.into_iter().map(Intruder::report) {
         eprintln!("{what} (another host): {report}");
@@ -486,25 +487,52 @@ fn intruders_from_another_host_get_nothing() {
 }
 
 /// A flood of 100 TLS handshakes a second without a certificate at the plant's endpoint from
-/// another host, for 5 s of a run: every one refused, none answered, and the load ends where
-/// the simulator's does (late commands and safe-mode episodes printed, docs/ZENOH.md).
+/// another host, for 6 s of a run, and robot 2's controller killed halfway through it: every
+/// handshake refused, none answered; the restarted controller reconnects through the flood as
+/// fast as without one (Zenoh 1.10's listener paused 100 ms after each refused handshake and
+/// queued it behind them: vendor/README.md); no other robot loses its link long enough for
+/// safe mode (a growing file table once stopped every Zenoh link of the plant for 25–30 ms:
+/// `reserve_file_table`); the load ends where the simulator's does.
 #[test]
-fn a_handshake_flood_from_another_host_is_refused() {
+fn a_handshake_flood_from_another_host_is_refused_and_a_restart_gets_through() {
     let _one = one_run_at_a_time();
-    let Some(r) = HostedRun::start("zd", "8") else { return };
+    let Some(r) = HostedRun::start("zd", "10", &["--fault", "kill:robot=2,at=3.5"]) else { return };
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/flood.py");
+    let plant_fds = || {
+        let pid = processes_with(&format!("plant --expect-recorder --epoch-file {}", r.dir.display()));
+        pid.first().and_then(|p| std::fs::read_dir(format!("/proc/{p}/fd")).ok()).map_or(0, |d| d.count())
+    };
+    let fds_before = plant_fds();
     let flood = in_netns(Some(&r.h.ns(4)), "python3")
         .arg(script)
-        .args(["--host", &r.h.host_ip(1), "--port", &r.port.to_string(), "--rate", "100", "--seconds", "5"])
+        .args(["--host", &r.h.host_ip(1), "--port", &r.port.to_string(), "--rate", "100", "--seconds", "6"])
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
+    std::thread::sleep(Duration::from_secs(5));
+    let fds_during = plant_fds();
     let flooded: Value = serde_json::from_slice(&flood.wait_with_output().unwrap().stdout).unwrap();
-    eprintln!("the flood: {flooded}");
-    assert!(flooded["attempts"].as_u64().unwrap() >= 400, "{flooded}");
+    eprintln!("the flood: {flooded}; the plant's open descriptors {fds_before} before, {fds_during} 5 s into it");
+    assert!(flooded["attempts"].as_u64().unwrap() >= 500, "{flooded}");
     assert_eq!(flooded["answered"], 0, "a handshake without a certificate got in: {flooded}");
+    // Refused handshakes are let go at once, not held in a queue.
+    assert!(fds_during < fds_before + 100, "the plant holds {fds_during} descriptors (from {fds_before})");
     let log = std::fs::read_to_string(r.dir.join("logs/plant.log")).unwrap_or_default();
-    let refused = log.lines().filter(|l| l.contains("zenoh_link_tls::unicast")).count();
+    let refused = log.lines().filter(|l| l.contains("TLS handshake with") && l.contains("refused")).count();
     eprintln!("handshakes the plant's log shows refused: {refused}");
-    r.finish("8");
+    assert!(refused >= 400, "the plant's log names {refused} refused handshakes");
+    let s = r.finish("10");
+    let f = &s["faults"][0];
+    let tick = |k: &str| f[k].as_i64().unwrap_or_else(|| panic!("{k}: {f}"));
+    eprintln!(
+        "robot 2 killed at tick {}, restarted and recovered at tick {}",
+        tick("injected_tick"),
+        tick("recovered_tick")
+    );
+    assert_eq!(f["restarts"], 1, "{f}");
+    assert!(tick("recovered_tick") - tick("injected_tick") < 2000, "recovered within 2 s through the flood: {f}");
+    for i in s["incidents"].as_array().unwrap() {
+        eprintln!("incident {i}");
+        assert!(!(i["kind"] == "safe-mode" && i["robot"] != 2), "a robot the flood should not touch went safe: {i}");
+    }
 }

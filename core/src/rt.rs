@@ -105,6 +105,43 @@ fn keep_heap() {
     }
 }
 
+/// Largest file table [descriptors] [`reserve_file_table`] grows a process's to; a higher
+/// open-files limit is lowered to it (256 kB of kernel memory per process at 32 768).
+pub const FILE_TABLE_MAX: u64 = 65_536;
+
+/// Grows this process's file descriptor table, at setup, to its open-files limit (at most
+/// [`FILE_TABLE_MAX`], to which a higher soft limit is lowered), so that no descriptor it opens
+/// later grows the table: growing the table of a process with threads waits for an RCU grace
+/// period (the kernel's `expand_fdtable`), measured at 25–30 ms on this VM inside the `accept4`
+/// of a Zenoh listener under a flood of handshakes, while that thread — the one that also
+/// drives the established links' sockets — did nothing else (docs/ZENOH.md, "A flood of
+/// handshakes"). The table never shrinks. Returns the limit it now covers.
+pub fn reserve_file_table() -> std::io::Result<u64> {
+    let mut lim = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+    // SAFETY: plain system calls on values that live across them.
+    unsafe {
+        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        if lim.rlim_cur > FILE_TABLE_MAX {
+            lim.rlim_cur = FILE_TABLE_MAX;
+            if libc::setrlimit(libc::RLIMIT_NOFILE, &lim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+        }
+        let top = lim.rlim_cur.saturating_sub(1) as libc::c_int;
+        // The lowest free descriptor at or above the last one the limit allows: the table is
+        // grown to hold it (if it is in use, the table holds it already).
+        let fd = libc::fcntl(libc::STDERR_FILENO, libc::F_DUPFD_CLOEXEC, top);
+        if fd >= 0 {
+            libc::close(fd);
+        } else if std::io::Error::last_os_error().raw_os_error() != Some(libc::EMFILE) {
+            return Err(std::io::Error::last_os_error());
+        }
+    }
+    Ok(lim.rlim_cur)
+}
+
 /// Runs `f` with the calling thread pinned to `req.core` and at SCHED_FIFO
 /// `req.fifo_priority`, then restores the thread's own affinity and policy: the threads `f`
 /// spawns inherit both (glibc's default `PTHREAD_INHERIT_SCHED`; the affinity mask is always
@@ -192,6 +229,18 @@ pub fn is_fifo() -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_file_table_is_grown_to_the_limit_once() {
+        let limit = reserve_file_table().unwrap();
+        assert!(limit > 0 && limit <= FILE_TABLE_MAX);
+        // The table now holds the last descriptor the limit allows: the kernel's own count of
+        // this process's table size says so.
+        let status = std::fs::read_to_string("/proc/self/status").unwrap();
+        let fdsize: u64 = status.lines().find_map(|l| l.strip_prefix("FDSize:")).unwrap().trim().parse().unwrap();
+        assert!(fdsize >= limit, "FDSize {fdsize} < the limit {limit}");
+        assert_eq!(reserve_file_table().unwrap(), limit);
+    }
 
     #[test]
     fn impossible_requests_are_refused_before_anything_changes() {

@@ -133,6 +133,11 @@ pub fn init_log() {
 /// Opens a Zenoh peer session that listens on `listen` and connects to `connect`, with
 /// scouting off (it reaches no address it was not given), its links secured by `security`.
 pub fn open_session(listen: &[String], connect: &[String], security: &LinkSecurity) -> Result<Session, TransportError> {
+    // Zenoh opens a descriptor for every connection it accepts, from the thread that also
+    // drives the links: the table must not grow under it while the loops run.
+    if let Err(e) = rt::reserve_file_table() {
+        eprintln!("warning: the file table could not be grown before Zenoh starts ({e}): a flood of connections may delay the links");
+    }
     let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
     let mut c = zenoh::Config::default();
     for (key, value) in [

@@ -78,7 +78,12 @@ proptest! {
         for (k, &(a, b, c, missing)) in commands.iter().enumerate() {
             plant.sample_into(&mut samples);
             for i in 0..3 {
-                let cmd = RobotCommand { answers_tick: k as u64, force_n: [a, b * (i as f64 + 1.0), c], ..Default::default() };
+                let cmd = RobotCommand {
+                    answers_tick: k as u64,
+                    robot: i as u32 + 1,
+                    force_n: [a, b * (i as f64 + 1.0), c],
+                    ..Default::default()
+                };
                 gate.gate(i, (!missing).then_some(&cmd), &samples[i], &mut applied[i]);
                 prop_assert!(applied[i].iter().all(|v| v.is_finite()));
                 prop_assert!(applied[i][1].hypot(applied[i][2]) <= SafetyConfig::default().max_force_n + 1e-9

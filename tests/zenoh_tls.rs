@@ -236,6 +236,9 @@ fn an_insecure_run_admits_the_intruder() {
     let d = domain("zi");
     let (_t, dir) = tmp();
     let (run, port) = start_run(&d, &dir, &["--insecure", "--duration", "6"]);
+    // Once the run's controllers hold their robots: the intruder then takes nothing but what
+    // the flag gives away to anyone (one that comes first is admitted: docs/ZENOH.md).
+    assert!(wait_for_tick(&d, 300, Duration::from_secs(30)), "the run never ticked");
     let (what, r) = Intruder::start("plain TCP", &format!("tcp/127.0.0.1:{port}"), &d, &[], 2.0).report();
     eprintln!("{what} (--insecure): {r}");
     let out = run.wait_clean();
@@ -488,11 +491,11 @@ fn intruders_from_another_host_get_nothing() {
 
 /// A flood of 100 TLS handshakes a second without a certificate at the plant's endpoint from
 /// another host, for 6 s of a run, and robot 2's controller killed halfway through it: every
-/// handshake refused, none answered; the restarted controller reconnects through the flood as
-/// fast as without one (Zenoh 1.10's listener paused 100 ms after each refused handshake and
-/// queued it behind them: vendor/README.md); no other robot loses its link long enough for
-/// safe mode (a growing file table once stopped every Zenoh link of the plant for 25–30 ms:
-/// `reserve_file_table`); the load ends where the simulator's does.
+/// handshake refused, none answered, each in the plant's log; the plant's descriptors stay flat
+/// (Zenoh 1.10's listener, pausing 100 ms after each refusal, let them pile up: vendor/README.md);
+/// the restarted controller reconnects through the flood within 2 s; no other robot loses its
+/// link long enough for safe mode (a growing file table once stopped every Zenoh link of the
+/// plant for 25–30 ms: `reserve_file_table`); the load ends where the simulator's does.
 #[test]
 fn a_handshake_flood_from_another_host_is_refused_and_a_restart_gets_through() {
     let _one = one_run_at_a_time();

@@ -185,11 +185,13 @@ impl SafetyGate {
         &self.config
     }
 
-    /// Whether the command is one the drive may apply.
+    /// Whether the command is one robot `i`'s (0-based) drive may apply: it names that robot,
+    /// and its force is finite and within the limits.
     #[inline]
-    pub fn valid(&self, c: &RobotCommand) -> bool {
+    pub fn valid(&self, i: usize, c: &RobotCommand) -> bool {
         let f = c.force_n;
-        f.iter().all(|v| v.is_finite())
+        c.robot as usize == i + 1
+            && f.iter().all(|v| v.is_finite())
             && f[1].hypot(f[2]) <= self.config.max_force_n
             && (f[0] * self.mask[0]).abs() <= self.config.max_torque_nm
     }
@@ -200,7 +202,7 @@ impl SafetyGate {
     #[inline]
     pub fn gate(&mut self, i: usize, fresh: Option<&RobotCommand>, sample: &RobotSample, applied: &mut Planar) -> Gate {
         let (x, v) = (&sample.position(), &sample.velocity());
-        let valid = fresh.filter(|c| self.valid(c));
+        let valid = fresh.filter(|c| self.valid(i, c));
         let rejected = fresh.is_some() && valid.is_none();
         if rejected {
             self.rejected[i] += 1;
@@ -282,8 +284,9 @@ impl SafetyGate {
 mod tests {
     use super::*;
 
+    /// Robot 1's command of force `f` (the gate's robot 0).
     fn cmd(f: [f64; 3]) -> RobotCommand {
-        RobotCommand { force_n: f, ..Default::default() }
+        RobotCommand { force_n: f, robot: 1, ..Default::default() }
     }
 
     /// One robot of 1.5 kg holding 0.1 m from the load's centre, gated every millisecond.
@@ -309,7 +312,16 @@ mod tests {
             assert_eq!(a, before, "a rejected command is never applied");
             g.gate(0, Some(&cmd([0.0, 1.0, 1.0])), &s, &mut a);
         }
-        assert_eq!(g.rejected(0), 3);
+        // A command that names another robot (or none, as an all-zero one a rogue peer sends)
+        // is never applied either.
+        for robot in [0, 2] {
+            let before = a;
+            let other = RobotCommand { robot, ..cmd([0.0, 2.0, 2.0]) };
+            assert_eq!(g.gate(0, Some(&other), &s, &mut a), Gate::Rejected, "robot {robot}");
+            assert_eq!(a, before);
+            g.gate(0, Some(&cmd([0.0, 1.0, 1.0])), &s, &mut a);
+        }
+        assert_eq!(g.rejected(0), 5);
         // A torque through a point contact is not applied, so it is not limited either.
         assert_eq!(g.gate(0, Some(&cmd([1e6, 1.0, 1.0])), &s, &mut a), Gate::Applied);
     }

@@ -670,7 +670,10 @@ impl<'a> Assembler<'a> {
                     self.next,
                     "rejected",
                     robot,
-                    format!("robot {}: a command was rejected (NaN, infinite or over the limit)", i + 1),
+                    format!(
+                        "robot {}: a command was rejected (NaN, infinite, over the limit, or naming another robot)",
+                        i + 1
+                    ),
                 ));
             }
             if now.late > st.late && (st.late == 0 || now.late > st.late + 100 * (st.late / 100 + 1)) {
@@ -1073,7 +1076,12 @@ fn drain(ports: &ObserverPorts, n: usize, resume_after: Option<u64>, inbox: &mut
         });
         let _ = ports.drain_commands(i, usize::MAX, |c| {
             got = true;
-            if c.answers_tick != RobotCommand::WARMUP && new(c.answers_tick) {
+            // A command that names another robot than its service's is the plant's to reject
+            // (its telemetry counts it, `/events` says so); the bag's channels are per robot,
+            // so it is not recorded (a rogue peer's all-zero command once made the whole
+            // recording unreadable: robot 0 has no channel).
+            let addressed = c.robot as usize == i + 1;
+            if addressed && c.answers_tick != RobotCommand::WARMUP && new(c.answers_tick) {
                 inbox.commands.push((i, *c));
             }
         });

@@ -829,14 +829,16 @@ fn forward_commands(
                 c.refused.fetch_add(1, Ordering::Relaxed);
             }
             Ok(Some(sample)) => match RobotCommand::from_bytes(&sample.payload().to_bytes()) {
-                Some(cmd) => {
+                // A command must name the robot whose key it came on: one that names another
+                // (or none) is malformed, never forwarded.
+                Some(cmd) if cmd.robot as usize == robot => {
                     if port.send(&cmd).is_ok() {
                         c.commands.fetch_add(1, Ordering::Relaxed);
                     } else {
                         c.errors.fetch_add(1, Ordering::Relaxed);
                     }
                 }
-                None => {
+                _ => {
                     c.malformed.fetch_add(1, Ordering::Relaxed);
                 }
             },

@@ -619,6 +619,7 @@ impl Drop for Planted {
 fn names_another_user_made_first_are_refused_by_name_and_never_followed() {
     use std::os::unix::fs::MetadataExt;
     let (Some(attacker), Some(victim)) = (test_user(), named_user(VICTIM)) else { return };
+    let _one = one_run_at_a_time();
     let (_t, tmp) = tmp();
     let bin = exe_for(victim, &tmp);
     // The attacker's directory, open to everyone: where a followed name would write.
@@ -632,6 +633,8 @@ fn names_another_user_made_first_are_refused_by_name_and_never_followed() {
     let stage_root = PathBuf::from(format!("/dev/shm/cotransport-stage-{victim}"));
     let fixed = domain("pl");
     let page = cotransport_runtime::status::PlantStatus::path(&fixed);
+    // What an earlier, killed run of this test may have left goes first; the rest at the end.
+    drop(Planted(vec![root.clone(), stage_root.clone(), page.clone()]));
     let _planted = Planted(vec![root.clone(), stage_root.clone(), page.clone()]);
     // The attacker's commands, as the attacker.
     let attack = |script: &str| {

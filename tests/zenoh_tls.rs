@@ -333,7 +333,11 @@ fn bad_certificates_are_refused_with_exit_2_naming_the_file() {
     .unwrap();
     let d = domain("zc");
     let (_t, out_dir) = tmp();
-    let out = run(&d, &out_dir, &["--transport", "zenoh", "--certs", short.to_str().unwrap(), "--duration", "7200"]);
+    let out = run(
+        &d,
+        &out_dir,
+        &["--transport", "zenoh", "--certs", short.to_str().unwrap(), "--duration", "7200", "--no-stage"],
+    );
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("ca.pem expires at") && err.contains("before this run ends"), "{err}");

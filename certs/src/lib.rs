@@ -287,11 +287,46 @@ pub fn issue(dir: &Path, common_name: Option<&str>, stem: &str, opts: &MakeOptio
 pub fn add(dir: &Path, opts: &MakeOptions) -> Result<Vec<PathBuf>, CertError> {
     let ca_path = dir.join(CA_CERT);
     let ca_der = pem_der(&ca_path, "certificate")?;
-    let ca_end = parse_cert(&ca_path, &ca_der)?.validity().not_after.to_datetime();
+    let validity = parse_cert(&ca_path, &ca_der)?.validity().clone();
+    let (ca_start, ca_end) = (validity.not_before.to_datetime(), validity.not_after.to_datetime());
+    let now = OffsetDateTime::now_utc();
+    if now < ca_start || now > ca_end {
+        return Err(CertError::NotValidNow {
+            path: ca_path,
+            not_before: ca_start.to_string(),
+            not_after: ca_end.to_string(),
+            now: now.to_string(),
+        });
+    }
     let opts = MakeOptions { not_after: opts.not_after.min(ca_end), ..opts.clone() };
+    let roles: Vec<Role> = std::iter::once(Role::Plant).chain((1..=opts.robots).map(Role::Robot)).collect();
+    // A role with one of its two files is broken, not complete: say so rather than skip it.
+    for role in &roles {
+        match (role.cert_path(dir).exists(), role.key_path(dir).exists()) {
+            (true, false) => {
+                return Err(CertError::Io {
+                    path: role.key_path(dir),
+                    cause: format!(
+                        "missing beside {} (restore it, or remove {0} to issue the role anew)",
+                        role.cert_path(dir).display()
+                    ),
+                })
+            }
+            (false, true) => {
+                return Err(CertError::Io {
+                    path: role.cert_path(dir),
+                    cause: format!(
+                        "missing beside {} (restore it, or remove {0} to issue the role anew)",
+                        role.key_path(dir).display()
+                    ),
+                })
+            }
+            _ => {}
+        }
+    }
     let mut written = Vec::new();
-    for role in std::iter::once(Role::Plant).chain((1..=opts.robots).map(Role::Robot)) {
-        if !role.cert_path(dir).exists() && !role.key_path(dir).exists() {
+    for role in roles {
+        if !role.cert_path(dir).exists() {
             written.extend(issue(dir, Some(&role.name()), &role.name(), &opts)?);
         }
     }
@@ -396,10 +431,15 @@ pub fn check(dir: &Path, role: Role) -> Result<RoleFiles, CertError> {
     check_at(dir, role, OffsetDateTime::now_utc())
 }
 
+/// Longest run [`check_for_run`] looks ahead for [s]: 1 000 years, past any certificate's end
+/// (a longer `--duration` is checked as this long instead of overflowing the date).
+pub const LONGEST_RUN_S: f64 = 1000.0 * 365.25 * 86_400.0;
+
 /// [`check_during`] a run of `seconds` that starts now.
 pub fn check_for_run(dir: &Path, role: Role, seconds: f64) -> Result<RoleFiles, CertError> {
     let now = OffsetDateTime::now_utc();
-    check_during(dir, role, now, now + Duration::seconds_f64(seconds.max(0.0)))
+    let ahead = Duration::seconds_f64(seconds.clamp(0.0, LONGEST_RUN_S));
+    check_during(dir, role, now, now.checked_add(ahead).unwrap_or(now + Duration::days(365 * 1000)))
 }
 
 #[cfg(test)]
@@ -455,6 +495,12 @@ mod tests {
         let e = check_for_run(&dir, Role::Robot(4), month + 3600.0).unwrap_err();
         assert!(matches!(&e, CertError::ExpiresDuringRun { .. }), "{e}");
         assert!(e.to_string().contains("before this run ends"), "{e}");
+        // A role with only one of its files is an error naming the missing one.
+        fs::remove_file(Role::Robot(2).key_path(&dir)).unwrap();
+        let e = add(&dir, &long).unwrap_err();
+        assert!(e.to_string().contains("robot-2.key"), "{e}");
+        // A run longer than any date is checked, not a panic.
+        assert!(matches!(check_for_run(&dir, Role::Robot(1), 1e300), Err(CertError::ExpiresDuringRun { .. })));
         // No CA: nothing to add from.
         let empty = dir.parent().unwrap().join("empty");
         fs::create_dir(&empty).unwrap();

@@ -30,7 +30,8 @@ pub fn prepare(cfg: &RunConfig, domain: &Domain) -> Result<(), ConfigError> {
         hosts.sort();
         hosts.dedup();
         let dir = p.certs_dir(domain);
-        let days = (cfg.scenario.duration_s / 86_400.0).ceil() as u32 + RUN_CERT_MARGIN_DAYS;
+        // At most a century: a longer run's certificates end with the century (refused at start).
+        let days = (cfg.scenario.duration_s / 86_400.0).ceil().min(36_500.0) as u32 + RUN_CERT_MARGIN_DAYS;
         let opts = MakeOptions::valid_for_days(cfg.scenario.robots.len(), hosts, days);
         cotransport_certs::make(&dir, &opts)
             .map_err(|e| ConfigError::value("the run's certificates", e.to_string()))?;

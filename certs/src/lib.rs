@@ -287,41 +287,18 @@ pub fn issue(dir: &Path, common_name: Option<&str>, stem: &str, opts: &MakeOptio
 pub fn add(dir: &Path, opts: &MakeOptions) -> Result<Vec<PathBuf>, CertError> {
     let ca_path = dir.join(CA_CERT);
     let ca_der = pem_der(&ca_path, "certificate")?;
-    let validity = parse_cert(&ca_path, &ca_der)?.validity().clone();
-    let (ca_start, ca_end) = (validity.not_before.to_datetime(), validity.not_after.to_datetime());
     let now = OffsetDateTime::now_utc();
-    if now < ca_start || now > ca_end {
-        return Err(CertError::NotValidNow {
-            path: ca_path,
-            not_before: ca_start.to_string(),
-            not_after: ca_end.to_string(),
-            now: now.to_string(),
-        });
-    }
+    let ca_end = valid_during(&ca_path, &parse_cert(&ca_path, &ca_der)?, now, now)?;
     let opts = MakeOptions { not_after: opts.not_after.min(ca_end), ..opts.clone() };
     let roles: Vec<Role> = std::iter::once(Role::Plant).chain((1..=opts.robots).map(Role::Robot)).collect();
     // A role with one of its two files is broken, not complete: say so rather than skip it.
     for role in &roles {
-        match (role.cert_path(dir).exists(), role.key_path(dir).exists()) {
-            (true, false) => {
-                return Err(CertError::Io {
-                    path: role.key_path(dir),
-                    cause: format!(
-                        "missing beside {} (restore it, or remove {0} to issue the role anew)",
-                        role.cert_path(dir).display()
-                    ),
-                })
-            }
-            (false, true) => {
-                return Err(CertError::Io {
-                    path: role.cert_path(dir),
-                    cause: format!(
-                        "missing beside {} (restore it, or remove {0} to issue the role anew)",
-                        role.key_path(dir).display()
-                    ),
-                })
-            }
-            _ => {}
+        let (cert, key) = (role.cert_path(dir), role.key_path(dir));
+        if cert.exists() != key.exists() {
+            let (missing, present) = if cert.exists() { (key, cert) } else { (cert, key) };
+            let cause =
+                format!("missing beside {} (restore it, or remove {0} to issue the role anew)", present.display());
+            return Err(CertError::Io { path: missing, cause });
         }
     }
     let mut written = Vec::new();
@@ -401,29 +378,40 @@ pub fn check_during(
     if cert.verify_signature(Some(ca.public_key())).is_err() || cert.issuer() != ca.subject() {
         return Err(CertError::WrongCa { path: files.cert.clone(), ca: files.ca.clone() });
     }
-    for (path, c) in [(&files.ca, &ca), (&files.cert, &cert)] {
-        let v = c.validity();
-        let (from, to) = (v.not_before.to_datetime(), v.not_after.to_datetime());
-        if now < from || now > to {
-            return Err(CertError::NotValidNow {
-                path: path.clone(),
-                not_before: from.to_string(),
-                not_after: to.to_string(),
-                now: now.to_string(),
-            });
-        }
-        if run_end > to {
-            return Err(CertError::ExpiresDuringRun {
-                path: path.clone(),
-                not_after: to.to_string(),
-                run_end: run_end.to_string(),
-            });
-        }
-    }
+    valid_during(&files.ca, &ca, now, run_end)?;
+    valid_during(&files.cert, &cert, now, run_end)?;
     if key.public_key_raw() != cert.public_key().subject_public_key.data.as_ref() {
         return Err(CertError::KeyMismatch { cert: files.cert.clone(), key: files.key.clone() });
     }
     Ok(files)
+}
+
+/// Checks that the certificate `c` (read from `path`) is valid at `now` and still at
+/// `run_end`; returns the end of its validity.
+fn valid_during(
+    path: &Path,
+    c: &X509Certificate<'_>,
+    now: OffsetDateTime,
+    run_end: OffsetDateTime,
+) -> Result<OffsetDateTime, CertError> {
+    let v = c.validity();
+    let (from, to) = (v.not_before.to_datetime(), v.not_after.to_datetime());
+    if now < from || now > to {
+        return Err(CertError::NotValidNow {
+            path: path.to_path_buf(),
+            not_before: from.to_string(),
+            not_after: to.to_string(),
+            now: now.to_string(),
+        });
+    }
+    if run_end > to {
+        return Err(CertError::ExpiresDuringRun {
+            path: path.to_path_buf(),
+            not_after: to.to_string(),
+            run_end: run_end.to_string(),
+        });
+    }
+    Ok(to)
 }
 
 /// [`check_at`] now.

@@ -116,8 +116,8 @@ fn zerr(what: &str) -> impl Fn(zenoh::Error) -> TransportError + '_ {
 pub const DEFAULT_LOG: &str = "warn,zenoh::net::routing::interceptor::access_control=info";
 
 /// Sends Zenoh's log to stderr (the process's log in a run), filtered by `RUST_LOG` or
-/// [`DEFAULT_LOG`], plain text. Once per process, before its first session; later calls do
-/// nothing. Zenoh logs from its own threads, never from a loop.
+/// [`DEFAULT_LOG`], plain text. Once per process ([`open_session`] calls it before every
+/// session; later calls do nothing). Zenoh logs from its own threads, never from a loop.
 pub fn init_log() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG));
@@ -133,6 +133,7 @@ pub fn init_log() {
 /// Opens a Zenoh peer session that listens on `listen` and connects to `connect`, with
 /// scouting off (it reaches no address it was not given), its links secured by `security`.
 pub fn open_session(listen: &[String], connect: &[String], security: &LinkSecurity) -> Result<Session, TransportError> {
+    init_log();
     // Zenoh opens a descriptor for every connection it accepts, from the thread that also
     // drives the links: the table must not grow under it while the loops run.
     if let Err(e) = rt::reserve_file_table() {

@@ -60,19 +60,6 @@ impl LinkSecurity {
         LinkSecurity::MutualTls { files, acl: acl.into_json() }
     }
 
-    /// The endpoints' protocol: `tls`, or `tcp` when insecure.
-    pub fn protocol(&self) -> &'static str {
-        match self {
-            LinkSecurity::Insecure => "tcp",
-            LinkSecurity::MutualTls { .. } => "tls",
-        }
-    }
-
-    /// Whether the links are authenticated and encrypted.
-    pub fn is_secure(&self) -> bool {
-        matches!(self, LinkSecurity::MutualTls { .. })
-    }
-
     /// The session configuration's `(key, JSON5 value)` pairs for this security.
     pub(crate) fn config_entries(&self) -> Vec<(&'static str, String)> {
         let LinkSecurity::MutualTls { files, acl } = self else { return Vec::new() };

@@ -278,7 +278,6 @@ fn open_controller_ports(cfg: &RunConfig, domain: &Domain, robot: RobotId, rejoi
         // A restarted controller joins a run whose certificates were checked to its end.
         let lasting_s = if rejoin { 0.0 } else { cfg.scenario.duration_s };
         let security = placement.link_security(cotransport_certs::Role::Robot(robot.number()), domain, lasting_s)?;
-        net::init_log();
         Transport::Zenoh(Box::new(
             ZenohControllerPorts::open(domain, robot.number(), &[connect], &security, wait, rejoin, &net)
                 .map_err(controller_port_error)?,

@@ -180,7 +180,6 @@ fn start_bridge(cfg: &RunConfig, domain: &Domain) -> Result<Option<Bridge>> {
     let (prio, core) = (placement.controller_priority, placement.plant_core);
     let remote: Vec<usize> = placement.zenoh_robots.iter().map(|r| r.number()).collect();
     let security = placement.link_security(cotransport_certs::Role::Plant, domain, cfg.scenario.duration_s)?;
-    net::init_log();
     let b = Bridge::start(domain, &remote, &listen, &security, wait, prio, core).map_err(|e| match e {
         TransportError::Middleware { middleware: net::MIDDLEWARE, .. } => anyhow::Error::new(ConfigError::value(
             "--listen",

@@ -542,7 +542,7 @@ fn what_the_user_reaches(files: &[PathBuf], dirs: &[PathBuf]) -> Vec<String> {
   case "$f" in
     dir:*) d=${f#dir:}
       ls "$d" >/dev/null 2>&1 && echo "listed $d"
-      (: > "$d/intruder") 2>/dev/null && echo "created a file in $d" ;;
+      (: > "$d/intruder") 2>/dev/null && rm -f "$d/intruder" && echo "created a file in $d" ;;
     *) head -c1 "$f" >/dev/null 2>&1 && echo "read $f"
       (: >> "$f") 2>/dev/null && echo "opened for writing $f" ;;
   esac
@@ -592,6 +592,7 @@ fn another_user_can_neither_read_nor_write_a_running_domain() {
     // Through the tools: the user's monitor and domains do not see root's domain.
     let monitor = as_user(&bin, &[], &["monitor", rd.id(), "--batch", "--last-only", "--wait", "1"]).output().unwrap();
     assert_ne!(monitor.status.code(), Some(0), "{USER}'s monitor attached: {}", text(&monitor.stdout));
+    assert!(text(&monitor.stderr).contains("has no run descriptor"), "{}", text(&monitor.stderr));
     eprintln!("{USER}'s monitor: {}", text(&monitor.stderr).trim());
     // The run is unaffected: it completes whole, and leaves nothing.
     let out = run.wait();
@@ -651,38 +652,29 @@ fn names_another_user_made_first_are_refused_by_name_and_never_followed() {
         let out = as_named(VICTIM, &bin, &[("XDG_RUNTIME_DIR", no_xdg.as_path())], &args).output().unwrap();
         (out.status.code(), text(&out.stderr))
     };
-    let cases: Vec<(String, String, Vec<&str>, String)> = vec![
-        (
-            "the domains' root as a symbolic link".into(),
-            format!("ln -s {} {}", trap.display(), root.display()),
+    // Each root, made first as a link into the trap and as the attacker's own directory.
+    let mut cases: Vec<(String, String, Vec<&str>, String)> = Vec::new();
+    for (name, path) in [("the domains' root", &root), ("the staging root", &stage_root)] {
+        let p = path.display();
+        cases.push((
+            format!("{name} as a symbolic link"),
+            format!("ln -s {} {p}", trap.display()),
             vec![],
-            format!("{} is not a directory (a symbolic link or a file is there)", root.display()),
-        ),
-        (
-            "the domains' root as the attacker's directory".into(),
-            format!("mkdir -m 777 {}", root.display()),
+            format!("{p} is not a directory (a symbolic link or a file is there)"),
+        ));
+        cases.push((
+            format!("{name} as the attacker's directory"),
+            format!("mkdir -m 777 {p}"),
             vec![],
-            format!("{} belongs to uid {attacker}, not to you (uid {victim})", root.display()),
-        ),
-        (
-            "the staging root as a symbolic link".into(),
-            format!("ln -s {} {}", trap.display(), stage_root.display()),
-            vec![],
-            format!("{} is not a directory (a symbolic link or a file is there)", stage_root.display()),
-        ),
-        (
-            "the staging root as the attacker's directory".into(),
-            format!("mkdir -m 777 {}", stage_root.display()),
-            vec![],
-            format!("{} belongs to uid {attacker}, not to you (uid {victim})", stage_root.display()),
-        ),
-        (
-            "a domain's status page as a symbolic link to the victim's file".into(),
-            format!("ln -s {} {}", precious.display(), page.display()),
-            vec!["--domain", fixed.id()],
-            format!("domain {} is used by another user (uid {attacker})", fixed.id()),
-        ),
-    ];
+            format!("{p} belongs to uid {attacker}, not to you (uid {victim})"),
+        ));
+    }
+    cases.push((
+        "a domain's status page as a symbolic link to the victim's file".into(),
+        format!("ln -s {} {}", precious.display(), page.display()),
+        vec!["--domain", fixed.id()],
+        format!("domain {} is used by another user (uid {attacker})", fixed.id()),
+    ));
     for (n, (what, plant, extra, expected)) in cases.iter().enumerate() {
         attack(plant);
         let (code, err) = victim_run(n, extra);
@@ -694,14 +686,22 @@ fn names_another_user_made_first_are_refused_by_name_and_never_followed() {
         let in_trap: Vec<_> = std::fs::read_dir(&trap).unwrap().flatten().map(|e| e.path()).collect();
         assert!(in_trap.is_empty(), "{what}: the victim wrote into the attacker's directory: {in_trap:?}");
         assert_eq!(std::fs::read(&precious).unwrap(), b"the victim's own file", "{what}");
+        // Nothing of the refused run is left (read before the planted names go): no domain in
+        // the victim's root (or in the attacker's directory there), nothing of theirs in /dev/shm.
+        let left: Vec<_> = std::fs::read_dir(&root).into_iter().flatten().flatten().map(|e| e.path()).collect();
+        assert!(left.is_empty(), "{what}: the refused run left {left:?}");
+        let shm: Vec<_> = std::fs::read_dir(domain::SHM_DIR)
+            .unwrap()
+            .flatten()
+            .filter(|e| e.metadata().is_ok_and(|m| m.uid() == victim))
+            .map(|e| e.path())
+            .collect();
+        assert!(shm.is_empty(), "{what}: the refused run left {shm:?}");
         for p in [&root, &stage_root, &page] {
             if std::fs::symlink_metadata(p).is_ok_and(|m| m.uid() == attacker) {
                 as_root_remove(p);
             }
         }
-        // Nothing of the refused run is left: no domain of the victim's, nothing in /dev/shm.
-        let left: Vec<_> = std::fs::read_dir(&root).into_iter().flatten().flatten().map(|e| e.path()).collect();
-        assert!(left.is_empty(), "{what}: the refused run left {left:?}");
     }
     // With nothing planted, the victim's run goes (the refusals were the names', not the user's).
     let (code, err) = victim_run(cases.len(), &[]);

@@ -104,7 +104,7 @@ pub fn hosts(tag: &str, block: u8, robots: usize) -> Option<Hosts> {
     match Hosts::make(tag, block, robots) {
         Ok(h) => Some(h),
         Err(e) => {
-            eprintln!("network namespaces are not permitted here ({e}): running the same over loopback");
+            eprintln!("network namespaces are not permitted here ({e}): a test that can runs the same over loopback, one that cannot says it is skipped");
             None
         }
     }

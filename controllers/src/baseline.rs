@@ -116,6 +116,13 @@ pub struct LeaderFollowerLaw {
 
 /// The rejoin state is the follower's force law ([`ForceState::save`], 7 numbers); the leader's
 /// is stateless (zeros).
+impl LeaderFollowerLaw {
+    /// The follower's motion part: pure damping `-K_d ẋ` (it tracks no trajectory of its own).
+    fn follower_damping(&self, v: &Planar) -> Planar {
+        -self.motion.kd.component_mul(v)
+    }
+}
+
 impl ControlLaw for LeaderFollowerLaw {
     const REJOIN_WORDS: usize = ForceState::WORDS;
 
@@ -127,7 +134,7 @@ impl ControlLaw for LeaderFollowerLaw {
             Role::Leader => {
                 self.motion.force(&x, &self.trajectory.desired(t_local_s), &v) + self.force.setpoint_world(x[0])
             }
-            Role::Follower => -self.motion.kd.component_mul(&v) + self.force.step(sample),
+            Role::Follower => self.follower_damping(&v) + self.force.step(sample),
         };
         RobotCommand::new(sample.tick, u)
     }
@@ -162,7 +169,7 @@ impl ControlLaw for LeaderFollowerLaw {
     /// its trajectory still steps by `K_p` times that distance.
     fn start_from(&mut self, sample: &RobotSample, _t_local_s: f64) {
         if self.role == Role::Follower {
-            let damping = -self.motion.kd.component_mul(&sample.velocity());
+            let damping = self.follower_damping(&sample.velocity());
             self.force.start_from(sample.position[0], &(sample.force() - damping));
         }
     }

@@ -140,6 +140,8 @@ fn assert_kept_out(what: &str, r: &Value) {
     }
     if what.starts_with("robot-3") {
         assert!(samples.keys().all(|k| k == "3"), "{what}: {r}");
+        // It got in (a valid certificate): what it was kept from, the access control kept it from.
+        assert_eq!(r["plant_token_seen"], 1, "{what} never reached the plant, so its refusals prove nothing: {r}");
     } else {
         assert!(samples.is_empty(), "{what}: {r}");
         assert_eq!(r["plant_token_seen"], 0, "{what} reached the plant: {r}");
@@ -189,6 +191,11 @@ fn intruders_at_the_plants_endpoint_get_nothing_and_move_nothing() {
     let (_t, dir) = tmp();
     let (run, port) = start_run(&d, &dir, &["--certs", ours.to_str().unwrap(), "--duration", "8"]);
     let intruders = start_intruders(None, "127.0.0.1", port, &d, &ours, &theirs, true);
+    // An unauthenticated client chooses the server's key exchange: the plant offers only the
+    // fast ones (transport-zenoh's install_tls_provider; P-384 cost ~1 ms a refused handshake).
+    let default = key_exchange_with(port, None);
+    assert!(default.as_deref().is_some_and(|k| k.starts_with("X25519")), "OpenSSL's default got {default:?}");
+    assert_eq!(key_exchange_with(port, Some("P-384")), None, "the plant agreed to P-384");
     for (what, r) in intruders.into_iter().map(Intruder::report) {
         eprintln!("{what}: {r}");
         assert_kept_out(what, &r);
@@ -475,7 +482,24 @@ fn every_role_certificate_is_judged_by_openssl() {
         assert!(san.contains("IP Address:10.0.0.1") && san.contains("DNS:localhost"), "{role}: {san}");
         let (ok, said) = openssl(&["verify", "-CAfile", c, "-attime", &after_end, a]);
         assert!(!ok && said.contains("expired"), "{role} verifies after its end: {said}");
+        // P-256 keys (certs::KEY_ALGORITHM): a P-384 key made each handshake several times dearer.
+        let (_, text) = openssl(&["x509", "-in", a, "-noout", "-text"]);
+        assert!(text.contains("ASN1 OID: prime256v1"), "{role}'s key is not P-256: {text}");
     }
+}
+
+/// The key exchange the plant's TLS endpoint at `port` agrees to with OpenSSL's client offering
+/// `groups` (OpenSSL's default list when `None`): its "Server Temp Key" line, or `None` when it
+/// agrees to none (the handshake refused before any key exchange).
+fn key_exchange_with(port: u16, groups: Option<&str>) -> Option<String> {
+    let mut c = Command::new("openssl");
+    c.args(["s_client", "-connect", &format!("127.0.0.1:{port}")]);
+    if let Some(g) = groups {
+        c.args(["-groups", g]);
+    }
+    let out = c.stdin(Stdio::null()).output().unwrap();
+    let said = String::from_utf8_lossy(&out.stdout).into_owned();
+    said.lines().find_map(|l| l.strip_prefix("Server Temp Key: ")).map(str::to_owned)
 }
 
 #[test]
@@ -532,9 +556,21 @@ fn intruders_from_another_host_get_nothing() {
     r.finish("8");
 }
 
+/// The refused handshakes and the connections closed unread (a source over its limit) that a
+/// plant's log names (vendor/README.md).
+fn refusals_logged(log: &str) -> (u64, u64) {
+    let lines = log.lines().filter(|l| l.contains("TLS handshake with") && l.contains("refused"));
+    lines.fold((0, 0), |(handshakes, closed), l| {
+        let n =
+            l.split_once(" connections from ").and_then(|(before, _)| before.rsplit(' ').next()?.parse::<u64>().ok());
+        (handshakes + 1, closed + n.unwrap_or(0))
+    })
+}
+
 /// A flood of 100 TLS handshakes a second without a certificate at the plant's endpoint from
 /// another host, for 6 s of a run, and robot 2's controller killed halfway through it: every
-/// handshake refused, none answered, each in the plant's log; the plant's descriptors stay flat
+/// attempt refused, none answered, each in the plant's log, at most 10 handshakes a second done
+/// (the rest closed unread by the per-source limit); the plant's descriptors stay flat
 /// (Zenoh 1.10's listener, pausing 100 ms after each refusal, let them pile up: vendor/README.md);
 /// the restarted controller reconnects through the flood within 2 s; no other robot loses its
 /// link long enough for safe mode (a growing file table once stopped every Zenoh link of the
@@ -568,10 +604,15 @@ fn a_handshake_flood_from_another_host_is_refused_and_a_restart_gets_through() {
     // Refused handshakes are let go at once, not held in a queue.
     assert!(fds_during < fds_before + 100, "the plant holds {fds_during} descriptors (from {fds_before})");
     let log = std::fs::read_to_string(r.dir.join("logs/plant.log")).unwrap_or_default();
-    let refused = log.lines().filter(|l| l.contains("TLS handshake with") && l.contains("refused")).count();
-    eprintln!("handshakes the plant's log shows refused: {refused}");
-    // A client that gave up before its handshake began leaves no line; nearly all get one.
-    assert!(refused as u64 * 10 >= attempts * 9, "the plant's log names {refused} of {attempts} refused handshakes");
+    let (handshakes, closed) = refusals_logged(&log);
+    eprintln!("the plant's log: {handshakes} handshakes refused, {closed} connections closed unread");
+    // A client that gave up before its handshake began leaves no line, nor do the connections
+    // closed after the last refusal (fewer than a second's allowance); nearly all are logged.
+    assert!((handshakes + closed) * 10 >= attempts * 9, "the plant's log names {handshakes} + {closed} of {attempts}");
+    // One source gets 10 failed handshakes a second and a burst of 10 (vendor/README.md): the
+    // rest of its connections are closed before any TLS work.
+    assert!(handshakes <= 10 * 7 + 10, "{handshakes} handshakes of one source in 6 s");
+    assert!(closed > 0, "the limit closed none of {attempts} connections");
     let s = r.finish("10");
     let f = &s["faults"][0];
     let tick = |k: &str| f[k].as_i64().unwrap_or_else(|| panic!("{k}: {f}"));

@@ -29,6 +29,11 @@ pub const CA_CERT: &str = "ca.pem";
 pub const CA_KEY: &str = "ca.key";
 /// How long [`make`]'s certificates are valid by default [days].
 pub const DEFAULT_VALID_DAYS: u32 = 365;
+/// Every key's algorithm: ECDSA on P-256 with SHA-256. rcgen 0.14's default is P-384, which ring
+/// computes without optimized code: with P-384 keys and key exchange a refused handshake cost
+/// the plant's Zenoh acceptor 1.0 ms on the loop's core, with P-256 keys and X25519 0.37 ms
+/// (docs/ZENOH.md, "A flood of handshakes").
+pub const KEY_ALGORITHM: &rcgen::SignatureAlgorithm = &rcgen::PKCS_ECDSA_P256_SHA256;
 
 /// What a certificate may do: the plant's bridge, or robot `i`'s controller (1-based).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -227,7 +232,7 @@ pub fn make(dir: &Path, opts: &MakeOptions) -> Result<Vec<PathBuf>, CertError> {
         fs::create_dir_all(dir).map_err(io(dir))?;
         fs::set_permissions(dir, fs::Permissions::from_mode(0o700)).map_err(io(dir))?;
     }
-    let ca_key = KeyPair::generate().map_err(make_err)?;
+    let ca_key = KeyPair::generate_for(KEY_ALGORITHM).map_err(make_err)?;
     let mut ca = CertificateParams::default();
     ca.distinguished_name.push(DnType::CommonName, "cotransport CA");
     ca.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
@@ -255,7 +260,7 @@ fn write_leaf(
     stem: &str,
     opts: &MakeOptions,
 ) -> Result<[PathBuf; 2], CertError> {
-    let key = KeyPair::generate().map_err(make_err)?;
+    let key = KeyPair::generate_for(KEY_ALGORITHM).map_err(make_err)?;
     let cert = leaf_params(common_name, opts)?.signed_by(&key, issuer).map_err(make_err)?;
     let (cert_path, key_path) = (dir.join(format!("{stem}.pem")), dir.join(format!("{stem}.key")));
     write_file(&key_path, &key.serialize_pem(), 0o600)?;

@@ -5,7 +5,12 @@ ssl), which the plant's mutual TLS must refuse. Prints one JSON object: the atte
 were refused (an error, an alert or a timeout of 1 s on the handshake or the first read), and
 how many got an answer (a Zenoh frame: the plant let one in).
 
-    python3 flood.py --host 169.254.11.1 --port 7447 [--rate 100] [--seconds 5]
+    python3 flood.py --host 169.254.11.1 --port 7447 [--rate 100] [--seconds 5] [--sources N]
+
+--sources N (a loopback target only) spreads the connections over N source addresses,
+127.0.1.1 … 127.0.1.N, as a flood from N hosts: the plant's listener penalizes a source whose
+handshake failed (vendor/README.md), so one source costs it a handshake a second at most and N
+sources cost it up to N.
 """
 
 import argparse
@@ -23,6 +28,7 @@ def main():
     p.add_argument("--port", type=int, required=True)
     p.add_argument("--rate", type=float, default=100.0)
     p.add_argument("--seconds", type=float, default=5.0)
+    p.add_argument("--sources", type=int, default=0)
     args = p.parse_args()
     ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
     ctx.check_hostname = False
@@ -30,10 +36,11 @@ def main():
     lock = threading.Lock()
     counts = {"refused": 0, "answered": 0}
 
-    def attempt():
+    def attempt(n):
         outcome = "refused"
+        source = ("127.0.1.%d" % (1 + n % args.sources), 0) if args.sources else None
         try:
-            with socket.create_connection((args.host, args.port), timeout=1.0) as raw:
+            with socket.create_connection((args.host, args.port), timeout=1.0, source_address=source) as raw:
                 with ctx.wrap_socket(raw) as tls:
                     tls.settimeout(1.0)
                     if tls.recv(1):
@@ -48,7 +55,7 @@ def main():
     while time.monotonic() - start < args.seconds:
         due = start + len(threads) / args.rate
         time.sleep(max(0.0, due - time.monotonic()))
-        t = threading.Thread(target=attempt, daemon=True)
+        t = threading.Thread(target=attempt, args=(len(threads),), daemon=True)
         t.start()
         threads.append(t)
     for t in threads:

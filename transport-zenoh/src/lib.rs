@@ -130,10 +130,30 @@ pub fn init_log() {
     let _ = tracing_subscriber::util::SubscriberInitExt::try_init(subscriber);
 }
 
+/// Installs the process's TLS crypto provider before Zenoh builds its TLS configurations:
+/// ring's (Zenoh's own choice), with only the fast key exchanges, X25519 then P-256. A TLS 1.3
+/// server takes the first group in the *client's* list that it supports, so an unauthenticated
+/// client picks the server's work: rustls 0.23's ring provider also offers P-384, for which
+/// ring has no optimized code, and a flood client asking for it (OpenSSL's does) cost the
+/// plant's Zenoh accept thread ~1 ms per refused handshake on the loop's core; the handshake
+/// with X25519 costs a fraction of that (docs/ZENOH.md, "A flood of handshakes"). Zenoh installs ring's
+/// default only where none is installed yet.
+// ring's provider is deprecated in rustls 0.23.49 for lacking post-quantum key exchange; it is
+// the provider Zenoh 1.10 itself installs, and aws-lc-rs would add a C toolchain to the build.
+#[allow(deprecated)]
+fn install_tls_provider() {
+    use rustls::crypto::ring::{default_provider, kx_group};
+    let provider =
+        rustls::crypto::CryptoProvider { kx_groups: vec![kx_group::X25519, kx_group::SECP256R1], ..default_provider() };
+    // Once per process: a second session finds it installed.
+    let _ = provider.install_default();
+}
+
 /// Opens a Zenoh peer session that listens on `listen` and connects to `connect`, with
 /// scouting off (it reaches no address it was not given), its links secured by `security`.
 pub fn open_session(listen: &[String], connect: &[String], security: &LinkSecurity) -> Result<Session, TransportError> {
     init_log();
+    install_tls_provider();
     // Zenoh opens a descriptor for every connection it accepts, from the thread that also
     // drives the links: the table must not grow under it while the loops run.
     if let Err(e) = rt::reserve_file_table() {

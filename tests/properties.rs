@@ -75,8 +75,12 @@ proptest! {
         let mut gate = s.safety_gate();
         let mut applied = vec![Vector3::zeros(); 3];
         let mut samples = vec![cotransport_runtime::RobotSample::default(); 3];
+        let mut readings = vec![cotransport_hardware::Reading::default(); 3];
         for (k, &(a, b, c, missing)) in commands.iter().enumerate() {
-            plant.sample_into(&mut samples);
+            plant.read_into(&mut readings);
+            for (o, r) in samples.iter_mut().zip(&readings) {
+                (o.position, o.velocity, o.force_n) = (r.position, r.velocity, r.force_n);
+            }
             for i in 0..3 {
                 let cmd = RobotCommand {
                     answers_tick: k as u64,

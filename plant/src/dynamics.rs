@@ -3,7 +3,7 @@
 //! `f_i = F_i − M_i (A_i ẍ_c + Ȧ_i ẋ_c)` (the force robot `i` exerts on the load, eq. (7)
 //! with `m_i ẍ_i = F_i − f_i`), integrated by classical RK4 with the commands held constant.
 
-use cotransport_core::RobotSample;
+use cotransport_hardware::{GroundTruth, Hardware, HardwareFault, Reading, TimeBase};
 use cotransport_kinematics::{attachment_pose, jacobian, ContactModel, Grasp, Planar};
 use nalgebra::{Vector2, Vector3};
 use thiserror::Error;
@@ -34,14 +34,7 @@ pub struct RobotBody {
     pub inertia_kg_m2: f64,
 }
 
-/// The load's state: its pose `x_c = (θ, x, y)` and velocity `ẋ_c`.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct LoadState {
-    /// `x_c` [rad, m, m].
-    pub pose: Planar,
-    /// `ẋ_c` [rad/s, m/s, m/s].
-    pub velocity: Planar,
-}
+pub use cotransport_hardware::LoadState;
 
 /// Why a plant cannot be built.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -273,12 +266,6 @@ pub struct Plant {
     sensor: ForceSensor,
     /// Steps taken so far (`k` of the next sample).
     tick: u64,
-    /// The last sample's readings per robot: wrist angle and measured force (for the
-    /// integrating channel).
-    readings: Vec<(f64, Planar)>,
-    /// The integrating channel per robot, contact frame and world frame:
-    /// `Σ_{j<k} T R(θ_j)ᵀ f_j` and `Σ_{j<k} T f_j` over the readings [N s].
-    integral: Vec<(Planar, Planar)>,
 }
 
 impl Plant {
@@ -294,17 +281,7 @@ impl Plant {
             return Err(PlantError::BadTiming { period_s, substeps });
         }
         let n = model.robots.len();
-        Ok(Self {
-            forces: vec![Vector3::zeros(); n],
-            model,
-            state: initial,
-            period_s,
-            substeps,
-            sensor,
-            tick: 0,
-            readings: vec![(0.0, Vector3::zeros()); n],
-            integral: vec![(Vector3::zeros(), Vector3::zeros()); n],
-        })
+        Ok(Self { forces: vec![Vector3::zeros(); n], model, state: initial, period_s, substeps, sensor, tick: 0 })
     }
 
     /// The model.
@@ -332,32 +309,23 @@ impl Plant {
         self.period_s
     }
 
-    /// Step 1 of docs/DESIGN.md, "The tick": every robot's sample `y_k,i = (x_i(t_k), ẋ_i(t_k), f_i(t_k⁻))`,
-    /// the force through the sensor model, with the sensor's integrating channel over the
-    /// readings of every earlier sample ([`RobotSample::force_integral_ns`]).
-    pub fn sample_into(&mut self, out: &mut [RobotSample]) {
+    /// Step 1 of docs/DESIGN.md, "The tick": every robot's reading `y_k,i = (x_i(t_k), ẋ_i(t_k),
+    /// f_i(t_k⁻))`, the force through the sensor model.
+    pub fn read_into(&mut self, out: &mut [Reading]) {
         let k = self.tick;
-        let t = k as f64 * self.period_s;
         let st = &self.state;
         let (sin, cos) = st.pose[0].sin_cos();
         let w = st.velocity[0];
-        for (i, (body, o)) in self.model.robots.iter().zip(out.iter_mut()).enumerate() {
+        let measured_ns = (k as f64 * self.period_s * 1e9).round() as u64;
+        for (body, o) in self.model.robots.iter().zip(out.iter_mut()) {
             let (rx, ry) = (body.attach_m.x, body.attach_m.y);
             // φ_i (eq. (2)) and A_i ẋ_c (eqs. (3), (4)) with one sin_cos for all robots.
             let (a1, a2) = (sin * rx + cos * ry, -cos * rx + sin * ry);
-            o.tick = k;
-            o.t_s = t;
             o.position = [st.pose[0], st.pose[1] - (cos * rx - sin * ry), st.pose[2] - (sin * rx + cos * ry)];
             o.velocity = [w, st.velocity[1] + a1 * w, st.velocity[2] + a2 * w];
-            o.robot = i as u32 + 1;
-            o.flags = 0;
+            o.measured_ns = measured_ns;
         }
         self.sensor.read_into(k, &self.forces, self.model.mask, out);
-        for ((o, r), (contact, world)) in out.iter_mut().zip(self.readings.iter_mut()).zip(&self.integral) {
-            *r = (o.position[0], o.force());
-            o.force_integral_ns = (*contact).into();
-            o.force_integral_world_ns = (*world).into();
-        }
     }
 
     /// Step 4 of docs/DESIGN.md, "The tick": integrate `[t_k, t_{k+1})` with `applied` held, then store
@@ -368,11 +336,47 @@ impl Plant {
             self.state = self.model.rk4(&self.state, applied, h);
         }
         self.model.contact_forces(&self.state, applied, &mut self.forces);
-        for ((theta, f), (contact, world)) in self.readings.iter().zip(self.integral.iter_mut()) {
-            *contact += cotransport_kinematics::to_contact(*theta, f) * self.period_s;
-            *world += f * self.period_s;
-        }
         self.tick += 1;
+    }
+}
+
+/// The built-in physics as the plant's hardware: a simulation (its time pauses with its
+/// process), with ground truth. Its reads and writes never fail.
+impl Hardware for Plant {
+    fn time_base(&self) -> TimeBase {
+        TimeBase::Simulated
+    }
+
+    fn robots(&self) -> usize {
+        self.model.robots.len()
+    }
+
+    #[inline]
+    fn read(&mut self, _k: u64, out: &mut [Reading]) -> Result<(), HardwareFault> {
+        self.read_into(out);
+        Ok(())
+    }
+
+    #[inline]
+    fn write(&mut self, _k: u64, forces_n: &[Planar], _safe: &[bool]) -> Result<(), HardwareFault> {
+        self.step(forces_n);
+        Ok(())
+    }
+
+    fn ground_truth(&self) -> Option<GroundTruth<'_>> {
+        Some(GroundTruth { load: &self.state, true_forces_n: &self.forces })
+    }
+
+    /// From a copy, so that the sensor's noise stream is drawn for the run's readings only (as
+    /// in the simulator, which never calls this).
+    fn read_before_start(&mut self, out: &mut [Reading]) -> Result<(), HardwareFault> {
+        self.clone().read_into(out);
+        Ok(())
+    }
+
+    /// Steps a copy: the integrator's code path, the state unchanged.
+    fn rehearse(&mut self, forces_n: &[Planar]) {
+        self.clone().step(forces_n);
     }
 }
 
@@ -522,11 +526,11 @@ mod tests {
         let m = model(ContactModel::Rigid, true);
         let s = LoadState { pose: Vector3::new(0.7, 0.1, -0.2), velocity: Vector3::new(-1.1, 0.3, 0.2) };
         let mut plant = Plant::new(m.clone(), s, 1e-3, 1, ForceSensor::ideal(3)).unwrap();
-        let mut y = vec![RobotSample::default(); 3];
-        plant.sample_into(&mut y);
+        let mut y = vec![Reading::default(); 3];
+        plant.read_into(&mut y);
         for (i, yi) in y.iter().enumerate() {
-            assert!((yi.position() - m.robot_pose(i, &s)).norm() < 1e-15);
-            assert!((yi.velocity() - m.robot_velocity(i, &s)).norm() < 1e-15);
+            assert!((Vector3::from(yi.position) - m.robot_pose(i, &s)).norm() < 1e-15);
+            assert!((Vector3::from(yi.velocity) - m.robot_velocity(i, &s)).norm() < 1e-15);
         }
     }
 
@@ -534,12 +538,12 @@ mod tests {
     fn first_two_samples_carry_zero_force_at_rest() {
         let mut plant =
             Plant::new(model(ContactModel::Point, true), LoadState::default(), 1e-3, 1, ForceSensor::ideal(3)).unwrap();
-        let mut y = vec![RobotSample::default(); 3];
-        plant.sample_into(&mut y);
-        assert!(y.iter().all(|s| s.force_n == [0.0; 3] && s.tick == 0));
+        let mut y = vec![Reading::default(); 3];
+        plant.read_into(&mut y);
+        assert!(y.iter().all(|s| s.force_n == [0.0; 3] && s.measured_ns == 0));
         plant.step(&[Vector3::zeros(); 3]);
-        plant.sample_into(&mut y);
-        assert!(y.iter().all(|s| s.force_n == [0.0; 3] && s.tick == 1 && s.t_s == 1e-3));
+        plant.read_into(&mut y);
+        assert!(y.iter().all(|s| s.force_n == [0.0; 3] && s.measured_ns == 1_000_000));
     }
 
     #[test]

@@ -33,7 +33,9 @@ use cotransport_core::{monotonic_ns, PlantTelemetry, RobotCommand, RobotSample, 
 use cotransport_kinematics::Planar;
 use nalgebra::Vector3;
 
-use crate::dynamics::{LoadState, Plant};
+use cotransport_hardware::{Hardware, LoadState, Reading};
+
+use crate::dynamics::Plant;
 use crate::safety::{Gate, SafetyGate};
 
 /// What the plant does when a tick cannot start on time (docs/DESIGN.md, "Stalls are the
@@ -65,11 +67,13 @@ impl OverrunPolicy {
 }
 
 /// How the loop runs.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct PlantLoopConfig {
     /// Ticks to run.
     pub ticks: u64,
-    /// Period [ns].
+    /// Period `T` [s] (the samples' `t_s = k · T`).
+    pub period_s: f64,
+    /// Period [ns], `T` rounded to the nanosecond (the grid's).
     pub period_ns: u64,
     /// Ticks after which the allocation counter's baseline is taken.
     pub warmup_ticks: u64,
@@ -90,9 +94,11 @@ pub struct PlantLoopConfig {
 impl PlantLoopConfig {
     /// A configuration with the contract's defaults: `delay`, a stall from 200 µs (or a fifth
     /// of the period), at most 2 s of waiting for a stalled core, no stall watch.
-    pub fn new(ticks: u64, period_ns: u64, warmup_ticks: u64) -> Self {
+    pub fn new(ticks: u64, period_s: f64, warmup_ticks: u64) -> Self {
+        let period_ns = (period_s * 1e9).round() as u64;
         Self {
             ticks,
+            period_s,
             period_ns,
             warmup_ticks,
             overrun: OverrunPolicy::Delay,
@@ -237,10 +243,25 @@ pub struct Published {
 /// commands that answer the previous sample through the watchdog, sample, integrate, publish
 /// and wake. [`PlantRun::poll`] calls it once a tick may go, on the real clock in a real-time
 /// run ([`WarmPlant::run`]) and on the simulator's stepped clock. Allocated in
-/// [`PlantTick::new`]; no method allocates.
+/// [`PlantTick::new`]; no method allocates. The robots are its [`Hardware`] (the built-in
+/// physics, [`Plant`], unless a plant program brings its own).
 #[derive(Clone, Debug)]
-pub struct PlantTick {
-    plant: Plant,
+pub struct PlantTick<H: Hardware = Plant> {
+    hardware: H,
+    /// Period `T` [s].
+    period_s: f64,
+    /// The next tick to work (`k` of its sample).
+    next_tick: u64,
+    /// This tick's readings, as the hardware gave them.
+    readings: Vec<Reading>,
+    /// The force sensor's integrating channel per robot, contact frame and world frame:
+    /// `Σ_{j<k} T R(θ_j)ᵀ f_j` and `Σ_{j<k} T f_j` over the readings [N s]
+    /// ([`RobotSample::force_integral_ns`]).
+    integral: Vec<(Planar, Planar)>,
+    /// Per robot: in safe mode (what [`Hardware::write`] is told).
+    safe: Vec<bool>,
+    /// Failed reads and writes ([`Hardware`]'s faults).
+    hardware_faults: u64,
     samples: Vec<RobotSample>,
     applied: Vec<Planar>,
     applied_answers: Vec<u64>,
@@ -257,15 +278,21 @@ pub struct PlantTick {
     sampled: LoadState,
 }
 
-impl PlantTick {
-    /// The work of `plant`'s ticks through `safety`, at rest before tick 0.
-    pub fn new(plant: Plant, safety: SafetyGate) -> Self {
-        let n = plant.model().robots().len();
+impl<H: Hardware> PlantTick<H> {
+    /// The work of `hardware`'s ticks of `period_s` through `safety`, at rest before tick 0.
+    pub fn new(hardware: H, period_s: f64, safety: SafetyGate) -> Self {
+        let n = hardware.robots();
         let mut telemetry = Box::<PlantTelemetry>::default();
         telemetry.robots = n as u32;
         Self {
-            sampled: *plant.state(),
-            plant,
+            sampled: hardware.ground_truth().map_or_else(LoadState::default, |g| *g.load),
+            hardware,
+            period_s,
+            next_tick: 0,
+            readings: vec![Reading::default(); n],
+            integral: vec![(Vector3::zeros(), Vector3::zeros()); n],
+            safe: vec![false; n],
+            hardware_faults: 0,
             samples: vec![RobotSample::default(); n],
             applied: vec![Vector3::zeros(); n],
             applied_answers: vec![u64::MAX; n],
@@ -278,14 +305,24 @@ impl PlantTick {
         }
     }
 
-    /// The plant (its state is `x_{k+1}` once tick `k` is worked).
-    pub fn plant(&self) -> &Plant {
-        &self.plant
+    /// The hardware (a simulation's state is `x_{k+1}` once tick `k` is worked).
+    pub fn hardware(&self) -> &H {
+        &self.hardware
     }
 
     /// The next tick to work.
     pub fn tick(&self) -> u64 {
-        self.plant.tick()
+        self.next_tick
+    }
+
+    /// Period `T` [s].
+    pub fn period_s(&self) -> f64 {
+        self.period_s
+    }
+
+    /// The hardware's failed reads and writes so far.
+    pub fn hardware_faults(&self) -> u64 {
+        self.hardware_faults
     }
 
     /// The samples `y_k` of the last tick worked, as published.
@@ -370,8 +407,7 @@ impl PlantTick {
         let model_from = clock.now_ns();
         let n = self.samples.len();
         // 1. sample y_k (the robots' own poses, velocities and forces at t_k).
-        self.sampled = *self.plant.state();
-        self.plant.sample_into(&mut self.samples);
+        self.read_samples(k);
         // 3. the commands answering sample k − 1 (taken before, none is due before tick 1);
         //    through the watchdog: a missing one is held, an invalid one rejected, a robot
         //    lost for too long put in safe mode.
@@ -391,7 +427,10 @@ impl PlantTick {
         //    the controllers (on its core, at lower priority) then run at once. The samples
         //    are y_k either way; integrating first changes no number.
         if input.flags & RobotSample::FLAG_STOP == 0 {
-            self.plant.step(&self.applied);
+            if self.hardware.write(k, &self.applied, &self.safe).is_err() {
+                self.hardware_faults += 1;
+            }
+            self.next_tick = k + 1;
         }
         // 2. publish y_k and wake the controllers, each sample stamped as it goes out.
         for s in self.samples.iter_mut() {
@@ -413,6 +452,43 @@ impl PlantTick {
         Published { first_ns: first, woken_ns: woken, wake_calls: calls }
     }
 
+    /// Step 1 of docs/DESIGN.md, "The tick": every robot's sample `y_k` from the hardware's
+    /// readings, with the integrating channel over the readings of every earlier sample; the
+    /// load at `t_k` kept if the hardware knows it.
+    #[inline]
+    fn read_samples(&mut self, k: u64) {
+        if self.hardware.read(k, &mut self.readings).is_err() {
+            self.hardware_faults += 1;
+        }
+        if let Some(truth) = self.hardware.ground_truth() {
+            self.sampled = *truth.load;
+        }
+        self.fill_samples(k);
+        for (r, (contact, world)) in self.readings.iter().zip(self.integral.iter_mut()) {
+            let f = Vector3::from(r.force_n);
+            *contact += cotransport_kinematics::to_contact(r.position[0], &f) * self.period_s;
+            *world += f * self.period_s;
+        }
+    }
+
+    /// The samples of tick `k` from the readings, with the integrating channel so far.
+    #[inline]
+    fn fill_samples(&mut self, k: u64) {
+        let t = k as f64 * self.period_s;
+        let parts = self.samples.iter_mut().zip(&self.readings).zip(&self.integral);
+        for (i, ((o, r), (contact, world))) in parts.enumerate() {
+            o.tick = k;
+            o.t_s = t;
+            o.position = r.position;
+            o.velocity = r.velocity;
+            o.force_n = r.force_n;
+            o.robot = i as u32 + 1;
+            o.flags = 0;
+            o.force_integral_ns = (*contact).into();
+            o.force_integral_world_ns = (*world).into();
+        }
+    }
+
     /// The telemetry of tick `k`: the state at `t_k`, `f(t_k⁻)`, and what acts during
     /// `[t_k, t_{k+1})`.
     #[inline]
@@ -420,7 +496,7 @@ impl PlantTick {
         let t = &mut self.telemetry;
         let state = &self.sampled;
         t.tick = k;
-        t.t_s = k as f64 * self.plant.period_s();
+        t.t_s = k as f64 * self.period_s;
         t.flags = input.flags;
         t.pose = state.pose.into();
         t.velocity = state.velocity.into();
@@ -432,9 +508,10 @@ impl PlantTick {
         t.slip_ns = input.slip_ns;
         t.stall_delay_ns = input.stall_delay_ns;
         t.allocations = input.allocations;
+        let truth = self.hardware.ground_truth();
         for i in 0..self.samples.len() {
             t.applied_n[i] = self.applied[i].into();
-            t.true_force_n[i] = self.plant.true_forces()[i].into();
+            t.true_force_n[i] = truth.map_or([f64::NAN; 3], |g| g.true_forces_n[i].into());
             t.late[i] = self.late[i];
             t.applied_answers[i] = self.applied_answers[i];
             t.rejected[i] = self.safety.rejected(i);
@@ -505,7 +582,8 @@ impl PlantTick {
                     }
                 }
             }
-            if self.safety.is_safe(i) {
+            self.safe[i] = self.safety.is_safe(i);
+            if self.safe[i] {
                 self.samples[i].flags |= RobotSample::FLAG_SAFE_MODE;
             }
         }
@@ -519,8 +597,8 @@ impl PlantTick {
 /// [`PlantRun::poll`], driven by the real clock ([`WarmPlant::run`]) or by the simulator's
 /// stepped clock ([`PlantLoop::start_unwarmed`]). The same code decides both: the stall and slip
 /// rules, the wait for a missing answer, the flags, the report.
-pub struct PlantLoop<'a, T: PlantTransport> {
-    work: PlantTick,
+pub struct PlantLoop<'a, T: PlantTransport, H: Hardware = Plant> {
+    work: PlantTick<H>,
     transport: T,
     config: PlantLoopConfig,
     stalls: Option<StallView>,
@@ -528,24 +606,25 @@ pub struct PlantLoop<'a, T: PlantTransport> {
     stop: &'a AtomicBool,
 }
 
-impl<'a, T: PlantTransport> PlantLoop<'a, T> {
-    /// A loop for `plant` over `transport`; it stops at the next tick once `stop` is set.
-    pub fn new(plant: Plant, transport: T, safety: SafetyGate, config: PlantLoopConfig, stop: &'a AtomicBool) -> Self {
-        let n = plant.model().robots().len();
+impl<'a, T: PlantTransport, H: Hardware> PlantLoop<'a, T, H> {
+    /// A loop for `hardware` over `transport`; it stops at the next tick once `stop` is set.
+    pub fn new(hardware: H, transport: T, safety: SafetyGate, config: PlantLoopConfig, stop: &'a AtomicBool) -> Self {
+        let n = hardware.robots();
         assert!(n <= MAX_RT_ROBOTS, "at most {MAX_RT_ROBOTS} robots in a real-time domain");
-        Self::for_simulation(plant, transport, safety, config, stop)
+        Self::for_simulation(hardware, transport, safety, config, stop)
     }
 
     /// [`PlantLoop::new`] without the real-time domain's robot limit: the simulator's, whose
     /// in-process transport has none.
     pub fn for_simulation(
-        plant: Plant,
+        hardware: H,
         transport: T,
         safety: SafetyGate,
         config: PlantLoopConfig,
         stop: &'a AtomicBool,
     ) -> Self {
-        Self { work: PlantTick::new(plant, safety), transport, config, stalls: None, status: None, stop }
+        let work = PlantTick::new(hardware, config.period_s, safety);
+        Self { work, transport, config, stalls: None, status: None, stop }
     }
 
     /// Reads the stall watch's stamps when a command is missing (without it, only the
@@ -568,11 +647,15 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
 
     /// Publishes sample 0 before the start (the state every controller sees while the plant
     /// waits for them), without waking anyone. It is flagged as warm-up: the run's own
-    /// sample 0 comes at tick 0. Sampled from a copy of the plant, so that the sensor's noise
-    /// stream is drawn for the run's samples only (as in the simulator).
+    /// sample 0 comes at tick 0. Read by [`Hardware::read_before_start`], which changes
+    /// nothing the run's readings will be (the built-in plant reads a copy, so that the sensor's
+    /// noise stream is drawn for the run's samples only, as in the simulator).
     pub fn publish_initial(&mut self) {
         let w = &mut self.work;
-        w.plant.clone().sample_into(&mut w.samples);
+        if w.hardware.read_before_start(&mut w.readings).is_err() {
+            w.hardware_faults += 1;
+        }
+        w.fill_samples(0);
         for i in 0..w.samples.len() {
             let mut s = w.samples[i];
             s.flags = RobotSample::FLAG_WARMUP;
@@ -594,7 +677,7 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
     ///
     /// The rounds run on the grid that the ticks continue: the run's epoch (the deadline of
     /// tick 0) is one period after the last round, so there is no idle gap before the first tick.
-    pub fn warm_up_from(mut self, start: u64, rounds: u32) -> WarmPlant<'a, T> {
+    pub fn warm_up_from(mut self, start: u64, rounds: u32) -> WarmPlant<'a, T, H> {
         let period = self.config.period_ns;
         let w = &mut self.work;
         for r in 0..rounds {
@@ -615,9 +698,8 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
             t.published_ns = now;
             t.flags = RobotSample::FLAG_WARMUP;
             let _ = self.transport.telemetry(&t);
-            // The integrator's code path too, on a copy.
-            let mut scratch = w.plant.clone();
-            scratch.step(&w.applied);
+            // The hardware's write path too, without effect.
+            w.hardware.rehearse(&w.applied);
         }
         for i in 0..w.samples.len() {
             let _ = self.transport.take(i);
@@ -627,18 +709,18 @@ impl<'a, T: PlantTransport> PlantLoop<'a, T> {
 
     /// The ticks from `epoch_ns` without a warm-up: the simulator's, whose in-process
     /// transport has no connection to use nor page to fault in, driven by its stepped clock.
-    pub fn start_unwarmed(self, epoch_ns: u64) -> PlantRun<'a, T> {
+    pub fn start_unwarmed(self, epoch_ns: u64) -> PlantRun<'a, T, H> {
         PlantRun::new(self, epoch_ns)
     }
 }
 
 /// A plant loop set up, connected and warmed up ([`PlantLoop::warm_up_from`]): what can run.
-pub struct WarmPlant<'a, T: PlantTransport> {
-    lp: PlantLoop<'a, T>,
+pub struct WarmPlant<'a, T: PlantTransport, H: Hardware = Plant> {
+    lp: PlantLoop<'a, T, H>,
     epoch_ns: u64,
 }
 
-impl<'a, T: PlantTransport> WarmPlant<'a, T> {
+impl<'a, T: PlantTransport, H: Hardware> WarmPlant<'a, T, H> {
     /// The run's epoch: tick 0's deadline [ns, CLOCK_MONOTONIC].
     pub fn epoch_ns(&self) -> u64 {
         self.epoch_ns
@@ -712,8 +794,8 @@ struct Woken {
 /// A plant loop running its ticks: one [`PlantRun::poll`] per wake-up of its driver, which
 /// sleeps between them to the time the poll returns. No method but [`PlantRun::finish`]
 /// allocates.
-pub struct PlantRun<'a, T: PlantTransport> {
-    lp: PlantLoop<'a, T>,
+pub struct PlantRun<'a, T: PlantTransport, H: Hardware = Plant> {
+    lp: PlantLoop<'a, T, H>,
     report: PlantReport,
     grid: Grid,
     epoch_ns: u64,
@@ -724,8 +806,8 @@ pub struct PlantRun<'a, T: PlantTransport> {
     alloc_base: u64,
 }
 
-impl<'a, T: PlantTransport> PlantRun<'a, T> {
-    fn new(lp: PlantLoop<'a, T>, epoch_ns: u64) -> Self {
+impl<'a, T: PlantTransport, H: Hardware> PlantRun<'a, T, H> {
+    fn new(lp: PlantLoop<'a, T, H>, epoch_ns: u64) -> Self {
         let (n, period) = (lp.work.samples.len(), lp.config.period_ns);
         let mut report = PlantReport { late: vec![0; n], ..Default::default() };
         report.stalls.reserve_exact(MAX_STALL_ENTRIES);
@@ -756,7 +838,7 @@ impl<'a, T: PlantTransport> PlantRun<'a, T> {
     }
 
     /// The tick's work (the plant, its samples, the watchdog).
-    pub fn work(&self) -> &PlantTick {
+    pub fn work(&self) -> &PlantTick<H> {
         &self.lp.work
     }
 

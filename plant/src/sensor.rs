@@ -2,7 +2,7 @@
 //! optional Gaussian noise, a constant bias and a delay of whole ticks. Seeded, so a run is
 //! reproducible; preallocated, so reading it never allocates.
 
-use cotransport_core::RobotSample;
+use cotransport_hardware::Reading;
 use cotransport_kinematics::Planar;
 use nalgebra::Vector3;
 use rand::SeedableRng;
@@ -55,7 +55,7 @@ impl ForceSensor {
 
     /// Stores the true forces of tick `tick` and writes every robot's reading into `out`.
     /// Only the coupled components (`mask`) carry a reading.
-    pub fn read_into(&mut self, tick: u64, truth: &[Planar], mask: Planar, out: &mut [RobotSample]) {
+    pub fn read_into(&mut self, tick: u64, truth: &[Planar], mask: Planar, out: &mut [Reading]) {
         let depth = self.config.delay_ticks + 1;
         let slot = (tick as usize % depth) * self.robots;
         self.history[slot..slot + self.robots].copy_from_slice(truth);
@@ -85,7 +85,7 @@ mod tests {
         let cfg = ForceSensorConfig { noise_std_n: 0.0, bias_n: [0.0, 1.0, -1.0], delay_ticks: 2, seed: 1 };
         let mut s = ForceSensor::new(1, cfg);
         let mask = Vector3::new(0.0, 1.0, 1.0);
-        let mut out = [RobotSample::default()];
+        let mut out = [Reading::default()];
         let mut seen = vec![];
         for k in 0..5u64 {
             s.read_into(k, &[Vector3::new(9.0, k as f64, 0.0)], mask, &mut out);
@@ -99,7 +99,7 @@ mod tests {
         let noisy = ForceSensorConfig { noise_std_n: 0.5, seed: 7, ..Default::default() };
         let mut a = ForceSensor::new(1, noisy);
         let mut b = ForceSensor::new(1, noisy);
-        let (mut oa, mut ob) = ([RobotSample::default()], [RobotSample::default()]);
+        let (mut oa, mut ob) = ([Reading::default()], [Reading::default()]);
         let mut sum2 = 0.0;
         for k in 0..20_000u64 {
             a.read_into(k, &[Vector3::zeros()], mask, &mut oa);

@@ -239,7 +239,7 @@ impl Simulator {
                 )))
             }
         };
-        let mut config = PlantLoopConfig::new(scenario.ticks(), period_ns, u64::MAX);
+        let mut config = PlantLoopConfig::new(scenario.ticks(), scenario.period_s, u64::MAX);
         let cores_stalled = stalls.iter().any(|s| matches!(s, InjectedStall::ControllerCore { .. }));
         let watch = cores_stalled.then(|| {
             // One core per robot's controller; the plant's own is not watched.
@@ -276,7 +276,7 @@ impl Simulator {
 
     /// The plant.
     pub fn plant(&self) -> &Plant {
-        self.plant.work().plant()
+        self.plant.work().hardware()
     }
 
     /// The last samples taken.
@@ -423,7 +423,7 @@ impl Simulator {
         }
         observer.observe(&TickView {
             tick: k,
-            t_s: k as f64 * work.plant().period_s(),
+            t_s: k as f64 * work.period_s(),
             load: work.sampled_state(),
             samples: work.samples(),
             applied: work.applied(),

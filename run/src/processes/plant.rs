@@ -195,7 +195,7 @@ fn start_bridge(cfg: &RunConfig, domain: &Domain) -> Result<Option<Bridge>> {
 /// robot's controller's.
 fn plant_loop_config(cfg: &RunConfig) -> PlantLoopConfig {
     let (s, placement) = (&cfg.scenario, &cfg.placement);
-    let mut config = PlantLoopConfig::new(s.ticks(), cfg.period_ns(), WARMUP_TICKS);
+    let mut config = PlantLoopConfig::new(s.ticks(), s.period_s, WARMUP_TICKS);
     config.overrun = placement.overrun;
     // Waiting for a stalled core never outlasts the controllers' patience with the plant.
     config.max_stall_wait_ns = config.max_stall_wait_ns.min((cfg.plant_timeout_s * 0.5e9) as u64);

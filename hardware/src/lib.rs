@@ -1,0 +1,177 @@
+//! The hardware interface: what the plant's hard loop asks of the robots each tick
+//! (docs/RUNTIME.md, "Your own hardware"; docs/DESIGN.md, "The tick").
+//!
+//! The runtime keeps everything but the robots: the tick grid, the wait for the controllers'
+//! answers, the watchdog and its safe-mode gate (a robot in safe mode is still written: the
+//! gate computes its force), the force sensor's integrating channel (the runtime integrates
+//! every reading it is given), the telemetry, the recorder's data, the faults and the summary.
+//! An implementation only reads and writes, tick by tick:
+//!
+//! 1. [`Hardware::read`] — every robot's [`Reading`] at `t_k`: its pose, velocity and contact
+//!    force, stamped by the hardware's own clock;
+//! 2. [`Hardware::write`] — every robot's force for `[t_k, t_{k+1})`, after the runtime has put
+//!    the controllers' commands through its watchdog.
+//!
+//! Both run on the real-time core, under `SCHED_FIFO`, between a deadline and the samples'
+//! publish: they must not block, allocate, lock, log or print (the loop's allocation counter
+//! counts them with the rest). The built-in physics (`cotransport_plant::Plant`) is one
+//! implementation; a drive bus, another simulator or a fake robot behind a socket are others.
+//!
+//! A simulation's time can pause when its process stalls; a drive's cannot
+//! ([`TimeBase`]): the runtime then never slips its grid, and counts an overrun as a fault.
+
+use cotransport_kinematics::Planar;
+use thiserror::Error;
+
+/// The load's state: its pose `x_c = (θ, x, y)` and velocity `ẋ_c` (a simulation's ground truth).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct LoadState {
+    /// `x_c` [rad, m, m].
+    pub pose: Planar,
+    /// `ẋ_c` [rad/s, m/s, m/s].
+    pub velocity: Planar,
+}
+
+/// One robot's reading at `t_k` (the paper's `y_k,i = (x_i, ẋ_i, f_i)`, eq. (13)), in the
+/// world frame: what its controller is sent, with the runtime's integrating channel.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Reading {
+    /// The end effector's pose `x_i` [rad, m, m].
+    pub position: [f64; 3],
+    /// Its velocity `ẋ_i` [rad/s, m/s, m/s].
+    pub velocity: [f64; 3],
+    /// The measured contact force `f_i` [N m, N, N] (the force sensor's reading, noise and all).
+    pub force_n: [f64; 3],
+    /// When the hardware measured it, on its own clock [ns]; a simulation gives `k · T`.
+    pub measured_ns: u64,
+}
+
+/// What only a simulation knows: the load's state at `t_k` and the true contact forces
+/// `f_i(t_k⁻)` before any sensor. Without it the summary has no tracking error, path deviation
+/// or final pose (docs/RUNTIME.md, "Your own hardware").
+#[derive(Clone, Copy, Debug)]
+pub struct GroundTruth<'a> {
+    /// The load at `t_k`.
+    pub load: &'a LoadState,
+    /// Every robot's true contact force `f_i(t_k⁻)` [N m, N, N].
+    pub true_forces_n: &'a [Planar],
+}
+
+/// Whether the hardware's time can pause (docs/DESIGN.md, "The timing contract").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TimeBase {
+    /// A simulation: its time advances only when it is written, so a stalled plant delays its
+    /// ticks (the grid slips) and the run stays exact.
+    Simulated,
+    /// Physical time: the robots keep moving whatever the plant does. The grid never slips; an
+    /// overrun is counted and is a fault.
+    Physical,
+}
+
+/// A read or a write that failed, tick by tick: counted and reported by the runtime, which
+/// then stops the run with an emergency stop. Holds no allocation (it is made in the loop).
+#[derive(Debug, Error, Clone, Copy, PartialEq, Eq)]
+#[error("{what} (robot {robot:?}, code {code})")]
+pub struct HardwareFault {
+    /// The robot it concerns (0-based), if one.
+    pub robot: Option<usize>,
+    /// What failed, in a few words.
+    pub what: &'static str,
+    /// The implementation's own code (a bus error number, …).
+    pub code: i32,
+}
+
+/// The robots behind the plant (module docs). An implementation is built in the plant process
+/// before the loop starts, then driven by it: [`start`](Hardware::start) once, then each tick
+/// [`read`](Hardware::read) and, unless the run is stopping, [`write`](Hardware::write), and at
+/// the end [`stop`](Hardware::stop) (or [`emergency_stop`](Hardware::emergency_stop) after a
+/// fault).
+///
+/// A drive's side of the contract: if the runtime stops calling `write` within a deadline the
+/// implementation states (a few periods), the implementation goes safe by itself (its own
+/// watchdog, in the drive or the driver): the runtime may be killed at any moment.
+///
+/// ```
+/// use cotransport_hardware::{Hardware, HardwareFault, Reading, TimeBase};
+/// use cotransport_kinematics::Planar;
+///
+/// /// One robot on a frictionless rail: x'' = F / m, contact-free.
+/// struct Rail { x_m: f64, v_mps: f64, mass_kg: f64, period_s: f64 }
+///
+/// impl Hardware for Rail {
+///     fn time_base(&self) -> TimeBase { TimeBase::Simulated }
+///     fn robots(&self) -> usize { 1 }
+///     fn read(&mut self, k: u64, out: &mut [Reading]) -> Result<(), HardwareFault> {
+///         out[0] = Reading {
+///             position: [0.0, self.x_m, 0.0],
+///             velocity: [0.0, self.v_mps, 0.0],
+///             force_n: [0.0; 3],
+///             measured_ns: (k as f64 * self.period_s * 1e9) as u64,
+///         };
+///         Ok(())
+///     }
+///     fn write(&mut self, _k: u64, forces_n: &[Planar], _safe: &[bool]) -> Result<(), HardwareFault> {
+///         self.v_mps += forces_n[0].y / self.mass_kg * self.period_s;
+///         self.x_m += self.v_mps * self.period_s;
+///         Ok(())
+///     }
+/// }
+///
+/// let mut rail = Rail { x_m: 0.0, v_mps: 0.0, mass_kg: 2.0, period_s: 1e-3 };
+/// let mut r = [Reading::default()];
+/// for k in 0..1000 {
+///     rail.read(k, &mut r).unwrap();
+///     rail.write(k, &[Planar::new(0.0, 2.0, 0.0)], &[false]).unwrap();
+/// }
+/// assert!((rail.v_mps - 1.0).abs() < 1e-9); // 1 m/s² for 1 s
+/// ```
+pub trait Hardware {
+    /// Whether its time can pause ([`TimeBase`]).
+    fn time_base(&self) -> TimeBase;
+
+    /// How many robots it drives (the scenario's).
+    fn robots(&self) -> usize;
+
+    /// Reads every robot's state at `t_k` into `out` (one [`Reading`] per robot, in order).
+    /// On the hot path: no blocking, no allocation.
+    fn read(&mut self, k: u64, out: &mut [Reading]) -> Result<(), HardwareFault>;
+
+    /// Applies every robot's force `F_i` [N m, N, N] for `[t_k, t_{k+1})`; `safe[i]` says robot
+    /// i is in safe mode (its force is the safe mode's, computed by the runtime: a drive may also
+    /// engage its own). A simulation advances its time here. On the hot path.
+    fn write(&mut self, k: u64, forces_n: &[Planar], safe: &[bool]) -> Result<(), HardwareFault>;
+
+    /// The ground truth at the last [`read`](Hardware::read), if the hardware has any: a
+    /// simulation does, robots do not.
+    fn ground_truth(&self) -> Option<GroundTruth<'_>> {
+        None
+    }
+
+    /// Reads every robot's state before the start without changing what the next
+    /// [`read`](Hardware::read) returns (the sample the controllers see while the plant waits
+    /// for them). The default reads tick 0, right for hardware whose reading has no side
+    /// effect; a simulation whose sensor draws noise reads a copy.
+    fn read_before_start(&mut self, out: &mut [Reading]) -> Result<(), HardwareFault> {
+        self.read(0, out)
+    }
+
+    /// Runs the code path of a [`write`](Hardware::write) without any effect, before tick 0
+    /// (the warm-up: pages faulted in, caches filled). A simulation steps a copy; a drive,
+    /// which cannot be copied, does nothing (the default).
+    fn rehearse(&mut self, _forces_n: &[Planar]) {}
+
+    /// Makes the robots ready to be written (a drive: enable, release brakes), before the
+    /// warm-up. The default has nothing to do.
+    fn start(&mut self) -> Result<(), HardwareFault> {
+        Ok(())
+    }
+
+    /// Brings the robots to rest and disables them, after the last tick.
+    fn stop(&mut self) {}
+
+    /// Stops the robots at once (a fault: a failed read or write, an overrun of physical time).
+    /// Must not block; the default is [`stop`](Hardware::stop).
+    fn emergency_stop(&mut self) {
+        self.stop();
+    }
+}

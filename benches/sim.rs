@@ -1,4 +1,4 @@
-//! Simulator cost: one tick at N = 3, 30, 300 robots (it should grow linearly with N) and the
+//! Simulator cost: one tick at N = 3, 30, 64, 300 robots (it should grow linearly with N) and the
 //! whole 10 s three-robot trapezoid (10 000 ticks), without file output.
 
 use cotransport_record::summary::RunRecorder;
@@ -8,7 +8,7 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Through
 
 fn tick(c: &mut Criterion) {
     let mut g = c.benchmark_group("tick");
-    for n in [3usize, 30, 300] {
+    for n in [3usize, 30, 64, 300] {
         let mut s = Scenario::load("paper-trapezoid").unwrap();
         if n != 3 {
             s.with_ring(n).unwrap();

@@ -57,7 +57,7 @@ pub struct GroundTruth<'a> {
     pub true_forces_n: &'a [Planar],
 }
 
-/// Whether the hardware's time can pause (docs/DESIGN.md, "The timing contract").
+/// Whether the hardware's time can pause (docs/DESIGN.md, "Stalls are the machine's").
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum TimeBase {
     /// A simulation: its time advances only when it is written, so a stalled plant delays its
@@ -173,5 +173,51 @@ pub trait Hardware {
     /// Must not block; the default is [`stop`](Hardware::stop).
     fn emergency_stop(&mut self) {
         self.stop();
+    }
+}
+
+/// A boxed implementation is one: a program that picks its hardware at run time (a model by
+/// name, a bus by configuration) hands the runtime a `Box<dyn Hardware>`.
+impl<H: Hardware + ?Sized> Hardware for Box<H> {
+    fn time_base(&self) -> TimeBase {
+        (**self).time_base()
+    }
+
+    fn robots(&self) -> usize {
+        (**self).robots()
+    }
+
+    #[inline]
+    fn read(&mut self, k: u64, out: &mut [Reading]) -> Result<(), HardwareFault> {
+        (**self).read(k, out)
+    }
+
+    #[inline]
+    fn write(&mut self, k: u64, forces_n: &[Planar], safe: &[bool]) -> Result<(), HardwareFault> {
+        (**self).write(k, forces_n, safe)
+    }
+
+    fn ground_truth(&self) -> Option<GroundTruth<'_>> {
+        (**self).ground_truth()
+    }
+
+    fn read_before_start(&mut self, out: &mut [Reading]) -> Result<(), HardwareFault> {
+        (**self).read_before_start(out)
+    }
+
+    fn rehearse(&mut self, forces_n: &[Planar]) {
+        (**self).rehearse(forces_n)
+    }
+
+    fn start(&mut self) -> Result<(), HardwareFault> {
+        (**self).start()
+    }
+
+    fn stop(&mut self) {
+        (**self).stop()
+    }
+
+    fn emergency_stop(&mut self) {
+        (**self).emergency_stop()
     }
 }

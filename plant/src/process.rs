@@ -33,7 +33,7 @@ use cotransport_core::{monotonic_ns, PlantTelemetry, RobotCommand, RobotSample, 
 use cotransport_kinematics::Planar;
 use nalgebra::Vector3;
 
-use cotransport_hardware::{Hardware, LoadState, Reading};
+use cotransport_hardware::{Hardware, LoadState, Reading, TimeBase};
 
 use crate::dynamics::Plant;
 use crate::safety::{Gate, SafetyGate};
@@ -200,6 +200,10 @@ pub struct PlantReport {
     /// Wall time from tick 0's deadline to the end of the last tick [ns].
     #[serde(default)]
     pub wall_ns: u64,
+    /// The hardware's failed reads and writes ([`Hardware`]); the first stops the run with
+    /// an emergency stop.
+    #[serde(default)]
+    pub hardware_faults: u64,
 }
 
 /// What the timing part of a tick hands its work: the flags of the samples and the timing
@@ -406,6 +410,7 @@ impl<H: Hardware> PlantTick<H> {
     ) -> Published {
         let model_from = clock.now_ns();
         let n = self.samples.len();
+        let faults_before = self.hardware_faults;
         // 1. sample y_k (the robots' own poses, velocities and forces at t_k).
         self.read_samples(k);
         // 3. the commands answering sample k − 1 (taken before, none is due before tick 1);
@@ -426,15 +431,22 @@ impl<H: Hardware> PlantTick<H> {
         //    that once the samples are out the plant only sends the telemetry and sleeps:
         //    the controllers (on its core, at lower priority) then run at once. The samples
         //    are y_k either way; integrating first changes no number.
-        if input.flags & RobotSample::FLAG_STOP == 0 {
+        // A failed read is not written on; a failed read or write makes this tick the last
+        // (flagged stop; the run ends with an emergency stop, [`PlantRun::finish`]).
+        let mut flags = input.flags;
+        if self.hardware_faults > faults_before {
+            flags |= RobotSample::FLAG_STOP;
+        }
+        if flags & RobotSample::FLAG_STOP == 0 {
             if self.hardware.write(k, &self.applied, &self.safe).is_err() {
                 self.hardware_faults += 1;
+                flags |= RobotSample::FLAG_STOP;
             }
             self.next_tick = k + 1;
         }
         // 2. publish y_k and wake the controllers, each sample stamped as it goes out.
         for s in self.samples.iter_mut() {
-            s.flags |= input.flags;
+            s.flags |= flags;
             s.epoch_ns = input.epoch_ns;
         }
         let before_publish = clock.now_ns();
@@ -444,6 +456,7 @@ impl<H: Hardware> PlantTick<H> {
         // The telemetry last (observers only), stamped with the first sample's publish.
         if telemetry {
             self.telemetry.published_ns = first;
+            self.telemetry.flags = flags;
             if transport.telemetry(&self.telemetry).is_err() {
                 *errors += 1;
             }
@@ -457,25 +470,24 @@ impl<H: Hardware> PlantTick<H> {
     /// load at `t_k` kept if the hardware knows it.
     #[inline]
     fn read_samples(&mut self, k: u64) {
-        if self.hardware.read(k, &mut self.readings).is_err() {
-            self.hardware_faults += 1;
-        }
+        let read = self.hardware.read(k, &mut self.readings);
         if let Some(truth) = self.hardware.ground_truth() {
             self.sampled = *truth.load;
         }
-        self.fill_samples(k);
-        for (r, (contact, world)) in self.readings.iter().zip(self.integral.iter_mut()) {
-            let f = Vector3::from(r.force_n);
-            *contact += cotransport_kinematics::to_contact(r.position[0], &f) * self.period_s;
-            *world += f * self.period_s;
+        // A failed read, or a reading that is not a number: a fault (the run stops).
+        if !self.fill_samples::<true>(k) || read.is_err() {
+            self.hardware_faults += 1;
         }
     }
 
-    /// The samples of tick `k` from the readings, with the integrating channel so far.
+    /// The samples of tick `k` from the readings, with the integrating channel so far; with
+    /// `ACCUMULATE`, each reading then added to the channel (one pass over the robots). Returns
+    /// whether every reading is finite.
     #[inline]
-    fn fill_samples(&mut self, k: u64) {
+    fn fill_samples<const ACCUMULATE: bool>(&mut self, k: u64) -> bool {
         let t = k as f64 * self.period_s;
-        let parts = self.samples.iter_mut().zip(&self.readings).zip(&self.integral);
+        let mut finite = true;
+        let parts = self.samples.iter_mut().zip(&self.readings).zip(self.integral.iter_mut());
         for (i, ((o, r), (contact, world))) in parts.enumerate() {
             o.tick = k;
             o.t_s = t;
@@ -486,7 +498,16 @@ impl<H: Hardware> PlantTick<H> {
             o.flags = 0;
             o.force_integral_ns = (*contact).into();
             o.force_integral_world_ns = (*world).into();
+            // v · 0 is NaN for a NaN or an infinity and 0 otherwise: one test, no branch per value.
+            let values = r.position.iter().chain(&r.velocity).chain(&r.force_n);
+            finite &= values.fold(0.0, |sum, v| sum + v * 0.0) == 0.0;
+            if ACCUMULATE {
+                let f = Vector3::from(r.force_n);
+                *contact += cotransport_kinematics::to_contact(r.position[0], &f) * self.period_s;
+                *world += f * self.period_s;
+            }
         }
+        finite
     }
 
     /// The telemetry of tick `k`: the state at `t_k`, `f(t_k⁻)`, and what acts during
@@ -623,6 +644,12 @@ impl<'a, T: PlantTransport, H: Hardware> PlantLoop<'a, T, H> {
         config: PlantLoopConfig,
         stop: &'a AtomicBool,
     ) -> Self {
+        let mut config = config;
+        // Physical time does not pause: the grid never slips, a late tick runs late and counts
+        // as an overrun ([`OverrunPolicy::CatchUp`]; docs/RUNTIME.md, "Your own hardware").
+        if hardware.time_base() == TimeBase::Physical {
+            config.overrun = OverrunPolicy::CatchUp;
+        }
         let work = PlantTick::new(hardware, config.period_s, safety);
         Self { work, transport, config, stalls: None, status: None, stop }
     }
@@ -645,6 +672,11 @@ impl<'a, T: PlantTransport, H: Hardware> PlantLoop<'a, T, H> {
         &self.transport
     }
 
+    /// Makes the hardware ready ([`Hardware::start`]), before the warm-up.
+    pub fn start_hardware(&mut self) -> Result<(), cotransport_hardware::HardwareFault> {
+        self.work.hardware.start()
+    }
+
     /// Publishes sample 0 before the start (the state every controller sees while the plant
     /// waits for them), without waking anyone. It is flagged as warm-up: the run's own
     /// sample 0 comes at tick 0. Read by [`Hardware::read_before_start`], which changes
@@ -655,7 +687,7 @@ impl<'a, T: PlantTransport, H: Hardware> PlantLoop<'a, T, H> {
         if w.hardware.read_before_start(&mut w.readings).is_err() {
             w.hardware_faults += 1;
         }
-        w.fill_samples(0);
+        let _ = w.fill_samples::<false>(0);
         for i in 0..w.samples.len() {
             let mut s = w.samples[i];
             s.flags = RobotSample::FLAG_WARMUP;
@@ -978,7 +1010,8 @@ impl<'a, T: PlantTransport, H: Hardware> PlantRun<'a, T, H> {
         // publish too.
         self.previous =
             Previous { woke_ns: woken.woke_ns, published_ns: out.woken_ns, late: woken.cause == StallCause::Machine };
-        if woken.stopping || last {
+        // A hardware fault ends the run at its tick (flagged stop in its samples).
+        if woken.stopping || last || self.lp.work.hardware_faults > 0 {
             self.report.stopped = woken.stopping;
             self.phase = Phase::Done;
             return PlantPoll::Published { tick: k, next_ns: None };
@@ -1019,8 +1052,16 @@ impl<'a, T: PlantTransport, H: Hardware> PlantRun<'a, T, H> {
         v.unavailable_after(slot, since_ns, now_ns)
     }
 
-    /// The report of the run (allocates: the per-robot figures).
-    pub fn finish(self) -> PlantReport {
+    /// The end of the run: the hardware stopped ([`Hardware::stop`], or
+    /// [`Hardware::emergency_stop`] after a fault) and the run's report (allocates: the
+    /// per-robot figures).
+    pub fn finish(mut self) -> PlantReport {
+        let hardware = &mut self.lp.work.hardware;
+        if self.lp.work.hardware_faults > 0 {
+            hardware.emergency_stop();
+        } else {
+            hardware.stop();
+        }
         self.report()
     }
 
@@ -1033,6 +1074,7 @@ impl<'a, T: PlantTransport, H: Hardware> PlantRun<'a, T, H> {
         report.allocations_after_warmup = allocations_after_warmup;
         report.counted_ticks = report.ticks.saturating_sub(self.lp.config.warmup_ticks.saturating_add(1));
         report.late = w.late.clone();
+        report.hardware_faults = w.hardware_faults;
         report.rejected = (0..n).map(|i| w.safety.rejected(i)).collect();
         report.safe_entries = (0..n).map(|i| w.safety.entries(i)).collect();
         report
@@ -1047,4 +1089,80 @@ struct Previous {
     published_ns: u64,
     /// The machine delayed it.
     late: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::{LoadParams, PlantModel, RobotBody};
+    use crate::safety::SafetyConfig;
+    use crate::sensor::ForceSensor;
+    use cotransport_core::clock::MockClock;
+    use cotransport_core::inproc::InProcess;
+    use cotransport_hardware::HardwareFault;
+    use cotransport_kinematics::{ring, ContactModel};
+
+    /// The built-in model declared a drive: its time does not pause.
+    struct Drive(Plant);
+
+    impl Hardware for Drive {
+        fn time_base(&self) -> TimeBase {
+            TimeBase::Physical
+        }
+        fn robots(&self) -> usize {
+            self.0.robots()
+        }
+        fn read(&mut self, k: u64, out: &mut [Reading]) -> Result<(), HardwareFault> {
+            self.0.read(k, out)
+        }
+        fn write(&mut self, k: u64, forces_n: &[Planar], safe: &[bool]) -> Result<(), HardwareFault> {
+            self.0.write(k, forces_n, safe)
+        }
+    }
+
+    fn plant() -> (Plant, SafetyGate) {
+        let load = LoadParams { mass_kg: 1.0, inertia_kg_m2: 0.005, damping_rot_nms: 2.5, damping_lin_nspm: 0.5 };
+        let bodies: Vec<RobotBody> = ring(3, 0.1, 0.3)
+            .into_iter()
+            .map(|attach_m| RobotBody { attach_m, mass_kg: 1.5, inertia_kg_m2: 0.005 })
+            .collect();
+        let model = PlantModel::new(ContactModel::Point, load, bodies.clone()).unwrap();
+        let plant = Plant::new(model, LoadState::default(), 1e-3, 1, ForceSensor::ideal(3)).unwrap();
+        (plant, SafetyGate::new(SafetyConfig::default(), ContactModel::Point.mask(), &bodies, 1e-3))
+    }
+
+    /// Ten ticks of `hardware` on the stepped clock, the plant woken 2.5 periods late at tick 3.
+    fn ten_ticks_one_late<H: Hardware>(hardware: H, gate: SafetyGate) -> PlantReport {
+        let stop = AtomicBool::new(false);
+        let config = PlantLoopConfig::new(10, 1e-3, u64::MAX);
+        let mut run = PlantLoop::for_simulation(hardware, InProcess::new(3, 1), gate, config, &stop).start_unwarmed(0);
+        let clock = MockClock::new(0);
+        let (mut at, mut late) = (run.first_deadline_ns(), false);
+        loop {
+            let mut now = at.max(clock.now_ns());
+            if !late && now >= 3_000_000 {
+                (now, late) = (now + 2_500_000, true);
+            }
+            clock.set(now);
+            match run.poll(&clock) {
+                PlantPoll::Waiting { until_ns } | PlantPoll::Published { next_ns: Some(until_ns), .. } => at = until_ns,
+                PlantPoll::Published { next_ns: None, .. } => break,
+            }
+        }
+        run.finish()
+    }
+
+    /// A simulation's grid slips after a late tick (its time waits); a drive's never does: the
+    /// late tick and those it pushed run late, counted as overruns (docs/RUNTIME.md, "Your own
+    /// hardware").
+    #[test]
+    fn physical_time_never_slips_the_grid_and_counts_the_overruns() {
+        let (p, gate) = plant();
+        let simulated = ten_ticks_one_late(p.clone(), gate.clone());
+        assert!(simulated.slip_ns > 0, "{simulated:?}");
+        let physical = ten_ticks_one_late(Drive(p), gate);
+        assert_eq!(physical.ticks, 10);
+        assert_eq!(physical.slip_ns, 0, "{physical:?}");
+        assert!(physical.overruns >= 2, "{physical:?}");
+    }
 }

@@ -288,6 +288,11 @@ pub struct RuntimeArgs {
     /// built-in controller's command line and placement (docs/RUNTIME.md, "Your own controller").
     #[arg(long, value_name = "[ROBOT=]PATH")]
     pub controller_program: Vec<String>,
+    /// (`run`) Start this program instead of the built-in plant: a binary running its own
+    /// hardware (robots, another simulator) through the plant's loop. It gets the built-in
+    /// plant's command line and placement (docs/RUNTIME.md, "Your own hardware").
+    #[arg(long, value_name = "PATH")]
+    pub plant_program: Option<String>,
     /// What the plant does when a tick cannot start on time: `delay` (default) waits, slipping
     /// the grid by whole periods, until every controller has had its period of CPU after a
     /// stall of the machine or an overrun; `catch-up` runs the missed ticks back to back on the
@@ -338,6 +343,7 @@ impl Default for RuntimeArgs {
             insecure: false,
             controller_wrapper: None,
             controller_program: Vec::new(),
+            plant_program: None,
         }
     }
 }
@@ -653,6 +659,7 @@ pub fn run_config(sa: &ScenarioArgs, ra: &RuntimeArgs) -> Result<RunConfig, Conf
         plant_timeout_s: ra.plant_timeout,
         controller_wrapper: ra.controller_wrapper.clone(),
         controller_programs: cotransport_run::config::controller_programs(&ra.controller_program, n)?,
+        plant_program: cotransport_run::config::plant_program(ra.plant_program.as_deref())?,
         no_stage: ra.no_stage,
         domain: ra.domain.clone(),
         run_dir: None,

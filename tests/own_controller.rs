@@ -20,23 +20,10 @@ fn text(o: &std::process::Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
-/// The example built as a user builds it (`cargo build --release --manifest-path
-/// examples/own-controller/Cargo.toml`, into its own `target/`: a cargo of its own beside the
-/// one running the tests); once per test binary.
+/// The example built as a user builds it ([`build_example`]); once per test binary.
 fn own_controller() -> &'static Path {
     static BUILT: OnceLock<PathBuf> = OnceLock::new();
-    BUILT.get_or_init(|| {
-        let project = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/own-controller");
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let out = Command::new(cargo)
-            .args(["build", "--release", "--quiet", "--manifest-path"])
-            .arg(project.join("Cargo.toml"))
-            .env_remove("CARGO_TARGET_DIR")
-            .output()
-            .expect("cargo");
-        assert!(out.status.success(), "building examples/own-controller: {}", text(&out));
-        project.join("target/release/own-controller")
-    })
+    BUILT.get_or_init(|| build_example("own-controller"))
 }
 
 /// Starts `cotransport run` in `d` into `dir`; while it runs, the live processes whose command
@@ -107,15 +94,6 @@ fn a_mixed_run_robot_2_own_the_others_built_in() {
     let robots: Vec<&str> = seen.iter().map(|(_, r)| r.as_str()).collect();
     assert_eq!(robots, ["2"], "own-controller processes while running: {seen:?}");
     assert_built_in_law(&dir, &tmp);
-}
-
-/// A program written to `dir` as a shell script.
-fn script(dir: &Path, name: &str, body: &str) -> String {
-    use std::os::unix::fs::PermissionsExt;
-    let p = dir.join(name);
-    std::fs::write(&p, format!("#!/bin/sh\n{body}\n")).unwrap();
-    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
-    p.display().to_string()
 }
 
 #[test]

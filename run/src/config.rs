@@ -159,6 +159,13 @@ pub fn controller_programs(specs: &[String], robots: usize) -> Result<Vec<Option
     Ok(own.into_iter().map(|p| p.or_else(|| all.clone())).collect())
 }
 
+/// Parses `--plant-program PATH`: the plant process's program (absolute). A program that does
+/// not exist, is not a file or is not executable is refused here, before anything starts.
+pub fn plant_program(spec: Option<&str>) -> Result<Option<PathBuf>, ConfigError> {
+    spec.map(|p| program_path(p).map_err(|problem| ConfigError::value(format!("--plant-program {p}"), problem)))
+        .transpose()
+}
+
 /// `path` as an absolute path to an executable file, or what is wrong with it.
 fn program_path(path: &str) -> Result<PathBuf, String> {
     use std::os::unix::fs::PermissionsExt;
@@ -476,6 +483,10 @@ pub struct RunConfig {
     /// `--controller-program`).
     #[serde(default)]
     pub controller_programs: Vec<Option<PathBuf>>,
+    /// The plant process's program (absolute; `None`: the built-in `cotransport plant`), `run`
+    /// only, `--plant-program` (module [`crate::plant_program`]).
+    #[serde(default)]
+    pub plant_program: Option<PathBuf>,
     /// Whether the recorder writes straight to the run directory (`--no-stage`).
     #[serde(default)]
     pub no_stage: bool,
@@ -522,6 +533,7 @@ impl RunConfig {
             plant_timeout_s: 0.0,
             controller_wrapper: None,
             controller_programs: Vec::new(),
+            plant_program: None,
             no_stage: true,
             domain: None,
             run_dir: std::fs::canonicalize(run_dir).ok(),

@@ -2,7 +2,7 @@
 //! and read by every child ([`config`]); the launcher's supervision ([`supervisor`]: processes
 //! by name, fault injection, restarts, shutdown); the entry points of the processes it starts
 //! ([`processes`]: plant, controller, recorder); a controller program of the user's own
-//! ([`program`]); the recorder process ([`recorder`]); this
+//! ([`program`]) and a plant program of the user's own ([`plant_program`]); the recorder process ([`recorder`]); this
 //! user's domains and the recovery of what a dead run left ([`domains`]); progress bars
 //! ([`progress`]). docs/DESIGN.md, "The processes"; docs/RUNTIME.md.
 
@@ -10,6 +10,7 @@ pub mod config;
 pub mod domains;
 pub mod lifecycle;
 pub mod links;
+pub mod plant_program;
 pub mod processes;
 pub mod program;
 pub mod progress;

@@ -112,6 +112,20 @@ where
     F: FnOnce(&RunConfig, RobotId) -> Result<L>,
 {
     let args = ProgramArgs::parse(std::env::args().skip(1))?;
+    let cfg = launched_config(&args.domain, "--controller-program")?;
+    let n = cfg.scenario.robots.len();
+    let robot = RobotId::new(args.robot).filter(|r| r.number() <= n).ok_or_else(|| {
+        ConfigError::value(format!("--robot {}", args.robot), format!("out of range, this run has robots 1 to {n}"))
+    })?;
+    let law = make_law(&cfg, robot).with_context(|| format!("building robot {robot}'s law"))?;
+    run_controller(&cfg, robot, law, args.report.as_deref(), args.rejoin)
+}
+
+/// What a program of the user's own (a controller's or the plant's) checks before anything
+/// else: that it counts its allocations (its report must prove the loop allocation-free), and
+/// that a launcher started it with `flag` in `domain`: the run's configuration it wrote there.
+/// Either missing is bad input (exit 2), named.
+pub(crate) fn launched_config(domain: &str, flag: &str) -> Result<RunConfig> {
     if !cotransport_runtime::alloc::counting() {
         bail!(ConfigError::value(
             "the program",
@@ -120,20 +134,17 @@ where
              allocation-free"
         ));
     }
-    let domain = domain_arg(Some(&args.domain))?;
-    let cfg = RunDescriptor::launched_config(&domain)?.ok_or_else(|| {
+    let d = domain_arg(Some(domain))?;
+    let cfg = RunDescriptor::launched_config(&d)?.ok_or_else(|| {
         ConfigError::value(
-            format!("--domain {}", args.domain),
-            "no launcher's configuration for me there: a controller program is started by \
-             `cotransport run --controller-program PATH`, which writes the run's configuration first",
+            format!("--domain {domain}"),
+            format!(
+                "no launcher's configuration for me there: this program is started by `cotransport run {flag} PATH`, \
+                 which writes the run's configuration first"
+            ),
         )
     })?;
-    let n = cfg.scenario.robots.len();
-    let robot = RobotId::new(args.robot).filter(|r| r.number() <= n).ok_or_else(|| {
-        ConfigError::value(format!("--robot {}", args.robot), format!("out of range, this run has robots 1 to {n}"))
-    })?;
-    let law = make_law(&cfg, robot).with_context(|| format!("building robot {robot}'s law"))?;
-    run_controller(&cfg, robot, law, args.report.as_deref(), args.rejoin)
+    Ok(cfg)
 }
 
 #[cfg(test)]

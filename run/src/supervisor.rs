@@ -152,6 +152,8 @@ struct Spawner {
     wrapper: Option<String>,
     /// `--controller-program`s, at each robot's index.
     programs: Vec<Option<PathBuf>>,
+    /// `--plant-program`.
+    plant_program: Option<PathBuf>,
 }
 
 impl Spawner {
@@ -162,6 +164,7 @@ impl Spawner {
             domain: cfg.domain.clone().unwrap_or_default(),
             wrapper: cfg.controller_wrapper.clone(),
             programs: cfg.controller_programs.clone(),
+            plant_program: cfg.plant_program.clone(),
         })
     }
 
@@ -176,13 +179,21 @@ impl Spawner {
 
     /// The plant and the recorder lead with the flags by which their run is found (`plant
     /// --expect-recorder --epoch-file <run>/processes/epoch`, `record --out <run>`), as an
-    /// operator's `pgrep -f` and the tests look for them.
+    /// operator's `pgrep -f` and the tests look for them. A `--plant-program` gets the same
+    /// arguments after its path (no `plant`) and the environment of module
+    /// [`crate::plant_program`].
     fn plant(&self) -> Result<Proc> {
         let epoch = self.epoch_file().display().to_string();
         let report = self.report("plant");
-        let args =
-            ["plant", "--expect-recorder", "--epoch-file", &epoch, "--domain", &self.domain, "--report", &report];
-        self.spawn("plant", &[], &args)
+        let flags = ["--expect-recorder", "--epoch-file", &epoch, "--domain", &self.domain, "--report", &report];
+        let Some(program) = &self.plant_program else {
+            return self.spawn("plant", &[], &[&["plant"][..], &flags[..]].concat());
+        };
+        let env = [
+            (crate::plant_program::ENV_DOMAIN, self.domain.clone()),
+            (crate::plant_program::ENV_RUN_DIR, self.dir.display().to_string()),
+        ];
+        self.spawn_program(program, "plant", &[], &flags, &env)
     }
 
     fn recorder(&self, instance: u32) -> Result<Proc> {
@@ -756,6 +767,10 @@ struct Supervisor {
     failure: Option<String>,
     /// The centralized baseline's controller died (said once: every robot is then in safe mode).
     centralized_died: bool,
+    /// When the processes were started.
+    started: Instant,
+    /// Why the plant was stopped before it made the domain's services, if it was.
+    never_started: Option<String>,
 }
 
 impl Supervisor {
@@ -793,6 +808,8 @@ impl Supervisor {
             // The centralized baseline's one process is not restarted (below).
             restarts: Restarts::new(cfg.supervision, if centralized { 0 } else { s.robots.len() }),
             centralized_died: false,
+            started: Instant::now(),
+            never_started: None,
             procs,
             guard,
             spawner,
@@ -824,6 +841,7 @@ impl Supervisor {
             if self.procs.plant.poll().is_some() {
                 return Ok(());
             }
+            self.stop_a_plant_that_never_starts();
             let quiet = self.failure.is_some();
             let mut step = SupervisionRound {
                 procs: &mut self.procs,
@@ -847,6 +865,29 @@ impl Supervisor {
             }
             std::thread::sleep(Duration::from_millis(2));
         }
+    }
+
+    /// A plant that has made no status page `--connect-timeout` after it was started (a plant
+    /// program that never hands its hardware to the runtime, or hangs building it) is killed:
+    /// the run did not start.
+    fn stop_a_plant_that_never_starts(&mut self) {
+        let limit = Duration::from_secs_f64(self.cfg.connect_timeout_s);
+        if self.clock.status.is_some() || self.never_started.is_some() || self.started.elapsed() < limit {
+            return;
+        }
+        let what = match &self.cfg.plant_program {
+            Some(p) => format!("the plant program {}", p.display()),
+            None => "the plant".into(),
+        };
+        self.never_started = Some(format!(
+            "{what} made no services in domain {} within {:.1} s (--connect-timeout), and was stopped; \
+             a plant program must hand its hardware to cotransport_run::plant_program::main (docs/RUNTIME.md, \
+             \"Your own hardware\"){}",
+            self.guard.domain.id(),
+            limit.as_secs_f64(),
+            said_in_log(&self.guard.dir, "plant")
+        ));
+        self.procs.plant.signal(libc::SIGKILL);
     }
 
     /// Stops everything in order once the plant has ended: the controllers stop on its last (or
@@ -878,7 +919,8 @@ impl Supervisor {
         let plant_reason =
             || format!("the plant failed ({}): {}", died_of(&plant_status), log_tail(&self.guard.dir, "plant"));
         if failed_to_start {
-            failure = Some(format!("the run did not start: {}", plant_reason()));
+            let why = self.never_started.take().unwrap_or_else(plant_reason);
+            failure = Some(format!("the run did not start: {why}"));
         } else if plant_died && !self.injector.injected(FaultKind::KillPlant) && failure.is_none() {
             failure = Some(plant_reason());
         }
@@ -963,8 +1005,10 @@ fn exit_code(ending: &Ending, summary: Option<&Summary>, placement: &Placement, 
         return 1;
     }
     if ending.plant_died {
+        // The plant's own last words, when it said why (a hardware fault's emergency stop).
+        let why = ending.failure.as_deref().map(|f| format!(" ({f})")).unwrap_or_default();
         eprintln!(
-            "error: the plant died ({}) at tick {}: the run ended; every process stopped, the recording covers every tick that happened",
+            "error: the plant died ({}) at tick {}{why}: the run ended; every process stopped, the recording covers every tick that happened",
             died_of(&ending.plant_status),
             ending.died_at.map_or("?".into(), |t| t.to_string())
         );

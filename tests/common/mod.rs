@@ -73,8 +73,14 @@ pub struct Started {
 impl Started {
     /// Starts `cotransport args...` with stdout and stderr captured.
     pub fn spawn(domain: &Domain, args: &[&str]) -> Self {
+        Self::spawn_with_env(domain, args, &[])
+    }
+
+    /// [`Started::spawn`] with `env` added to its environment.
+    pub fn spawn_with_env(domain: &Domain, args: &[&str], env: &[(&str, &str)]) -> Self {
         let child = Command::new(exe())
             .args(args)
+            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -258,4 +264,30 @@ pub fn compare_with_simulator(rt: &std::path::Path, sim: &std::path::Path, robot
         eprintln!("note: {late} late commands (first at tick {first}): the series match the simulator's up to it");
     }
     late
+}
+
+/// Builds the example `examples/<name>` as a user builds it (`cargo build --release
+/// --manifest-path examples/<name>/Cargo.toml`, into the examples' own `target/`: a cargo of
+/// its own beside the one running the tests); its binary's path.
+pub fn build_example(name: &str) -> PathBuf {
+    let project = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples").join(name);
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(cargo)
+        .args(["build", "--release", "--quiet", "--manifest-path"])
+        .arg(project.join("Cargo.toml"))
+        .env_remove("CARGO_TARGET_DIR")
+        .output()
+        .expect("cargo");
+    let said = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "building examples/{name}: {said}");
+    std::fs::canonicalize(project.join("../target/release").join(name)).expect("the built example")
+}
+
+/// A program written to `dir` as a shell script; its path.
+pub fn script(dir: &Path, name: &str, body: &str) -> String {
+    use std::os::unix::fs::PermissionsExt;
+    let p = dir.join(name);
+    std::fs::write(&p, format!("#!/bin/sh\n{body}\n")).unwrap();
+    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+    p.display().to_string()
 }

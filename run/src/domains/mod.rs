@@ -169,6 +169,7 @@ impl RunDescriptor {
                 plant_timeout_s: 0.5,
                 controller_wrapper: None,
                 controller_programs: Vec::new(),
+                plant_program: None,
                 no_stage: false,
                 domain: Some(self.domain.clone()),
                 run_dir: Some(self.run_dir.clone()),

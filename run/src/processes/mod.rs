@@ -29,7 +29,9 @@ pub use controller::{
     centralized_main, controller_main, run_controller, CentralizedProcess, ControllerConnected, ControllerOutcome,
     ControllerProcess, ControllerReady, ControllerSetUp, RobotTask, Transport, CENTRALIZED_CONTROLLER,
 };
-pub use plant::{plant_main, PlantConnected, PlantOptions, PlantOutcome, PlantProcess, PlantReady, PlantSetUp};
+pub use plant::{
+    plant_main, plant_main_with, PlantConnected, PlantOptions, PlantOutcome, PlantProcess, PlantReady, PlantSetUp,
+};
 
 /// The recorder's niceness by default: normal scheduling with the largest share, so that a
 /// loaded machine's programs (nice 0) cannot starve it. Not SCHED_FIFO by default

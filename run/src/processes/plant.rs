@@ -10,7 +10,8 @@ use std::process::ExitCode;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
+use cotransport_hardware::Hardware;
 use cotransport_plant::{OverrunPolicy, PlantLoop, PlantLoopConfig, PlantReport, WarmPlant};
 use cotransport_runtime::ipc::{PlantPorts, TransportError};
 use cotransport_runtime::net::{self, Bridge, BridgeReport, TransportKind};
@@ -36,34 +37,47 @@ pub struct PlantOptions<'a> {
     pub epoch_file: Option<&'a Path>,
 }
 
-/// `cotransport plant`: creates the domain's services, publishes sample 0, waits for every
-/// controller (and the recorder), then runs the hard loop ([`PlantProcess`]'s steps).
+/// `cotransport plant`: the plant process with the built-in model ([`plant_main_with`]).
 pub fn plant_main(cfg: &RunConfig, opts: &PlantOptions<'_>) -> Result<ExitCode> {
-    run_process(PlantProcess { cfg, opts: *opts })
+    plant_main_with(cfg, opts, |cfg: &RunConfig| Ok(cfg.scenario.plant()))
 }
 
-/// The plant process of the run `cfg`.
-pub struct PlantProcess<'a> {
+/// The plant process over the hardware `make_hardware` builds for `cfg` (the built-in model,
+/// or a plant program's own: module [`crate::plant_program`]): creates the domain's services,
+/// publishes sample 0, waits for every controller (and the recorder), then runs the hard loop
+/// ([`PlantProcess`]'s steps).
+pub fn plant_main_with<H, F>(cfg: &RunConfig, opts: &PlantOptions<'_>, make_hardware: F) -> Result<ExitCode>
+where
+    H: Hardware,
+    F: FnOnce(&RunConfig) -> Result<H>,
+{
+    run_process(PlantProcess { cfg, opts: *opts, make_hardware, hardware: std::marker::PhantomData })
+}
+
+/// The plant process of the run `cfg`, over the hardware `make_hardware` builds.
+pub struct PlantProcess<'a, H, F> {
     cfg: &'a RunConfig,
     opts: PlantOptions<'a>,
+    make_hardware: F,
+    hardware: std::marker::PhantomData<fn() -> H>,
 }
 
 /// The plant set up: its loop over the domain's services, sample 0 published; the bridge.
-pub struct PlantSetUp<'a> {
+pub struct PlantSetUp<'a, H: Hardware> {
     cfg: &'a RunConfig,
     opts: PlantOptions<'a>,
     domain: Domain,
-    lp: PlantLoop<'static, PlantPorts>,
+    lp: PlantLoop<'static, PlantPorts, H>,
     bridge: Option<Bridge>,
 }
 
 /// The plant with every peer connected.
-pub struct PlantConnected<'a>(PlantSetUp<'a>);
+pub struct PlantConnected<'a, H: Hardware>(PlantSetUp<'a, H>);
 
 /// The plant warmed up, in real time, with its helpers running.
-pub struct PlantReady<'a> {
+pub struct PlantReady<'a, H: Hardware> {
     opts: PlantOptions<'a>,
-    warm: WarmPlant<'static, PlantPorts>,
+    warm: WarmPlant<'static, PlantPorts, H>,
     watch: Option<StallWatch>,
     wakers: Vec<CoreWaker>,
     bridge: Option<Bridge>,
@@ -80,19 +94,31 @@ pub struct PlantOutcome<'a> {
     req: RtRequest,
 }
 
-impl<'a> Lifecycle for PlantProcess<'a> {
-    type SetUp = PlantSetUp<'a>;
-    type Connected = PlantConnected<'a>;
-    type Ready = PlantReady<'a>;
+impl<'a, H, F> Lifecycle for PlantProcess<'a, H, F>
+where
+    H: Hardware,
+    F: FnOnce(&RunConfig) -> Result<H>,
+{
+    type SetUp = PlantSetUp<'a, H>;
+    type Connected = PlantConnected<'a, H>;
+    type Ready = PlantReady<'a, H>;
     type Outcome = PlantOutcome<'a>;
 
-    /// The services (the controllers on the plant's core are woken after the other cores'),
-    /// the bridge, the status page, the loop; sample 0 published.
-    fn set_up(self) -> Result<PlantSetUp<'a>> {
+    /// The hardware built (it must drive the scenario's robots), the services (the controllers
+    /// on the plant's core are woken after the other cores'), the bridge, the status page, the
+    /// loop; sample 0 published.
+    fn set_up(self) -> Result<PlantSetUp<'a, H>> {
         let cfg = self.cfg;
         die_with_parent(libc::SIGKILL);
         catch_stop_signals();
         let (s, placement) = (&cfg.scenario, &cfg.placement);
+        let hardware = (self.make_hardware)(cfg).context("building the plant's hardware")?;
+        if hardware.robots() != s.robots.len() {
+            bail!(ConfigError::value(
+                "the plant's hardware",
+                format!("it drives {} robots, the scenario has {}", hardware.robots(), s.robots.len())
+            ));
+        }
         let domain = config_domain(cfg)?;
         let mut ports = PlantPorts::create(&domain, s.robots.len(), placement.record_depth(s.period_s))?;
         ports.set_plant_core(placement.plant_core);
@@ -100,13 +126,13 @@ impl<'a> Lifecycle for PlantProcess<'a> {
         let status = PlantStatus::create(&domain)
             .with_context(|| format!("creating {}", PlantStatus::path(&domain).display()))?;
         let mut lp =
-            PlantLoop::new(s.plant(), ports, s.safety_gate(), plant_loop_config(cfg), &STOP).with_status(status);
+            PlantLoop::new(hardware, ports, s.safety_gate(), plant_loop_config(cfg), &STOP).with_status(status);
         lp.publish_initial();
         Ok(PlantSetUp { cfg, opts: self.opts, domain, lp, bridge })
     }
 
     /// Every controller and the recorder (if expected), then the services' connections.
-    fn connect(p: PlantSetUp<'a>) -> Result<PlantConnected<'a>> {
+    fn connect(p: PlantSetUp<'a, H>) -> Result<PlantConnected<'a, H>> {
         wait_for_peers(&p.lp, p.opts.expect_recorder, p.cfg, &p.domain)?;
         p.lp.transport().update_connections();
         Ok(PlantConnected(p))
@@ -115,7 +141,7 @@ impl<'a> Lifecycle for PlantProcess<'a> {
     /// The stall watch and the other cores' wakers, started before the plant pins itself (their
     /// threads must be free to go to every core); the plant's real time; the epoch written
     /// (the launcher times its faults from it); the warm-up rounds.
-    fn warm_up(PlantConnected(p): PlantConnected<'a>) -> Result<PlantReady<'a>> {
+    fn warm_up(PlantConnected(p): PlantConnected<'a, H>) -> Result<PlantReady<'a, H>> {
         let watch = start_stall_watch(p.cfg)?;
         let wakers = start_core_wakers(p.cfg, &p.domain);
         let req = p.cfg.placement.plant_request();
@@ -124,6 +150,7 @@ impl<'a> Lifecycle for PlantProcess<'a> {
         if let Some(w) = &watch {
             lp = lp.with_stall_view(w.view());
         }
+        lp.start_hardware().map_err(|e| anyhow!("starting the plant's hardware: {e}"))?;
         let start = PlantLoop::<PlantPorts>::warm_up_start();
         if let Some(f) = p.opts.epoch_file {
             let epoch = start + WARMUP_ROUNDS as u64 * p.cfg.period_ns();
@@ -135,7 +162,7 @@ impl<'a> Lifecycle for PlantProcess<'a> {
 
     /// The hard loop; then its helpers stop, and the bridges, given time to forward the last
     /// sample and its answer.
-    fn run(r: PlantReady<'a>) -> Result<PlantOutcome<'a>> {
+    fn run(r: PlantReady<'a, H>) -> Result<PlantOutcome<'a>> {
         let plant = r.warm.run();
         drop(r.watch);
         drop(r.wakers);
@@ -147,9 +174,10 @@ impl<'a> Lifecycle for PlantProcess<'a> {
         Ok(PlantOutcome { report, plant, bridges: bridges.unwrap_or_default(), granted, req })
     }
 
-    /// The plant's report; exit 130 when stopped early.
+    /// The plant's report; exit 130 when stopped early, 1 after a hardware fault (its
+    /// emergency stop).
     fn report(o: PlantOutcome<'a>) -> Result<ExitCode> {
-        let stopped = o.plant.stopped;
+        let (stopped, faults, ticks) = (o.plant.stopped, o.plant.hardware_faults, o.plant.ticks);
         write_report(
             o.report,
             &ProcessReport {
@@ -163,6 +191,12 @@ impl<'a> Lifecycle for PlantProcess<'a> {
                 transport: TransportKind::Iceoryx2,
             },
         )?;
+        if faults > 0 {
+            bail!(
+                "the hardware failed {faults} read(s) or write(s): emergency stop after tick {}",
+                ticks.saturating_sub(1)
+            );
+        }
         Ok(if stopped { ExitCode::from(130) } else { ExitCode::SUCCESS })
     }
 }
@@ -213,8 +247,8 @@ fn plant_loop_config(cfg: &RunConfig) -> PlantLoopConfig {
 
 /// Waits until every controller (and the recorder, if expected) has connected, for
 /// `--connect-timeout`; names who did not.
-fn wait_for_peers(
-    lp: &PlantLoop<'_, PlantPorts>,
+fn wait_for_peers<H: Hardware>(
+    lp: &PlantLoop<'_, PlantPorts, H>,
     expect_recorder: bool,
     cfg: &RunConfig,
     domain: &Domain,

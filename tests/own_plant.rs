@@ -1,0 +1,165 @@
+//! A plant of the user's own (`examples/own-plant`, its own Cargo project: the run's robots and
+//! load behind the hardware interface) started by `cotransport run --plant-program`: the program
+//! really is what runs (seen in the process table); through it the paper's model gives the
+//! simulator's run bit for bit with no late command, allocation-free, every tick recorded; the
+//! second model, compliant grasps, is carried to the target by the paper's law; bad programs
+//! are refused or named, with the documented exit codes, nothing left behind.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+use std::time::Duration;
+
+use common::*;
+use cotransport_runtime::Domain;
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+/// The example built as a user builds it ([`build_example`]); once per test binary.
+fn own_plant() -> &'static Path {
+    static BUILT: OnceLock<PathBuf> = OnceLock::new();
+    BUILT.get_or_init(|| build_example("own-plant"))
+}
+
+/// Runs `cotransport run --plant-program own-plant` for `seconds` with `env`; while it runs,
+/// whether the plant process is the program (its command line starts with the program's path).
+fn run_own_plant(d: &Domain, dir: &Path, seconds: &str, env: &[(&str, &str)]) -> (Output, bool) {
+    let program = own_plant().display().to_string();
+    let args = ["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", seconds, "--plant-program"];
+    let mut a = args.to_vec();
+    a.push(&program);
+    let started = Started::spawn_with_env(d, &a, env);
+    assert!(wait_for_tick(d, 500, Duration::from_secs(30)), "the plant never reached tick 500");
+    let is_program = processes_with(&format!("{program} --expect-recorder")).iter().any(|pid| {
+        let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        String::from_utf8_lossy(&cmd).split('\0').next() == Some(program.as_str())
+    });
+    (started.wait_clean(), is_program)
+}
+
+#[test]
+fn the_paper_model_through_a_plant_program_is_the_simulator_bit_for_bit() {
+    let _one = one_run_at_a_time();
+    let (_t, tmp) = tmp();
+    let (d, dir) = (domain("p"), tmp.join("own"));
+    let (out, is_program) = run_own_plant(&d, &dir, "3", &[]);
+    assert_nothing_left(&d);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
+    assert!(is_program, "the plant process was not the program");
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(s["complete"], true, "every tick recorded: {}", s["recorder"]);
+    // The program counts its allocations (plant_program::main refuses to run otherwise): none.
+    assert_eq!(s["timing"]["allocations_per_tick"]["plant"], 0.0, "{}", s["timing"]);
+    let sim = tmp.join("sim");
+    let o = Command::new(exe())
+        .args(["sim", "paper-trapezoid", "--duration", "3", "--quiet", "--out"])
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    compare_with_simulator(&dir, &sim, 3);
+}
+
+#[test]
+fn the_paper_law_carries_a_load_on_compliant_grasps_to_the_target() {
+    let _one = one_run_at_a_time();
+    let (_t, tmp) = tmp();
+    let (d, dir) = (domain("c"), tmp.join("compliant"));
+    let (out, is_program) = run_own_plant(&d, &dir, "6", &[("OWN_PLANT_MODEL", "compliant")]);
+    assert_nothing_left(&d);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
+    assert!(is_program);
+    let s = json(&dir.join("summary.json"));
+    let f = |k: &str| s[k].as_f64().unwrap_or_else(|| panic!("{k}: {s}"));
+    eprintln!(
+        "compliant grasps: final tracking error {:.3} mm (max {:.1} mm), final squeeze error {:.3} N (max force error {:.2} N), late {}",
+        f("final_tracking_error_m") * 1e3,
+        f("max_tracking_error_m") * 1e3,
+        f("final_squeeze_error_n"),
+        f("max_force_error_n"),
+        s["late_commands"]
+    );
+    assert_eq!(s["complete"], true);
+    assert!(f("final_tracking_error_m") < 5e-3, "the load did not reach the target: {s}");
+    assert!(f("final_squeeze_error_n") < 0.5, "the squeeze did not settle: {s}");
+}
+
+#[test]
+fn bad_plant_programs_get_clear_errors() {
+    let _one = one_run_at_a_time();
+    let (_t, tmp) = tmp();
+    let run_with = |tag: &str, program: &str, extra: &[&str]| {
+        let d = domain(tag);
+        let dir = tmp.join(tag);
+        let mut a = vec!["--duration", "1", "--plant-program", program];
+        a.extend_from_slice(extra);
+        let out = run(&d, &dir, &a);
+        assert_nothing_left(&d);
+        out
+    };
+
+    // Refused before anything starts: exit 2, the flag and the problem named.
+    let o = run_with("a", "/no/such/own-plant", &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("--plant-program /no/such/own-plant") && text(&o).contains("not found"), "{}", text(&o));
+    let plain = tmp.join("plain");
+    std::fs::write(&plain, "").unwrap();
+    let o = run_with("b", plain.to_str().unwrap(), &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("not executable"), "{}", text(&o));
+
+    // Exits at once: the run fails, its stderr in the plant's log.
+    let dies = script(&tmp, "dies", "echo 'own plant: no bus' >&2; exit 4");
+    let o = run_with("d", &dies, &["--connect-timeout", "3"]);
+    let said = text(&o);
+    eprintln!("a plant program that exits at once: exit {:?}: {said}", o.status.code());
+    assert!(!o.status.success(), "{said}");
+    let log = std::fs::read_to_string(tmp.join("d/logs/plant.log")).unwrap();
+    assert!(log.contains("own plant: no bus"), "its stderr is in its log: {log}");
+
+    // Never makes the domain's services: stopped after --connect-timeout, named.
+    let sleeps = script(&tmp, "sleeps", "exec sleep 60");
+    let o = run_with("e", &sleeps, &["--connect-timeout", "2"]);
+    let said = text(&o);
+    eprintln!("a plant program that never starts: exit {:?}: {said}", o.status.code());
+    assert_eq!(o.status.code(), Some(1), "{said}");
+    assert!(said.contains("the run did not start") && said.contains("made no services"), "{said}");
+
+    // Reads NaN from tick 500: a hardware fault, the run stops there with an emergency stop.
+    let program = own_plant().display().to_string();
+    let faulty = |tag: &str, fault: &str| {
+        let (d, dir) = (domain(tag), tmp.join(tag));
+        let a =
+            ["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "2", "--plant-program", &program];
+        let out = Started::spawn_with_env(&d, &a, &[("OWN_PLANT_FAULT", fault)]).wait_clean();
+        assert_nothing_left(&d);
+        (out, dir)
+    };
+    let (o, dir) = faulty("f", "nan:500");
+    let said = text(&o);
+    eprintln!("a plant program that reads NaN: exit {:?}: {said}", o.status.code());
+    assert!(!o.status.success(), "{said}");
+    assert_eq!(o.status.code(), Some(3), "the plant ended the run: {said}");
+    assert!(said.contains("the hardware failed 1 read(s) or write(s): emergency stop after tick 500"), "{said}");
+    let plant = json(&dir.join("processes/plant.json"));
+    assert_eq!(plant["plant"]["hardware_faults"], 1, "{plant}");
+    assert_eq!(plant["plant"]["ticks"], 501, "the faulty tick is the last: {plant}");
+
+    // Blocks 30 ms in tick 500's write (a simulation: its time waits): an overrun of the
+    // plant's own, the grid slips by it, the run completes with the overrun on record.
+    let (o, dir) = faulty("g", "stall:500:30");
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let plant = json(&dir.join("processes/plant.json"));
+    let p = &plant["plant"];
+    eprintln!(
+        "a plant program that overruns: stalls {}, slip {} ns, of it its own {} ns",
+        p["stalls"], p["slip_ns"], p["slip_own_ns"]
+    );
+    let own = p["stalls"].as_array().unwrap().iter().any(|st| st["cause"] == "own" && st["tick"] == 501);
+    assert!(own, "no overrun of the plant's own at tick 501: {p}");
+    assert!(p["slip_own_ns"].as_u64().unwrap() >= 30_000_000, "{p}");
+}

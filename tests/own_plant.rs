@@ -2,7 +2,8 @@
 //! load behind the hardware interface) started by `cotransport run --plant-program`: the program
 //! really is what runs (seen in the process table); through it the paper's model gives the
 //! simulator's run bit for bit with no late command, allocation-free, every tick recorded; the
-//! second model, compliant grasps, is carried to the target by the paper's law; bad programs
+//! second model, compliant grasps, is carried to the target by the paper's law (and `replay`
+//! and `report` work on its recording); bad programs
 //! are refused or named, with the documented exit codes, nothing left behind.
 
 mod common;
@@ -23,6 +24,48 @@ fn text(o: &Output) -> String {
 fn own_plant() -> &'static Path {
     static BUILT: OnceLock<PathBuf> = OnceLock::new();
     BUILT.get_or_init(|| build_example("own-plant"))
+}
+
+/// The example's second program, the fake robot (built with it).
+fn fake_robot() -> PathBuf {
+    own_plant().with_file_name("fake-robot")
+}
+
+/// A fake robot process, killed by its pid when dropped (a failing test leaves none).
+struct FakeRobot(std::process::Child);
+
+impl FakeRobot {
+    /// Starts it on `socket` for `seconds`, its report to `report`; once its socket exists.
+    fn start(socket: &Path, seconds: &str, report: &Path) -> Self {
+        let child = Command::new(fake_robot())
+            .arg("--socket")
+            .arg(socket)
+            .args(["--scenario", "paper-trapezoid", "--seconds", seconds, "--watchdog-ms", "100", "--report"])
+            .arg(report)
+            .spawn()
+            .expect("the fake robot");
+        let robot = Self(child);
+        let until = std::time::Instant::now() + Duration::from_secs(10);
+        while !socket.exists() {
+            assert!(std::time::Instant::now() < until, "the fake robot made no socket");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        robot
+    }
+
+    /// Its report, once it has ended.
+    fn report(mut self, report: &Path) -> serde_json::Value {
+        let st = self.0.wait().unwrap();
+        assert!(st.success(), "the fake robot failed: {st}");
+        json(report)
+    }
+}
+
+impl Drop for FakeRobot {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
 }
 
 /// Runs `cotransport run --plant-program own-plant` for `seconds` with `env`; while it runs,
@@ -86,6 +129,15 @@ fn the_paper_law_carries_a_load_on_compliant_grasps_to_the_target() {
     assert_eq!(s["complete"], true);
     assert!(f("final_tracking_error_m") < 5e-3, "the load did not reach the target: {s}");
     assert!(f("final_squeeze_error_n") < 0.5, "the squeeze did not settle: {s}");
+    // The tools read only the recording: replay finds every command the built-in law's, report
+    // draws the run.
+    let o = Command::new(exe()).arg("replay").arg(&dir).arg("--json").output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(r["first_difference"].is_null() && r["compared"].as_u64().unwrap() >= 3 * 5990, "{r}");
+    let o = Command::new(exe()).arg("report").arg(&dir).output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(dir.join("squeeze.png").exists() && dir.join("path.png").exists(), "{}", text(&o));
 }
 
 #[test]
@@ -162,4 +214,64 @@ fn bad_plant_programs_get_clear_errors() {
     let own = p["stalls"].as_array().unwrap().iter().any(|st| st["cause"] == "own" && st["tick"] == 501);
     assert!(own, "no overrun of the plant's own at tick 501: {p}");
     assert!(p["slip_own_ns"].as_u64().unwrap() >= 30_000_000, "{p}");
+}
+
+/// The fake robot — the paper's model as a process of its own, on its own clock that never
+/// pauses, behind a socket — driven by the plant program (`OWN_PLANT_MODEL=fake:SOCKET`):
+/// physical time, so the plant's grid never slips, and the paper's law carries the load over
+/// two unsynchronized clocks. When the runtime stops calling it — at the run's end, or killed
+/// mid-run — the fake robot goes safe by its own watchdog within its deadline (100 ms here, so
+/// that the host's stalls of tens of milliseconds do not trip it mid-run).
+#[test]
+fn a_fake_robot_is_driven_in_physical_time_and_goes_safe_by_itself_when_the_runtime_stops() {
+    let _one = one_run_at_a_time();
+    let (_t, tmp) = tmp();
+    let socket = tmp.join("robot.sock");
+    let model = format!("fake:{}", socket.display());
+
+    // A whole run: the robot outlives it, and goes safe once the plant stops writing.
+    let report = tmp.join("fake-1.json");
+    let robot = FakeRobot::start(&socket, "8", &report);
+    let (d, dir) = (domain("k"), tmp.join("fake"));
+    let (out, is_program) = run_own_plant(&d, &dir, "4", &[("OWN_PLANT_MODEL", &model)]);
+    assert_nothing_left(&d);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
+    assert!(is_program);
+    let s = json(&dir.join("summary.json"));
+    let plant = json(&dir.join("processes/plant.json"));
+    let r = robot.report(&report);
+    eprintln!(
+        "the fake robot: final tracking error {:.3} mm, late {}, the plant's slip {} ns, overruns {}; the robot: {r}",
+        s["final_tracking_error_m"].as_f64().unwrap() * 1e3,
+        s["late_commands"],
+        plant["plant"]["slip_ns"],
+        plant["plant"]["overruns"]
+    );
+    assert_eq!(plant["plant"]["slip_ns"], 0, "physical time slipped: {}", plant["plant"]);
+    assert!(s["final_tracking_error_m"].as_f64().unwrap() < 5e-3, "{s}");
+    assert!(r["commands"].as_u64().unwrap() >= 3900, "{r}");
+    assert!(!r["went_safe_at_step"].is_null(), "the robot never went safe after the run: {r}");
+    let silence = r["silence_before_safe_ms"].as_f64().unwrap();
+    assert!((100.0..150.0).contains(&silence), "it went safe {silence} ms after the last command: {r}");
+
+    // The plant killed mid-run: the robot goes safe by itself.
+    let report = tmp.join("fake-2.json");
+    let robot = FakeRobot::start(&socket, "6", &report);
+    let (d, dir) = (domain("l"), tmp.join("killed"));
+    let program = own_plant().display().to_string();
+    let a = ["run", "--domain", d.id(), "--out", dir.to_str().unwrap(), "--duration", "4", "--plant-program", &program];
+    let started = Started::spawn_with_env(&d, &a, &[("OWN_PLANT_MODEL", &model)]);
+    assert!(wait_for_tick(&d, 1500, Duration::from_secs(30)), "the plant never reached tick 1500");
+    for pid in processes_with(&format!("{program} --expect-recorder")) {
+        signal(pid, libc::SIGKILL);
+    }
+    let out = started.wait_clean();
+    assert_nothing_left(&d);
+    assert_eq!(out.status.code(), Some(3), "the plant died: {}", text(&out));
+    let r = robot.report(&report);
+    eprintln!("the plant killed: the robot {r}");
+    let (safe, steps) = (r["went_safe_at_step"].as_u64().unwrap(), r["steps"].as_u64().unwrap());
+    assert!(safe < steps && r["commands"].as_u64().unwrap() >= 1400, "{r}");
+    let silence = r["silence_before_safe_ms"].as_f64().unwrap();
+    assert!((100.0..150.0).contains(&silence), "it went safe {silence} ms after the last command: {r}");
 }

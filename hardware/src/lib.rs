@@ -18,7 +18,7 @@
 //! implementation; a drive bus, another simulator or a fake robot behind a socket are others.
 //!
 //! A simulation's time can pause when its process stalls; a drive's cannot
-//! ([`TimeBase`]): the runtime then never slips its grid, and counts an overrun as a fault.
+//! ([`TimeBase`]): the runtime then never slips its grid, and counts every overrun.
 
 use cotransport_kinematics::Planar;
 use thiserror::Error;
@@ -63,8 +63,8 @@ pub enum TimeBase {
     /// A simulation: its time advances only when it is written, so a stalled plant delays its
     /// ticks (the grid slips) and the run stays exact.
     Simulated,
-    /// Physical time: the robots keep moving whatever the plant does. The grid never slips; an
-    /// overrun is counted and is a fault.
+    /// Physical time: the robots keep moving whatever the plant does. The grid never slips; a
+    /// tick that cannot start on time runs late and is counted as an overrun.
     Physical,
 }
 
@@ -169,7 +169,7 @@ pub trait Hardware {
     /// Brings the robots to rest and disables them, after the last tick.
     fn stop(&mut self) {}
 
-    /// Stops the robots at once (a fault: a failed read or write, an overrun of physical time).
+    /// Stops the robots at once (a fault: a failed read or write, a reading that is not a number).
     /// Must not block; the default is [`stop`](Hardware::stop).
     fn emergency_stop(&mut self) {
         self.stop();

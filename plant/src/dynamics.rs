@@ -253,7 +253,7 @@ impl PlantModel {
 }
 
 /// The plant as the loop runs it (docs/DESIGN.md, "The tick"): state, the forces at the end of the last step,
-/// the force sensor. Everything is allocated in [`Plant::new`]; [`Plant::sample_into`] and
+/// the force sensor. Everything is allocated in [`Plant::new`]; [`Plant::read_into`] and
 /// [`Plant::step`] never allocate.
 #[derive(Clone, Debug)]
 pub struct Plant {

@@ -438,11 +438,12 @@ impl<H: Hardware> PlantTick<H> {
             flags |= RobotSample::FLAG_STOP;
         }
         if flags & RobotSample::FLAG_STOP == 0 {
-            if self.hardware.write(k, &self.applied, &self.safe).is_err() {
+            if self.hardware.write(k, &self.applied, &self.safe).is_ok() {
+                self.next_tick = k + 1;
+            } else {
                 self.hardware_faults += 1;
                 flags |= RobotSample::FLAG_STOP;
             }
-            self.next_tick = k + 1;
         }
         // 2. publish y_k and wake the controllers, each sample stamped as it goes out.
         for s in self.samples.iter_mut() {
@@ -672,6 +673,12 @@ impl<'a, T: PlantTransport, H: Hardware> PlantLoop<'a, T, H> {
         &self.transport
     }
 
+    /// What a tick that cannot start on time does (the configuration's, or catch-up for
+    /// hardware whose time is physical).
+    pub fn overrun(&self) -> OverrunPolicy {
+        self.config.overrun
+    }
+
     /// Makes the hardware ready ([`Hardware::start`]), before the warm-up.
     pub fn start_hardware(&mut self) -> Result<(), cotransport_hardware::HardwareFault> {
         self.work.hardware.start()
@@ -682,17 +689,24 @@ impl<'a, T: PlantTransport, H: Hardware> PlantLoop<'a, T, H> {
     /// sample 0 comes at tick 0. Read by [`Hardware::read_before_start`], which changes
     /// nothing the run's readings will be (the built-in plant reads a copy, so that the sensor's
     /// noise stream is drawn for the run's samples only, as in the simulator).
-    pub fn publish_initial(&mut self) {
+    /// A failed read, or one that is not a number, is the hardware's fault: nothing is
+    /// published, the caller does not start.
+    pub fn publish_initial(&mut self) -> Result<(), cotransport_hardware::HardwareFault> {
         let w = &mut self.work;
-        if w.hardware.read_before_start(&mut w.readings).is_err() {
-            w.hardware_faults += 1;
+        w.hardware.read_before_start(&mut w.readings)?;
+        if !w.fill_samples::<false>(0) {
+            return Err(cotransport_hardware::HardwareFault {
+                robot: None,
+                what: "a reading before the start is not a number",
+                code: 0,
+            });
         }
-        let _ = w.fill_samples::<false>(0);
         for i in 0..w.samples.len() {
             let mut s = w.samples[i];
             s.flags = RobotSample::FLAG_WARMUP;
             let _ = self.transport.publish(i, &s);
         }
+        Ok(())
     }
 
     /// A start for [`PlantLoop::warm_up_from`]: a whole millisecond a little ahead. The run's

@@ -867,18 +867,17 @@ impl Supervisor {
         }
     }
 
-    /// A plant that has made no status page `--connect-timeout` after it was started (a plant
-    /// program that never hands its hardware to the runtime, or hangs building it) is killed:
-    /// the run did not start.
+    /// A plant program that has made no status page `--connect-timeout` after it was started
+    /// (it never hands its hardware to the runtime, or hangs building it) is killed: the run did
+    /// not start. (The built-in plant makes its page at once, and its own connect timeout
+    /// covers what follows.)
     fn stop_a_plant_that_never_starts(&mut self) {
+        let Some(program) = &self.cfg.plant_program else { return };
         let limit = Duration::from_secs_f64(self.cfg.connect_timeout_s);
         if self.clock.status.is_some() || self.never_started.is_some() || self.started.elapsed() < limit {
             return;
         }
-        let what = match &self.cfg.plant_program {
-            Some(p) => format!("the plant program {}", p.display()),
-            None => "the plant".into(),
-        };
+        let what = format!("the plant program {}", program.display());
         self.never_started = Some(format!(
             "{what} made no services in domain {} within {:.1} s (--connect-timeout), and was stopped; \
              a plant program must hand its hardware to cotransport_run::plant_program::main (docs/RUNTIME.md, \
@@ -1005,7 +1004,7 @@ fn exit_code(ending: &Ending, summary: Option<&Summary>, placement: &Placement, 
         return 1;
     }
     if ending.plant_died {
-        // The plant's own last words, when it said why (a hardware fault's emergency stop).
+        // Why, when it was found (the plant's log: a hardware fault's emergency stop).
         let why = ending.failure.as_deref().map(|f| format!(" ({f})")).unwrap_or_default();
         eprintln!(
             "error: the plant died ({}) at tick {}{why}: the run ended; every process stopped, the recording covers every tick that happened",

@@ -8,16 +8,34 @@
 //! M_c ẍ_c = Σ A_iᵀ f_i − B ẋ_c                            (the load, eq. (1) with these forces)
 //! ```
 //!
-//! integrated with RK4 in [`SUBSTEPS`] substeps a period, every buffer allocated in
-//! [`CompliantGrasp::new`]. Each robot reads its own position and velocity (θ the load's: the
+//! integrated with RK4 in enough substeps a period for its stiffest mode ([`substeps`]), every
+//! buffer allocated in [`CompliantGrasp::new`]. Each robot reads its own position and velocity (θ the load's: the
 //! wrist turns with it) and the grasp's force, ideally.
 
 use cotransport_hardware::{GroundTruth, Hardware, HardwareFault, LoadState, Reading, TimeBase};
 use cotransport_kinematics::{attachment_pose, jacobian, Planar};
 use nalgebra::{Vector2, Vector3};
 
-/// RK4 substeps a period (the stiffest mode, a robot on its spring, at 115 rad/s: h ω ≈ 0.03).
-pub const SUBSTEPS: u32 = 4;
+/// RK4 substeps of a period `period_s` for `springs` holding a load of mass and inertia
+/// `load_inertia` with robots of masses `robot_mass_kg` at `attach_m`: enough that `h λ ≤ 0.5`
+/// for an estimate λ of the largest rate, the sum of the stiffest natural frequency's bound
+/// (`√(k/m_i + N k/M_c + N k r²/I_c)`) and of the damping rates' (`c/m_i + N c/M_c + N c r²/I_c`).
+/// For the paper's three robots: λ ≈ 2 800 s⁻¹, 6 substeps at 1 ms; the count grows with N
+/// (RK4 diverges beyond h λ ≈ 2.8).
+pub fn substeps(
+    springs: Springs,
+    load_inertia: Planar,
+    robot_mass_kg: &[f64],
+    attach_m: &[Vector2<f64>],
+    period_s: f64,
+) -> u32 {
+    let n = robot_mass_kg.len() as f64;
+    let lightest = robot_mass_kg.iter().copied().fold(f64::INFINITY, f64::min);
+    let r2 = attach_m.iter().map(|r| r.norm_squared()).fold(0.0, f64::max);
+    let per_mass = 1.0 / lightest + n / load_inertia[1] + n * r2 / load_inertia[0];
+    let rate = (springs.stiffness_npm * per_mass).sqrt() + springs.damping_nspm * per_mass;
+    (period_s * rate / 0.5).ceil().max(1.0) as u32
+}
 
 /// The grasps' spring and damper, the same at every robot.
 #[derive(Clone, Copy, Debug)]
@@ -52,6 +70,7 @@ struct Params {
 pub struct CompliantGrasp {
     params: Params,
     period_s: f64,
+    substeps: u32,
     /// `[x_c, ẋ_c, (p_i, ṗ_i) for each robot]`.
     state: Vec<f64>,
     /// RK4's stages and its trial state.
@@ -86,9 +105,11 @@ impl CompliantGrasp {
             load_inertia: Vector3::new(l.inertia_kg_m2, l.mass_kg, l.mass_kg),
             load_damping: Vector3::new(l.damping_rot_nms, l.damping_lin_nspm, l.damping_lin_nspm),
         };
+        let substeps = substeps(springs, params.load_inertia, &params.robot_mass_kg, &params.attach_m, s.period_s);
         Self {
             params,
             period_s: s.period_s,
+            substeps,
             k: std::array::from_fn(|_| vec![0.0; state.len()]),
             trial: state.clone(),
             load: LoadState { pose: s.initial_pose, velocity: Vector3::zeros() },
@@ -97,13 +118,13 @@ impl CompliantGrasp {
         }
     }
 
-    /// One period under the robots' forces `applied`: [`SUBSTEPS`] RK4 steps, then the load's
-    /// state and the grasps' forces at its end.
+    /// One period under the robots' forces `applied`: its RK4 substeps, then the load's state
+    /// and the grasps' forces at its end.
     fn step(&mut self, applied: &[Planar]) {
-        let h = self.period_s / SUBSTEPS as f64;
+        let h = self.period_s / self.substeps as f64;
         let p = &self.params;
         let [k1, k2, k3, k4] = &mut self.k;
-        for _ in 0..SUBSTEPS {
+        for _ in 0..self.substeps {
             derivative(p, &self.state, applied, k1, &mut self.forces_n);
             trial(&mut self.trial, &self.state, 0.5 * h, k1);
             derivative(p, &self.trial, applied, k2, &mut self.forces_n);
@@ -196,6 +217,21 @@ impl Hardware for CompliantGrasp {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The paper's three robots get 6 substeps; 64 on a ring get more, and stay stable.
+    #[test]
+    fn the_substeps_follow_the_stiffest_mode() {
+        let mut s = cotransport_scenario::Scenario::load("paper-trapezoid").unwrap();
+        assert_eq!(CompliantGrasp::new(&s, Springs::default()).substeps, 6);
+        s.with_ring(64).unwrap();
+        let mut m = CompliantGrasp::new(&s, Springs::default());
+        assert!(m.substeps > 6, "{}", m.substeps);
+        let inward: Vec<Planar> = s.robots.iter().map(|r| r.setpoint_n).collect();
+        for _ in 0..2000 {
+            m.step(&inward);
+        }
+        assert!(m.load.pose.norm() < 1e-6 && m.state.iter().all(|x| x.is_finite()), "{:?}", m.load);
+    }
 
     /// At rest with no force the grasps stay relaxed; pushed inward by every robot, the load
     /// stays put (the pushes balance) and each grasp carries the push.

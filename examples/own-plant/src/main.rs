@@ -9,13 +9,14 @@
 //!   interface ([`PaperModel`]) — a run identical to the built-in plant's, and to the
 //!   simulator's when no command is late;
 //! - `compliant`: compliant grasps ([`compliant::CompliantGrasp`]), a model that is not the
-//!   paper's: each robot a mass of its own, holding the load through a spring and a damper.
+//!   paper's: each robot a mass of its own, holding the load through a spring and a damper;
+//! - `fake:SOCKET`: the driver of a fake robot behind a socket ([`driver::SocketDrive`]; the
+//!   `fake-robot` program, this example's second binary), whose clock never pauses: hardware
+//!   with physical time.
 //!
 //! `OWN_PLANT_FAULT` makes it a bad drive, to see what the runtime does with one:
 //! `nan:K` reads NaN from tick K on (a broken sensor: a hardware fault, the run stops with an
 //! emergency stop); `stall:K:MS` blocks MS milliseconds in tick K's write (an overrun).
-
-mod compliant;
 
 use anyhow::Result;
 use cotransport_hardware::{GroundTruth, Hardware, HardwareFault, Reading, TimeBase};
@@ -23,6 +24,7 @@ use cotransport_kinematics::{ContactModel, Planar};
 use cotransport_plant::Plant;
 use cotransport_run::RunConfig;
 use cotransport_scenario::ConfigError;
+use own_plant::{compliant, driver};
 
 /// Counts allocations, so that the run's report proves the loop allocation-free (required).
 #[global_allocator]
@@ -159,9 +161,18 @@ fn model(cfg: &RunConfig) -> Result<Box<dyn Hardware>> {
             "the compliant model holds the load at points (contact model \"point\"); this scenario's grasp is rigid",
         )
         .into()),
-        Ok(other) => {
-            Err(ConfigError::value(format!("{ENV_MODEL}={other}"), "the models are \"paper\" and \"compliant\"").into())
+        Ok(fake) if fake.starts_with("fake:") => {
+            let socket = std::path::Path::new(&fake["fake:".len()..]);
+            let drive = driver::SocketDrive::open(socket, s.robots.len()).map_err(|e| {
+                ConfigError::value(format!("{ENV_MODEL}={fake}"), format!("cannot open the driver's socket: {e}"))
+            })?;
+            Ok(Box::new(drive))
         }
+        Ok(other) => Err(ConfigError::value(
+            format!("{ENV_MODEL}={other}"),
+            "the models are \"paper\", \"compliant\" and \"fake:SOCKET\"",
+        )
+        .into()),
     }
 }
 

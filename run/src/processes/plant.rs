@@ -127,7 +127,7 @@ where
             .with_context(|| format!("creating {}", PlantStatus::path(&domain).display()))?;
         let mut lp =
             PlantLoop::new(hardware, ports, s.safety_gate(), plant_loop_config(cfg), &STOP).with_status(status);
-        lp.publish_initial();
+        lp.publish_initial().map_err(|e| anyhow!("the plant's hardware, before the start: {e}"))?;
         Ok(PlantSetUp { cfg, opts: self.opts, domain, lp, bridge })
     }
 
@@ -142,7 +142,7 @@ where
     /// threads must be free to go to every core); the plant's real time; the epoch written
     /// (the launcher times its faults from it); the warm-up rounds.
     fn warm_up(PlantConnected(p): PlantConnected<'a, H>) -> Result<PlantReady<'a, H>> {
-        let watch = start_stall_watch(p.cfg)?;
+        let watch = start_stall_watch(p.cfg, p.lp.overrun())?;
         let wakers = start_core_wakers(p.cfg, &p.domain);
         let req = p.cfg.placement.plant_request();
         let granted = apply_real_time(&req, "plant")?;
@@ -282,9 +282,9 @@ fn wait_for_peers<H: Hardware>(
 /// The stall watch, one priority above the plant on every core of the run, only under
 /// SCHED_FIFO with the delay policy (at normal priority it would take the run's own load for
 /// stalls); `None` when it cannot be above the run everywhere.
-fn start_stall_watch(cfg: &RunConfig) -> Result<Option<StallWatch>> {
+fn start_stall_watch(cfg: &RunConfig, overrun: OverrunPolicy) -> Result<Option<StallWatch>> {
     let placement = &cfg.placement;
-    let Some(p) = placement.plant_priority.filter(|_| placement.overrun == OverrunPolicy::Delay) else {
+    let Some(p) = placement.plant_priority.filter(|_| overrun == OverrunPolicy::Delay) else {
         return Ok(None);
     };
     let watched = placement.watched_cores(cfg.scenario.robots.len());

@@ -748,6 +748,8 @@ struct Ending {
     died_at: Option<u64>,
     rec_status: ExitStatus,
     failure: Option<String>,
+    /// The plant's last words in its log, when it died (a hardware fault's emergency stop).
+    plant_said: String,
     leftovers: Vec<PathBuf>,
 }
 
@@ -929,7 +931,17 @@ impl Supervisor {
                 said_in_log(&self.guard.dir, crate::processes::CENTRALIZED_CONTROLLER)
             ));
         }
-        Ending { interrupted: self.interrupted, plant_status, plant_died, died_at, rec_status, failure, leftovers }
+        let plant_said = if plant_died { said_in_log(&self.guard.dir, "plant") } else { String::new() };
+        Ending {
+            interrupted: self.interrupted,
+            plant_status,
+            plant_died,
+            died_at,
+            rec_status,
+            failure,
+            plant_said,
+            leftovers,
+        }
     }
 
     /// The run's summary from the series (every recorder's part), timing, faults and the
@@ -1004,12 +1016,11 @@ fn exit_code(ending: &Ending, summary: Option<&Summary>, placement: &Placement, 
         return 1;
     }
     if ending.plant_died {
-        // Why, when it was found (the plant's log: a hardware fault's emergency stop).
-        let why = ending.failure.as_deref().map(|f| format!(" ({f})")).unwrap_or_default();
         eprintln!(
-            "error: the plant died ({}) at tick {}{why}: the run ended; every process stopped, the recording covers every tick that happened",
+            "error: the plant died ({}) at tick {}{}; the run ended: every process stopped, the recording covers every tick that happened",
             died_of(&ending.plant_status),
-            ending.died_at.map_or("?".into(), |t| t.to_string())
+            ending.died_at.map_or("?".into(), |t| t.to_string()),
+            ending.plant_said
         );
         return 3;
     }

@@ -787,7 +787,13 @@ fn sim(sa: &ScenarioArgs, a: &OutputArgs) -> Result<ExitCode> {
     let (period, robots) = (s.period_s.to_string(), s.robots.len().to_string());
     cotransport_record::bag::write_metadata(
         &dir,
-        &[("scenario", s.name.as_str()), ("mode", "sim"), ("period_s", period.as_str()), ("robots", robots.as_str())],
+        &[
+            ("scenario", s.name.as_str()),
+            ("mode", "sim"),
+            ("period_s", period.as_str()),
+            ("robots", robots.as_str()),
+            ("ground_truth", "true"),
+        ],
     )?;
     let summary = rec.finish().context("writing the series")?;
     write_summary(&dir, a.summary_json.as_deref(), &summary)?;

@@ -181,6 +181,14 @@ fn bad_plant_programs_get_clear_errors() {
     assert_eq!(o.status.code(), Some(1), "{said}");
     assert!(said.contains("the run did not start") && said.contains("made no services"), "{said}");
 
+    // Started by hand, not by a launcher: refused, exit 2, what to do said (the allocator check
+    // before it is the controller program's code, tests/own_controller.rs).
+    let d = domain("h");
+    let o = Command::new(own_plant()).args(["--expect-recorder", "--domain", d.id()]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("no launcher's configuration for me there"), "{}", text(&o));
+    assert_nothing_left(&d);
+
     // Reads NaN from tick 500: a hardware fault, the run stops there with an emergency stop.
     let program = own_plant().display().to_string();
     let faulty = |tag: &str, fault: &str| {
@@ -196,10 +204,33 @@ fn bad_plant_programs_get_clear_errors() {
     eprintln!("a plant program that reads NaN: exit {:?}: {said}", o.status.code());
     assert!(!o.status.success(), "{said}");
     assert_eq!(o.status.code(), Some(3), "the plant ended the run: {said}");
-    assert!(said.contains("the hardware failed 1 read(s) or write(s): emergency stop after tick 500"), "{said}");
+    assert!(
+        said.contains("the hardware failed (tick 500: robot 1's force reading f_x is not a number; 1 fault(s) in all): emergency stop after tick 500"),
+        "{said}"
+    );
     let plant = json(&dir.join("processes/plant.json"));
     assert_eq!(plant["plant"]["hardware_faults"], 1, "{plant}");
     assert_eq!(plant["plant"]["ticks"], 501, "the faulty tick is the last: {plant}");
+
+    // Reads a force beyond the sensor's rated range at tick 700: the same, the reading named.
+    let (o, dir) = faulty("r", "range:700");
+    let said = text(&o);
+    eprintln!("a plant program that reads out of range: exit {:?}: {said}", o.status.code());
+    assert_eq!(o.status.code(), Some(3), "the plant ended the run: {said}");
+    assert!(
+        said.contains(
+            "tick 700: robot 2's force reading f_y = 2500 N is outside the hardware's range (|f_y| < 2000 N)"
+        ),
+        "{said}"
+    );
+    let plant = json(&dir.join("processes/plant.json"));
+    assert_eq!(plant["plant"]["ticks"], 701, "the faulty tick is the last: {plant}");
+
+    // Drives another number of robots than the scenario: refused before the start, exit 2.
+    let (o, _) = faulty("n", "robots:4");
+    let said = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{said}");
+    assert!(said.contains("the plant's hardware: it drives 4 robots, the scenario has 3"), "{said}");
 
     // Blocks 30 ms in tick 500's write (a simulation: its time waits): an overrun of the
     // plant's own, the grid slips by it, the run completes with the overrun on record.
@@ -254,6 +285,70 @@ fn a_fake_robot_is_driven_in_physical_time_and_goes_safe_by_itself_when_the_runt
     // Never before its deadline (how long after it depends on the machine: printed, not judged).
     let silence = r["silence_before_safe_ms"].as_f64().unwrap();
     assert!(silence >= 100.0, "it went safe {silence} ms after the last command, before its deadline: {r}");
+
+    // Hardware without ground truth, as real robots are (the driver hides the fake robot's),
+    // that overruns: 30 ms in tick 1500's write. The grid does not slip; the overrun is an
+    // incident, not the controllers' stall; the load's figures are unknown (null), the robots'
+    // own remain; the recording says so, as readers no one here wrote see it; report and replay
+    // work on it.
+    let report = tmp.join("fake-3.json");
+    let robot = FakeRobot::start(&socket, "8", &report);
+    let (d, dir) = (domain("m"), tmp.join("blind"));
+    let env =
+        [("OWN_PLANT_MODEL", model.as_str()), ("OWN_PLANT_GROUND_TRUTH", "none"), ("OWN_PLANT_FAULT", "stall:1500:30")];
+    let (out, _) = run_own_plant(&d, &dir, "4", &env);
+    assert_nothing_left(&d);
+    let said = text(&out);
+    assert_eq!(out.status.code(), Some(0), "{said}");
+    drop(robot);
+    assert!(said.contains("load                unknown: the plant has no ground truth"), "{said}");
+    let s = json(&dir.join("summary.json"));
+    let plant = json(&dir.join("processes/plant.json"));
+    eprintln!("no ground truth, an overrun: incidents {}, plant {}", s["incidents"], plant["plant"]["overruns"]);
+    assert_eq!(s["ground_truth"], false, "{s}");
+    for unknown in [
+        "final_tracking_error_m",
+        "max_tracking_error_m",
+        "rms_tracking_error_m",
+        "max_path_deviation_m",
+        "max_squeeze_error_n",
+    ] {
+        assert!(s[unknown].is_null(), "{unknown} should be unknown: {s}");
+    }
+    assert!(s["final_load_pose"].as_array().unwrap().iter().all(|v| v.is_null()), "{s}");
+    assert!(
+        s["max_force_error_n"].as_f64().unwrap().is_finite() && s["max_contact_angle_deg"].as_f64().is_some(),
+        "{s}"
+    );
+    assert_eq!(plant["plant"]["slip_ns"], 0, "physical time slipped: {}", plant["plant"]);
+    assert_eq!(plant["plant"]["physical_time"], true, "{}", plant["plant"]);
+    let incidents = s["incidents"].as_array().unwrap();
+    // (The machine's own stalls are overruns too on physical time: the one of tick 1501 is the program's.)
+    let overrun = incidents
+        .iter()
+        .find(|i| {
+            i["kind"] == "overrun" && i["first_tick"].as_u64() <= Some(1501) && i["last_tick"].as_u64() >= Some(1501)
+        })
+        .unwrap_or_else(|| panic!("no overrun at tick 1501: {s}"));
+    assert!(overrun["duration_ms"].as_f64().unwrap() >= 25.0, "{overrun}");
+    let within = |i: &serde_json::Value| {
+        i["first_tick"].as_u64() >= overrun["first_tick"].as_u64()
+            && i["last_tick"].as_u64() <= overrun["last_tick"].as_u64()
+    };
+    assert!(
+        !incidents.iter().any(|i| i["kind"] == "controller-stall" && within(i)),
+        "the overrun's late commands charged to a controller: {s}"
+    );
+    let judged = judge_bag(&dir, 3);
+    assert_eq!(judged["ground_truth"], false, "{judged}");
+    assert_eq!(judged["topics"]["/load/pose"], 0, "{judged}");
+    assert_eq!(judged["telemetry_checked"], 4000, "{judged}");
+    let o = Command::new(exe()).args(["report", dir.to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("| final tracking error | unknown |") && !md.contains("NaN"), "{md}");
+    let o = Command::new(exe()).args(["replay", dir.to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success() && text(&o).contains("identical"), "{}", text(&o));
 
     // The plant killed mid-run: the robot goes safe by itself.
     let report = tmp.join("fake-2.json");

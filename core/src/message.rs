@@ -141,7 +141,8 @@ pub struct PlantTelemetry {
     pub t_s: f64,
     /// Number of robots in the arrays.
     pub robots: u32,
-    /// [`RobotSample`] flags of the run (`FLAG_LAST`, `FLAG_STOP`).
+    /// [`RobotSample`] flags of the run (`FLAG_LAST`, `FLAG_STOP`), and
+    /// [`PlantTelemetry::FLAG_NO_GROUND_TRUTH`].
     pub flags: u32,
     /// Load pose `x_c(t_k)` [rad, m, m].
     pub pose: [f64; 3],
@@ -179,6 +180,13 @@ pub struct PlantTelemetry {
     pub rejected: [u32; MAX_RT_ROBOTS],
     /// 1 while the robot is in safe mode (its watchdog fired), per robot.
     pub safe: [u8; MAX_RT_ROBOTS],
+}
+
+impl PlantTelemetry {
+    /// In [`PlantTelemetry::flags`]: the plant has no ground truth (hardware, not a
+    /// simulation): the load's pose and velocity and the true forces are NaN (docs/RUNTIME.md,
+    /// "Your own hardware").
+    pub const FLAG_NO_GROUND_TRUTH: u32 = 1 << 8;
 }
 
 impl Default for PlantTelemetry {

@@ -46,6 +46,53 @@ pub struct Reading {
     pub measured_ns: u64,
 }
 
+/// The range of every reading the hardware can give (its sensors' ratings, its workspace):
+/// each component's magnitude `|v| < bound` (strictly: a saturated sensor reads its bound).
+/// A reading outside it, or one that is not a number, is a fault of its tick: the run stops
+/// with an emergency stop, the reading named (docs/RUNTIME.md, "Your own hardware").
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReadingLimits {
+    /// Bounds of the pose `x_i` [rad, m, m].
+    pub position: [f64; 3],
+    /// Bounds of the velocity `ẋ_i` [rad/s, m/s, m/s].
+    pub velocity: [f64; 3],
+    /// Bounds of the contact force `f_i` [N m, N, N] (the force sensor's rated range).
+    pub force_n: [f64; 3],
+}
+
+impl ReadingLimits {
+    /// No bound but finiteness (a simulation's readings): an infinity or a NaN is still a fault.
+    pub const FINITE: ReadingLimits =
+        ReadingLimits { position: [f64::INFINITY; 3], velocity: [f64::INFINITY; 3], force_n: [f64::INFINITY; 3] };
+
+    /// Whether every value of `r` is within its bound (false for a NaN or an infinity). One
+    /// comparison per value, no branch: it runs on every reading of every tick.
+    #[inline]
+    pub fn admit(&self, r: &Reading) -> bool {
+        let within = |v: &[f64; 3], b: &[f64; 3]| (v[0].abs() < b[0]) & (v[1].abs() < b[1]) & (v[2].abs() < b[2]);
+        within(&r.position, &self.position) & within(&r.velocity, &self.velocity) & within(&r.force_n, &self.force_n)
+    }
+
+    /// The first value of `r` outside its bound, as (quantity, component, value, bound), or
+    /// `None` if [`admit`](Self::admit) holds. Off the hot path: it names a fault.
+    pub fn first_outside(&self, r: &Reading) -> Option<(&'static str, usize, f64, f64)> {
+        let parts = [("position", &r.position, &self.position), ("velocity", &r.velocity, &self.velocity)];
+        let parts = parts.into_iter().chain([("force", &r.force_n, &self.force_n)]);
+        for (name, v, b) in parts {
+            if let Some(j) = (0..3).find(|&j| v[j].abs().partial_cmp(&b[j]) != Some(std::cmp::Ordering::Less)) {
+                return Some((name, j, v[j], b[j]));
+            }
+        }
+        None
+    }
+}
+
+impl Default for ReadingLimits {
+    fn default() -> Self {
+        Self::FINITE
+    }
+}
+
 /// What only a simulation knows: the load's state at `t_k` and the true contact forces
 /// `f_i(t_k⁻)` before any sensor. Without it the summary has no tracking error, path deviation
 /// or final pose (docs/RUNTIME.md, "Your own hardware").
@@ -147,6 +194,13 @@ pub trait Hardware {
         None
     }
 
+    /// The range of its readings ([`ReadingLimits`]): the runtime checks every reading of every
+    /// tick against it. The default admits any finite value (a simulation); a drive gives its
+    /// sensors' rated ranges and its workspace.
+    fn reading_limits(&self) -> ReadingLimits {
+        ReadingLimits::FINITE
+    }
+
     /// Reads every robot's state before the start without changing what the next
     /// [`read`](Hardware::read) returns (the sample the controllers see while the plant waits
     /// for them). The default reads tick 0, right for hardware whose reading has no side
@@ -169,7 +223,8 @@ pub trait Hardware {
     /// Brings the robots to rest and disables them, after the last tick.
     fn stop(&mut self) {}
 
-    /// Stops the robots at once (a fault: a failed read or write, a reading that is not a number).
+    /// Stops the robots at once (a fault: a failed read or write, a reading outside its
+    /// [`ReadingLimits`]).
     /// Must not block; the default is [`stop`](Hardware::stop).
     fn emergency_stop(&mut self) {
         self.stop();
@@ -201,6 +256,10 @@ impl<H: Hardware + ?Sized> Hardware for Box<H> {
         (**self).ground_truth()
     }
 
+    fn reading_limits(&self) -> ReadingLimits {
+        (**self).reading_limits()
+    }
+
     fn read_before_start(&mut self, out: &mut [Reading]) -> Result<(), HardwareFault> {
         (**self).read_before_start(out)
     }
@@ -219,5 +278,38 @@ impl<H: Hardware + ?Sized> Hardware for Box<H> {
 
     fn emergency_stop(&mut self) {
         (**self).emergency_stop()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn limits_admit_what_is_within_and_name_the_first_value_outside() {
+        let limits =
+            ReadingLimits { position: [f64::INFINITY, 1.0, 1.0], velocity: [2.0; 3], force_n: [5.0, 100.0, 100.0] };
+        let mut r = Reading {
+            position: [3.0, 0.5, -0.5],
+            velocity: [0.0, 1.9, -1.9],
+            force_n: [4.0, 99.0, -99.0],
+            measured_ns: 0,
+        };
+        assert!(limits.admit(&r) && limits.first_outside(&r).is_none());
+        r.force_n[2] = -100.0; // a saturated sensor reads its bound: outside
+        assert!(!limits.admit(&r));
+        assert_eq!(limits.first_outside(&r), Some(("force", 2, -100.0, 100.0)));
+        r.force_n[2] = 0.0;
+        r.velocity[0] = f64::NAN;
+        assert!(
+            !limits.admit(&r)
+                && limits.first_outside(&r).is_some_and(|(q, j, v, _)| q == "velocity" && j == 0 && v.is_nan())
+        );
+        // Unbounded still refuses what is not finite.
+        let mut r = Reading::default();
+        assert!(ReadingLimits::FINITE.admit(&r));
+        r.position[1] = f64::INFINITY;
+        assert!(!ReadingLimits::FINITE.admit(&r));
+        assert_eq!(ReadingLimits::FINITE.first_outside(&r), Some(("position", 1, f64::INFINITY, f64::INFINITY)));
     }
 }

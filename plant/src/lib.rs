@@ -12,8 +12,8 @@ pub mod sensor;
 
 pub use dynamics::{LoadParams, LoadState, Plant, PlantError, PlantModel, RobotBody};
 pub use process::{
-    OverrunPolicy, PlantLoop, PlantLoopConfig, PlantPoll, PlantReport, PlantRun, PlantStall, PlantTick, Published,
-    StallCause, TickInput, TickPhases, WarmPlant, MAX_STALL_ENTRIES,
+    HardwareFailure, OverrunPolicy, PlantLoop, PlantLoopConfig, PlantPoll, PlantReport, PlantRun, PlantStall,
+    PlantTick, Published, StallCause, TickInput, TickPhases, WarmPlant, MAX_STALL_ENTRIES,
 };
 pub use safety::{Gate, SafeMode, SafetyConfig, SafetyGate};
 pub use sensor::{ForceSensor, ForceSensorConfig};

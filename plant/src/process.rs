@@ -33,7 +33,7 @@ use cotransport_core::{monotonic_ns, PlantTelemetry, RobotCommand, RobotSample, 
 use cotransport_kinematics::Planar;
 use nalgebra::Vector3;
 
-use cotransport_hardware::{Hardware, LoadState, Reading, TimeBase};
+use cotransport_hardware::{Hardware, HardwareFault, LoadState, Reading, ReadingLimits, TimeBase};
 
 use crate::dynamics::Plant;
 use crate::safety::{Gate, SafetyGate};
@@ -204,6 +204,81 @@ pub struct PlantReport {
     /// an emergency stop.
     #[serde(default)]
     pub hardware_faults: u64,
+    /// The first of them, said ([`HardwareFailure`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hardware_failure: Option<String>,
+    /// The hardware's time was physical ([`TimeBase::Physical`]): the grid never slipped, and
+    /// every overrun is a tick run late on robots that kept moving.
+    #[serde(default)]
+    pub physical_time: bool,
+}
+
+/// A fault of the hardware as the loop saw it: its tick, and what failed (a read, a write, or
+/// a reading outside the hardware's [`ReadingLimits`]). Copied in the loop, said after it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum HardwareFailure {
+    /// [`Hardware::read`] failed.
+    Read {
+        /// The tick.
+        tick: u64,
+        /// The implementation's error.
+        fault: HardwareFault,
+    },
+    /// [`Hardware::write`] failed.
+    Write {
+        /// The tick.
+        tick: u64,
+        /// The implementation's error.
+        fault: HardwareFault,
+    },
+    /// A reading outside its bound (or not a number).
+    Reading {
+        /// The tick.
+        tick: u64,
+        /// The robot (0-based).
+        robot: usize,
+        /// `position`, `velocity` or `force`.
+        quantity: &'static str,
+        /// The component (0: θ or the torque, 1: x, 2: y).
+        component: usize,
+        /// The value read.
+        value: f64,
+        /// Its bound ([`ReadingLimits`]).
+        bound: f64,
+    },
+}
+
+impl std::fmt::Display for HardwareFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            HardwareFailure::Read { tick, fault } => write!(f, "tick {tick}: the read failed: {fault}"),
+            HardwareFailure::Write { tick, fault } => write!(f, "tick {tick}: the write failed: {fault}"),
+            HardwareFailure::Reading { tick, robot, quantity, component, value, bound } => {
+                let (name, unit) = match (quantity, component) {
+                    ("position", 0) => ("θ", "rad"),
+                    ("position", 1) => ("x", "m"),
+                    ("position", _) => ("y", "m"),
+                    ("velocity", 0) => ("θ̇", "rad/s"),
+                    ("velocity", 1) => ("ẋ", "m/s"),
+                    ("velocity", _) => ("ẏ", "m/s"),
+                    (_, 0) => ("torque", "N m"),
+                    (_, 1) => ("f_x", "N"),
+                    _ => ("f_y", "N"),
+                };
+                let robot = robot + 1;
+                if value.is_finite() {
+                    write!(
+                        f,
+                        "tick {tick}: robot {robot}'s {quantity} reading {name} = {value} {unit} is outside the \
+                         hardware's range (|{name}| < {bound} {unit})"
+                    )
+                } else {
+                    let what = if value.is_nan() { "not a number" } else { "infinite" };
+                    write!(f, "tick {tick}: robot {robot}'s {quantity} reading {name} is {what}")
+                }
+            }
+        }
+    }
 }
 
 /// What the timing part of a tick hands its work: the flags of the samples and the timing
@@ -266,6 +341,10 @@ pub struct PlantTick<H: Hardware = Plant> {
     safe: Vec<bool>,
     /// Failed reads and writes ([`Hardware`]'s faults).
     hardware_faults: u64,
+    /// The first of them, to name it.
+    first_failure: Option<HardwareFailure>,
+    /// The hardware's range of readings ([`Hardware::reading_limits`]).
+    limits: ReadingLimits,
     samples: Vec<RobotSample>,
     applied: Vec<Planar>,
     applied_answers: Vec<u64>,
@@ -290,6 +369,7 @@ impl<H: Hardware> PlantTick<H> {
         telemetry.robots = n as u32;
         Self {
             sampled: hardware.ground_truth().map_or_else(LoadState::default, |g| *g.load),
+            limits: hardware.reading_limits(),
             hardware,
             period_s,
             next_tick: 0,
@@ -297,6 +377,7 @@ impl<H: Hardware> PlantTick<H> {
             integral: vec![(Vector3::zeros(), Vector3::zeros()); n],
             safe: vec![false; n],
             hardware_faults: 0,
+            first_failure: None,
             samples: vec![RobotSample::default(); n],
             applied: vec![Vector3::zeros(); n],
             applied_answers: vec![u64::MAX; n],
@@ -327,6 +408,26 @@ impl<H: Hardware> PlantTick<H> {
     /// The hardware's failed reads and writes so far.
     pub fn hardware_faults(&self) -> u64 {
         self.hardware_faults
+    }
+
+    /// The hardware's first fault, if any.
+    pub fn first_failure(&self) -> Option<HardwareFailure> {
+        self.first_failure
+    }
+
+    /// Counts a fault of the hardware, keeping the first.
+    #[cold]
+    fn fail(&mut self, failure: HardwareFailure) {
+        self.hardware_faults += 1;
+        self.first_failure.get_or_insert(failure);
+    }
+
+    /// The first reading of tick `k` outside the hardware's limits, as a failure.
+    #[cold]
+    fn reading_failure(&self, k: u64) -> HardwareFailure {
+        let outside = self.readings.iter().enumerate().find_map(|(i, r)| Some((i, self.limits.first_outside(r)?)));
+        let (robot, (quantity, component, value, bound)) = outside.unwrap_or((0, ("reading", 0, f64::NAN, 0.0)));
+        HardwareFailure::Reading { tick: k, robot, quantity, component, value, bound }
     }
 
     /// The samples `y_k` of the last tick worked, as published.
@@ -438,11 +539,12 @@ impl<H: Hardware> PlantTick<H> {
             flags |= RobotSample::FLAG_STOP;
         }
         if flags & RobotSample::FLAG_STOP == 0 {
-            if self.hardware.write(k, &self.applied, &self.safe).is_ok() {
-                self.next_tick = k + 1;
-            } else {
-                self.hardware_faults += 1;
-                flags |= RobotSample::FLAG_STOP;
+            match self.hardware.write(k, &self.applied, &self.safe) {
+                Ok(()) => self.next_tick = k + 1,
+                Err(fault) => {
+                    self.fail(HardwareFailure::Write { tick: k, fault });
+                    flags |= RobotSample::FLAG_STOP;
+                }
             }
         }
         // 2. publish y_k and wake the controllers, each sample stamped as it goes out.
@@ -457,7 +559,7 @@ impl<H: Hardware> PlantTick<H> {
         // The telemetry last (observers only), stamped with the first sample's publish.
         if telemetry {
             self.telemetry.published_ns = first;
-            self.telemetry.flags = flags;
+            self.telemetry.flags = flags | (self.telemetry.flags & PlantTelemetry::FLAG_NO_GROUND_TRUTH);
             if transport.telemetry(&self.telemetry).is_err() {
                 *errors += 1;
             }
@@ -475,19 +577,23 @@ impl<H: Hardware> PlantTick<H> {
         if let Some(truth) = self.hardware.ground_truth() {
             self.sampled = *truth.load;
         }
-        // A failed read, or a reading that is not a number: a fault (the run stops).
-        if !self.fill_samples::<true>(k) || read.is_err() {
-            self.hardware_faults += 1;
+        // A failed read, or a reading outside the hardware's limits (a NaN too): a fault (the
+        // run stops).
+        let admitted = self.fill_samples::<true>(k);
+        if let Err(fault) = read {
+            self.fail(HardwareFailure::Read { tick: k, fault });
+        } else if !admitted {
+            self.fail(self.reading_failure(k));
         }
     }
 
     /// The samples of tick `k` from the readings, with the integrating channel so far; with
     /// `ACCUMULATE`, each reading then added to the channel (one pass over the robots). Returns
-    /// whether every reading is finite.
+    /// whether every reading is within the hardware's [`ReadingLimits`] (a NaN never is).
     #[inline]
     fn fill_samples<const ACCUMULATE: bool>(&mut self, k: u64) -> bool {
         let t = k as f64 * self.period_s;
-        let mut finite = true;
+        let mut admitted = true;
         let parts = self.samples.iter_mut().zip(&self.readings).zip(self.integral.iter_mut());
         for (i, ((o, r), (contact, world))) in parts.enumerate() {
             o.tick = k;
@@ -499,29 +605,34 @@ impl<H: Hardware> PlantTick<H> {
             o.flags = 0;
             o.force_integral_ns = (*contact).into();
             o.force_integral_world_ns = (*world).into();
-            // v · 0 is NaN for a NaN or an infinity and 0 otherwise: one test, no branch per value.
-            let values = r.position.iter().chain(&r.velocity).chain(&r.force_n);
-            finite &= values.fold(0.0, |sum, v| sum + v * 0.0) == 0.0;
+            admitted &= self.limits.admit(r);
             if ACCUMULATE {
                 let f = Vector3::from(r.force_n);
                 *contact += cotransport_kinematics::to_contact(r.position[0], &f) * self.period_s;
                 *world += f * self.period_s;
             }
         }
-        finite
+        admitted
     }
 
     /// The telemetry of tick `k`: the state at `t_k`, `f(t_k⁻)`, and what acts during
     /// `[t_k, t_{k+1})`.
     #[inline]
     fn fill_telemetry(&mut self, k: u64, input: &TickInput) {
+        let truth = self.hardware.ground_truth();
         let t = &mut self.telemetry;
-        let state = &self.sampled;
         t.tick = k;
         t.t_s = k as f64 * self.period_s;
-        t.flags = input.flags;
-        t.pose = state.pose.into();
-        t.velocity = state.velocity.into();
+        if truth.is_some() {
+            t.flags = input.flags;
+            t.pose = self.sampled.pose.into();
+            t.velocity = self.sampled.velocity.into();
+        } else {
+            // Unknown, said so (the summary's load figures are then null).
+            t.flags = input.flags | PlantTelemetry::FLAG_NO_GROUND_TRUTH;
+            t.pose = [f64::NAN; 3];
+            t.velocity = [f64::NAN; 3];
+        }
         t.deadline_ns = input.deadline_ns;
         t.wake_latency_ns = input.wake_latency_ns;
         t.commands_taken_ns = input.commands_taken_ns;
@@ -530,7 +641,6 @@ impl<H: Hardware> PlantTick<H> {
         t.slip_ns = input.slip_ns;
         t.stall_delay_ns = input.stall_delay_ns;
         t.allocations = input.allocations;
-        let truth = self.hardware.ground_truth();
         for i in 0..self.samples.len() {
             t.applied_n[i] = self.applied[i].into();
             t.true_force_n[i] = truth.map_or([f64::NAN; 3], |g| g.true_forces_n[i].into());
@@ -689,17 +799,13 @@ impl<'a, T: PlantTransport, H: Hardware> PlantLoop<'a, T, H> {
     /// sample 0 comes at tick 0. Read by [`Hardware::read_before_start`], which changes
     /// nothing the run's readings will be (the built-in plant reads a copy, so that the sensor's
     /// noise stream is drawn for the run's samples only, as in the simulator).
-    /// A failed read, or one that is not a number, is the hardware's fault: nothing is
-    /// published, the caller does not start.
-    pub fn publish_initial(&mut self) -> Result<(), cotransport_hardware::HardwareFault> {
+    /// A failed read, or one outside the hardware's limits, is the hardware's fault: nothing
+    /// is published, the caller does not start.
+    pub fn publish_initial(&mut self) -> Result<(), HardwareFailure> {
         let w = &mut self.work;
-        w.hardware.read_before_start(&mut w.readings)?;
+        w.hardware.read_before_start(&mut w.readings).map_err(|fault| HardwareFailure::Read { tick: 0, fault })?;
         if !w.fill_samples::<false>(0) {
-            return Err(cotransport_hardware::HardwareFault {
-                robot: None,
-                what: "a reading before the start is not a number",
-                code: 0,
-            });
+            return Err(w.reading_failure(0));
         }
         for i in 0..w.samples.len() {
             let mut s = w.samples[i];
@@ -1089,6 +1195,8 @@ impl<'a, T: PlantTransport, H: Hardware> PlantRun<'a, T, H> {
         report.counted_ticks = report.ticks.saturating_sub(self.lp.config.warmup_ticks.saturating_add(1));
         report.late = w.late.clone();
         report.hardware_faults = w.hardware_faults;
+        report.hardware_failure = w.first_failure.map(|f| f.to_string());
+        report.physical_time = w.hardware.time_base() == TimeBase::Physical;
         report.rejected = (0..n).map(|i| w.safety.rejected(i)).collect();
         report.safe_entries = (0..n).map(|i| w.safety.entries(i)).collect();
         report

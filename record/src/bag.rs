@@ -44,6 +44,10 @@ use crate::ros2::{
 
 /// Name of the MCAP Metadata record that describes the run (scenario, domain, mode, its TOML).
 pub const METADATA_NAME: &str = "cotransport";
+/// Name of the MCAP Metadata record each file ends with: `ground_truth` is `"false"` when the
+/// plant had none (hardware: the load's pose and the true forces are NaN, and `/load/pose` and
+/// the `load` frame are absent), `"true"` otherwise. `metadata.yaml`'s `custom_data` says it too.
+pub const METADATA_GROUND_TRUTH: &str = "cotransport.plant";
 /// rosbag2's MCAP profile.
 pub const PROFILE: &str = "ros2";
 /// `message_encoding` of every channel.
@@ -359,6 +363,8 @@ pub struct BagWriter {
     period_s: f64,
     visual_every: u64,
     static_written: bool,
+    /// Every load pose drawn was known ([`METADATA_GROUND_TRUTH`]).
+    ground_truth: bool,
 }
 
 impl BagWriter {
@@ -437,6 +443,7 @@ impl BagWriter {
             period_s,
             visual_every: ((VISUAL_PERIOD_S / period_s).round() as u64).max(1),
             static_written: false,
+            ground_truth: true,
         })
     }
 
@@ -571,7 +578,8 @@ impl BagWriter {
     /// Writes what tools draw for tick `tick` — `/tf`, `/load/pose`, `/load/desired`, each
     /// robot's wrench and `/scene` — if `tick` falls on the [`VISUAL_PERIOD_S`] grid (and
     /// `/tf_static` before the first of them in this file). `load` is the load's pose at `t_k`
-    /// `(θ, x, y)`, `samples` every robot's sample of the tick.
+    /// `(θ, x, y)`, NaN when the plant has no ground truth (then no `load` frame, no
+    /// `/load/pose`, no outline), `samples` every robot's sample of the tick.
     pub fn visuals(&mut self, tick: u64, load: &[f64; 3], samples: &[RobotSample]) -> Result<(), BagError> {
         if !tick.is_multiple_of(self.visual_every) {
             return Ok(());
@@ -582,7 +590,12 @@ impl BagWriter {
             self.tf_static(log_time)?;
         }
         let desired: [f64; 3] = self.trajectory.pose(tick as f64 * self.period_s).into();
-        let frames = [(LOAD_FRAME, load), (LOAD_DESIRED_FRAME, &desired)];
+        // A plant without ground truth gives the load as NaN: its frame, pose and outline are
+        // then left out (the telemetry's flag says why), the rest is drawn.
+        let known = load.iter().all(|v| v.is_finite());
+        self.ground_truth &= known;
+        let both = [(LOAD_FRAME, load), (LOAD_DESIRED_FRAME, &desired)];
+        let frames = if known { &both[..] } else { &both[1..] };
         let tf = ros2::TfSeqMessage {
             transforms: Seq::new(
                 frames.iter().map(|&(child, p)| TransformStamped {
@@ -594,7 +607,8 @@ impl BagWriter {
             ),
         };
         self.sink.write(self.layout.tf(), log_time, log_time, &tf)?;
-        for (channel, p) in [(self.layout.load_pose(), load), (self.layout.load_desired(), &desired)] {
+        let poses = [(self.layout.load_pose(), load), (self.layout.load_desired(), &desired)];
+        for &(channel, p) in if known { &poses[..] } else { &poses[1..] } {
             let msg = PoseStamped { header: Header::new(log_time, WORLD_FRAME), pose: Pose::planar(p) };
             self.sink.write(channel, log_time, log_time, &msg)?;
         }
@@ -610,7 +624,7 @@ impl BagWriter {
             let msg = WrenchStamped { header: Header::new(log_time, &self.geometry.grasp_frames[i]), wrench };
             self.sink.write(self.layout.wrench(i), log_time, log_time, &msg)?;
         }
-        self.scene(log_time, samples)
+        self.scene(log_time, samples, known)
     }
 
     /// `/tf_static`: `load` → each robot's grasp frame.
@@ -633,13 +647,14 @@ impl BagWriter {
     /// `/scene`: the load's outline (in `load`) and its desired outline (in `load_desired`),
     /// the desired path, every robot at its grasp, and each robot's measured force as an arrow
     /// from its grasp point ([`FORCE_ARROW_M_PER_N`]).
-    fn scene(&mut self, log_time: u64, samples: &[RobotSample]) -> Result<(), BagError> {
+    fn scene(&mut self, log_time: u64, samples: &[RobotSample], load_known: bool) -> Result<(), BagError> {
         const LOAD: ColorRgba = ColorRgba { r: 0.2, g: 0.5, b: 0.9, a: 1.0 };
         const DESIRED: ColorRgba = ColorRgba { r: 0.6, g: 0.6, b: 0.6, a: 0.6 };
         const ROBOT: ColorRgba = ColorRgba { r: 0.95, g: 0.6, b: 0.1, a: 1.0 };
         const FORCE: ColorRgba = ColorRgba { r: 0.85, g: 0.15, b: 0.15, a: 1.0 };
         let g = &self.geometry;
-        let outline = line_strip(Header::new(log_time, LOAD_FRAME), "load", 0.01, LOAD, &g.outline);
+        let drawn: &[Point] = if load_known { &g.outline } else { &[] };
+        let outline = line_strip(Header::new(log_time, LOAD_FRAME), "load", 0.01, LOAD, drawn);
         let desired = line_strip(Header::new(log_time, LOAD_DESIRED_FRAME), "load_desired", 0.01, DESIRED, &g.outline);
         let path = line_strip(Header::new(log_time, WORLD_FRAME), "path", 0.005, DESIRED, &g.path);
         let at = |s: &RobotSample| Point { x: s.position[1], y: s.position[2], z: 0.0 };
@@ -682,6 +697,15 @@ impl BagWriter {
     /// the footer, then flushes and syncs it to disk.
     pub fn finish(self) -> Result<(), BagError> {
         let Sink { mut writer, path, .. } = self.sink;
+        let truth = Metadata {
+            name: METADATA_GROUND_TRUTH.into(),
+            metadata: [("ground_truth".to_string(), self.ground_truth.to_string())].into(),
+        };
+        writer.write_metadata(&truth).map_err(|source| BagError::Mcap {
+            path: path.clone(),
+            context: "writing the plant's metadata".into(),
+            source,
+        })?;
         writer.finish().map_err(|source| BagError::Mcap {
             path: path.clone(),
             context: "writing the summary".into(),

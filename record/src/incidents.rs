@@ -11,6 +11,10 @@
 //!   the next deadline slips nothing; under `--overrun catch-up` nothing slips at all). Those
 //!   longer than one period are incidents. Ticks that the plant's own work delayed are
 //!   counted apart ([`OwnOverruns`]).
+//! - An **overrun**, on hardware whose time is physical (a drive: the grid never slips), is
+//!   such an episode longer than a period: the ticks ran late while the robots kept moving
+//!   on the commands they held (the machine's doing or the plant program's, the runtime cannot
+//!   tell them apart there: no stall watch runs).
 //! - A **controller stall** is a run of more than [`CONTROLLER_STALL_MIN_TICKS`]` − 1`
 //!   consecutive late (missing) commands of one robot: a controller that had its period and
 //!   did not answer, paused, dead or restarting.
@@ -45,6 +49,9 @@ pub enum IncidentKind {
     Restart,
     /// The launcher restarted the recorder.
     RecorderRestart,
+    /// Hardware whose time does not pause ([`PlantReport::physical_time`]): ticks that started
+    /// more than a period late, the robots moving meanwhile on the commands they held.
+    Overrun,
 }
 
 impl IncidentKind {
@@ -56,6 +63,7 @@ impl IncidentKind {
             IncidentKind::SafeMode => "safe-mode",
             IncidentKind::Restart => "restart",
             IncidentKind::RecorderRestart => "recorder-restart",
+            IncidentKind::Overrun => "overrun",
         }
     }
 }
@@ -306,6 +314,8 @@ pub struct PlantTiming {
     pub real_time_factor: f64,
     /// The stalls, episode by episode.
     pub episodes: Vec<StallEpisode>,
+    /// The hardware's time was physical: its long episodes are overruns.
+    pub physical_time: bool,
 }
 
 impl PlantTiming {
@@ -329,16 +339,19 @@ impl PlantTiming {
             slip_own_ms: ms(r.slip_own_ns),
             real_time_factor: if simulated > 0 { r.wall_ns as f64 / simulated as f64 } else { 0.0 },
             episodes,
+            physical_time: r.physical_time,
         }
     }
 
-    /// The plant-stall incidents: episodes longer than a period of `period_ns`.
+    /// The plant-stall incidents (overruns on physical time): episodes longer than a period
+    /// of `period_ns`.
     pub fn incidents(&self, period_ns: u64) -> Vec<Incident> {
+        let kind = if self.physical_time { IncidentKind::Overrun } else { IncidentKind::PlantStall };
         self.episodes
             .iter()
             .filter(|e| e.duration_ns > period_ns)
             .map(|e| Incident {
-                kind: IncidentKind::PlantStall,
+                kind,
                 robot: None,
                 first_tick: e.first_tick,
                 last_tick: e.last_tick,

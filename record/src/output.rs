@@ -108,25 +108,34 @@ pub fn print_summary(s: &Summary) {
         s.scenario, s.mode, s.robots, s.contact_model, s.law
     );
     println!("ticks               {} at {} ms, late commands {}", s.ticks, s.period_s * 1e3, s.late_commands);
-    println!(
-        "final load pose     θ = {:.5} rad, x = {:.5} m, y = {:.5} m (desired {:.3}, {:.3}, {:.3})",
-        s.final_load_pose[0],
-        s.final_load_pose[1],
-        s.final_load_pose[2],
-        s.final_desired_pose[0],
-        s.final_desired_pose[1],
-        s.final_desired_pose[2]
-    );
-    println!(
-        "tracking error      max {:.3} mm, rms {:.3} mm, final {:.3} mm",
-        s.max_tracking_error_m * 1e3,
-        s.rms_tracking_error_m * 1e3,
-        s.final_tracking_error_m * 1e3
-    );
-    println!("path deviation      max {:.3} mm off the desired path", s.max_path_deviation_m * 1e3);
+    if s.ground_truth {
+        println!(
+            "final load pose     θ = {:.5} rad, x = {:.5} m, y = {:.5} m (desired {:.3}, {:.3}, {:.3})",
+            s.final_load_pose[0],
+            s.final_load_pose[1],
+            s.final_load_pose[2],
+            s.final_desired_pose[0],
+            s.final_desired_pose[1],
+            s.final_desired_pose[2]
+        );
+        println!(
+            "tracking error      max {:.3} mm, rms {:.3} mm, final {:.3} mm",
+            s.max_tracking_error_m * 1e3,
+            s.rms_tracking_error_m * 1e3,
+            s.final_tracking_error_m * 1e3
+        );
+        println!("path deviation      max {:.3} mm off the desired path", s.max_path_deviation_m * 1e3);
+    } else {
+        println!(
+            "load                unknown: the plant has no ground truth (its load pose, tracking error, path \
+             deviation and squeeze error are null)"
+        );
+    }
     println!("contact angle       max {:.3} deg from the inward normal", s.max_contact_angle_deg);
     println!("force error         max {:.3} N, final {:.2e} N", s.max_force_error_n, s.final_force_error_n);
-    println!("squeeze error       max {:.3} N, final {:.2e} N", s.max_squeeze_error_n, s.final_squeeze_error_n);
+    if s.ground_truth {
+        println!("squeeze error       max {:.3} N, final {:.2e} N", s.max_squeeze_error_n, s.final_squeeze_error_n);
+    }
     if let Some(t) = &s.timing {
         print_timing(t);
     }

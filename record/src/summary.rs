@@ -193,7 +193,11 @@ pub struct TransportSummary {
 }
 
 /// The run summary (`summary.json`): the same keys for simulated and real-time runs. Maxima
-/// run over all robots and over samples `k ≥ 2` (samples 0 and 1 carry `f = 0`).
+/// run over all robots and over samples `k ≥ 2` (samples 0 and 1 carry `f = 0`). The figures
+/// of the load (its final pose, the tracking error, the path deviation, the squeeze error,
+/// which needs the load's angle) need a plant that knows it; without its ground truth
+/// (`ground_truth: false`: hardware, docs/RUNTIME.md "Your own hardware") they are `null`
+/// (NaN in memory), and the figures of the robots' own readings remain.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Summary {
     /// Scenario name.
@@ -213,16 +217,21 @@ pub struct Summary {
     /// Commands that did not answer the previous sample in time (all robots).
     pub late_commands: u64,
     /// Load pose `[θ, x, y]` at the last sample.
+    #[serde(deserialize_with = "null_as_nan3")]
     pub final_load_pose: [f64; 3],
     /// Nominal desired pose at the last sample.
     pub final_desired_pose: [f64; 3],
     /// Largest ‖p_c − p_des‖ [m].
+    #[serde(deserialize_with = "null_as_nan")]
     pub max_tracking_error_m: f64,
     /// ‖p_c − p_des‖ at the last sample [m].
+    #[serde(deserialize_with = "null_as_nan")]
     pub final_tracking_error_m: f64,
     /// RMS of ‖p_c − p_des‖ [m].
+    #[serde(deserialize_with = "null_as_nan")]
     pub rms_tracking_error_m: f64,
     /// Largest distance of the load from the desired geometric path, whatever the timing [m].
+    #[serde(deserialize_with = "null_as_nan")]
     pub max_path_deviation_m: f64,
     /// Largest angle between a sampled contact force and its inward normal [deg].
     pub max_contact_angle_deg: f64,
@@ -231,9 +240,15 @@ pub struct Summary {
     /// Largest ‖f_i − f_sd,i‖ at the last sample [N].
     pub final_force_error_n: f64,
     /// Largest ‖f_s − f_sd‖ [N].
+    #[serde(deserialize_with = "null_as_nan")]
     pub max_squeeze_error_n: f64,
     /// ‖f_s − f_sd‖ at the last sample [N].
+    #[serde(deserialize_with = "null_as_nan")]
     pub final_squeeze_error_n: f64,
+    /// The plant knew the load (a simulation): `false` for hardware without ground truth,
+    /// whose load figures are then `null` (type docs).
+    #[serde(default = "complete_by_default")]
+    pub ground_truth: bool,
     /// Real-time timing figures (absent for the simulator).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub timing: Option<Timing>,
@@ -265,6 +280,16 @@ pub struct Summary {
 
 fn complete_by_default() -> bool {
     true
+}
+
+/// A figure that may be unknown: `null` (how serde_json writes NaN) reads as NaN.
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// [`null_as_nan`] for a pose.
+fn null_as_nan3<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 3], D::Error> {
+    Ok(<[Option<f64>; 3]>::deserialize(d)?.map(|v| v.unwrap_or(f64::NAN)))
 }
 
 /// The ranges `[first, last]` of the ticks `0 .. ticks_run` that are not in `recorded` (the
@@ -339,6 +364,7 @@ impl SummaryBuilder {
                 final_force_error_n: 0.0,
                 max_squeeze_error_n: 0.0,
                 final_squeeze_error_n: 0.0,
+                ground_truth: true,
                 timing: None,
                 recorder: None,
                 faults: None,
@@ -356,6 +382,8 @@ impl SummaryBuilder {
     pub fn add(&mut self, row: &TickRow<'_>) {
         let s = &mut self.s;
         s.ticks += 1;
+        // A plant without ground truth gives the load as NaN (docs/RUNTIME.md, "Your own hardware").
+        s.ground_truth &= row.load.pose.iter().all(|v| v.is_finite());
         s.final_load_pose = row.load.pose.into();
         s.final_desired_pose = row.desired.into();
         s.final_tracking_error_m = row.tracking_error_m;
@@ -388,6 +416,14 @@ impl SummaryBuilder {
         let mut s = self.s.clone();
         if self.counted > 0 {
             s.rms_tracking_error_m = (self.sum_sq / self.counted as f64).sqrt();
+        }
+        if !s.ground_truth {
+            // Unknown, not zero (the maxima skip NaN).
+            let nan = f64::NAN;
+            s.final_load_pose = [nan; 3];
+            (s.max_tracking_error_m, s.final_tracking_error_m, s.rms_tracking_error_m) = (nan, nan, nan);
+            s.max_path_deviation_m = nan;
+            (s.max_squeeze_error_n, s.final_squeeze_error_n) = (nan, nan);
         }
         s
     }

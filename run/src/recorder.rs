@@ -1227,10 +1227,17 @@ fn finish_recording(o: &RecorderOptions<'_>, f: RecorderFiles<'_>, stopped: Opti
         crate::domains::unstage(stage, o.dir)?;
     }
     // The bag's parts are all in the run directory now: list them, as rosbag2 lists a split bag.
-    let (period, robots) = (s.period_s.to_string(), s.robots.len().to_string());
+    let (period, robots, truth) =
+        (s.period_s.to_string(), s.robots.len().to_string(), summary.ground_truth.to_string());
     cotransport_record::bag::write_metadata(
         o.dir,
-        &[("scenario", s.name.as_str()), ("mode", o.mode), ("period_s", period.as_str()), ("robots", robots.as_str())],
+        &[
+            ("scenario", s.name.as_str()),
+            ("mode", o.mode),
+            ("period_s", period.as_str()),
+            ("robots", robots.as_str()),
+            ("ground_truth", truth.as_str()),
+        ],
     )
     .with_context(|| format!("writing the bag's metadata.yaml in {}", o.dir.display()))?;
     summary.timing = Some(timing.clone());

@@ -23,7 +23,7 @@
 //!
 //! Exit codes: 0 the run completed (incidents and survived faults included: the summary says
 //! what happened), 1 it failed (a process, the summary, leftover files), 2 bad input (nothing
-//! started), 3 the plant died, 4 the recording misses ticks, 130 interrupted.
+//! started; a plant that refused its input before the start, exit 2, included), 3 the plant died, 4 the recording misses ticks, 130 interrupted.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
@@ -750,6 +750,9 @@ struct Ending {
     failure: Option<String>,
     /// The plant's last words in its log, when it died (a hardware fault's emergency stop).
     plant_said: String,
+    /// The plant refused its input before the start (its exit 2: a plant program's hardware
+    /// for another number of robots, a configuration it rejects): the run's exit is 2 too.
+    bad_input: bool,
     leftovers: Vec<PathBuf>,
 }
 
@@ -940,6 +943,7 @@ impl Supervisor {
             rec_status,
             failure,
             plant_said,
+            bad_input: failed_to_start && plant_status.code() == Some(2),
             leftovers,
         }
     }
@@ -1026,7 +1030,7 @@ fn exit_code(ending: &Ending, summary: Option<&Summary>, placement: &Placement, 
     }
     if let Some(f) = &ending.failure {
         eprintln!("error: {f}");
-        return 1;
+        return if ending.bad_input { 2 } else { 1 };
     }
     // A run that lost data never exits 0.
     if let Some(sm) = summary.filter(|sm| !sm.complete) {
@@ -1177,7 +1181,16 @@ fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts
     }
     // Incidents, whoever caused them.
     let mut incidents = incidents::from_series(&robots, &load, n, s.period_s);
-    incidents.extend(plant.incidents(period_ns));
+    let plant_incidents = plant.incidents(period_ns);
+    // An overrun's ticks run back to back (physical time catches up): a controller late
+    // within one had no period to answer in, the plant's doing, not a controller stall.
+    incidents.retain(|i| {
+        i.kind != IncidentKind::ControllerStall
+            || !plant_incidents.iter().any(|p| {
+                p.kind == IncidentKind::Overrun && p.first_tick <= i.first_tick && i.last_tick <= p.last_tick + 1
+            })
+    });
+    incidents.extend(plant_incidents);
     incidents.extend(restart_incidents(restarts, s.period_s));
     incidents::sort(&mut incidents);
     sm.incidents = incidents;

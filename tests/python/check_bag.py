@@ -22,10 +22,16 @@ RUN_DIR is a rosbag2 (Jazzy) bag directory: metadata.yaml and the bag's MCAP fil
     relative_file_paths and files alike), per-file counts and times agree with what was decoded.
 (e) every topic has a RIHS01 type_description_hash (rosbags checks it against the embedded
     definition), and a standard type's is ROS 2 Jazzy's own;
+(f) a run without ground truth (metadata.yaml's custom_data ground_truth "false": hardware,
+    not a simulation) says so everywhere: each .mcap file's `cotransport.plant` metadata record
+    agrees with custom_data, every /plant/telemetry message has the no-ground-truth flag (256)
+    and a NaN load pose (a run with ground truth: neither), /load/pose has no message and /tf
+    no `load` frame (the load's checks of (b) then cover `load_desired` only);
 
 Prints one JSON object on its last line and exits 0:
     {"messages": total, "topics": {topic: count}, "tf_load_checked": n,
-     "tf_desired_checked": n, "max_rotation_error": x}
+     "tf_desired_checked": n, "max_rotation_error": x, "ground_truth": bool,
+     "telemetry_checked": n}
 On any failure prints each (what and where) to stderr and exits 1.
 
 --self-test builds small bags with rosbags' own Writer (rosbags' Jazzy types for the standard
@@ -86,6 +92,11 @@ ROTATION_TOLERANCE = 1e-12
 # Child frames of /tf checked against load.csv, with the columns of their pose.
 TF_FRAMES = {'load': ('theta', 'x', 'y'), 'load_desired': ('theta_des', 'x_des', 'y_des')}
 METADATA_FILE = 'metadata.yaml'
+# (f): the MCAP metadata record that says whether the plant had ground truth, and the
+# telemetry's flag when it had none.
+PLANT_RECORD = 'cotransport.plant'
+FLAG_NO_GROUND_TRUTH = 256
+TELEMETRY = '/plant/telemetry'
 # Failures printed per kind before the rest are only counted.
 SHOWN_PER_KIND = 20
 
@@ -171,6 +182,36 @@ def period_of(info: dict | None, failures: Failures) -> float:
     return period
 
 
+def ground_truth_of(info: dict | None) -> bool | None:
+    """custom_data's ground_truth (None: the bag does not say, as before it was recorded)."""
+    custom = (info or {}).get('custom_data') or {}
+    value = custom.get('ground_truth') if isinstance(custom, dict) else None
+    return None if value is None else str(value) == 'true'
+
+
+class TruthCheck:
+    """(f) on the telemetry: its flag and its load pose agree with the bag's ground truth."""
+
+    def __init__(self, truth: bool | None, failures: Failures) -> None:
+        self.truth = truth
+        self.failures = failures
+        self.checked = 0
+
+    def telemetry(self, msg, log_time: int) -> None:
+        flags, pose = getattr(msg, 'flags', None), getattr(msg, 'pose', None)
+        if self.truth is None or flags is None or pose is None:
+            return
+        unknown = bool(int(flags) & FLAG_NO_GROUND_TRUTH)
+        nan = all(math.isnan(float(v)) for v in pose)
+        if unknown == self.truth or nan == self.truth:
+            self.failures.add(
+                'truth',
+                f'{TELEMETRY} at log time {log_time} ns: flags {int(flags)}, pose {list(pose)}, but '
+                f'custom_data ground_truth is {str(self.truth).lower()}',
+            )
+        self.checked += 1
+
+
 def load_rows(run_dir: Path, failures: Failures) -> dict[int, dict[str, float]] | None:
     """load.csv's rows by tick (the pose columns only)."""
     path = run_dir / 'load.csv'
@@ -203,8 +244,10 @@ def load_rows(run_dir: Path, failures: Failures) -> dict[int, dict[str, float]] 
 class TfCheck:
     """Checks /tf's `load` and `load_desired` transforms against load.csv."""
 
-    def __init__(self, rows: dict[int, dict[str, float]] | None, period_s: float, failures: Failures) -> None:
+    def __init__(self, rows: dict[int, dict[str, float]] | None, period_s: float, failures: Failures,
+                 truth: bool | None = None) -> None:
         self.rows = rows
+        self.truth = truth
         self.period_ns = period_s * 1e9
         self.failures = failures
         self.checked = Counter()
@@ -214,6 +257,9 @@ class TfCheck:
         for tf in msg.transforms:
             frame = tf.child_frame_id
             if frame not in TF_FRAMES:
+                continue
+            if frame == 'load' and self.truth is False:
+                self.failures.add('truth', f'/tf at log time {log_time} ns: a load frame without ground truth')
                 continue
             if self.rows is None:
                 self.failures.add('tf', f'/tf at log time {log_time} ns: {frame} but no usable load.csv')
@@ -248,7 +294,8 @@ class TfCheck:
             self.checked[frame] += 1
 
 
-def read_with_rosbags(run_dir: Path, expect_robots: int | None, tf: TfCheck, failures: Failures) -> Counter | None:
+def read_with_rosbags(run_dir: Path, expect_robots: int | None, tf: TfCheck, truth: TruthCheck,
+                      failures: Failures) -> Counter | None:
     """(a) and (b): every message decoded by rosbags, counted per topic."""
     counts: Counter[str] = Counter()
     try:
@@ -281,17 +328,23 @@ def read_with_rosbags(run_dir: Path, expect_robots: int | None, tf: TfCheck, fai
                 counts[conn.topic] += 1
                 if conn.topic == '/tf' and conn.msgtype == TF:
                     tf.message(msg, log_time)
+                elif conn.topic == TELEMETRY:
+                    truth.telemetry(msg, log_time)
     except Exception as exc:  # noqa: BLE001
         failures.add('rosbags', f'{run_dir}: rosbags cannot read the bag: {type(exc).__name__}: {exc}')
         return None
     for topic in required_topics(expect_robots):
-        if topic in counts and counts[topic] == 0 and topic not in MAY_BE_EMPTY:
+        if truth.truth is False and topic == '/load/pose':
+            if counts.get(topic, 0) > 0:
+                failures.add('truth', f'/load/pose has {counts[topic]} messages without ground truth')
+        elif topic in counts and counts[topic] == 0 and topic not in MAY_BE_EMPTY:
             failures.add('topics', f'{topic} has no message')
     return counts
 
 
-def read_with_mcap(run_dir: Path, failures: Failures) -> tuple[Counter, dict[str, dict]]:
-    """(c): every message of every .mcap file decoded by mcap + mcap-ros2-support."""
+def read_with_mcap(run_dir: Path, truth: bool | None, failures: Failures) -> tuple[Counter, dict[str, dict]]:
+    """(c): every message of every .mcap file decoded by mcap + mcap-ros2-support; (f) each
+    file's plant record."""
     counts: Counter[str] = Counter()
     per_file: dict[str, dict] = {}
     for path in sorted(run_dir.glob('*.mcap')):
@@ -304,6 +357,11 @@ def read_with_mcap(run_dir: Path, failures: Failures) -> tuple[Counter, dict[str
                 for _schema, channel, message, _decoded in reader.iter_decoded_messages(log_time_order=False):
                     file_counts[channel.topic] += 1
                     times.append(message.log_time)
+                if truth is not None:
+                    said = [m.metadata.get('ground_truth') for m in reader.iter_metadata() if m.name == PLANT_RECORD]
+                    if said != [str(truth).lower()]:
+                        failures.add('truth', f'{path}: {PLANT_RECORD} records say ground_truth {said}, '
+                                     f'custom_data {str(truth).lower()}')
         except Exception as exc:  # noqa: BLE001
             failures.add('mcap', f'{path}: cannot read or decode (after {sum(file_counts.values())} messages): '
                          f'{type(exc).__name__}: {exc}')
@@ -400,9 +458,11 @@ def check(run_dir: Path, expect_robots: int | None) -> tuple[dict, Failures]:
         failures.add('bag', f'{run_dir} is not a directory')
         return {}, failures
     info = load_metadata(run_dir, failures)
-    tf = TfCheck(load_rows(run_dir, failures), period_of(info, failures), failures)
-    counts = read_with_rosbags(run_dir, expect_robots, tf, failures)
-    mcap_counts, per_file = read_with_mcap(run_dir, failures)
+    ground_truth = ground_truth_of(info)
+    tf = TfCheck(load_rows(run_dir, failures), period_of(info, failures), failures, ground_truth)
+    truth = TruthCheck(ground_truth, failures)
+    counts = read_with_rosbags(run_dir, expect_robots, tf, truth, failures)
+    mcap_counts, per_file = read_with_mcap(run_dir, ground_truth, failures)
     if counts is not None:
         for topic in sorted(set(counts) | set(mcap_counts)):
             if counts.get(topic, 0) != mcap_counts.get(topic, 0):
@@ -413,7 +473,7 @@ def check(run_dir: Path, expect_robots: int | None) -> tuple[dict, Failures]:
                 )
         if '/tf' in counts and counts['/tf'] > 0:
             for frame in TF_FRAMES:
-                if tf.checked[frame] == 0:
+                if tf.checked[frame] == 0 and not (frame == 'load' and ground_truth is False):
                     failures.add('tf', f'/tf has {counts["/tf"]} messages but no transform to {frame}')
     if info is not None:
         check_metadata(info, counts if counts is not None else mcap_counts, per_file, failures)
@@ -424,6 +484,8 @@ def check(run_dir: Path, expect_robots: int | None) -> tuple[dict, Failures]:
         'tf_load_checked': tf.checked['load'],
         'tf_desired_checked': tf.checked['load_desired'],
         'max_rotation_error': tf.max_rotation_error,
+        'ground_truth': ground_truth is not False,
+        'telemetry_checked': truth.checked,
     }
     return result, failures
 
@@ -617,6 +679,20 @@ def self_test() -> int:
             return run
 
         fails_with('a missing robot is found', good, 3, 'topics', '/robot/3/state (cotransport_msgs/msg/RobotState) is missing')
+
+        # (f): a bag that says it had no ground truth but draws the load, and whose files say
+        # nothing of it.
+        for name, value, text in [
+            ('no-truth-but-load', 'false', '/load/pose has'),
+            ('no-truth-tf', 'false', 'a load frame without ground truth'),
+            ('truth-unrecorded', 'true', f'{PLANT_RECORD} records say ground_truth []'),
+        ]:
+            run = variant(name)
+            info = YAML(typ='safe').load((run / METADATA_FILE).read_text())
+            info['rosbag2_bagfile_information']['custom_data'] = {'period_s': '0.002', 'ground_truth': value}
+            with (run / METADATA_FILE).open('w') as f:
+                YAML(typ='safe').dump(info, f)
+            fails_with(f'ground truth: {name} is found', run, 2, 'truth', text)
 
         run = variant('count')
         text = (run / METADATA_FILE).read_text()

@@ -45,6 +45,13 @@ pub fn report(dir: &Path) -> Result<Report> {
         s.period_s * 1e3,
         s.late_commands
     );
+    if !s.ground_truth {
+        let _ = writeln!(
+            md,
+            "The plant had no ground truth (hardware): the load's figures are unknown, the robots' own are \
+             measured.\n"
+        );
+    }
     let _ = writeln!(md, "| figure of merit | value |\n|---|---:|");
     for (k, v) in [
         ("max tracking error", format!("{:.2} mm", s.max_tracking_error_m * 1e3)),
@@ -59,6 +66,7 @@ pub fn report(dir: &Path) -> Result<Report> {
             format!("({:.4}, {:.4}, {:.4})", s.final_load_pose[0], s.final_load_pose[1], s.final_load_pose[2]),
         ),
     ] {
+        let v = if v.contains("NaN") { "unknown".to_string() } else { v };
         let _ = writeln!(md, "| {k} | {v} |");
     }
     timing_section(dir, &s, &mut md, &mut figures)?;

@@ -14,12 +14,21 @@
 //!   `fake-robot` program, this example's second binary), whose clock never pauses: hardware
 //!   with physical time.
 //!
+//! `OWN_PLANT_GROUND_TRUTH=none` hides the model's ground truth (the load's pose, the true
+//! forces) from the runtime, as real robots have none: the summary's load figures are then
+//! null, and the recording says so.
+//!
+//! Its readings have the ranges of [`SENSOR_LIMITS`] (a rated force sensor, a workspace): the
+//! runtime checks every reading against them.
+//!
 //! `OWN_PLANT_FAULT` makes it a bad drive, to see what the runtime does with one:
 //! `nan:K` reads NaN from tick K on (a broken sensor: a hardware fault, the run stops with an
-//! emergency stop); `stall:K:MS` blocks MS milliseconds in tick K's write (an overrun).
+//! emergency stop); `range:K` reads a force beyond the sensor's range at tick K (the same);
+//! `stall:K:MS` blocks MS milliseconds in tick K's write (an overrun); `robots:N` says it
+//! drives N robots, whatever the scenario has (refused at the start).
 
 use anyhow::Result;
-use cotransport_hardware::{GroundTruth, Hardware, HardwareFault, Reading, TimeBase};
+use cotransport_hardware::{GroundTruth, Hardware, HardwareFault, Reading, ReadingLimits, TimeBase};
 use cotransport_kinematics::{ContactModel, Planar};
 use cotransport_plant::Plant;
 use cotransport_run::RunConfig;
@@ -72,6 +81,14 @@ impl Hardware for PaperModel {
     }
 }
 
+/// The ranges of this example's readings: a force sensor rated ±50 N m and ±2 kN, a workspace
+/// of ±10 m, speeds below 10 m/s (and 10 rad/s); any angle.
+const SENSOR_LIMITS: ReadingLimits = ReadingLimits {
+    position: [f64::INFINITY, 10.0, 10.0],
+    velocity: [10.0, 10.0, 10.0],
+    force_n: [50.0, 2000.0, 2000.0],
+};
+
 /// The environment variable that injects a fault (module docs).
 const ENV_FAULT: &str = "OWN_PLANT_FAULT";
 
@@ -80,27 +97,41 @@ const ENV_FAULT: &str = "OWN_PLANT_FAULT";
 enum Fault {
     None,
     NanFrom(u64),
+    OutOfRange(u64),
     Stall { tick: u64, ms: u64 },
+    Robots(usize),
 }
 
 impl Fault {
     fn from_env() -> Result<Self> {
         let Ok(spec) = std::env::var(ENV_FAULT) else { return Ok(Fault::None) };
-        let bad = || ConfigError::value(format!("{ENV_FAULT}={spec}"), "the faults are nan:TICK and stall:TICK:MS");
+        let bad = || {
+            ConfigError::value(
+                format!("{ENV_FAULT}={spec}"),
+                "the faults are nan:TICK, range:TICK, stall:TICK:MS and robots:N",
+            )
+        };
         let parts: Vec<&str> = spec.split(':').collect();
         let num = |s: &str| s.parse::<u64>().map_err(|_| bad());
         Ok(match parts.as_slice() {
             ["nan", k] => Fault::NanFrom(num(k)?),
+            ["range", k] => Fault::OutOfRange(num(k)?),
             ["stall", k, ms] => Fault::Stall { tick: num(k)?, ms: num(ms)? },
+            ["robots", n] => Fault::Robots(num(n)? as usize),
             _ => return Err(bad().into()),
         })
     }
 }
 
+/// The environment variable that hides the ground truth (module docs).
+const ENV_TRUTH: &str = "OWN_PLANT_GROUND_TRUTH";
+
 /// The model with its fault.
 struct Drive {
     model: Box<dyn Hardware>,
     fault: Fault,
+    /// The model's ground truth is passed on.
+    truth: bool,
 }
 
 impl Hardware for Drive {
@@ -109,13 +140,22 @@ impl Hardware for Drive {
     }
 
     fn robots(&self) -> usize {
-        self.model.robots()
+        match self.fault {
+            Fault::Robots(n) => n,
+            _ => self.model.robots(),
+        }
+    }
+
+    fn reading_limits(&self) -> ReadingLimits {
+        SENSOR_LIMITS
     }
 
     fn read(&mut self, k: u64, out: &mut [Reading]) -> Result<(), HardwareFault> {
         self.model.read(k, out)?;
-        if matches!(self.fault, Fault::NanFrom(from) if k >= from) {
-            out[0].force_n[1] = f64::NAN;
+        match self.fault {
+            Fault::NanFrom(from) if k >= from => out[0].force_n[1] = f64::NAN,
+            Fault::OutOfRange(at) if k == at => out[1].force_n[2] = 2500.0,
+            _ => {}
         }
         Ok(())
     }
@@ -130,7 +170,7 @@ impl Hardware for Drive {
     }
 
     fn ground_truth(&self) -> Option<GroundTruth<'_>> {
-        self.model.ground_truth()
+        self.model.ground_truth().filter(|_| self.truth)
     }
 
     fn read_before_start(&mut self, out: &mut [Reading]) -> Result<(), HardwareFault> {
@@ -143,9 +183,20 @@ impl Hardware for Drive {
 }
 
 /// The run's drive: its model from the scenario and `OWN_PLANT_MODEL`, its fault from
-/// `OWN_PLANT_FAULT`.
+/// `OWN_PLANT_FAULT`, its ground truth kept unless `OWN_PLANT_GROUND_TRUTH=none`.
 fn drive(cfg: &RunConfig) -> Result<Drive> {
-    Ok(Drive { model: model(cfg)?, fault: Fault::from_env()? })
+    let truth = match std::env::var(ENV_TRUTH).as_deref() {
+        Err(_) | Ok("model") => true,
+        Ok("none") => false,
+        Ok(other) => {
+            return Err(ConfigError::value(
+                format!("{ENV_TRUTH}={other}"),
+                "\"none\" hides it, \"model\" (the default) keeps it",
+            )
+            .into())
+        }
+    };
+    Ok(Drive { model: model(cfg)?, fault: Fault::from_env()?, truth })
 }
 
 /// The run's model, from the scenario and `OWN_PLANT_MODEL`.

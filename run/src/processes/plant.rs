@@ -178,6 +178,7 @@ where
     /// emergency stop).
     fn report(o: PlantOutcome<'a>) -> Result<ExitCode> {
         let (stopped, faults, ticks) = (o.plant.stopped, o.plant.hardware_faults, o.plant.ticks);
+        let failure = o.plant.hardware_failure.clone().unwrap_or_default();
         write_report(
             o.report,
             &ProcessReport {
@@ -193,7 +194,7 @@ where
         )?;
         if faults > 0 {
             bail!(
-                "the hardware failed {faults} read(s) or write(s): emergency stop after tick {}",
+                "the hardware failed ({failure}; {faults} fault(s) in all): emergency stop after tick {}",
                 ticks.saturating_sub(1)
             );
         }

@@ -127,6 +127,33 @@ impl Bench {
         Ok(())
     }
 
+    /// The goals at the domain's limit, 128 robots: the runtime's late rate ≤ 1.5 × the
+    /// floor's in the same run (the floor itself misses replies there), its own slip ≤ 0.1 % of
+    /// the run, every tick recorded.
+    fn scale_goals_at_the_limit(&mut self, r: &Value) -> Vec<Value> {
+        let (late, floor_late) = (r["late_rate"].as_f64(), r["floor"]["late_rate"].as_f64());
+        let what = "128 robots: late rate ≤ 1.5 × the floor's";
+        let late_goal = match (late, floor_late) {
+            (Some(a), Some(b)) => self.goal(
+                what,
+                a <= 1.5 * b,
+                format!("{a:.2e} vs {b:.2e}{}", if b > 0.0 { format!(" ({:.2}×)", a / b) } else { String::new() }),
+            ),
+            _ => self.goal(what, false, format!("runtime {late:?}, floor {floor_late:?} (missing)")),
+        };
+        let what = "128 robots: the plant's own slip ≤ 0.1 % of the run";
+        let slip_goal = match r["slip_own_fraction"].as_f64() {
+            Some(x) => self.goal(what, x <= 1e-3, format!("{:.4} %", x * 100.0)),
+            None => self.goal(what, false, "no slip figure (missing)".into()),
+        };
+        let what = "128 robots: every tick recorded";
+        let recorded_goal = match r["ticks_missed"].as_u64() {
+            Some(m) => self.goal(what, m == 0, format!("{m} ticks missed")),
+            None => self.goal(what, false, "no recorder figure (missing)".into()),
+        };
+        vec![late_goal, slip_goal, recorded_goal]
+    }
+
     /// The scale goals: the runtime against the floor measured in the same run.
     pub(super) fn scale_goals(&mut self, table: &[Value]) -> Vec<Value> {
         let row = |n: usize| table.iter().find(|r| r["robots"] == n).cloned().unwrap_or(Value::Null);
@@ -154,16 +181,39 @@ impl Bench {
                 format!("late rate {late64:?}, real-time factor {rtf:?} (missing)"),
             ),
         });
-        for (n, limit, r) in [(64, 1.5, &r64), (3, 1.2, &r3)] {
-            let (rt99, fl99) = (f(r, &["round_trip_us", "p99"]), f(r, &["floor", "per_reply_us", "p99"]));
-            let what = format!("{n} robots: round trip p99 ≤ {limit} × the floor's per-reply p99");
-            goals.push(match (rt99, fl99) {
-                (Some(a), Some(b)) if b > 0.0 => {
-                    self.goal(&what, a <= limit * b, format!("{a:.1} µs vs {b:.1} µs ({:.2}×)", a / b))
-                }
-                _ => self.goal(&what, false, format!("runtime {rt99:?} µs, floor {fl99:?} µs (missing)")),
-            });
+        for (n, r) in [(3, &r3), (64, &r64)] {
+            let against = [
+                ("round trip", ["round_trip_us", "p99"], "per-reply", ["floor", "per_reply_us", "p99"]),
+                (
+                    "critical path (deadline → last command)",
+                    ["critical_path_us", "p99"],
+                    "last-reply",
+                    ["floor", "last_reply_us", "p99"],
+                ),
+            ];
+            for (ours, ours_at, theirs, theirs_at) in against {
+                let (a, b) = (f(r, &ours_at), f(r, &theirs_at));
+                let what = format!("{n} robots: {ours} p99 ≤ 1.2 × the floor's {theirs} p99");
+                goals.push(match (a, b) {
+                    (Some(a), Some(b)) if b > 0.0 => {
+                        self.goal(&what, a <= 1.2 * b, format!("{a:.1} µs vs {b:.1} µs ({:.2}×)", a / b))
+                    }
+                    _ => self.goal(&what, false, format!("runtime {a:?} µs, floor {b:?} µs (missing)")),
+                });
+            }
+            // The floor's last reply counts from its publish, after its wake-up: the same span
+            // of the runtime's, said beside the goal (not a goal of its own).
+            if let (Some(a), Some(b)) =
+                (f(r, &["publish_to_last_command_us", "p99"]), f(r, &["floor", "last_reply_us", "p99"]))
+            {
+                println_unless_quiet!(
+                    self.common.quiet,
+                    "  {n} robots: from the samples' publish to the last command p99 {a:.1} µs ({:.2}× the floor's last reply)",
+                    a / b.max(f64::MIN_POSITIVE)
+                );
+            }
         }
+        goals.extend(self.scale_goals_at_the_limit(&row(128)));
         goals.push(match plant50 {
             Some(p) => self.goal("64 robots: plant tick p50 ≤ 100 µs", p <= 100.0, format!("{p:.1} µs")),
             None => self.goal("64 robots: plant tick p50 ≤ 100 µs", false, "no 64-robot run".into()),
@@ -215,8 +265,33 @@ fn scale_row(n: usize, run: Result<RtRun>, floor: &FloorResult, load: Vec<f64>) 
     row["allocations_per_tick"] = json!(t.allocations_per_tick);
     row["real_time_factor"] = json!(t.real_time_factor);
     row["ratio_to_floor"] = json!({ "p50": ratio(rp.p50, fp.p50), "p99": ratio(rp.p99, fp.p99) });
+    let ticks = run.summary.ticks.max(1) as f64;
+    row["slip_own_fraction"] = json!(t.slip_own_ms.map(|ms| ms / (ticks * run.summary.period_s * 1e3)));
+    row["ticks_missed"] = json!(run.summary.recorder.as_ref().map(|r| r.missed));
+    match critical_paths(&run.dir) {
+        Ok((critical, from_publish)) => {
+            row["critical_path_us"] = json!(critical);
+            row["publish_to_last_command_us"] = json!(from_publish);
+        }
+        Err(e) => row["critical_path_error"] = json!(format!("{e:#}")),
+    }
     row["run"] = json!(run.dir);
     row
+}
+
+/// Per tick of a run (its `timing.csv`, the last tick left out as `bench budget` does: its
+/// commands are the run's end): the critical path, deadline → the tick's last command
+/// (docs/DESIGN.md, "Timing contract"), and the same from the start of the samples' publish
+/// (the floor's own start: it has no wake-up of its own in its last reply).
+fn critical_paths(dir: &Path) -> Result<(Percentiles, Percentiles)> {
+    let mut ticks = cotransport_record::timing::read_tick_timing(dir)?;
+    ticks.pop();
+    let (mut critical, mut from_publish) = (LatencyHistogram::new(), LatencyHistogram::new());
+    for t in ticks.iter().filter(|t| t.late == 0) {
+        critical.record_ns(t.critical_ns());
+        from_publish.record_ns(t.critical_ns() - t.wake_ns - t.before_publish_ns);
+    }
+    Ok((critical.percentiles(), from_publish.percentiles()))
 }
 
 fn print_scale_runtime(secs: f64, table: &[Value], quiet: bool) {

@@ -83,6 +83,18 @@ pub enum SuiteArg {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// One long run of the paper's circle (with --stress: stress-ng beside it), per minute: the
+    /// plant's wake-up and the round trip (max, p99.99), late commands, host stalls; every
+    /// process's resident memory at the start and the end, /dev/shm, disk written, ticks
+    /// recorded against ticks run; a plot (docs/BENCHMARKS.md, "An hour under load").
+    Endurance {
+        /// How long [minutes].
+        #[arg(long, default_value_t = 60.0)]
+        minutes: f64,
+        /// Robots.
+        #[arg(long, default_value_t = 3)]
+        robots: usize,
+    },
 }
 
 /// `cotransport bench-peer`: the baselines' processes (started by the harness).
@@ -181,6 +193,7 @@ impl From<BenchArgs> for BenchOptions {
             SuiteArg::Faults => Suite::Faults,
             SuiteArg::Monitor { pairs } => Suite::Monitor { pairs },
             SuiteArg::Soak { minutes, seed } => Suite::Soak { minutes, seed },
+            SuiteArg::Endurance { minutes, robots } => Suite::Endurance { minutes, robots },
         };
         Self { suite, common: BenchCommon { quick, stress, out, budget_us, fail_on_late, quiet } }
     }

@@ -142,6 +142,15 @@ impl Drop for Proc {
 /// How long the recorder may take to finish its files once asked (SIGTERM).
 const RECORDER_GRACE: Duration = Duration::from_secs(10);
 
+/// How long the recorder may take, once the plant has ended, to write the series from the bag
+/// and its summary: a minute, or more for a long run (2 µs per robot-tick measured on this
+/// project's VM — 715 ms for 2 min of 3 robots — allowed 20 µs, ten times that).
+fn recorder_finish_grace(cfg: &RunConfig) -> Duration {
+    let s = &cfg.scenario;
+    let robot_ticks = (s.duration_s / s.period_s) * s.robots.len() as f64;
+    Duration::from_secs(60).max(Duration::from_secs_f64(robot_ticks * 20e-6))
+}
+
 /// How the launcher starts the run's processes. Their command lines are the documented
 /// `cotransport plant|controller|record --domain D …` with only the process's own flags: each
 /// reads the run's configuration from the domain (docs/RUNTIME.md, "The run's configuration").
@@ -913,7 +922,7 @@ impl Supervisor {
         }
         // The centralized baseline's one controller is every robot's: its failure is the run's.
         let centralized = self.procs.centralized.as_mut().map(|p| p.end(grace)).filter(|st| !st.success());
-        let rec_status = self.procs.recorder.end(Duration::from_secs(60));
+        let rec_status = self.procs.recorder.end(recorder_finish_grace(&self.cfg));
         self.procs.stop();
         let mut failure = self.failure.take();
         if let Err(e) = self.guard.end() {

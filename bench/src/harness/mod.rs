@@ -43,6 +43,7 @@ macro_rules! println_unless_quiet {
 }
 
 mod budget_check;
+mod endurance;
 mod faults;
 mod jitter;
 mod monitor;
@@ -116,6 +117,14 @@ pub enum Suite {
         minutes: f64,
         /// Seed of the scenario and fault choices.
         seed: u64,
+    },
+    /// One long run of the paper's circle, sampled per minute: wake-up and round trip (max,
+    /// p99.99), late commands, host stalls, resident memory, `/dev/shm`, disk, ticks recorded.
+    Endurance {
+        /// How long [minutes].
+        minutes: f64,
+        /// Robots.
+        robots: usize,
     },
 }
 
@@ -466,7 +475,12 @@ pub fn main(a: &BenchOptions) -> Result<ExitCode> {
         if a.common.quick { ", quick" } else { "" }
     );
     let _stress = if a.common.stress {
-        let s = Stress::start(if a.common.quick { 600 } else { 3600 })?;
+        // Long enough for the whole bench (an endurance run's minutes, and its end, included).
+        let endurance = match a.suite {
+            Suite::Endurance { minutes, .. } if minutes.is_finite() => (minutes * 60.0) as u64 + 300,
+            _ => 0,
+        };
+        let s = Stress::start(endurance.max(if a.common.quick { 600 } else { 3600 }))?;
         println_unless_quiet!(a.common.quiet, "load: {} (unpinned, normal priority)", s.what);
         Some(s)
     } else {
@@ -497,6 +511,15 @@ pub fn main(a: &BenchOptions) -> Result<ExitCode> {
                 bail!(cotransport_scenario::UsageError(format!("--minutes {minutes}: must be a positive number")));
             }
             b.soak(*minutes, *seed)?
+        }
+        Suite::Endurance { minutes, robots } => {
+            if !(1..=cotransport_runtime::MAX_RT_ROBOTS).contains(robots) {
+                bail!(cotransport_scenario::UsageError(format!(
+                    "--robots {robots}: 1 to {} in a real-time domain",
+                    cotransport_runtime::MAX_RT_ROBOTS
+                )));
+            }
+            b.endurance(*minutes, *robots)?
         }
     }
     let report = json!({

@@ -226,6 +226,24 @@ fn bad_plant_programs_get_clear_errors() {
     let plant = json(&dir.join("processes/plant.json"));
     assert_eq!(plant["plant"]["ticks"], 701, "the faulty tick is the last: {plant}");
 
+    // Fails tick 600's write (a bus error): the same, the implementation's error named.
+    let (o, _) = faulty("w", "write:600");
+    let said = text(&o);
+    assert_eq!(o.status.code(), Some(3), "{said}");
+    assert!(said.contains("tick 600: the write failed: the drive refused the set point (robot 3, code 5)"), "{said}");
+
+    // Reads NaN before the start: nothing is published, the run does not start.
+    let (o, _) = faulty("z", "nan:0");
+    let said = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{said}");
+    assert!(
+        said.contains("the run did not start")
+            && said.contains(
+                "the plant's hardware, before the start: tick 0: robot 1's force reading f_x is not a number"
+            ),
+        "{said}"
+    );
+
     // Drives another number of robots than the scenario: refused before the start, exit 2.
     let (o, _) = faulty("n", "robots:4");
     let said = text(&o);

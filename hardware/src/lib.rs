@@ -73,6 +73,15 @@ impl ReadingLimits {
         within(&r.position, &self.position) & within(&r.velocity, &self.velocity) & within(&r.force_n, &self.force_n)
     }
 
+    /// A bound that cannot be one — NaN, zero or negative — as (quantity, component, bound):
+    /// the runtime refuses such limits before the start (every reading would be a fault).
+    pub fn invalid_bound(&self) -> Option<(&'static str, usize, f64)> {
+        let parts = [("position", &self.position), ("velocity", &self.velocity), ("force", &self.force_n)];
+        parts.into_iter().find_map(|(name, b)| {
+            (0..3).find(|&j| b[j].partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)).map(|j| (name, j, b[j]))
+        })
+    }
+
     /// The first value of `r` outside its bound, as (quantity, component, value, bound), or
     /// `None` if [`admit`](Self::admit) holds. Off the hot path: it names a fault.
     pub fn first_outside(&self, r: &Reading) -> Option<(&'static str, usize, f64, f64)> {
@@ -118,7 +127,7 @@ pub enum TimeBase {
 /// A read or a write that failed, tick by tick: counted and reported by the runtime, which
 /// then stops the run with an emergency stop. Holds no allocation (it is made in the loop).
 #[derive(Debug, Error, Clone, Copy, PartialEq, Eq)]
-#[error("{what} (robot {robot:?}, code {code})")]
+#[error("{what} ({}code {code})", robot.map_or(String::new(), |r| format!("robot {}, ", r + 1)))]
 pub struct HardwareFault {
     /// The robot it concerns (0-based), if one.
     pub robot: Option<usize>,
@@ -311,5 +320,11 @@ mod tests {
         r.position[1] = f64::INFINITY;
         assert!(!ReadingLimits::FINITE.admit(&r));
         assert_eq!(ReadingLimits::FINITE.first_outside(&r), Some(("position", 1, f64::INFINITY, f64::INFINITY)));
+        assert_eq!(ReadingLimits::FINITE.invalid_bound(), None);
+        let bad = ReadingLimits { velocity: [1.0, f64::NAN, 0.0], ..ReadingLimits::FINITE };
+        assert!(bad.invalid_bound().is_some_and(|(q, j, b)| q == "velocity" && j == 1 && b.is_nan()));
+        let fault = HardwareFault { robot: Some(1), what: "the drive refused the set point", code: 5 };
+        assert_eq!(fault.to_string(), "the drive refused the set point (robot 2, code 5)");
+        assert_eq!(HardwareFault { robot: None, ..fault }.to_string(), "the drive refused the set point (code 5)");
     }
 }

@@ -16,7 +16,8 @@
 //!   (`world` → `load`, `world` → `load_desired`), `/load/pose` and `/load/desired`
 //!   (`geometry_msgs/msg/PoseStamped`), `/robot/<i>/wrench` (`geometry_msgs/msg/WrenchStamped`,
 //!   the measured contact force in the grasp frame `grasp_<i>`), `/scene`
-//!   (`visualization_msgs/msg/MarkerArray`); once per file, `/tf_static` (`load` → `grasp_<i>`).
+//!   (`visualization_msgs/msg/MarkerArray`); once per file, `/tf_static` (`load` → `grasp_<i>`;
+//!   without ground truth none: `/tf` then carries `world` → `grasp_<i>` at each robot's reading).
 //!
 //! Times: a message's log time and header stamp are its *simulated* time in nanoseconds
 //! (`t_k = k T`; for a command, the start of the step it acts on, `t_{k+1}`); its publish time is
@@ -579,31 +580,45 @@ impl BagWriter {
     /// robot's wrench and `/scene` — if `tick` falls on the [`VISUAL_PERIOD_S`] grid (and
     /// `/tf_static` before the first of them in this file). `load` is the load's pose at `t_k`
     /// `(θ, x, y)`, NaN when the plant has no ground truth (then no `load` frame, no
-    /// `/load/pose`, no outline), `samples` every robot's sample of the tick.
+    /// `/load/pose`, no outline, no `/tf_static`: each `grasp_<i>` is in `/tf`, from `world` at
+    /// robot i's reading), `samples` every robot's sample of the tick.
     pub fn visuals(&mut self, tick: u64, load: &[f64; 3], samples: &[RobotSample]) -> Result<(), BagError> {
         if !tick.is_multiple_of(self.visual_every) {
             return Ok(());
         }
         let log_time = ns(tick as f64 * self.period_s);
-        if !self.static_written {
+        // A plant without ground truth gives the load as NaN: its frame, pose and outline are
+        // then left out (the telemetry's flag says why), and each grasp frame hangs from the
+        // world at its robot's reading (the robot holds the load there) instead of from the load.
+        let known = load.iter().all(|v| v.is_finite());
+        self.ground_truth &= known;
+        if !self.static_written && known {
             self.static_written = true;
             self.tf_static(log_time)?;
         }
         let desired: [f64; 3] = self.trajectory.pose(tick as f64 * self.period_s).into();
-        // A plant without ground truth gives the load as NaN: its frame, pose and outline are
-        // then left out (the telemetry's flag says why), the rest is drawn.
-        let known = load.iter().all(|v| v.is_finite());
-        self.ground_truth &= known;
         let both = [(LOAD_FRAME, load), (LOAD_DESIRED_FRAME, &desired)];
         let frames = if known { &both[..] } else { &both[1..] };
+        let wrists = if known { &[][..] } else { samples };
+        for s in wrists {
+            self.robot_index(s.robot, "state")?;
+        }
+        let grasp_frames = &self.geometry.grasp_frames;
         let tf = ros2::TfSeqMessage {
             transforms: Seq::new(
-                frames.iter().map(|&(child, p)| TransformStamped {
-                    header: Header::new(log_time, WORLD_FRAME),
-                    child_frame_id: child.into(),
-                    transform: Transform::planar(p),
-                }),
-                frames.len(),
+                frames
+                    .iter()
+                    .map(|&(child, p)| TransformStamped {
+                        header: Header::new(log_time, WORLD_FRAME),
+                        child_frame_id: child.into(),
+                        transform: Transform::planar(p),
+                    })
+                    .chain(wrists.iter().map(|s| TransformStamped {
+                        header: Header::new(log_time, WORLD_FRAME),
+                        child_frame_id: grasp_frames[s.robot as usize - 1].as_str().into(),
+                        transform: Transform::planar(&s.position),
+                    })),
+                frames.len() + wrists.len(),
             ),
         };
         self.sink.write(self.layout.tf(), log_time, log_time, &tf)?;
@@ -653,8 +668,9 @@ impl BagWriter {
         const ROBOT: ColorRgba = ColorRgba { r: 0.95, g: 0.6, b: 0.1, a: 1.0 };
         const FORCE: ColorRgba = ColorRgba { r: 0.85, g: 0.15, b: 0.15, a: 1.0 };
         let g = &self.geometry;
-        let drawn: &[Point] = if load_known { &g.outline } else { &[] };
-        let outline = line_strip(Header::new(log_time, LOAD_FRAME), "load", 0.01, LOAD, drawn);
+        let (frame, drawn): (&str, &[Point]) =
+            if load_known { (LOAD_FRAME, g.outline.as_slice()) } else { (WORLD_FRAME, &[]) };
+        let outline = line_strip(Header::new(log_time, frame), "load", 0.01, LOAD, drawn);
         let desired = line_strip(Header::new(log_time, LOAD_DESIRED_FRAME), "load_desired", 0.01, DESIRED, &g.outline);
         let path = line_strip(Header::new(log_time, WORLD_FRAME), "path", 0.005, DESIRED, &g.path);
         let at = |s: &RobotSample| Point { x: s.position[1], y: s.position[2], z: 0.0 };

@@ -25,7 +25,8 @@ pub struct FaultOutcome {
     /// Restarts of the process it hit.
     pub restarts: u32,
     /// Largest distance of the load from its desired position from the injection to 1 s after
-    /// the recovery (or the end) [m].
+    /// the recovery (or the end) [m]; `null` (NaN) without ground truth.
+    #[serde(deserialize_with = "crate::summary::null_as_nan")]
     pub peak_tracking_error_m: f64,
     /// Largest ‖f_i − f_sd,i‖ over the robots in the same window [N].
     pub peak_force_error_n: f64,

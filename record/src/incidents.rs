@@ -111,6 +111,36 @@ fn ms(v: f64) -> String {
 /// The shortest run of consecutive late commands that is a controller stall.
 pub const CONTROLLER_STALL_MIN_TICKS: u64 = 3;
 
+/// `incidents` with each controller stall less its ticks inside an overrun of `plant` (an
+/// overrun's ticks run back to back: a controller had no period to answer in there, the
+/// plant's doing); a remainder shorter than [`CONTROLLER_STALL_MIN_TICKS`] is no stall.
+pub fn without_overrun_ticks(incidents: Vec<Incident>, plant: &[Incident], period_s: f64) -> Vec<Incident> {
+    let overruns: Vec<(u64, u64)> =
+        plant.iter().filter(|p| p.kind == IncidentKind::Overrun).map(|p| (p.first_tick, p.last_tick + 1)).collect();
+    let mut out = Vec::with_capacity(incidents.len());
+    for i in incidents {
+        if i.kind != IncidentKind::ControllerStall {
+            out.push(i);
+            continue;
+        }
+        let mut pieces = vec![(i.first_tick, i.last_tick)];
+        for &(a, b) in &overruns {
+            pieces = pieces
+                .into_iter()
+                .flat_map(|(f, l)| {
+                    let before = (f < a).then(|| (f, l.min(a - 1)));
+                    let after = (l > b).then(|| (f.max(b + 1), l));
+                    before.into_iter().chain(after)
+                })
+                .collect();
+        }
+        for (f, l) in pieces.into_iter().filter(|(f, l)| l - f + 1 >= CONTROLLER_STALL_MIN_TICKS) {
+            out.push(Incident { first_tick: f, last_tick: l, duration_ms: (l - f + 1) as f64 * period_s * 1e3, ..i });
+        }
+    }
+    out
+}
+
 /// Incidents in the order they began (then by kind and robot).
 pub fn sort(incidents: &mut [Incident]) {
     incidents.sort_by_key(|i| (i.first_tick, i.kind, i.robot));
@@ -410,6 +440,28 @@ impl WakeStalls {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn an_overrun_takes_its_ticks_from_the_controller_stalls_within_it() {
+        let stall = |first_tick, last_tick| Incident {
+            kind: IncidentKind::ControllerStall,
+            robot: Some(1),
+            first_tick,
+            last_tick,
+            duration_ms: (last_tick - first_tick + 1) as f64,
+        };
+        let overrun =
+            Incident { kind: IncidentKind::Overrun, robot: None, first_tick: 100, last_tick: 129, duration_ms: 29.0 };
+        let kept = without_overrun_ticks(
+            vec![stall(101, 130), stall(95, 140), stall(98, 110), stall(10, 20)],
+            &[overrun],
+            1e-3,
+        );
+        // 101–130: within the overrun and its next tick, gone; 95–140: the ticks around it;
+        // 98–110: two ticks before it, too short; 10–20: untouched.
+        let spans: Vec<(u64, u64, f64)> = kept.iter().map(|i| (i.first_tick, i.last_tick, i.duration_ms)).collect();
+        assert_eq!(spans, vec![(95, 99, 5.0), (131, 140, 10.0), (10, 20, 11.0)]);
+    }
+
     use super::*;
 
     fn st(safe: bool, late: u32) -> RobotStatus {

@@ -283,7 +283,7 @@ fn complete_by_default() -> bool {
 }
 
 /// A figure that may be unknown: `null` (how serde_json writes NaN) reads as NaN.
-fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+pub(crate) fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
@@ -787,5 +787,30 @@ mod missing_tests {
         assert_eq!(missing_ranges(&t(&[]), 3), vec![[0, 2]]);
         // Ticks past the run (a recorder never reports such, but a stray one does not count).
         assert_eq!(missing_ranges(&t(&[0, 1, 5]), 2), Vec::<[u64; 2]>::new());
+    }
+}
+
+#[cfg(test)]
+mod unknown_tests {
+    use super::*;
+
+    /// A summary without ground truth writes its load figures as `null` and reads them back
+    /// as NaN (the other figures as they were); one from before `ground_truth` reads as true.
+    #[test]
+    fn unknown_load_figures_go_out_as_null_and_come_back_as_nan() {
+        let s = cotransport_scenario::Scenario::load("paper-trapezoid").unwrap();
+        let mut b = SummaryBuilder::new(&s, "lockstep");
+        b.s.ground_truth = false;
+        b.s.max_force_error_n = 0.25;
+        let sm = b.finish();
+        let text = serde_json::to_string(&sm).unwrap();
+        assert!(
+            text.contains("\"final_load_pose\":[null,null,null]") && text.contains("\"max_tracking_error_m\":null")
+        );
+        let back: Summary = serde_json::from_str(&text).unwrap();
+        assert!(!back.ground_truth && back.final_tracking_error_m.is_nan() && back.final_load_pose[2].is_nan());
+        assert!(back.max_squeeze_error_n.is_nan() && back.max_force_error_n == 0.25);
+        let old = text.replace("\"ground_truth\":false,", "");
+        assert!(serde_json::from_str::<Summary>(&old).unwrap().ground_truth);
     }
 }

@@ -23,10 +23,12 @@ RUN_DIR is a rosbag2 (Jazzy) bag directory: metadata.yaml and the bag's MCAP fil
 (e) every topic has a RIHS01 type_description_hash (rosbags checks it against the embedded
     definition), and a standard type's is ROS 2 Jazzy's own;
 (f) a run without ground truth (metadata.yaml's custom_data ground_truth "false": hardware,
-    not a simulation) says so everywhere: each .mcap file's `cotransport.plant` metadata record
-    agrees with custom_data, every /plant/telemetry message has the no-ground-truth flag (256)
-    and a NaN load pose (a run with ground truth: neither), /load/pose has no message and /tf
-    no `load` frame (the load's checks of (b) then cover `load_desired` only);
+    not a simulation) says so everywhere: the `cotransport.plant` metadata records agree with
+    custom_data (every file its recorder closed has one; a repaired part, none), every
+    /plant/telemetry message has the no-ground-truth flag (256) and a NaN load pose (a run with
+    ground truth: neither), /load/pose and /tf_static have no message, /tf no `load` frame and
+    one `grasp_<i>` frame per robot in each message (with --expect-robots; the load's checks of
+    (b) then cover `load_desired` only);
 
 Prints one JSON object on its last line and exits 0:
     {"messages": total, "topics": {topic: count}, "tf_load_checked": n,
@@ -256,6 +258,9 @@ class TfCheck:
     def message(self, msg, log_time: int) -> None:
         for tf in msg.transforms:
             frame = tf.child_frame_id
+            if frame.startswith('grasp_') and self.truth is False:
+                self.checked['grasp'] += 1
+                continue
             if frame not in TF_FRAMES:
                 continue
             if frame == 'load' and self.truth is False:
@@ -334,9 +339,10 @@ def read_with_rosbags(run_dir: Path, expect_robots: int | None, tf: TfCheck, tru
         failures.add('rosbags', f'{run_dir}: rosbags cannot read the bag: {type(exc).__name__}: {exc}')
         return None
     for topic in required_topics(expect_robots):
-        if truth.truth is False and topic == '/load/pose':
+        if truth.truth is False and topic in ('/load/pose', '/tf_static'):
+            # No load to draw, no load frame to hang the grasps from (they are in /tf).
             if counts.get(topic, 0) > 0:
-                failures.add('truth', f'/load/pose has {counts[topic]} messages without ground truth')
+                failures.add('truth', f'{topic} has {counts[topic]} messages without ground truth')
         elif topic in counts and counts[topic] == 0 and topic not in MAY_BE_EMPTY:
             failures.add('topics', f'{topic} has no message')
     return counts
@@ -347,6 +353,7 @@ def read_with_mcap(run_dir: Path, truth: bool | None, failures: Failures) -> tup
     file's plant record."""
     counts: Counter[str] = Counter()
     per_file: dict[str, dict] = {}
+    records: dict[str, list] = {}
     for path in sorted(run_dir.glob('*.mcap')):
         file_counts: Counter[str] = Counter()
         times: list[int] = []
@@ -358,8 +365,11 @@ def read_with_mcap(run_dir: Path, truth: bool | None, failures: Failures) -> tup
                     file_counts[channel.topic] += 1
                     times.append(message.log_time)
                 if truth is not None:
+                    # A part whose recorder was killed was repaired from its complete chunks: it
+                    # has no record of its own (its recorder never closed it); one that has must agree.
                     said = [m.metadata.get('ground_truth') for m in reader.iter_metadata() if m.name == PLANT_RECORD]
-                    if said != [str(truth).lower()]:
+                    records[path.name] = said
+                    if len(said) > 1 or any(v != str(truth).lower() for v in said):
                         failures.add('truth', f'{path}: {PLANT_RECORD} records say ground_truth {said}, '
                                      f'custom_data {str(truth).lower()}')
         except Exception as exc:  # noqa: BLE001
@@ -373,6 +383,9 @@ def read_with_mcap(run_dir: Path, truth: bool | None, failures: Failures) -> tup
         }
     if not per_file:
         failures.add('mcap', f'{run_dir}: no .mcap file')
+    if truth is not None and per_file and not any(records.values()):
+        failures.add('truth', f'{run_dir}: no .mcap file has a {PLANT_RECORD} record, custom_data says '
+                     f'ground_truth {str(truth).lower()}')
     return counts, per_file
 
 
@@ -472,6 +485,9 @@ def check(run_dir: Path, expect_robots: int | None) -> tuple[dict, Failures]:
                     f'{counts.get(topic, 0)} read by rosbags',
                 )
         if '/tf' in counts and counts['/tf'] > 0:
+            if ground_truth is False and tf.checked['grasp'] != counts['/tf'] * (expect_robots or 0):
+                failures.add('truth', f'/tf has {tf.checked["grasp"]} grasp frames in {counts["/tf"]} messages, '
+                             f'not one per robot ({expect_robots}) in each, without ground truth')
             for frame in TF_FRAMES:
                 if tf.checked[frame] == 0 and not (frame == 'load' and ground_truth is False):
                     failures.add('tf', f'/tf has {counts["/tf"]} messages but no transform to {frame}')
@@ -685,7 +701,7 @@ def self_test() -> int:
         for name, value, text in [
             ('no-truth-but-load', 'false', '/load/pose has'),
             ('no-truth-tf', 'false', 'a load frame without ground truth'),
-            ('truth-unrecorded', 'true', f'{PLANT_RECORD} records say ground_truth []'),
+            ('truth-unrecorded', 'true', f'no .mcap file has a {PLANT_RECORD} record'),
         ]:
             run = variant(name)
             info = YAML(typ='safe').load((run / METADATA_FILE).read_text())

@@ -219,7 +219,8 @@ impl MonitorState {
             if f.contact_angle_deg.is_finite() {
                 p.contact_angle_max_deg = p.contact_angle_max_deg.max(f.contact_angle_deg);
             }
-            p.squeeze_error_max_n = p.squeeze_error_max_n.max(f.squeeze_error_n);
+            p.squeeze_error_max_n =
+                if f.squeeze_error_n.is_nan() { f64::NAN } else { p.squeeze_error_max_n.max(f.squeeze_error_n) };
         }
         p.late = status.late;
         p.rejected = status.rejected;
@@ -276,10 +277,13 @@ impl MonitorState {
         self.desired = *desired;
         self.tracking_error_m = tracking_m;
         if tick >= 2 {
-            self.tracking_error_max_m = self.tracking_error_max_m.max(tracking_m);
+            // NaN (a plant without ground truth) stays NaN: unknown, not the maximum's 0.
+            self.tracking_error_max_m =
+                if tracking_m.is_nan() { f64::NAN } else { self.tracking_error_max_m.max(tracking_m) };
         }
         self.squeeze_error_n = squeeze_n;
-        if t_s - self.last_path_t >= PATH_EVERY_S - 1e-9 && self.path.len() < PATH_POINTS {
+        let drawable = pose[1].is_finite() && pose[2].is_finite();
+        if drawable && t_s - self.last_path_t >= PATH_EVERY_S - 1e-9 && self.path.len() < PATH_POINTS {
             self.path.push((pose[1], pose[2]));
             self.last_path_t = t_s;
         }
@@ -615,7 +619,9 @@ fn draw_path(f: &mut Frame<'_>, area: Rect, st: &MonitorState) {
         [a - m, b + m]
     };
     let (xb, yb) = if x0.is_finite() { (pad(x0, x1), pad(y0, y1)) } else { ([-1.0, 1.0], [-1.0, 1.0]) };
-    let now = [(st.load[1], st.load[2])];
+    // Nothing to draw for a load that is not known (a plant without ground truth).
+    let now: &[(f64, f64)] =
+        if st.load[1].is_finite() && st.load[2].is_finite() { &[(st.load[1], st.load[2])] } else { &[] };
     let target = [(st.desired[1], st.desired[2])];
     let data = vec![
         Dataset::default()
@@ -631,7 +637,7 @@ fn draw_path(f: &mut Frame<'_>, area: Rect, st: &MonitorState) {
             .style(Style::new().fg(Color::Cyan))
             .data(&st.path),
         Dataset::default().name("desired now").marker(Marker::Dot).style(Style::new().fg(Color::Yellow)).data(&target),
-        Dataset::default().name("load now").marker(Marker::Block).style(Style::new().fg(Color::Magenta)).data(&now),
+        Dataset::default().name("load now").marker(Marker::Block).style(Style::new().fg(Color::Magenta)).data(now),
     ];
     let label = |v: f64| Span::raw(format!("{v:.2}"));
     let chart = Chart::new(data)
@@ -655,7 +661,11 @@ fn draw_plant(f: &mut Frame<'_>, area: Rect, st: &MonitorState) {
         Line::from(""),
         Line::from(vec![
             key("load (θ, x, y)"),
-            Span::raw(format!("{:+.4} rad  {:+.4} m  {:+.4} m", st.load[0], st.load[1], st.load[2])),
+            Span::raw(if st.load.iter().all(|v| v.is_finite()) {
+                format!("{:+.4} rad  {:+.4} m  {:+.4} m", st.load[0], st.load[1], st.load[2])
+            } else {
+                "unknown: the plant has no ground truth".into()
+            }),
         ]),
         Line::from(vec![
             key("desired"),
@@ -663,9 +673,20 @@ fn draw_plant(f: &mut Frame<'_>, area: Rect, st: &MonitorState) {
         ]),
         Line::from(vec![
             key("tracking error"),
-            Span::raw(format!("{:.3} mm (max {:.3} mm)", st.tracking_error_m * 1e3, st.tracking_error_max_m * 1e3)),
+            Span::raw(if st.tracking_error_m.is_nan() {
+                "unknown".into()
+            } else {
+                format!("{:.3} mm (max {:.3} mm)", st.tracking_error_m * 1e3, st.tracking_error_max_m * 1e3)
+            }),
         ]),
-        Line::from(vec![key("squeeze error"), Span::raw(format!("{:.3e} N", st.squeeze_error_n))]),
+        Line::from(vec![
+            key("squeeze error"),
+            Span::raw(if st.squeeze_error_n.is_nan() {
+                "unknown".into()
+            } else {
+                format!("{:.3e} N", st.squeeze_error_n)
+            }),
+        ]),
     ];
     f.render_widget(Paragraph::new(lines).block(Block::bordered().title(" plant and load ")), area);
 }

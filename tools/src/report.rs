@@ -53,20 +53,18 @@ pub fn report(dir: &Path) -> Result<Report> {
         );
     }
     let _ = writeln!(md, "| figure of merit | value |\n|---|---:|");
+    let mm = |v: f64| known(v, |v| format!("{:.2} mm", v * 1e3));
+    let pose = s.final_load_pose;
     for (k, v) in [
-        ("max tracking error", format!("{:.2} mm", s.max_tracking_error_m * 1e3)),
-        ("final tracking error", format!("{:.2} mm", s.final_tracking_error_m * 1e3)),
-        ("max deviation off the path", format!("{:.2} mm", s.max_path_deviation_m * 1e3)),
+        ("max tracking error", mm(s.max_tracking_error_m)),
+        ("final tracking error", mm(s.final_tracking_error_m)),
+        ("max deviation off the path", mm(s.max_path_deviation_m)),
         ("max contact angle", format!("{:.2}°", s.max_contact_angle_deg)),
         ("max force error", format!("{:.3} N", s.max_force_error_n)),
-        ("max squeeze error", format!("{:.3} N", s.max_squeeze_error_n)),
-        ("final squeeze error", format!("{:.1e} N", s.final_squeeze_error_n)),
-        (
-            "final load pose (θ, x, y)",
-            format!("({:.4}, {:.4}, {:.4})", s.final_load_pose[0], s.final_load_pose[1], s.final_load_pose[2]),
-        ),
+        ("max squeeze error", known(s.max_squeeze_error_n, |v| format!("{v:.3} N"))),
+        ("final squeeze error", known(s.final_squeeze_error_n, |v| format!("{v:.1e} N"))),
+        ("final load pose (θ, x, y)", known(pose[0], |_| format!("({:.4}, {:.4}, {:.4})", pose[0], pose[1], pose[2]))),
     ] {
-        let v = if v.contains("NaN") { "unknown".to_string() } else { v };
         let _ = writeln!(md, "| {k} | {v} |");
     }
     timing_section(dir, &s, &mut md, &mut figures)?;
@@ -152,7 +150,7 @@ fn incidents_and_faults(s: &Summary, md: &mut String) {
         for f in faults {
             let _ = writeln!(
                 md,
-                "| {} | {} | {} | {} | {} | {} | {} | {:.1} mm | {:.2} N |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {:.2} N |",
                 f.kind,
                 f.robot.map_or("—".into(), |r| r.to_string()),
                 t(f.injected_tick),
@@ -160,10 +158,20 @@ fn incidents_and_faults(s: &Summary, md: &mut String) {
                 t(f.safe_tick),
                 t(f.recovered_tick),
                 f.restarts,
-                f.peak_tracking_error_m * 1e3,
+                known(f.peak_tracking_error_m, |v| format!("{:.1} mm", v * 1e3)),
                 f.peak_force_error_n
             );
         }
+    }
+}
+
+/// A figure as `show` writes it, or "unknown" when it is not a number (a load figure of a
+/// run without ground truth, docs/RUNTIME.md "Your own hardware").
+fn known(v: f64, show: impl Fn(f64) -> String) -> String {
+    if v.is_nan() {
+        "unknown".into()
+    } else {
+        show(v)
     }
 }
 
@@ -229,6 +237,12 @@ pub fn compare(a: &Path, b: &Path) -> Result<Report> {
         ("late commands", sa.late_commands as f64, sb.late_commands as f64, "", 1.0),
     ] {
         let (va, vb) = (va * scale, vb * scale);
+        if !(va.is_finite() && vb.is_finite()) {
+            // A run without ground truth has no load figures.
+            let shown = |v: f64| known(v, |v| format!("{v:.3} {unit}"));
+            let _ = writeln!(md, "| {k} | {} | {} | — |", shown(va), shown(vb));
+            continue;
+        }
         // Counts print whole; a ratio to a value that prints as zero (round-off, e.g. 1e-16 mm
         // off the path) would be noise, so it is left out.
         let digits = if unit.is_empty() { 0 } else { 3 };

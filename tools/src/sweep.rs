@@ -415,7 +415,8 @@ pub fn flatten(summary: &Json) -> Vec<(String, Json)> {
                     walk(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, v, out);
                 }
             }
-            Json::Array(items) if items.iter().all(|x| x.is_number()) => {
+            // Numbers, or nulls where a figure is unknown (a pose without ground truth).
+            Json::Array(items) if items.iter().all(|x| x.is_number() || x.is_null()) => {
                 for (i, x) in items.iter().enumerate() {
                     out.push((format!("{prefix}.{i}"), x.clone()));
                 }

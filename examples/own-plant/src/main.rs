@@ -23,7 +23,9 @@
 //!
 //! `OWN_PLANT_FAULT` makes it a bad drive, to see what the runtime does with one:
 //! `nan:K` reads NaN from tick K on (a broken sensor: a hardware fault, the run stops with an
-//! emergency stop); `range:K` reads a force beyond the sensor's range at tick K (the same);
+//! emergency stop; `nan:0`, before the start too: the run does not start); `range:K` reads a
+//! force beyond the sensor's range at tick K (the same); `write:K` fails tick K's write (a bus
+//! error: the same);
 //! `stall:K:MS` blocks MS milliseconds in tick K's write (an overrun); `robots:N` says it
 //! drives N robots, whatever the scenario has (refused at the start).
 
@@ -98,6 +100,7 @@ enum Fault {
     None,
     NanFrom(u64),
     OutOfRange(u64),
+    WriteFails(u64),
     Stall { tick: u64, ms: u64 },
     Robots(usize),
 }
@@ -108,7 +111,7 @@ impl Fault {
         let bad = || {
             ConfigError::value(
                 format!("{ENV_FAULT}={spec}"),
-                "the faults are nan:TICK, range:TICK, stall:TICK:MS and robots:N",
+                "the faults are nan:TICK, range:TICK, write:TICK, stall:TICK:MS and robots:N",
             )
         };
         let parts: Vec<&str> = spec.split(':').collect();
@@ -116,6 +119,7 @@ impl Fault {
         Ok(match parts.as_slice() {
             ["nan", k] => Fault::NanFrom(num(k)?),
             ["range", k] => Fault::OutOfRange(num(k)?),
+            ["write", k] => Fault::WriteFails(num(k)?),
             ["stall", k, ms] => Fault::Stall { tick: num(k)?, ms: num(ms)? },
             ["robots", n] => Fault::Robots(num(n)? as usize),
             _ => return Err(bad().into()),
@@ -161,10 +165,12 @@ impl Hardware for Drive {
     }
 
     fn write(&mut self, k: u64, forces_n: &[Planar], safe: &[bool]) -> Result<(), HardwareFault> {
-        if let Fault::Stall { tick, ms } = self.fault {
-            if k == tick {
-                std::thread::sleep(std::time::Duration::from_millis(ms));
+        match self.fault {
+            Fault::Stall { tick, ms } if k == tick => std::thread::sleep(std::time::Duration::from_millis(ms)),
+            Fault::WriteFails(tick) if k == tick => {
+                return Err(HardwareFault { robot: Some(2), what: "the drive refused the set point", code: 5 })
             }
+            _ => {}
         }
         self.model.write(k, forces_n, safe)
     }
@@ -174,7 +180,11 @@ impl Hardware for Drive {
     }
 
     fn read_before_start(&mut self, out: &mut [Reading]) -> Result<(), HardwareFault> {
-        self.model.read_before_start(out)
+        self.model.read_before_start(out)?;
+        if let Fault::NanFrom(0) = self.fault {
+            out[0].force_n[1] = f64::NAN;
+        }
+        Ok(())
     }
 
     fn rehearse(&mut self, forces_n: &[Planar]) {

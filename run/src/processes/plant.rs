@@ -119,6 +119,15 @@ where
                 format!("it drives {} robots, the scenario has {}", hardware.robots(), s.robots.len())
             ));
         }
+        if let Some((quantity, j, bound)) = hardware.reading_limits().invalid_bound() {
+            bail!(ConfigError::value(
+                "the plant's hardware",
+                format!(
+                    "its reading_limits() bound {bound} of the {quantity}'s component {j} cannot be one: every bound \
+                     must be positive (f64::INFINITY for none)"
+                )
+            ));
+        }
         let domain = config_domain(cfg)?;
         let mut ports = PlantPorts::create(&domain, s.robots.len(), placement.record_depth(s.period_s))?;
         ports.set_plant_core(placement.plant_core);

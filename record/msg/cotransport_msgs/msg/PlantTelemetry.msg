@@ -8,9 +8,10 @@ std_msgs/Header header
 uint64 tick
 # Simulated time t_k = k T [s].
 float64 t_s
-# Run flags: 2 last tick of the run, 4 run stopped early.
+# Run flags: 2 last tick of the run, 4 run stopped early, 256 the plant has no ground truth
+# (hardware: the pose, the velocity and the true forces are then NaN).
 uint32 flags
-# x_c(t_k): the load's pose (theta, x, y) [rad, m, m].
+# x_c(t_k): the load's pose (theta, x, y) [rad, m, m]; NaN without ground truth.
 float64[3] pose
 # The load's velocity (theta, x, y) [rad/s, m/s, m/s].
 float64[3] velocity

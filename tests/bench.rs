@@ -104,3 +104,31 @@ fn controllers_apply_the_skew_transform_of_their_clock() {
     }
     assert_eq!(checked, 3000);
 }
+
+/// `bench endurance` for its shortest length, one minute: the per-minute row is the run's own
+/// ticks (60 000, from its timing.csv), every process of the run was sampled at the start and
+/// the end, every tick run was recorded, the plot is drawn. (The hour itself is
+/// docs/BENCHMARKS.md's, "An hour under load".)
+#[test]
+fn endurance_samples_every_process_and_reports_each_minute() {
+    let _one = common::one_run_at_a_time();
+    let (_t, dir) = tmp();
+    let o = Command::new(exe())
+        .args(["bench", "endurance", "--minutes", "1", "--quiet", "--out", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let e = json(&dir.join("bench.json"))["suites"]["endurance"].clone();
+    let minutes = e["per_minute"].as_array().unwrap();
+    assert_eq!(minutes.len(), 1, "{e}");
+    assert_eq!(minutes[0]["ticks"], 60_000, "{e}");
+    assert_eq!((e["ticks_run"].clone(), e["missed"].clone()), (60_000.into(), 0.into()), "{e}");
+    let sampled: Vec<&str> = e["memory"].as_array().unwrap().iter().map(|m| m["process"].as_str().unwrap()).collect();
+    for p in ["launcher", "plant", "recorder", "controller-1", "controller-2", "controller-3"] {
+        assert!(sampled.contains(&p), "{p} was not sampled: {sampled:?}");
+    }
+    assert!(e["memory"].as_array().unwrap().iter().all(|m| m["rss_kb_end"].as_u64().is_some_and(|kb| kb > 0)), "{e}");
+    let stalls: u64 = minutes.iter().map(|m| m["host_stalls"].as_u64().unwrap()).sum();
+    assert_eq!(e["host_stalls"], stalls, "{e}");
+    assert!(dir.join("endurance.png").exists());
+}

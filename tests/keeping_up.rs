@@ -155,19 +155,41 @@ fn a_recorder_paused_longer_than_its_buffer_ends_the_run_with_exit_4_and_says_wh
 #[test]
 fn a_dev_shm_too_small_for_the_run_is_refused_before_anything_starts() {
     // A private mount namespace with a 1 MB tmpfs on /dev/shm.
-    let probe = Command::new("unshare").args(["-m", "true"]).status();
-    assert!(probe.is_ok_and(|s| s.success()), "unshare -m is needed (root): this test cannot run here");
     let (_t, dir) = tmp();
     let out_dir = dir.join("run");
-    let script = format!(
-        "mount -t tmpfs -o size=1M tmpfs /dev/shm && exec {} run --duration 2 --out {}",
-        exe(),
-        out_dir.display()
-    );
-    let out = Command::new("unshare").args(["-m", "sh", "-c", &script]).output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    let (code, err) = run_on_a_small_tmpfs(Path::new("/dev/shm"), 1, &out_dir, "2");
+    assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("/dev/shm has 1.0 MiB free"), "{err}");
     assert!(err.contains("--record-buffer"), "it says how to fix it: {err}");
     assert!(!out_dir.exists(), "nothing started");
+}
+
+#[test]
+fn a_disk_too_small_for_the_recording_is_refused_before_anything_starts() {
+    // A private mount namespace with a 50 MB tmpfs where the run directory would go: a minute of
+    // 3 robots records about 300 MB.
+    let (_t, dir) = tmp();
+    let disk = dir.join("small");
+    std::fs::create_dir(&disk).unwrap();
+    let out_dir = disk.join("run");
+    let (code, err) = run_on_a_small_tmpfs(&disk, 50, &out_dir, "60");
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("GB free, and this run's recording needs about 0.3 GB"), "{err}");
+    assert!(err.contains("--out on a larger disk"), "it says how to fix it: {err}");
+    assert!(!out_dir.exists(), "nothing started");
+}
+
+/// `cotransport run --duration SECONDS --out OUT` in a private mount namespace where `mount` is a
+/// tmpfs of `mb` MB (needs root: `unshare -m`); its exit code and stderr.
+fn run_on_a_small_tmpfs(mount: &Path, mb: u32, out: &Path, seconds: &str) -> (Option<i32>, String) {
+    let probe = Command::new("unshare").args(["-m", "true"]).status();
+    assert!(probe.is_ok_and(|s| s.success()), "unshare -m is needed (root): this test cannot run here");
+    let script = format!(
+        "mount -t tmpfs -o size={mb}M tmpfs {} && exec {} run --duration {seconds} --out {}",
+        mount.display(),
+        exe(),
+        out.display()
+    );
+    let out = Command::new("unshare").args(["-m", "sh", "-c", &script]).output().unwrap();
+    (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
 }

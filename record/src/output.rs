@@ -8,12 +8,15 @@ use crate::incidents::Incident;
 use crate::summary::{RecorderSummary, Summary};
 use crate::timing::Timing;
 
+/// Where run directories go when no `--out` names one (relative to the working directory).
+pub const RUNS_DIR: &str = "runs";
+
 /// A run directory: `out` if given, else `runs/<name>-<mode>-<time>`, created. What an earlier
 /// run left there stays (for the commands that write beside a run: identify, sweep).
 pub fn run_dir(out: Option<&Path>, name: &str, mode: &str) -> Result<PathBuf> {
     let dir = match out {
         Some(d) => d.to_path_buf(),
-        None => PathBuf::from("runs").join(format!("{name}-{mode}-{}", chrono::Local::now().format("%Y%m%d-%H%M%S"))),
+        None => PathBuf::from(RUNS_DIR).join(format!("{name}-{mode}-{}", chrono::Local::now().format("%Y%m%d-%H%M%S"))),
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("creating run directory {}", dir.display()))?;
     Ok(dir)

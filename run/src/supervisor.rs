@@ -719,6 +719,12 @@ fn claim_domain(cfg: &mut RunConfig) -> Result<Domain> {
 /// descriptor, with its configuration, to the domain's root and the run directory: what every
 /// process reads. From here on the domain is ended on every way out.
 fn prepare_run_dir(cfg: &mut RunConfig, domain: Domain, out: &Output) -> Result<DomainGuard> {
+    // The disk before the run directory: a run whose recording would not fit is refused now.
+    let planned = out.out.clone().unwrap_or_else(|| PathBuf::from(cotransport_record::output::RUNS_DIR));
+    if let Err(e) = crate::processes::disk_preflight(&cfg.scenario, &planned) {
+        let _ = domain.remove_files();
+        return Err(e);
+    }
     let dir = match fresh_run_dir(out.out.as_deref(), &cfg.scenario.name, cfg.placement.mode.name()) {
         Ok(dir) => dir,
         Err(e) => {
@@ -1189,16 +1195,11 @@ fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts
         sm.faults = Some(outcomes(s, &robots, &load, injections, restarts, &plant.episodes));
     }
     // Incidents, whoever caused them.
-    let mut incidents = incidents::from_series(&robots, &load, n, s.period_s);
+    let incidents = incidents::from_series(&robots, &load, n, s.period_s);
     let plant_incidents = plant.incidents(period_ns);
     // An overrun's ticks run back to back (physical time catches up): a controller late
     // within one had no period to answer in, the plant's doing, not a controller stall.
-    incidents.retain(|i| {
-        i.kind != IncidentKind::ControllerStall
-            || !plant_incidents.iter().any(|p| {
-                p.kind == IncidentKind::Overrun && p.first_tick <= i.first_tick && i.last_tick <= p.last_tick + 1
-            })
-    });
+    let mut incidents = incidents::without_overrun_ticks(incidents, &plant_incidents, s.period_s);
     incidents.extend(plant_incidents);
     incidents.extend(restart_incidents(restarts, s.period_s));
     incidents::sort(&mut incidents);
@@ -1337,7 +1338,8 @@ fn outcomes(
             let end_tick = o.recovered_tick.map_or(u64::MAX, |t| t + per_second);
             let end = row_of(end_tick).unwrap_or(load.rows());
             for (row, tr) in track.iter().enumerate().take(end).skip(start) {
-                o.peak_tracking_error_m = o.peak_tracking_error_m.max(*tr);
+                // Unknown without ground truth (NaN rows): NaN, not the maximum's 0.
+                o.peak_tracking_error_m = if tr.is_nan() { f64::NAN } else { o.peak_tracking_error_m.max(*tr) };
                 for i in 0..n {
                     o.peak_force_error_n = o.peak_force_error_n.max(force_err(row * n + i));
                 }

@@ -109,32 +109,7 @@ impl Bench {
             r.secs / 60.0,
             if r.load { ", under the --stress load" } else { ", no load (--stress adds one)" }
         );
-        println_unless_quiet!(
-            q,
-            "  {:>6} {:>8} {:>12} {:>14} {:>10} {:>12} {:>6} {:>7}",
-            "minute",
-            "ticks",
-            "wake max µs",
-            "wake p99.99",
-            "rt max",
-            "rt p99.99",
-            "late",
-            "stalls"
-        );
-        for m in &r.per_minute {
-            println_unless_quiet!(
-                q,
-                "  {:>6} {:>8} {:>12.1} {:>14.1} {:>10.1} {:>12.1} {:>6} {:>7}",
-                m.minute,
-                m.ticks,
-                m.wake_max_us,
-                m.wake_p9999_us,
-                m.round_trip_max_us,
-                m.round_trip_p9999_us,
-                m.late_commands,
-                m.host_stalls
-            );
-        }
+        print_minutes(q, &r.per_minute);
         let (first, last) = memory_ends(&r.samples);
         let mut goals = Vec::new();
         let mut memory = Vec::new();
@@ -160,6 +135,10 @@ impl Bench {
             ),
             None => self.goal("every process's resident memory grows ≤ 1 MiB", false, "no samples".into()),
         });
+        let summary_kb = after_the_run(&r.samples);
+        if let Some(kb) = summary_kb {
+            println_unless_quiet!(q, "  after the run, the launcher writing the summary: {kb} kB resident at most");
+        }
         let rec = r.summary.recorder.clone().unwrap_or_default();
         let ticks_run = rec.ticks_run.unwrap_or(r.summary.ticks);
         goals.push(self.goal(
@@ -190,12 +169,42 @@ impl Bench {
                 "robots": r.robots, "seconds": r.secs, "load": r.load, "run": r.dir,
                 "ticks_run": ticks_run, "ticks_recorded": rec.ticks_recorded, "missed": rec.missed,
                 "late_commands": late, "host_stalls": stalls, "per_minute": r.per_minute,
-                "memory": memory, "shm_used_bytes": shm, "recording_bytes": recording,
+                "memory": memory, "launcher_after_run_kb": summary_kb, "shm_used_bytes": shm, "recording_bytes": recording,
                 "recorder_written_bytes": written, "samples": r.samples, "goals": goals,
                 "plot": plot,
             }),
         );
         Ok(())
+    }
+}
+
+/// The per-minute table.
+fn print_minutes(q: bool, minutes: &[Minute]) {
+    println_unless_quiet!(
+        q,
+        "  {:>6} {:>8} {:>12} {:>14} {:>10} {:>12} {:>6} {:>7}",
+        "minute",
+        "ticks",
+        "wake max µs",
+        "wake p99.99",
+        "rt max",
+        "rt p99.99",
+        "late",
+        "stalls"
+    );
+    for m in minutes {
+        println_unless_quiet!(
+            q,
+            "  {:>6} {:>8} {:>12.1} {:>14.1} {:>10.1} {:>12.1} {:>6} {:>7}",
+            m.minute,
+            m.ticks,
+            m.wake_max_us,
+            m.wake_p9999_us,
+            m.round_trip_max_us,
+            m.round_trip_p9999_us,
+            m.late_commands,
+            m.host_stalls
+        );
     }
 }
 
@@ -300,9 +309,17 @@ fn dir_bytes(dir: &Path) -> u64 {
 }
 
 /// The samples that stand for the start (the first once [`START_AFTER_TICKS`] have run) and
-/// the end (the last taken while the run ran).
+/// the end (the last taken while the plant still ran: after it, the launcher reads the series
+/// to write the summary, which is not the run's steady state; [`after_the_run`] says that part).
 fn memory_ends(samples: &[Sample]) -> (Option<&Sample>, Option<&Sample>) {
-    (samples.iter().find(|s| s.tick >= START_AFTER_TICKS), samples.last())
+    let running = |s: &&Sample| s.rss_kb.contains_key("plant");
+    (samples.iter().filter(running).find(|s| s.tick >= START_AFTER_TICKS), samples.iter().rfind(running))
+}
+
+/// The launcher's largest resident memory once the plant had ended (the summary's reading of
+/// the series) [kB].
+fn after_the_run(samples: &[Sample]) -> Option<u64> {
+    samples.iter().filter(|s| !s.rss_kb.contains_key("plant")).filter_map(|s| s.rss_kb.get("launcher")).max().copied()
 }
 
 /// The run's minutes from its `timing.csv`: each minute's ticks' wake-ups and round trips

@@ -281,7 +281,7 @@ fn scale_row(n: usize, run: Result<RtRun>, floor: &FloorResult, load: Vec<f64>) 
 
 /// Per tick of a run (its `timing.csv`, the last tick left out as `bench budget` does: its
 /// commands are the run's end): the critical path, deadline → the tick's last command
-/// (docs/DESIGN.md, "Timing contract"), and the same from the start of the samples' publish
+/// (docs/RUNTIME.md, "Timing contract"), and the same from the start of the samples' publish
 /// (the floor's own start: it has no wake-up of its own in its last reply).
 fn critical_paths(dir: &Path) -> Result<(Percentiles, Percentiles)> {
     let mut ticks = cotransport_record::timing::read_tick_timing(dir)?;

@@ -203,6 +203,38 @@ pub fn free_bytes(path: &Path) -> Option<u64> {
     (unsafe { libc::statvfs(c.as_ptr(), &mut st) } == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
 }
 
+/// What the recording of `s` takes on disk [bytes], about: the bag (0.3 kB a tick and 0.7 kB per
+/// robot and tick, as [`staging_dir`] estimates it) and the series derived from it after the run
+/// (0.6 of the bag: 465 MB for 2 minutes of 3 robots, 288 MB of it the bag, measured), with a
+/// margin.
+pub fn disk_need(s: &Scenario) -> u64 {
+    let bag = s.ticks() as f64 * (300.0 + 700.0 * s.robots.len() as f64);
+    (bag * 1.7) as u64 + 64 * 1024 * 1024
+}
+
+/// Before anything starts: refuses (exit 2) a run whose recording would not fit on the disk
+/// that `out` (the run directory to be, or the nearest directory above it that exists) is on —
+/// a recorder that fills the disk an hour in loses the rest of the run.
+pub fn disk_preflight(s: &Scenario, out: &Path) -> Result<()> {
+    let Some(existing) = out.ancestors().find(|p| p.is_dir()) else { return Ok(()) };
+    let Some(free) = free_bytes(existing) else { return Ok(()) };
+    let need = disk_need(s);
+    if need > free {
+        let gb = |b: u64| b as f64 / 1e9;
+        bail!(ConfigError::Resources(format!(
+            "the file system of {} has {:.1} GB free, and this run's recording needs about {:.1} GB ({} robots for {} s: \
+             the bag and the series derived from it, docs/RECORDING.md): --out on a larger disk, or a shorter --duration \
+             or fewer --robots",
+            existing.display(),
+            gb(free),
+            gb(need),
+            s.robots.len(),
+            s.duration_s
+        )));
+    }
+    Ok(())
+}
+
 /// Before anything starts: refuses (a usage error, exit 2) a run whose shared memory and staged
 /// recording would not fit in `/dev/shm` — a process would die of SIGBUS mid-run.
 pub fn shm_preflight(s: &Scenario, placement: &Placement, staged: bool) -> Result<()> {

@@ -246,9 +246,9 @@ fn sample(started: Instant, tick: u64, launcher: u32, id: &str) -> Sample {
         } else {
             continue;
         };
-        if let Some(kb) = status_field(pid, "VmRSS:") {
+        if let Some(kb) = proc_field(&format!("/proc/{pid}/status"), "VmRSS:") {
             if name == "recorder" {
-                recorder_written_bytes = io_field(pid, "write_bytes:");
+                recorder_written_bytes = proc_field(&format!("/proc/{pid}/io"), "write_bytes:");
             }
             rss_kb.insert(name, kb);
         }
@@ -269,18 +269,6 @@ fn process_name(cmd: &str) -> String {
         Some(other) => other.into(),
         None => "?".into(),
     }
-}
-
-/// A `key: value kB` line of `/proc/<pid>/status`.
-fn status_field(pid: u32, key: &str) -> Option<u64> {
-    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    text.lines().find(|l| l.starts_with(key))?.split_whitespace().nth(1)?.parse().ok()
-}
-
-/// A `key: value` line of `/proc/<pid>/io`.
-fn io_field(pid: u32, key: &str) -> Option<u64> {
-    let text = std::fs::read_to_string(format!("/proc/{pid}/io")).ok()?;
-    text.lines().find(|l| l.starts_with(key))?.split_whitespace().nth(1)?.parse().ok()
 }
 
 /// `/dev/shm` in use [bytes].

@@ -228,6 +228,13 @@ impl Drop for Stress {
     }
 }
 
+/// The number of a `key: value [kB]` line of a `/proc` file (`/proc/<pid>/status`, `/proc/<pid>/io`,
+/// `/proc/meminfo`), `None` if the file or the line is not there.
+fn proc_field(path: &str, key: &str) -> Option<u64> {
+    let text = std::fs::read_to_string(path).ok()?;
+    text.lines().find(|l| l.starts_with(key))?.split_whitespace().nth(1)?.parse().ok()
+}
+
 fn which(exe: &str) -> bool {
     std::env::var_os("PATH").is_some_and(|p| std::env::split_paths(&p).any(|d| d.join(exe).is_file()))
 }

@@ -222,16 +222,8 @@ fn print_soak_totals(totals: &Value, seed: u64, seconds: f64, stress: bool, quie
 
 /// Resident memory of this process [kB] and the machine's available memory [kB].
 fn memory() -> (u64, u64) {
-    let field = |text: &str, key: &str| {
-        text.lines()
-            .find(|l| l.starts_with(key))
-            .and_then(|l| l.split_whitespace().nth(1))
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(0)
-    };
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    let meminfo = std::fs::read_to_string("/proc/meminfo").unwrap_or_default();
-    (field(&status, "VmRSS:"), field(&meminfo, "MemAvailable:"))
+    let kb = |path, key| proc_field(path, key).unwrap_or(0);
+    (kb("/proc/self/status", "VmRSS:"), kb("/proc/meminfo", "MemAvailable:"))
 }
 
 /// One random fault for a run of `seconds` with `robots` robots.

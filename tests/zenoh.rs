@@ -276,6 +276,43 @@ fn zenoh_bad_input_is_refused_with_exit_2_and_nothing_started() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains(&format!("no plant in domain {}", d.id())));
     assert_nothing_left(&d);
+    // A run whose controllers are sent where the plant is not: the plant's side and the
+    // controllers' both said, each robot's once (exit 1: the run did not start).
+    let (_t, dir) = tmp();
+    let nowhere = "tcp/127.0.0.2:9";
+    let out = run(&d, &dir, &["--transport", "zenoh", "--insecure", "--connect", nowhere, "--connect-timeout", "1"]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("robot 3's controller did not connect to domain"), "{err}");
+    assert!(err.contains(&format!("; the controllers of robots 1, 2, 3: no plant in domain {}", d.id())), "{err}");
+    assert!(err.contains(&format!("at {nowhere} does not exist")), "{err}");
+    assert_nothing_left(&d);
+}
+
+/// A test run killed with its namespaces up (its drop never ran) leaves their addresses on
+/// this host; the next hosts of the same block remove them instead of routing into them.
+#[test]
+fn a_killed_test_runs_namespaces_are_removed_by_the_next() {
+    let _one = serial();
+    let (old, new) = (short(&domain("zr")), short(&domain("zr")));
+    let Some(h) = hosts(&old, 4, 2) else {
+        eprintln!("skipped: no network namespaces here, so none can be left");
+        return;
+    };
+    let mut gone = Command::new("true").spawn().unwrap();
+    gone.wait().unwrap();
+    for r in 1..=2 {
+        std::fs::write(owners_dir().join(h.ns(r)), gone.id().to_string()).unwrap();
+    }
+    std::mem::forget(h);
+    let h = hosts(&new, 4, 2).expect("the block's addresses are free again");
+    assert!(namespaces_left(&old).is_empty(), "{:?}", namespaces_left(&old));
+    // The new pair is the one its address routes to.
+    let route = Command::new("ip").args(["route", "get", &h.inner_ip(1)]).output().unwrap();
+    let route = String::from_utf8_lossy(&route.stdout);
+    assert!(route.contains(&format!("dev {} ", h.host_if(1))), "{route}");
+    drop(h);
+    assert!(namespaces_left(&new).is_empty());
 }
 
 fn the_fault(s: &Value) -> &Value {
@@ -291,7 +328,7 @@ fn run_in_fresh_domain(tag: &str, args: impl Fn(&Domain) -> Vec<String>) -> (Val
     let (t, dir) = tmp();
     let a = args(&d);
     let out = run(&d, &dir, &a.iter().map(String::as_str).collect::<Vec<_>>());
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stderr), run_logs(&dir));
     assert_nothing_left(&d);
     (json(&dir.join("summary.json")), t)
 }

@@ -214,7 +214,7 @@ impl Spawner {
     /// --report FILE`, or its `--controller-program` with the same arguments after the
     /// program's path (no `controller`) and the environment of module [`crate::program`].
     fn controller(&self, robot: RobotId, rejoin: bool) -> Result<Proc> {
-        let name = format!("controller-{robot}");
+        let name = crate::processes::controller_name(robot);
         let report = self.report(&name);
         let number = robot.to_string();
         let program = self.programs.get(robot.index()).and_then(|p| p.as_deref());
@@ -402,6 +402,35 @@ fn said_in_log(dir: &Path, name: &str) -> String {
     } else {
         format!(": {tail}")
     }
+}
+
+/// The last error a process said in its log (its `error: …` line, without the prefix).
+fn error_in_log(dir: &Path, name: &str) -> Option<String> {
+    let text = std::fs::read_to_string(dir.join("logs").join(format!("{name}.log"))).ok()?;
+    text.lines().rev().find_map(|l| l.strip_prefix("error: ")).map(String::from)
+}
+
+/// What the controllers that failed said last as their error, as `"; robot 2's controller: …"`
+/// (robots that said the same thing together): beside the plant's "did not connect", the
+/// controller's side says why (e.g. no plant at the address it was given).
+fn failed_controllers_said(dir: &Path, ends: &[ExitStatus]) -> String {
+    let mut said: Vec<(Vec<usize>, String)> = Vec::new();
+    for robot in ends.iter().enumerate().filter(|(_, st)| !st.success()).map(|(i, _)| i + 1) {
+        let Some(error) = error_in_log(dir, &crate::processes::controller_name(robot)) else { continue };
+        match said.iter_mut().find(|(_, e)| *e == error) {
+            Some((robots, _)) => robots.push(robot),
+            None => said.push((vec![robot], error)),
+        }
+    }
+    said.iter()
+        .map(|(robots, error)| match robots.as_slice() {
+            [one] => format!("; robot {one}'s controller: {error}"),
+            many => {
+                let list: Vec<String> = many.iter().map(usize::to_string).collect();
+                format!("; the controllers of robots {}: {error}", list.join(", "))
+            }
+        })
+        .collect()
 }
 
 /// A fault of the run: one the launcher injects, or one the controllers inject on their own.
@@ -923,9 +952,7 @@ impl Supervisor {
         let plant_died = !plant_status.success() && !self.interrupted && !failed_to_start;
         self.injector.plant_ended(died_at);
         let grace = Duration::from_secs_f64(self.cfg.plant_timeout_s + 1.0);
-        for p in self.procs.controllers.iter_mut() {
-            p.end(grace);
-        }
+        let controller_ends: Vec<ExitStatus> = self.procs.controllers.iter_mut().map(|p| p.end(grace)).collect();
         // The centralized baseline's one controller is every robot's: its failure is the run's.
         let centralized = self.procs.centralized.as_mut().map(|p| p.end(grace)).filter(|st| !st.success());
         let rec_status = self.procs.recorder.end(recorder_finish_grace(&self.cfg));
@@ -935,11 +962,14 @@ impl Supervisor {
             failure = Some(format!("{e:#}"));
         }
         let leftovers = self.guard.domain.leftovers();
-        let plant_reason =
-            || format!("the plant failed ({}): {}", died_of(&plant_status), log_tail(&self.guard.dir, "plant"));
+        let plant_reason = || {
+            let said = error_in_log(&self.guard.dir, "plant").unwrap_or_else(|| log_tail(&self.guard.dir, "plant"));
+            format!("the plant failed ({}): {said}", died_of(&plant_status))
+        };
         if failed_to_start {
             let why = self.never_started.take().unwrap_or_else(plant_reason);
-            failure = Some(format!("the run did not start: {why}"));
+            let theirs = failed_controllers_said(&self.guard.dir, &controller_ends);
+            failure = Some(format!("the run did not start: {why}{theirs}"));
         } else if plant_died && !self.injector.injected(FaultKind::KillPlant) && failure.is_none() {
             failure = Some(plant_reason());
         }

@@ -198,6 +198,18 @@ pub fn tmp() -> (tempfile::TempDir, PathBuf) {
     (t, p)
 }
 
+/// Every process's log of the run in `dir` (`logs/<name>.log`), each under its name: what a
+/// failed run's assertion shows, since its directory goes with the test.
+pub fn run_logs(dir: &Path) -> String {
+    let mut logs: Vec<_> =
+        std::fs::read_dir(dir.join("logs")).into_iter().flatten().flatten().map(|e| e.path()).collect();
+    logs.sort();
+    logs.iter()
+        .map(|p| format!("--- {}\n{}", p.display(), std::fs::read_to_string(p).unwrap_or_else(|e| e.to_string())))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 /// Reads a JSON file.
 pub fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()

@@ -30,11 +30,66 @@ pub struct Hosts {
     made: Vec<String>,
 }
 
+/// Where each namespace's owner (the test process that made it) is written: a namespace whose
+/// owner is gone was left by a killed test run (its drop never ran) and is removed by the next
+/// [`Hosts::make`], since its addresses would take the new pairs' routes.
+pub fn owners_dir() -> std::path::PathBuf {
+    std::env::temp_dir().join("cotransport-test-netns")
+}
+
+/// Removes the namespaces of this file's pattern (`ct…`) whose owner process is dead, or that
+/// have no owner written (made before owners were): a killed test run's leftovers.
+fn reap_leftovers() {
+    let o = Command::new("ip").args(["netns", "list"]).output();
+    let Ok(o) = o else { return };
+    for ns in String::from_utf8_lossy(&o.stdout).lines().filter_map(|l| l.split_whitespace().next()) {
+        if !ns.starts_with("ct") || ns.len() != 8 {
+            continue;
+        }
+        let owner = owners_dir().join(ns);
+        let alive = std::fs::read_to_string(&owner)
+            .ok()
+            .and_then(|p| p.trim().parse::<i32>().ok())
+            .is_some_and(|pid| unsafe { libc::kill(pid, 0) } == 0);
+        if !alive {
+            eprintln!("removing network namespace {ns}, left by a test run that was killed");
+            // Its pair's host side first: deleting a link takes its address at once, while the
+            // namespace's own end goes later, when the kernel frees the namespace.
+            let (tag, r) = ns[2..].split_at(ns.len() - 3);
+            let _ = ip(&["link", "del", &format!("ct{tag}h{r}")]);
+            let _ = ip(&["netns", "del", ns]);
+            let _ = std::fs::remove_file(owner);
+        }
+    }
+}
+
+/// The interface of this namespace that already has `addr`, if one has.
+fn holder_of(addr: &str) -> Option<String> {
+    let o = Command::new("ip").args(["-br", "-4", "addr"]).output().ok()?;
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .find(|l| l.split_whitespace().skip(2).any(|a| a.split('/').next() == Some(addr)))
+        .and_then(|l| l.split_whitespace().next().map(String::from))
+}
+
 impl Hosts {
+    /// Makes the namespaces, having removed a killed run's leftovers; an address already in
+    /// use here (another live test's pairs) fails the test (panics) rather than adding a second
+    /// route that would send the new pair's packets to the old one.
     pub fn make(tag: &str, block: u8, robots: usize) -> Result<Self, String> {
+        reap_leftovers();
         let mut h = Hosts { tag: tag.into(), block, made: Vec::new() };
         for r in 1..=robots {
+            // Not a reason to run over loopback instead ([`hosts`]): the test fails.
+            if let Some(i) = holder_of(&h.host_ip(r)) {
+                panic!("{} is already on interface {i}: another test's hosts are up", h.host_ip(r));
+            }
+        }
+        std::fs::create_dir_all(owners_dir()).map_err(|e| format!("{}: {e}", owners_dir().display()))?;
+        for r in 1..=robots {
             let ns = h.ns(r);
+            std::fs::write(owners_dir().join(&ns), std::process::id().to_string())
+                .map_err(|e| format!("{}: {e}", owners_dir().display()))?;
             ip(&["netns", "add", &ns])?;
             h.made.push(ns.clone());
             let (host, inner) = (h.host_if(r), format!("ct{tag}n{r}"));
@@ -95,6 +150,7 @@ impl Drop for Hosts {
     fn drop(&mut self) {
         for ns in &self.made {
             let _ = ip(&["netns", "del", ns]);
+            let _ = std::fs::remove_file(owners_dir().join(ns));
         }
     }
 }

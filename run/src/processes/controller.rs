@@ -131,7 +131,7 @@ impl<'a, L: ControlLaw + Clone> Lifecycle for ControllerProcess<'a, L> {
             report: self.report,
             domain: config_domain(cfg)?,
             who: format!("controller {robot}"),
-            name: format!("controller-{robot}"),
+            name: controller_name(robot),
             req: cfg.placement.controller_request(robot),
             task: RobotTask { law: self.law, ctl: controller_config(cfg, robot), rejoin: self.rejoin },
         })
@@ -335,3 +335,8 @@ fn controller_exit(who: &str, r: &ControllerReport, cfg: &RunConfig) -> Result<E
 /// (`processes/controller-centralized.json`), its log and its iceoryx2 nodes (what the wiring
 /// check lists as every robot's state subscriber).
 pub const CENTRALIZED_CONTROLLER: &str = "controller-centralized";
+
+/// Robot `robot`'s controller's name: its process report's, and its log's (`logs/<name>.log`).
+pub fn controller_name(robot: impl std::fmt::Display) -> String {
+    format!("controller-{robot}")
+}

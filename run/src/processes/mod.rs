@@ -26,8 +26,9 @@ mod plant;
 
 pub use crate::recorder::record_main;
 pub use controller::{
-    centralized_main, controller_main, run_controller, CentralizedProcess, ControllerConnected, ControllerOutcome,
-    ControllerProcess, ControllerReady, ControllerSetUp, RobotTask, Transport, CENTRALIZED_CONTROLLER,
+    centralized_main, controller_main, controller_name, run_controller, CentralizedProcess, ControllerConnected,
+    ControllerOutcome, ControllerProcess, ControllerReady, ControllerSetUp, RobotTask, Transport,
+    CENTRALIZED_CONTROLLER,
 };
 pub use plant::{
     plant_main, plant_main_with, PlantConnected, PlantOptions, PlantOutcome, PlantProcess, PlantReady, PlantSetUp,

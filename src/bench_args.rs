@@ -94,6 +94,9 @@ pub enum SuiteArg {
         /// Robots.
         #[arg(long, default_value_t = 3)]
         robots: usize,
+        /// The run's `--bag-split` (the bag's file size [MiB]; 0: one file) [default: the run's].
+        #[arg(long, value_name = "MiB")]
+        bag_split: Option<u64>,
     },
 }
 
@@ -193,7 +196,7 @@ impl From<BenchArgs> for BenchOptions {
             SuiteArg::Faults => Suite::Faults,
             SuiteArg::Monitor { pairs } => Suite::Monitor { pairs },
             SuiteArg::Soak { minutes, seed } => Suite::Soak { minutes, seed },
-            SuiteArg::Endurance { minutes, robots } => Suite::Endurance { minutes, robots },
+            SuiteArg::Endurance { minutes, robots, bag_split } => Suite::Endurance { minutes, robots, bag_split },
         };
         Self { suite, common: BenchCommon { quick, stress, out, budget_us, fail_on_late, quiet } }
     }

@@ -216,6 +216,11 @@ pub struct RuntimeArgs {
     /// shared memory (checked before the start) [default: 2].
     #[arg(long, value_name = "SECONDS")]
     pub record_buffer: Option<f64>,
+    /// Split the bag into files of about this size, as rosbag2's --max-bag-size does; 0 keeps
+    /// one file per recorder. Bounds the recorder's memory on long runs (each file's index
+    /// stays in memory until the file ends) [default: 256].
+    #[arg(long, value_name = "MiB")]
+    pub bag_split: Option<u64>,
     /// SCHED_FIFO priority of the recorder, below every controller (and the network path one
     /// below them); by default it runs at normal scheduling, nice −20 (a real-time recorder
     /// starves the kernel's softirq threads, which carry the network path's packets).
@@ -325,6 +330,7 @@ impl Default for RuntimeArgs {
             controller_priority: None,
             recorder_priority: None,
             record_buffer: None,
+            bag_split: None,
             foxglove: None,
             no_rt: false,
             require_rt: false,
@@ -693,6 +699,7 @@ fn placement(s: &cotransport_scenario::scenario::Scenario, a: &RuntimeArgs) -> R
         certs: a.certs.clone().or_else(|| r.certs.clone()).map(|d| std::path::absolute(&d).unwrap_or(d)),
         overrun: a.overrun.unwrap_or_default(),
         record_buffer_s: a.record_buffer.unwrap_or(cotransport_runtime::ipc::RECORD_BUFFER_S),
+        bag_split_mib: a.bag_split.unwrap_or(cotransport_record::bag::SPLIT_MIB_DEFAULT),
         foxglove: a.foxglove.as_deref().map(foxglove_addr).transpose()?,
     })
 }

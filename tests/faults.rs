@@ -259,6 +259,31 @@ fn a_killed_recorder_is_restarted_and_nothing_is_lost() {
     assert!(cpu["series_after_run_ms"].as_f64().unwrap() > 0.0, "the last recorder's work is counted: {cpu}");
 }
 
+/// The bag split into 1-MiB files (docs/RECORDING.md, "Split files") and its recorder killed
+/// mid-run: each recorder's files follow each other, the restarted one's after the killed one's
+/// (its last file repaired), and the whole bag, read by readers no one here wrote, holds every tick.
+#[test]
+fn a_split_bag_with_a_killed_recorder_holds_every_tick_in_order() {
+    let (_t, dir) = tmp();
+    let (code, s) = faulty_run("rs", &dir, "5", &["--fault", "kill-recorder:at=2", "--bag-split", "1"]);
+    assert_eq!(code, Some(0));
+    assert_eq!(s["recorder"]["restarts"], 1);
+    let names: Vec<String> = cotransport_record::bag::bag_files(&dir)
+        .unwrap()
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    let parts: Vec<(u32, u32)> = names.iter().map(|n| cotransport_record::bag::part_of(n).unwrap()).collect();
+    assert!(parts.contains(&(1, 2)) && parts.contains(&(2, 2)), "both recorders split: {names:?}");
+    for w in parts.windows(2) {
+        let next = if w[1].0 == w[0].0 { (w[0].0, w[0].1 + 1) } else { (w[0].0 + 1, 1) };
+        assert_eq!(w[1], next, "no file missing: {names:?}");
+    }
+    covers_every_tick(&dir, &s, 5000);
+    let judged = judge_bag(&dir, 3);
+    assert!(judged["topics"]["/plant/telemetry"].as_u64().unwrap() >= 5000, "{judged}");
+}
+
 #[test]
 fn a_dead_plant_ends_the_run_cleanly_with_exit_code_3() {
     let (_t, dir) = tmp();

@@ -97,6 +97,12 @@ pub const COMPRESSION: Option<Compression> = None;
 /// range chunk by chunk, and larger chunks barely compress better but make the writer stall
 /// longer when one is closed (docs/BENCHMARKS.md, "Measured reasons in the code").
 const CHUNK_SIZE: u64 = 1 << 20;
+/// The size a recorder's bag file grows to before it goes on in the next [MiB]
+/// (`--bag-split`, [`BagWriter::split_files`]). The MCAP writer keeps one index entry per
+/// chunk for the file's summary — about 0.9 kB a chunk at 3 robots: an hour unsplit grew the
+/// recorder by 7.4 MB (docs/BENCHMARKS.md, "An hour under load") — so 256 chunks a file bound
+/// it to a few hundred kB; 256 MiB is about 1.8 minutes of 3 robots at 1 kHz, 5 s of 64.
+pub const SPLIT_MIB_DEFAULT: u64 = 256;
 /// Output buffer between the MCAP writer and the file.
 const FILE_BUFFER: usize = 1 << 20;
 
@@ -366,6 +372,93 @@ pub struct BagWriter {
     static_written: bool,
     /// Every load pose drawn was known ([`METADATA_GROUND_TRUTH`]).
     ground_truth: bool,
+    /// The [`METADATA_NAME`] record, which every file of a split recording repeats.
+    metadata: Metadata,
+    split: Option<Split>,
+}
+
+/// How a recording is split into files ([`BagWriter::split_files`]).
+struct Split {
+    max_file_bytes: u64,
+    dir: PathBuf,
+    instance: u32,
+    /// The next file's split number ([`part_name`]).
+    next: u32,
+    /// The files finished so far, to be synced at the end.
+    closed: Vec<(PathBuf, File)>,
+}
+
+/// Opens a recording file at `path` for `robots` robots: its header, schemas, channels (in
+/// [`topics`] order) and `metadata`.
+fn open_file(
+    path: &Path,
+    robots: usize,
+    metadata: &Metadata,
+) -> Result<(mcap::Writer<BufWriter<File>>, Vec<Channel>), BagError> {
+    let file = File::create(path).map_err(|source| BagError::Io { path: path.into(), source })?;
+    let mcap_err = |context: &str| {
+        let context = context.to_owned();
+        move |source| BagError::Mcap { path: path.into(), context, source }
+    };
+    let options = WriteOptions::new()
+        .profile(PROFILE)
+        .compression(COMPRESSION)
+        // The mcap writer updates a chunk's CRC on each field of each message record (a
+        // tenth of the writer's instructions at 128 robots); the data section's CRC, over
+        // whole chunks, still covers every byte.
+        .calculate_chunk_crcs(false)
+        .chunk_size(Some(CHUNK_SIZE))
+        .library(format!("cotransport/{} ({})", env!("CARGO_PKG_VERSION"), mcap::LIBRARY_IDENTIFIER));
+    let mut writer =
+        options.create(BufWriter::with_capacity(FILE_BUFFER, file)).map_err(mcap_err("writing the header"))?;
+    let mut schemas: BTreeMap<&'static str, u16> = BTreeMap::new();
+    let mut channels = Vec::new();
+    for (topic, type_name, every_tick) in topics(robots) {
+        let schema = match schemas.get(type_name) {
+            Some(&id) => id,
+            None => {
+                let text = ros2::definition(type_name).expect("every recorded type has its .msg files");
+                let id = writer
+                    .add_schema(type_name, SCHEMA_ENCODING, text.as_bytes())
+                    .map_err(mcap_err("adding the schemas"))?;
+                schemas.insert(type_name, id);
+                id
+            }
+        };
+        let meta = BTreeMap::from([
+            (crate::bag_metadata::CHANNEL_QOS_KEY.to_string(), crate::bag_metadata::offered_qos_profiles_yaml(&topic)),
+            (
+                crate::bag_metadata::CHANNEL_TYPE_HASH_KEY.to_string(),
+                ros2::type_hash(type_name).expect("every recorded type has its .msg files"),
+            ),
+        ]);
+        let id = writer
+            .add_channel(schema, &topic, MESSAGE_ENCODING, &meta)
+            .map_err(mcap_err(&format!("adding channel {topic}")))?;
+        channels.push(Channel { id, sequence: 0, topic, type_name, every_tick });
+    }
+    writer.write_metadata(metadata).map_err(mcap_err("writing the metadata"))?;
+    Ok((writer, channels))
+}
+
+/// Ends a recording file: the [`METADATA_GROUND_TRUTH`] record, the last chunk, the summary
+/// section and the footer, flushed to the file (not synced), which it returns.
+fn close_file(mut writer: mcap::Writer<BufWriter<File>>, path: &Path, ground_truth: bool) -> Result<File, BagError> {
+    let truth = Metadata {
+        name: METADATA_GROUND_TRUTH.into(),
+        metadata: [("ground_truth".to_string(), ground_truth.to_string())].into(),
+    };
+    writer.write_metadata(&truth).map_err(|source| BagError::Mcap {
+        path: path.into(),
+        context: "writing the plant's metadata".into(),
+        source,
+    })?;
+    writer.finish().map_err(|source| BagError::Mcap {
+        path: path.into(),
+        context: "writing the summary".into(),
+        source,
+    })?;
+    writer.into_inner().into_inner().map_err(|e| BagError::Flush { path: path.into(), source: e.into_error() })
 }
 
 impl BagWriter {
@@ -378,56 +471,11 @@ impl BagWriter {
         if robots > MAX_ROBOTS {
             return Err(BagError::TooManyRobots { path: path.into(), what: "the recording", robots, max: MAX_ROBOTS });
         }
-        let file = File::create(path).map_err(|source| BagError::Io { path: path.into(), source })?;
-        let mcap_err = |context: &str| {
-            let context = context.to_owned();
-            move |source| BagError::Mcap { path: path.into(), context, source }
-        };
-        let options = WriteOptions::new()
-            .profile(PROFILE)
-            .compression(COMPRESSION)
-            // The mcap writer updates a chunk's CRC on each field of each message record (a
-            // tenth of the writer's instructions at 128 robots); the data section's CRC, over
-            // whole chunks, still covers every byte.
-            .calculate_chunk_crcs(false)
-            .chunk_size(Some(CHUNK_SIZE))
-            .library(format!("cotransport/{} ({})", env!("CARGO_PKG_VERSION"), mcap::LIBRARY_IDENTIFIER));
-        let mut writer =
-            options.create(BufWriter::with_capacity(FILE_BUFFER, file)).map_err(mcap_err("writing the header"))?;
-        let mut schemas: BTreeMap<&'static str, u16> = BTreeMap::new();
-        let mut channels = Vec::new();
-        for (topic, type_name, every_tick) in topics(robots) {
-            let schema = match schemas.get(type_name) {
-                Some(&id) => id,
-                None => {
-                    let text = ros2::definition(type_name).expect("every recorded type has its .msg files");
-                    let id = writer
-                        .add_schema(type_name, SCHEMA_ENCODING, text.as_bytes())
-                        .map_err(mcap_err("adding the schemas"))?;
-                    schemas.insert(type_name, id);
-                    id
-                }
-            };
-            let meta = BTreeMap::from([
-                (
-                    crate::bag_metadata::CHANNEL_QOS_KEY.to_string(),
-                    crate::bag_metadata::offered_qos_profiles_yaml(&topic),
-                ),
-                (
-                    crate::bag_metadata::CHANNEL_TYPE_HASH_KEY.to_string(),
-                    ros2::type_hash(type_name).expect("every recorded type has its .msg files"),
-                ),
-            ]);
-            let id = writer
-                .add_channel(schema, &topic, MESSAGE_ENCODING, &meta)
-                .map_err(mcap_err(&format!("adding channel {topic}")))?;
-            channels.push(Channel { id, sequence: 0, topic, type_name, every_tick });
-        }
         let metadata = Metadata {
             name: METADATA_NAME.into(),
             metadata: metadata.iter().map(|&(k, v)| (k.to_owned(), v.to_owned())).collect(),
         };
-        writer.write_metadata(&metadata).map_err(mcap_err("writing the metadata"))?;
+        let (writer, channels) = open_file(path, robots, &metadata)?;
         let period_s = scenario.period_s;
         Ok(Self {
             sink: Sink {
@@ -435,6 +483,7 @@ impl BagWriter {
                 path: path.into(),
                 channels,
                 messages: 0,
+                bytes: 0,
                 cdr: Cdr::with_capacity(64 << 10),
                 tap: None,
             },
@@ -445,7 +494,41 @@ impl BagWriter {
             visual_every: ((VISUAL_PERIOD_S / period_s).round() as u64).max(1),
             static_written: false,
             ground_truth: true,
+            metadata,
+            split: None,
         })
+    }
+
+    /// Splits the recording into files of about `max_file_bytes` each (none smaller than one
+    /// chunk): once the file being written holds that much, [`BagWriter::roll_if_full`] closes
+    /// it and goes on in the next file of recorder instance `instance` in the same directory
+    /// ([`part_name`]), with the same schemas, channels and metadata, sequence numbers going on.
+    /// A file's summary holds an index entry per chunk, which the MCAP writer keeps in memory
+    /// until the file ends: bounded files bound it (docs/RECORDING.md, "Split files").
+    pub fn split_files(&mut self, max_file_bytes: u64, instance: u32) {
+        let dir = self.sink.path.parent().map(Path::to_path_buf).unwrap_or_default();
+        self.split = Some(Split { max_file_bytes, dir, instance, next: 2, closed: Vec::new() });
+    }
+
+    /// Between two batches of messages: if the file is split ([`BagWriter::split_files`]) and
+    /// holds its size, finishes it (its summary, flushed; synced at [`BagWriter::finish`]) and
+    /// opens the next. Says whether it did.
+    pub fn roll_if_full(&mut self) -> Result<bool, BagError> {
+        let Some(split) = self.split.as_mut().filter(|s| self.sink.bytes >= s.max_file_bytes) else {
+            return Ok(false);
+        };
+        let next = split.dir.join(part_name(split.instance, split.next));
+        let (writer, channels) = open_file(&next, self.layout.robots, &self.metadata)?;
+        // The same topics in the same order: the MCAP writer numbers them the same.
+        debug_assert!(channels.iter().zip(&self.sink.channels).all(|(a, b)| a.id == b.id && a.topic == b.topic));
+        split.next += 1;
+        let old = std::mem::replace(&mut self.sink.writer, writer);
+        let old_path = std::mem::replace(&mut self.sink.path, next);
+        self.sink.bytes = 0;
+        self.static_written = false;
+        let file = close_file(old, &old_path, self.ground_truth)?;
+        split.closed.push((old_path, file));
+        Ok(true)
     }
 
     /// Hands every message written from now on to `tap` too (a live view).
@@ -710,28 +793,16 @@ impl BagWriter {
     }
 
     /// Finishes the file: writes the last chunk, the summary section (statistics, indexes) and
-    /// the footer, then flushes and syncs it to disk.
+    /// the footer, then flushes and syncs it to disk — and every file a split recording closed
+    /// before it.
     pub fn finish(self) -> Result<(), BagError> {
-        let Sink { mut writer, path, .. } = self.sink;
-        let truth = Metadata {
-            name: METADATA_GROUND_TRUTH.into(),
-            metadata: [("ground_truth".to_string(), self.ground_truth.to_string())].into(),
-        };
-        writer.write_metadata(&truth).map_err(|source| BagError::Mcap {
-            path: path.clone(),
-            context: "writing the plant's metadata".into(),
-            source,
-        })?;
-        writer.finish().map_err(|source| BagError::Mcap {
-            path: path.clone(),
-            context: "writing the summary".into(),
-            source,
-        })?;
-        let file = writer
-            .into_inner()
-            .into_inner()
-            .map_err(|e| BagError::Flush { path: path.clone(), source: e.into_error() })?;
-        file.sync_all().map_err(|source| BagError::Flush { path, source })
+        let Sink { writer, path, .. } = self.sink;
+        let file = close_file(writer, &path, self.ground_truth)?;
+        let closed = self.split.map(|s| s.closed).unwrap_or_default();
+        for (path, file) in closed.into_iter().chain([(path, file)]) {
+            file.sync_all().map_err(|source| BagError::Flush { path, source })?;
+        }
+        Ok(())
     }
 
     fn robot_index(&self, robot: u32, kind: &'static str) -> Result<usize, BagError> {
@@ -751,9 +822,15 @@ struct Sink {
     path: PathBuf,
     channels: Vec<Channel>,
     messages: u64,
+    /// About the bytes written to this file so far: every message's data and record.
+    bytes: u64,
     cdr: Cdr,
     tap: Option<Box<dyn Tap + Send>>,
 }
+
+/// A message record's bytes beside its data (opcode, length, channel, sequence, two times),
+/// and its entry in its chunk's message index.
+const MESSAGE_OVERHEAD_BYTES: u64 = 31 + 16;
 
 impl Sink {
     /// Encodes `msg` and writes it to channel `index`, and to the tap if it wants it.
@@ -779,6 +856,7 @@ impl Sink {
         match self.writer.write_to_known_channel(&header, data) {
             Ok(()) => {
                 self.messages += 1;
+                self.bytes += data.len() as u64 + MESSAGE_OVERHEAD_BYTES;
                 Ok(())
             }
             Err(source) => {
@@ -825,33 +903,43 @@ fn stamp_or(stamp_ns: u64, fallback: u64) -> u64 {
 // The bag directory.
 
 /// The file of recorder instance `instance` (1: `recording.mcap`, then `recording.2.mcap`, …:
-/// an MCAP file cannot be appended to, so a restarted recorder writes the bag's next part).
+/// an MCAP file cannot be appended to, so a restarted recorder writes the bag's next part):
+/// its first, [`part_name`]`(instance, 1)`.
 pub fn file_name(instance: u32) -> String {
-    if instance <= 1 {
-        "recording.mcap".into()
-    } else {
-        format!("recording.{instance}.mcap")
+    part_name(instance, 1)
+}
+
+/// The `split`-th file (1-based) of recorder instance `instance` (1-based): `recording.mcap`
+/// (1, 1), `recording.<instance>.mcap` (its first), `recording.<instance>.<split>.mcap` (the
+/// files it went on in when it split the recording, [`BagWriter::split_files`]).
+pub fn part_name(instance: u32, split: u32) -> String {
+    match (instance.max(1), split.max(1)) {
+        (1, 1) => "recording.mcap".into(),
+        (i, 1) => format!("recording.{i}.mcap"),
+        (i, j) => format!("recording.{i}.{j}.mcap"),
     }
 }
 
-/// The instance a bag file's name says (`recording.mcap` 1, `recording.<n>.mcap` n).
-fn instance_of(name: &str) -> Option<u32> {
+/// The instance and split a bag file's name says ([`part_name`]'s inverse).
+pub fn part_of(name: &str) -> Option<(u32, u32)> {
     let middle = name.strip_prefix("recording")?.strip_suffix(".mcap")?;
     if middle.is_empty() {
-        Some(1)
-    } else {
-        middle.strip_prefix('.')?.parse().ok()
+        return Some((1, 1));
     }
+    let mut numbers = middle.strip_prefix('.')?.split('.').map(|n| n.parse::<u32>().ok().filter(|&n| n >= 1));
+    let instance = numbers.next()??;
+    let split = numbers.next().unwrap_or(Some(1))?;
+    numbers.next().is_none().then_some((instance, split))
 }
 
 /// The bag's files in a run directory, in the order they were written (`recording.mcap`,
-/// `recording.2.mcap`, …, `recording.10.mcap`).
+/// `recording.1.2.mcap`, …, `recording.2.mcap`, …, `recording.10.mcap`).
 pub fn bag_files(dir: &Path) -> io::Result<Vec<PathBuf>> {
-    let mut files: Vec<(u32, PathBuf)> = std::fs::read_dir(dir)?
+    let mut files: Vec<((u32, u32), PathBuf)> = std::fs::read_dir(dir)?
         .flatten()
         .filter_map(|e| {
             let name = e.file_name();
-            instance_of(name.to_str()?).map(|k| (k, e.path()))
+            part_of(name.to_str()?).map(|k| (k, e.path()))
         })
         .collect();
     files.sort();
@@ -1164,5 +1252,95 @@ impl Observer for SimRecording {
         if let Err(e) = write() {
             self.error = Some(e);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn part_names_sort_in_the_order_they_were_written() {
+        for (instance, split) in [(1, 1), (1, 2), (1, 10), (2, 1), (2, 3), (12, 1)] {
+            assert_eq!(part_of(&part_name(instance, split)), Some((instance, split)));
+        }
+        assert_eq!(part_name(1, 1), "recording.mcap");
+        assert_eq!(part_name(2, 1), file_name(2));
+        for bad in
+            ["recording.0.mcap", "recording.1.0.mcap", "recording.1.2.3.mcap", "recording..mcap", "recording.x.mcap"]
+        {
+            assert_eq!(part_of(bad), None, "{bad}");
+        }
+        let tmp = tempfile::tempdir().unwrap();
+        let written = [(1, 1), (1, 2), (1, 9), (1, 10), (2, 1), (2, 2), (10, 1)];
+        for &(i, j) in written.iter().rev() {
+            std::fs::write(tmp.path().join(part_name(i, j)), b"").unwrap();
+        }
+        std::fs::write(tmp.path().join("recording.mcap.tmp"), b"").unwrap();
+        let names: Vec<String> = bag_files(tmp.path())
+            .unwrap()
+            .iter()
+            .map(|p| p.file_name().unwrap().to_str().unwrap().to_string())
+            .collect();
+        assert_eq!(names, written.map(|(i, j)| part_name(i, j)));
+    }
+
+    /// A split recording: files of about the size asked, each a whole bag file on its own (its
+    /// schemas, channels, metadata and summary), every message in exactly one of them, in order,
+    /// sequence numbers going on across files; the MCAP writer's per-chunk index is bounded by
+    /// the file, not the run.
+    #[test]
+    fn a_split_recording_is_whole_files_of_the_size_asked_holding_every_message_once() {
+        let s = Scenario::load("paper-trapezoid").unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let first = tmp.path().join(file_name(1));
+        let mut w = BagWriter::create(&first, &s, &[("scenario", "paper-trapezoid")]).unwrap();
+        let max_file_bytes = 3 << 20;
+        w.split_files(max_file_bytes, 1);
+        let (ticks, mut rolls) = (20_000u64, 0);
+        for k in 0..ticks {
+            w.telemetry(&PlantTelemetry { tick: k, t_s: k as f64 * 1e-3, robots: 3, ..Default::default() }).unwrap();
+            for r in 1..=3 {
+                w.state(&RobotSample { tick: k, t_s: k as f64 * 1e-3, robot: r, ..Default::default() }).unwrap();
+                w.command(&RobotCommand { answers_tick: k, robot: r, ..Default::default() }).unwrap();
+            }
+            if k % 10 == 9 {
+                rolls += u32::from(w.roll_if_full().unwrap());
+            }
+        }
+        let messages = w.messages();
+        w.finish().unwrap();
+        let files = bag_files(tmp.path()).unwrap();
+        assert!(rolls >= 3, "{rolls} rolls");
+        assert_eq!(files.len(), rolls as usize + 1);
+        let (mut total, mut last_time, mut sequences) = (0u64, 0u64, BTreeMap::<String, u32>::new());
+        for (n, path) in files.iter().enumerate() {
+            let size = std::fs::metadata(path).unwrap().len();
+            let last = n + 1 == files.len();
+            assert!(
+                last || (size >= max_file_bytes && size < max_file_bytes + (2 << 20)),
+                "{}: {size} B",
+                path.display()
+            );
+            let bytes = read_bag_file(path).unwrap();
+            let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+            assert_eq!(summary.channels.len(), topics(3).len(), "{}", path.display());
+            assert!(summary.chunk_indexes.len() <= 4, "{}: {} chunks", path.display(), summary.chunk_indexes.len());
+            let names: Vec<String> = summary.metadata_indexes.iter().map(|m| m.name.clone()).collect();
+            assert_eq!(names, [METADATA_NAME, METADATA_GROUND_TRUTH], "{}", path.display());
+            let mut file_end = 0;
+            for m in mcap::MessageStream::new(&bytes).unwrap() {
+                let m = m.unwrap();
+                assert!(m.log_time >= last_time, "{}: a file starts where the one before ends", path.display());
+                file_end = file_end.max(m.log_time);
+                let next = sequences.entry(m.channel.topic.clone()).or_insert(0);
+                assert_eq!(m.sequence, *next, "{}: sequence numbers go on", m.channel.topic);
+                *next += 1;
+                total += 1;
+            }
+            last_time = file_end;
+        }
+        assert_eq!(total, messages);
+        assert_eq!(total, ticks * 7);
     }
 }

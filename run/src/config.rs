@@ -214,6 +214,10 @@ fn default_record_buffer() -> f64 {
     cotransport_runtime::ipc::RECORD_BUFFER_S
 }
 
+fn default_bag_split() -> u64 {
+    cotransport_record::bag::SPLIT_MIB_DEFAULT
+}
+
 /// Where and how the real-time processes run: the scenario's `[runtime]` table with the flags
 /// on top, checked against this machine ([`Placement::check`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -261,6 +265,10 @@ pub struct Placement {
     /// How long the recorder may fall behind and lose nothing [s] (`--record-buffer`).
     #[serde(default = "default_record_buffer")]
     pub record_buffer_s: f64,
+    /// The size a bag file grows to before the recorder goes on in the next [MiB]
+    /// (`--bag-split`; 0: one file per recorder).
+    #[serde(default = "default_bag_split")]
+    pub bag_split_mib: u64,
     /// Where the recorder serves the live view (Foxglove's WebSocket protocol, `--foxglove`);
     /// `None`: no live view.
     #[serde(default)]
@@ -526,6 +534,7 @@ impl RunConfig {
                 certs: None,
                 overrun: cotransport_plant::OverrunPolicy::default(),
                 record_buffer_s: default_record_buffer(),
+                bag_split_mib: default_bag_split(),
                 foxglove: None,
             },
             supervision: Supervision::default(),

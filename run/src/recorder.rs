@@ -183,7 +183,8 @@ fn write_job(bag: &mut BagWriter, job: &BagJob) -> Result<(), BagError> {
         BagJob::Messages(batch) => {
             batch.telemetry.iter().try_for_each(|t| bag.telemetry(t))?;
             batch.states.iter().try_for_each(|(_, x)| bag.state(x))?;
-            batch.commands.iter().try_for_each(|(_, c)| bag.command(c))
+            batch.commands.iter().try_for_each(|(_, c)| bag.command(c))?;
+            bag.roll_if_full().map(|_| ())
         }
         BagJob::Visuals { tick, load, samples } => bag.visuals(*tick, load, samples),
         BagJob::Event { tick, t_s, kind, robot, text } => bag.event(*tick, *t_s, kind, *robot, text),
@@ -275,6 +276,8 @@ pub struct RecorderOptions<'a> {
     pub stop: Box<dyn Fn() -> Option<Stop>>,
     /// Where to serve the live view (Foxglove's WebSocket protocol), if anywhere.
     pub foxglove: Option<std::net::SocketAddr>,
+    /// The size a bag file grows to before the next [MiB] (0: one file).
+    pub bag_split_mib: u64,
 }
 
 /// Simulated time between two live messages of a per-tick topic (`/robot/<i>/state`,
@@ -853,6 +856,7 @@ impl<'a> Lifecycle for RecorderProcess<'a> {
             connected: catch_recorder_signals,
             stop: Box::new(stop_or_orphaned),
             foxglove: placement.foxglove,
+            bag_split_mib: placement.bag_split_mib,
         }))
     }
 
@@ -983,7 +987,10 @@ impl<'a> RecorderFiles<'a> {
             let earlier: Vec<PathBuf> = cotransport_record::bag::bag_files(&work)
                 .with_context(|| format!("reading {}", work.display()))?
                 .into_iter()
-                .filter(|p| *p != work.join(cotransport_record::bag::file_name(o.instance)))
+                .filter(|p| {
+                    let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+                    cotransport_record::bag::part_of(name).is_some_and(|(instance, _)| instance < o.instance)
+                })
                 .collect();
             cotransport_record::bag::last_tick_held(&earlier, s.robots.len(), s.period_s)
         } else {
@@ -1026,6 +1033,9 @@ fn open_bag(o: &RecorderOptions<'_>, work: &Path) -> Result<Recording> {
         ],
     )
     .with_context(|| format!("creating {}", mcap_path.display()))?;
+    if o.bag_split_mib > 0 {
+        bag.split_files(o.bag_split_mib << 20, o.instance);
+    }
     if let Some(addr) = o.foxglove {
         // The launcher checked the address before the start; a port taken since is said, and
         // the recording goes on without its live view.

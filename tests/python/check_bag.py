@@ -440,7 +440,9 @@ def check_metadata(info: dict, decoded: Counter, per_file: dict[str, dict], fail
             if seen['message_count']:
                 starts.append(seen['start'])
                 ends.append(seen['end'])
-                if previous_end is not None and seen['start'] <= previous_end[1]:
+                # A split file may start at its predecessor's last time (a tick's commands are
+                # logged at the next tick's time): only earlier is back in time.
+                if previous_end is not None and seen['start'] < previous_end[1]:
                     warn(f'{where} starts at {seen["start"]} ns, before {previous_end[0]} ends at '
                          f'{previous_end[1]} ns: rosbag2 plays a bag\'s files one after the other, so its '
                          'playback goes back in time here (and repeats what both files hold)')

@@ -49,7 +49,7 @@ struct Minute {
 impl Bench {
     /// `bench endurance`: one run of `minutes` of the paper's circle with `robots` robots,
     /// sampled as it goes (under the bench's `--stress` load if it has one).
-    pub(super) fn endurance(&mut self, minutes: f64, robots: usize) -> Result<()> {
+    pub(super) fn endurance(&mut self, minutes: f64, robots: usize, bag_split_mib: Option<u64>) -> Result<()> {
         let load = self.common.stress;
         let secs = (minutes * 60.0).round();
         if !(secs >= 60.0 && secs.is_finite()) {
@@ -61,8 +61,10 @@ impl Bench {
         let domain = cotransport_runtime::Domain::named(&id)?;
         let dir = self.dir.join("runs").join("endurance");
         let args = ["run", "paper-circle", "--robots", &robots.to_string(), "--duration", &secs.to_string()];
+        let split = bag_split_mib.map(|mib| ["--bag-split".to_string(), mib.to_string()]);
         let mut child = Command::new(std::env::current_exe()?)
             .args(args)
+            .args(split.iter().flatten())
             .args(["--out", &dir.display().to_string(), "--domain", &id, "--json"])
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -148,12 +150,13 @@ impl Bench {
         ));
         let written = r.samples.iter().rev().find_map(|s| s.recorder_written_bytes);
         let recording = dir_bytes(&r.dir);
+        let bag_files = cotransport_record::bag::bag_files(&r.dir).map(|f| f.len()).unwrap_or(0);
         let shm: Vec<u64> = r.samples.iter().map(|s| s.shm_used_bytes).collect();
         let late: u64 = r.per_minute.iter().map(|m| m.late_commands).sum();
         let stalls: u64 = r.per_minute.iter().map(|m| m.host_stalls).sum();
         println_unless_quiet!(
             q,
-            "  ticks {ticks_run}, late commands {late}, host stalls {stalls} ticks; /dev/shm {} → {} kB (max {} kB); the run directory {:.1} MB{}",
+            "  ticks {ticks_run}, late commands {late}, host stalls {stalls} ticks; /dev/shm {} → {} kB (max {} kB); the run directory {:.1} MB (the bag in {bag_files} files){}",
             shm.first().copied().unwrap_or(0) / 1024,
             shm.last().copied().unwrap_or(0) / 1024,
             shm.iter().max().copied().unwrap_or(0) / 1024,
@@ -169,7 +172,7 @@ impl Bench {
                 "robots": r.robots, "seconds": r.secs, "load": r.load, "run": r.dir,
                 "ticks_run": ticks_run, "ticks_recorded": rec.ticks_recorded, "missed": rec.missed,
                 "late_commands": late, "host_stalls": stalls, "per_minute": r.per_minute,
-                "memory": memory, "launcher_after_run_kb": summary_kb, "shm_used_bytes": shm, "recording_bytes": recording,
+                "memory": memory, "launcher_after_run_kb": summary_kb, "shm_used_bytes": shm, "recording_bytes": recording, "bag_files": bag_files,
                 "recorder_written_bytes": written, "samples": r.samples, "goals": goals,
                 "plot": plot,
             }),

@@ -125,6 +125,8 @@ pub enum Suite {
         minutes: f64,
         /// Robots.
         robots: usize,
+        /// The run's `--bag-split` [MiB], if given.
+        bag_split: Option<u64>,
     },
 }
 
@@ -519,14 +521,14 @@ pub fn main(a: &BenchOptions) -> Result<ExitCode> {
             }
             b.soak(*minutes, *seed)?
         }
-        Suite::Endurance { minutes, robots } => {
+        Suite::Endurance { minutes, robots, bag_split } => {
             if !(1..=cotransport_runtime::MAX_RT_ROBOTS).contains(robots) {
                 bail!(cotransport_scenario::UsageError(format!(
                     "--robots {robots}: 1 to {} in a real-time domain",
                     cotransport_runtime::MAX_RT_ROBOTS
                 )));
             }
-            b.endurance(*minutes, *robots)?
+            b.endurance(*minutes, *robots, *bag_split)?
         }
     }
     let report = json!({

@@ -161,6 +161,7 @@ impl RunDescriptor {
                     certs: None,
                     overrun: Default::default(),
                     record_buffer_s: cotransport_runtime::ipc::RECORD_BUFFER_S,
+                    bag_split_mib: cotransport_record::bag::SPLIT_MIB_DEFAULT,
                     foxglove: None,
                 },
                 scenario,

@@ -32,7 +32,6 @@
 use cotransport_plant::{PlantReport, PlantStall, StallCause};
 use serde::{Deserialize, Serialize};
 
-use crate::table::Table;
 use cotransport_plant::observe::RobotStatus;
 
 /// The kinds of incident.
@@ -253,20 +252,6 @@ impl IncidentTracker {
         }
         self.closed
     }
-}
-
-/// The safe-mode episodes and controller stalls in a run's series (`robots.csv`, `load.csv`).
-pub fn from_series(robots: &Table, load: &Table, n: usize, period_s: f64) -> Vec<Incident> {
-    let (ticks, safe, late) = (load.col("tick"), robots.col("safe"), robots.col("late"));
-    let mut t = IncidentTracker::new(n, period_s);
-    for (row, &tick) in ticks.iter().enumerate() {
-        for i in 0..n {
-            let j = row * n + i;
-            let (Some(&s), Some(&l)) = (safe.get(j), late.get(j)) else { break };
-            t.observe(i, tick as u64, RobotStatus { safe: s > 0.0, late: l as u32, rejected: 0 });
-        }
-    }
-    t.finish()
 }
 
 /// One plant stall: consecutive ticks the machine delayed.

@@ -295,22 +295,9 @@ fn null_as_nan3<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 3], D::E
 /// The ranges `[first, last]` of the ticks `0 .. ticks_run` that are not in `recorded` (the
 /// series' tick column, ascending), in order.
 pub fn missing_ranges(recorded: &[f64], ticks_run: u64) -> Vec<[u64; 2]> {
-    let mut out = Vec::new();
-    let mut next = 0u64;
-    for &t in recorded {
-        let t = t as u64;
-        if t >= ticks_run {
-            break;
-        }
-        if t > next {
-            out.push([next, t - 1]);
-        }
-        next = next.max(t + 1);
-    }
-    if next < ticks_run {
-        out.push([next, ticks_run - 1]);
-    }
-    out
+    let mut runs = Vec::new();
+    recorded.iter().for_each(|&t| crate::series::extend_runs(&mut runs, t as u64));
+    crate::series::missing_from_runs(&runs, ticks_run)
 }
 
 impl Summary {
@@ -694,85 +681,11 @@ impl Observer for RunRecorder {
     }
 }
 
-/// The `load.csv` columns [`summary_from_series`] reads.
-const LOAD_COLUMNS: [&str; 14] = [
-    "tick",
-    "t_s",
-    "theta",
-    "x",
-    "y",
-    "theta_dot",
-    "x_dot",
-    "y_dot",
-    "theta_des",
-    "x_des",
-    "y_des",
-    "tracking_error_m",
-    "path_deviation_m",
-    "squeeze_error_n",
-];
-/// The `robots.csv` columns [`summary_from_series`] reads.
-const ROBOT_COLUMNS: [&str; 8] = ["f_tau", "f_x", "f_y", "fsd_tau", "fsd_x", "fsd_y", "contact_angle_deg", "late"];
-
 /// Recomputes a run's summary from its series files: the same numbers the streaming summary
 /// gives, also for a run whose recorder was restarted (its rows then have a gap). Late
-/// commands are the last row's counts.
+/// commands are the last row's counts. Row by row ([`crate::series::read_series`]).
 pub fn summary_from_series(scenario: &Scenario, mode: &str, dir: &Path) -> io::Result<Summary> {
-    let load = Table::read(&dir.join("load.csv"))?;
-    let robots = Table::read(&dir.join("robots.csv"))?;
-    let n = scenario.robots.len();
-    if robots.rows() != load.rows() * n {
-        return Err(io::Error::new(
-            io::ErrorKind::InvalidData,
-            format!("{}: {} robot rows for {} ticks of {n} robots", dir.display(), robots.rows(), load.rows()),
-        ));
-    }
-    for (t, file, needed) in [(&load, "load.csv", &LOAD_COLUMNS[..]), (&robots, "robots.csv", &ROBOT_COLUMNS[..])] {
-        if let Some(c) = needed.iter().find(|c| !t.has(c)) {
-            return Err(io::Error::new(
-                io::ErrorKind::InvalidData,
-                format!("{}: no column {c}", dir.join(file).display()),
-            ));
-        }
-    }
-    let mut b = SummaryBuilder::new(scenario, mode);
-    let l = |c: &str| load.col(c);
-    let (tick, t_s) = (l("tick"), l("t_s"));
-    let pose = [l("theta"), l("x"), l("y")];
-    let vel = [l("theta_dot"), l("x_dot"), l("y_dot")];
-    let des = [l("theta_des"), l("x_des"), l("y_des")];
-    let (track, path, squeeze) = (l("tracking_error_m"), l("path_deviation_m"), l("squeeze_error_n"));
-    let r = |c: &str| robots.col(c);
-    let f = [r("f_tau"), r("f_x"), r("f_y")];
-    let fsd = [r("fsd_tau"), r("fsd_x"), r("fsd_y")];
-    let (angle, late) = (r("contact_angle_deg"), r("late"));
-    let mut rows = vec![RobotRow::default(); n];
-    for k in 0..load.rows() {
-        for (i, row) in rows.iter_mut().enumerate() {
-            let j = k * n + i;
-            row.sample.force_n = [f[0][j], f[1][j], f[2][j]];
-            row.setpoint_world = Vector3::new(fsd[0][j], fsd[1][j], fsd[2][j]);
-            row.contact_angle_deg = angle[j];
-        }
-        b.add(&TickRow {
-            tick: tick[k] as u64,
-            t_s: t_s[k],
-            load: LoadState {
-                pose: Vector3::new(pose[0][k], pose[1][k], pose[2][k]),
-                velocity: Vector3::new(vel[0][k], vel[1][k], vel[2][k]),
-            },
-            desired: Vector3::new(des[0][k], des[1][k], des[2][k]),
-            tracking_error_m: track[k],
-            squeeze_error_n: squeeze[k],
-            path_deviation_m: path[k],
-            robots: &rows,
-        });
-    }
-    if load.rows() > 0 {
-        let last = (load.rows() - 1) * n;
-        b.add_late((0..n).map(|i| late[last + i] as u64).sum());
-    }
-    Ok(b.finish())
+    crate::series::read_series(scenario, mode, dir).map(|p| p.summary)
 }
 
 #[cfg(test)]

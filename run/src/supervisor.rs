@@ -46,8 +46,9 @@ use crate::processes::{read_reports, staging_dir};
 use crate::progress;
 use cotransport_record::faults::FaultOutcome;
 use cotransport_record::incidents::{self, Incident, IncidentKind, PlantTiming, StallEpisode};
-use cotransport_record::summary::{summary_from_series, Summary, Table};
+use cotransport_record::series::read_series;
 use cotransport_record::summary::{RecorderSummary, TransportSummary};
+use cotransport_record::summary::{Summary, Table};
 use cotransport_record::timing::{Allocations, Timing};
 use cotransport_scenario::faults::{Fault, FaultKind, Target};
 use cotransport_scenario::scenario::{RestartPolicy, Scenario};
@@ -1169,17 +1170,11 @@ fn merged_timing(dir: &Path, late_per_robot: Vec<u32>) -> Result<(Timing, Vec<(S
 
 fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts: &Restarts) -> Result<Summary> {
     let (s, n) = (&cfg.scenario, cfg.scenario.robots.len());
-    let mut sm = summary_from_series(s, cfg.placement.mode.name(), dir)
+    // One pass, row by row: an hour's series do not fit in memory whole.
+    let series = read_series(s, cfg.placement.mode.name(), dir)
         .with_context(|| format!("reading the series back from {}", dir.display()))?;
-    let table = |name: &str| {
-        let p = dir.join(name);
-        Table::read(&p).with_context(|| format!("reading {}", p.display()))
-    };
-    let (robots, load) = (table("robots.csv")?, table("load.csv")?);
-    let late_col = robots.col("late");
-    let last = load.rows().saturating_sub(1) * n;
-    let late: Vec<u32> = (0..n).map(|i| late_col.get(last + i).copied().unwrap_or(0.0) as u32).collect();
-    let (mut timing, hs) = merged_timing(dir, late)?;
+    let mut sm = series.summary.clone();
+    let (mut timing, hs) = merged_timing(dir, series.last_late.clone())?;
     let reports = read_reports(dir);
     let controllers = if s.law == cotransport_scenario::scenario::LawKind::Centralized { 1 } else { n };
     timing.rt_granted = reports.iter().filter(|r| r.name == "plant" || r.name.starts_with("controller-")).count()
@@ -1203,11 +1198,9 @@ fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts
     write_merged_timing(dir, &timing, &hs, s.duration_s)?;
     // Ticks: the plant's report, or (a killed plant) the last tick recorded.
     let ticks_run = reports.iter().find(|r| r.name == "plant").and_then(|r| r.plant.as_ref()).map(|p| p.ticks);
-    let ticks_col = load.col("tick");
-    let recorded = load.rows() as u64;
-    let last_tick = ticks_col.last().map_or(0, |t| *t as u64);
-    let ticks_run = ticks_run.unwrap_or(last_tick + 1);
-    let gaps = cotransport_record::summary::missing_ranges(ticks_col, ticks_run);
+    let recorded = series.ticks_recorded;
+    let ticks_run = ticks_run.unwrap_or(series.last_tick().unwrap_or(0) + 1);
+    let gaps = series.gaps(ticks_run);
     let mcap_messages = bag_message_count(dir);
     // `ticks` is the ticks run; what the recorder missed is said, never hidden (exit 4).
     sm.ticks = ticks_run;
@@ -1222,10 +1215,18 @@ fn final_summary(cfg: &RunConfig, dir: &Path, injections: &[Injection], restarts
         mcap_messages,
     });
     if !injections.is_empty() {
+        // The columns a fault's outcome looks at, whole (it looks back and ahead of each).
+        let table = |name: &str, columns: &[&str]| {
+            let p = dir.join(name);
+            Table::read_columns(&p, columns).with_context(|| format!("reading {}", p.display()))
+        };
+        let robots =
+            table("robots.csv", &["safe", "late", "rejected", "f_tau", "f_x", "f_y", "fsd_tau", "fsd_x", "fsd_y"])?;
+        let load = table("load.csv", &["tick", "tracking_error_m"])?;
         sm.faults = Some(outcomes(s, &robots, &load, injections, restarts, &plant.episodes));
     }
     // Incidents, whoever caused them.
-    let incidents = incidents::from_series(&robots, &load, n, s.period_s);
+    let incidents = series.incidents;
     let plant_incidents = plant.incidents(period_ns);
     // An overrun's ticks run back to back (physical time catches up): a controller late
     // within one had no period to answer in, the plant's doing, not a controller stall.

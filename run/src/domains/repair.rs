@@ -283,25 +283,20 @@ pub fn rescue(stage: &Path, dir: &Path, robots: Option<usize>) -> Result<Rescued
 /// `complete` whether there are none, and `interrupted` saying where the run stopped. The
 /// recorder's timing figures are kept. Returns a line for the user.
 pub fn summarize_interrupted(dir: &Path, desc: &RunDescriptor, plant_tick: Option<u64>) -> Result<String> {
-    use cotransport_record::summary::{missing_ranges, RecorderSummary, Summary, Table};
+    use cotransport_record::summary::{RecorderSummary, Summary};
     let scenario = desc.scenario().context("the run's scenario (run.json)")?;
-    let mut sm = cotransport_record::summary::summary_from_series(&scenario, &desc.mode, dir)
+    let series = cotransport_record::series::read_series(&scenario, &desc.mode, dir)
         .with_context(|| format!("reading the series back from {}", dir.display()))?;
+    let mut sm = series.summary.clone();
     let old: Option<Summary> =
         std::fs::read_to_string(dir.join("summary.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
     if old.as_ref().is_some_and(|o| o.recorder.as_ref().is_some_and(|r| r.ticks_run.is_some())) {
         return Ok("the launcher's summary.json is whole: kept".into());
     }
-    let table = |name: &str| {
-        let p = dir.join(name);
-        Table::read(&p).with_context(|| format!("reading {}", p.display()))
-    };
-    let (robots, load) = (table("robots.csv")?, table("load.csv")?);
-    let ticks_col = load.col("tick");
-    let recorded = load.rows() as u64;
-    let next_after_last = ticks_col.last().map_or(0, |t| *t as u64 + 1);
+    let recorded = series.ticks_recorded;
+    let next_after_last = series.last_tick().map_or(0, |t| t + 1);
     let ticks_run = plant_tick.unwrap_or(0).max(next_after_last);
-    let gaps = missing_ranges(ticks_col, ticks_run);
+    let gaps = series.gaps(ticks_run);
     let missed: u64 = gaps.iter().map(|[a, b]| b - a + 1).sum();
     let planned = (scenario.duration_s / scenario.period_s).round() as u64;
     sm.ticks = ticks_run;
@@ -316,7 +311,7 @@ pub fn summarize_interrupted(dir: &Path, desc: &RunDescriptor, plant_tick: Optio
         restarts: None,
         mcap_messages,
     });
-    sm.incidents = cotransport_record::incidents::from_series(&robots, &load, scenario.robots.len(), scenario.period_s);
+    sm.incidents = series.incidents;
     let why = format!(
         "the launcher (pid {}) died at tick {ticks_run} of {planned}: the run stopped there; `cotransport clean` rescued the recording and rebuilt this summary",
         desc.launcher_pid

@@ -1267,8 +1267,12 @@ fn finish_recording(o: &RecorderOptions<'_>, f: RecorderFiles<'_>, stopped: Opti
             .with_context(|| format!("writing {}", hlog.display()))?;
     }
     if let Some(e) = bag_error {
-        let path = o.dir.join(cotransport_record::bag::file_name(o.instance));
-        return Err(anyhow::Error::new(e).context(format!("the recording {} is incomplete", path.display())));
+        // The error names the file it failed on: with a split bag, not always the first.
+        return Err(anyhow::Error::new(e).context(format!(
+            "the bag's part of recorder {} in {} is incomplete",
+            o.instance,
+            o.dir.display()
+        )));
     }
     Ok(o.dir.join("summary.json"))
 }
